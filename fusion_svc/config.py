@@ -1,0 +1,313 @@
+"""One frozen, validated configuration, read from one TOML file.
+
+Every process reads the same file (``--config FILE``; none → the defaults below) and uses its
+own section. The file has the sections of :class:`Config`; a per-sensor table lives under
+``[tracker.sensors.<name>]``. Unknown keys, wrong types and out-of-range values raise
+:class:`~fusion_svc.errors.ConfigError` naming the key, the expected and the found value, at
+start-up. Nothing is mutated after start (all dataclasses are frozen).
+
+Example::
+
+    [central]
+    sensor_timeout_s = 0.3
+
+    [tracker.sensors.xbox360]
+    R_mm2 = 80.0
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .errors import ConfigError
+
+__all__ = ["SENSORS", "SensorConfig", "TrackerConfig", "CentralConfig", "ActuatorConfig",
+           "SimConfig", "PipesConfig", "Config", "load_config", "config_from_dict"]
+
+#: the two cameras, by their frame/pipe name
+SENSORS = ("xbox360", "kinect_v2")
+
+
+def _check(cond: bool, key: str, expected: str, found: Any) -> None:
+    if not cond:
+        raise ConfigError(f"config: {key} expected {expected}, found {found!r}")
+
+
+@dataclass(frozen=True, slots=True)
+class SensorConfig:
+    """Per-camera settings.
+
+    R_mm2 : measurement variance of the local KF, mm²
+    depth_scale, depth_offset_mm : calibration into the v2 frame, ``d_v2 = a·d + b``
+    width, height : colour image size the tracker works on, px
+    fps : capture rate, Hz
+    face_cascade : OpenCV Haar cascade file name (in ``cv2.data.haarcascades``) or a path
+    """
+
+    R_mm2: float = 60.0
+    depth_scale: float = 1.0
+    depth_offset_mm: float = 0.0
+    width: int = 640
+    height: int = 480
+    fps: float = 30.0
+    face_cascade: str = "haarcascade_frontalface_alt.xml"
+
+    def __post_init__(self) -> None:
+        _check(self.R_mm2 > 0, "R_mm2", "> 0 mm²", self.R_mm2)
+        _check(self.depth_scale > 0, "depth_scale", "> 0", self.depth_scale)
+        _check(16 <= self.width <= 8192 and 16 <= self.height <= 8192, "width/height",
+               "16..8192 px", (self.width, self.height))
+        _check(0 < self.fps <= 240, "fps", "0 < fps <= 240 Hz", self.fps)
+
+
+def _default_sensors() -> dict[str, SensorConfig]:
+    return {
+        "xbox360": SensorConfig(R_mm2=70.0, width=640, height=480,
+                                face_cascade="haarcascade_frontalface_alt2.xml"),
+        # v2 colour is 1920×1080; the tracker works on it downscaled to 960×540
+        "kinect_v2": SensorConfig(R_mm2=60.0, width=960, height=540,
+                                  face_cascade="haarcascade_frontalface_alt.xml"),
+    }
+
+
+@dataclass(frozen=True, slots=True)
+class TrackerConfig:
+    """Tracker (capture → detect → depth → local KF) settings.
+
+    sigma_a2 : acceleration variance q of the constant-velocity model, mm²/s⁴
+    downsample : the image is shrunk by this factor before detection (linear interpolation)
+    scale_factor, min_neighbors : Haar ``detectMultiScale`` parameters
+    min_face_px : smallest face searched, px in the downsampled image
+    roi_margin : search window around the last face, as a fraction of its size
+    full_search_every : frames between forced full-image searches while tracking
+    eye_cascade : Haar cascade for the eyes (searched only inside the face)
+    depth_window_px : side of the square window at each eye centre for the depth median
+    depth_min_mm, depth_max_mm : valid depth range
+    warmup_s : time after start during which the state is ``warming_up``
+    lost_after_s : time without a detection after which ``searching`` becomes ``lost``
+    """
+
+    sigma_a2: float = 2000.0
+    downsample: float = 2.0
+    scale_factor: float = 1.2
+    min_neighbors: int = 3
+    min_face_px: int = 30
+    roi_margin: float = 0.5
+    full_search_every: int = 30
+    eye_cascade: str = "haarcascade_eye.xml"
+    depth_window_px: int = 5
+    depth_min_mm: float = 400.0
+    depth_max_mm: float = 4500.0
+    warmup_s: float = 1.0
+    lost_after_s: float = 1.0
+    sensors: dict[str, SensorConfig] = field(default_factory=_default_sensors)
+
+    def __post_init__(self) -> None:
+        _check(self.sigma_a2 > 0, "tracker.sigma_a2", "> 0", self.sigma_a2)
+        _check(1.0 <= self.downsample <= 8.0, "tracker.downsample", "1..8", self.downsample)
+        _check(1.0 < self.scale_factor <= 2.0, "tracker.scale_factor", "1 < s <= 2",
+               self.scale_factor)
+        _check(0 <= self.min_neighbors <= 50, "tracker.min_neighbors", "0..50", self.min_neighbors)
+        _check(self.depth_window_px >= 1, "tracker.depth_window_px", ">= 1", self.depth_window_px)
+        _check(0 <= self.depth_min_mm < self.depth_max_mm, "tracker.depth_min_mm/depth_max_mm",
+               "0 <= min < max", (self.depth_min_mm, self.depth_max_mm))
+        _check(self.warmup_s >= 0, "tracker.warmup_s", ">= 0 s", self.warmup_s)
+        _check(self.lost_after_s > 0, "tracker.lost_after_s", "> 0 s", self.lost_after_s)
+        for name in self.sensors:
+            _check(name in SENSORS, "tracker.sensors", f"names in {SENSORS}", name)
+
+
+@dataclass(frozen=True, slots=True)
+class CentralConfig:
+    """Central (fuse → control) settings.
+
+    ts_s : control period, s (the identification data's 0.048 s)
+    sensor_timeout_s : a sensor silent for longer leaves the fusion
+    fusion : fusion method name
+    lqr_q, lqr_r : LQR weights, Q = lqr_q·I₂, R = lqr_r (published design)
+    kf_q, kf_r : estimator noise, Qe = kf_q·I₂, Re = kf_r (published design)
+    model : path of a ``model.toml`` from ``sysid fit``; empty → the published model
+    ref_mm : initial reference depth, mm; 0 → hold the first fused depth
+    """
+
+    ts_s: float = 0.048
+    sensor_timeout_s: float = 0.5
+    fusion: str = "naive"
+    lqr_q: float = 1.0566
+    lqr_r: float = 0.058006
+    kf_q: float = 0.4511
+    kf_r: float = 0.01
+    model: str = ""
+    ref_mm: float = 0.0
+
+    def __post_init__(self) -> None:
+        _check(0.001 <= self.ts_s <= 1.0, "central.ts_s", "0.001..1 s", self.ts_s)
+        _check(self.sensor_timeout_s > 0, "central.sensor_timeout_s", "> 0 s",
+               self.sensor_timeout_s)
+        for k in ("lqr_q", "lqr_r", "kf_q", "kf_r"):
+            v = getattr(self, k)
+            _check(v > 0, f"central.{k}", "> 0", v)
+        _check(self.ref_mm >= 0, "central.ref_mm", ">= 0 mm", self.ref_mm)
+
+
+@dataclass(frozen=True, slots=True)
+class ActuatorConfig:
+    """Actuator (valves) settings.
+
+    backend : ``sim`` | ``myrio``
+    watchdog_s : no valid command for this long → hold (both valves closed)
+    max_inlet_mA, max_outlet_mA : current limits of the valve drivers, mA
+    ts_s : the actuator's loop period, s (the sim plant is stepped at this period)
+    myrio_host, myrio_port : the myRIO agent (backend ``myrio``)
+    """
+
+    backend: str = "sim"
+    watchdog_s: float = 0.25
+    max_inlet_mA: float = 190.0
+    max_outlet_mA: float = 190.0
+    ts_s: float = 0.048
+    myrio_host: str = ""
+    myrio_port: int = 5005
+
+    def __post_init__(self) -> None:
+        _check(self.backend in ("sim", "myrio"), "actuator.backend", "'sim' or 'myrio'",
+               self.backend)
+        _check(0.01 <= self.watchdog_s <= 10, "actuator.watchdog_s", "0.01..10 s",
+               self.watchdog_s)
+        _check(0 < self.max_inlet_mA <= 1000, "actuator.max_inlet_mA", "0..1000 mA",
+               self.max_inlet_mA)
+        _check(0 < self.max_outlet_mA <= 1000, "actuator.max_outlet_mA", "0..1000 mA",
+               self.max_outlet_mA)
+        _check(0.001 <= self.ts_s <= 1.0, "actuator.ts_s", "0.001..1 s", self.ts_s)
+
+
+@dataclass(frozen=True, slots=True)
+class SimConfig:
+    """Simulated testbed.
+
+    rest_mm : resting head depth with the inlet held at ``rest_current_mA``, mm
+    rest_current_mA : inlet current that holds the head at ``rest_mm`` (the operating point)
+    dead_band_mA : inlet current below which the valve passes no flow
+    saturation_mA : inlet current above which the flow grows no more
+    travel_mm : bladder travel; the head stays within [zero-flow depth − travel, zero-flow depth]
+    noise_var_mm2 : per-sensor static-target depth variance, mm² (real cameras)
+    dropout_prob : probability that a depth frame has no valid depth at the face
+    warmup_drift_mm, warmup_tau_s : depth drift at start, decaying with this time constant
+    seed : random seed of the camera noise
+    """
+
+    rest_mm: float = 700.0
+    rest_current_mA: float = 100.0
+    dead_band_mA: float = 60.0
+    saturation_mA: float = 190.0
+    travel_mm: float = 80.0
+    noise_var_mm2: dict[str, float] = field(
+        default_factory=lambda: {"xbox360": 22.7, "kinect_v2": 11.5})
+    dropout_prob: float = 0.01
+    warmup_drift_mm: float = 3.0
+    warmup_tau_s: float = 10.0
+    seed: int = 2015
+
+    def __post_init__(self) -> None:
+        _check(100 <= self.rest_mm <= 4000, "sim.rest_mm", "100..4000 mm", self.rest_mm)
+        _check(0 <= self.dead_band_mA < self.saturation_mA, "sim.dead_band_mA/saturation_mA",
+               "0 <= dead band < saturation", (self.dead_band_mA, self.saturation_mA))
+        _check(self.dead_band_mA <= self.rest_current_mA <= self.saturation_mA,
+               "sim.rest_current_mA", "between dead band and saturation", self.rest_current_mA)
+        _check(self.travel_mm > 0, "sim.travel_mm", "> 0 mm", self.travel_mm)
+        _check(0 <= self.dropout_prob < 1, "sim.dropout_prob", "0 <= p < 1", self.dropout_prob)
+        for k, v in self.noise_var_mm2.items():
+            _check(k in SENSORS and v >= 0, f"sim.noise_var_mm2.{k}", "a sensor and >= 0", v)
+
+
+@dataclass(frozen=True, slots=True)
+class PipesConfig:
+    """Pipe directory settings. group : pipes ``0660`` owned by this group; empty → ``0600``."""
+
+    group: str = ""
+
+
+@dataclass(frozen=True, slots=True)
+class Config:
+    tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    central: CentralConfig = field(default_factory=CentralConfig)
+    actuator: ActuatorConfig = field(default_factory=ActuatorConfig)
+    sim: SimConfig = field(default_factory=SimConfig)
+    pipes: PipesConfig = field(default_factory=PipesConfig)
+
+
+# ---------------------------------------------------------------- loading
+
+def _coerce(key: str, tp: Any, value: Any, default: Any) -> Any:
+    origin = typing.get_origin(tp)
+    if dataclasses.is_dataclass(tp):
+        return _build(tp, value, key, base=default)
+    if origin is dict:
+        _check(isinstance(value, dict), key, "a table", value)
+        _, vtype = typing.get_args(tp)
+        out = dict(default or {})
+        for k, v in value.items():
+            out[k] = _coerce(f"{key}.{k}", vtype, v, (default or {}).get(k))
+        return out
+    if tp is float:
+        _check(isinstance(value, (int, float)) and not isinstance(value, bool), key, "a number",
+               value)
+        _check(math.isfinite(value), key, "a finite number", value)
+        return float(value)
+    if tp is int:
+        _check(isinstance(value, int) and not isinstance(value, bool), key, "an integer", value)
+        return value
+    if tp is str:
+        _check(isinstance(value, str), key, "a string", value)
+        return value
+    if tp is bool:
+        _check(isinstance(value, bool), key, "true or false", value)
+        return value
+    raise ConfigError(f"config: {key} has unsupported type {tp!r}")  # pragma: no cover
+
+
+def _build(cls: type, data: Any, prefix: str, *, base: Any = None) -> Any:
+    _check(isinstance(data, dict), prefix or "config", "a table", data)
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}
+    for k in data:
+        if k not in names:
+            where = f"{prefix}.{k}" if prefix else k
+            raise ConfigError(f"config: unknown key {where!r} (known: {', '.join(sorted(names))})")
+    base = base if base is not None else cls()
+    kwargs = {}
+    for f in dataclasses.fields(cls):
+        default = getattr(base, f.name)
+        if f.name in data:
+            key = f"{prefix}.{f.name}" if prefix else f.name
+            kwargs[f.name] = _coerce(key, hints[f.name], data[f.name], default)
+        else:
+            kwargs[f.name] = default
+    return cls(**kwargs)
+
+
+def config_from_dict(data: dict[str, Any]) -> Config:
+    """Build and validate a :class:`Config` from a plain mapping (the parsed TOML)."""
+    return _build(Config, data, "")
+
+
+def load_config(path: str | Path | None) -> Config:
+    """Read ``path`` (TOML) into a validated :class:`Config`; ``None`` gives the defaults."""
+    if path is None:
+        return Config()
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except OSError as exc:
+        raise ConfigError(f"config: cannot read {p}: {exc.strerror}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"config: {p} is not valid TOML: {exc}") from None
+    return config_from_dict(data)

@@ -1,0 +1,27 @@
+"""The project's small exception family and its process exit codes."""
+
+__all__ = ["FrameError", "ConfigError", "DeviceError", "PipeError",
+           "EXIT_OK", "EXIT_FAILURE", "EXIT_CONFIG"]
+
+#: clean stop
+EXIT_OK = 0
+#: a run-time failure; the supervisor restarts the process (with backoff)
+EXIT_FAILURE = 1
+#: bad configuration or bad command line: the supervisor must NOT restart (sysexits EX_CONFIG)
+EXIT_CONFIG = 78
+
+
+class FrameError(ValueError):
+    """A frame on a pipe is malformed, ill-typed or out of range."""
+
+
+class ConfigError(ValueError):
+    """Configuration (file or command line) is invalid; names the key, expected and found."""
+
+
+class DeviceError(RuntimeError):
+    """A device, binding or backend is missing or failed."""
+
+
+class PipeError(RuntimeError):
+    """A pipe path is unsafe or unusable (symlink, not a FIFO, foreign owner, other-writable)."""

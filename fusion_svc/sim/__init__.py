@@ -1,0 +1,1 @@
+"""The simulated testbed: bladder plant, shared world state, synthetic RGB-D cameras."""

@@ -1,0 +1,135 @@
+"""The bladder plant: the testbed's published identified model plus what it lacks.
+
+Linear part (published, Ts = 0.048 s; y in metres, u in mA)::
+
+    x(k+1) = A x(k) + B u_eff(k),   y(k) = C x(k)
+
+    A = [[0, 1], [-0.9883, 1.988]],  B = [-3.03e-7, -4.254e-7]ᵀ,  C = [1, 0]
+
+with DC gain C (I − A)⁻¹ B ≈ −0.42 mm/mA (more inlet current, head closer to the camera).
+The head depth is ``d = d₀ + 1000·y`` mm, where ``d₀`` is the depth with no flow; it is chosen
+so that the operating point (``rest_current_mA``) holds the head at ``rest_mm``.
+
+What the linear model lacks, and the real testbed showed:
+
+- inlet valve dead band: below ``dead_band_mA`` the valve does not open (no flow);
+- inlet saturation: above ``saturation_mA`` the flow grows no more;
+- the outlet (vacuum side, negative commands) saturates at ``saturation_mA`` too;
+- limited travel: the head stays within ``[d₀ − travel, d₀]`` (bladder empty at ``d₀``).
+
+Inside the valve's working band the linear model is exact, so the controller's model is right
+there and wrong near the edges: the steady-state offset the real testbed showed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["LinearModel", "PUBLISHED", "Valve", "PlantState", "BladderPlant"]
+
+
+@dataclass(frozen=True, slots=True)
+class LinearModel:
+    """x(k+1) = A x + B u, y = C x (+ D u), innovations gain K; y in metres, u in mA."""
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    ts: float
+    K: np.ndarray | None = None
+    D: float = 0.0
+
+    @property
+    def dc_gain_m_per_mA(self) -> float:
+        """Steady-state ``y/u``: C (I − A)⁻¹ B + D, metres per mA."""
+        n = self.A.shape[0]
+        return float((self.C @ np.linalg.solve(np.eye(n) - self.A, self.B)).item() + self.D)
+
+    def steady_state(self, u: float) -> np.ndarray:
+        """State x with x = A x + B u."""
+        n = self.A.shape[0]
+        return np.linalg.solve(np.eye(n) - self.A, self.B[:, 0] * u)
+
+
+#: the testbed's published identified model
+PUBLISHED = LinearModel(
+    A=np.array([[0.0, 1.0], [-0.9883, 1.988]]),
+    B=np.array([[-3.03e-7], [-4.254e-7]]),
+    C=np.array([[1.0, 0.0]]),
+    ts=0.048,
+    K=np.array([[0.9253], [0.9604]]),
+)
+
+
+@dataclass(frozen=True, slots=True)
+class Valve:
+    """Static valve map from commanded signed current to the flow-equivalent current, mA."""
+
+    dead_band_mA: float = 60.0
+    saturation_mA: float = 190.0
+
+    def effective(self, u_mA: float) -> float:
+        """Flow-equivalent current: 0 in the inlet dead band, clipped at saturation."""
+        if u_mA >= 0.0:
+            return 0.0 if u_mA < self.dead_band_mA else min(u_mA, self.saturation_mA)
+        return max(u_mA, -self.saturation_mA)
+
+
+@dataclass(frozen=True, slots=True)
+class PlantState:
+    """x : model state (m); depth_mm : true head depth; u_eff_mA : flow-equivalent input."""
+
+    x: np.ndarray
+    depth_mm: float
+    u_eff_mA: float
+
+
+class BladderPlant:
+    """The simulated bladder. Pure: :meth:`step` returns a new state; time is the step count.
+
+    Parameters
+    ----------
+    model : the linear part (default :data:`PUBLISHED`)
+    valve : the inlet/outlet nonlinearity
+    rest_mm, rest_current_mA : the operating point (head at ``rest_mm`` with that inlet current)
+    travel_mm : bladder travel below the zero-flow depth
+    """
+
+    def __init__(self, *, model: LinearModel = PUBLISHED, valve: Valve = Valve(),
+                 rest_mm: float = 700.0, rest_current_mA: float = 100.0,
+                 travel_mm: float = 80.0) -> None:
+        self.model = model
+        self.valve = valve
+        self.rest_mm = rest_mm
+        self.rest_current_mA = rest_current_mA
+        self.zero_flow_mm = rest_mm - 1000.0 * model.dc_gain_m_per_mA * valve.effective(
+            rest_current_mA)
+        self.travel_mm = travel_mm
+
+    @property
+    def limits_mm(self) -> tuple[float, float]:
+        """(closest, farthest) head depth the bladder allows."""
+        return self.zero_flow_mm - self.travel_mm, self.zero_flow_mm
+
+    def depth(self, x: np.ndarray) -> float:
+        return self.zero_flow_mm + 1000.0 * float((self.model.C @ x).item())
+
+    def rest_state(self) -> PlantState:
+        """Steady state at the operating point."""
+        u = self.valve.effective(self.rest_current_mA)
+        x = self.model.steady_state(u)
+        return PlantState(x=x, depth_mm=self.depth(x), u_eff_mA=u)
+
+    def step(self, state: PlantState, u_mA: float) -> PlantState:
+        """Advance one period ``model.ts`` with commanded signed current ``u_mA``."""
+        u = self.valve.effective(u_mA)
+        x = self.model.A @ state.x + self.model.B[:, 0] * u
+        d = self.depth(x)
+        lo, hi = self.limits_mm
+        if not lo <= d <= hi:  # the bladder is empty or fully stretched: stop there, at rest
+            d = min(max(d, lo), hi)
+            y = (d - self.zero_flow_mm) / 1000.0
+            x = np.full_like(x, y)
+        return PlantState(x=x, depth_mm=d, u_eff_mA=u)

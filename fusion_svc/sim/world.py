@@ -1,0 +1,113 @@
+"""Shared world state of the simulated testbed (true head pose, valve currents).
+
+One writer (the actuator's sim backend) and many readers (the sim cameras, the demo report)
+share a small memory-mapped file, ``<fifo_dir>/sim.world`` (tmpfs under ``/run``). A sequence
+lock makes reads consistent without blocking the writer: the writer makes the counter odd,
+writes, makes it even; a reader retries while the counter is odd or changed under it.
+"""
+
+from __future__ import annotations
+
+import mmap
+import os
+import struct
+from dataclasses import dataclass
+from pathlib import Path
+
+__all__ = ["WorldState", "WorldWriter", "WorldReader", "world_path"]
+
+_FIELDS = ("t", "depth_mm", "u_cmd_mA", "u_eff_mA", "inlet_mA", "outlet_mA",
+           "lateral_mm", "roll_deg")
+_FMT = "<Q" + "d" * len(_FIELDS)
+_SIZE = struct.calcsize(_FMT)
+_MAGIC = b"FSVCWLD1"
+_TOTAL = len(_MAGIC) + _SIZE
+
+
+@dataclass(frozen=True, slots=True)
+class WorldState:
+    """t : s, monotonic time of the last plant step; depth_mm : true head depth, mm;
+    u_cmd_mA : commanded signed current; u_eff_mA : flow-equivalent current;
+    inlet_mA, outlet_mA : currents on the two valve drivers; lateral_mm, roll_deg : head pose."""
+
+    t: float
+    depth_mm: float
+    u_cmd_mA: float = 0.0
+    u_eff_mA: float = 0.0
+    inlet_mA: float = 0.0
+    outlet_mA: float = 0.0
+    lateral_mm: float = 0.0
+    roll_deg: float = 0.0
+
+
+def world_path(fifo_dir: str | os.PathLike) -> Path:
+    return Path(fifo_dir) / "sim.world"
+
+
+class WorldWriter:
+    """The single writer. Creates the file (0600) if needed."""
+
+    def __init__(self, path: str | os.PathLike) -> None:
+        self.path = Path(path)
+        fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o600)
+        try:
+            os.ftruncate(fd, _TOTAL)
+            self._mm = mmap.mmap(fd, _TOTAL)
+        finally:
+            os.close(fd)
+        self._mm[: len(_MAGIC)] = _MAGIC
+        self._seq = struct.unpack_from("<Q", self._mm, len(_MAGIC))[0] & ~1
+
+    def write(self, s: WorldState) -> None:
+        off = len(_MAGIC)
+        self._seq += 1  # odd: write in progress
+        struct.pack_into("<Q", self._mm, off, self._seq)
+        struct.pack_into("<" + "d" * len(_FIELDS), self._mm, off + 8,
+                         *(getattr(s, f) for f in _FIELDS))
+        self._seq += 1  # even: consistent
+        struct.pack_into("<Q", self._mm, off, self._seq)
+
+    def close(self) -> None:
+        self._mm.close()
+
+
+class WorldReader:
+    """A reader; :meth:`read` returns None while no writer has written the file yet."""
+
+    def __init__(self, path: str | os.PathLike) -> None:
+        self.path = Path(path)
+        self._mm: mmap.mmap | None = None
+
+    def _open(self) -> bool:
+        try:
+            fd = os.open(self.path, os.O_RDONLY | os.O_NOFOLLOW | os.O_CLOEXEC)
+        except FileNotFoundError:
+            return False
+        try:
+            if os.fstat(fd).st_size < _TOTAL:
+                return False
+            self._mm = mmap.mmap(fd, _TOTAL, prot=mmap.PROT_READ)
+        finally:
+            os.close(fd)
+        return True
+
+    def read(self) -> WorldState | None:
+        """The latest consistent state, or None (no file yet / never written)."""
+        if self._mm is None and not self._open():
+            return None
+        mm = self._mm
+        if mm is None or mm[: len(_MAGIC)] != _MAGIC:
+            return None
+        off = len(_MAGIC)
+        for _ in range(1000):
+            seq1 = struct.unpack_from("<Q", mm, off)[0]
+            vals = struct.unpack_from("<" + "d" * len(_FIELDS), mm, off + 8)
+            seq2 = struct.unpack_from("<Q", mm, off)[0]
+            if seq1 == seq2 and seq1 % 2 == 0:
+                return None if seq1 == 0 else WorldState(**dict(zip(_FIELDS, vals)))
+        return None
+
+    def close(self) -> None:
+        if self._mm is not None:
+            self._mm.close()
+            self._mm = None

@@ -1,0 +1,361 @@
+"""Frames on the pipes: the ``track`` and ``command`` frames of DESIGN.md, and their framing.
+
+This module is the only one that turns frames into bytes and bytes into frames.
+
+- :func:`encode` packs one frame into one msgpack map of at most :data:`MAX_FRAME` bytes, so
+  that one ``write()`` of it on a FIFO is atomic.
+- :func:`from_map` validates a decoded map and returns a frame, or raises :class:`FrameError`
+  naming the key, the expected and the found value.
+- :class:`FrameDecoder` is a streaming decoder in the style of msgpack's ``Unpacker``: it does
+  no I/O, you :meth:`~FrameDecoder.feed` it bytes and iterate; half a frame is "not yet", not an
+  error; garbage and bad frames are rejected, counted and skipped (it resynchronises on the next
+  byte that can start a map); its buffer is bounded because the peer is untrusted.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+from typing import Any, Iterator
+
+import msgpack
+
+from .errors import FrameError
+
+__all__ = [
+    "SCHEMA_VERSION", "MAX_FRAME", "TRACK_STATES", "DETECTORS", "MODES",
+    "TrackFrame", "CommandFrame", "Frame",
+    "encode", "pack_map", "from_map", "to_json_dict", "FrameDecoder",
+]
+
+log = logging.getLogger(__name__)
+
+SCHEMA_VERSION = 1
+#: one frame is one write of at most PIPE_BUF bytes
+MAX_FRAME = 4096
+TRACK_STATES = ("warming_up", "tracking", "searching", "lost")
+DETECTORS = ("cpu", "opencl", "cuda")
+MODES = ("track", "hold", "vent")
+
+# Plausibility bounds. A value outside them is a broken or hostile writer, not a measurement.
+_DEPTH_MM = (0.0, 10_000.0)
+_RATE_MM_S = (-100_000.0, 100_000.0)
+_VAR_MAX = 1e12
+_CURRENT_MA = (-1000.0, 1000.0)
+_TIME_S = (0.0, 1e12)
+
+
+@dataclass(frozen=True, slots=True)
+class TrackFrame:
+    """A local track, tracker → central.
+
+    Attributes
+    ----------
+    sensor : str, ``xbox360`` | ``kinect_v2``
+    t_capture : float, s, monotonic time the camera frame behind this estimate was captured
+    x : (d, ḋ), mm and mm/s, depth along the v2 optical axis and its rate
+    P : 2×2 covariance of ``x`` (mm², mm²/s, mm²/s²), as nested tuples
+    z : float or None, mm, the raw depth measured in this frame (None: no measurement)
+    R : float, mm², measurement variance used by the local filter
+    K : (k_d, k_ḋ) or None, the last Kalman gain (None: no update this frame)
+    state : one of :data:`TRACK_STATES`
+    face : (x, y, w, h) px in the colour image, or None
+    fps : float, Hz, the tracker's recent frame rate
+    detector : one of :data:`DETECTORS`
+    """
+
+    src: str
+    seq: int
+    t_send: float
+    sensor: str
+    t_capture: float
+    x: tuple[float, float]
+    P: tuple[tuple[float, float], tuple[float, float]]
+    z: float | None
+    R: float
+    K: tuple[float, float] | None
+    state: str
+    face: tuple[int, int, int, int] | None
+    fps: float
+    detector: str
+    type: str = field(default="track", init=False)
+
+
+@dataclass(frozen=True, slots=True)
+class CommandFrame:
+    """A valve command, central → actuator.
+
+    Attributes
+    ----------
+    t_capture : float, s, monotonic capture time of the oldest camera frame behind it
+    u_mA : float, mA, signed: > 0 inflates through the inlet, < 0 deflates through the outlet
+    mode : one of :data:`MODES`
+    beam_hold : bool, True asks the linac to hold the beam
+    ref_mm : float, mm, reference depth
+    est_mm : float, mm, central's estimate of the depth
+    """
+
+    src: str
+    seq: int
+    t_send: float
+    t_capture: float
+    u_mA: float
+    mode: str
+    beam_hold: bool
+    ref_mm: float
+    est_mm: float
+    type: str = field(default="command", init=False)
+
+
+Frame = TrackFrame | CommandFrame
+
+
+def to_json_dict(frame: Frame) -> dict[str, Any]:
+    """The frame as the plain map that goes on the wire (and, as JSON, on the taps)."""
+    common = {"v": SCHEMA_VERSION, "type": frame.type, "src": frame.src, "seq": frame.seq,
+              "t_send": frame.t_send}
+    if isinstance(frame, TrackFrame):
+        body = {
+            "sensor": frame.sensor, "t_capture": frame.t_capture,
+            "x": list(frame.x), "P": [list(r) for r in frame.P], "z": frame.z, "R": frame.R,
+            "K": None if frame.K is None else list(frame.K), "state": frame.state,
+            "face": None if frame.face is None else list(frame.face), "fps": frame.fps,
+            "detector": frame.detector,
+        }
+    else:
+        body = {
+            "t_capture": frame.t_capture, "u_mA": frame.u_mA, "mode": frame.mode,
+            "beam_hold": frame.beam_hold, "ref_mm": frame.ref_mm, "est_mm": frame.est_mm,
+        }
+    return common | body
+
+
+def pack_map(obj: dict[str, Any]) -> bytes:
+    """Pack a plain map (used by the recorder for its own records)."""
+    return msgpack.packb(obj, use_bin_type=True)
+
+
+def encode(frame: Frame) -> bytes:
+    """Pack one frame; raises :class:`FrameError` if it would exceed :data:`MAX_FRAME` bytes."""
+    data = pack_map(to_json_dict(frame))
+    if len(data) > MAX_FRAME:
+        raise FrameError(f"{frame.type} frame: expected <= {MAX_FRAME} bytes, found {len(data)}")
+    return data
+
+
+# ---------------------------------------------------------------- validation
+
+def _get(m: dict, key: str) -> Any:
+    if key not in m:
+        raise FrameError(f"{m.get('type', '?')} frame: missing key {key!r}")
+    return m[key]
+
+
+def _num(m: dict, key: str, lo: float, hi: float, value: Any = None) -> float:
+    v = _get(m, key) if value is None else value
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise FrameError(f"{m.get('type')} frame: {key} expected a number, found {v!r}")
+    v = float(v)
+    if not math.isfinite(v):
+        raise FrameError(f"{m.get('type')} frame: {key} expected finite, found {v!r}")
+    if not lo <= v <= hi:
+        raise FrameError(f"{m.get('type')} frame: {key} expected in [{lo:g}, {hi:g}], found {v:g}")
+    return v
+
+
+def _int(m: dict, key: str, lo: int, hi: int) -> int:
+    v = _get(m, key)
+    if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+        raise FrameError(f"{m.get('type')} frame: {key} expected an int in [{lo}, {hi}], found {v!r}")
+    return v
+
+
+def _choice(m: dict, key: str, choices: tuple[str, ...]) -> str:
+    v = _get(m, key)
+    if v not in choices:
+        raise FrameError(f"{m.get('type')} frame: {key} expected one of {choices}, found {v!r}")
+    return v
+
+
+def _text(m: dict, key: str) -> str:
+    v = _get(m, key)
+    if not isinstance(v, str) or not 0 < len(v) <= 64:
+        raise FrameError(f"{m.get('type')} frame: {key} expected a short string, found {v!r}")
+    return v
+
+
+def _vec(m: dict, key: str, n: int, bounds: list[tuple[float, float]],
+         value: Any = None) -> tuple[float, ...]:
+    v = _get(m, key) if value is None else value
+    if not isinstance(v, (list, tuple)) or len(v) != n:
+        raise FrameError(f"{m.get('type')} frame: {key} expected a list of {n} numbers, found {v!r}")
+    return tuple(_num(m, f"{key}[{i}]", *bounds[i], value=e) for i, e in enumerate(v))
+
+
+def _cov2(m: dict, key: str) -> tuple[tuple[float, float], tuple[float, float]]:
+    v = _get(m, key)
+    if not isinstance(v, (list, tuple)) or len(v) != 2:
+        raise FrameError(f"{m.get('type')} frame: {key} expected 2x2, found {v!r}")
+    rows = tuple(_vec(m, f"{key}[{i}]", 2, [(-_VAR_MAX, _VAR_MAX)] * 2, value=v[i])
+                 for i in range(2))
+    (a, b), (c, d) = rows
+    if a < 0 or d < 0 or abs(b - c) > 1e-6 * max(1.0, abs(b)) or b * b > a * d * (1 + 1e-6) + 1e-12:
+        raise FrameError(f"{m.get('type')} frame: {key} expected a symmetric positive "
+                         f"semi-definite 2x2, found {[list(r) for r in rows]}")
+    return rows  # type: ignore[return-value]
+
+
+def _optional(m: dict, key: str, parse):
+    if _get(m, key) is None:
+        return None
+    return parse()
+
+
+def _common(m: dict) -> dict[str, Any]:
+    v = _get(m, "v")
+    if v != SCHEMA_VERSION:
+        raise FrameError(f"frame: v expected {SCHEMA_VERSION}, found {v!r}")
+    return {"src": _text(m, "src"), "seq": _int(m, "seq", 0, 2**63 - 1),
+            "t_send": _num(m, "t_send", *_TIME_S)}
+
+
+def from_map(m: Any) -> Frame:
+    """Validate a decoded msgpack map and build its frame.
+
+    Unknown keys are ignored. Raises :class:`FrameError` on a missing or ill-typed key, NaN/inf,
+    or a value out of range, with a message naming the key, the expected and the found value.
+    """
+    if not isinstance(m, dict):
+        raise FrameError(f"frame: expected a map, found {type(m).__name__}")
+    kind = _get(m, "type")
+    if kind == "track":
+        return TrackFrame(
+            **_common(m),
+            sensor=_text(m, "sensor"),
+            t_capture=_num(m, "t_capture", *_TIME_S),
+            x=_vec(m, "x", 2, [_DEPTH_MM, _RATE_MM_S]),  # type: ignore[arg-type]
+            P=_cov2(m, "P"),
+            z=_optional(m, "z", lambda: _num(m, "z", *_DEPTH_MM)),
+            R=_num(m, "R", 1e-9, _VAR_MAX),
+            K=_optional(m, "K", lambda: _vec(m, "K", 2, [(-1e6, 1e6)] * 2)),
+            state=_choice(m, "state", TRACK_STATES),
+            face=_optional(m, "face", lambda: tuple(
+                int(e) for e in _vec(m, "face", 4, [(0, 100_000)] * 4))),
+            fps=_num(m, "fps", 0.0, 10_000.0),
+            detector=_choice(m, "detector", DETECTORS),
+        )
+    if kind == "command":
+        beam_hold = _get(m, "beam_hold")
+        if not isinstance(beam_hold, bool):
+            raise FrameError(f"command frame: beam_hold expected a bool, found {beam_hold!r}")
+        return CommandFrame(
+            **_common(m),
+            t_capture=_num(m, "t_capture", *_TIME_S),
+            u_mA=_num(m, "u_mA", *_CURRENT_MA),
+            mode=_choice(m, "mode", MODES),
+            beam_hold=beam_hold,
+            ref_mm=_num(m, "ref_mm", *_DEPTH_MM),
+            est_mm=_num(m, "est_mm", *_DEPTH_MM),
+        )
+    raise FrameError(f"frame: type expected 'track' or 'command', found {kind!r}")
+
+
+# ---------------------------------------------------------------- streaming decoder
+
+# first bytes that can start a msgpack map: fixmap, map16, map32
+_MAP_START = frozenset(range(0x80, 0x90)) | {0xDE, 0xDF}
+
+
+class FrameDecoder:
+    """Streaming, resynchronising decoder of a stream of msgpack maps.
+
+    Parameters
+    ----------
+    validate : bool
+        True (default): yield validated :data:`Frame` objects. False: yield the raw maps
+        (for recordings that hold other record types).
+    max_buffer : int
+        Bytes kept while waiting for the rest of a frame; beyond that the head of the buffer
+        cannot be a valid frame and is skipped.
+    max_frame : int
+        Largest accepted object, bytes.
+
+    Counters ``frames``, ``rejected`` (well-formed maps that failed validation) and
+    ``garbage_bytes`` (bytes skipped while resynchronising) only grow; ``last_error`` is the
+    message of the latest rejection.
+    """
+
+    def __init__(self, *, validate: bool = True, max_buffer: int = 4 * MAX_FRAME,
+                 max_frame: int = MAX_FRAME) -> None:
+        self.validate = validate
+        self.max_buffer = max_buffer
+        self.max_frame = max_frame
+        self._buf = bytearray()
+        self.frames = 0
+        self.rejected = 0
+        self.garbage_bytes = 0
+        self.last_error: str | None = None
+
+    def feed(self, data: bytes) -> None:
+        """Append bytes read from the stream."""
+        self._buf += data
+
+    @property
+    def pending(self) -> int:
+        """Bytes buffered but not yet decoded (part of a frame, or not yet scanned)."""
+        return len(self._buf)
+
+    def __iter__(self) -> Iterator[Any]:
+        while self._buf:
+            if self._buf[0] not in _MAP_START:
+                self._skip_garbage()
+                continue
+            unpacker = msgpack.Unpacker(
+                raw=False, max_buffer_size=max(self.max_buffer, len(self._buf)),
+                max_str_len=self.max_frame, max_bin_len=self.max_frame,
+                max_array_len=64, max_map_len=64, max_ext_len=0)
+            unpacker.feed(bytes(self._buf[: self.max_frame + 1]))
+            try:
+                obj = unpacker.unpack()
+            except msgpack.OutOfData:
+                if len(self._buf) > self.max_frame:
+                    # a map header announcing more than max_frame bytes: not a frame
+                    self._reject("frame: no complete map within %d bytes" % self.max_frame, 1)
+                    continue
+                return  # half a frame: not yet
+            except Exception as exc:  # the peer is untrusted: any decode failure is garbage
+                self._reject(f"frame: undecodable bytes ({type(exc).__name__}: {exc})", 1)
+                continue
+            used = unpacker.tell()
+            del self._buf[:used]
+            if not self.validate:
+                if isinstance(obj, dict):
+                    self.frames += 1
+                    yield obj
+                else:
+                    self._reject(f"record: expected a map, found {type(obj).__name__}", 0)
+                continue
+            try:
+                frame = from_map(obj)
+            except FrameError as exc:
+                self._reject(str(exc), 0)
+                continue
+            self.frames += 1
+            yield frame
+
+    def _skip_garbage(self) -> None:
+        n = 0
+        while n < len(self._buf) and self._buf[n] not in _MAP_START:
+            n += 1
+        del self._buf[:n]
+        self.garbage_bytes += n
+        self.last_error = f"frame: skipped {n} garbage byte(s)"
+
+    def _reject(self, message: str, skip: int) -> None:
+        if skip:
+            del self._buf[:skip]
+            self.garbage_bytes += skip
+        else:
+            self.rejected += 1
+        self.last_error = message
