@@ -34,7 +34,7 @@ from . import wire
 from .errors import PipeError
 
 __all__ = ["PIPE_CAPACITY", "pipe_path", "tap_path", "ensure_dir", "ensure_fifo", "check_path",
-           "FifoReader", "FifoWriter", "TapWriter"]
+           "FifoReader", "FifoWriter", "TapWriter", "TapReader"]
 
 log = logging.getLogger(__name__)
 
@@ -322,3 +322,58 @@ class FifoWriter:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+class TapReader:
+    """Reads JSON lines from a tap FIFO (the recorder's and ``fusion-svc tap``'s view).
+
+    Opened ``O_RDWR | O_NONBLOCK`` like the real readers, so a writer that restarts does not end
+    the stream. A line longer than ``max_line`` bytes, or one that is not a JSON object, is
+    dropped and counted in ``bad_lines``.
+    """
+
+    def __init__(self, path: str | os.PathLike, *, max_line: int = 65536,
+                 group: str | None = None) -> None:
+        self.path = ensure_fifo(path, group=group)
+        self.name = self.path.name
+        self._fd = os.open(self.path, os.O_RDWR | os.O_NONBLOCK | os.O_CLOEXEC)
+        self._buf = b""
+        self.max_line = max_line
+        self.bad_lines = 0
+
+    def fileno(self) -> int:
+        return self._fd
+
+    def read(self) -> list[dict[str, Any]]:
+        """Every complete line now available, parsed, oldest first."""
+        while True:
+            try:
+                chunk = os.read(self._fd, 65536)
+            except BlockingIOError:
+                break
+            except InterruptedError:
+                continue
+            if not chunk:
+                break
+            self._buf += chunk
+        *lines, self._buf = self._buf.split(b"\n")
+        if len(self._buf) > self.max_line:
+            self._buf = b""
+            self.bad_lines += 1
+        out = []
+        for line in lines:
+            try:
+                obj = json.loads(line)
+            except ValueError:
+                self.bad_lines += 1
+                continue
+            if isinstance(obj, dict):
+                out.append(obj)
+            else:
+                self.bad_lines += 1
+        return out
+
+    def close(self) -> None:
+        if self._fd >= 0:
+            os.close(self._fd)
+            self._fd = -1

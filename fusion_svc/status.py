@@ -37,6 +37,11 @@ class StatusWriter:
         self.started_wall = time.time()
         self._last = -1e9
 
+    @property
+    def next_due(self) -> float:
+        """Monotonic time of the next periodic write (for loops computing a select timeout)."""
+        return self._last + self.period_s
+
     def update(self, now: float, *, force: bool = False, **fields: Any) -> bool:
         """Write the file if a period has passed since the last write (or ``force``)."""
         if not force and now - self._last < self.period_s:

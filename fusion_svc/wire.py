@@ -323,6 +323,12 @@ class FrameDecoder:
                     # a map header announcing more than max_frame bytes: not a frame
                     self._reject("frame: no complete map within %d bytes" % self.max_frame, 1)
                     continue
+                later = self._later_frame()
+                if later:
+                    # garbage that looks like the start of a map has swallowed real frames
+                    # behind it: skip to the first complete frame
+                    self._reject(f"frame: skipped {later} byte(s) of an unfinishable map", later)
+                    continue
                 return  # half a frame: not yet
             except Exception as exc:  # the peer is untrusted: any decode failure is garbage
                 self._reject(f"frame: undecodable bytes ({type(exc).__name__}: {exc})", 1)
@@ -343,6 +349,30 @@ class FrameDecoder:
                 continue
             self.frames += 1
             yield frame
+
+    def _decode_at(self, i: int) -> bool:
+        """True if a complete, acceptable frame starts at byte ``i`` of the buffer."""
+        u = msgpack.Unpacker(raw=False, max_buffer_size=self.max_buffer, max_array_len=64,
+                             max_map_len=64, max_ext_len=0)
+        u.feed(bytes(self._buf[i: i + self.max_frame + 1]))
+        try:
+            obj = u.unpack()
+        except Exception:
+            return False
+        if not self.validate:
+            return isinstance(obj, dict)
+        try:
+            from_map(obj)
+        except FrameError:
+            return False
+        return True
+
+    def _later_frame(self) -> int:
+        """Offset of the first complete frame after the head, or 0 (only on a stalled head)."""
+        for i in range(1, len(self._buf)):
+            if self._buf[i] in _MAP_START and self._decode_at(i):
+                return i
+        return 0
 
     def _skip_garbage(self) -> None:
         n = 0

@@ -1,0 +1,1 @@
+"""Actuator: command pipe → watchdog → valve mapping and limits → backend (sim plant | myRIO)."""

@@ -1,0 +1,122 @@
+"""``fusion-svc actuator``: the command pipe → watchdog → valve limits → backend loop.
+
+Commands are applied as soon as they arrive (the latency the report quotes ends here); the
+backend ticks on its own period (the sim plant's 0.048 s). No valid command for
+``actuator.watchdog_s`` → both valves closed, state ``watchdog``. On stop the valves are left
+closed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+import select
+import time
+from collections import deque
+
+import numpy as np
+
+from ..cli import add_common
+from ..config import load_config
+from ..pipes import FifoReader, ensure_dir, pipe_path
+from ..proc import Lifecycle
+from ..status import StatusWriter
+from ..wire import CommandFrame
+from .valves import CLOSED, ValveLimits, map_command
+from .watchdog import Watchdog
+
+__all__ = ["add_arguments", "run", "make_backend"]
+
+log = logging.getLogger(__name__)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    add_common(p)
+    p.add_argument("--backend", choices=("sim", "myrio"), default=None,
+                   help="valve backend (default: actuator.backend in the config, 'sim')")
+    p.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="stop after S seconds (default: run until SIGTERM/Ctrl-C)")
+
+
+def make_backend(name: str, cfg, fifo_dir, *, t0: float):
+    """The backend called ``name``: ``sim`` (plant + world state) or ``myrio``."""
+    if name == "sim":
+        from .sim_backend import SimBackend
+        return SimBackend(fifo_dir, cfg.sim, t0=t0)
+    from .myrio import MyRioClient
+    return MyRioClient(cfg.actuator.myrio_host, cfg.actuator.myrio_port)
+
+
+def _percentile_ms(values: deque, q: float) -> float | None:
+    return round(float(np.percentile(np.fromiter(values, float), q)) * 1000.0, 2) \
+        if values else None
+
+
+def run(args: argparse.Namespace) -> int:
+    cfg = load_config(args.config)
+    group = cfg.pipes.group or None
+    fifo = ensure_dir(args.fifo_dir, group=group)
+    reader = FifoReader(pipe_path(fifo, "command"), group=group)
+    life = Lifecycle()
+    status = StatusWriter(fifo, "actuator")
+    limits = ValveLimits(cfg.actuator.max_inlet_mA, cfg.actuator.max_outlet_mA)
+    watchdog = Watchdog(cfg.actuator.watchdog_s)
+    t_start = time.monotonic()
+    backend = make_backend(args.backend or cfg.actuator.backend, cfg, fifo, t0=t_start)
+    log.info("actuator up: backend %s, watchdog %.0f ms", backend.name,
+             cfg.actuator.watchdog_s * 1000)
+    end = t_start + args.duration if args.duration else math.inf
+    latency: deque[float] = deque(maxlen=50_000)
+    applied = CLOSED
+    last: CommandFrame | None = None
+    n_applied = stale = 0
+    state = "waiting"
+    try:
+        now = t_start
+        while not life.should_stop() and now < end:
+            timeout = max(0.0, min(backend.next_tick, status.next_due, end) - now)
+            select.select([reader], [], [], timeout)
+            now = time.monotonic()
+            cmds = [f for f in reader.read() if isinstance(f, CommandFrame)]
+            if cmds:
+                cmd = cmds[-1]  # the newest: older ones are already out of date
+                if last is not None and cmd.src == last.src and cmd.seq < last.seq \
+                        and cmd.t_send < last.t_send:
+                    stale += 1
+                else:
+                    watchdog.feed(now)
+                    applied = map_command(cmd.u_mA, cmd.mode, limits)
+                    backend.set_valves(applied, now)
+                    latency.append(now - cmd.t_capture)
+                    n_applied += 1
+                    last = cmd
+                    state = cmd.mode
+            if watchdog.expired(now):
+                if applied != CLOSED or state != "watchdog":
+                    if state not in ("waiting", "watchdog"):
+                        log.warning("no valid command for %.0f ms: valves closed (hold)",
+                                    cfg.actuator.watchdog_s * 1000)
+                    applied = CLOSED
+                    backend.set_valves(CLOSED, now)
+                    state = "watchdog" if last is not None else "waiting"
+            backend.tick(now)
+            status.update(
+                now, state=state, backend=backend.name, inlet_mA=applied.inlet_mA,
+                outlet_mA=applied.outlet_mA, commands_applied=n_applied, commands_stale=stale,
+                rejected=reader.decoder.rejected, garbage_bytes=reader.decoder.garbage_bytes,
+                seq_gaps=reader.seq_gaps, watchdog_trips=watchdog.trips,
+                latency_ms={"p50": _percentile_ms(latency, 50), "p99": _percentile_ms(latency, 99),
+                            "n": len(latency)})
+    finally:
+        backend.close()
+        status.update(time.monotonic(), force=True, state="stopped", backend=backend.name,
+                      inlet_mA=0.0, outlet_mA=0.0, commands_applied=n_applied,
+                      commands_stale=stale, rejected=reader.decoder.rejected,
+                      garbage_bytes=reader.decoder.garbage_bytes, seq_gaps=reader.seq_gaps,
+                      watchdog_trips=watchdog.trips,
+                      latency_ms={"p50": _percentile_ms(latency, 50),
+                                  "p99": _percentile_ms(latency, 99), "n": len(latency)})
+        reader.close()
+        log.info("actuator stopped: valves closed")
+    return 0

@@ -1,0 +1,59 @@
+import numpy as np
+import pytest
+
+from fusion_svc.model import PUBLISHED
+from fusion_svc.sim.plant import BladderPlant, Valve
+
+
+def test_published_model_dc_gain_and_poles():
+    assert PUBLISHED.dc_gain_m_per_mA * 1000 == pytest.approx(-0.42, abs=0.001)
+    poles = np.linalg.eigvals(PUBLISHED.A)
+    assert np.abs(poles) == pytest.approx([0.99413, 0.99413], abs=1e-5)
+
+
+def test_rest_state_is_steady():
+    p = BladderPlant()
+    s = p.rest_state()
+    assert s.depth_mm == pytest.approx(700.0)
+    s2 = p.step(s, 100.0)
+    assert s2.depth_mm == pytest.approx(700.0, abs=1e-9)
+
+
+def test_step_response_matches_linear_model_inside_the_band():
+    p = BladderPlant()
+    s = p.rest_state()
+    for _ in range(3000):
+        s = p.step(s, 123.8)
+    assert s.depth_mm == pytest.approx(700.0 - 0.42012 * 23.8, abs=0.01)
+
+
+@pytest.mark.parametrize("u,eff", [(0.0, 0.0), (59.9, 0.0), (60.0, 60.0), (150.0, 150.0),
+                                   (250.0, 190.0), (-50.0, -50.0), (-400.0, -190.0)],
+                         ids=["zero", "dead-band", "opens", "linear", "saturated", "outlet",
+                              "outlet-saturated"])
+def test_valve_map(u, eff):
+    assert Valve(60.0, 190.0).effective(u) == eff
+
+
+def test_dead_band_leaves_offset_the_linear_model_does_not_predict():
+    p = BladderPlant()
+    s = p.rest_state()
+    for _ in range(3000):
+        s = p.step(s, 40.0)  # inside the dead band: no flow at all
+    assert s.depth_mm == pytest.approx(p.zero_flow_mm, abs=0.01)
+    linear = 700.0 + 0.42012 * (100.0 - 40.0)
+    assert abs(s.depth_mm - linear) > 15.0
+
+
+def test_travel_limits():
+    p = BladderPlant(travel_mm=20.0)
+    s = p.rest_state()
+    lo, hi = p.limits_mm
+    for _ in range(3000):
+        s = p.step(s, -190.0)
+        assert lo <= s.depth_mm <= hi
+    assert s.depth_mm == pytest.approx(hi)
+    for _ in range(3000):
+        s = p.step(s, 190.0)
+        assert lo <= s.depth_mm <= hi
+    assert s.depth_mm == pytest.approx(lo)

@@ -1,0 +1,48 @@
+import pytest
+
+from fusion_svc.config import Config, config_from_dict, load_config
+from fusion_svc.errors import ConfigError
+
+
+def test_defaults_are_the_published_settings():
+    c = load_config(None)
+    assert c == Config()
+    assert c.tracker.sigma_a2 == 2000.0
+    assert c.tracker.sensors["xbox360"].R_mm2 == 70.0
+    assert c.tracker.sensors["kinect_v2"].R_mm2 == 60.0
+    assert (c.central.lqr_q, c.central.lqr_r, c.central.kf_q, c.central.kf_r) == \
+        (1.0566, 0.058006, 0.4511, 0.01)
+    assert c.actuator.watchdog_s == 0.25
+
+
+def test_file_overrides_keep_other_defaults(tmp_path):
+    p = tmp_path / "c.toml"
+    p.write_text("[central]\nsensor_timeout_s = 0.3\n[tracker.sensors.xbox360]\nR_mm2 = 80\n")
+    c = load_config(p)
+    assert c.central.sensor_timeout_s == 0.3 and c.central.ts_s == 0.048
+    assert c.tracker.sensors["xbox360"].R_mm2 == 80.0
+    assert c.tracker.sensors["xbox360"].width == 640
+    assert c.tracker.sensors["kinect_v2"].R_mm2 == 60.0
+
+
+@pytest.mark.parametrize("data,match", [
+    ({"central": {"ts": 0.05}}, "unknown key 'central.ts'"),
+    ({"central": {"ts_s": "fast"}}, "central.ts_s expected a number"),
+    ({"central": {"ts_s": 5.0}}, "central.ts_s expected 0.001..1 s"),
+    ({"actuator": {"backend": "plc"}}, "actuator.backend expected"),
+    ({"tracker": {"sensors": {"webcam": {}}}}, "tracker.sensors expected names"),
+    ({"tracker": {"min_neighbors": True}}, "tracker.min_neighbors expected an integer"),
+    ({"sim": "x"}, "sim expected a table"),
+], ids=["unknown", "type", "range", "choice", "sensor-name", "bool-as-int", "not-table"])
+def test_bad_config_names_the_key(data, match):
+    with pytest.raises(ConfigError, match=match):
+        config_from_dict(data)
+
+
+def test_bad_toml_and_missing_file(tmp_path):
+    p = tmp_path / "bad.toml"
+    p.write_text("[central\n")
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        load_config(p)
+    with pytest.raises(ConfigError, match="cannot read"):
+        load_config(tmp_path / "nope.toml")

@@ -1,0 +1,149 @@
+import json
+import os
+import stat
+import subprocess
+import sys
+import time
+
+import pytest
+
+from fusion_svc import pipes
+from fusion_svc.errors import PipeError
+from fusion_svc.pipes import FifoReader, FifoWriter, TapReader
+from tests.test_wire import track
+
+
+def test_created_0600_and_checked(fifo_dir):
+    p = pipes.ensure_fifo(fifo_dir / "track.xbox360")
+    st = os.lstat(p)
+    assert stat.S_ISFIFO(st.st_mode) and stat.S_IMODE(st.st_mode) == 0o600
+
+
+@pytest.mark.parametrize("make,match", [
+    (lambda p: p.write_text("x"), "expected a FIFO, found a regular file"),
+    (lambda p: os.symlink("/tmp", p), "is a symlink"),
+    (lambda p: (os.mkfifo(p), os.chmod(p, 0o622)), "writable by others"),
+], ids=["regular-file", "symlink", "other-writable"])
+def test_unsafe_paths_refused(fifo_dir, make, match):
+    p = fifo_dir / "command"
+    make(p)
+    with pytest.raises(PipeError, match=match):
+        FifoReader(p)
+
+
+def test_foreign_owner_refused(fifo_dir):
+    if os.geteuid() != 0:
+        pytest.skip("needs root to chown a FIFO to another user")
+    p = fifo_dir / "command"
+    os.mkfifo(p, 0o600)
+    os.chown(p, 12345, -1)
+    with pytest.raises(PipeError, match="owned by uid 12345"):
+        FifoWriter(p)
+
+
+def test_writer_without_reader_does_not_block_and_counts(fifo_dir):
+    w = FifoWriter(fifo_dir / "track.xbox360")
+    t0 = time.monotonic()
+    for i in range(100):
+        assert w.send(track(seq=w.next_seq)) is False
+    assert time.monotonic() - t0 < 1.0
+    assert w.unconnected == 100 and w.sent == 0 and w.next_seq == 0
+
+
+def test_full_pipe_drops_and_counts_reader_keeps_fresh(fifo_dir):
+    r = FifoReader(fifo_dir / "track.xbox360")
+    w = FifoWriter(fifo_dir / "track.xbox360")
+    for _ in range(200):
+        w.send(track(seq=w.next_seq))
+    assert w.dropped > 0 and w.sent + w.dropped == 200
+    assert w.sent * len(pipes.wire.encode(track())) <= 2 * pipes.PIPE_CAPACITY
+    frames = r.read()
+    assert len(frames) == w.sent and [f.seq for f in frames] == list(range(w.sent))
+    r.close(), w.close()
+
+
+def test_reader_never_sees_eof_when_writer_dies(fifo_dir):
+    path = fifo_dir / "track.kinect_v2"
+    r = FifoReader(path)
+    code = ("import sys; from fusion_svc.pipes import FifoWriter; from tests.test_wire import "
+            "track; w = FifoWriter(sys.argv[1]); print(w.send(track(seq=0)))")
+    out = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True,
+                         text=True, timeout=30, cwd=os.getcwd())
+    assert out.stdout.strip() == "True"
+    assert [f.seq for f in r.read()] == [0]
+    # the writer is gone: reading again is "nothing yet", not EOF, and does not spin
+    assert r.read() == []
+    w2 = FifoWriter(path)
+    assert w2.send(track(seq=5))
+    assert [f.seq for f in r.read()] == [5]
+
+
+def test_writer_reconnects_after_reader_restart(fifo_dir):
+    path = fifo_dir / "command"
+    w = FifoWriter(path)
+    r = FifoReader(path)
+    assert w.send(track(seq=w.next_seq))
+    r.close()
+    assert w.send(track(seq=w.next_seq)) is False  # EPIPE: reader gone
+    r2 = FifoReader(path)
+    assert w.send(track(seq=w.next_seq))
+    assert [f.seq for f in r2.read()] == [1]
+
+
+def test_tap_gets_json_and_does_not_steal(fifo_dir):
+    path = fifo_dir / "track.kinect_v2"
+    r = FifoReader(path)
+    w = FifoWriter(path)
+    tap = TapReader(fifo_dir / "tap" / "track.kinect_v2")
+    for _ in range(3):
+        w.send(track(seq=w.next_seq, sensor="kinect_v2"))
+    assert [f.seq for f in r.read()] == [0, 1, 2]
+    lines = tap.read()
+    assert [m["seq"] for m in lines] == [0, 1, 2] and lines[0]["sensor"] == "kinect_v2"
+    assert r.seq_gaps == 0
+
+
+def test_cat_on_tap_sees_json_lines(fifo_dir):
+    path = fifo_dir / "track.kinect_v2"
+    r = FifoReader(path)
+    w = FifoWriter(path)
+    cat = subprocess.Popen(["cat", str(fifo_dir / "tap" / "track.kinect_v2")],
+                           stdout=subprocess.PIPE)
+    try:
+        deadline = time.monotonic() + 5
+        while w.tap.lines == 0 and time.monotonic() < deadline:
+            w.send(track(seq=w.next_seq))
+            time.sleep(0.01)
+        w.close()  # EOF for cat
+        out = cat.communicate(timeout=5)[0].decode().splitlines()
+    finally:
+        if cat.poll() is None:
+            cat.kill()
+            cat.wait()
+    assert out and json.loads(out[0])["type"] == "track"
+    assert len(r.read()) == w.sent
+
+
+def test_seq_gap_logged_once_with_hint(fifo_dir, caplog):
+    path = fifo_dir / "track.xbox360"
+    r = FifoReader(path)
+    w = FifoWriter(path)
+    for seq in (0, 1, 5, 9):
+        w.send(track(seq=seq))
+    with caplog.at_level("WARNING"):
+        r.read()
+    assert r.seq_gaps == 6
+    msgs = [m for m in caplog.messages if "never arrived" in m]
+    assert len(msgs) == 1 and "tap" in msgs[0]
+
+
+def test_garbage_on_pipe_counted_frames_survive(fifo_dir):
+    path = fifo_dir / "command"
+    r = FifoReader(path)
+    fd = os.open(path, os.O_WRONLY | os.O_NONBLOCK)
+    os.write(fd, b"\xffnot a frame\x00")
+    os.close(fd)
+    w = FifoWriter(path)
+    w.send(track(seq=0))
+    assert [f.seq for f in r.read()] == [0]
+    assert r.decoder.garbage_bytes > 0

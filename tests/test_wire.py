@@ -1,0 +1,134 @@
+import math
+
+import msgpack
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from fusion_svc import wire
+from fusion_svc.errors import FrameError
+from fusion_svc.wire import CommandFrame, FrameDecoder, TrackFrame
+
+
+def track(**kw) -> TrackFrame:
+    base = dict(src="tracker.xbox360", seq=7, t_send=100.5, sensor="xbox360", t_capture=100.48,
+                x=(700.0, -1.5), P=((4.0, 0.5), (0.5, 9.0)), z=701.2, R=70.0, K=(0.3, 0.8),
+                state="tracking", face=(100, 120, 80, 80), fps=30.0, detector="cpu")
+    return TrackFrame(**(base | kw))
+
+
+def command(**kw) -> CommandFrame:
+    base = dict(src="central", seq=3, t_send=100.6, t_capture=100.48, u_mA=120.0, mode="track",
+                beam_hold=False, ref_mm=690.0, est_mm=699.0)
+    return CommandFrame(**(base | kw))
+
+
+@pytest.mark.parametrize("frame", [track(), track(z=None, K=None, face=None, state="lost"),
+                                   command(), command(mode="hold", beam_hold=True)],
+                         ids=["track", "track-lost", "command", "command-hold"])
+def test_round_trip(frame):
+    data = wire.encode(frame)
+    assert len(data) <= wire.MAX_FRAME
+    assert wire.from_map(msgpack.unpackb(data)) == frame
+
+
+def test_stream_one_byte_at_a_time():
+    frames = [track(seq=i) for i in range(5)] + [command(seq=1)]
+    data = b"".join(wire.encode(f) for f in frames)
+    dec = FrameDecoder()
+    out = []
+    for b in data:
+        dec.feed(bytes([b]))
+        out.extend(dec)
+    assert out == frames
+    assert dec.rejected == 0 and dec.garbage_bytes == 0 and dec.pending == 0
+
+
+def test_half_a_frame_is_not_yet():
+    data = wire.encode(track())
+    dec = FrameDecoder()
+    dec.feed(data[:-1])
+    assert list(dec) == [] and dec.pending == len(data) - 1 and dec.rejected == 0
+    dec.feed(data[-1:])
+    assert list(dec) == [track()]
+
+
+def test_garbage_between_frames_is_skipped_and_counted():
+    a, b = wire.encode(track(seq=1)), wire.encode(track(seq=2))
+    dec = FrameDecoder()
+    dec.feed(b"\x00\x01hello" + a + b"\xc1\xc1" + b)
+    assert [f.seq for f in dec] == [1, 2]
+    assert dec.garbage_bytes == 9
+
+
+@pytest.mark.parametrize("key,value,match", [
+    ("x", [float("nan"), 0.0], "x\\[0\\] expected finite"),
+    ("x", [700.0], "x expected a list of 2"),
+    ("R", -1.0, "R expected in"),
+    ("state", "dancing", "state expected one of"),
+    ("P", [[1.0, 5.0], [5.0, 1.0]], "positive semi-definite"),
+    ("seq", True, "seq expected an int"),
+    ("v", 2, "v expected 1"),
+    ("detector", "tpu", "detector expected one of"),
+], ids=["nan", "short-x", "negative-R", "bad-state", "non-psd-P", "bool-seq", "version",
+        "detector"])
+def test_bad_values_rejected_with_message(key, value, match):
+    m = wire.to_json_dict(track()) | {key: value}
+    with pytest.raises(FrameError, match=match):
+        wire.from_map(m)
+
+
+def test_missing_key_named():
+    m = wire.to_json_dict(command())
+    del m["u_mA"]
+    with pytest.raises(FrameError, match="missing key 'u_mA'"):
+        wire.from_map(m)
+
+
+def test_unknown_keys_ignored():
+    m = wire.to_json_dict(command()) | {"extra": [1, 2, 3]}
+    assert wire.from_map(m) == command()
+
+
+def test_invalid_frame_in_stream_counted_not_raised():
+    bad = msgpack.packb(wire.to_json_dict(track()) | {"x": [math.inf, 0.0]})
+    dec = FrameDecoder()
+    dec.feed(bad + wire.encode(track(seq=9)))
+    assert [f.seq for f in dec] == [9]
+    assert dec.rejected == 1 and "finite" in dec.last_error
+
+
+def test_huge_map_header_does_not_stall_the_stream():
+    # map32 announcing 2**31 entries: can never complete within MAX_FRAME
+    dec = FrameDecoder()
+    dec.feed(b"\xdf\x7f\xff\xff\xff" + b"\x00" * (wire.MAX_FRAME + 10) + wire.encode(track()))
+    assert list(dec) == [track()]
+
+
+def test_oversized_frame_refused_on_encode():
+    with pytest.raises(FrameError, match="expected <= 4096 bytes"):
+        wire.encode(track(src="x" * 5000))
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.binary(max_size=300), st.integers(min_value=0, max_value=400))
+def test_any_garbage_never_raises_and_resyncs(junk, cut):
+    good = wire.encode(track(seq=42))
+    dec = FrameDecoder()
+    stream = junk + good + good
+    for i in range(0, len(stream), max(cut, 1)):
+        dec.feed(stream[i:i + max(cut, 1)])
+        list(dec)
+    # garbage can swallow at most the first good frame (a map header in it may eat it)
+    dec2 = FrameDecoder()
+    dec2.feed(junk + good + good + good)
+    assert sum(1 for f in dec2 if getattr(f, "seq", None) == 42) >= 1
+
+
+def test_map_looking_garbage_does_not_stall_on_later_frames():
+    # fixmap(1) + fixarray(3): would swallow the next three frames as its key
+    good = wire.encode(track(seq=42))
+    dec = FrameDecoder()
+    dec.feed(b"\x81\x93" + good + good + good)
+    assert [f.seq for f in dec] == [42, 42, 42]
+    assert dec.garbage_bytes == 2
