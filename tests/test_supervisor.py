@@ -1,0 +1,60 @@
+"""The supervisor's policy, with real child processes."""
+
+import os
+import signal
+import time
+
+from fusion_svc.errors import EXIT_CONFIG
+from fusion_svc.supervisor import ChildSpec, Supervisor, default_specs
+from tests.conftest import pid_alive
+
+
+def test_killed_child_restarts_alone_and_flapping_child_goes_fatal(fifo_dir):
+    specs = [ChildSpec("actuator", ("actuator", "--fifo-dir", str(fifo_dir)), essential=True),
+             # exits at once, every time: a child that cannot start
+             ChildSpec("tracker.flappy", ("status", "--fifo-dir", str(fifo_dir)))]
+    events = {}
+
+    def tick(sup):
+        t = time.monotonic() - sup.t_start
+        tab = sup.table()
+        if "killed" not in events and t > 2.0 and tab["actuator"]["pid"]:
+            events["killed"] = tab["actuator"]["pid"]
+            events["t_kill"] = time.monotonic()
+            os.kill(tab["actuator"]["pid"], signal.SIGKILL)
+        if "killed" in events and "back" not in events and tab["actuator"]["pid"] not in \
+                (None, events["killed"]):
+            events["back"] = time.monotonic() - events["t_kill"]
+
+    sup = Supervisor(specs, fifo_dir=fifo_dir, duration_s=7.0, startsecs=1.0, max_fails=3,
+                     on_tick=tick, status_line=False)
+    assert sup.run() == 0
+    tab = sup.table()
+    assert tab["actuator"]["restarts"] == 1 and events["back"] < 2.0
+    assert not pid_alive(events["killed"])
+    assert tab["tracker.flappy"]["state"] == "fatal" and tab["tracker.flappy"]["restarts"] == 2
+    assert all(r["pid"] is None for r in tab.values())  # everything reaped
+
+
+def test_bad_config_is_fatal_at_once_and_stops_the_set(fifo_dir, tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[central]\nts_s = 'fast'\n")
+    specs = default_specs(str(fifo_dir), config=str(bad), sim=True)
+    sup = Supervisor(specs, fifo_dir=fifo_dir, duration_s=20.0, status_line=False)
+    t0 = time.monotonic()
+    assert sup.run() == EXIT_CONFIG
+    assert time.monotonic() - t0 < 15.0
+    assert sup.table()["actuator"]["state"] in ("fatal", "stopped")
+    assert all(r["restarts"] == 0 for r in sup.table().values())
+
+
+def test_default_specs_start_order_and_args(fifo_dir):
+    specs = default_specs(str(fifo_dir), config=None, sim=True, central_args=("--ref-mm", "700"))
+    assert [s.name for s in specs] == ["actuator", "central", "tracker.xbox360",
+                                       "tracker.kinect_v2"]
+    assert specs[0].argv[:3] == ("actuator", "--backend", "sim")
+    assert "--ref-mm" in specs[1].argv and specs[2].argv[:5] == (
+        "tracker", "--sensor", "xbox360", "--source", "sim")
+    assert [s.name for s in default_specs(str(fifo_dir), config=None, sim=True,
+                                          central=False)] == \
+        ["actuator", "tracker.xbox360", "tracker.kinect_v2"]
