@@ -86,7 +86,7 @@ def _dropped(statuses: dict[str, dict[str, Any]]) -> dict[str, int | None]:
     for pipe in PIPES:
         owner = "central" if pipe == "command" else "tracker." + pipe.split(".", 1)[1]
         st = statuses.get(owner, {})
-        v = st.get("frames_dropped", st.get("dropped"))
+        v = st.get("commands_dropped" if pipe == "command" else "dropped")
         out[pipe] = int(v) if isinstance(v, (int, float)) else None
     return out
 

@@ -86,20 +86,19 @@ def run(args: argparse.Namespace) -> int:
                     stale += 1
                 else:
                     watchdog.feed(now)
+                    backend.start(now)
                     applied = map_command(cmd.u_mA, cmd.mode, limits)
                     backend.set_valves(applied, now)
                     latency.append(now - cmd.t_capture)
                     n_applied += 1
                     last = cmd
                     state = cmd.mode
-            if watchdog.expired(now):
-                if applied != CLOSED or state != "watchdog":
-                    if state not in ("waiting", "watchdog"):
-                        log.warning("no valid command for %.0f ms: valves closed (hold)",
-                                    cfg.actuator.watchdog_s * 1000)
-                    applied = CLOSED
-                    backend.set_valves(CLOSED, now)
-                    state = "watchdog" if last is not None else "waiting"
+            if watchdog.expired(now) and last is not None and state != "watchdog":
+                log.warning("no valid command for %.0f ms: valves closed (hold)",
+                            cfg.actuator.watchdog_s * 1000)
+                applied = CLOSED
+                backend.set_valves(CLOSED, now)
+                state = "watchdog"
             backend.tick(now)
             status.update(
                 now, state=state, backend=backend.name, inlet_mA=applied.inlet_mA,

@@ -123,6 +123,9 @@ class MyRioClient:
         self._rx = b""
         self._retry_at = t + 1.0
 
+    def start(self, t: float) -> None:
+        """Nothing to do: the real bladder needs no starting."""
+
     def tick(self, t: float) -> int:
         return 0
 

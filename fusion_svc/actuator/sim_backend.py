@@ -19,8 +19,11 @@ __all__ = ["SimBackend"]
 class SimBackend:
     """Valves → :class:`~fusion_svc.sim.plant.BladderPlant` → shared world state.
 
-    The plant starts at its operating point (``rest_mm`` with ``rest_current_mA`` flowing); the
-    valves start closed, so until commands arrive the head sinks slowly, as on the testbed.
+    The plant starts at its operating point (``rest_mm`` with ``rest_current_mA`` flowing) and
+    stays frozen there until :meth:`start` (the actuator calls it on the first valid command):
+    the testbed as the operator leaves it, inflated by hand, before the controller connects.
+    From then on it runs in real time, and closed valves (hold, watchdog) let the head sink
+    toward the zero-flow depth as the identified model says.
     """
 
     name = "sim"
@@ -34,6 +37,7 @@ class SimBackend:
         self.currents = CLOSED
         self._t0 = t0
         self._steps = 0
+        self.started = False
         self.world = WorldWriter(world_path(fifo_dir))
         self._publish(t0)
 
@@ -42,8 +46,18 @@ class SimBackend:
         self.currents = currents
         self._publish(t)
 
+    def start(self, t: float) -> None:
+        """Let the plant run from time ``t`` on (idempotent)."""
+        if not self.started:
+            self.started = True
+            self._t0 = t
+            self._steps = 0
+
     def tick(self, t: float) -> int:
         """Step the plant up to time ``t``; returns the number of steps taken."""
+        if not self.started:
+            self._t0 = t - (t - self._t0) % self.ts  # keep ticking on the grid, frozen
+            return 0
         due = int((t - self._t0) / self.ts) - self._steps
         for _ in range(max(due, 0)):
             self.state = self.plant.step(self.state, self.currents.signed_mA)
