@@ -9,7 +9,7 @@ The loop reads like its policy (gunicorn's arbiter, with Supervisor's backoff)::
   never a bare fork of this interpreter.
 - A child counts as "up" once it has lived ``startsecs``; one that dies sooner has failed to
   start, and its restart delay grows (0.25 s, 0.5 s, 1 s … 8 s); after ``max_fails`` failed
-  starts in a row it is FATAL. A child that was up restarts at once (after 0.25 s).
+  starts in a row it is FATAL. A child that was up restarts at once.
 - Exit code 78 (:data:`~fusion_svc.errors.EXIT_CONFIG`) means "bad config": FATAL at once.
   A FATAL central or actuator stops the whole set; a FATAL tracker leaves the rest running.
 - Signal handlers only queue the signal; ``signal.set_wakeup_fd`` wakes the ``select()``.
@@ -193,8 +193,7 @@ class Supervisor:
                 log.error("%s died %d times in a row within %.0f s of starting (%s); giving up",
                           c.spec.name, c.fails, self.startsecs, how)
             else:
-                delay = 0.25 * 2 ** max(c.fails - 1, 0) if c.fails else 0.25
-                delay = min(delay, 8.0)
+                delay = min(0.25 * 2 ** (c.fails - 1), 8.0) if c.fails else 0.0
                 c.state = "backoff"
                 c.next_start = now + delay
                 log.warning("%s died (%s) after %.1f s; restarting in %.2f s", c.spec.name, how,
