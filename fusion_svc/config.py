@@ -91,6 +91,10 @@ class TrackerConfig:
     depth_min_mm, depth_max_mm : valid depth range
     warmup_s : time after start during which the state is ``warming_up``
     lost_after_s : time without a detection after which ``searching`` becomes ``lost``
+    roi_scale_factor, roi_min_neighbors : Haar parameters of the ROI search (its size range
+        is narrow, so a finer pyramid is cheap there)
+    gate_nis : innovation gate, a measurement with ``y²/S`` above it is rejected (0: off)
+    detector : cascade backend ``auto`` | ``cpu`` | ``opencl`` | ``cuda``
     """
 
     sigma_a2: float = 2000.0
@@ -106,6 +110,10 @@ class TrackerConfig:
     depth_max_mm: float = 4500.0
     warmup_s: float = 1.0
     lost_after_s: float = 1.0
+    roi_scale_factor: float = 1.1
+    roi_min_neighbors: int = 2
+    gate_nis: float = 25.0
+    detector: str = "cpu"
     sensors: dict[str, SensorConfig] = field(default_factory=_default_sensors)
 
     def __post_init__(self) -> None:
@@ -119,6 +127,13 @@ class TrackerConfig:
                "0 <= min < max", (self.depth_min_mm, self.depth_max_mm))
         _check(self.warmup_s >= 0, "tracker.warmup_s", ">= 0 s", self.warmup_s)
         _check(self.lost_after_s > 0, "tracker.lost_after_s", "> 0 s", self.lost_after_s)
+        _check(1.0 < self.roi_scale_factor <= 2.0, "tracker.roi_scale_factor", "1 < s <= 2",
+               self.roi_scale_factor)
+        _check(0 <= self.roi_min_neighbors <= 50, "tracker.roi_min_neighbors", "0..50",
+               self.roi_min_neighbors)
+        _check(self.gate_nis >= 0, "tracker.gate_nis", ">= 0 (0: no gate)", self.gate_nis)
+        _check(self.detector in ("auto", "cpu", "opencl", "cuda"), "tracker.detector",
+               "'auto', 'cpu', 'opencl' or 'cuda'", self.detector)
         for name in self.sensors:
             _check(name in SENSORS, "tracker.sensors", f"names in {SENSORS}", name)
 
@@ -129,24 +144,32 @@ class CentralConfig:
 
     ts_s : control period, s (the identification data's 0.048 s)
     sensor_timeout_s : a sensor silent for longer leaves the fusion
-    fusion : fusion method name
+    fusion : fusion method name (``naive``, ``bar-shalom-campo``, ``ci``, ``centralized``)
     lqr_q, lqr_r : LQR weights, Q = lqr_q·I₂, R = lqr_r (published design)
     kf_q, kf_r : estimator noise, Qe = kf_q·I₂, Re = kf_r (published design)
     model : path of a ``model.toml`` from ``sysid fit``; empty → the published model
     ref_mm : initial reference depth, mm; 0 → hold the first fused depth
+    op_depth_mm, op_current_mA : operating point of the model (depth held by that inlet
+        current; the sim's rest point): sets the depth offset y0 of the model's output
     """
 
     ts_s: float = 0.048
     sensor_timeout_s: float = 0.5
-    fusion: str = "naive"
+    fusion: str = "bar-shalom-campo"
     lqr_q: float = 1.0566
     lqr_r: float = 0.058006
     kf_q: float = 0.4511
     kf_r: float = 0.01
     model: str = ""
     ref_mm: float = 0.0
+    op_depth_mm: float = 700.0
+    op_current_mA: float = 100.0
 
     def __post_init__(self) -> None:
+        _check(100 <= self.op_depth_mm <= 4000, "central.op_depth_mm", "100..4000 mm",
+               self.op_depth_mm)
+        _check(-1000 <= self.op_current_mA <= 1000, "central.op_current_mA", "-1000..1000 mA",
+               self.op_current_mA)
         _check(0.001 <= self.ts_s <= 1.0, "central.ts_s", "0.001..1 s", self.ts_s)
         _check(self.sensor_timeout_s > 0, "central.sensor_timeout_s", "> 0 s",
                self.sensor_timeout_s)

@@ -97,8 +97,11 @@ class BladderPlant:
         x = self.model.A @ state.x + self.model.B[:, 0] * u
         d = self.depth(x)
         lo, hi = self.limits_mm
-        if not lo <= d <= hi:  # the bladder is empty or fully stretched: stop there, at rest
+        if not lo <= d <= hi:
+            # the bladder is empty or fully stretched: the head stops there, at rest — the
+            # state becomes the model's steady state at that depth, so any input that would
+            # hold a depth inside the travel moves it away from the stop at once
             d = min(max(d, lo), hi)
             y = (d - self.zero_flow_mm) / 1000.0
-            x = np.full_like(x, y)
+            x = self.model.steady_state(y / self.model.dc_gain_m_per_mA)
         return PlantState(x=x, depth_mm=d, u_eff_mA=u)

@@ -57,3 +57,19 @@ def test_travel_limits():
         s = p.step(s, 190.0)
         assert lo <= s.depth_mm <= hi
     assert s.depth_mm == pytest.approx(lo)
+
+
+@pytest.mark.parametrize("push", [190.0, -190.0], ids=["at-closest", "at-empty"])
+def test_leaves_the_stop_as_soon_as_the_input_allows(push):
+    p = BladderPlant(travel_mm=60.0)  # stops at 682 and 742 mm; the operating point is 700
+    s = p.rest_state()
+    for _ in range(2000):
+        s = p.step(s, push)
+    at_stop = s.depth_mm
+    assert min(abs(at_stop - lim) for lim in p.limits_mm) < 1e-9
+    for _ in range(5):
+        s = p.step(s, 100.0)  # the operating point lies inside the travel
+    assert abs(s.depth_mm - at_stop) > 0.01
+    for _ in range(3000):
+        s = p.step(s, 100.0)
+    assert s.depth_mm == pytest.approx(700.0, abs=0.01)

@@ -1,0 +1,345 @@
+"""``fusion-svc bench fusion --json OUT``: every fusion method on the same simulated runs.
+
+No processes: the two local trackers are simulated with the trackers' own filter
+(:mod:`fusion_svc.motion` constant-velocity model, σ_a² = 2000 mm²/s⁴, R = 70 mm² for
+``xbox360`` and 60 mm² for ``kinect_v2``), each camera at 30 Hz with capture jitter
+(N(0, 3 ms)) and a random phase, measuring the true depth plus the real cameras' static-target
+noise (22.7 mm² Xbox, 11.5 mm² v2). Each frame reaches central 10–30 ms after capture
+(detection time), so frames arrive out of capture order across cameras. Central ticks every
+0.048 s: frames that have arrived are fed to the method, the safety gate
+(:class:`~fusion_svc.central.safety.SafetyMonitor`, 0.5 s timeout) picks the healthy sensors
+and the method fuses them at the tick; the χ² disagreement test runs beside it.
+
+Scenarios (30 s each, the event at 10 s, the first 3 s — filter start-up — not scored):
+``static`` head at 700 mm; ``step`` a 10 mm raise (minimum-jerk over 2 s: the plant moves
+smoothly); ``drift`` 0.3 mm/s; ``dropout`` the v2 tracker dies for 5 s and restarts (new filter,
+``seq`` from 0); ``bias`` the Xbox reads 5 mm long from 10 s on. Beside them, ``matched``
+(20 s): truth drawn from the filters' own motion model and noise at the filters' R — the one
+case where NEES can be judged (with the real cameras' noise the filters' R = 70/60 mm²
+overstates it 3–5×, so every method's NEES is far below 2 whatever the fusion does).
+
+Per method and scenario: ``rmse_mm`` of the fused depth against truth, ``nees_mean``,
+``nees_in_bounds`` (fraction of ticks with the 2-dof NEES inside the two-sided 95 % χ² bounds
+[0.0506, 7.38]), ``rmse_ratio_vs_centralized``; beside them ``fused_std_mm`` (std of the
+fused-depth error) and ``max_step_mm`` (largest tick-to-tick jump of the fused-depth error).
+``disagreement`` runs the χ² test (:class:`~fusion_svc.central.safety.DisagreementTest` on
+the carried cross-covariance) over 10 seeds of a 5 mm Xbox bias at 10 s — the delay to the
+first flag — and over 120 s of a static head — false-alarm episodes per minute.
+``real_data`` replays
+``../shared/data/srs2015/sensor_logs/tracks`` (see :func:`replay_real_tracks`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from .. import motion
+from ..central.fusion import DEFAULT_METHOD, METHODS, make_fuser
+from ..central.safety import DisagreementTest, SafetyMonitor
+from ..wire import TrackFrame
+
+__all__ = ["Scenario", "SCENARIOS", "matched_scenario", "simulate_frames", "score_method",
+           "flag_times", "disagreement_stats", "run_bench",
+           "replay_real_tracks", "add_arguments", "run"]
+
+log = logging.getLogger(__name__)
+
+Q = 2000.0
+R_FILTER = {"xbox360": 70.0, "kinect_v2": 60.0}
+NOISE_VAR = {"xbox360": 22.7, "kinect_v2": 11.5}
+TS = 0.048
+WARMUP_S = 3.0
+NEES_BOUNDS = (0.05063561596857975, 7.377758908227871)  # chi2.ppf([0.025, 0.975], 2)
+DEFAULT_TRACKS = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "srs2015" \
+    / "sensor_logs" / "tracks"
+
+
+def _min_jerk(t: float, t0: float, T: float, amp: float) -> tuple[float, float]:
+    """Minimum-jerk move of ``amp`` mm from ``t0`` over ``T`` s: (offset mm, rate mm/s)."""
+    s = min(max((t - t0) / T, 0.0), 1.0)
+    pos = amp * (10 * s**3 - 15 * s**4 + 6 * s**5)
+    vel = amp * (30 * s**2 - 60 * s**3 + 30 * s**4) / T if 0.0 < s < 1.0 else 0.0
+    return pos, vel
+
+
+@dataclass(frozen=True, slots=True)
+class Scenario:
+    """A simulated run: ``truth(t) -> (d mm, ḋ mm/s)``; optional dropout and bias."""
+
+    name: str
+    truth: Callable[[float], tuple[float, float]]
+    duration_s: float = 30.0
+    dropout: tuple[str, float, float] | None = None   # sensor, from s, to s
+    bias: tuple[str, float, float] | None = None      # sensor, from s, mm
+    noise: str = "camera"   # camera: the real cameras' noise; filter: the filters' R
+
+
+def _static(t: float) -> tuple[float, float]:
+    return 700.0, 0.0
+
+
+def _step(t: float) -> tuple[float, float]:
+    p, v = _min_jerk(t, 10.0, 2.0, -10.0)
+    return 700.0 + p, v
+
+
+def _drift(t: float) -> tuple[float, float]:
+    return 700.0 + 0.3 * t, 0.3
+
+
+def matched_scenario(seed: int, *, duration_s: float = 20.0, block_s: float = 1 / 30,
+                     dt: float = 1 / 3000) -> Scenario:
+    """Truth drawn from the filters' own model and, in :func:`simulate_frames`, noise at the
+    filters' R: the case where the models are (nearly) right and ``centralized`` optimal, a
+    consistency check of NEES. The model is the discrete white-noise acceleration one: an
+    acceleration constant over each ``block_s`` (the cameras' period), of variance σ_a² = 2000
+    (exact only for a filter whose steps coincide with the blocks; the jittered captures do
+    not quite)."""
+    rng = np.random.default_rng(seed)
+    n = int(duration_s / dt) + 2
+    per_block = int(round(block_s / dt))
+    acc = np.repeat(math.sqrt(Q) * rng.standard_normal(n // per_block + 1), per_block)[:n]
+    vel = np.concatenate([[0.0], np.cumsum(acc[:-1] * dt)])
+    pos = 700.0 + np.concatenate([[0.0], np.cumsum((vel[:-1] + 0.5 * acc[:-1] * dt) * dt)])
+
+    def truth(t: float) -> tuple[float, float]:
+        k = min(n - 1, max(0, int(round(t / dt))))
+        return float(pos[k]), float(vel[k])
+
+    return Scenario("matched", truth, duration_s=duration_s, noise="filter")
+
+
+SCENARIOS = (
+    Scenario("static", _static),
+    Scenario("step", _step),
+    Scenario("drift", _drift),
+    Scenario("dropout", _static, dropout=("kinect_v2", 10.0, 15.0)),
+    Scenario("bias", _static, bias=("xbox360", 10.0, 5.0)),
+)
+
+
+def simulate_frames(sc: Scenario, *, seed: int) -> list[TrackFrame]:
+    """The two simulated trackers' frames, in arrival (``t_send``) order."""
+    rng = np.random.default_rng(seed)
+    frames: list[TrackFrame] = []
+    for sensor in ("xbox360", "kinect_v2"):
+        R = R_FILTER[sensor]
+        sd = math.sqrt(NOISE_VAR[sensor] if sc.noise == "camera" else R)
+        t = rng.uniform(0.0, 1 / 30)
+        x = P = None
+        t_prev, seq = 0.0, 0
+        while t < sc.duration_s:
+            if sc.dropout and sc.dropout[0] == sensor and sc.dropout[1] <= t < sc.dropout[2]:
+                x = None  # the tracker is dead; it restarts with a new filter
+                seq = 0
+                t += 1 / 30
+                continue
+            d, _ = sc.truth(t)
+            if sc.bias and sc.bias[0] == sensor and t >= sc.bias[1]:
+                d += sc.bias[2]
+            z = d + sd * rng.standard_normal()
+            if x is None:
+                x, P, K = np.array([z, 0.0]), np.diag([R, 1000.0]), None
+            else:
+                x, P = motion.predict(x, P, t - t_prev, Q)
+                S = P[0, 0] + R
+                K = P[:, 0] / S
+                x = x + K * (z - x[0])
+                P = P - np.outer(K, P[0, :])
+                P = 0.5 * (P + P.T)
+            frames.append(TrackFrame(
+                src=f"tracker.{sensor}", seq=seq, t_send=t + rng.uniform(0.010, 0.030),
+                sensor=sensor, t_capture=t, x=(float(x[0]), float(x[1])),
+                P=((float(P[0, 0]), float(P[0, 1])), (float(P[1, 0]), float(P[1, 1]))),
+                z=float(z), R=R, K=None if K is None else (float(K[0]), float(K[1])),
+                state="tracking", face=None, fps=30.0, detector="cpu"))
+            seq += 1
+            t_prev = t
+            t += max(0.02, 1 / 30 + 0.003 * rng.standard_normal())
+    frames.sort(key=lambda f: f.t_send)
+    return frames
+
+
+def _central_ticks(sc: Scenario, frames: list[TrackFrame], fuser: Any, safety: SafetyMonitor):
+    """Yield ``(t, healthy)`` at each central tick after feeding the frames arrived by then."""
+    i, t = 0, 0.0
+    while t < sc.duration_s:
+        t += TS
+        while i < len(frames) and frames[i].t_send <= t:
+            safety.add(frames[i])
+            fuser.add(frames[i])
+            i += 1
+        yield t, safety.assess(t).healthy
+
+
+def score_method(method: str, sc: Scenario, frames: list[TrackFrame]) -> dict[str, float]:
+    """Run one method over one scenario's frames; the metrics of the module docstring."""
+    fuser = make_fuser(method, sigma_a2=Q)
+    err, nees = [], []
+    for t, healthy in _central_ticks(sc, frames, fuser, SafetyMonitor(timeout_s=0.5)):
+        est = fuser.estimate(t, healthy) if healthy else None
+        if est is None or t < WARMUP_S:
+            continue
+        e = est.x - np.array(sc.truth(t))
+        err.append(e)
+        nees.append(float(e @ np.linalg.solve(est.P, e)))
+    err_a, nees_a = np.array(err), np.array(nees)
+    return {
+        "rmse_mm": float(np.sqrt(np.mean(err_a[:, 0] ** 2))),
+        "nees_mean": float(np.mean(nees_a)),
+        "nees_in_bounds": float(np.mean((nees_a >= NEES_BOUNDS[0]) & (nees_a <= NEES_BOUNDS[1]))),
+        "fused_std_mm": float(np.std(err_a[:, 0])),
+        "max_step_mm": float(np.max(np.abs(np.diff(err_a[:, 0])))),
+    }
+
+
+def flag_times(sc: Scenario, frames: list[TrackFrame]) -> np.ndarray:
+    """``(t, flagged)`` rows of the χ² disagreement test at each tick with two healthy tracks."""
+    fuser = make_fuser("bar-shalom-campo", sigma_a2=Q)
+    test = DisagreementTest()
+    rows = []
+    for t, healthy in _central_ticks(sc, frames, fuser, SafetyMonitor(timeout_s=0.5)):
+        pair = fuser.pair(t, healthy) if len(healthy) == 2 else None
+        if pair is None:
+            test.reset()
+            continue
+        (x1, P1), (x2, P2), P12 = pair
+        rows.append((t, test.update(x1, x2, P1 + P2 - P12 - P12.T).flagged))
+    return np.array(rows, dtype=float).reshape(-1, 2)
+
+
+def disagreement_stats(*, seed: int, runs: int = 10, quiet_s: float = 120.0) -> dict[str, Any]:
+    """The χ² test over several seeds: delay from a 5 mm Xbox bias (at 10 s) to the flag, and
+    false-alarm episodes on a static head with no bias."""
+    delays = []
+    for k in range(runs):
+        sc = Scenario("bias", _static, duration_s=16.0, bias=("xbox360", 10.0, 5.0))
+        rows = flag_times(sc, simulate_frames(sc, seed=seed + 1000 + k))
+        hit = rows[(rows[:, 0] >= 10.0) & (rows[:, 1] > 0)]
+        delays.append(float(hit[0, 0] - 10.0) if len(hit) else math.inf)
+    quiet = Scenario("static", _static, duration_s=quiet_s)
+    rows = flag_times(quiet, simulate_frames(quiet, seed=seed + 2000))
+    rows = rows[rows[:, 0] >= WARMUP_S + 5.0]
+    episodes = int(np.sum(np.diff(np.r_[0.0, rows[:, 1]]) > 0))
+    d = np.array(delays)
+    return {"bias_mm": 5.0, "runs": runs,
+            "delay_s": [None if not math.isfinite(x) else round(x, 3) for x in delays],
+            "delay_median_s": float(np.median(d)),
+            "within_0_5_s": float(np.mean(d <= 0.5)),
+            "false_episodes_per_min": episodes / ((rows[-1, 0] - rows[0, 0]) / 60.0),
+            "false_flag_fraction": float(np.mean(rows[:, 1]))}
+
+
+def run_bench(*, seed: int = 2015, scenarios: tuple[Scenario, ...] = SCENARIOS,
+              matched: bool = True, disagreement_runs: int = 10,
+              quiet_s: float = 120.0) -> dict[str, Any]:
+    """All methods × ``scenarios`` (+ ``matched``); the JSON document of the issue (plus the
+    extras of the module docstring)."""
+    doc: dict[str, Any] = {"scenarios": {}, "default": DEFAULT_METHOD,
+                           "settings": {"sigma_a2": Q, "R_filter_mm2": R_FILTER,
+                                        "noise_var_mm2": NOISE_VAR, "ts_s": TS,
+                                        "warmup_s": WARMUP_S, "seed": seed,
+                                        "nees_bounds": list(NEES_BOUNDS)}}
+    runs = scenarios + ((matched_scenario(seed + 99),) if matched else ())
+    for k, sc in enumerate(runs):
+        frames = simulate_frames(sc, seed=seed + k)
+        res = {m: score_method(m, sc, frames) for m in METHODS}
+        ref = res["centralized"]["rmse_mm"]
+        doc["scenarios"][sc.name] = {
+            m: {key: round(v, 5) for key, v in (r | {"rmse_ratio_vs_centralized":
+                                                      r["rmse_mm"] / ref}).items()}
+            for m, r in res.items()}
+        log.info("bench fusion: %s done", sc.name)
+    doc["disagreement"] = disagreement_stats(seed=seed, runs=disagreement_runs, quiet_s=quiet_s)
+    return doc
+
+
+def _steady_state(R: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Steady-state a-posteriori covariance and gain of the trackers' filter at period dt."""
+    P = np.diag([R, 1000.0])
+    for _ in range(2000):
+        P = motion.predict(np.zeros(2), P, dt, Q)[1]
+        K = P[:, 0] / (P[0, 0] + R)
+        P = P - np.outer(K, P[0, :])
+    return 0.5 * (P + P.T), K
+
+
+def replay_real_tracks(path: Path, *, dt: float = 1 / 30) -> dict[str, Any] | None:
+    """Fuse the real runs' logged local tracks (positions only) with each track method.
+
+    No covariances, rates or timestamps were logged; each local track gets its filter's
+    steady-state covariance at period ``dt`` (R = 70 mm² Xbox, 60 mm² v2, σ_a² = 2000), the
+    cross-covariance is the synchronous recursion's steady state, and the velocity difference
+    of the two tracks is taken as 0. ``centralized`` needs the raw measurements: not possible.
+    Returns None when the folder is absent.
+    """
+    from ..central.crosscov import propagate, update_left, update_right
+    from ..central.fusion_bsc import bsc_fuse
+    from ..central.fusion_ci import ci_fuse
+    if not path.is_dir():
+        return None
+    P1, K1 = _steady_state(R_FILTER["xbox360"], dt)
+    P2, K2 = _steady_state(R_FILTER["kinect_v2"], dt)
+    P12 = np.zeros((2, 2))
+    for _ in range(2000):
+        P12 = update_right(update_left(propagate(P12, dt, Q), K1), K2)
+    out: dict[str, Any] = {"assumed_dt_s": dt, "local_var_mm2": {
+        "xbox360": float(P1[0, 0]), "kinect_v2": float(P2[0, 0])},
+        "cross_cov_mm2": float(P12[0, 0]), "runs": {}}
+    for run_name in ("runA", "runB", "runC"):
+        files = [path / f"{run_name}_{k}_mm.csv" for k in ("xbox_kf", "v2_kf", "fused")]
+        if not all(f.is_file() for f in files):
+            continue
+        xb, v2, fu = (np.loadtxt(f) for f in files)
+        n = min(len(xb), len(v2), len(fu))
+        xb, v2, fu = xb[:n], v2[:n], fu[:n]
+        # the original system's weight on v2: least squares of fused − xbox on v2 − xbox
+        dv = v2 - xb
+        w_logged = float(np.dot(dv, fu - xb) / np.dot(dv, dv))
+        row: dict[str, Any] = {"rows": n, "logged_fused_weight_on_v2": round(w_logged, 4),
+                               "std_mm": {"xbox360": float(np.std(xb)),
+                                          "kinect_v2": float(np.std(v2)),
+                                          "logged_fused": float(np.std(fu))}}
+        zero = np.zeros(2)
+        for method, fuse in (
+                ("naive", lambda a, b: bsc_fuse(a, P1, b, P2, np.zeros((2, 2)))),
+                ("bar-shalom-campo", lambda a, b: bsc_fuse(a, P1, b, P2, P12)),
+                ("ci", lambda a, b: ci_fuse(a, P1, b, P2)[:2])):
+            fused = np.array([fuse(zero + [a, 0], zero + [b, 0])[0][0] for a, b in zip(xb, v2)])
+            var = float(fuse(np.array([0.0, 0]), np.array([0.0, 0]))[1][0, 0])
+            row[method] = {"fused_var_mm2": var,
+                           "rms_diff_vs_logged_fused_mm": float(np.sqrt(np.mean((fused - fu)
+                                                                                ** 2))),
+                           "mean_mm": float(np.mean(fused))}
+        row["centralized"] = "n/a: no raw measurements were logged"
+        out["runs"][run_name] = row
+    return out
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--json", required=True, metavar="OUT", help="write the results here")
+    p.add_argument("--seed", type=int, default=2015, help="random seed (default 2015)")
+    p.add_argument("--tracks", type=Path, default=DEFAULT_TRACKS,
+                   help="folder of the real runs' tracks (default: ../shared/data/srs2015/"
+                        "sensor_logs/tracks; skipped when absent)")
+
+
+def run(args: argparse.Namespace) -> int:
+    doc = run_bench(seed=args.seed)
+    real = replay_real_tracks(Path(args.tracks))
+    doc["real_data"] = real if real is not None else f"skipped: {args.tracks} not found"
+    Path(args.json).write_text(json.dumps(doc, indent=2) + "\n")
+    for name, row in doc["scenarios"].items():
+        log.info("%-8s %s", name, "  ".join(
+            f"{m} {r['rmse_mm']:.3f} mm ×{r['rmse_ratio_vs_centralized']:.3f} "
+            f"NEES {r['nees_mean']:.2f}/{r['nees_in_bounds']:.2f}" for m, r in row.items()))
+    log.info("wrote %s", args.json)
+    return 0

@@ -1,0 +1,117 @@
+"""One control tick of central, without I/O: frames in → gate → fuse → LQG → command values.
+
+:class:`CentralCore` is handed its components (a :class:`~.fusion.Fuser`, a
+:class:`~.safety.SafetyMonitor`, an :class:`~.lqg.LQGController`, a :class:`~.reference.Reference`
+and optionally a :class:`~.safety.DisagreementTest`) and is called once per control period
+with the time; the process loop (:mod:`fusion_svc.central.loop`) owns the pipes and the clock.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..wire import TrackFrame
+from .fusion import FusedEstimate, Fuser
+from .lqg import LQGController
+from .reference import Reference
+from .safety import HOLD_U_MA, DisagreementTest, SafetyDecision, SafetyMonitor
+
+__all__ = ["Tick", "CentralCore"]
+
+
+@dataclass(frozen=True, slots=True)
+class Tick:
+    """The outcome of one control tick (the values of one command frame, and why).
+
+    t : float, s, the control instant
+    mode : ``track`` | ``hold``;  beam_hold : bool;  reason : '' or why beam_hold / hold
+    u_mA : float, mA, command (0 on hold)
+    ref_mm : float, mm, reference (0.0 while not yet known)
+    est_mm : float, mm, fused depth (the last known one on hold; 0.0 before any)
+    t_capture : float, s, capture time of the oldest camera frame behind the command (``t``
+        itself when no estimate is behind it)
+    estimate : the fused estimate, or None on hold
+    decision : the safety decision (None for the final hold sent on stop)
+    """
+
+    t: float
+    mode: str
+    beam_hold: bool
+    reason: str
+    u_mA: float
+    ref_mm: float
+    est_mm: float
+    t_capture: float
+    estimate: FusedEstimate | None
+    decision: SafetyDecision | None
+
+
+class CentralCore:
+    """Central's pure per-tick logic. Call :meth:`add` for every frame, :meth:`tick` per period."""
+
+    def __init__(self, *, fuser: Fuser, safety: SafetyMonitor, lqg: LQGController,
+                 reference: Reference, disagreement: DisagreementTest | None = None) -> None:
+        self.fuser = fuser
+        self.safety = safety
+        self.lqg = lqg
+        self.reference = reference
+        self.disagreement = disagreement
+        self.lqg_state = lqg.initial_state()
+        self.last_est_mm = 0.0
+        self.last_disagreement: float | None = None
+
+    def add(self, frame: TrackFrame) -> None:
+        """Feed one track frame (arrival order)."""
+        self.safety.add(frame)
+        self.fuser.add(frame)
+
+    def _disagreement_reason(self, t: float, healthy: tuple[str, ...]) -> str:
+        if self.disagreement is None or len(healthy) != 2:
+            if self.disagreement is not None:
+                self.disagreement.reset()
+            self.last_disagreement = None
+            return ""
+        pair = getattr(self.fuser, "pair", None)
+        tracks = pair(t, healthy) if pair is not None else None
+        if tracks is None:
+            return ""
+        (x1, P1), (x2, P2), P12 = tracks
+        res = self.disagreement.update(x1, x2, P1 + P2 - P12 - P12.T)
+        self.last_disagreement = res.statistic
+        if not res.flagged:
+            return ""
+        return (f"tracks disagree: {healthy[0]} − {healthy[1]} = {x1[0] - x2[0]:+.1f} mm, "
+                f"χ² {res.statistic:.1f} > {res.threshold:.1f}")
+
+    def tick(self, t: float) -> Tick:
+        """Run one control period at time ``t`` (s)."""
+        decision = self.safety.assess(t)
+        est = self.fuser.estimate(t, decision.healthy) if decision.mode == "track" else None
+        if decision.mode == "track" and est is None:
+            decision = SafetyDecision("hold", True, (), "fusion produced no estimate",
+                                      decision.sensors)
+        if est is not None:
+            reason = self._disagreement_reason(t, decision.healthy)
+            if reason:
+                decision = self.safety.assess(t, disagreement=reason)
+            d_mm = float(est.x[0])
+            self.last_est_mm = d_mm
+            ref = self.reference.at(t, d_mm)
+            out = self.lqg.step(self.lqg_state, d_mm, ref)
+            self.lqg_state = out.state
+            return Tick(t, "track", decision.beam_hold, decision.reason, out.u_mA, ref, d_mm,
+                        est.t_capture_oldest, est, decision)
+        self.lqg_state = self.lqg.hold(self.lqg_state)
+        ref = self.reference.at(t, self.last_est_mm) if self.reference.t0 is not None else 0.0
+        return Tick(t, "hold", True, decision.reason, HOLD_U_MA, ref, self.last_est_mm, t,
+                    None, decision)
+
+    @staticmethod
+    def fused_summary(est: FusedEstimate | None) -> dict[str, object] | None:
+        """The fused state as plain numbers (status files)."""
+        if est is None:
+            return None
+        return {"x": [round(float(v), 4) for v in est.x],
+                "P": np.round(est.P, 4).tolist(), "sensors": list(est.sensors)}

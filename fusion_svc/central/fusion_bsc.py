@@ -1,0 +1,56 @@
+"""Bar-Shalom–Campo two-track fusion with the recursively carried cross-covariance.
+
+With the two local tracks ``(x₁, P₁)``, ``(x₂, P₂)`` predicted to the control instant and
+their cross-covariance ``P₁₂`` (:class:`~fusion_svc.central.crosscov.CrossCovariance`, from the
+trackers' gains ``K_i`` sent in the frames, ``H`` and the common ``F``, ``Q``), the fused
+estimate is the linear minimum-variance combination of the two (Bar-Shalom & Campo, 1986):
+
+.. math::
+
+    S = P_1 + P_2 - P_{12} - P_{12}^T,\\qquad W = (P_1 - P_{12}) S^{-1}
+
+    x_F = x_1 + W (x_2 - x_1),\\qquad P_F = P_1 - (P_1 - P_{12}) S^{-1} (P_1 - P_{12})^T
+
+With ``P₁₂ = 0`` this is the naive rule. One healthy sensor: its own track.
+"""
+
+from __future__ import annotations
+
+from typing import Collection
+
+import numpy as np
+
+from .fusion import FusedEstimate, TrackFuser
+
+__all__ = ["BarShalomCampoFuser", "bsc_fuse"]
+
+
+def bsc_fuse(x1: np.ndarray, P1: np.ndarray, x2: np.ndarray, P2: np.ndarray,
+             P12: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The fused ``(x_F, P_F)`` of the module docstring (a singular ``S``: track 1 as is)."""
+    S = P1 + P2 - P12 - P12.T
+    if np.linalg.cond(S) > 1e12:
+        return x1.copy(), P1.copy()
+    A = P1 - P12
+    W = np.linalg.solve(S.T, A.T).T          # A S⁻¹
+    return x1 + W @ (x2 - x1), P1 - W @ A.T
+
+
+class BarShalomCampoFuser(TrackFuser):
+    """Two-track fusion with cross-covariance; see the module docstring.
+
+    Parameters
+    ----------
+    sigma_a2 : float, mm²/s⁴, acceleration variance of the trackers' motion model
+    """
+
+    def estimate(self, t: float, sensors: Collection[str]) -> FusedEstimate | None:
+        tr = self.tracks(t, sensors)
+        if not tr:
+            return None
+        if len(tr) == 1:
+            f, x, P = tr[0]
+            return self._result(t, [f], x, P)
+        (f1, x1, P1), (f2, x2, P2) = tr
+        x, P = bsc_fuse(x1, P1, x2, P2, self.cross.at(t))
+        return self._result(t, [f1, f2], x, P)

@@ -1,0 +1,203 @@
+"""``fusion-svc central``: the central process — track pipes → fuse → LQG → command pipe.
+
+The loop is thin; the per-tick logic is :class:`~fusion_svc.central.core.CentralCore`::
+
+    wait (select on the track pipes, timeout = time to the next tick)
+      → drain every readable pipe into the fuser and the safety gate
+    at each tick of a fixed Ts timer (monotonic deadlines t0 + k·Ts: no drift; a tick found
+    already past is an overrun, counted, and the missed deadlines are skipped)
+      → CentralCore.tick(now) → one command frame on ``command``
+    once a second → the status file ``status/central.json``
+    on stop (signal, parent gone, --duration) → one final ``hold`` command
+
+Bad frames never stop the loop: the decoder rejects and counts them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+import select
+import time
+from typing import Any
+
+from .. import cli
+from ..config import SENSORS, Config, load_config
+from ..errors import ConfigError
+from ..pipes import FifoReader, FifoWriter, ensure_dir, pipe_path
+from ..proc import Lifecycle
+from ..status import StatusWriter
+from ..wire import CommandFrame, TrackFrame
+from .core import CentralCore, Tick
+from .fusion import METHODS, make_fuser
+from .lqg import LQGController, load_controller_model
+from .reference import Reference, parse_ref_script
+from .safety import DisagreementTest, SafetyMonitor
+
+__all__ = ["add_arguments", "run", "build_core", "NAME"]
+
+log = logging.getLogger(__name__)
+
+#: process name (status file, frame ``src``)
+NAME = "central"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    cli.add_common(p)
+    p.add_argument("--fusion", metavar="METHOD", default=None,
+                   help=f"fusion method: {', '.join(METHODS)} (default: central.fusion of the "
+                        f"config)")
+    p.add_argument("--ref-mm", type=float, default=None, metavar="MM",
+                   help="absolute reference depth, mm (default: central.ref_mm, else hold the "
+                        "first fused depth)")
+    p.add_argument("--ref-script", default="", metavar="SPEC",
+                   help="reference offsets 'T:OFF,T:OFF,...' (s since the first fused estimate"
+                        " : mm relative to the initial reference; negative = raise)")
+    p.add_argument("--model", default=None, metavar="MODEL.toml",
+                   help="design the LQG from this model file (from `sysid fit`; default: "
+                        "central.model of the config, else the published model)")
+    p.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="stop after S seconds (default: run until stopped)")
+
+
+def build_core(cfg: Config, *, fusion: str | None = None, ref_mm: float | None = None,
+               ref_script: str = "", model_path: str | None = None) -> CentralCore:
+    """Central's components from the configuration and the command line (validated)."""
+    c = cfg.central
+    model = load_controller_model(model_path or c.model)
+    if not math.isclose(model.ts, c.ts_s, rel_tol=1e-6):
+        raise ConfigError(f"central: the model's period {model.ts:g} s differs from "
+                          f"central.ts_s = {c.ts_s:g} s")
+    lqg = LQGController(model, lqr_q=c.lqr_q, lqr_r=c.lqr_r, kf_q=c.kf_q, kf_r=c.kf_r,
+                        op_depth_mm=c.op_depth_mm, op_current_mA=c.op_current_mA,
+                        u_min_mA=-cfg.actuator.max_outlet_mA, u_max_mA=cfg.actuator.max_inlet_mA)
+    if ref_mm is None and c.ref_mm > 0:
+        ref_mm = c.ref_mm
+    return CentralCore(
+        fuser=make_fuser(fusion or c.fusion, sigma_a2=cfg.tracker.sigma_a2),
+        safety=SafetyMonitor(SENSORS, timeout_s=c.sensor_timeout_s),
+        lqg=lqg, reference=Reference(ref_mm, parse_ref_script(ref_script)),
+        disagreement=DisagreementTest())
+
+
+class _Loop:
+    """The process's I/O around a :class:`CentralCore`."""
+
+    def __init__(self, core: CentralCore, cfg: Config, fifo_dir: str) -> None:
+        group = cfg.pipes.group or None
+        ensure_dir(fifo_dir, group=group)
+        self.core = core
+        self.ts = cfg.central.ts_s
+        self.readers = {s: FifoReader(pipe_path(fifo_dir, f"track.{s}"), group=group)
+                        for s in SENSORS}
+        self.writer = FifoWriter(pipe_path(fifo_dir, "command"), group=group)
+        self.status = StatusWriter(fifo_dir, NAME)
+        self.frames = {s: 0 for s in SENSORS}
+        self.foreign = {s: 0 for s in SENSORS}
+        self.ticks = 0
+        self.overruns = 0
+        self.last: Tick | None = None
+        self._last_reason = ""
+
+    def drain(self, sensor: str) -> None:
+        for f in self.readers[sensor].read():
+            if not isinstance(f, TrackFrame) or f.sensor != sensor:
+                self.foreign[sensor] += 1  # a command frame, or another camera's, on this pipe
+                continue
+            self.frames[sensor] += 1
+            self.core.add(f)
+
+    def send(self, tick: Tick) -> None:
+        frame = CommandFrame(src=NAME, seq=self.writer.next_seq, t_send=time.monotonic(),
+                             t_capture=tick.t_capture, u_mA=tick.u_mA, mode=tick.mode,
+                             beam_hold=tick.beam_hold, ref_mm=tick.ref_mm, est_mm=tick.est_mm)
+        self.writer.send(frame)
+        if tick.reason != self._last_reason:
+            (log.warning if tick.reason else log.info)(
+                "%s", tick.reason or f"mode {tick.mode}: all clear")
+            self._last_reason = tick.reason
+
+    def write_status(self, now: float, *, force: bool = False, state: str | None = None) -> None:
+        t = self.last
+        self.status.update(
+            now, force=force,
+            state=state or ("starting" if t is None else t.mode),
+            healthy=[] if t is None or t.decision is None else list(t.decision.healthy),
+            beam_hold=None if t is None else t.beam_hold,
+            reason="" if t is None else t.reason,
+            fused=None if t is None else CentralCore.fused_summary(t.estimate),
+            u_mA=None if t is None else t.u_mA, ref_mm=None if t is None else t.ref_mm,
+            frames=dict(self.frames), late_frames=dict(self.core.fuser.late),
+            foreign_frames=dict(self.foreign),
+            rejected={r.name: r.decoder.rejected for r in self.readers.values()},
+            garbage_bytes={r.name: r.decoder.garbage_bytes for r in self.readers.values()},
+            seq_gaps={r.name: r.seq_gaps for r in self.readers.values()},
+            commands_sent=self.writer.sent, commands_dropped=self.writer.dropped,
+            commands_unconnected=self.writer.unconnected,
+            ticks=self.ticks, tick_overruns=self.overruns,
+            disagreement_chi2=self.core.last_disagreement,
+            cross_cov=self._cross_counters())
+
+    def _cross_counters(self) -> dict[str, int] | None:
+        cross = getattr(self.core.fuser, "cross", None)
+        if cross is None:
+            return None
+        return {"tracker_restarts": cross.restarts, "gains_skipped": cross.skipped}
+
+    def run(self, life: Lifecycle, duration: float | None) -> int:
+        t0 = time.monotonic()
+        end = math.inf if duration is None else t0 + duration
+        k = 1
+        fds = {r.fileno(): s for s, r in self.readers.items()}
+        while not life.should_stop():
+            now = time.monotonic()
+            if now >= end:
+                break
+            deadline = t0 + k * self.ts
+            if now < deadline:
+                readable, _, _ = select.select(list(fds), [], [], min(deadline, end) - now)
+                for fd in readable:
+                    self.drain(fds[fd])
+                continue
+            for s in SENSORS:
+                self.drain(s)
+            tick = self.core.tick(now)
+            self.send(tick)
+            self.last = tick
+            self.ticks += 1
+            missed = int((now - deadline) // self.ts)  # whole periods already lost
+            self.overruns += missed
+            k += missed + 1
+            self.write_status(now)
+        self.stop()
+        return 0
+
+    def stop(self) -> None:
+        now = time.monotonic()
+        hold = Tick(now, "hold", True, "central stopping", 0.0,
+                    0.0 if self.last is None else self.last.ref_mm,
+                    self.core.last_est_mm, now, None, None)
+        self.send(hold)
+        self.write_status(now, force=True, state="stopped")
+        log.info("stopped: %d ticks, %d overruns, %d commands sent, %d dropped", self.ticks,
+                 self.overruns, self.writer.sent, self.writer.dropped)
+        self.writer.close()
+        for r in self.readers.values():
+            r.close()
+
+
+def run(args: argparse.Namespace) -> int:
+    cfg = load_config(args.config)
+    if args.duration is not None and not args.duration > 0:
+        raise ConfigError(f"--duration: expected > 0 s, found {args.duration!r}")
+    core = build_core(cfg, fusion=args.fusion, ref_mm=args.ref_mm, ref_script=args.ref_script,
+                      model_path=args.model)
+    life = Lifecycle()
+    loop = _Loop(core, cfg, args.fifo_dir)
+    info: dict[str, Any] = core.lqg.describe()
+    log.info("central: fusion %s, Ts %g s, sensor timeout %g s, LQG K %s, M %s, "
+             "closed-loop |z| %s", args.fusion or cfg.central.fusion, cfg.central.ts_s,
+             cfg.central.sensor_timeout_s, info["K_mA_per_m"], info["M"],
+             [round(math.hypot(*z), 5) for z in info["closed_loop_poles"]])
+    return loop.run(life, args.duration)

@@ -1,0 +1,197 @@
+"""``fusion-svc sysid design|run|fit``: excitation, experiment, estimation.
+
+Examples::
+
+    fusion-svc sysid design --kind uniform --n 12000 --mean 127.5 --amplitude 57.5 \\
+        --band 0.5 --out sig.csv
+    fusion-svc sysid run --signal sig.csv --ts 0.048 --out exp/ [--plant-only]
+    fusion-svc sysid fit --input exp/input.csv --output exp/output.csv --ts 0.048 \\
+        --orders 2 4 6 8 --split 0.6 --out fit/
+
+Bad input (a file that is missing, or a line that is not a number) is a
+:class:`~fusion_svc.errors.ConfigError` naming the file and line (exit code 78).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ConfigError
+from .data import read_column, write_column
+
+__all__ = ["add_arguments", "run"]
+
+log = logging.getLogger(__name__)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    from ..cli import add_common
+    from .fit import STRUCTURES
+    from .signals import KINDS, RNG_NAME
+
+    sub = p.add_subparsers(dest="sysid_command", metavar="STEP")
+    d = sub.add_parser("design", help="design an excitation signal (CSV, one value a line)")
+    d.add_argument("--kind", required=True, choices=KINDS)
+    d.add_argument("--n", type=int, help="number of samples")
+    d.add_argument("--duration", type=float, help="length in seconds (instead of --n)")
+    d.add_argument("--ts", type=float, default=0.048, help="sample period, s (default 0.048)")
+    d.add_argument("--mean", type=float, default=127.5, help="operating point, mA")
+    d.add_argument("--amplitude", type=float, default=57.5,
+                   help="half range (uniform, prbs, sawtooth), mA")
+    d.add_argument("--std", type=float, help="gaussian: standard deviation, mA "
+                                              "(default amplitude/3)")
+    d.add_argument("--seed", type=int, default=0, help=f"seed of the {RNG_NAME} generator")
+    d.add_argument("--register", type=int, default=10, help="prbs: shift-register bits")
+    d.add_argument("--hold", type=int, default=1, help="prbs: samples each bit is held")
+    d.add_argument("--period", type=int, default=400, help="sawtooth: period in samples")
+    d.add_argument("--band", type=float, help="low-pass band limit, Hz (default: none)")
+    d.add_argument("--clip", type=float, nargs=2, default=(0.0, 190.0),
+                   metavar=("LOW", "HIGH"), help="valve range, mA (default 0 190)")
+    d.add_argument("--out", required=True, help="signal CSV; the spectrum PNG goes beside it")
+    add_common(d, fifo=False, config=False)
+
+    r = sub.add_parser("run", help="play a signal open loop, record input and fused output")
+    r.add_argument("--signal", required=True, help="signal CSV (mA, one value a line)")
+    r.add_argument("--ts", type=float, default=0.048, help="sample period, s")
+    r.add_argument("--out", required=True, help="output directory")
+    r.add_argument("--plant-only", action="store_true",
+                   help="step the sim plant directly (true depth + Gaussian noise), no "
+                        "processes")
+    r.add_argument("--noise-mm", type=float, default=None,
+                   help="plant-only: output noise standard deviation, mm (default 2.75)")
+    r.add_argument("--seed", type=int, default=0, help="plant-only: noise seed")
+    r.add_argument("--dead-band", type=float, default=60.0,
+                   help="plant-only: valve dead band, mA (0 switches it off)")
+    r.add_argument("--hardware", action="store_true",
+                   help="run on the real testbed (the set without --sim)")
+    r.add_argument("--settle", type=float, default=5.0,
+                   help="processes: seconds to hold the first value before recording")
+    add_common(r, fifo=False, config=False)
+
+    f = sub.add_parser("fit", help="estimate ARX/ARMAX/state-space/Hammerstein models, "
+                                   "score them, write table, JSON, plots and model.toml")
+    f.add_argument("--input", required=True, help="input CSV (mA)")
+    f.add_argument("--output", required=True, help="output CSV")
+    f.add_argument("--ts", type=float, required=True, help="sample period, s")
+    f.add_argument("--orders", type=int, nargs="+", default=[2, 4, 6, 8])
+    f.add_argument("--split", type=float, default=0.6, help="estimation fraction")
+    f.add_argument("--structure", nargs="+", choices=STRUCTURES,
+                   default=["ss", "armax", "arx"],
+                   help="structures (default: ss armax arx)")
+    f.add_argument("--detrend", choices=("constant", "linear"), default="constant")
+    f.add_argument("--horizon", type=int, help="N4SID block rows (default max(15, 2·order))")
+    f.add_argument("--y-unit", choices=("mm", "m"), default="mm", help="output file unit")
+    f.add_argument("--no-plots", action="store_true")
+    f.add_argument("--out", required=True, help="output directory")
+    add_common(f, fifo=False, config=False)
+
+
+def run(args: argparse.Namespace) -> int:
+    step = getattr(args, "sysid_command", None)
+    if step == "design":
+        return _design(args)
+    if step == "run":
+        return _run(args)
+    if step == "fit":
+        return _fit(args)
+    print("usage: fusion-svc sysid {design,run,fit} ... (see --help)", file=sys.stderr)
+    return 2
+
+
+def _say(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
+def _design(args: argparse.Namespace) -> int:
+    from .signals import RNG_NAME, SignalSpec, crest_factor, design, power_spectrum
+
+    if (args.n is None) == (args.duration is None):
+        raise ConfigError("sysid design: give exactly one of --n SAMPLES or --duration S")
+    n = args.n if args.n is not None else int(round(args.duration / args.ts))
+    spec = SignalSpec(kind=args.kind, n=n, ts=args.ts, mean=args.mean,
+                      amplitude=args.amplitude, std=args.std, seed=args.seed,
+                      register=args.register, hold=args.hold, period=args.period,
+                      band_hz=args.band, clip=tuple(args.clip))
+    x = design(spec)
+    out = write_column(args.out, x, fmt="%.4f")
+    freq, psd = power_spectrum(x, spec.ts)
+    png = out.with_name(out.stem + "_spectrum.png")
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(7, 4))
+    ax.semilogy(freq[1:], psd[1:])
+    ax.set_xlabel("frequency (Hz)")
+    ax.set_ylabel("PSD (mA²/Hz)")
+    ax.set_title(f"{spec.kind}: {n} samples at Ts = {spec.ts} s", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(png, dpi=110)
+    plt.close(fig)
+    clipped = int(np.sum((x <= spec.clip[0]) | (x >= spec.clip[1])))
+    print(f"{out}: {spec.kind}, {n} samples ({n * spec.ts:.1f} s), {x.min():.2f}..{x.max():.2f}"
+          f" mA, mean {x.mean():.2f} mA; crest factor {crest_factor(x):.3f}; "
+          f"{clipped} samples at the clip limits; generator {RNG_NAME}, seed {spec.seed}")
+    if spec.kind == "prbs":
+        print(f"MLS: register {spec.register} bits, period {2 ** spec.register - 1} bits "
+              f"× hold {spec.hold} = {(2 ** spec.register - 1) * spec.hold} samples")
+    print(f"power spectrum: {png}")
+    return 0
+
+
+def _run(args: argparse.Namespace) -> int:
+    from .run import FUSED_NOISE_MM, plant_only, play_on_testbed, save_recording
+
+    u = read_column(args.signal, what="signal")
+    if not args.ts > 0.0:
+        raise ConfigError(f"--ts: expected > 0 s, found {args.ts}")
+    if args.plant_only:
+        from ..model import PUBLISHED
+        from ..sim.plant import BladderPlant, Valve
+        if abs(args.ts - PUBLISHED.ts) > 1e-12:
+            raise ConfigError(f"--ts {args.ts}: the plant-only rig steps the sim plant at its "
+                              f"own period {PUBLISHED.ts} s")
+        plant = BladderPlant(valve=Valve(dead_band_mA=args.dead_band))
+        rec = plant_only(u, plant=plant, seed=args.seed,
+                         noise_std_mm=FUSED_NOISE_MM if args.noise_mm is None else args.noise_mm)
+    else:
+        if args.noise_mm is not None:
+            raise ConfigError("--noise-mm applies to --plant-only only (the sim cameras have "
+                              "their own noise)")
+        rec = play_on_testbed(u, ts=args.ts, sim=not args.hardware, settle_s=args.settle,
+                              progress=_say)
+    out = save_recording(args.out, rec, signal_path=str(args.signal))
+    print(f"{out}: {rec.u.size} samples, input.csv + output.csv ({rec.meta['rig']}); output "
+          f"{np.nanmin(rec.y):.2f}..{np.nanmax(rec.y):.2f} mm")
+    return 0
+
+
+def _fit(args: argparse.Namespace) -> int:
+    from .fit import fit_table
+    from .report import write_fit
+
+    u = read_column(args.input, what="input")
+    y = read_column(args.output, what="output")
+    if u.size != y.size:
+        n = min(u.size, y.size)
+        if abs(u.size - y.size) > 3:
+            raise ConfigError(f"input {args.input} has {u.size} samples, output {args.output} "
+                              f"has {y.size}: expected the same number")
+        log.warning("input has %d samples and output %d: using the first %d of each",
+                    u.size, y.size, n)
+        u, y = u[:n], y[:n]
+    _say(f"fitting {', '.join(args.structure)} × orders {args.orders} on {u.size} samples")
+    result = fit_table(u, y, ts=args.ts, orders=args.orders, split=args.split,
+                       structures=args.structure, detrend_kind=args.detrend,
+                       horizon=args.horizon, progress=_say)
+    source = (f"{Path(args.input).name} + {Path(args.output).name}: estimated on rows "
+              f"0..{result.n_train - 1} of {u.size}, Ts {args.ts} s, {args.detrend} detrend")
+    paths = write_fit(args.out, result, y_unit=args.y_unit, source=source,
+                      plots=not args.no_plots)
+    print(Path(paths["table"]).read_text(encoding="utf-8"))
+    print("wrote " + ", ".join(str(p) for p in paths.values()))
+    return 0

@@ -1,0 +1,79 @@
+"""Goodness of fit: MSE, MATLAB's fit %, Akaike's final prediction error.
+
+.. math::
+
+    \\mathrm{MSE} = \\frac1N \\sum_k ε(k)^2, \\qquad
+    \\mathrm{fit} = 100 \\left(1 - \\frac{\\lVert y - \\hat y\\rVert}{\\lVert y - \\bar y\\rVert}\\right)
+    \\,\\%, \\qquad
+    \\mathrm{FPE} = V \\frac{1 + d/N}{1 - d/N}
+
+with ε the one-step prediction errors, V their mean square, d the number of estimated
+parameters and N the number of samples. Fit is 100 % for a perfect prediction, 0 % for one no
+better than the mean, and negative for worse.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from .polymodel import PolyModel, predict, simulate
+
+__all__ = ["mse", "fit_percent", "fpe", "Scores", "score"]
+
+
+def mse(y: np.ndarray, yhat: np.ndarray) -> float:
+    """Mean square of ``y − ŷ``, output units squared."""
+    e = np.asarray(y, float) - np.asarray(yhat, float)
+    return float(np.mean(e * e))
+
+
+def fit_percent(y: np.ndarray, yhat: np.ndarray) -> float:
+    """MATLAB's normalised-RMSE fit, 100·(1 − ‖y − ŷ‖/‖y − ȳ‖), %. ``-inf`` if ŷ is not finite."""
+    y = np.asarray(y, float)
+    yhat = np.asarray(yhat, float)
+    if not np.all(np.isfinite(yhat)):
+        return float("-inf")
+    den = np.linalg.norm(y - y.mean())
+    if den == 0.0:
+        raise ValueError("fit_percent: y is constant, the fit is undefined")
+    return float(100.0 * (1.0 - np.linalg.norm(y - yhat) / den))
+
+
+def fpe(v: float, d: int, n: int) -> float:
+    """Akaike's final prediction error V (1 + d/N)/(1 − d/N); needs ``d < N``."""
+    if not 0 <= d < n:
+        raise ValueError(f"fpe: expected 0 <= d < N, found d={d}, N={n}")
+    return float(v * (1.0 + d / n) / (1.0 - d / n))
+
+
+@dataclass(frozen=True, slots=True)
+class Scores:
+    """One model on one data set. mse, fpe in output units²; fits in %."""
+
+    mse: float
+    fit_1step: float
+    fit_sim: float
+    fpe: float
+
+    def as_dict(self) -> dict[str, float]:
+        return asdict(self)
+
+
+def score(model: PolyModel, u: np.ndarray, y: np.ndarray, *, skip: int | None = None
+          ) -> tuple[Scores, np.ndarray, np.ndarray]:
+    """Score ``model`` on (u, y); returns (scores, one-step prediction, simulation).
+
+    The first ``skip`` samples (default: the model order) are left out of every measure, so
+    the zero initial conditions of the predictor do not count.
+    """
+    skip = model.order if skip is None else skip
+    yp = predict(model, u, y)
+    with np.errstate(all="ignore"):
+        ys = simulate(model, u, y)
+    s = slice(skip, None)
+    v = mse(y[s], yp[s])
+    n = y.size - skip
+    return Scores(mse=v, fit_1step=fit_percent(y[s], yp[s]), fit_sim=fit_percent(y[s], ys[s]),
+                  fpe=fpe(v, model.n_params, n)), yp, ys

@@ -1,0 +1,255 @@
+"""Play an excitation signal open loop and record input and output at Ts.
+
+Two rigs, one result (``u`` applied in period k, ``y`` measured at the start of period k, so
+``y(k)`` depends on ``u`` up to ``k − 1``):
+
+``plant_only`` (pure, no processes)
+    Steps :class:`fusion_svc.sim.plant.BladderPlant` directly; ``y`` is the true depth plus
+    white Gaussian noise of standard deviation ``noise_std_mm`` (default 2.75 mm, the fused
+    noise of the two sim cameras: (1/22.7 + 1/11.5)^−½).
+``play_on_testbed`` (I/O: processes and pipes)
+    Acts as an open-loop *central*: starts ``python -m fusion_svc up --sim --no-central
+    --fifo-dir DIR`` (or without ``--sim`` for the hardware), writes one
+    :class:`~fusion_svc.wire.CommandFrame` (src ``sysid``, mode ``track``, ``u_mA`` = the signal,
+    ``beam_hold`` False) to ``DIR/command`` every Ts, reads ``track.xbox360`` and
+    ``track.kinect_v2`` and records, every Ts, the newest tracks fused by inverse-variance
+    weighting (:func:`fusion_svc.central.fusion.make_fuser` ``'naive'``, each track predicted
+    to the sample instant). The supervisor is stopped (SIGTERM, grace, SIGKILL) and reaped
+    whatever happens.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from ..errors import ConfigError, DeviceError
+from ..sim.plant import BladderPlant
+from .data import write_column
+
+__all__ = ["Recording", "plant_only", "play_on_testbed", "save_recording", "FUSED_NOISE_MM"]
+
+log = logging.getLogger(__name__)
+
+#: standard deviation of the fused sim-camera noise, mm: (1/22.7 + 1/11.5)^(-1/2)
+FUSED_NOISE_MM = float((1.0 / 22.7 + 1.0 / 11.5) ** -0.5)
+SENSORS = ("xbox360", "kinect_v2")
+
+
+@dataclass(frozen=True, slots=True)
+class Recording:
+    """u : mA applied each period; y : mm measured; truth : mm true depth (sim) or None;
+    meta : what, where and how (JSON-able)."""
+
+    u: np.ndarray
+    y: np.ndarray
+    truth: np.ndarray | None
+    meta: dict
+
+
+def plant_only(u: np.ndarray, *, plant: BladderPlant | None = None,
+               noise_std_mm: float = FUSED_NOISE_MM, seed: int = 0) -> Recording:
+    """Play ``u`` (mA, one value per period) on a :class:`BladderPlant` from rest.
+
+    ``y(k) = depth(x(k)) + n(k)``, ``n ~ N(0, noise_std_mm²)`` from PCG64(seed);
+    ``x(k+1) = step(x(k), u(k))``.
+    """
+    if noise_std_mm < 0.0:
+        raise ConfigError(f"--noise-mm: expected >= 0, found {noise_std_mm}")
+    plant = plant or BladderPlant()
+    u = np.asarray(u, dtype=float).ravel()
+    s = plant.rest_state()
+    truth = np.empty(u.size)
+    lo, hi = plant.limits_mm
+    at_limit = 0
+    for k, uk in enumerate(u):
+        truth[k] = s.depth_mm
+        at_limit += not lo < s.depth_mm < hi
+        s = plant.step(s, float(uk))
+    rng = np.random.Generator(np.random.PCG64(seed))
+    y = truth + noise_std_mm * rng.standard_normal(u.size)
+    meta = {"rig": "plant-only", "ts": plant.model.ts, "n": int(u.size),
+            "noise_std_mm": noise_std_mm, "seed": seed, "samples_at_travel_limit": at_limit,
+            "valve": asdict(plant.valve), "rest_mm": plant.rest_mm,
+            "rest_current_mA": plant.rest_current_mA, "travel_mm": plant.travel_mm}
+    if at_limit:
+        log.warning("%d of %d samples at the bladder's travel limit: those are not linear "
+                    "data; lower the amplitude", at_limit, u.size)
+    return Recording(u=u, y=y, truth=truth, meta=meta)
+
+
+def _settle_ramp(u: np.ndarray, *, ts: float, settle_s: float) -> np.ndarray:
+    """Commands for the settle phase: hold the signal's mean, then ramp linearly to ``u[0]``
+    over the last half, so the recording does not start with a step (which, on a lightly
+    damped bladder, could overshoot into the travel limit)."""
+    n = max(int(round(settle_s / ts)), 0)
+    hold = n // 2
+    ramp = np.linspace(float(np.mean(u)), float(u[0]), n - hold) if n - hold else np.empty(0)
+    return np.r_[np.full(hold, float(np.mean(u))), ramp]
+
+
+def _stop(proc: subprocess.Popen, grace_s: float = 10.0) -> int | None:
+    """SIGTERM the supervisor's process group, wait ``grace_s``, then SIGKILL; reap it."""
+    if proc.poll() is None:
+        try:
+            os.killpg(proc.pid, signal.SIGTERM)
+        except ProcessLookupError:
+            pass
+        try:
+            proc.wait(timeout=grace_s)
+        except subprocess.TimeoutExpired:
+            try:
+                os.killpg(proc.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            proc.wait(timeout=5.0)
+    return proc.returncode
+
+
+def play_on_testbed(u: np.ndarray, *, ts: float, sim: bool = True, settle_s: float = 5.0,
+                    fifo_dir: str | None = None, startup_timeout_s: float = 60.0,
+                    extra_args: tuple[str, ...] = (),
+                    progress: Callable[[str], None] | None = None) -> Recording:
+    """Play ``u`` open loop through the actuator of a freshly started process set.
+
+    Parameters
+    ----------
+    u : mA, one value per period
+    ts : s, sample period
+    sim : start the set with ``--sim`` (the simulated testbed)
+    settle_s : s, after both cameras track: hold the signal's mean, then ramp to ``u[0]``
+        (the set waits at the mean while the cameras start)
+    fifo_dir : pipe directory (default: a new temporary directory, removed afterwards)
+    startup_timeout_s : s, give up if no camera tracks by then (DeviceError)
+
+    Returns
+    -------
+    Recording; ``truth`` is the sim world's depth when ``sim``.
+    """
+    from .. import wire
+    from ..central.fusion import make_fuser
+    from ..pipes import FifoReader, FifoWriter, pipe_path
+
+    say = progress or (lambda line: log.info("%s", line))
+    own_dir = fifo_dir is None
+    tmp = Path(tempfile.mkdtemp(prefix="fusion-sysid-")) if own_dir else Path(fifo_dir)
+    cmd = [sys.executable, "-m", "fusion_svc", "up", "--no-central", "--quiet",
+           "--fifo-dir", str(tmp), "--log-dir", str(tmp / "logs"), *(("--sim",) if sim else ()),
+           *extra_args]
+    readers = {s: FifoReader(pipe_path(tmp, f"track.{s}")) for s in SENSORS}
+    writer = FifoWriter(pipe_path(tmp, "command"), tap=False)
+    proc = subprocess.Popen(cmd, start_new_session=True, stdin=subprocess.DEVNULL)
+    fuser = make_fuser("naive", sigma_a2=2000.0)
+    states: dict[str, str] = {}
+    world = None
+    try:
+        if sim:
+            from ..sim.world import WorldReader, world_path
+            world = WorldReader(world_path(tmp))
+
+        def poll() -> None:
+            for s, r in readers.items():
+                for f in r.read():
+                    if isinstance(f, wire.TrackFrame):
+                        fuser.add(f)
+                        states[f.sensor] = f.state
+
+        def send(value: float, est: float) -> None:
+            now = time.monotonic()
+            writer.send(wire.CommandFrame(src="sysid", seq=writer.next_seq, t_send=now,
+                                          t_capture=now, u_mA=float(value), mode="track",
+                                          beam_hold=False, ref_mm=est, est_mm=est))
+
+        t_start = time.monotonic()
+        say(f"started {' '.join(cmd)} (pid {proc.pid}); waiting for both cameras to track")
+        u_mean = float(np.mean(u))
+        while not all(states.get(s) == "tracking" for s in SENSORS):
+            if proc.poll() is not None:
+                raise DeviceError(f"the process set exited with code {proc.returncode} during "
+                                  f"start-up; see {tmp / 'logs'}")
+            if time.monotonic() - t_start > startup_timeout_s:
+                raise DeviceError(f"no tracking from {', '.join(SENSORS)} within "
+                                  f"{startup_timeout_s:g} s (states: {states}); see "
+                                  f"{tmp / 'logs'}")
+            poll()
+            send(u_mean, 0.0)
+            time.sleep(ts)
+        say(f"cameras tracking after {time.monotonic() - t_start:.1f} s; settling {settle_s:g} s")
+        t_next = time.monotonic()
+        for value in _settle_ramp(u, ts=ts, settle_s=settle_s):
+            poll()
+            send(value, 0.0)
+            t_next += ts
+            time.sleep(max(0.0, t_next - time.monotonic()))
+        y = np.full(u.size, np.nan)
+        truth = np.full(u.size, np.nan) if sim else None
+        stale = 0
+        last_report = time.monotonic()
+        for k, value in enumerate(u):
+            poll()
+            now = time.monotonic()
+            est = fuser.estimate(now, [s for s in SENSORS if states.get(s) == "tracking"]
+                                 or list(SENSORS))
+            if est is not None:
+                y[k] = float(est.x[0])
+            elif k:
+                y[k], stale = y[k - 1], stale + 1
+            if world is not None:
+                w = world.read()
+                truth[k] = np.nan if w is None else w.depth_mm
+            send(value, y[k] if np.isfinite(y[k]) else 0.0)
+            if now - last_report > 5.0:
+                say(f"sample {k + 1}/{u.size} ({100.0 * (k + 1) / u.size:.0f} %)")
+                last_report = now
+            if proc.poll() is not None:
+                raise DeviceError(f"the process set exited with code {proc.returncode} at "
+                                  f"sample {k}; see {tmp / 'logs'}")
+            t_next += ts
+            lag = t_next - time.monotonic()
+            if lag > 0:
+                time.sleep(lag)
+        if np.isnan(y[0]):
+            y[0] = y[np.isfinite(y)][0]
+        meta = {"rig": "processes" + (" (sim)" if sim else ""), "ts": ts, "n": int(u.size),
+                "command": cmd, "settle_s": settle_s, "samples_without_track": stale,
+                "commands_sent": writer.sent, "commands_dropped": writer.dropped,
+                "fusion": "naive inverse-variance (fusion_svc.central.fusion), tracks "
+                          "predicted to each sample instant"}
+        return Recording(u=np.asarray(u, float), y=y, truth=truth, meta=meta)
+    finally:
+        code = _stop(proc)
+        log.debug("process set stopped (exit code %s)", code)
+        writer.close()
+        for r in readers.values():
+            r.close()
+        if world is not None:
+            world.close()
+        if own_dir:
+            import shutil
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
+def save_recording(out: str | os.PathLike, rec: Recording, *, signal_path: str | None = None
+                   ) -> Path:
+    """Write ``input.csv``, ``output.csv`` (one number a line), ``truth.csv`` and ``meta.json``."""
+    d = Path(out)
+    d.mkdir(parents=True, exist_ok=True)
+    write_column(d / "input.csv", rec.u, fmt="%.4f")
+    write_column(d / "output.csv", rec.y, fmt="%.4f")
+    if rec.truth is not None:
+        write_column(d / "truth.csv", rec.truth, fmt="%.6f")
+    meta = dict(rec.meta, signal=signal_path, files={"input": "input.csv (mA)",
+                                                     "output": "output.csv (mm, fused depth)"})
+    (d / "meta.json").write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")
+    return d

@@ -1,0 +1,48 @@
+"""One control tick without I/O: gate → fuse → LQG → command values."""
+
+from __future__ import annotations
+
+import pytest
+
+from fusion_svc.central.core import CentralCore
+from fusion_svc.central.fusion import NaiveFuser
+from fusion_svc.central.lqg import LQGController
+from fusion_svc.central.reference import Reference
+from fusion_svc.central.safety import DisagreementTest, SafetyMonitor
+
+
+def _core(ref=None):
+    return CentralCore(fuser=NaiveFuser(sigma_a2=2000.0), safety=SafetyMonitor(timeout_s=0.5),
+                       lqg=LQGController(), reference=Reference(ref),
+                       disagreement=DisagreementTest())
+
+
+def test_hold_before_any_frame():
+    t = _core().tick(10.0)
+    assert (t.mode, t.beam_hold, t.u_mA, t.ref_mm, t.est_mm) == ("hold", True, 0.0, 0.0, 0.0)
+    assert t.t_capture == 10.0
+
+
+def test_tracks_with_fresh_frames_then_holds_on_timeout(track):
+    c = _core()
+    c.add(track("xbox360", 9.98, (700.0, 0.0)))
+    c.add(track("kinect_v2", 9.99, (700.0, 0.0)))
+    t = c.tick(10.0)
+    assert (t.mode, t.beam_hold) == ("track", False)
+    assert t.ref_mm == pytest.approx(700.0) and t.est_mm == pytest.approx(700.0)
+    assert t.u_mA == pytest.approx(100.0, abs=1e-6)  # the operating point's current
+    assert t.t_capture == 9.98
+    t = c.tick(10.6)
+    assert (t.mode, t.beam_hold, t.u_mA) == ("hold", True, 0.0)
+    assert t.ref_mm == pytest.approx(700.0) and t.est_mm == pytest.approx(700.0)
+
+
+def test_disagreeing_tracks_set_beam_hold(track):
+    c = _core()
+    P = ((6.4, 10.9), (10.9, 38.1))
+    for k in range(6):
+        t0 = 10.0 + 0.048 * k
+        c.add(track("xbox360", t0 - 0.01, (700.0, 0.0), P, seq=k))
+        c.add(track("kinect_v2", t0 - 0.01, (712.0, 0.0), P, seq=k))
+        t = c.tick(t0)
+    assert t.mode == "track" and t.beam_hold and "tracks disagree" in t.reason

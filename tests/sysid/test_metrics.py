@@ -1,0 +1,45 @@
+import math
+
+import numpy as np
+import pytest
+
+from fusion_svc.sysid.metrics import fit_percent, fpe, mse, score
+from fusion_svc.sysid.polymodel import PolyModel
+
+
+def test_mse_hand_computed():
+    assert mse([1, 2, 3, 4], [1, 2, 3, 5]) == 0.25
+
+
+def test_fit_percent_hand_computed():
+    # ‖y − ŷ‖ = 1, ‖y − ȳ‖ = √5  →  100 (1 − 1/√5) = 55.2786…
+    assert fit_percent([1, 2, 3, 4], [1, 2, 3, 5]) == pytest.approx(100 * (1 - 1 / math.sqrt(5)))
+    assert fit_percent([1, 2, 3], [1, 2, 3]) == 100.0
+    assert fit_percent([1, 2, 3], [2, 2, 2]) == 0.0
+    assert fit_percent([1, 2, 3], [np.nan, 2, 3]) == -math.inf
+
+
+def test_fit_of_constant_output_is_refused():
+    with pytest.raises(ValueError, match="y is constant"):
+        fit_percent([2, 2, 2], [1, 2, 3])
+
+
+def test_fpe_hand_computed():
+    assert fpe(2.0, 2, 10) == pytest.approx(2.0 * 1.2 / 0.8)
+    with pytest.raises(ValueError, match="expected 0 <= d < N, found d=10, N=10"):
+        fpe(1.0, 10, 10)
+
+
+def test_score_of_an_fir_model_by_hand():
+    # y(k) = u(k−1) exactly; the model y = 0.5 u(k−1) errs by 0.5 u(k−1)
+    u = np.array([1.0, -1.0, 2.0, 0.0, 1.0, -2.0])
+    y = np.r_[0.0, u[:-1]]
+    m = PolyModel(a=np.array([1.0, 0.0]), b=np.array([0.0, 0.5]), c=np.array([1.0, 0.0]),
+                  structure="arx", noise_var=0.0, n_params=1)
+    s, yp, ys = score(m, u, y, skip=1)
+    e = y[1:] - 0.5 * u[:-1]
+    assert s.mse == pytest.approx(np.mean(e ** 2))
+    assert s.fit_1step == pytest.approx(100 * (1 - np.linalg.norm(e)
+                                               / np.linalg.norm(y[1:] - y[1:].mean())))
+    assert s.fpe == pytest.approx(s.mse * (1 + 1 / 5) / (1 - 1 / 5))
+    np.testing.assert_allclose(yp, ys)  # C = A = 1: prediction is simulation
