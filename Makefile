@@ -1,4 +1,4 @@
-# fusion-svc — the two commands README starts with.
+# fusion-svc — the two commands README starts with: `make demo`, `make test`.
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
@@ -7,10 +7,16 @@ OUT ?= demo-out
 
 .PHONY: demo test venv clean
 
+# The Kinect 360 binding (`freenect`) builds only where Debian's libfreenect-dev is installed
+# (`.ci/run` installs it); elsewhere its tests skip, saying why.
 $(BIN)/fusion-svc: pyproject.toml
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
 	$(BIN)/pip install -q -e '.[test]'
+	@if [ -e /usr/include/libfreenect/libfreenect.h ]; then \
+	  $(BIN)/pip install -q cython && $(BIN)/pip install -q --no-build-isolation freenect \
+	  || echo "note: the freenect binding did not build; Kinect 360 tests will skip"; \
+	fi
 	touch $@
 
 venv: $(BIN)/fusion-svc
