@@ -147,3 +147,13 @@ def test_garbage_on_pipe_counted_frames_survive(fifo_dir):
     w.send(track(seq=0))
     assert [f.seq for f in r.read()] == [0]
     assert r.decoder.garbage_bytes > 0
+
+
+def test_group_pipes_are_0660(fifo_dir):
+    import grp
+    group = grp.getgrgid(os.getegid()).gr_name
+    p = pipes.ensure_fifo(fifo_dir / "g" / "command", group=group)
+    assert stat.S_IMODE(os.lstat(p).st_mode) == 0o660
+    assert stat.S_IMODE(os.lstat(p.parent).st_mode) == 0o750
+    with pytest.raises(PipeError, match="no such group"):
+        pipes.ensure_fifo(fifo_dir / "h" / "command", group="no-such-group-xyz")
