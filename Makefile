@@ -12,10 +12,11 @@ OUT ?= demo-out
 $(BIN)/fusion-svc: pyproject.toml
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
-	$(BIN)/pip install -q -e '.[test]'
 	@if [ -e /usr/include/libfreenect/libfreenect.h ]; then \
-	  $(BIN)/pip install -q cython && $(BIN)/pip install -q --no-build-isolation freenect \
-	  || echo "note: the freenect binding did not build; Kinect 360 tests will skip"; \
+	  $(BIN)/pip install -q -e '.[test,kinect]'; \
+	else \
+	  echo "note: libfreenect-dev is not installed: no Kinect 360 binding, its tests will skip"; \
+	  $(BIN)/pip install -q -e '.[test]'; \
 	fi
 	touch $@
 

@@ -46,6 +46,9 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "record": ("fusion_svc.record", "record every frame seen on the taps to a file"),
     "replay": ("fusion_svc.record", "write a recording's frames back onto pipes"),
     "export": ("fusion_svc.record", "export a recording to CSV files"),
+    "calibrate": ("fusion_svc.local_tracker.calibrate",
+                  "fit the Xbox→v2 depth mapping from a recording and write it to a config"),
+    "sim": ("fusion_svc.sim.cli", "simulated-testbed tools (dump-fakenect)"),
     "sysid": ("fusion_svc.sysid.cli", "system identification: design, run, fit"),
     "bench": ("fusion_svc.bench", "benchmarks that write JSON"),
 }

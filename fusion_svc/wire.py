@@ -323,7 +323,9 @@ class FrameDecoder:
                     # a map header announcing more than max_frame bytes: not a frame
                     self._reject("frame: no complete map within %d bytes" % self.max_frame, 1)
                     continue
-                later = self._later_frame()
+                # only validated frames can prove the head is garbage: in raw mode a few bytes
+                # inside a half-received record can look like a small complete map
+                later = self._later_frame() if self.validate else 0
                 if later:
                     # garbage that looks like the start of a map has swallowed real frames
                     # behind it: skip to the first complete frame
@@ -359,8 +361,6 @@ class FrameDecoder:
             obj = u.unpack()
         except Exception:
             return False
-        if not self.validate:
-            return isinstance(obj, dict)
         try:
             from_map(obj)
         except FrameError:

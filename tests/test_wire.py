@@ -132,3 +132,16 @@ def test_map_looking_garbage_does_not_stall_on_later_frames():
     dec.feed(b"\x81\x93" + good + good + good)
     assert [f.seq for f in dec] == [42, 42, 42]
     assert dec.garbage_bytes == 2
+
+
+def test_raw_records_split_anywhere_come_out_whole():
+    # recordings are raw maps; a half-received record must never be mistaken for garbage
+    recs = [{"pipe": "track.xbox360", "t_rx": 1.0 + i / 3, "frame": {"x": [700.0 + i / 7, 0.1]}}
+            for i in range(200)]
+    data = b"".join(wire.pack_map(r) for r in recs)
+    dec = FrameDecoder(validate=False)
+    out = []
+    for i in range(0, len(data), 100):
+        dec.feed(data[i:i + 100])
+        out.extend(dec)
+    assert out == recs and dec.garbage_bytes == 0
