@@ -128,6 +128,22 @@ def ensure_fifo(path: str | os.PathLike, *, group: str | None = None) -> Path:
     return p
 
 
+def _drain(fd: int) -> bytes:
+    """Everything a non-blocking FIFO holds now (b"" when empty; never waits)."""
+    chunks = []
+    while True:
+        try:
+            chunk = os.read(fd, 65536)
+        except BlockingIOError:
+            break
+        except InterruptedError:
+            continue
+        if not chunk:  # no writer left (O_RDONLY only; O_RDWR never sees it): don't spin
+            break
+        chunks.append(chunk)
+    return b"".join(chunks)
+
+
 def _shrink(fd: int) -> None:
     try:
         fcntl.fcntl(fd, _F_SETPIPE_SZ, PIPE_CAPACITY)
@@ -166,16 +182,7 @@ class FifoReader:
 
     def read(self) -> list[Any]:
         """Drain the pipe; return every complete frame now available, oldest first."""
-        while True:
-            try:
-                chunk = os.read(self._fd, 65536)
-            except BlockingIOError:
-                break
-            except InterruptedError:
-                continue
-            if not chunk:  # cannot happen with O_RDWR, but never spin on it
-                break
-            self.decoder.feed(chunk)
+        self.decoder.feed(_drain(self._fd))
         frames = list(self.decoder)
         for f in frames:
             self._check_seq(f)
@@ -346,16 +353,7 @@ class TapReader:
 
     def read(self) -> list[dict[str, Any]]:
         """Every complete line now available, parsed, oldest first."""
-        while True:
-            try:
-                chunk = os.read(self._fd, 65536)
-            except BlockingIOError:
-                break
-            except InterruptedError:
-                continue
-            if not chunk:
-                break
-            self._buf += chunk
+        self._buf += _drain(self._fd)
         *lines, self._buf = self._buf.split(b"\n")
         if len(self._buf) > self.max_line:
             self._buf = b""
