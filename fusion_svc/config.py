@@ -102,7 +102,7 @@ class TrackerConfig:
     scale_factor: float = 1.2
     min_neighbors: int = 3
     min_face_px: int = 30
-    roi_margin: float = 0.5
+    roi_margin: float = 0.3
     full_search_every: int = 30
     eye_cascade: str = "haarcascade_eye.xml"
     depth_window_px: int = 5
@@ -144,18 +144,25 @@ class CentralConfig:
 
     ts_s : control period, s (the identification data's 0.048 s)
     sensor_timeout_s : a sensor silent for longer leaves the fusion
-    fusion : fusion method name (``naive``, ``bar-shalom-campo``, ``ci``, ``centralized``)
+    fusion : fusion method name (``naive``, ``bar-shalom-campo``, ``ci``, ``centralized``,
+        ``adaptive``)
     lqr_q, lqr_r : LQR weights, Q = lqr_q·I₂, R = lqr_r (published design)
     kf_q, kf_r : estimator noise, Qe = kf_q·I₂, Re = kf_r (published design)
     model : path of a ``model.toml`` from ``sysid fit``; empty → the published model
     ref_mm : initial reference depth, mm; 0 → hold the first fused depth
     op_depth_mm, op_current_mA : operating point of the model (depth held by that inlet
         current; the sim's rest point): sets the depth offset y0 of the model's output
+    fusion_q_quiet, fusion_q_move : ``adaptive`` fusion: CWNA densities, mm²/s³, of the head
+        at rest on the bladder (its dynamics have an ~8 s time constant) and of a repositioning
+    fusion_tau_quiet_s, fusion_tau_move_s : ``adaptive``: mean sojourn times of the two modes, s
+    noise_window_s : forgetting time constant of the camera-noise estimate R̂, s
+    disagreement_bias_mm : the camera bias the CUSUM disagreement test is tuned for, mm
+    disagreement_h : its alarm threshold, nats (higher: fewer false beam holds, later flags)
     """
 
     ts_s: float = 0.048
     sensor_timeout_s: float = 0.5
-    fusion: str = "bar-shalom-campo"
+    fusion: str = "adaptive"
     lqr_q: float = 1.0566
     lqr_r: float = 0.058006
     kf_q: float = 0.4511
@@ -164,8 +171,20 @@ class CentralConfig:
     ref_mm: float = 0.0
     op_depth_mm: float = 700.0
     op_current_mA: float = 100.0
+    fusion_q_quiet: float = 0.02
+    fusion_q_move: float = 30.0
+    fusion_tau_quiet_s: float = 300.0
+    fusion_tau_move_s: float = 0.5
+    noise_window_s: float = 30.0
+    disagreement_bias_mm: float = 5.0
+    disagreement_h: float = 10.0
 
     def __post_init__(self) -> None:
+        for k in ("fusion_q_quiet", "fusion_q_move", "fusion_tau_quiet_s", "fusion_tau_move_s",
+                  "noise_window_s", "disagreement_bias_mm", "disagreement_h"):
+            _check(getattr(self, k) > 0, f"central.{k}", "> 0", getattr(self, k))
+        _check(self.fusion_q_quiet < self.fusion_q_move, "central.fusion_q_quiet",
+               f"< central.fusion_q_move ({self.fusion_q_move!r})", self.fusion_q_quiet)
         _check(100 <= self.op_depth_mm <= 4000, "central.op_depth_mm", "100..4000 mm",
                self.op_depth_mm)
         _check(-1000 <= self.op_current_mA <= 1000, "central.op_current_mA", "-1000..1000 mA",

@@ -1,0 +1,182 @@
+"""``fusion-svc bench tracker --json OUT``: detection speed and rate, three ways, side by side.
+
+On the same seeded sim sequences (:mod:`fusion_svc.sim.scenes`) for each sensor, in one run:
+
+- ``naive``: full-frame search at the tracker's input resolution (640×480 Xbox, 960×540 v2:
+  the v2's 1920×1080 downscaled as the tracker receives it), ``scaleFactor`` 1.1,
+  ``minNeighbors`` 2, min size 30×30 — how the original CPU tracker searched;
+- ``downsampled``: full search on the image shrunk by ``TrackerConfig.downsample``, the
+  configured Haar parameters;
+- ``roi``: the tracker's detector (:class:`~fusion_svc.local_tracker.detect.FaceDetector` with
+  ROI tracking of the face and eyes).
+
+Each mode runs the whole detector (grey, equalise, resize, face, eyes), timed per frame
+(rendering excluded). Per mode: ``ms_median``, ``ms_p95``, ``fps`` (= 1000 / mean ms, the rate
+the detector alone sustains), ``detect_rate`` (frames whose face box overlaps the true one with
+IoU ≥ 0.5), plus ``frames`` and ``detect_rate_by_sequence``. ``roi_speedup`` is
+naive ms_median / roi ms_median, ``hard_detect_rate`` the ROI detection rate over the harder
+sequences. With several ``--backends`` the top-level ``sensors`` is the first backend's and
+``by_backend`` holds them all.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import logging
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from ..config import SENSORS, Config, load_config
+from ..local_tracker.backends import BACKENDS, available_backends, make_backend, opencl_info
+from ..local_tracker.detect import FaceDetector
+from ..sim.camera import SimCamera
+from ..sim.scenes import HARD_SEQUENCES, SEQUENCES, render_sequence
+
+__all__ = ["add_arguments", "run", "MODES", "iou", "mode_config", "bench_sensor", "cpu_name"]
+
+log = logging.getLogger(__name__)
+
+MODES = ("naive", "downsampled", "roi")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--json", required=True, metavar="OUT", help="write the results here")
+    p.add_argument("--config", default=os.environ.get("FUSION_SVC_CONFIG"),
+                   help="TOML configuration file (default: built-in defaults)")
+    p.add_argument("--sensors", default=",".join(SENSORS), help="comma-separated sensors")
+    p.add_argument("--sequences", default="static," + ",".join(HARD_SEQUENCES),
+                   help="comma-separated sim sequences (default: all)")
+    p.add_argument("--frames", type=int, default=150,
+                   help="frames per sequence for downsampled/roi (default 150)")
+    p.add_argument("--naive-frames", type=int, default=20,
+                   help="frames per sequence for the slow naive mode (default 20)")
+    p.add_argument("--backends", default="cpu",
+                   help="comma-separated backends to run (cpu, opencl, cuda, or 'available')")
+    p.add_argument("--threads", type=int, default=1,
+                   help="OpenCV threads (default 1, as in the tracker process)")
+    p.add_argument("--seed", type=int, default=2015, help="noise seed of the sequences")
+
+
+def iou(a: tuple[int, int, int, int], b: tuple[int, int, int, int]) -> float:
+    """Intersection over union of two (x, y, w, h) boxes."""
+    iw = max(0, min(a[0] + a[2], b[0] + b[2]) - max(a[0], b[0]))
+    ih = max(0, min(a[1] + a[3], b[1] + b[3]) - max(a[1], b[1]))
+    inter = iw * ih
+    return inter / float(a[2] * a[3] + b[2] * b[3] - inter)
+
+
+def mode_config(mode: str, config: Config) -> tuple[Config, bool]:
+    """(configuration, ROI on) of a benchmark mode."""
+    t = config.tracker
+    if mode == "naive":
+        t = dataclasses.replace(t, downsample=1.0, scale_factor=1.1, min_neighbors=2,
+                                min_face_px=30)
+        return dataclasses.replace(config, tracker=t), False
+    if mode == "downsampled":
+        return config, False
+    if mode == "roi":
+        return config, True
+    raise ValueError(f"mode: expected one of {MODES}, found {mode!r}")
+
+
+def _summary(ms: list[float], hits: list[bool]) -> dict[str, float]:
+    a = np.asarray(ms)
+    return {"ms_median": round(float(np.median(a)), 3),
+            "ms_p95": round(float(np.percentile(a, 95)), 3),
+            "fps": round(1000.0 / float(a.mean()), 1),
+            "detect_rate": round(float(np.mean(hits)), 4), "frames": int(a.size)}
+
+
+def bench_sensor(sensor: str, config: Config, backend: str, sequences: list[str], *,
+                 frames: int, naive_frames: int, seed: int) -> dict[str, Any]:
+    """The three modes on ``sequences`` for one sensor and backend."""
+    cam = SimCamera(sensor, config.tracker.sensors[sensor], config.sim)
+    out: dict[str, Any] = {}
+    for mode in MODES:
+        cfg, roi = mode_config(mode, config)
+        n = naive_frames if mode == "naive" else frames
+        ms: list[float] = []
+        hits: list[bool] = []
+        by_seq: dict[str, float] = {}
+        for name in sequences:
+            det = FaceDetector(cfg.tracker, cfg.tracker.sensors[sensor],
+                               backend=make_backend(backend), roi=roi)
+            seq_hits = []
+            for f in render_sequence(cam, name, n, np.random.default_rng([seed, len(name)])):
+                t0 = time.perf_counter()
+                d = det.detect(f.colour)
+                ms.append((time.perf_counter() - t0) * 1e3)
+                seq_hits.append(d.face is not None and iou(d.face, f.face_box) >= 0.5)
+            hits += seq_hits
+            by_seq[name] = round(float(np.mean(seq_hits)), 4)
+            print(f"  {sensor} {backend} {mode:11s} {name:9s} detect {by_seq[name]:.3f}",
+                  file=sys.stderr, flush=True)
+        out[mode] = _summary(ms, hits) | {"detect_rate_by_sequence": by_seq}
+    out["roi_speedup"] = round(out["naive"]["ms_median"] / out["roi"]["ms_median"], 1)
+    hard = [out["roi"]["detect_rate_by_sequence"][s] for s in sequences if s in HARD_SEQUENCES]
+    out["hard_detect_rate"] = round(float(np.mean(hard)), 4) if hard else None
+    return out
+
+
+def cpu_name() -> str:
+    """CPU model and count, e.g. ``AMD EPYC ×2``."""
+    model = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{model} ×{os.cpu_count()}"
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..errors import ConfigError
+    config = load_config(args.config)
+    sensors = [s for s in args.sensors.split(",") if s]
+    sequences = [s for s in args.sequences.split(",") if s]
+    for s in sensors:
+        if s not in SENSORS:
+            raise ConfigError(f"--sensors: expected names in {SENSORS}, found {s!r}")
+    for s in sequences:
+        if s not in SEQUENCES:
+            raise ConfigError(f"--sequences: expected names in {tuple(SEQUENCES)}, found {s!r}")
+    backends = (list(available_backends()) if args.backends == "available"
+                else [b for b in args.backends.split(",") if b])
+    for b in backends:
+        if b not in BACKENDS or b == "auto":
+            raise ConfigError(f"--backends: expected cpu, opencl, cuda or 'available', "
+                              f"found {b!r}")
+        make_backend(b)  # refuse an unusable one before the long run
+    if args.frames < 10 or args.naive_frames < 2:
+        raise ConfigError("--frames must be >= 10 and --naive-frames >= 2")
+    cv2.setNumThreads(max(1, args.threads))
+    by_backend = {}
+    for b in backends:
+        by_backend[b] = {s: bench_sensor(s, config, b, sequences, frames=args.frames,
+                                         naive_frames=args.naive_frames, seed=args.seed)
+                         for s in sensors}
+    ocl = opencl_info()
+    doc = {"sensors": by_backend[backends[0]], "backend": backends[0], "cpu": cpu_name(),
+           "by_backend": by_backend, "threads": max(1, args.threads),
+           "sequences": sequences, "opencv": cv2.__version__,
+           "opencl": dataclasses.asdict(ocl), "iou_threshold": 0.5}
+    Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.json).write_text(json.dumps(doc, indent=2) + "\n")
+    for b, res in by_backend.items():
+        for s, r in res.items():
+            print(f"{b} {s}: " + "  ".join(
+                f"{m} {r[m]['ms_median']:.2f} ms (p95 {r[m]['ms_p95']:.2f}) "
+                f"detect {r[m]['detect_rate']:.3f}" for m in MODES)
+                + f"  speedup {r['roi_speedup']}x  hard {r['hard_detect_rate']}")
+    return 0

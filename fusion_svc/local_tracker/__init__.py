@@ -1,0 +1,14 @@
+"""One camera's tracker, laid out as its data flow.
+
+===================  ===========================================================
+``capture.py``       the capture interface (:class:`RGBDFrame`, ``Source``, ``open_source``)
+``capture_*.py``     the sources: ``sim``, ``freenect``, ``freenect2``, ``replay``, ``depth-log``
+``detect.py``        grey + equalise, downsample, Haar face (ROI tracking) then eyes
+``backends.py``      where the cascades run: ``cpu``, ``opencl`` (``cv2.UMat``), ``cuda``
+``depth.py``         median of valid depth in windows at the eyes, calibration
+``kf.py``            the local Kalman filter on ``x = [d, ḋ]`` (pure steps)
+``state.py``         ``warming_up → tracking ↔ searching → lost``
+``pipeline.py``      detect → depth → KF → phase for one frame, no I/O
+``loop.py``          ``fusion-svc tracker``: source → pipeline → ``track`` pipe + status
+===================  ===========================================================
+"""

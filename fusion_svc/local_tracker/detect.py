@@ -1,0 +1,302 @@
+"""Face and eye detection: Haar cascades with ROI tracking.
+
+Pipeline per frame (colour, BGR, full resolution ``W×H``):
+
+1. grey + ``equalizeHist`` (full resolution; the eyes are searched on it);
+2. downsample by ``TrackerConfig.downsample`` with linear interpolation (``INTER_LINEAR``);
+3. face cascade (``SensorConfig.face_cascade``) on the small image, either
+
+   - **full** search: the whole image, sizes ``min_face_px`` and up; or
+   - **ROI** search: a window around the last face (``roi_margin`` × its size on each side),
+     sizes ``[w/ROI_SCALE_RANGE, w·ROI_SCALE_RANGE]`` only, with the finer pyramid
+     ``roi_scale_factor`` / ``roi_min_neighbors`` (cheap over so few sizes; it keeps blurred,
+     dim or partly occluded faces). On a miss the same window is searched once more at full
+     resolution (twice the detail), then the whole image. A full search also runs on the
+     first frame and every ``full_search_every`` frames;
+
+4. eye cascade (``TrackerConfig.eye_cascade``) at full resolution in the upper half of the
+   face box (the band :data:`EYE_BAND` of it, sizes :data:`EYE_SIZE` of the face width), at
+   most two eyes (one each side of the face centre). With ROI tracking, once both eyes were
+   found, each is searched next only in a small window where it was relative to the face box
+   (:data:`EYE_ROI_MARGIN`, sizes within :data:`ROI_SCALE_RANGE`); the band search runs
+   when that fails.
+
+The returned :class:`Detection` is in full-resolution colour pixels. The cascade calls go
+through a backend object (:mod:`.backends`: CPU, OpenCL through ``cv2.UMat``, CUDA), so that
+all of them share the same ROI logic.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from ..config import SensorConfig, TrackerConfig
+from ..errors import ConfigError
+from .backends import Box, CascadeBackend, CpuBackend
+
+__all__ = ["Detection", "FaceDetector", "CascadeBackend", "CpuBackend", "Box", "roi_window",
+           "size_range", "load_cascade", "cascade_path", "pick_eyes", "ROI_SCALE_RANGE",
+           "EYE_BAND", "EYE_SIZE", "EYE_SCALE_FACTOR", "EYE_MIN_NEIGHBORS", "EYE_ROI_MARGIN"]
+
+#: the ROI search looks for faces within this factor of the last face size
+ROI_SCALE_RANGE = 1.2
+#: eyes are searched in this band of the face box height (fractions from its top)
+EYE_BAND = (0.15, 0.55)
+#: eye sizes searched, as fractions of the face box width (the eyes are ≈ 0.22-0.25 of it)
+EYE_SIZE = (0.15, 0.32)
+#: eye cascade parameters (a coarser pyramid than the face: the size range is narrow)
+EYE_SCALE_FACTOR = 1.15
+EYE_MIN_NEIGHBORS = 2
+#: eye ROI: a window this many eye sizes beyond each side of the last eye's predicted box
+EYE_ROI_MARGIN = 0.2
+
+
+@dataclass(frozen=True, slots=True)
+class Detection:
+    """The result of one frame.
+
+    Attributes
+    ----------
+    face : (x, y, w, h) in full-resolution colour px, or None (no face)
+    eyes : eye centres (x, y), colour px, 0..2 of them, left to right in the image
+    searched : ``full`` | ``roi``, the kind of face search that ran
+    ms : float, ms spent in :meth:`FaceDetector.detect` (pre-processing included)
+    ms_face, ms_eyes : ms spent in the face and the eye cascades
+    backend : ``cpu`` | ``opencl`` | ``cuda``
+    """
+
+    face: Box | None
+    eyes: tuple[tuple[float, float], ...]
+    searched: str
+    ms: float
+    ms_face: float = 0.0
+    ms_eyes: float = 0.0
+    backend: str = "cpu"
+
+    @property
+    def found(self) -> bool:
+        return self.face is not None
+
+    @property
+    def face_centre(self) -> tuple[float, float] | None:
+        """Centre of the face box, colour px, or None."""
+        if self.face is None:
+            return None
+        x, y, w, h = self.face
+        return x + w / 2.0, y + h / 2.0
+
+
+def cascade_path(name: str) -> Path:
+    """The file of cascade ``name``: a path, or a file name in ``cv2.data.haarcascades``."""
+    p = Path(name)
+    return p if (p.is_absolute() or p.exists()) else Path(cv2.data.haarcascades) / name
+
+
+def load_cascade(name: str) -> cv2.CascadeClassifier:
+    """A Haar cascade by file name in ``cv2.data.haarcascades`` or by path.
+
+    Raises :class:`ConfigError` naming the file when it is missing or does not load.
+    """
+    path = cascade_path(name)
+    if not path.is_file():
+        raise ConfigError(f"cascade {name!r}: no such file (looked for {path})")
+    try:
+        c = cv2.CascadeClassifier(str(path))
+    except (cv2.error, SystemError) as exc:
+        raise ConfigError(f"cascade {name!r}: {path} is not a valid OpenCV cascade ({exc})")\
+            from None
+    if c.empty():
+        raise ConfigError(f"cascade {name!r}: {path} is not a valid OpenCV cascade")
+    return c
+
+
+def roi_window(face: Box, margin: float, shape: tuple[int, int]) -> Box:
+    """Search window around ``face`` (same pixel grid), clipped to an image of ``shape`` (h, w).
+
+    The window extends ``margin·w`` / ``margin·h`` beyond each side of the face box.
+    """
+    x, y, w, h = face
+    mx, my = int(round(margin * w)), int(round(margin * h))
+    x0, y0 = max(0, x - mx), max(0, y - my)
+    x1, y1 = min(shape[1], x + w + mx), min(shape[0], y + h + my)
+    return x0, y0, max(0, x1 - x0), max(0, y1 - y0)
+
+
+def size_range(w: int, *, factor: float = ROI_SCALE_RANGE, min_px: int = 1) -> tuple[int, int]:
+    """(minSize, maxSize) side lengths for a face of side ``w`` px: ``[w/factor, w·factor]``."""
+    lo = max(min_px, int(np.floor(w / factor)))
+    return lo, max(lo + 1, int(np.ceil(w * factor)))
+
+
+def pick_eyes(boxes: list[Box], face_cx: float) -> tuple[Box, ...]:
+    """At most two eye boxes: the largest, then the largest whose centre is on the other side
+    of ``face_cx``; returned left to right."""
+    boxes = sorted(boxes, key=lambda b: -b[2] * b[3])
+    picked: list[Box] = []
+    for b in boxes:
+        left = b[0] + b[2] / 2.0 < face_cx
+        if not picked or left != (picked[0][0] + picked[0][2] / 2.0 < face_cx):
+            picked.append(b)
+        if len(picked) == 2:
+            break
+    return tuple(sorted(picked))
+
+
+def _centre(b: Box) -> tuple[float, float]:
+    return b[0] + b[2] / 2.0, b[1] + b[3] / 2.0
+
+
+class FaceDetector:
+    """Haar face + eye detector with ROI tracking (one instance per camera; it remembers the
+    last face).
+
+    Parameters
+    ----------
+    tracker_cfg : :class:`~fusion_svc.config.TrackerConfig` (downsample, Haar parameters, ROI)
+    sensor_cfg : :class:`~fusion_svc.config.SensorConfig` (face cascade)
+    backend : a :class:`CascadeBackend` (default: CPU)
+    roi : False disables ROI tracking (every frame is a full search)
+    eyes : False skips the eye search
+    """
+
+    def __init__(self, tracker_cfg: TrackerConfig, sensor_cfg: SensorConfig, *,
+                 backend: CascadeBackend | None = None, roi: bool = True,
+                 eyes: bool = True) -> None:
+        self.cfg = tracker_cfg
+        self.backend = backend or CpuBackend()
+        self.face_cascade = load_cascade(sensor_cfg.face_cascade)
+        self.eye_cascade = load_cascade(tracker_cfg.eye_cascade) if eyes else None
+        register = getattr(self.backend, "register", None)  # the CUDA backend re-loads files
+        if register is not None:
+            register(self.face_cascade, str(cascade_path(sensor_cfg.face_cascade)))
+            if self.eye_cascade is not None:
+                register(self.eye_cascade, str(cascade_path(tracker_cfg.eye_cascade)))
+        self.roi = roi
+        self._last: Box | None = None  # last face, downsampled px
+        self._last_eyes: tuple[tuple[float, float, float], ...] = ()  # (x, y, size) / face
+        self._since_full = 0
+
+    def reset(self) -> None:
+        """Forget the last face and eyes: the next frame is a full search."""
+        self._last = None
+        self._last_eyes = ()
+
+    def detect(self, colour: np.ndarray) -> Detection:
+        """Detect the face and eyes in one BGR (or grey) frame."""
+        t0 = time.perf_counter()
+        if colour.ndim == 3:
+            grey = cv2.cvtColor(colour, cv2.COLOR_BGR2GRAY)
+        else:
+            grey = colour
+        grey = cv2.equalizeHist(grey)
+        k = self.cfg.downsample
+        small = grey if k == 1.0 else cv2.resize(
+            grey, (int(round(grey.shape[1] / k)), int(round(grey.shape[0] / k))),
+            interpolation=cv2.INTER_LINEAR)
+        fx, fy = grey.shape[1] / small.shape[1], grey.shape[0] / small.shape[0]
+        t1 = time.perf_counter()
+        face_s, searched = self._find_face(small, grey, (fx, fy))
+        t2 = time.perf_counter()
+        face = eyes = None
+        if face_s is not None:
+            x, y, w, h = face_s
+            face = (int(round(x * fx)), int(round(y * fy)), int(round(w * fx)),
+                    int(round(h * fy)))
+            eyes = self._find_eyes(grey, face)
+        t3 = time.perf_counter()
+        return Detection(face, eyes or (), searched, (t3 - t0) * 1e3, (t2 - t1) * 1e3,
+                         (t3 - t2) * 1e3, self.backend.name)
+
+    # ------------------------------------------------------------ steps
+
+    def _find_face(self, small: np.ndarray, grey: np.ndarray,
+                   scale: tuple[float, float]) -> tuple[Box | None, str]:
+        c = self.cfg
+        if self.roi and self._last is not None and self._since_full < c.full_search_every:
+            self._since_full += 1
+            found = self._roi_search(small, self._last)
+            if not found and c.downsample > 1.0:
+                # retry the same window at full resolution (twice the detail; only on a miss)
+                fx, fy = scale
+                lx, ly, lw, lh = self._last
+                big = (int(lx * fx), int(ly * fy), int(lw * fx), int(lh * fy))
+                found = [(x / fx, y / fy, w / fx, h / fy)
+                         for x, y, w, h in self._roi_search(grey, big)]
+            if found:
+                best = self._nearest(found)
+                self._last = tuple(int(round(v)) for v in best)  # type: ignore[assignment]
+                return self._last, "roi"
+            # lost in the window: fall through to a full search in the same frame
+        self._since_full = 0
+        found = self.backend.detect(self.face_cascade, self.backend.upload(small),
+                                    scale_factor=c.scale_factor,
+                                    min_neighbors=c.min_neighbors, min_size=c.min_face_px)
+        best = (self._nearest(found) if self._last is not None else
+                max(found, key=lambda b: b[2] * b[3])) if found else None
+        self._last = best
+        return best, "full"
+
+    def _roi_search(self, img: np.ndarray, last: Box) -> list[Box]:
+        """Faces in the ROI window around ``last`` (same pixel grid as ``img``)."""
+        c = self.cfg
+        wx, wy, ww, wh = roi_window(last, c.roi_margin, img.shape[:2])
+        lo, hi = size_range(last[2], min_px=c.min_face_px)
+        if ww < lo or wh < lo:
+            return []
+        roi = self.backend.upload(np.ascontiguousarray(img[wy:wy + wh, wx:wx + ww]))
+        found = self.backend.detect(self.face_cascade, roi, scale_factor=c.roi_scale_factor,
+                                    min_neighbors=c.roi_min_neighbors, min_size=lo,
+                                    max_size=min(hi, ww, wh))
+        return [(x + wx, y + wy, w, h) for x, y, w, h in found]
+
+    def _nearest(self, boxes: list[Box]) -> Box:
+        lx, ly = self._last[0] + self._last[2] / 2, self._last[1] + self._last[3] / 2
+        return min(boxes, key=lambda b: (b[0] + b[2] / 2 - lx) ** 2 + (b[1] + b[3] / 2 - ly) ** 2)
+
+    def _find_eyes(self, grey: np.ndarray, face: Box) -> tuple[tuple[float, float], ...]:
+        if self.eye_cascade is None:
+            return ()
+        x, y, w, h = face
+        eyes: tuple[Box, ...] = ()
+        if self.roi and len(self._last_eyes) == 2:
+            # ROI: each eye near where it was, relative to the face box, narrow size range
+            found = []
+            for rx, ry, rs in self._last_eyes:
+                size = rs * w
+                cx, cy = x + rx * w, y + ry * h
+                m = EYE_ROI_MARGIN * size
+                box = self._eyes_in(grey, (int(cx - size / 2 - m), int(cy - size / 2 - m),
+                                           int(size + 2 * m), int(size + 2 * m)),
+                                    *size_range(int(round(size)), min_px=8), face)
+                if len(box) != 1:
+                    break
+                found.append(box[0])
+            else:
+                eyes = tuple(found)
+        if not eyes:
+            band = (x, y + int(EYE_BAND[0] * h), w, int((EYE_BAND[1] - EYE_BAND[0]) * h))
+            lo = max(8, int(EYE_SIZE[0] * w))
+            eyes = self._eyes_in(grey, band, lo, max(lo + 1, int(EYE_SIZE[1] * w)), face)
+        self._last_eyes = tuple(((ex + ew / 2 - x) / w, (ey + eh / 2 - y) / h, ew / w)
+                                for ex, ey, ew, eh in eyes)
+        return tuple(_centre(b) for b in eyes)
+
+    def _eyes_in(self, grey: np.ndarray, win: Box, lo: int, hi: int,
+                 face: Box) -> tuple[Box, ...]:
+        """Eye boxes (at most one per side of the face) in window ``win`` of ``grey``."""
+        wx, wy, ww, wh = win
+        x0, y0 = max(0, wx), max(0, wy)
+        x1, y1 = min(grey.shape[1], wx + ww), min(grey.shape[0], wy + wh)
+        if x1 - x0 < lo or y1 - y0 < lo:
+            return ()
+        img = self.backend.upload(np.ascontiguousarray(grey[y0:y1, x0:x1]))
+        boxes = self.backend.detect(self.eye_cascade, img, scale_factor=EYE_SCALE_FACTOR,
+                                    min_neighbors=EYE_MIN_NEIGHBORS, min_size=lo,
+                                    max_size=min(hi, x1 - x0, y1 - y0))
+        return pick_eyes([(bx + x0, by + y0, bw, bh) for bx, by, bw, bh in boxes],
+                         face[0] + face[2] / 2)

@@ -1,0 +1,110 @@
+"""Tests of face/eye detection (fusion_svc/local_tracker/detect.py) on rendered frames."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from fusion_svc.config import SENSORS, Config
+from fusion_svc.errors import ConfigError
+from fusion_svc.local_tracker.detect import (FaceDetector, load_cascade, pick_eyes, roi_window,
+                                             size_range)
+from fusion_svc.sim.camera import SimCamera
+
+CFG = Config()
+
+
+def _iou(a, b):
+    ax, ay, aw, ah = a
+    bx, by, bw, bh = b
+    iw = max(0, min(ax + aw, bx + bw) - max(ax, bx))
+    ih = max(0, min(ay + ah, by + bh) - max(ay, by))
+    return iw * ih / (aw * ah + bw * bh - iw * ih)
+
+
+@pytest.fixture(scope="module")
+def cameras():
+    return {s: SimCamera(s, CFG.tracker.sensors[s], CFG.sim) for s in SENSORS}
+
+
+@pytest.mark.parametrize("sensor", SENSORS)
+@pytest.mark.parametrize("depth_mm", [650.0, 700.0, 750.0], ids=["650", "700", "750"])
+def test_finds_face_and_eyes(cameras, sensor, depth_mm):
+    f = cameras[sensor].render(depth_mm, 60.0, np.random.default_rng(0))
+    det = FaceDetector(CFG.tracker, CFG.tracker.sensors[sensor]).detect(f.colour)
+    assert det.found and det.searched == "full" and det.backend == "cpu"
+    assert _iou(det.face, f.face_box) > 0.7
+    assert len(det.eyes) >= 1
+    for ex, ey in det.eyes:
+        assert min(np.hypot(ex - tx, ey - ty) for tx, ty in f.eyes) < 0.06 * f.face_box[2]
+    assert det.ms > 0 and det.ms >= det.ms_face
+
+
+def test_roi_search_after_the_first_frame_and_full_every_n(cameras):
+    tracker = dataclasses.replace(CFG.tracker, full_search_every=3)
+    det = FaceDetector(tracker, CFG.tracker.sensors["xbox360"])
+    rng = np.random.default_rng(0)
+    kinds = [det.detect(cameras["xbox360"].render(700.0 + i, 60, rng).colour).searched
+             for i in range(6)]
+    assert kinds == ["full", "roi", "roi", "roi", "full", "roi"]
+
+
+def test_loss_falls_back_to_a_full_search(cameras):
+    det = FaceDetector(CFG.tracker, CFG.tracker.sensors["kinect_v2"])
+    rng = np.random.default_rng(0)
+    assert det.detect(cameras["kinect_v2"].render(700.0, 60, rng).colour).found
+    # the head moved far sideways: not in the ROI window, found by the full search
+    moved = cameras["kinect_v2"].render(700.0, 60, rng, lateral_mm=250.0)
+    d = det.detect(moved.colour)
+    assert d.found and d.searched == "full" and _iou(d.face, moved.face_box) > 0.7
+    blank = np.full_like(moved.colour, 128)
+    d = det.detect(blank)
+    assert not d.found and d.eyes == () and d.face_centre is None
+
+
+def test_no_roi_option_always_searches_everything(cameras):
+    det = FaceDetector(CFG.tracker, CFG.tracker.sensors["xbox360"], roi=False)
+    f = cameras["xbox360"].render(700.0, 60, np.random.default_rng(0))
+    assert [det.detect(f.colour).searched for _ in range(2)] == ["full", "full"]
+
+
+def test_roi_window_and_size_range():
+    assert roi_window((100, 50, 40, 40), 0.5, (240, 320)) == (80, 30, 80, 80)
+    assert roi_window((0, 0, 40, 40), 0.5, (240, 320)) == (0, 0, 60, 60)
+    assert roi_window((300, 220, 40, 40), 0.5, (240, 320)) == (280, 200, 40, 40)
+    assert size_range(50) == (41, 60)  # ROI_SCALE_RANGE = 1.2
+    assert size_range(50, factor=1.25) == (40, 63)
+    assert size_range(20, min_px=30) == (30, 31)
+
+
+def test_pick_eyes_one_per_side():
+    boxes = [(10, 10, 20, 20), (12, 11, 18, 18), (60, 12, 19, 19), (40, 40, 5, 5)]
+    assert pick_eyes(boxes, 45.0) == ((10, 10, 20, 20), (60, 12, 19, 19))
+    assert pick_eyes([], 45.0) == ()
+
+
+def test_bad_cascade_is_a_config_error(tmp_path):
+    with pytest.raises(ConfigError, match="no such file"):
+        load_cascade("haarcascade_nothing.xml")
+    bad = tmp_path / "bad.xml"
+    bad.write_text("<opencv_storage></opencv_storage>")
+    with pytest.raises(ConfigError, match="not a valid OpenCV cascade"):
+        load_cascade(str(bad))
+
+
+def test_roi_miss_is_retried_at_full_resolution(cameras):
+    det = FaceDetector(CFG.tracker, CFG.tracker.sensors["xbox360"])
+    rng = np.random.default_rng(0)
+    det.detect(cameras["xbox360"].render(700.0, 60, rng).colour)
+    real = det._roi_search
+    sizes = []
+
+    def miss_when_downsampled(img, last):
+        sizes.append(img.shape)
+        return [] if img.shape == (240, 320) else real(img, last)
+
+    det._roi_search = miss_when_downsampled
+    f = cameras["xbox360"].render(700.0, 60, rng)
+    d = det.detect(f.colour)
+    assert sizes == [(240, 320), (480, 640)]
+    assert d.searched == "roi" and _iou(d.face, f.face_box) > 0.7

@@ -1,0 +1,125 @@
+"""Tests of the tracker process (fusion_svc/local_tracker/loop.py)."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fusion_svc import wire
+from fusion_svc.local_tracker.detect import Detection
+from fusion_svc.local_tracker.kf import TrackState
+from fusion_svc.local_tracker.loop import NO_TRACK_VAR, RateMeter, track_frame
+from fusion_svc.local_tracker.pipeline import Step
+from fusion_svc.local_tracker.state import Phase
+from fusion_svc.pipes import FifoReader, pipe_path
+from fusion_svc.sim.world import WorldState, WorldWriter, world_path
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _step(track, *, z=None, updated=False, det=None, state="tracking"):
+    return Step(1.5, det, z, track, Phase(state, 0.0, 1.0), updated, 1.0, 0.1, 0.1)
+
+
+def test_track_frame_before_the_first_measurement_is_unusable():
+    f = track_frame(_step(None, state="warming_up"), sensor="xbox360", src="tracker.xbox360",
+                    seq=0, t_send=2.0, R=70.0, fps=30.0, detector="cpu")
+    assert f.x == (0.0, 0.0) and f.P[0][0] == NO_TRACK_VAR and f.K is None and f.z is None
+    assert wire.from_map(__import__("msgpack").unpackb(wire.encode(f))) == f
+
+
+def test_track_frame_carries_update_gain_face_and_z():
+    s = TrackState((701.0, 2.0), ((50.0, 10.0), (10.0, 900.0)), 1.5, K=(0.5, 3.0), y=2.0,
+                   S=120.0)
+    det = Detection((10, 20, 90, 90), ((30.0, 40.0),), "roi", 3.0)
+    f = track_frame(_step(s, z=703.0, updated=True, det=det), sensor="kinect_v2",
+                    src="tracker.kinect_v2", seq=7, t_send=2.0, R=60.0, fps=29.9,
+                    detector="cpu")
+    assert (f.x, f.K, f.z, f.face, f.state, f.t_capture) == (
+        (701.0, 2.0), (0.5, 3.0), 703.0, (10, 20, 90, 90), "tracking", 1.5)
+    # predict-only step of the same state: no gain
+    assert track_frame(_step(s), sensor="kinect_v2", src="t", seq=8, t_send=2.0, R=60.0,
+                       fps=29.9, detector="cpu").K is None
+
+
+def test_rate_meter():
+    m = RateMeter()
+    for i in range(50):
+        m.add(i / 30.0)
+    assert m.fps == pytest.approx(30.0)
+    assert RateMeter().fps == 0.0
+
+
+@pytest.fixture
+def tracker_child(tmp_path):
+    procs = []
+
+    def start(*args):
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        p = subprocess.Popen([sys.executable, "-m", "fusion_svc", "tracker", *args],
+                             cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                             stderr=subprocess.STDOUT)
+        procs.append(p)
+        return p
+
+    yield start
+    for p in procs:
+        try:
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+                try:
+                    p.wait(timeout=3)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+        finally:
+            p.wait()
+            if p.stdout:
+                p.stdout.close()
+
+
+def test_tracker_process_sends_tracking_frames_at_30hz(tmp_path, tracker_child):
+    truth = 712.0
+    world = WorldWriter(world_path(tmp_path))
+    world.write(WorldState(t=time.monotonic(), depth_mm=truth))
+    reader = FifoReader(pipe_path(tmp_path, "track.xbox360"))
+    frames = []
+    try:
+        p = tracker_child("--sensor", "xbox360", "--source", "sim", "--fifo-dir",
+                          str(tmp_path), "--duration", "4")
+        deadline = time.monotonic() + 15
+        while p.poll() is None and time.monotonic() < deadline:
+            frames += reader.read()
+            time.sleep(0.02)
+        frames += reader.read()
+        out = p.stdout.read().decode()
+        assert p.returncode == 0, out
+    finally:
+        reader.close()
+        world.close()
+    assert len(frames) > 60, out
+    assert all(f.src == "tracker.xbox360" and f.sensor == "xbox360" for f in frames)
+    t = np.array([f.t_capture for f in frames])
+    assert 27.0 < (len(t) - 1) / (t[-1] - t[0]) < 31.0
+    tracking = [f for f in frames if f.state == "tracking"]
+    assert tracking and frames[0].state == "warming_up"
+    assert abs(np.mean([f.x[0] for f in tracking]) - truth) < 3.0
+    assert [f.seq for f in frames] == list(range(len(frames)))
+    status = json.loads((tmp_path / "status" / "tracker.xbox360.json").read_text())
+    assert status["frames"] > 30 and status["detect_rate"] > 0.9 and "detect" in status["ms"]
+
+
+def test_tracker_records_frames_with_save_frames(tmp_path, tracker_child):
+    rec = tmp_path / "rec"
+    p = tracker_child("--sensor", "kinect_v2", "--source", "sim", "--fifo-dir",
+                      str(tmp_path / "fifo"), "--duration", "1", "--save-frames", str(rec))
+    out = p.communicate(timeout=20)[0].decode()
+    assert p.returncode == 0, out
+    index = json.loads((rec / "index.json").read_text())
+    assert index["sensor"] == "kinect_v2" and len(index["frames"]) >= 20
+    assert len(list(rec.glob("*.npz"))) == len(index["frames"])

@@ -1,0 +1,105 @@
+"""Tests of the synthetic RGB-D cameras (fusion_svc/sim/camera.py)."""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from fusion_svc.config import Config, SENSORS
+from fusion_svc.local_tracker.capture import map_colour_to_depth
+from fusion_svc.local_tracker.depth import window_median
+from fusion_svc.sim.camera import SimCamera, camera_model, mm_to_raw11, raw11_to_mm
+
+CFG = Config()
+
+
+def _camera(sensor, **sim):
+    return SimCamera(sensor, CFG.tracker.sensors[sensor], dataclasses.replace(CFG.sim, **sim))
+
+
+def _eye_depth(frame):
+    pts = [map_colour_to_depth(x, y, frame.colour_to_depth) for x, y in frame.eyes]
+    return window_median(frame.depth_mm, pts, window_px=5, min_mm=400, max_mm=4500)
+
+
+def test_raw11_round_trip_and_step():
+    raw = np.arange(300, 1000)
+    mm = raw11_to_mm(raw)
+    assert np.all(np.diff(mm) > 0)  # farther = larger disparity value
+    np.testing.assert_array_equal(mm_to_raw11(mm), raw)
+    # step at 700 mm: dz/draw = -a z² ≈ 1.5 mm
+    r = int(mm_to_raw11(700.0))
+    assert 1.3 < raw11_to_mm(r + 1) - raw11_to_mm(r) < 1.7
+    assert int(mm_to_raw11(0.0)) == 2047 and float(raw11_to_mm(2047)) == 0.0
+
+
+@pytest.mark.parametrize("sensor, colour, depth", [
+    ("xbox360", (480, 640, 3), (480, 640)), ("kinect_v2", (540, 960, 3), (424, 512))],
+    ids=SENSORS)
+def test_sizes_types_and_mapping(sensor, colour, depth):
+    f = _camera(sensor).render(700.0, 60.0, np.random.default_rng(0))
+    assert f.colour.shape == colour and f.colour.dtype == np.uint8
+    assert f.depth_mm.shape == depth and f.depth_mm.dtype == np.uint16
+    m = camera_model(sensor, CFG.tracker.sensors[sensor])
+    # the colour principal point maps to the depth principal point
+    xd, yd = map_colour_to_depth(*m.colour_centre, f.colour_to_depth)
+    assert (xd, yd) == pytest.approx(m.depth_centre)
+    # the head is nearer than the background at the face centre
+    x, y, w, h = f.face_box
+    xd, yd = map_colour_to_depth(x + w / 2, y + h / 2, f.colour_to_depth)
+    assert abs(int(f.depth_mm[int(yd), int(xd)]) - 700) < 20
+    assert f.depth_mm[5, 5] > 800 or f.depth_mm[5, 5] == 0
+
+
+@pytest.mark.parametrize("sensor", SENSORS)
+def test_face_scales_with_depth_and_follows_lateral(sensor):
+    cam, rng = _camera(sensor), np.random.default_rng(0)
+    near, far = cam.render(650.0, 60, rng), cam.render(750.0, 60, rng)
+    assert near.face_box[2] / far.face_box[2] == pytest.approx(750 / 650, rel=0.03)
+    moved = cam.render(700.0, 60, rng, lateral_mm=50.0)
+    still = cam.render(700.0, 60, rng)
+    shift = cam.model.colour_focal_px * 50.0 / 700.0
+    assert moved.face_box[0] - still.face_box[0] == pytest.approx(shift, abs=2)
+    rolled = cam.render(700.0, 60, rng, roll_deg=8.0)
+    (lx, ly), (rx, ry) = rolled.eyes
+    assert math.degrees(math.atan2(ry - ly, rx - lx)) == pytest.approx(
+        math.degrees(math.atan2(still.eyes[1][1] - still.eyes[0][1],
+                                still.eyes[1][0] - still.eyes[0][0])) + 8.0, abs=0.5)
+
+
+@pytest.mark.parametrize("sensor", SENSORS)
+def test_measured_depth_variance_matches_config(sensor):
+    """Window-median depth at the eyes: variance ≈ SimConfig.noise_var_mm2 (fixed seed)."""
+    cam, rng = _camera(sensor, dropout_prob=0.0), np.random.default_rng(7)
+    z = np.array([_eye_depth(cam.render(700.0, 1e3, rng)) for _ in range(300)])
+    target = CFG.sim.noise_var_mm2[sensor]
+    assert z.var() == pytest.approx(target, rel=0.25)
+    assert z.mean() == pytest.approx(700.0, abs=1.0)
+
+
+def test_seeded_frames_repeat():
+    a = _camera("xbox360").render(700.0, 1.0, np.random.default_rng(3))
+    b = _camera("xbox360").render(700.0, 1.0, np.random.default_rng(3))
+    np.testing.assert_array_equal(a.depth_mm, b.depth_mm)
+    np.testing.assert_array_equal(a.colour, b.colour)
+
+
+def test_dropout_leaves_no_valid_face_depth():
+    cam, rng = _camera("kinect_v2", dropout_prob=0.999), np.random.default_rng(0)
+    f = cam.render(700.0, 60.0, rng)
+    assert f.dropout and _eye_depth(f) is None
+
+
+def test_warmup_drift_decays():
+    cam = _camera("kinect_v2", dropout_prob=0.0, warmup_drift_mm=6.0, warmup_tau_s=10.0)
+    rng = np.random.default_rng(1)
+    early = np.mean([_eye_depth(cam.render(700.0, 0.0, rng)) for _ in range(60)])
+    late = np.mean([_eye_depth(cam.render(700.0, 100.0, rng)) for _ in range(60)])
+    assert early - 700.0 == pytest.approx(6.0, abs=1.5)
+    assert late - 700.0 == pytest.approx(0.0, abs=1.5)
+
+
+def test_bad_truth_is_refused():
+    with pytest.raises(ValueError, match="truth_mm"):
+        _camera("xbox360").render(float("nan"), 0.0, np.random.default_rng(0))
