@@ -2,11 +2,16 @@
 
 Examples::
 
-    fusion-svc sysid design --kind uniform --n 12000 --mean 127.5 --amplitude 57.5 \\
-        --band 0.5 --out sig.csv
+    fusion-svc sysid design --kind uniform --n 6000 --mean 127.5 --amplitude 57.5 \\
+        --band 0.2 --seed 1 --out sig.csv
     fusion-svc sysid run --signal sig.csv --ts 0.048 --out exp/ [--plant-only]
     fusion-svc sysid fit --input exp/input.csv --output exp/output.csv --ts 0.048 \\
         --orders 2 4 6 8 --split 0.6 --out fit/
+
+A band of 0.2 Hz puts the power where the bladder responds (its resonance is at 0.054 Hz) and
+keeps the head 7 mm inside the travel (``sysid run`` predicts the depth on the sim plant first
+and refuses a signal that reaches a stop); at 0.5 Hz the output is half as large for the same
+peak current and the order-2 estimate's DC gain is biased by the cameras' coloured noise.
 
 Bad input (a file that is missing, or a line that is not a number) is a
 :class:`~fusion_svc.errors.ConfigError` naming the file and line (exit code 78).
@@ -69,8 +74,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="plant-only: valve dead band, mA (0 switches it off)")
     r.add_argument("--hardware", action="store_true",
                    help="run on the real testbed (the set without --sim)")
-    r.add_argument("--settle", type=float, default=5.0,
-                   help="processes: seconds to hold the first value before recording")
+    r.add_argument("--settle", type=float, default=None,
+                   help="seconds at the signal's mean (then a ramp to its first "
+                        "value) before recording (default 60: five time constants of the "
+                        "bladder and of the cameras' warm-up drift)")
+    r.add_argument("--allow-travel-limit", action="store_true",
+                   help="processes: play a signal even if the sim plant predicts that it "
+                        "drives the head to a travel stop")
     add_common(r, fifo=False, config=False)
 
     f = sub.add_parser("fit", help="estimate ARX/ARMAX/state-space/Hammerstein models, "
@@ -85,6 +95,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="structures (default: ss armax arx)")
     f.add_argument("--detrend", choices=("constant", "linear"), default="constant")
     f.add_argument("--horizon", type=int, help="N4SID block rows (default max(15, 2·order))")
+    f.add_argument("--poly-degree", type=int, default=3,
+                   help="hammerstein-poly: degree of the input polynomial (default 3)")
     f.add_argument("--y-unit", choices=("mm", "m"), default="mm", help="output file unit")
     f.add_argument("--no-plots", action="store_true")
     f.add_argument("--out", required=True, help="output directory")
@@ -144,7 +156,8 @@ def _design(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from .run import FUSED_NOISE_MM, plant_only, play_on_testbed, save_recording
+    from .run import (DEFAULT_SETTLE_S, FUSED_NOISE_MM, plant_only, play_on_testbed,
+                      predict_travel, save_recording)
 
     u = read_column(args.signal, what="signal")
     if not args.ts > 0.0:
@@ -156,14 +169,44 @@ def _run(args: argparse.Namespace) -> int:
             raise ConfigError(f"--ts {args.ts}: the plant-only rig steps the sim plant at its "
                               f"own period {PUBLISHED.ts} s")
         plant = BladderPlant(valve=Valve(dead_band_mA=args.dead_band))
-        rec = plant_only(u, plant=plant, seed=args.seed,
+        settle = DEFAULT_SETTLE_S if args.settle is None else args.settle
+        rec = plant_only(u, plant=plant, seed=args.seed, settle_s=settle,
                          noise_std_mm=FUSED_NOISE_MM if args.noise_mm is None else args.noise_mm)
     else:
         if args.noise_mm is not None:
             raise ConfigError("--noise-mm applies to --plant-only only (the sim cameras have "
                               "their own noise)")
-        rec = play_on_testbed(u, ts=args.ts, sim=not args.hardware, settle_s=args.settle,
+        from ..config import load_config
+        from ..sim.plant import BladderPlant, Valve
+        settle = DEFAULT_SETTLE_S if args.settle is None else args.settle
+        if settle < 0.0:
+            raise ConfigError(f"--settle: expected >= 0 s, found {settle}")
+        sc = load_config(None).sim
+        plant = BladderPlant(valve=Valve(sc.dead_band_mA, sc.saturation_mA), rest_mm=sc.rest_mm,
+                             rest_current_mA=sc.rest_current_mA, travel_mm=sc.travel_mm)
+        pred = predict_travel(u, plant=plant, ts=args.ts, settle_s=settle)
+        _say(f"predicted head depth (sim plant, noise-free) {pred['min_mm']:.1f}.."
+             f"{pred['max_mm']:.1f} mm within travel {pred['limits_mm'][0]:.1f}.."
+             f"{pred['limits_mm'][1]:.1f} mm; {pred['samples_at_limit']} samples at a stop")
+        if pred["samples_at_limit"] and not args.allow_travel_limit:
+            raise ConfigError(f"--signal {args.signal}: the sim plant predicts "
+                              f"{pred['samples_at_limit']} of {u.size} samples at a travel stop "
+                              f"(not linear data): lower --amplitude or move --mean in sysid "
+                              f"design, or pass --allow-travel-limit")
+        rec = play_on_testbed(u, ts=args.ts, sim=not args.hardware, settle_s=settle,
                               progress=_say)
+        rec.meta["predicted_travel"] = pred
+        m = rec.meta
+        if "replay" in m:
+            _say(f"rig checks: late commands {m['late_commands']}, late turns {m['late_turns']}, "
+                 f"watchdog trips {m['watchdog_trips']}, samples at a travel stop "
+                 f"{m['samples_at_travel_limit']}, true depth vs plant replay rms "
+                 f"{m['replay']['rms_mm']:.3f} mm (best lag {m['replay']['best_lag']}), "
+                 f"fused − true std {m['y_minus_truth_std_mm']:.2f} mm")
+            if (m["late_commands"] > 0.005 * u.size or m["watchdog_trips"]
+                    or m["samples_at_travel_limit"]):
+                log.warning("the recording is not clean open-loop data of the linear plant: "
+                            "see meta.json")
     out = save_recording(args.out, rec, signal_path=str(args.signal))
     print(f"{out}: {rec.u.size} samples, input.csv + output.csv ({rec.meta['rig']}); output "
           f"{np.nanmin(rec.y):.2f}..{np.nanmax(rec.y):.2f} mm")
@@ -187,7 +230,8 @@ def _fit(args: argparse.Namespace) -> int:
     _say(f"fitting {', '.join(args.structure)} × orders {args.orders} on {u.size} samples")
     result = fit_table(u, y, ts=args.ts, orders=args.orders, split=args.split,
                        structures=args.structure, detrend_kind=args.detrend,
-                       horizon=args.horizon, progress=_say)
+                       horizon=args.horizon, poly_degree=args.poly_degree,
+                       progress=_say)
     source = (f"{Path(args.input).name} + {Path(args.output).name}: estimated on rows "
               f"0..{result.n_train - 1} of {u.size}, Ts {args.ts} s, {args.detrend} detrend")
     paths = write_fit(args.out, result, y_unit=args.y_unit, source=source,

@@ -7,7 +7,8 @@ best test-data *simulation* fit (ties: the lower order), since a controller reli
 multi-step behaviour, not on the one-step predictor.
 
 Structures: ``ss`` (N4SID refined by PEM, innovations form), ``armax`` (PEM), ``arx`` (least
-squares), ``hammerstein`` (valve map + ARMAX), ``n4sid`` (the raw subspace estimate).
+squares), ``hammerstein`` (dead band + saturation valve map + ARMAX), ``hammerstein-poly``
+(polynomial valve map + ARMAX), ``n4sid`` (the raw subspace estimate).
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from .arx import arx
 from .data import Detrended, detrend, split_index
 from .hammerstein import hammerstein
 from .metrics import Scores, score
+from .polymap import hammerstein_poly
 from .polymodel import PolyModel
 from .ss import hankel_singular_values, n4sid, ss_pem, subspace_data
 
@@ -33,7 +35,7 @@ __all__ = ["STRUCTURES", "FitRow", "FitResult", "fit_table"]
 log = logging.getLogger(__name__)
 
 #: structure names accepted by ``--structure``, in table order
-STRUCTURES = ("ss", "armax", "arx", "hammerstein", "n4sid")
+STRUCTURES = ("ss", "armax", "arx", "hammerstein", "hammerstein-poly", "n4sid")
 
 
 @dataclass(frozen=True, slots=True)
@@ -82,7 +84,7 @@ def _choose(rows: Sequence[FitRow]) -> FitRow:
 def fit_table(u: np.ndarray, y: np.ndarray, *, ts: float, orders: Sequence[int],
               split: float = 0.6, structures: Sequence[str] = STRUCTURES[:3],
               detrend_kind: str = "constant", horizon: int | None = None,
-              progress: Callable[[str], None] | None = None) -> FitResult:
+              poly_degree: int = 3, progress: Callable[[str], None] | None = None) -> FitResult:
     """Estimate and score every ``structure`` × ``order``.
 
     Parameters
@@ -94,6 +96,7 @@ def fit_table(u: np.ndarray, y: np.ndarray, *, ts: float, orders: Sequence[int],
     structures : subset of :data:`STRUCTURES`
     detrend_kind : ``'constant'`` or ``'linear'``
     horizon : N4SID block rows (default ``max(15, 2·max(orders))``)
+    poly_degree : degree of the ``hammerstein-poly`` input map
     progress : called with one line per finished model
     """
     u = np.asarray(u, dtype=float).ravel()
@@ -127,6 +130,8 @@ def fit_table(u: np.ndarray, y: np.ndarray, *, ts: float, orders: Sequence[int],
                 model = ss_pem(sub, n)
             elif structure == "n4sid":
                 model = n4sid(sub, n)
+            elif structure == "hammerstein-poly":
+                model = hammerstein_poly(ue, ye, n, u_offset=d.u_offset, degree=poly_degree)
             else:
                 model = hammerstein(ue, ye, n, u_offset=d.u_offset)
             train, *_ = score(model, ue, ye)

@@ -16,8 +16,11 @@ Fitting: both parts minimise the same prediction-error cost
 
 by alternation. Start from the identity map and ARMAX; then, per sweep, (1) with A and C fixed,
 ε is linear in b, so for each candidate map p the best B is a least-squares fit and the map is
-chosen by a grid over ``u_d`` × ``j`` refined by Nelder–Mead within bounds; (2) with the map
-fixed, ARMAX (prediction-error) re-estimates A, B, C. Each step cannot raise V. ``B`` absorbs the
+chosen by a grid over ``u_d`` × ``u_s`` × ``j`` refined by Nelder–Mead within bounds
+(``u_d`` between the smallest input and the median, ``u_s`` between the median and the largest:
+at least half the data must lie between the two corners); (2) with the map fixed, ARMAX
+(prediction-error) re-estimates A, B, C. ARMAX restarts from its own initial estimate, so V
+can rise from one sweep to the next: the sweep with the lowest V is kept. ``B`` absorbs the
 map's gain, so ``f`` has slope 1. ``u_s`` is identifiable only if the data exceed it; otherwise it
 is reported at the largest input seen (``info['saturation_seen'] = False``).
 """
@@ -43,7 +46,9 @@ N_MAP_PARAMS = 3
 
 @dataclass(frozen=True, slots=True)
 class DeviationMap:
-    """``f`` on deviations: ``v_dev = f(u_dev + u_offset) − v_offset`` (mA)."""
+    """``f`` on deviations: ``v_dev = f(u_dev + u_offset) − v_offset`` (mA); ``f`` is any map
+    with ``apply(u)`` (:class:`DeadBandSaturation`, or
+    :class:`fusion_svc.sysid.polymap.PolynomialMap`)."""
 
     f: DeadBandSaturation
     u_offset: float
@@ -71,7 +76,7 @@ def hammerstein(u: np.ndarray, y: np.ndarray, n: int, *, u_offset: float = 0.0,
     u, y : detrended input (mA) and output; ``u + u_offset`` is the absolute current
     n : order of the linear part
     u_offset : mA, the mean removed from ``u``
-    grid : number of dead-band candidates in the coarse search
+    grid : number of dead-band candidates in the coarse search (half as many saturations)
     sweeps : rounds of (map search with A, C fixed) → (ARMAX with the map fixed)
 
     Returns
@@ -81,36 +86,42 @@ def hammerstein(u: np.ndarray, y: np.ndarray, n: int, *, u_offset: float = 0.0,
     """
     u, y = _check(u, y, n)
     ua = u + u_offset
-    lo, hi = max(float(ua.min()), 0.0), float(np.quantile(ua, 0.9))
-    top = float(ua.max())
+    lo, mid, top = max(float(ua.min()), 0.0), float(np.median(ua)), float(ua.max())
+    history = []
+    best_fit = None  # (V, map, linear part) of the best sweep: ARMAX restarts, V may rise
+    d_grid = np.linspace(lo, mid, grid)
+    s_grid = np.linspace(mid, top, max(grid // 2, 3))
     f = DeadBandSaturation(dead_band_mA=lo, saturation_mA=top, jump=0.0)  # start: no map
     lin = armax(ua - ua.mean(), y, n)
-    history = []
     for _ in range(sweeps):
         yf = lfilter(lin.a, lin.c, y)
 
         def cost(p: np.ndarray) -> float:
             d, s, j = float(p[0]), float(p[1]), float(p[2])
-            if not (lo <= d <= hi and s > d and 0.0 <= j <= 1.0):
+            if not (lo <= d <= mid <= s <= top and s > d and 0.0 <= j <= 1.0):
                 return np.inf
             return _b_fit(DeadBandSaturation(d, s, j).apply(ua), yf, lin.c, n)[0]
 
-        candidates = [(cost(np.array([d, top, j])), d, j)
-                      for d in np.linspace(lo, hi, grid) for j in (0.0, 0.5, 1.0)]
-        v0, d0, j0 = min(candidates)
-        step = (hi - lo) / (grid - 1)
-        simplex = np.array([[d0, top, j0], [d0 + step, top, j0], [d0, 0.9 * top + 0.1 * hi, j0],
-                            [d0, top, j0 + 0.25 if j0 < 1.0 else 0.75]])
-        best = minimize(cost, simplex[0], method="Nelder-Mead",
-                        bounds=[(lo, hi), (hi, top), (0.0, 1.0)],
+        candidates = [(cost(np.array([d, s, j])), d, s, j) for d in d_grid for s in s_grid
+                      for j in (0.0, 0.5, 1.0) if s > d]
+        v0, d0, s0, j0 = min(candidates)
+        dd, ds = d_grid[1] - d_grid[0], s_grid[1] - s_grid[0]
+        x0 = np.array([min(d0, mid - 0.5 * dd), max(s0, mid + 0.5 * ds), j0])
+        simplex = np.array([x0, x0 + [0.5 * dd, 0.0, 0.0], x0 - [0.0, 0.5 * ds, 0.0],
+                            x0 + [0.0, 0.0, 0.25 if j0 < 1.0 else -0.25]])
+        best = minimize(cost, x0, method="Nelder-Mead",
+                        bounds=[(lo, mid), (mid, top), (0.0, 1.0)],
                         options={"initial_simplex": simplex, "xatol": 1e-3, "fatol": 1e-14,
                                  "maxiter": 400})
-        p = best.x if best.fun <= v0 else np.array([d0, top, j0])
+        p = best.x if best.fun <= v0 else np.array([d0, s0, j0])
         f = DeadBandSaturation(dead_band_mA=float(p[0]), saturation_mA=float(p[1]),
                                jump=float(p[2]))
         v = f.apply(ua)
         lin = armax(v - v.mean(), y, n)
         history.append(lin.noise_var)
+        if best_fit is None or lin.noise_var < best_fit[0]:
+            best_fit = (lin.noise_var, f, lin)
+    _, f, lin = best_fit if best_fit is not None else (None, f, lin)
     v = f.apply(ua)
     vmap = DeviationMap(f=f, u_offset=u_offset, v_offset=float(v.mean()))
     return PolyModel(a=lin.a, b=lin.b, c=lin.c, structure="hammerstein",

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..model import LinearModel, save_model
+from ..model import DeadBandSaturation, LinearModel, save_model
 from .fit import FitResult, FitRow
 from .metrics import score
 from .polymodel import PolyModel
@@ -37,6 +37,8 @@ def to_linear_model(model: PolyModel, *, ts: float, y_unit: str, u_offset_mA: fl
     if model.nonlinearity is not None:
         nl = model.nonlinearity.f  # type: ignore[attr-defined]
         u_offset_mA = model.nonlinearity.v_offset  # type: ignore[attr-defined]
+        if not isinstance(nl, DeadBandSaturation):
+            nl = None  # a polynomial map: written as extra keys by write_fit
     return LinearModel(A=np.array(A, float), B=np.array(B, float) * s, C=np.array(C, float),
                        ts=ts, K=np.array(K, float), D=0.0, noise_var=model.noise_var * s * s,
                        u_offset_mA=float(u_offset_mA), y_offset_m=float(y_offset) * s,
@@ -129,9 +131,17 @@ def write_fit(out: str | os.PathLike, result: FitResult, *, y_unit: str, source:
     lm = to_linear_model(c.model, ts=result.ts, y_unit=y_unit,
                          u_offset_mA=result.data.u_offset, y_offset=result.data.y_offset,
                          source=source)
-    save_model(paths["model"], lm, extra={"structure": c.structure, "order": c.order,
-                                          "fit_sim_test_percent": c.test.fit_sim,
-                                          "fit_1step_test_percent": c.test.fit_1step})
+    extra = {"structure": c.structure, "order": c.order,
+             "fit_sim_test_percent": c.test.fit_sim, "fit_1step_test_percent": c.test.fit_1step}
+    f = getattr(c.model.nonlinearity, "f", None)
+    if f is not None and not isinstance(f, DeadBandSaturation):
+        # fusion_svc.model reads dead band + saturation maps only: the polynomial map is kept
+        # as plain keys (v = center + scale·Σ alpha_i ((u − center)/scale)^i, u_offset_mA is
+        # the offset of v); a controller loading this file sees the linear part alone
+        extra |= {"input_map": "polynomial", "input_map_alpha": list(f.alpha),
+                  "input_map_center_mA": f.center_mA, "input_map_scale_mA": f.scale_mA,
+                  "input_map_range_mA": list(f.range_mA)}
+    save_model(paths["model"], lm, extra=extra)
     if plots:
         paths["plot_chosen"] = d / f"fit_{c.structure}_n{c.order}.png"
         _plot(paths["plot_chosen"], result, c, y_unit=y_unit)

@@ -1,10 +1,11 @@
 """Excitation signals for identification, and their figures of merit.
 
 Every signal is ``mean ± amplitude`` around an operating point (mA), optionally band-limited
-(a 4th-order Butterworth low-pass applied forwards and backwards, so no phase shift, then
-rescaled so its peak deviation is the amplitude again) and finally
-clipped to the valve's range. Random signals come from :class:`numpy.random.Generator` with the
-PCG64 bit generator (period 2¹²⁸; seeded, so a signal is reproducible from its seed).
+(a 4th-order Butterworth low-pass applied forwards and backwards, so no phase shift, to a
+signal padded on both sides so that it has no start transient, then rescaled so its peak
+deviation is the amplitude again) and finally clipped to the valve's range. Random signals
+come from :class:`numpy.random.Generator` with the PCG64 bit generator (period 2¹²⁸; seeded,
+so a signal is reproducible from its seed).
 
 - ``uniform``: white noise uniform on ``[mean − A, mean + A]``;
 - ``gaussian``: white Gaussian noise, ``mean + std·N(0, 1)``;
@@ -27,7 +28,8 @@ from scipy.signal import butter, max_len_seq, sosfiltfilt, welch
 
 from ..errors import ConfigError
 
-__all__ = ["KINDS", "SignalSpec", "design", "crest_factor", "power_spectrum", "RNG_NAME"]
+__all__ = ["KINDS", "SignalSpec", "design", "band_pad", "crest_factor", "power_spectrum",
+           "RNG_NAME"]
 
 KINDS = ("uniform", "gaussian", "prbs", "sawtooth")
 #: the generator random signals use
@@ -74,32 +76,57 @@ class SignalSpec:
                               f"found {self.band_hz}")
 
 
-def _raw(spec: SignalSpec) -> np.ndarray:
+def _raw(spec: SignalSpec, pad: int = 0) -> np.ndarray:
+    """The unfiltered signal on samples ``k = −pad … n + pad − 1`` (``pad`` extra on each side).
+
+    Deterministic kinds continue their pattern into the padding (``k`` taken modulo the
+    period); random kinds draw ``n + 2·pad`` values, so ``pad = 0`` gives the plain signal.
+    """
     rng = np.random.Generator(np.random.PCG64(spec.seed))
+    m = spec.n + 2 * pad
     if spec.kind == "uniform":
-        return spec.mean + rng.uniform(-spec.amplitude, spec.amplitude, spec.n)
+        return spec.mean + rng.uniform(-spec.amplitude, spec.amplitude, m)
     if spec.kind == "gaussian":
         std = spec.amplitude / 3.0 if spec.std is None else spec.std
-        return spec.mean + std * rng.standard_normal(spec.n)
+        return spec.mean + std * rng.standard_normal(m)
+    k = np.arange(-pad, spec.n + pad)
     if spec.kind == "prbs":
-        bits_needed = -(-spec.n // spec.hold)
         period = 2 ** spec.register - 1
         seq = max_len_seq(spec.register, length=period)[0].astype(float)
-        reps = -(-bits_needed // period)
-        bits = np.tile(seq, reps)[:bits_needed]
-        return np.repeat(spec.mean + spec.amplitude * (2.0 * bits - 1.0), spec.hold)[:spec.n]
-    k = np.arange(spec.n)
+        bits = seq[(k // spec.hold) % period]
+        return spec.mean + spec.amplitude * (2.0 * bits - 1.0)
     return spec.mean - spec.amplitude + 2.0 * spec.amplitude * (k % spec.period) / (spec.period - 1)
 
 
+def band_pad(band_hz: float, ts: float) -> int:
+    """Samples of padding on each side that the band-limiting filter needs to forget its start.
+
+    The 4th-order Butterworth low-pass at ``f_c`` has its slowest poles at damping
+    ``ζ = sin(π/8)``, so its impulse response decays as ``exp(−ζ·2π f_c t)``; ``t = 12/(ζ·2π f_c)``
+    takes it below 1e-5 of its start (e^−12). Without the padding the forward–backward filter's edge
+    values are raw, unfiltered samples (odd extension), so the signal would start and end at
+    an extreme and the peak rescaling would shrink everything else.
+    """
+    zeta = float(np.sin(np.pi / 8.0))
+    return int(np.ceil(12.0 / (zeta * 2.0 * np.pi * band_hz * ts)))
+
+
 def design(spec: SignalSpec) -> np.ndarray:
-    """The signal ``spec`` describes, mA, length ``spec.n``: raw → band limit → clip."""
-    x = _raw(spec)
-    if spec.band_hz is not None:
-        sos = butter(4, spec.band_hz, fs=1.0 / spec.ts, output="sos")
-        f = sosfiltfilt(sos, x - x.mean())
-        peak = float(np.max(np.abs(f)))
-        x = spec.mean + (spec.amplitude / peak) * f if peak > 0.0 else np.full_like(x, spec.mean)
+    """The signal ``spec`` describes, mA, length ``spec.n``: raw → band limit → clip.
+
+    Band limiting filters a padded signal (:func:`band_pad` samples each side, dropped after
+    filtering), so the signal has no start or end transient; it is then rescaled so its peak
+    deviation from ``mean`` is ``amplitude``.
+    """
+    if spec.band_hz is None:
+        return np.clip(_raw(spec), *spec.clip)
+    pad = band_pad(spec.band_hz, spec.ts)
+    x = _raw(spec, pad)
+    sos = butter(4, spec.band_hz, fs=1.0 / spec.ts, output="sos")
+    f = sosfiltfilt(sos, x - x.mean(), padtype=None)[pad:pad + spec.n]
+    f = f - f.mean()
+    peak = float(np.max(np.abs(f)))
+    x = spec.mean + (spec.amplitude / peak) * f if peak > 0.0 else np.full(spec.n, spec.mean)
     return np.clip(x, *spec.clip)
 
 

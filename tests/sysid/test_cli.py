@@ -71,3 +71,17 @@ def test_run_plant_only_refuses_another_period(tmp_path, caplog):
                  "--plant-only", "--out", str(tmp_path / "o")])
     assert code == EXIT_CONFIG
     assert "own period 0.048" in caplog.text
+
+
+def test_run_refuses_a_signal_that_drives_the_head_to_a_stop(tmp_path, caplog):
+    """Checked on the sim plant before anything starts: 65 ↔ 190 mA steps held 14 s overshoot
+    the closest stop (the steady depth at 190 mA is 0.2 mm inside it)."""
+    sig = tmp_path / "s.csv"
+    assert main(["sysid", "design", "--kind", "prbs", "--n", "3000", "--register", "4",
+                 "--hold", "300", "--mean", "127.5", "--amplitude", "62.5",
+                 "--out", str(sig)]) == 0
+    code = main(["sysid", "run", "--signal", str(sig), "--ts", "0.048", "--out",
+                 str(tmp_path / "o")])
+    assert code == EXIT_CONFIG
+    assert "at a travel stop" in caplog.text and "--allow-travel-limit" in caplog.text
+    assert not (tmp_path / "o").exists()

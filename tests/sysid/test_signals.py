@@ -52,3 +52,16 @@ def test_band_limit_removes_high_frequencies_keeps_amplitude():
 def test_bad_specs(kw, match):
     with pytest.raises(ConfigError, match=match):
         SignalSpec(n=100, **kw)
+
+
+def test_band_limited_signal_has_no_edge_transient():
+    # a periodic PRBS, filtered: two periods must be identical (the filter saw the pattern's
+    # continuation, not an edge); a random one must not start at an extreme
+    spec = SignalSpec(kind="prbs", n=2 * 127 * 4, register=7, hold=4, mean=100, amplitude=40,
+                      band_hz=0.5)
+    x = design(spec)
+    np.testing.assert_allclose(x[:508], x[508:], rtol=0, atol=1e-3)  # mA; was ~10 mA
+    u = design(SignalSpec(kind="uniform", n=3000, mean=127.5, amplitude=57.5, band_hz=0.5,
+                          seed=1))
+    assert abs(u[0] - 127.5) < 0.5 * 57.5 and abs(u[-1] - 127.5) < 0.5 * 57.5
+    assert np.max(np.abs(u - 127.5)) == pytest.approx(57.5, rel=0.05)
