@@ -27,6 +27,7 @@ import json
 import logging
 import os
 import stat
+import time
 from pathlib import Path
 from typing import Any
 
@@ -42,6 +43,8 @@ log = logging.getLogger(__name__)
 PIPE_CAPACITY = 4096
 _F_SETPIPE_SZ = getattr(fcntl, "F_SETPIPE_SZ", 1031)
 TAP_DIR = "tap"
+#: bad frames on a pipe are logged at most this often
+_BAD_LOG_EVERY_S = 5.0
 
 
 def pipe_path(fifo_dir: str | os.PathLike, name: str) -> Path:
@@ -174,7 +177,8 @@ class FifoReader:
         self.decoder = wire.FrameDecoder(validate=validate)
         self.seq_gaps = 0
         self._gap_logged = False
-        self._last_rejected = 0
+        self._last_bad = 0
+        self._last_bad_log = -1e9
         self._last_seq: dict[str, int] = {}
 
     def fileno(self) -> int:
@@ -186,10 +190,15 @@ class FifoReader:
         frames = list(self.decoder)
         for f in frames:
             self._check_seq(f)
-        if self.decoder.rejected > self._last_rejected:
-            log.warning("%s: rejected %d bad frame(s) so far; latest: %s", self.name,
-                        self.decoder.rejected, self.decoder.last_error)
-            self._last_rejected = self.decoder.rejected
+        bad = self.decoder.rejected + self.decoder.garbage_bytes
+        if bad > self._last_bad:
+            now = time.monotonic()
+            if now - self._last_bad_log >= _BAD_LOG_EVERY_S:  # rate-limited: a broken writer
+                self._last_bad_log = now                      # must not flood the journal
+                log.warning("%s: %d bad frame(s) and %d garbage byte(s) so far; latest: %s",
+                            self.name, self.decoder.rejected, self.decoder.garbage_bytes,
+                            self.decoder.last_error)
+                self._last_bad = bad
         return frames
 
     def _check_seq(self, frame: Any) -> None:

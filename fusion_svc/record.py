@@ -21,12 +21,12 @@ import select
 import sys
 import threading
 import time
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any, BinaryIO, Iterator
 
 from .cli import add_common
-from .config import SENSORS
+from .config import SENSORS, load_config
 from .errors import ConfigError, FrameError
 from .pipes import FifoWriter, TapReader, pipe_path, tap_path
 from .sim.world import WorldReader, world_path
@@ -48,10 +48,12 @@ class Recorder:
     fifo_dir : pipe directory
     out : file to append to
     world : also sample the sim world state (true depth, currents) on every change
+    group : pipe group (taps created ``0660``), as ``[pipes] group`` in the config
     """
 
-    def __init__(self, fifo_dir: str | Path, out: str | Path, *, world: bool = True) -> None:
-        self.taps = [TapReader(tap_path(fifo_dir, p)) for p in PIPES]
+    def __init__(self, fifo_dir: str | Path, out: str | Path, *, world: bool = True,
+                 group: str | None = None) -> None:
+        self.taps = [TapReader(tap_path(fifo_dir, p), group=group) for p in PIPES]
         self.world = WorldReader(world_path(fifo_dir)) if world else None
         self._last_world_t: float | None = None
         self.path = Path(out)
@@ -138,7 +140,7 @@ def read_recording(path: str | Path) -> tuple[list[dict[str, Any]], FrameDecoder
 
 def add_arguments(p: argparse.ArgumentParser, name: str) -> None:
     if name == "tap":
-        add_common(p, config=False)
+        add_common(p)
         p.add_argument("pipe", choices=PIPES, help="pipe to watch")
         p.add_argument("--count", type=int, default=0, help="stop after N frames (0: never)")
         p.add_argument("--duration", type=float, default=None, metavar="S")
@@ -146,12 +148,12 @@ def add_arguments(p: argparse.ArgumentParser, name: str) -> None:
         p.add_argument("file", help="msgpack stream: a recording, a dump of a pipe, or - (stdin)")
         p.add_argument("-v", "--verbose", action="store_true")
     elif name == "record":
-        add_common(p, config=False)
+        add_common(p)
         p.add_argument("--out", required=True, help="recording file (appended to)")
         p.add_argument("--duration", type=float, default=None, metavar="S")
         p.add_argument("--no-world", action="store_true", help="do not sample the sim world")
     elif name == "replay":
-        add_common(p, config=False)
+        add_common(p)
         p.add_argument("file", help="recording to replay")
         p.add_argument("--pipe", action="append", default=[], choices=PIPES,
                        help="replay only these pipes (default: the track pipes)")
@@ -171,7 +173,8 @@ def run(args: argparse.Namespace) -> int:
 def _tap(args: argparse.Namespace) -> int:
     from .proc import Lifecycle
     life = Lifecycle(watch_parent=False)
-    tap = TapReader(tap_path(args.fifo_dir, args.pipe))
+    tap = TapReader(tap_path(args.fifo_dir, args.pipe),
+                    group=load_config(args.config).pipes.group or None)
     end = time.monotonic() + args.duration if args.duration else math.inf
     n = 0
     try:
@@ -217,7 +220,8 @@ def _decode(args: argparse.Namespace) -> int:
 def _record(args: argparse.Namespace) -> int:
     from .proc import Lifecycle
     life = Lifecycle(watch_parent=False)
-    rec = Recorder(args.fifo_dir, args.out, world=not args.no_world)
+    rec = Recorder(args.fifo_dir, args.out, world=not args.no_world,
+                   group=load_config(args.config).pipes.group or None)
     end = time.monotonic() + args.duration if args.duration else math.inf
     next_note = time.monotonic() + 5.0
     try:
@@ -240,9 +244,11 @@ def _replay(args: argparse.Namespace) -> int:
     chosen = [r for r in records if r.get("pipe") in pipes]
     if not chosen:
         raise ConfigError(f"replay: {args.file} has no records for {sorted(pipes)}")
-    writers = {p: FifoWriter(pipe_path(args.fifo_dir, p)) for p in pipes}
+    group = load_config(args.config).pipes.group or None
+    writers = {p: FifoWriter(pipe_path(args.fifo_dir, p), group=group) for p in pipes}
     t0_rec, t0 = chosen[0]["t_rx"], time.monotonic()
     sent = bad = 0
+    next_note = t0 + 5.0
     for r in chosen:
         delay = t0 + (r["t_rx"] - t0_rec) / args.speed - time.monotonic()
         if delay > 0:
@@ -253,7 +259,16 @@ def _replay(args: argparse.Namespace) -> int:
             bad += 1
             log.warning("replay: skipping a bad record: %s", exc)
             continue
-        sent += writers[r["pipe"]].send(frame)
+        # re-stamp to now: a live central judges a track's age by its capture time, and each
+        # replay is a new writer with its own seq
+        w = writers[r["pipe"]]
+        shift = time.monotonic() - r["t_rx"]
+        frame = replace(frame, seq=w.next_seq, t_send=frame.t_send + shift,
+                        t_capture=frame.t_capture + shift)
+        sent += w.send(frame)
+        if time.monotonic() >= next_note:
+            log.info("replay: %d/%d frame(s) sent", sent, len(chosen))
+            next_note += 5.0
     for w in writers.values():
         w.close()
     log.info("replayed %d frame(s) (%d bad, %d not delivered)", sent, bad, len(chosen) - sent - bad)

@@ -122,13 +122,16 @@ def compute_metrics(s: Series, *, band_mm: float = 1.0) -> dict[str, Any]:
     err = c["est"] - s.truth_at(c["t"])
     m["rmse_mm"]["fused"] = _r(_rms(err[c["track"]]))
     m["beam_hold_fraction"] = _r(float(np.mean(c["beam_hold"])), 4)
-    steps = _steps(c["t"], c["ref"])
-    t0 = c["t"][0]
+    # reference steps only between 'track' commands: before the first fused estimate central
+    # sends 'hold' with no reference yet (ref 0), which is no step
+    tr = c["track"]
+    steps = _steps(c["t"][tr], c["ref"][tr]) if np.count_nonzero(tr) > 1 else []
+    t0 = c["t"][tr][0] if np.any(tr) else c["t"][0]
     t_first_step = steps[0][0] if steps else c["t"][-1]
     static = (c["t"] >= t0 + 5.0) & (c["t"] < t_first_step) & c["track"]
     if np.count_nonzero(static) > 10:
         m["fused_std_static_mm"] = _r(float(np.std(err[static])))
-    if steps:
+    if steps and s.truth_t.size:
         ts, old, new = steps[0]
         t_end = steps[1][0] if len(steps) > 1 else float(s.truth_t[-1])
         win = (s.truth_t >= ts) & (s.truth_t < t_end)

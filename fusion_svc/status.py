@@ -8,6 +8,7 @@ psutil's view of each pid (CPU %, RSS, uptime) and with the supervisor's restart
 from __future__ import annotations
 
 import json
+import logging
 import os
 import time
 from pathlib import Path
@@ -17,11 +18,14 @@ import psutil
 
 __all__ = ["PROCESS_NAMES", "StatusWriter", "read_status", "collect", "status_dir"]
 
+log = logging.getLogger(__name__)
+
 #: the processes of the set, as they appear in status output
 PROCESS_NAMES = ("tracker.xbox360", "tracker.kinect_v2", "central", "actuator")
 
 
 def status_dir(fifo_dir: str | os.PathLike) -> Path:
+    """Directory of the status files in a pipe directory."""
     return Path(fifo_dir) / "status"
 
 
@@ -36,6 +40,8 @@ class StatusWriter:
         self.period_s = period_s
         self.started_wall = time.time()
         self._last = -1e9
+        self._last_error_log = -1e9
+        self.errors = 0
 
     @property
     def next_due(self) -> float:
@@ -43,16 +49,28 @@ class StatusWriter:
         return self._last + self.period_s
 
     def update(self, now: float, *, force: bool = False, **fields: Any) -> bool:
-        """Write the file if a period has passed since the last write (or ``force``)."""
+        """Write the file if a period has passed since the last write (or ``force``).
+
+        ``now`` is monotonic seconds. Returns whether it wrote; a write that fails (directory
+        gone, disk full) is counted in ``errors`` and logged at most every 10 s, never raised.
+        """
         if not force and now - self._last < self.period_s:
             return False
         self._last = now
         doc = {"name": self.name, "pid": os.getpid(), "started_wall": self.started_wall,
                "t_mono": now, "wall": time.time()} | fields
         tmp = self.path.with_suffix(".json.tmp")
-        with open(tmp, "w") as f:
-            json.dump(doc, f, separators=(",", ":"), default=_jsonable)
-        os.replace(tmp, self.path)
+        try:
+            with open(tmp, "w") as f:
+                json.dump(doc, f, separators=(",", ":"), default=_jsonable)
+            os.replace(tmp, self.path)
+        except OSError as exc:  # a heartbeat must never stop a control loop
+            self.errors += 1
+            if now - self._last_error_log >= 10.0:
+                self._last_error_log = now
+                log.warning("status file %s: cannot write (%s); %d failure(s) so far",
+                            self.path, exc.strerror or exc, self.errors)
+            return False
         return True
 
 

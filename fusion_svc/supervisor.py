@@ -10,6 +10,9 @@ The loop reads like its policy (gunicorn's arbiter, with Supervisor's backoff)::
 - A child counts as "up" once it has lived ``startsecs``; one that dies sooner has failed to
   start, and its restart delay grows (0.25 s, 0.5 s, 1 s … 8 s); after ``max_fails`` failed
   starts in a row it is FATAL. A child that was up restarts at once.
+- Liveness: every child rewrites its status file each second; one that has not for
+  ``hang_s`` (5 s) is hung, and is killed and restarted like a crashed one.
+- Exit code 0 means the child finished (a finite source ran out): it is not restarted.
 - Exit code 78 (:data:`~fusion_svc.errors.EXIT_CONFIG`) means "bad config": FATAL at once.
   A FATAL central or actuator stops the whole set; a FATAL tracker leaves the rest running.
 - Signal handlers only queue the signal; ``signal.set_wakeup_fd`` wakes the ``select()``.
@@ -63,7 +66,7 @@ class ChildSpec:
 class _Child:
     spec: ChildSpec
     proc: subprocess.Popen | None = None
-    state: str = "starting"  # starting | up | backoff | fatal | stopped
+    state: str = "starting"  # starting | up | backoff | fatal | exited | stopped
     started_at: float = 0.0
     next_start: float = 0.0
     fails: int = 0
@@ -100,6 +103,7 @@ class Supervisor:
     startsecs : a child must live this long to count as started
     max_fails : failed starts in a row before FATAL
     grace_s : SIGTERM → SIGKILL delay when stopping
+    hang_s : a running child whose status file is older than this is killed (and restarted)
     log_dir : each child's stderr/stdout goes to ``log_dir/NAME.log`` (None: inherited)
     on_tick : called once per loop turn with the supervisor (the demo's hook)
     status_line : print a live one-line status to stderr
@@ -109,7 +113,7 @@ class Supervisor:
                  duration_s: float | None = None, startsecs: float = 3.0, max_fails: int = 5,
                  grace_s: float = 3.0, log_dir: str | os.PathLike | None = None,
                  on_tick: Callable[["Supervisor"], None] | None = None,
-                 status_line: bool = True) -> None:
+                 status_line: bool = True, hang_s: float = 5.0) -> None:
         self.children = {s.name: _Child(s) for s in specs}
         self.fifo_dir = Path(fifo_dir)
         self.duration_s = duration_s
@@ -119,6 +123,8 @@ class Supervisor:
         self.log_dir = Path(log_dir) if log_dir else None
         self.on_tick = on_tick
         self.status_line = status_line
+        self.hang_s = hang_s
+        self._next_heartbeat_check = 0.0
         self._signals: list[int] = []
         self._stopping = False
         self.exit_code = 0
@@ -185,6 +191,9 @@ class Supervisor:
         if code == EXIT_CONFIG:
             c.state = "fatal"
             log.error("%s: bad configuration (%s); not restarting it", c.spec.name, how)
+        elif code == 0:
+            c.state = "exited"  # it finished (a finite source ran out): nothing to restart
+            log.info("%s exited cleanly; not restarting it", c.spec.name)
         else:
             lived = now - c.started_at
             c.fails = c.fails + 1 if lived < self.startsecs else 0
@@ -202,6 +211,26 @@ class Supervisor:
             log.error("%s is essential: stopping the set", c.spec.name)
             self.exit_code = EXIT_CONFIG if code == EXIT_CONFIG else 1
             self._stopping = True
+
+    def _check_heartbeats(self, now: float) -> None:
+        """SIGKILL a child that is running but has not written its status for ``hang_s``
+        (a hung camera call, a stuck loop); the normal restart policy then applies."""
+        if now < self._next_heartbeat_check:
+            return
+        self._next_heartbeat_check = now + 1.0
+        files = read_status(self.fifo_dir)
+        for c in self.children.values():
+            st = files.get(c.spec.name)
+            if c.proc is None or c.state != "up" or st is None or st.get("pid") != c.proc.pid:
+                continue
+            age = now - float(st.get("t_mono", now))
+            if age > self.hang_s:
+                log.error("%s (pid %d) wrote no heartbeat for %.1f s: killing it", c.spec.name,
+                          c.proc.pid, age)
+                try:
+                    c.proc.kill()
+                except ProcessLookupError:
+                    pass
 
     def _reconcile(self, now: float) -> None:
         for c in self.children.values():
@@ -289,6 +318,7 @@ class Supervisor:
                 self._handle_signals()
                 self._reap(now)
                 self._reconcile(now)
+                self._check_heartbeats(now)
                 self._write_status(now)
                 if self.on_tick is not None:
                     self.on_tick(self)

@@ -157,3 +157,16 @@ def test_group_pipes_are_0660(fifo_dir):
     assert stat.S_IMODE(os.lstat(p.parent).st_mode) == 0o750
     with pytest.raises(PipeError, match="no such group"):
         pipes.ensure_fifo(fifo_dir / "h" / "command", group="no-such-group-xyz")
+
+
+def test_bad_frames_logged_rate_limited(fifo_dir, caplog):
+    path = fifo_dir / "command"
+    r = FifoReader(path)
+    with caplog.at_level("WARNING"):
+        for _ in range(5):
+            fd = os.open(path, os.O_WRONLY | os.O_NONBLOCK)
+            os.write(fd, b"\x00garbage")
+            os.close(fd)
+            r.read()
+    assert r.decoder.garbage_bytes == 40
+    assert len([m for m in caplog.messages if "garbage byte" in m]) == 1

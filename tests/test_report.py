@@ -60,3 +60,19 @@ def test_plot_written(tmp_path):
     p = tmp_path / "r.png"
     plot_report(series_from_records(_records()), str(p))
     assert p.stat().st_size > 10_000
+
+
+def test_hold_before_the_first_estimate_is_no_reference_step():
+    recs = _records()
+    early = [{"pipe": "command", "t_rx": -1.0 + 0.048 * k, "frame": {
+        "t_send": -1.0 + 0.048 * k, "t_capture": -1.0 + 0.048 * k, "u_mA": 0.0, "ref_mm": 0.0,
+        "est_mm": 0.0, "mode": "hold", "beam_hold": True}} for k in range(20)]
+    m = compute_metrics(series_from_records(early + recs))
+    assert m["settling_time_s"] == pytest.approx(np.log(10.0), abs=0.05)
+    assert m["fused_std_static_mm"] == pytest.approx(0.3, rel=0.15)
+
+
+def test_no_world_samples_gives_nulls_not_a_crash():
+    recs = [r for r in _records() if r["pipe"] != "world"]
+    m = compute_metrics(series_from_records(recs))
+    assert m["settling_time_s"] is None and m["rmse_mm"]["fused"] is None

@@ -11,8 +11,8 @@ from tests.conftest import pid_alive
 
 def test_killed_child_restarts_alone_and_flapping_child_goes_fatal(fifo_dir):
     specs = [ChildSpec("actuator", ("actuator", "--fifo-dir", str(fifo_dir)), essential=True),
-             # exits at once, every time: a child that cannot start
-             ChildSpec("tracker.flappy", ("status", "--fifo-dir", str(fifo_dir)))]
+             # a usage error (exit 2) at once, every time: a child that cannot start
+             ChildSpec("tracker.flappy", ("tap", "no-such-pipe"))]
     events = {}
 
     def tick(sup):
@@ -58,3 +58,30 @@ def test_default_specs_start_order_and_args(fifo_dir):
     assert [s.name for s in default_specs(str(fifo_dir), config=None, sim=True,
                                           central=False)] == \
         ["actuator", "tracker.xbox360", "tracker.kinect_v2"]
+
+
+def test_clean_exit_is_not_restarted(fifo_dir):
+    specs = [ChildSpec("tracker.done", ("status", "--fifo-dir", str(fifo_dir)))]
+    sup = Supervisor(specs, fifo_dir=fifo_dir, duration_s=4.0, status_line=False)
+    assert sup.run() == 0
+    row = sup.table()["tracker.done"]
+    assert row["state"] == "exited" and row["restarts"] == 0 and row["last_exit"] == 0
+
+
+def test_hung_child_is_killed_and_restarted(fifo_dir):
+    specs = [ChildSpec("actuator", ("actuator", "--fifo-dir", str(fifo_dir)), essential=True)]
+    events = {}
+
+    def tick(sup):
+        row = sup.table()["actuator"]
+        if "stopped" not in events and row["state"] == "up":
+            events["stopped"] = row["pid"]
+            os.kill(row["pid"], signal.SIGSTOP)  # alive, but its loop no longer runs
+        if "stopped" in events and row["pid"] not in (None, events["stopped"]):
+            events["new"] = row["pid"]
+
+    sup = Supervisor(specs, fifo_dir=fifo_dir, duration_s=12.0, startsecs=1.5, hang_s=2.0,
+                     on_tick=tick, status_line=False)
+    sup.run()
+    assert "new" in events and sup.table()["actuator"]["restarts"] == 1
+    assert not pid_alive(events["stopped"])

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import logging
 import math
+import os
 import select
 import time
 from collections import deque
@@ -18,7 +19,8 @@ from collections import deque
 import numpy as np
 
 from ..cli import add_common
-from ..config import load_config
+from ..config import Config, load_config
+from ..errors import ConfigError
 from ..pipes import FifoReader, ensure_dir, pipe_path
 from ..proc import Lifecycle
 from ..status import StatusWriter
@@ -39,11 +41,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="stop after S seconds (default: run until SIGTERM/Ctrl-C)")
 
 
-def make_backend(name: str, cfg, fifo_dir, *, t0: float):
-    """The backend called ``name``: ``sim`` (plant + world state) or ``myrio``."""
+def make_backend(name: str, cfg: Config, fifo_dir: str | os.PathLike, *, t0: float):
+    """The backend called ``name``: ``sim`` (plant + world state) or ``myrio``.
+
+    ``t0`` is the start time, monotonic seconds. The sim plant steps at its model's period,
+    which must equal ``actuator.ts_s``.
+    """
     if name == "sim":
         from .sim_backend import SimBackend
-        return SimBackend(fifo_dir, cfg.sim, t0=t0)
+        backend = SimBackend(fifo_dir, cfg.sim, t0=t0)
+        if not math.isclose(backend.ts, cfg.actuator.ts_s, rel_tol=1e-6):
+            raise ConfigError(f"actuator.ts_s = {cfg.actuator.ts_s:g} s: expected the sim "
+                              f"plant's period {backend.ts:g} s")
+        return backend
     from .myrio import MyRioClient
     return MyRioClient(cfg.actuator.myrio_host, cfg.actuator.myrio_port)
 
@@ -55,6 +65,8 @@ def _percentile_ms(values: deque, q: float) -> float | None:
 
 def run(args: argparse.Namespace) -> int:
     cfg = load_config(args.config)
+    if args.duration is not None and not args.duration > 0:
+        raise ConfigError(f"--duration: expected > 0 s, found {args.duration!r}")
     group = cfg.pipes.group or None
     fifo = ensure_dir(args.fifo_dir, group=group)
     reader = FifoReader(pipe_path(fifo, "command"), group=group)
@@ -72,6 +84,16 @@ def run(args: argparse.Namespace) -> int:
     last: CommandFrame | None = None
     n_applied = stale = 0
     state = "waiting"
+
+    def counters(state: str, valves) -> dict:
+        return dict(state=state, backend=backend.name, inlet_mA=valves.inlet_mA,
+                    outlet_mA=valves.outlet_mA, commands_applied=n_applied,
+                    commands_stale=stale, rejected=reader.decoder.rejected,
+                    garbage_bytes=reader.decoder.garbage_bytes, seq_gaps=reader.seq_gaps,
+                    watchdog_trips=watchdog.trips,
+                    latency_ms={"p50": _percentile_ms(latency, 50),
+                                "p99": _percentile_ms(latency, 99), "n": len(latency)})
+
     try:
         now = t_start
         while not life.should_stop() and now < end:
@@ -89,7 +111,8 @@ def run(args: argparse.Namespace) -> int:
                     backend.start(now)
                     applied = map_command(cmd.u_mA, cmd.mode, limits)
                     backend.set_valves(applied, now)
-                    latency.append(now - cmd.t_capture)
+                    if cmd.mode == "track":  # capture → applied; a hold has no camera frame
+                        latency.append(now - cmd.t_capture)
                     n_applied += 1
                     last = cmd
                     state = cmd.mode
@@ -100,22 +123,10 @@ def run(args: argparse.Namespace) -> int:
                 backend.set_valves(CLOSED, now)
                 state = "watchdog"
             backend.tick(now)
-            status.update(
-                now, state=state, backend=backend.name, inlet_mA=applied.inlet_mA,
-                outlet_mA=applied.outlet_mA, commands_applied=n_applied, commands_stale=stale,
-                rejected=reader.decoder.rejected, garbage_bytes=reader.decoder.garbage_bytes,
-                seq_gaps=reader.seq_gaps, watchdog_trips=watchdog.trips,
-                latency_ms={"p50": _percentile_ms(latency, 50), "p99": _percentile_ms(latency, 99),
-                            "n": len(latency)})
+            status.update(now, **counters(state, applied))
     finally:
         backend.close()
-        status.update(time.monotonic(), force=True, state="stopped", backend=backend.name,
-                      inlet_mA=0.0, outlet_mA=0.0, commands_applied=n_applied,
-                      commands_stale=stale, rejected=reader.decoder.rejected,
-                      garbage_bytes=reader.decoder.garbage_bytes, seq_gaps=reader.seq_gaps,
-                      watchdog_trips=watchdog.trips,
-                      latency_ms={"p50": _percentile_ms(latency, 50),
-                                  "p99": _percentile_ms(latency, 99), "n": len(latency)})
+        status.update(time.monotonic(), force=True, **counters("stopped", CLOSED))
         reader.close()
         log.info("actuator stopped: valves closed")
     return 0
