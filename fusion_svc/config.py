@@ -173,7 +173,7 @@ class CentralConfig:
     op_current_mA: float = 100.0
     fusion_q_quiet: float = 0.02
     fusion_q_move: float = 30.0
-    fusion_tau_quiet_s: float = 300.0
+    fusion_tau_quiet_s: float = 1000.0
     fusion_tau_move_s: float = 0.5
     noise_window_s: float = 30.0
     disagreement_bias_mm: float = 5.0

@@ -8,7 +8,7 @@ noise (22.7 mm² Xbox, 11.5 mm² v2). Each frame reaches central 10–30 ms afte
 (detection time), so frames arrive out of capture order across cameras. Central ticks every
 0.048 s: frames that have arrived are fed to the method, the safety gate
 (:class:`~fusion_svc.central.safety.SafetyMonitor`, 0.5 s timeout) picks the healthy sensors
-and the method fuses them at the tick; the χ² disagreement test runs beside it.
+and the method fuses them at the tick; the CUSUM disagreement test runs beside it.
 
 Scenarios (30 s each, the event at 10 s, the first 3 s — filter start-up — not scored):
 ``static`` head at 700 mm; ``step`` a 10 mm raise (minimum-jerk over 2 s: the plant moves
@@ -18,13 +18,17 @@ smoothly); ``drift`` 0.3 mm/s; ``dropout`` the v2 tracker dies for 5 s and resta
 case where NEES can be judged (with the real cameras' noise the filters' R = 70/60 mm²
 overstates it 3–5×, so every method's NEES is far below 2 whatever the fusion does).
 
+Every scenario is run ``mc_runs`` times (4 seeds; ticks pooled: a single 30 s run of the slow
+``adaptive`` filter holds too few independent NEES values to tell 90 % from 95 %).
 Per method and scenario: ``rmse_mm`` of the fused depth against truth, ``nees_mean``,
 ``nees_in_bounds`` (fraction of ticks with the 2-dof NEES inside the two-sided 95 % χ² bounds
 [0.0506, 7.38]), ``rmse_ratio_vs_centralized``; beside them ``fused_std_mm`` (std of the
-fused-depth error) and ``max_step_mm`` (largest tick-to-tick jump of the fused-depth error).
-``disagreement`` runs the χ² test (:class:`~fusion_svc.central.safety.DisagreementTest` on
-the carried cross-covariance) over 10 seeds of a 5 mm Xbox bias at 10 s — the delay to the
-first flag — and over 120 s of a static head — false-alarm episodes per minute.
+fused-depth error, per run, rms over runs) and ``max_step_mm`` (largest tick-to-tick jump of
+the fused-depth error).
+``disagreement`` runs central's CUSUM test
+(:class:`~fusion_svc.central.disagreement.CusumDisagreement`, ``h`` = 10) over 20 seeds of a
+5 mm Xbox bias at 10 s — the delay to the first flag — and over 10 min of a static head —
+false-alarm episodes; ``tradeoff`` repeats both for other thresholds on the same data.
 ``real_data`` replays
 ``../shared/data/srs2015/sensor_logs/tracks`` (see :func:`replay_real_tracks`).
 """
@@ -43,10 +47,12 @@ import numpy as np
 
 from .. import motion
 from ..central.fusion import DEFAULT_METHOD, METHODS, make_fuser
-from ..central.safety import DisagreementTest, SafetyMonitor
+from ..central.disagreement import CusumDisagreement
+from ..central.safety import SafetyMonitor
 from ..wire import TrackFrame
 
 __all__ = ["Scenario", "SCENARIOS", "matched_scenario", "simulate_frames", "score_method",
+           "score_runs",
            "flag_times", "disagreement_stats", "run_bench",
            "replay_real_tracks", "add_arguments", "run"]
 
@@ -180,9 +186,16 @@ def _central_ticks(sc: Scenario, frames: list[TrackFrame], fuser: Any, safety: S
         yield t, safety.assess(t).healthy
 
 
-def score_method(method: str, sc: Scenario, frames: list[TrackFrame]) -> dict[str, float]:
+def score_method(method: str, sc: Scenario, frames: list[TrackFrame], *,
+                 params: Any = None) -> dict[str, float]:
     """Run one method over one scenario's frames; the metrics of the module docstring."""
-    fuser = make_fuser(method, sigma_a2=Q)
+    err, nees = _errors(method, sc, frames, params)
+    return _metrics(err, nees)
+
+
+def _errors(method: str, sc: Scenario, frames: list[TrackFrame],
+            params: Any) -> tuple[np.ndarray, np.ndarray]:
+    fuser = make_fuser(method, sigma_a2=Q, params=params)
     err, nees = [], []
     for t, healthy in _central_ticks(sc, frames, fuser, SafetyMonitor(timeout_s=0.5)):
         est = fuser.estimate(t, healthy) if healthy else None
@@ -191,67 +204,111 @@ def score_method(method: str, sc: Scenario, frames: list[TrackFrame]) -> dict[st
         e = est.x - np.array(sc.truth(t))
         err.append(e)
         nees.append(float(e @ np.linalg.solve(est.P, e)))
-    err_a, nees_a = np.array(err), np.array(nees)
+    return np.array(err).reshape(-1, 2), np.array(nees)
+
+
+def _metrics(err_a: np.ndarray, nees_a: np.ndarray, *, runs: int = 1) -> dict[str, float]:
+    """Metrics of the pooled ticks of ``runs`` runs (each run's rows in order)."""
+    per_run = np.array_split(err_a[:, 0], runs)
     return {
         "rmse_mm": float(np.sqrt(np.mean(err_a[:, 0] ** 2))),
         "nees_mean": float(np.mean(nees_a)),
         "nees_in_bounds": float(np.mean((nees_a >= NEES_BOUNDS[0]) & (nees_a <= NEES_BOUNDS[1]))),
-        "fused_std_mm": float(np.std(err_a[:, 0])),
-        "max_step_mm": float(np.max(np.abs(np.diff(err_a[:, 0])))),
+        "fused_std_mm": float(np.sqrt(np.mean([np.var(e) for e in per_run]))),
+        "max_step_mm": float(max(np.max(np.abs(np.diff(e))) for e in per_run)),
     }
 
 
-def flag_times(sc: Scenario, frames: list[TrackFrame]) -> np.ndarray:
-    """``(t, flagged)`` rows of the χ² disagreement test at each tick with two healthy tracks."""
-    fuser = make_fuser("bar-shalom-campo", sigma_a2=Q)
-    test = DisagreementTest()
+def score_runs(method: str, runs: list[tuple[Scenario, list[TrackFrame]]], *,
+               params: Any = None) -> dict[str, float]:
+    """One method over several runs (Monte Carlo) of a scenario, ticks pooled: a single
+    30 s run holds only ~15 independent NEES values of the slow ``adaptive`` filter, too few
+    to tell a 90 % from a 95 % in-bounds fraction."""
+    parts = [_errors(method, sc, fr, params) for sc, fr in runs]
+    n = min(len(e) for e, _ in parts)
+    err = np.concatenate([e[:n] for e, _ in parts])
+    nees = np.concatenate([v[:n] for _, v in parts])
+    return _metrics(err, nees, runs=len(parts))
+
+
+def flag_times(sc: Scenario, frames: list[TrackFrame], *, h: float = 10.0) -> np.ndarray:
+    """``(t, flagged)`` rows of the CUSUM disagreement test
+    (:class:`~fusion_svc.central.disagreement.CusumDisagreement`, threshold ``h``) at each
+    tick with two healthy tracks."""
+    test = CusumDisagreement(h=h)
+    safety = SafetyMonitor(timeout_s=0.5)
     rows = []
-    for t, healthy in _central_ticks(sc, frames, fuser, SafetyMonitor(timeout_s=0.5)):
-        pair = fuser.pair(t, healthy) if len(healthy) == 2 else None
-        if pair is None:
+    i, t = 0, 0.0
+    while t < sc.duration_s:
+        t += TS
+        while i < len(frames) and frames[i].t_send <= t:
+            safety.add(frames[i])
+            test.add(frames[i])
+            i += 1
+        if len(safety.assess(t).healthy) != 2:
             test.reset()
             continue
-        (x1, P1), (x2, P2), P12 = pair
-        rows.append((t, test.update(x1, x2, P1 + P2 - P12 - P12.T).flagged))
+        rows.append((t, test.update(t).flagged))
     return np.array(rows, dtype=float).reshape(-1, 2)
 
 
-def disagreement_stats(*, seed: int, runs: int = 10, quiet_s: float = 120.0) -> dict[str, Any]:
-    """The χ² test over several seeds: delay from a 5 mm Xbox bias (at 10 s) to the flag, and
-    false-alarm episodes on a static head with no bias."""
-    delays = []
+def disagreement_stats(*, seed: int, runs: int = 20, quiet_s: float = 600.0,
+                       h: float = 10.0, tradeoff: tuple[float, ...] = (5.0, 7.0, 9.0, 11.0)
+                       ) -> dict[str, Any]:
+    """The CUSUM test over several seeds: delay from a 5 mm Xbox bias (at 10 s) to the flag,
+    and false-alarm episodes over ``quiet_s`` of a static head with no bias; for threshold
+    ``h`` (central's default) and, in ``tradeoff``, for other thresholds on the same data."""
+    bias_runs = []
     for k in range(runs):
-        sc = Scenario("bias", _static, duration_s=16.0, bias=("xbox360", 10.0, 5.0))
-        rows = flag_times(sc, simulate_frames(sc, seed=seed + 1000 + k))
-        hit = rows[(rows[:, 0] >= 10.0) & (rows[:, 1] > 0)]
-        delays.append(float(hit[0, 0] - 10.0) if len(hit) else math.inf)
+        sc = Scenario("bias", _static, duration_s=14.0, bias=("xbox360", 10.0, 5.0))
+        bias_runs.append((sc, simulate_frames(sc, seed=seed + 1000 + k)))
     quiet = Scenario("static", _static, duration_s=quiet_s)
-    rows = flag_times(quiet, simulate_frames(quiet, seed=seed + 2000))
-    rows = rows[rows[:, 0] >= WARMUP_S + 5.0]
-    episodes = int(np.sum(np.diff(np.r_[0.0, rows[:, 1]]) > 0))
-    d = np.array(delays)
-    return {"bias_mm": 5.0, "runs": runs,
-            "delay_s": [None if not math.isfinite(x) else round(x, 3) for x in delays],
-            "delay_median_s": float(np.median(d)),
-            "within_0_5_s": float(np.mean(d <= 0.5)),
-            "false_episodes_per_min": episodes / ((rows[-1, 0] - rows[0, 0]) / 60.0),
-            "false_flag_fraction": float(np.mean(rows[:, 1]))}
+    quiet_frames = simulate_frames(quiet, seed=seed + 2000)
+
+    def one(hh: float) -> dict[str, Any]:
+        delays = []
+        for sc, fr in bias_runs:
+            rows = flag_times(sc, fr, h=hh)
+            hit = rows[(rows[:, 0] >= 10.0) & (rows[:, 1] > 0)]
+            delays.append(float(hit[0, 0] - 10.0) if len(hit) else math.inf)
+        rows = flag_times(quiet, quiet_frames, h=hh)
+        rows = rows[rows[:, 0] >= WARMUP_S + 5.0]
+        episodes = int(np.sum(np.diff(np.r_[0.0, rows[:, 1]]) > 0))
+        d = np.array(delays)
+        return {"h": hh,
+                "delay_s": [None if not math.isfinite(x) else round(x, 3) for x in delays],
+                "delay_median_s": float(np.median(d)),
+                "delay_p90_s": float(np.quantile(d, 0.9)),
+                "within_0_5_s": float(np.mean(d <= 0.5)),
+                "false_episodes": episodes,
+                "false_episodes_per_min": episodes / ((rows[-1, 0] - rows[0, 0]) / 60.0),
+                "false_flag_fraction": float(np.mean(rows[:, 1]))}
+
+    out: dict[str, Any] = {"test": "cusum", "bias_mm": 5.0, "runs": runs,
+                           "quiet_s": quiet_s} | one(h)
+    out["tradeoff"] = [{k: v for k, v in one(hh).items() if k != "delay_s"}
+                       for hh in tradeoff if hh != h]
+    return out
 
 
 def run_bench(*, seed: int = 2015, scenarios: tuple[Scenario, ...] = SCENARIOS,
-              matched: bool = True, disagreement_runs: int = 10,
-              quiet_s: float = 120.0) -> dict[str, Any]:
-    """All methods × ``scenarios`` (+ ``matched``); the JSON document of the issue (plus the
-    extras of the module docstring)."""
+              matched: bool = True, disagreement_runs: int = 20,
+              quiet_s: float = 600.0, mc_runs: int = 4) -> dict[str, Any]:
+    """All methods × ``scenarios`` (+ ``matched``), each over ``mc_runs`` seeds; the JSON
+    document of the issue (plus the extras of the module docstring)."""
     doc: dict[str, Any] = {"scenarios": {}, "default": DEFAULT_METHOD,
                            "settings": {"sigma_a2": Q, "R_filter_mm2": R_FILTER,
                                         "noise_var_mm2": NOISE_VAR, "ts_s": TS,
                                         "warmup_s": WARMUP_S, "seed": seed,
+                                        "mc_runs": mc_runs,
                                         "nees_bounds": list(NEES_BOUNDS)}}
     runs = scenarios + ((matched_scenario(seed + 99),) if matched else ())
     for k, sc in enumerate(runs):
-        frames = simulate_frames(sc, seed=seed + k)
-        res = {m: score_method(m, sc, frames) for m in METHODS}
+        batch = []
+        for r in range(mc_runs):
+            sc_r = matched_scenario(seed + 99 + 7919 * r) if sc.name == "matched" and r else sc
+            batch.append((sc_r, simulate_frames(sc_r, seed=seed + k + 7919 * r)))
+        res = {m: score_runs(m, batch) for m in METHODS}
         ref = res["centralized"]["rmse_mm"]
         doc["scenarios"][sc.name] = {
             m: {key: round(v, 5) for key, v in (r | {"rmse_ratio_vs_centralized":
@@ -319,7 +376,7 @@ def replay_real_tracks(path: Path, *, dt: float = 1 / 30) -> dict[str, Any] | No
                            "rms_diff_vs_logged_fused_mm": float(np.sqrt(np.mean((fused - fu)
                                                                                 ** 2))),
                            "mean_mm": float(np.mean(fused))}
-        row["centralized"] = "n/a: no raw measurements were logged"
+        row["centralized"] = row["adaptive"] = "n/a: no raw measurements were logged"
         out["runs"][run_name] = row
     return out
 

@@ -2,7 +2,7 @@
 
 :class:`CentralCore` is handed its components (a :class:`~.fusion.Fuser`, a
 :class:`~.safety.SafetyMonitor`, an :class:`~.lqg.LQGController`, a :class:`~.reference.Reference`
-and optionally a :class:`~.safety.DisagreementTest`) and is called once per control period
+and optionally a :class:`~.disagreement.CusumDisagreement`) and is called once per control period
 with the time; the process loop (:mod:`fusion_svc.central.loop`) owns the pipes and the clock.
 """
 
@@ -16,7 +16,8 @@ from ..wire import TrackFrame
 from .fusion import FusedEstimate, Fuser
 from .lqg import LQGController
 from .reference import Reference
-from .safety import HOLD_U_MA, DisagreementTest, SafetyDecision, SafetyMonitor
+from .disagreement import CusumDisagreement
+from .safety import HOLD_U_MA, SafetyDecision, SafetyMonitor
 
 __all__ = ["Tick", "CentralCore"]
 
@@ -52,7 +53,7 @@ class CentralCore:
     """Central's pure per-tick logic. Call :meth:`add` for every frame, :meth:`tick` per period."""
 
     def __init__(self, *, fuser: Fuser, safety: SafetyMonitor, lqg: LQGController,
-                 reference: Reference, disagreement: DisagreementTest | None = None) -> None:
+                 reference: Reference, disagreement: CusumDisagreement | None = None) -> None:
         self.fuser = fuser
         self.safety = safety
         self.lqg = lqg
@@ -66,6 +67,8 @@ class CentralCore:
         """Feed one track frame (arrival order)."""
         self.safety.add(frame)
         self.fuser.add(frame)
+        if self.disagreement is not None:
+            self.disagreement.add(frame)
 
     def _disagreement_reason(self, t: float, healthy: tuple[str, ...]) -> str:
         if self.disagreement is None or len(healthy) != 2:
@@ -73,17 +76,13 @@ class CentralCore:
                 self.disagreement.reset()
             self.last_disagreement = None
             return ""
-        pair = getattr(self.fuser, "pair", None)
-        tracks = pair(t, healthy) if pair is not None else None
-        if tracks is None:
-            return ""
-        (x1, P1), (x2, P2), P12 = tracks
-        res = self.disagreement.update(x1, x2, P1 + P2 - P12 - P12.T)
+        res = self.disagreement.update(t)
         self.last_disagreement = res.statistic
         if not res.flagged:
             return ""
-        return (f"tracks disagree: {healthy[0]} − {healthy[1]} = {x1[0] - x2[0]:+.1f} mm, "
-                f"χ² {res.statistic:.1f} > {res.threshold:.1f}")
+        a, b = self.disagreement.a, self.disagreement.b
+        return (f"cameras disagree: {a} − {b} ≈ {res.diff_mm:+.1f} mm, "
+                f"CUSUM {res.statistic:.1f} ≥ {res.threshold:.1f}")
 
     def tick(self, t: float) -> Tick:
         """Run one control period at time ``t`` (s)."""

@@ -19,46 +19,60 @@ control instant with the constant-velocity model of :mod:`fusion_svc.motion`
     share the motion model and its process noise, so their errors are correlated and this
     ``P_F`` is over-confident (see issue #4 for the methods that fix it).
 
-``bar-shalom-campo``, ``ci``, ``centralized``
-    See :mod:`fusion_svc.central.fusion_bsc`, :mod:`fusion_svc.central.fusion_ci` and
-    :mod:`fusion_svc.central.fusion_kf`.
+``bar-shalom-campo``, ``ci``, ``centralized``, ``adaptive``
+    See :mod:`fusion_svc.central.fusion_bsc`, :mod:`fusion_svc.central.fusion_ci`,
+    :mod:`fusion_svc.central.fusion_kf` and :mod:`fusion_svc.central.fusion_imm`.
 
 Time: a frame whose ``t_capture`` is not newer than the one already held for its sensor is
 late or out of order; it is ignored and counted in :attr:`Fuser.late` (a newer estimate of the
 same filter already contains everything it carries). Frames of the two cameras may arrive out
 of capture order relative to each other: the cross-covariance recursion and the centralized
-filter insert them in capture order (a short replay window). A tracker restart (``seq`` going
+filters insert them in capture order (a short replay window). A tracker restart (``seq`` going
 back, or a new ``src``) restarts the cross-covariance at 0.
 
-Default method: ``bar-shalom-campo``
-------------------------------------
-Chosen from ``fusion-svc bench fusion`` (seed 2015; RMSE ratio to ``centralized`` / mean NEES /
-fraction of ticks with NEES inside the 95 % bounds)::
+Default method: ``adaptive``
+----------------------------
+Chosen from ``fusion-svc bench fusion`` (seed 2015, 4 Monte-Carlo runs of 30 s per scenario,
+the real cameras' noise 22.7 / 11.5 mm² under the trackers' declared 70 / 60 mm²; RMSE ratio to
+``centralized`` / mean NEES / fraction of ticks with the 2-dof NEES inside the 95 % bounds /
+std of the fused depth error, mm)::
 
-                 static        step          drift         dropout       bias          matched
-    naive        0.965/.21/.71 0.989/.37/.80 0.962/.21/.73 0.980/.22/.77 0.996/2.1/.93 0.991/2.36/.92
-    bsc          0.962/.18/.65 0.988/.30/.76 0.960/.18/.67 0.976/.19/.73 0.990/1.8/.91 0.991/1.78/.95
-    ci           1.182/.18/.65 1.271/.29/.78 1.236/.19/.70 1.160/.18/.71 0.899/.83/.67 1.402/1.97/.97
-    centralized  1.000/.21/.71 1.000/.33/.77 1.000/.21/.73 1.000/.22/.77 1.000/1.9/.92 1.000/2.06/.92
+              static          step            drift           dropout         bias
+    naive     .96/.20/.71/.77 .98/.35/.78/.90 .97/.22/.73/.80 .98/.19/.72/.83 1.0/2.2/.90/1.3
+    bsc       .96/.17/.65/.77 .98/.28/.74/.90 .97/.19/.68/.80 .98/.17/.67/.83 .99/1.9/.89/1.3
+    ci        1.27/.19/.70/1. 1.24/.27/.75/1. 1.26/.20/.73/1. 1.20/.18/.68/1. .83/.69/.65/1.7
+    central.  1.0/.20/.72/.80 1.0/.32/.78/.92 1.0/.22/.74/.82 1.0/.19/.72/.84 1.0/2.0/.90/1.3
+    adaptive  .45/.69/.92/.35 .86/27./.88/.79 .48/.93/.94/.37 .48/.82/.91/.39 .69/.80/.97/.83
 
-- Accuracy: ``bar-shalom-campo`` is within 1 % of ``centralized`` or better everywhere (it
-  beats it with the real cameras' noise, where the filters' R = 70/60 mm² overstates the
-  noise and the ``centralized`` filter is no longer the optimum); ``ci`` is 16–40 % worse
-  (better only under the bias, by leaning on one camera) and jumps by up to 10 mm when ω
-  flips between the tracks.
-- Honesty: in ``matched`` (truth and noise drawn from the filters' own model, the only case
-  where NEES can be judged) ``naive`` is over-confident (mean NEES 2.36 > 2: it ignores
-  the common process noise), ``bar-shalom-campo`` is consistent (1.78, 95 % in bounds).
-  With the real cameras' noise every method has NEES ≈ 0.2 (below the bounds 30 % of the
-  time): the trackers' R is 3–5× the real noise, which no fusion rule can undo.
-- ``centralized`` needs every raw measurement in time order and replays a window each tick;
-  the track methods only need the newest frame of each sensor (and the gains for P₁₂).
+- Honesty: every track method and ``centralized`` inherit the declared ``R`` (3–5× the real
+  noise): NEES ≈ 0.2, only 65–78 % of ticks inside the bounds. ``adaptive`` estimates each
+  camera's real noise from the tracker innovations the frames carry
+  (:mod:`~fusion_svc.central.noise`) and is close to consistent: 91–97 % inside the bounds,
+  except during the 10 mm raise (88–89 %, over these and 6 other seeds): at its onset the
+  IMM needs ~0.5 s to move to its moving model, and the quiet model's small rate variance
+  makes those ticks' NEES large (mean 27). Mean NEES 0.7–0.9 at rest (< 2: the quiet model
+  allows a motion these runs do not have).
+- Accuracy: ``adaptive`` has half the RMSE of ``centralized`` at rest (static fused std
+  0.35–0.40 mm over seeds, target ≤ 0.5; every other method 0.77–0.80 mm, limited by the
+  trackers' fast σ_a² = 2000), 0.86× during the 10 mm raise (but its largest tick-to-tick
+  step of the error is 4.0 mm at the raise's onset vs 1.4 mm) and 0.69× with a biased camera
+  (weights from the real noise). In the closed-loop demo (45 s, one run each) the fused
+  error during the controlled raise lagged ~0.5 mm more than with ``naive``.
+- Where it is worse: in the bench's ``matched`` run (truth drawn from the trackers' own
+  model: a head accelerating all the time at σ_a ≈ 45 mm/s², noise at the declared R) the
+  quiet prior is wrong: RMSE 1.34× ``centralized``, NEES inside the bounds 35 %. A head on
+  the bladder (identified time constant ~8 s) does not move like that; if it did, use
+  ``central.fusion = "centralized"`` or raise ``central.fusion_q_move`` /
+  ``fusion_tau_move_s`` (q_move 60, τ_move 2 s: matched 1.08×, 78 %; the raise's in-bounds
+  fraction then drops to 0.89 and the static std rises to ~0.45 mm).
+- ``ci`` is 20–27 % worse and jumps when ω flips; ``bar-shalom-campo`` is the best of the
+  track-only methods (no raw measurements needed: the method to use when ``z`` is not sent).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Collection, Mapping, Protocol
+from typing import Any, Callable, Collection, Mapping, Protocol
 
 import numpy as np
 
@@ -233,40 +247,48 @@ class NaiveFuser(TrackFuser):
         return self._result(t, [f for f, _, _ in tr], P_F @ info_x, P_F)
 
 
-def _bsc(sigma_a2: float) -> Fuser:
+def _bsc(sigma_a2: float, params: Any) -> Fuser:
     from .fusion_bsc import BarShalomCampoFuser
     return BarShalomCampoFuser(sigma_a2=sigma_a2)
 
 
-def _ci(sigma_a2: float) -> Fuser:
+def _ci(sigma_a2: float, params: Any) -> Fuser:
     from .fusion_ci import CovarianceIntersectionFuser
     return CovarianceIntersectionFuser(sigma_a2=sigma_a2)
 
 
-def _kf(sigma_a2: float) -> Fuser:
+def _kf(sigma_a2: float, params: Any) -> Fuser:
     from .fusion_kf import CentralizedFuser
     return CentralizedFuser(sigma_a2=sigma_a2)
 
 
-#: method name → factory(sigma_a2)
-METHODS: dict[str, Callable[[float], Fuser]] = {
-    "naive": lambda q: NaiveFuser(sigma_a2=q),
+def _adaptive(sigma_a2: float, params: Any) -> Fuser:
+    from .fusion_imm import AdaptiveFuser
+    return AdaptiveFuser(sigma_a2=sigma_a2, params=params)
+
+
+#: method name → factory(sigma_a2, params); ``params``: the
+#: :class:`~fusion_svc.central.fusion_imm.ImmParams` of ``adaptive`` (None: defaults)
+METHODS: dict[str, Callable[[float, Any], Fuser]] = {
+    "naive": lambda q, _: NaiveFuser(sigma_a2=q),
     "bar-shalom-campo": _bsc,
     "ci": _ci,
     "centralized": _kf,
+    "adaptive": _adaptive,
 }
 
 #: the method central uses unless told otherwise (why: see the module docstring)
-DEFAULT_METHOD = "bar-shalom-campo"
+DEFAULT_METHOD = "adaptive"
 
 
-def make_fuser(method: str, *, sigma_a2: float) -> Fuser:
+def make_fuser(method: str, *, sigma_a2: float, params: Any = None) -> Fuser:
     """Build the fuser named ``method`` (one of :data:`METHODS`).
 
     Parameters
     ----------
     method : str, fusion method name
     sigma_a2 : float, mm²/s⁴, acceleration variance of the trackers' motion model (> 0)
+    params : :class:`~fusion_svc.central.fusion_imm.ImmParams` of ``adaptive``, or None
 
     Raises
     ------
@@ -279,4 +301,4 @@ def make_fuser(method: str, *, sigma_a2: float) -> Fuser:
     if not (isinstance(sigma_a2, (int, float)) and np.isfinite(sigma_a2) and sigma_a2 > 0):
         raise ConfigError(f"fusion sigma_a2: expected a finite number > 0 mm²/s⁴, "
                           f"found {sigma_a2!r}")
-    return METHODS[method](float(sigma_a2))
+    return METHODS[method](float(sigma_a2), params)

@@ -19,7 +19,7 @@ checkpoint is skipped and counted (:attr:`CentralizedFuser.skipped`).
 from __future__ import annotations
 
 import bisect
-from typing import Collection
+from typing import Any, Collection
 
 import numpy as np
 
@@ -53,39 +53,68 @@ class CentralizedFuser(TrackFuser):
         super().__init__(sigma_a2=sigma_a2)
         self.window_s = float(window_s)
         self.skipped = 0
-        self._ckpt: tuple[float, np.ndarray, np.ndarray] | None = None
+        self._ckpt: Any = None   # the filter state at the checkpoint (see _initial)
         self._events: list[tuple[float, int, str, float, float]] = []  # (t, n, sensor, z, R)
         self._n = 0
         self._fold_sensors: frozenset[str] | None = None
 
+    # --- the steps a variant overrides (state: whatever _initial returns) ---------------
+    def _initial(self, frame: TrackFrame) -> tuple[float, np.ndarray, np.ndarray]:
+        """The filter state started from the first frame with a measurement."""
+        x, P = frame_state(frame)
+        return frame.t_capture, x, P
+
+    def _measurement(self, frame: TrackFrame) -> tuple[float, float] | None:
+        """``(z, R)`` of a frame for the filter (mm, mm²), or None to skip it."""
+        return None if frame.z is None else (float(frame.z), float(frame.R))
+
+    def _step(self, state: tuple[float, np.ndarray, np.ndarray], te: float, sensor: str,
+              z: float, R: float) -> tuple[float, np.ndarray, np.ndarray]:
+        """Predict ``state`` to ``te`` and update it with ``z`` (variance ``R``)."""
+        t, x, P = state
+        x, P = motion.predict(x, P, max(0.0, te - t), self.sigma_a2)
+        x, P = kf_update(x, P, z, R)
+        return max(t, te), x, P
+
+    def _output(self, state: tuple[float, np.ndarray, np.ndarray],
+                t: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(x, P)`` of ``state`` predicted to the control instant ``t``."""
+        t_k, x, P = state
+        return motion.predict(x, P, max(0.0, t - t_k), self.sigma_a2)
+
+    @staticmethod
+    def _time(state) -> float:
+        return state[0]
+
+    # --- the time-ordered replay window -------------------------------------------------
     def add(self, frame: TrackFrame) -> None:
         if not self._store.add(frame):
             return
         self.cross.add(frame)
-        if frame.z is None:
+        self._accepted(frame)
+        m = self._measurement(frame)
+        if m is None:
             return
         if self._ckpt is None:
-            x, P = frame_state(frame)
-            self._ckpt = (frame.t_capture, x, P)
+            self._ckpt = self._initial(frame)
             return
-        if frame.t_capture < self._ckpt[0]:
+        if frame.t_capture < self._time(self._ckpt):
             self.skipped += 1
             return
         self._n += 1
-        bisect.insort(self._events, (frame.t_capture, self._n, frame.sensor, frame.z, frame.R))
+        bisect.insort(self._events, (frame.t_capture, self._n, frame.sensor, *m))
         self._fold(self._events[-1][0] - self.window_s)
 
-    def _run(self, state: tuple[float, np.ndarray, np.ndarray],
-             events: list[tuple[float, int, str, float, float]],
-             sensors: frozenset[str] | None) -> tuple[float, np.ndarray, np.ndarray]:
-        t, x, P = state
+    def _accepted(self, frame: TrackFrame) -> None:
+        """Hook: every frame the store kept (before its measurement is queued)."""
+
+    def _run(self, state, events: list[tuple[float, int, str, float, float]],
+             sensors: frozenset[str] | None):
         for te, _, s, z, R in events:
             if sensors is not None and s not in sensors:
                 continue
-            x, P = motion.predict(x, P, max(0.0, te - t), self.sigma_a2)
-            x, P = kf_update(x, P, z, R)
-            t = max(t, te)
-        return t, x, P
+            state = self._step(state, te, s, z, R)
+        return state
 
     def _fold(self, t_keep: float) -> None:
         n = bisect.bisect_left(self._events, (t_keep,))
@@ -99,6 +128,5 @@ class CentralizedFuser(TrackFuser):
             return None
         used = frozenset(f.sensor for f in frames)
         self._fold_sensors = used
-        t_k, x, P = self._run(self._ckpt, self._events, used)
-        x, P = motion.predict(x, P, max(0.0, t - t_k), self.sigma_a2)
+        x, P = self._output(self._run(self._ckpt, self._events, used), t)
         return self._result(t, frames, x, P)

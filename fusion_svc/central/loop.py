@@ -33,7 +33,9 @@ from .core import CentralCore, Tick
 from .fusion import METHODS, make_fuser
 from .lqg import LQGController, load_controller_model
 from .reference import Reference, parse_ref_script
-from .safety import DisagreementTest, SafetyMonitor
+from .disagreement import CusumDisagreement
+from .fusion_imm import ImmParams
+from .safety import SafetyMonitor
 
 __all__ = ["add_arguments", "run", "build_core", "NAME"]
 
@@ -74,11 +76,16 @@ def build_core(cfg: Config, *, fusion: str | None = None, ref_mm: float | None =
                         u_min_mA=-cfg.actuator.max_outlet_mA, u_max_mA=cfg.actuator.max_inlet_mA)
     if ref_mm is None and c.ref_mm > 0:
         ref_mm = c.ref_mm
+    params = ImmParams(q_quiet=c.fusion_q_quiet, q_move=c.fusion_q_move,
+                       tau_quiet=c.fusion_tau_quiet_s, tau_move=c.fusion_tau_move_s,
+                       noise_window_s=c.noise_window_s)
     return CentralCore(
-        fuser=make_fuser(fusion or c.fusion, sigma_a2=cfg.tracker.sigma_a2),
+        fuser=make_fuser(fusion or c.fusion, sigma_a2=cfg.tracker.sigma_a2, params=params),
         safety=SafetyMonitor(SENSORS, timeout_s=c.sensor_timeout_s),
         lqg=lqg, reference=Reference(ref_mm, parse_ref_script(ref_script)),
-        disagreement=DisagreementTest())
+        disagreement=CusumDisagreement(SENSORS, bias_mm=c.disagreement_bias_mm,
+                                       h=c.disagreement_h, noise_q=c.fusion_q_quiet,
+                                       noise_window_s=c.noise_window_s))
 
 
 class _Loop:
@@ -136,8 +143,15 @@ class _Loop:
             commands_sent=self.writer.sent, commands_dropped=self.writer.dropped,
             commands_unconnected=self.writer.unconnected,
             ticks=self.ticks, tick_overruns=self.overruns,
-            disagreement_chi2=self.core.last_disagreement,
+            disagreement_cusum=self.core.last_disagreement,
+            noise_R_mm2=self._noise(),
             cross_cov=self._cross_counters())
+
+    def _noise(self) -> dict[str, float] | None:
+        noise = getattr(self.core.fuser, "noise", None)
+        if noise is None:
+            return None
+        return {s: round(noise.R(s), 3) for s in SENSORS if noise.samples(s)}
 
     def _cross_counters(self) -> dict[str, int] | None:
         cross = getattr(self.core.fuser, "cross", None)

@@ -10,9 +10,11 @@ Policy (pure: frames and the time are passed in):
   never enter.
 - No healthy sensor → mode ``hold``, ``beam_hold`` True, ``u = 0`` (the actuator closes both
   valves on hold), with the reason naming each sensor's problem.
-- A disagreement between the two tracks (a χ² test, see :class:`DisagreementTest`) keeps the
-  loop in ``track`` but sets ``beam_hold`` with the reason: the head position is not
-  trustworthy enough to irradiate, yet keeping the valves controlled is safer than freezing.
+- A disagreement between the two cameras (central's test is the CUSUM of
+  :mod:`fusion_svc.central.disagreement`; :class:`DisagreementTest` here is the earlier
+  per-tick χ² test on the tracks, kept for comparison) keeps the loop in ``track`` but sets
+  ``beam_hold`` with the reason: the head position is not trustworthy enough to irradiate,
+  yet keeping the valves controlled is safer than freezing.
 """
 
 from __future__ import annotations

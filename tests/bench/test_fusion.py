@@ -44,7 +44,8 @@ def test_score_method_metrics():
 def test_bench_json_shape(tmp_path, monkeypatch):
     quick = bench.run_bench
     monkeypatch.setattr(bench, "run_bench", lambda seed: quick(
-        seed=seed, scenarios=(SHORT,), matched=False, disagreement_runs=1, quiet_s=10.0))
+        seed=seed, scenarios=(SHORT,), matched=False, disagreement_runs=1, quiet_s=10.0,
+        mc_runs=2))
     out = tmp_path / "fusion.json"
     args = argparse.Namespace(json=str(out), seed=7, tracks=tmp_path / "absent")
     assert bench.run(args) == 0
@@ -56,8 +57,25 @@ def test_bench_json_shape(tmp_path, monkeypatch):
         assert {"rmse_mm", "nees_mean", "nees_in_bounds", "rmse_ratio_vs_centralized"} <= set(v)
     assert row["centralized"]["rmse_ratio_vs_centralized"] == 1.0
     assert doc["real_data"].startswith("skipped")
-    assert {"delay_median_s", "within_0_5_s", "false_episodes_per_min"} <= set(
-        doc["disagreement"])
+    dis = doc["disagreement"]
+    assert {"delay_median_s", "within_0_5_s", "false_episodes_per_min", "tradeoff"} <= set(dis)
+    assert [r["h"] for r in dis["tradeoff"]] == [5.0, 7.0, 9.0, 11.0]
+
+
+def test_monte_carlo_pools_the_runs():
+    runs = [(SHORT, bench.simulate_frames(SHORT, seed=s)) for s in (3, 4)]
+    one = [bench.score_method("adaptive", sc, fr) for sc, fr in runs]
+    both = bench.score_runs("adaptive", runs)
+    assert both["rmse_mm"] == pytest.approx(np.sqrt(np.mean([r["rmse_mm"] ** 2 for r in one])),
+                                            rel=0.02)
+    assert min(r["nees_in_bounds"] for r in one) <= both["nees_in_bounds"] <= max(
+        r["nees_in_bounds"] for r in one)
+
+
+def test_cusum_flags_a_bias_and_not_a_static_head():
+    sc = bench.Scenario("b", bench._static, duration_s=14.0, bias=("xbox360", 10.0, 5.0))
+    rows = bench.flag_times(sc, bench.simulate_frames(sc, seed=11), h=10.0)
+    assert not rows[rows[:, 0] < 10.0, 1].any() and rows[rows[:, 0] > 13.0, 1].all()
 
 
 def test_real_tracks_replay():

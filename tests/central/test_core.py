@@ -8,13 +8,14 @@ from fusion_svc.central.core import CentralCore
 from fusion_svc.central.fusion import NaiveFuser
 from fusion_svc.central.lqg import LQGController
 from fusion_svc.central.reference import Reference
-from fusion_svc.central.safety import DisagreementTest, SafetyMonitor
+from fusion_svc.central.disagreement import CusumDisagreement
+from fusion_svc.central.safety import SafetyMonitor
 
 
 def _core(ref=None):
     return CentralCore(fuser=NaiveFuser(sigma_a2=2000.0), safety=SafetyMonitor(timeout_s=0.5),
                        lqg=LQGController(), reference=Reference(ref),
-                       disagreement=DisagreementTest())
+                       disagreement=CusumDisagreement())
 
 
 def test_hold_before_any_frame():
@@ -37,12 +38,22 @@ def test_tracks_with_fresh_frames_then_holds_on_timeout(track):
     assert t.ref_mm == pytest.approx(700.0) and t.est_mm == pytest.approx(700.0)
 
 
-def test_disagreeing_tracks_set_beam_hold(track):
+def test_disagreeing_cameras_set_beam_hold(track):
     c = _core()
     P = ((6.4, 10.9), (10.9, 38.1))
     for k in range(6):
         t0 = 10.0 + 0.048 * k
-        c.add(track("xbox360", t0 - 0.01, (700.0, 0.0), P, seq=k))
-        c.add(track("kinect_v2", t0 - 0.01, (712.0, 0.0), P, seq=k))
+        c.add(track("xbox360", t0 - 0.01, (700.0, 0.0), P, z=700.0, R=70.0, seq=k))
+        c.add(track("kinect_v2", t0 - 0.01, (712.0, 0.0), P, z=712.0, seq=k))
         t = c.tick(t0)
-    assert t.mode == "track" and t.beam_hold and "tracks disagree" in t.reason
+    # declared R (no innovations yet): v = 130 mm² per tick, LLR +(5·12 − 12.5)/130 = 0.37
+    # per tick is not enough in 6 ticks; the statistic grows, the flag is not yet up
+    assert t.mode == "track" and not t.beam_hold
+    assert c.last_disagreement == pytest.approx(6 * (5 * 12 - 12.5) / 130.0)
+    for k in range(6, 40):
+        t0 = 10.0 + 0.048 * k
+        c.add(track("xbox360", t0 - 0.01, (700.0, 0.0), P, z=700.0, R=70.0, seq=k))
+        c.add(track("kinect_v2", t0 - 0.01, (712.0, 0.0), P, z=712.0, seq=k))
+        t = c.tick(t0)
+    assert t.mode == "track" and t.beam_hold and "cameras disagree" in t.reason
+    assert "kinect_v2 − xbox360 ≈ +12.0 mm" in t.reason  # sensors in sorted order

@@ -84,8 +84,12 @@ def test_central_commands_at_ts_tracks_then_holds(tmp_path, central):
     assert len(frames) >= 0.8 * DURATION_S / 0.048
     fed = [f for t, f in got if t_first <= t < t_first + FEED_S - 0.1]
     assert fed and all(f.mode == "track" and not f.beam_hold for f in fed)
-    assert all(f.est_mm == pytest.approx(700.5, abs=0.2) and f.ref_mm == pytest.approx(
-        700.5, abs=0.2) for f in fed)
+    # the default (adaptive) filter starts at the first camera's track and converges to the
+    # two cameras' mean; the reference is the first fused depth, then held
+    assert all(700.0 - 1e-6 <= f.est_mm <= 701.0 + 1e-6 for f in fed)
+    assert all(f.est_mm == pytest.approx(700.5, abs=0.2) for f in fed[len(fed) // 2:])
+    assert all(f.ref_mm == pytest.approx(fed[0].ref_mm) for f in fed)
+    assert fed[0].ref_mm == pytest.approx(700.5, abs=0.5)
     assert all(f.t_capture < f.t_send for f in fed)
     late = [f for t, f in got if t > t_first + FEED_S + 0.6]
     assert late and all(f.mode == "hold" and f.beam_hold and f.u_mA == 0.0 for f in late)
