@@ -71,6 +71,7 @@ std of the fused depth error, mm)::
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import Any, Callable, Collection, Mapping, Protocol
 
@@ -173,7 +174,7 @@ class TrackStore:
         return [self.newest[s] for s in sorted(set(sensors)) if s in self.newest]
 
 
-class TrackFuser:
+class TrackFuser(ABC):
     """Base of the track-to-track methods: the newest track of each sensor, late frames
     ignored, and the two tracks' cross-covariance carried along
     (:class:`~fusion_svc.central.crosscov.CrossCovariance`) for :meth:`pair` and the methods
@@ -214,8 +215,9 @@ class TrackFuser:
         (_, x1, P1), (_, x2, P2) = tr
         return (x1, P1), (x2, P2), self.cross.at(t)
 
+    @abstractmethod
     def estimate(self, t: float, sensors: Collection[str]) -> FusedEstimate | None:
-        raise NotImplementedError
+        """Fuse the tracks of ``sensors`` at time ``t`` (each method's rule)."""
 
     @staticmethod
     def _result(t: float, frames: list[TrackFrame], x: np.ndarray,

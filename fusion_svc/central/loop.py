@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import logging
 import math
+import re
 import select
 import time
 from typing import Any
@@ -40,6 +41,7 @@ from .safety import SafetyMonitor
 __all__ = ["add_arguments", "run", "build_core", "NAME"]
 
 log = logging.getLogger(__name__)
+_NUMBER = re.compile(r"[-+]?\d+(?:\.\d+)?")
 
 #: process name (status file, frame ``src``)
 NAME = "central"
@@ -105,7 +107,7 @@ class _Loop:
         self.ticks = 0
         self.overruns = 0
         self.last: Tick | None = None
-        self._last_reason = ""
+        self._last_reason: tuple = ("", False, "")
 
     def drain(self, sensor: str) -> None:
         for f in self.readers[sensor].read():
@@ -120,10 +122,12 @@ class _Loop:
                              t_capture=tick.t_capture, u_mA=tick.u_mA, mode=tick.mode,
                              beam_hold=tick.beam_hold, ref_mm=tick.ref_mm, est_mm=tick.est_mm)
         self.writer.send(frame)
-        if tick.reason != self._last_reason:
+        # log when the situation changes, not when its numbers do ("silent for 1.20 s" → 1.25)
+        key = (tick.mode, tick.beam_hold, _NUMBER.sub("#", tick.reason))
+        if key != self._last_reason:
             (log.warning if tick.reason else log.info)(
                 "%s", tick.reason or f"mode {tick.mode}: all clear")
-            self._last_reason = tick.reason
+            self._last_reason = key
 
     def write_status(self, now: float, *, force: bool = False, state: str | None = None) -> None:
         t = self.last
@@ -162,8 +166,15 @@ class _Loop:
     def run(self, life: Lifecycle, duration: float | None) -> int:
         t0 = time.monotonic()
         end = math.inf if duration is None else t0 + duration
-        k = 1
         fds = {r.fileno(): s for s, r in self.readers.items()}
+        try:
+            self._loop(life, t0, end, fds)
+        finally:  # whatever happened, the actuator gets a final hold and the pipes are closed
+            self.stop()
+        return 0
+
+    def _loop(self, life: Lifecycle, t0: float, end: float, fds: dict[int, str]) -> None:
+        k = 1
         while not life.should_stop():
             now = time.monotonic()
             if now >= end:
@@ -184,8 +195,6 @@ class _Loop:
             self.overruns += missed
             k += missed + 1
             self.write_status(now)
-        self.stop()
-        return 0
 
     def stop(self) -> None:
         now = time.monotonic()
