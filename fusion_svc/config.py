@@ -17,13 +17,15 @@ Example::
 
 from __future__ import annotations
 
+import collections.abc
 import dataclasses
 import math
 import tomllib
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from types import MappingProxyType
+from typing import Any, Mapping
 
 from .errors import ConfigError
 
@@ -114,7 +116,7 @@ class TrackerConfig:
     roi_min_neighbors: int = 2
     gate_nis: float = 25.0
     detector: str = "cpu"
-    sensors: dict[str, SensorConfig] = field(default_factory=_default_sensors)
+    sensors: Mapping[str, SensorConfig] = field(default_factory=_default_sensors)
 
     def __post_init__(self) -> None:
         _check(self.sigma_a2 > 0, "tracker.sigma_a2", "> 0", self.sigma_a2)
@@ -136,6 +138,7 @@ class TrackerConfig:
                "'auto', 'cpu', 'opencl' or 'cuda'", self.detector)
         for name in self.sensors:
             _check(name in SENSORS, "tracker.sensors", f"names in {SENSORS}", name)
+        object.__setattr__(self, "sensors", MappingProxyType(dict(self.sensors)))  # read-only
 
 
 @dataclass(frozen=True, slots=True)
@@ -249,7 +252,7 @@ class SimConfig:
     dead_band_mA: float = 60.0
     saturation_mA: float = 190.0
     travel_mm: float = 80.0
-    noise_var_mm2: dict[str, float] = field(
+    noise_var_mm2: Mapping[str, float] = field(
         default_factory=lambda: {"xbox360": 22.7, "kinect_v2": 11.5})
     dropout_prob: float = 0.01
     warmup_drift_mm: float = 3.0
@@ -266,6 +269,7 @@ class SimConfig:
         _check(0 <= self.dropout_prob < 1, "sim.dropout_prob", "0 <= p < 1", self.dropout_prob)
         for k, v in self.noise_var_mm2.items():
             _check(k in SENSORS and v >= 0, f"sim.noise_var_mm2.{k}", "a sensor and >= 0", v)
+        object.__setattr__(self, "noise_var_mm2", MappingProxyType(dict(self.noise_var_mm2)))
 
 
 @dataclass(frozen=True, slots=True)
@@ -290,7 +294,7 @@ def _coerce(key: str, tp: Any, value: Any, default: Any) -> Any:
     origin = typing.get_origin(tp)
     if dataclasses.is_dataclass(tp):
         return _build(tp, value, key, base=default)
-    if origin is dict:
+    if origin in (dict, collections.abc.Mapping):
         _check(isinstance(value, dict), key, "a table", value)
         _, vtype = typing.get_args(tp)
         out = dict(default or {})

@@ -1,7 +1,8 @@
 """Constant-velocity motion model of the head depth, shared by the local trackers and central.
 
 State ``x = [d, ḋ]`` (mm, mm/s). With the discrete white-noise acceleration model of variance
-``q`` (mm²/s⁴ · s, i.e. σ_a²):
+``q = σ_a²`` (mm²/s⁴; the discrete white-noise-acceleration form, acceleration constant
+over each step):
 
 .. math::
 

@@ -46,3 +46,14 @@ def test_bad_toml_and_missing_file(tmp_path):
         load_config(p)
     with pytest.raises(ConfigError, match="cannot read"):
         load_config(tmp_path / "nope.toml")
+
+
+def test_config_cannot_be_mutated_after_start():
+    import dataclasses
+    c = load_config(None)
+    with pytest.raises(TypeError):
+        c.sim.noise_var_mm2["kinect_v2"] = -1.0
+    with pytest.raises(TypeError):
+        c.tracker.sensors["xbox360"] = None
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        c.central.ts_s = 1.0
