@@ -44,46 +44,71 @@ def _parse(line: bytes, max_mA: float) -> tuple[int, ValveCurrents]:
 
 
 def serve(outputs, sock: socket.socket, *, watchdog_s: float = 0.25, max_mA: float = 190.0,
-          should_stop=lambda: False) -> None:
-    """Serve one client at a time on the listening ``sock`` until ``should_stop()``."""
+          max_line: int = 4096, should_stop=lambda: False) -> None:
+    """Serve one controller at a time on the listening ``sock`` until ``should_stop()``.
+
+    A new connection replaces a client that has been silent past the watchdog (a host that
+    crashed leaves a half-open socket); otherwise it is refused. Any socket error, an overlong
+    line or a malformed command closes the valves; socket errors also drop the client.
+    """
     outputs.write(CLOSED)
     sel = selectors.DefaultSelector()
     sel.register(sock, selectors.EVENT_READ)
     client: socket.socket | None = None
     buf = b""
     last = time.monotonic()
+
+    def drop() -> None:
+        nonlocal client, buf
+        outputs.write(CLOSED)
+        if client is not None:
+            sel.unregister(client)
+            client.close()
+        client, buf = None, b""
+
     try:
         while not should_stop():
             for key, _ in sel.select(timeout=watchdog_s / 2):
                 if key.fileobj is sock:
                     conn, _addr = sock.accept()
-                    if client is not None:
-                        conn.close()  # one controller at a time
+                    if client is not None and time.monotonic() - last <= watchdog_s:
+                        conn.close()  # one live controller at a time
                         continue
+                    if client is not None:
+                        log.warning("replacing a client silent for %.1f s",
+                                    time.monotonic() - last)
+                        drop()
                     client, buf, last = conn, b"", time.monotonic()
                     sel.register(client, selectors.EVENT_READ)
                     continue
-                data = client.recv(4096) if client else b""
-                if not data:
-                    outputs.write(CLOSED)
-                    if client is not None:
-                        sel.unregister(client)
-                        client.close()
-                    client = None
+                if client is None:
                     continue
-                buf += data
-                while b"\n" in buf:
-                    line, buf = buf.split(b"\n", 1)
-                    try:
-                        seq, currents = _parse(line, max_mA)
-                    except ValueError as exc:
-                        outputs.write(CLOSED)
-                        client.sendall((json.dumps({"ok": False, "error": str(exc)}) + "\n")
-                                       .encode())
+                try:
+                    data = client.recv(4096)
+                    if not data:
+                        drop()
                         continue
-                    outputs.write(currents)
-                    last = time.monotonic()
-                    client.sendall((json.dumps({"seq": seq, "ok": True}) + "\n").encode())
+                    buf += data
+                    if len(buf) > max_line and b"\n" not in buf:
+                        log.warning("client sent %d bytes without a newline: dropping it",
+                                    len(buf))
+                        drop()
+                        continue
+                    while b"\n" in buf:
+                        line, buf = buf.split(b"\n", 1)
+                        try:
+                            seq, currents = _parse(line, max_mA)
+                        except ValueError as exc:
+                            outputs.write(CLOSED)
+                            client.sendall((json.dumps({"ok": False, "error": str(exc)}) + "\n")
+                                           .encode())
+                            continue
+                        outputs.write(currents)
+                        last = time.monotonic()
+                        client.sendall((json.dumps({"seq": seq, "ok": True}) + "\n").encode())
+                except OSError as exc:  # reset, broken pipe, timeout: the link is gone
+                    log.warning("client link lost (%s)", exc)
+                    drop()
             if time.monotonic() - last > watchdog_s:
                 outputs.write(CLOSED)
     finally:

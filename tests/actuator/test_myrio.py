@@ -68,3 +68,18 @@ def test_missing_host_and_unreachable_agent():
     port.close()
     with pytest.raises(DeviceError, match="cannot connect"):
         MyRioClient("127.0.0.1", p)
+
+
+def test_agent_survives_a_reset_client_and_takes_the_next(agent):
+    import struct
+    session, port = agent
+    s = socket.create_connection(("127.0.0.1", port), timeout=1)
+    s.sendall(b'{"seq": 1, "ao0_mA": 80, "ao1_mA": 0}\n')
+    s.recv(4096)
+    s.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
+    s.close()  # RST, not FIN
+    c = MyRioClient("127.0.0.1", port, timeout_s=1.0)
+    c.set_valves(ValveCurrents(120.0, 0.0), 0.0)
+    assert c.errors == 0
+    assert session.log[-2][0] == "C.AO0" and session.log[-2][1] > 0
+    c.close()
