@@ -6,10 +6,10 @@ logged); blank lines are skipped (some logs have them between numbers). The sour
 :class:`~.capture.RGBDFrame` per value with ``z_mm`` set and no images, so the tracker bypasses
 detection and depth extraction and feeds ``z`` straight to its Kalman filter.
 
-Timing: sample ``k`` is due at ``t₀ + k/rate`` (monotonic, ``t₀`` = the first read) and carries
-that nominal time as ``t_capture``, so the filter's ``Δt = 1/rate`` exactly, whatever the
-scheduling jitter. A reader that falls behind gets the overdue samples at once (a log is data,
-nothing is skipped). A value of 0 is a logged dropout: the frame has ``z_mm = None``.
+Timing: samples are paced by :class:`~.pacing.Pacer` at ``rate`` and carry the time they were
+delivered as ``t_capture``, like a live camera's frames; a reader that falls more than one period
+behind restarts the schedule (no sample is dropped, the late one is stamped when it is
+delivered). A value of 0 is a logged dropout: the frame has ``z_mm = None``.
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ import numpy as np
 from ..config import Config
 from ..errors import ConfigError
 from .capture import RGBDFrame
+from .pacing import Pacer
 
 __all__ = ["DEFAULT_RATE_HZ", "read_depth_log", "parse_depth_log", "DepthLogSource",
            "open_source"]
@@ -108,9 +109,8 @@ class DepthLogSource:
         self.sensor = sensor
         self.values = np.asarray(values, dtype=np.float64)
         self.period_s = 1.0 / rate_hz
-        self._clock, self._sleep = clock, sleep
+        self.pacer = Pacer(rate_hz, clock=clock, sleep=sleep)
         self._k = 0
-        self._t0: float | None = None
         self._closed = False
 
     def __len__(self) -> int:
@@ -120,16 +120,10 @@ class DepthLogSource:
         """Wait until the next sample is due and return it; None after the last one."""
         if self._closed or self._k >= len(self):
             return None
-        now = self._clock()
-        if self._t0 is None:
-            self._t0 = now
-        due = self._t0 + self._k * self.period_s
-        if due > now:
-            self._sleep(due - now)
         v = float(self.values[self._k])
         self._k += 1
-        return RGBDFrame(colour=None, depth_mm=None, t_capture=due,
-                         z_mm=v if v > 0.0 else None)
+        t = self.pacer.wait()
+        return RGBDFrame(colour=None, depth_mm=None, t_capture=t, z_mm=v if v > 0.0 else None)
 
     def close(self) -> None:
         """Stop the stream (idempotent)."""

@@ -12,13 +12,9 @@ Depth, in order of preference:
                 (libfreenect ≥ 0.2; the default on a real device);
 ``mm``          ``DEPTH_MM``: mm in the depth camera's own geometry;
 ``raw11``       ``DEPTH_11BIT``: raw 11-bit disparity ``r`` (2047 = no return), converted here
-                with the Kinect-360 disparity model (OpenKinect, N. Burrus)
-
-                .. math:: z = \\frac{1000}{a r + b}\\ \\text{mm},\\quad a = -0.0030711016,\\
-                          b = 3.3309495161
-
-                (the mode used under ``fakenect``, whose dumps hold raw disparity and whose
-                Debian 0.5.3 build knows no other depth format).
+                with the Kinect-360 disparity model of :mod:`.kinect360`,
+                ``z = 1000 / (a r + b)`` mm (the mode used under ``fakenect``, whose dumps
+                hold raw disparity and whose Debian 0.5.3 build knows no other depth format).
 
 In ``raw11`` and ``mm`` the depth image is taken as aligned to the colour image
 (``colour_to_depth`` = identity): on a real Kinect 360 the two cameras are 25 mm apart, a
@@ -37,8 +33,11 @@ is a :class:`~fusion_svc.errors.DeviceError` (newer fakenect builds loop the dum
 exists (written by the dump writer), each frame carries the true depth of its dump frame,
 matched by device timestamp.
 
-The blocking binding calls run on a daemon thread, so that a stalled device cannot hang the
-loop: :meth:`FreenectSource.read` waits at most :data:`FRAME_TIMEOUT_S`.
+The blocking binding calls run on a daemon thread (:class:`TimedCaller`), so that a stalled
+device cannot hang the loop: :meth:`FreenectSource.read` waits at most :data:`FRAME_TIMEOUT_S`.
+A call that timed out stays blocked in the binding; libfreenect's sync API is not thread-safe,
+so no further call is made while it is (the source raises
+:class:`~fusion_svc.errors.DeviceError`, the tracker exits 1 and its supervisor restarts it).
 """
 
 from __future__ import annotations
@@ -58,15 +57,13 @@ import numpy as np
 from ..config import Config
 from ..errors import ConfigError, DeviceError
 from .capture import IDENTITY_MAPPING, RGBDFrame
+from .kinect360 import raw11_to_mm
 
-__all__ = ["RAW11_INVALID", "FRAME_TIMEOUT_S", "DEPTH_MODES", "INSTALL_HINT", "raw11_lut",
-           "raw11_to_mm", "call_with_timeout", "load_binding", "select_depth_mode", "read_truth",
-           "FreenectSource", "open_source"]
+__all__ = ["FRAME_TIMEOUT_S", "DEPTH_MODES", "INSTALL_HINT", "TimedCaller", "load_binding",
+           "select_depth_mode", "read_truth", "FreenectSource", "open_source"]
 
 log = logging.getLogger(__name__)
 
-#: raw disparity value of a pixel with no return
-RAW11_INVALID = 2047
 #: longest wait for one frame, s (the Kinect delivers one every 33 ms)
 FRAME_TIMEOUT_S = 2.0
 #: depth modes, best first
@@ -76,39 +73,7 @@ INSTALL_HINT = ("install Debian's libfreenect-dev (and libfreenect-bin for faken
                 "'kinect' extra: pip install 'fusion-svc[kinect]' (builds the 'freenect' "
                 "binding with Cython and numpy)")
 
-# Kinect-360 disparity model (OpenKinect): z[m] = 1 / (a·raw + b)
-_RAW_A = -0.0030711016
-_RAW_B = 3.3309495161
 _BINDING_FORMAT = {"registered": "DEPTH_REGISTERED", "mm": "DEPTH_MM", "raw11": "DEPTH_11BIT"}
-
-
-def raw11_lut(*, max_mm: float = 10_000.0) -> np.ndarray:
-    """Lookup table raw disparity → depth in mm (uint16, 0 = invalid), 2048 entries.
-
-    ``lut[r] = round(1000 / (a·r + b))`` where that is in ``(0, max_mm]``; ``lut[2047] = 0``.
-    """
-    r = np.arange(RAW11_INVALID + 1, dtype=np.float64)
-    den = _RAW_A * r + _RAW_B
-    with np.errstate(divide="ignore"):
-        z = np.where(den > 0, 1000.0 / den, 0.0)
-    z[(z > max_mm) | (r >= RAW11_INVALID)] = 0.0
-    lut = np.rint(z).astype(np.uint16)
-    lut.setflags(write=False)
-    return lut
-
-
-_LUT = raw11_lut()
-
-
-def raw11_to_mm(raw: np.ndarray) -> np.ndarray:
-    """Depth image in mm (uint16, 0 = invalid) of a raw 11-bit disparity image (a new array).
-
-    Values above 2047 (not produced by the device) are treated as invalid.
-    """
-    r = np.asarray(raw)
-    if r.dtype != np.uint16:
-        raise ValueError(f"raw: expected a uint16 disparity image, found dtype {r.dtype}")
-    return _LUT[np.minimum(r, RAW11_INVALID)]
 
 
 def load_binding() -> ModuleType:
@@ -171,29 +136,85 @@ def read_truth(path: str | os.PathLike) -> dict[int, float]:
     return out
 
 
-def call_with_timeout(fn: Callable[[], Any], timeout_s: float, name: str) -> Any:
-    """Run the blocking ``fn`` on a daemon thread; :class:`TimeoutError` after ``timeout_s``.
+class TimedCaller:
+    """Blocking binding calls, one at a time, each on a daemon thread with a timeout.
 
-    A call that never returns (a stalled device, an ended fakenect dump) leaves only a daemon
-    thread behind, which does not keep the process alive.
+    A call that does not return within its timeout raises :class:`TimeoutError` and leaves
+    its thread blocked in the binding (a daemon thread: it does not keep the process alive).
+    While that thread is still blocked, every further call is refused with
+    :class:`~fusion_svc.errors.DeviceError`: the bindings are not thread-safe, and a retry
+    loop would otherwise pile up one stuck thread (and one concurrent binding call) per
+    timeout. If the abandoned call returns after all, ``on_late(result)`` runs on its thread
+    (e.g. to give a frame set back to the driver) and calls are accepted again.
+
+    Parameters
+    ----------
+    name : thread name and the prefix of the error messages
     """
-    box: list[tuple[bool, Any]] = []
 
-    def run() -> None:
-        try:
-            box.append((True, fn()))
-        except BaseException as exc:  # handed back to the caller
-            box.append((False, exc))
+    def __init__(self, name: str) -> None:
+        self.name = name
+        self._lock = threading.Lock()
+        self._stuck: threading.Thread | None = None
+        self.timeouts = 0
 
-    th = threading.Thread(target=run, name=name, daemon=True)
-    th.start()
-    th.join(timeout_s)
-    if not box:
-        raise TimeoutError(f"{name}: no result within {timeout_s} s")
-    ok, value = box[0]
-    if not ok:
-        raise value
-    return value
+    @property
+    def busy(self) -> bool:
+        """True while a call that timed out is still blocked in the binding."""
+        return self._stuck is not None and self._stuck.is_alive()
+
+    def __call__(self, fn: Callable[[], Any], timeout_s: float, *,
+                 on_late: Callable[[Any], None] | None = None) -> Any:
+        """``fn()``, or :class:`TimeoutError` after ``timeout_s`` seconds.
+
+        Raises
+        ------
+        DeviceError
+            An earlier call timed out and is still blocked in the binding.
+        TimeoutError
+            ``fn`` did not return within ``timeout_s``.
+        """
+        if self.busy:
+            raise DeviceError(f"{self.name}: an earlier call into the binding timed out and "
+                              "is still blocked; refusing a concurrent call (the binding is not "
+                              "thread-safe; restart the process)")
+        box: list[tuple[bool, Any]] = []
+        abandoned = False
+
+        def run() -> None:
+            try:
+                result: tuple[bool, Any] = (True, fn())
+            except BaseException as exc:  # handed back to the caller
+                result = (False, exc)
+            with self._lock:
+                late = abandoned
+                if not late:
+                    box.append(result)
+            if late and result[0] and on_late is not None:
+                try:
+                    on_late(result[1])
+                except Exception as exc:  # noqa: BLE001 — nobody is left to hand it to
+                    log.warning("%s: releasing a late result failed: %s", self.name, exc)
+
+        th = threading.Thread(target=run, name=self.name, daemon=True)
+        th.start()
+        th.join(timeout_s)
+        with self._lock:
+            if not box:
+                abandoned = True
+                self._stuck = th
+                self.timeouts += 1
+                raise TimeoutError(f"{self.name}: no result within {timeout_s} s")
+        ok, value = box[0]
+        if not ok:
+            raise value
+        return value
+
+
+def _check_sensor(sensor: str) -> None:
+    if sensor != "xbox360":
+        raise ConfigError(f"--source freenect drives a Kinect Xbox 360 (--sensor xbox360), "
+                          f"found --sensor {sensor!r}; a Kinect v2 uses --source freenect2")
 
 
 class FreenectSource:
@@ -215,9 +236,7 @@ class FreenectSource:
                  depth_mode: str | None = None, fakenect_path: str | os.PathLike | None = None,
                  frame_timeout_s: float = FRAME_TIMEOUT_S,
                  clock: Callable[[], float] = time.monotonic) -> None:
-        if sensor != "xbox360":
-            raise ConfigError(f"--source freenect drives a Kinect Xbox 360 (--sensor xbox360), "
-                              f"found --sensor {sensor!r}; a Kinect v2 uses --source freenect2")
+        _check_sensor(sensor)
         self.sensor = sensor
         self._b = binding
         self.index = index
@@ -231,6 +250,7 @@ class FreenectSource:
         self._video_fmt = binding.VIDEO_RGB
         self.frame_timeout_s = frame_timeout_s
         self._clock = clock
+        self._call = TimedCaller("freenect-grab")
         self._truth = read_truth(self.fakenect_path / "truth.csv") if self.fakenect_path else {}
         self._ended = False
         self._closed = False
@@ -255,8 +275,7 @@ class FreenectSource:
 
     def _grab(self) -> RGBDFrame | None:
         try:
-            d, colour, t = call_with_timeout(self._grab_raw, self.frame_timeout_s,
-                                             "freenect-grab")
+            d, colour, t = self._call(self._grab_raw, self.frame_timeout_s)
         except TimeoutError:
             if self.fakenect_path is not None:
                 log.info("freenect: no frame for %.1f s from fakenect: end of the dump %s",
@@ -285,7 +304,8 @@ class FreenectSource:
         Raises
         ------
         DeviceError
-            The device delivers nothing within :attr:`frame_timeout_s` or cannot be opened.
+            The device delivers nothing within :attr:`frame_timeout_s`, cannot be opened, or
+            an earlier read is still blocked in the binding.
         """
         if self._closed or self._ended:
             return None
@@ -295,14 +315,18 @@ class FreenectSource:
         return self._grab()
 
     def close(self) -> None:
-        """Stop libfreenect's capture thread (idempotent)."""
+        """Stop libfreenect's capture thread (idempotent; skipped while a read is still
+        blocked in the binding, which must not be entered concurrently)."""
         if self._closed:
             return
         self._closed = True
         stop = getattr(self._b, "sync_stop", None)
-        if stop is not None:
+        if stop is not None and self._call.busy:
+            log.warning("freenect: sync_stop skipped: a frame request is still blocked in "
+                        "libfreenect")
+        elif stop is not None:
             try:
-                call_with_timeout(stop, self.frame_timeout_s, "freenect-stop")
+                self._call(stop, self.frame_timeout_s)
             except TimeoutError:
                 log.warning("freenect: sync_stop did not return within %.1f s",
                             self.frame_timeout_s)
@@ -314,8 +338,6 @@ def open_source(arg: str | None, *, sensor: str, config: Config,
     itself at 30 Hz; ``rate_hz`` is ignored)."""
     if rate_hz is not None:
         log.warning("freenect: --rate %.3g ignored: the Kinect delivers 30 frames/s", rate_hz)
-    if sensor != "xbox360":
-        raise ConfigError(f"--source freenect drives a Kinect Xbox 360 (--sensor xbox360), "
-                          f"found --sensor {sensor!r}; a Kinect v2 uses --source freenect2")
+    _check_sensor(sensor)  # before the binding: a bad --sensor is a config error (exit 78)
     return FreenectSource(load_binding(), sensor=sensor,
                           fakenect_path=os.environ.get("FAKENECT_PATH") or None)

@@ -20,7 +20,10 @@ Two geometries are offered (``geometry=``):
 
 Depth pixels that are not finite or ≤ 0 become 0 (invalid); all images are copies, so the
 listener's frames are released before :meth:`Freenect2Source.read` returns. The blocking wait
-runs on a daemon thread with a timeout (the binding's wait has none).
+runs on a daemon thread with a timeout (the binding's wait has none;
+:class:`~.capture_freenect.TimedCaller`): a wait that timed out is never joined by a second one,
+and if it returns after all, its frame set is released on that thread (a
+``SyncMultiFrameListener`` holding an unreleased set takes no new frames).
 """
 
 from __future__ import annotations
@@ -36,7 +39,7 @@ import numpy as np
 from ..config import Config
 from ..errors import ConfigError, DeviceError
 from .capture import IDENTITY_MAPPING, RGBDFrame
-from .capture_freenect import FRAME_TIMEOUT_S, call_with_timeout
+from .capture_freenect import FRAME_TIMEOUT_S, TimedCaller
 
 __all__ = ["GEOMETRIES", "PIPELINES", "INSTALL_HINT", "load_binding", "depth_to_uint16",
            "Freenect2Source", "open_source"]
@@ -94,6 +97,12 @@ def _pipeline(binding: Any, name: str) -> Any:
                       "works with this pylibfreenect2 build")
 
 
+def _check_sensor(sensor: str) -> None:
+    if sensor != "kinect_v2":
+        raise ConfigError(f"--source freenect2 drives a Kinect v2 (--sensor kinect_v2), "
+                          f"found --sensor {sensor!r}; a Kinect 360 uses --source freenect")
+
+
 class Freenect2Source:
     """A Kinect v2 as a :class:`~.capture.Source`.
 
@@ -123,9 +132,7 @@ class Freenect2Source:
                  serial: str | None = None, pipeline: str = "auto",
                  frame_timeout_s: float = FRAME_TIMEOUT_S,
                  clock: Callable[[], float] = time.monotonic) -> None:
-        if sensor != "kinect_v2":
-            raise ConfigError(f"--source freenect2 drives a Kinect v2 (--sensor kinect_v2), "
-                              f"found --sensor {sensor!r}; a Kinect 360 uses --source freenect")
+        _check_sensor(sensor)
         if geometry not in GEOMETRIES:
             raise ConfigError(f"freenect2 geometry: expected one of {GEOMETRIES}, found "
                               f"{geometry!r}")
@@ -141,6 +148,8 @@ class Freenect2Source:
         self._clock = clock
         self._closed = False
         self.frames = 0
+        self._wait_call = TimedCaller("freenect2-wait")
+        self._close_call = TimedCaller("freenect2-close")
         self._fn = binding.Freenect2()
         n = self._fn.enumerateDevices()
         if n <= 0:
@@ -195,12 +204,13 @@ class Freenect2Source:
         Raises
         ------
         DeviceError
-            No frame within :attr:`frame_timeout_s`.
+            No frame within :attr:`frame_timeout_s`, or an earlier wait is still blocked.
         """
         if self._closed:
             return None
         try:
-            frames = call_with_timeout(self._wait, self.frame_timeout_s, "freenect2-wait")
+            frames = self._wait_call(self._wait, self.frame_timeout_s,
+                                     on_late=self._listener.release)
         except TimeoutError:
             raise DeviceError(f"Kinect v2 {self.serial}: no frame within "
                               f"{self.frame_timeout_s} s (unplugged or stalled?)") from None
@@ -220,8 +230,8 @@ class Freenect2Source:
         self._closed = True
         for step in (self._device.stop, self._device.close):
             try:
-                call_with_timeout(step, self.frame_timeout_s, "freenect2-close")
-            except (TimeoutError, RuntimeError) as exc:
+                self._close_call(step, self.frame_timeout_s)
+            except (TimeoutError, RuntimeError) as exc:  # DeviceError is a RuntimeError
                 log.warning("freenect2: %s failed: %s", step.__name__, exc)
 
 
@@ -232,8 +242,6 @@ def open_source(arg: str | None, *, sensor: str, config: Config,
     if rate_hz is not None:
         log.warning("freenect2: --rate %.3g ignored: the Kinect v2 delivers 30 frames/s",
                     rate_hz)
-    if sensor != "kinect_v2":
-        raise ConfigError(f"--source freenect2 drives a Kinect v2 (--sensor kinect_v2), "
-                          f"found --sensor {sensor!r}; a Kinect 360 uses --source freenect")
+    _check_sensor(sensor)  # before the binding: a bad --sensor is a config error (exit 78)
     sc = config.tracker.sensors[sensor]
     return Freenect2Source(load_binding(), sensor=sensor, colour_size=(sc.width, sc.height))

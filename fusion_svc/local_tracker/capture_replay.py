@@ -10,17 +10,21 @@ A recording is a directory::
                           BGR), ``depth_mm`` ((h, w) uint16 mm, 0 = invalid), ``t_capture``
                           (float64 s); an array is absent where the frame had none
 
-:class:`FrameSaver` writes it from the tracker loop: :meth:`~FrameSaver.save` only queues the
+:class:`~.frame_saver.FrameSaver` writes it from the tracker loop: :meth:`~.frame_saver.FrameSaver.save` only queues the
 frame; one background thread compresses (zlib level 1, ~20 ms per 640×480 frame, off the loop's
 core) and writes; a full queue drops the frame and counts it, so recording never slows the
 tracker. ``index.json`` is rewritten atomically every :data:`INDEX_EVERY_S` and at
-:meth:`~FrameSaver.close`; a recording cut off before its first index is still readable (the
+:meth:`~.frame_saver.FrameSaver.close`; a recording cut off before its first index is still readable (the
 reader then takes the frames in file order with the ``t_capture`` stored in each archive).
 
-:class:`ReplaySource` plays it back: frame ``k`` is due at ``t₀ + (t_k − t_first)`` (monotonic
-``t₀`` = the first read), or at ``t₀ + k/rate`` with ``--rate``, and carries that nominal time
-as ``t_capture``, so the filter sees the recorded frame intervals. A reader that falls behind
-gets the overdue frames at once: nothing is skipped, a replay is reproducible.
+:class:`ReplaySource` plays it back through :class:`~.pacing.Pacer`: frame ``k`` is due the
+recorded interval ``t_k − t_{k−1}`` (or ``1/rate`` with ``--rate``) after the previous one and
+carries the time it was delivered as ``t_capture``, like a live camera's frame; a reader that
+falls more than one period behind restarts the schedule (every frame is still delivered, late
+ones stamped when they are). A frame file that cannot be read is skipped, counted in
+:attr:`ReplaySource.bad` and logged at most every :data:`LOG_EVERY_S`; the next frame keeps
+its place in the recorded timeline.
+
 """
 
 from __future__ import annotations
@@ -30,8 +34,6 @@ import json
 import logging
 import math
 import os
-import queue
-import threading
 import time
 import zipfile
 from pathlib import Path
@@ -42,22 +44,27 @@ import numpy as np
 from ..config import Config
 from ..errors import ConfigError
 from .capture import IDENTITY_MAPPING, RGBDFrame
+from .pacing import Pacer
 
-__all__ = ["FORMAT", "VERSION", "INDEX", "INDEX_EVERY_S", "FrameSaver", "ReplaySource",
-           "load_index", "load_frame", "open_source"]
+__all__ = ["FORMAT", "VERSION", "INDEX", "INDEX_EVERY_S", "LOG_EVERY_S", "ReplaySource",
+           "load_index", "load_frame", "npz_bytes", "open_source"]
 
 log = logging.getLogger(__name__)
 
 FORMAT = "fusion-svc-rgbd"
 VERSION = 1
 INDEX = "index.json"
-#: how often the saver rewrites index.json while recording, s
+#: how often the saver (:mod:`.frame_saver`) rewrites index.json while recording, s
 INDEX_EVERY_S = 5.0
+#: a repeated warning (unreadable replay frames) is logged at most this often, s
+LOG_EVERY_S = 5.0
+#: nominal rate of a recording without two distinct timestamps, Hz
+_DEFAULT_RATE_HZ = 30.0
 
 
 # ---------------------------------------------------------------- archives (pure-ish helpers)
 
-def _npz_bytes(frame: RGBDFrame, *, compresslevel: int) -> bytes:
+def npz_bytes(frame: RGBDFrame, *, compresslevel: int) -> bytes:
     """One frame as the bytes of a compressed ``.npz`` (readable by ``numpy.load``)."""
     arrays: dict[str, np.ndarray] = {"t_capture": np.float64(frame.t_capture)}
     if frame.colour is not None:
@@ -183,130 +190,6 @@ def load_index(directory: str | os.PathLike) -> tuple[str | None, list[dict[str,
     return sensor, entries
 
 
-# ---------------------------------------------------------------- writer
-
-class FrameSaver:
-    """Record frames into a directory (see the module notes), off the caller's thread.
-
-    Parameters
-    ----------
-    directory : created if absent; must not hold a recording already
-    sensor : written into the index (the replay checks it)
-    max_queue : frames waiting to be written; a full queue drops new frames (counted)
-    compresslevel : zlib level, 1 (fast) .. 9
-    clock : monotonic time source (index rewrite interval)
-
-    Attributes
-    ----------
-    saved, dropped : frames written / refused because the writer was behind
-    error : the exception that stopped the writer thread, or None
-    """
-
-    def __init__(self, directory: str | os.PathLike, *, sensor: str | None = None,
-                 max_queue: int = 8, compresslevel: int = 1,
-                 clock: Callable[[], float] = time.monotonic) -> None:
-        self.dir = Path(directory)
-        if (self.dir / INDEX).exists() or any(self.dir.glob("*.npz")):
-            raise ConfigError(f"--save-frames: {self.dir} already holds a recording; choose "
-                              "an empty directory")
-        if not 1 <= compresslevel <= 9:
-            raise ConfigError(f"--save-frames: compresslevel expected 1..9, found "
-                              f"{compresslevel!r}")
-        try:
-            self.dir.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise ConfigError(f"--save-frames: cannot create {self.dir}: {exc.strerror}") \
-                from None
-        self.sensor = sensor
-        self.compresslevel = compresslevel
-        self._clock = clock
-        self._q: queue.Queue[tuple[int, RGBDFrame] | None] = queue.Queue(max_queue)
-        self._entries: list[dict[str, Any]] = []
-        self._lock = threading.Lock()
-        self._next = 0
-        self._last_index = clock()
-        self.saved = 0
-        self.dropped = 0
-        self.error: BaseException | None = None
-        self._closed = False
-        self._thread = threading.Thread(target=self._run, name="frame-saver", daemon=True)
-        self._thread.start()
-
-    def save(self, frame: RGBDFrame) -> bool:
-        """Queue ``frame`` for writing; False if it was dropped (writer behind or stopped)."""
-        if self._closed or self.error is not None:
-            self.dropped += 1
-            return False
-        try:
-            self._q.put_nowait((self._next, frame))
-        except queue.Full:
-            self.dropped += 1
-            return False
-        self._next += 1
-        return True
-
-    def _run(self) -> None:
-        while True:
-            item = self._q.get()
-            if item is None:
-                return
-            k, frame = item
-            try:
-                self._write(k, frame)
-            except OSError as exc:
-                self.error = exc
-                log.error("--save-frames: writing to %s failed, recording stopped: %s",
-                          self.dir, exc)
-                return
-
-    def _write(self, k: int, frame: RGBDFrame) -> None:
-        name = f"{k:06d}.npz"
-        tmp = self.dir / (name + ".part")
-        tmp.write_bytes(_npz_bytes(frame, compresslevel=self.compresslevel))
-        os.replace(tmp, self.dir / name)
-        entry = {"file": name, "t_capture": float(frame.t_capture),
-                 "colour_to_depth": [float(v) for v in frame.colour_to_depth],
-                 "z_mm": frame.z_mm, "truth_mm": frame.truth_mm}
-        with self._lock:
-            self._entries.append(entry)
-        self.saved += 1
-        now = self._clock()
-        if now - self._last_index >= INDEX_EVERY_S:
-            self._last_index = now
-            self._write_index()
-
-    def _write_index(self) -> None:
-        with self._lock:
-            doc = {"format": FORMAT, "version": VERSION, "sensor": self.sensor,
-                   "frames": list(self._entries)}
-        tmp = self.dir / (INDEX + ".part")
-        tmp.write_text(json.dumps(doc, separators=(",", ":")))
-        os.replace(tmp, self.dir / INDEX)
-
-    def close(self, *, timeout_s: float = 30.0) -> None:
-        """Write what is queued, then the index (idempotent)."""
-        if self._closed:
-            return
-        self._closed = True
-        self._q.put(None)
-        self._thread.join(timeout_s)
-        if self._thread.is_alive():
-            log.error("--save-frames: the writer did not finish within %.0f s", timeout_s)
-        if self._entries or self.error is None:
-            try:
-                self._write_index()
-            except OSError as exc:
-                log.error("--save-frames: cannot write %s: %s", self.dir / INDEX, exc)
-        log.info("--save-frames: %d frames saved to %s, %d dropped", self.saved, self.dir,
-                 self.dropped)
-
-    def __enter__(self) -> "FrameSaver":
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-
 # ---------------------------------------------------------------- reader
 
 class ReplaySource:
@@ -332,9 +215,12 @@ class ReplaySource:
                               f"--sensor {sensor!r}")
         self.sensor = sensor
         self.rate_hz = rate_hz
-        self._clock, self._sleep = clock, sleep
+        self._clock = clock
+        self.pacer = Pacer(rate_hz or _nominal_rate(self.entries), clock=clock, sleep=sleep)
         self._k = 0
-        self._t0: float | None = None
+        self._last: int | None = None  # the last frame delivered
+        self._last_log = -math.inf
+        self.bad = 0
         self._closed = False
 
     def __len__(self) -> int:
@@ -346,31 +232,43 @@ class ReplaySource:
         return self.entries[k]["t_capture"] - self.entries[0]["t_capture"]
 
     def read(self) -> RGBDFrame | None:
-        """Wait until the next frame is due and return it; None after the last one.
+        """Wait until the next readable frame is due and return it; None after the last one.
+        Unreadable frame files are skipped (see the module notes)."""
+        while not self._closed and self._k < len(self.entries):
+            k = self._k
+            self._k += 1  # first: a bad file must not be retried for ever
+            e = self.entries[k]
+            try:
+                colour, depth, _ = load_frame(self.dir / e["file"])
+            except ConfigError as exc:
+                self._skip(exc)
+                continue
+            dt = None if self._last is None else self._offset(k) - self._offset(self._last)
+            self._last = k
+            t = self.pacer.wait(dt)
+            return RGBDFrame(colour=colour, depth_mm=depth, t_capture=t,
+                             colour_to_depth=e["colour_to_depth"], z_mm=e["z_mm"],
+                             truth_mm=e["truth_mm"])
+        return None
 
-        Raises
-        ------
-        ConfigError
-            A frame file that cannot be read (names it).
-        """
-        if self._closed or self._k >= len(self.entries):
-            return None
-        e = self.entries[self._k]
-        colour, depth, _ = load_frame(self.dir / e["file"])
+    def _skip(self, exc: ConfigError) -> None:
+        self.bad += 1
         now = self._clock()
-        if self._t0 is None:
-            self._t0 = now
-        due = self._t0 + self._offset(self._k)
-        if due > now:
-            self._sleep(due - now)
-        self._k += 1
-        return RGBDFrame(colour=colour, depth_mm=depth, t_capture=due,
-                         colour_to_depth=e["colour_to_depth"], z_mm=e["z_mm"],
-                         truth_mm=e["truth_mm"])
+        if now - self._last_log >= LOG_EVERY_S:
+            self._last_log = now
+            log.warning("%s; skipped (%d unreadable frame(s) so far)", exc, self.bad)
 
     def close(self) -> None:
         """Stop the replay (idempotent)."""
         self._closed = True
+
+
+def _nominal_rate(entries: list[dict[str, Any]]) -> float:
+    """1 / the median positive recorded interval, Hz (:data:`_DEFAULT_RATE_HZ` without one)."""
+    t = np.array([e["t_capture"] for e in entries], dtype=np.float64)
+    dt = np.diff(t)
+    dt = dt[dt > 0]
+    return float(1.0 / np.median(dt)) if dt.size else _DEFAULT_RATE_HZ
 
 
 def open_source(arg: str | None, *, sensor: str, config: Config,

@@ -5,9 +5,9 @@ actuator's sim backend) at capture time and renders a frame with
 :class:`~fusion_svc.sim.camera.SimCamera`. With a sequence name (``sim:hard``, see
 :mod:`fusion_svc.sim.scenes`), that sequence's head translation/roll is added to the world's
 pose and its image effects (lighting, blur, noise, occlusion, frozen camera) are applied; the
-depth stays the world's truth. Frames are paced by absolute monotonic deadlines
-``t₀ + k/fps`` (no drift); when the loop falls more than one period behind, the schedule
-restarts from now instead of bursting to catch up.
+depth stays the world's truth. Frames are paced by :class:`~.pacing.Pacer` (absolute deadlines
+``1/fps`` apart, the schedule restarting when the loop falls more than one period behind);
+``t_capture`` is the time the frame was rendered.
 """
 
 from __future__ import annotations
@@ -15,8 +15,6 @@ from __future__ import annotations
 import dataclasses
 import logging
 import os
-import time
-from typing import Callable
 
 from ..config import Config
 from ..errors import ConfigError
@@ -24,43 +22,11 @@ from ..sim.camera import SimCamera
 from ..sim.scenes import SEQUENCES, apply_effects, sequence_step
 from ..sim.world import WorldReader, WorldState, world_path
 from .capture import RGBDFrame
+from .pacing import Pacer
 
-__all__ = ["SimSource", "Pacer", "open_source"]
+__all__ = ["SimSource", "open_source"]
 
 log = logging.getLogger(__name__)
-
-
-class Pacer:
-    """Absolute-deadline pacing at ``rate_hz``.
-
-    :meth:`wait` sleeps until deadline ``k`` (``t₀ + k/rate``) and returns the time it woke.
-    If the caller is late by more than one period, deadlines restart from now (skipped frames
-    are counted in :attr:`skipped`).
-    """
-
-    def __init__(self, rate_hz: float, *, clock: Callable[[], float] = time.monotonic,
-                 sleep: Callable[[float], None] = time.sleep) -> None:
-        if not rate_hz > 0:
-            raise ValueError(f"rate_hz: expected > 0 Hz, found {rate_hz!r}")
-        self.rate_hz = float(rate_hz)
-        self.period = 1.0 / rate_hz
-        self._clock, self._sleep = clock, sleep
-        self._next: float | None = None
-        self.skipped = 0
-
-    def wait(self) -> float:
-        now = self._clock()
-        if self._next is None:
-            self._next = now
-        elif now - self._next > self.period:
-            self.skipped += int((now - self._next) / self.period)
-            self._next = now
-        delay = self._next - now
-        if delay > 0:
-            self._sleep(delay)
-            now = self._clock()
-        self._next += self.period
-        return now
 
 
 class SimSource:

@@ -181,11 +181,6 @@ class FaceDetector:
         self._last_eyes: tuple[tuple[float, float, float], ...] = ()  # (x, y, size) / face
         self._since_full = 0
 
-    def reset(self) -> None:
-        """Forget the last face and eyes: the next frame is a full search."""
-        self._last = None
-        self._last_eyes = ()
-
     def detect(self, colour: np.ndarray) -> Detection:
         """Detect the face and eyes in one BGR (or grey) frame."""
         t0 = time.perf_counter()

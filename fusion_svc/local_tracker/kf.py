@@ -164,11 +164,3 @@ class LocalKF:
         kf.update(np.array([[z_mm]]))
         return TrackState(_vec(kf.x), _mat(kf.P), s.t, _vec(kf.K), float(kf.y.item()),
                           float(kf.S.item()))
-
-    def step(self, s: TrackState | None, t: float, z_mm: float | None) -> TrackState | None:
-        """One frame: initialise on the first measurement, else predict to ``t`` and update
-        when ``z_mm`` is not None. Returns None while there has never been a measurement."""
-        if s is None:
-            return None if z_mm is None else self.init(z_mm, t)
-        p = self.predict(s, t)
-        return p if z_mm is None else self.update(p, z_mm)

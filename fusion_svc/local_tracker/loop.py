@@ -6,13 +6,19 @@
                                                           └→ StatusWriter(tracker.<sensor>), 1 Hz
 
 One ``track`` frame is sent per camera frame, also when the face is lost (then predict only:
-``z`` and ``K`` are None, state ``searching`` / ``lost``). Before the first measurement there
-is no track; the frame then carries ``x = [0, 0]`` and :data:`NO_TRACK_VAR` on the diagonal of
-``P`` (state ``warming_up`` or ``lost``), which no consumer may fuse. A frame that fails
-(a bad image, a source error) is skipped, counted and logged at most every
-:data:`LOG_EVERY_S`; the loop never dies on one. The loop stops on SIGTERM/SIGINT, when the
-parent goes away, at ``--duration``, or at the end of a finite source. ``--save-frames DIR``
-records the captured frames (:class:`~.capture_replay.FrameSaver`, a background writer).
+``z`` and ``K`` are None, state ``searching`` / ``lost``). ``x, P`` are always valid at the
+frame's ``t_capture`` (in ``lost``, the frozen track predicted to it; see
+:mod:`.pipeline`). Without a track (before the first measurement, or lost for so long that
+the prediction is worthless) the frame carries ``x = [0, 0]`` and :data:`NO_TRACK_VAR` on the
+diagonal of ``P`` (state ``warming_up`` or ``lost``), which no consumer may fuse.
+
+Errors: a frame that fails on its own (:data:`FRAME_ERRORS`: a bad image, a frame out of
+order) is skipped, counted and logged at most every :data:`LOG_EVERY_S`; the loop never dies
+on one. Anything else ends the process: a :class:`~fusion_svc.errors.DeviceError` (a camera
+that stopped answering) reaches ``cli.main``, which exits 1, so the supervisor or systemd
+restarts the tracker and re-opens the device. The loop stops cleanly on SIGTERM/SIGINT, when
+the parent goes away, at ``--duration``, or at the end of a finite source. ``--save-frames
+DIR`` records the captured frames (:class:`~.frame_saver.FrameSaver`, a background writer).
 """
 
 from __future__ import annotations
@@ -27,7 +33,7 @@ import cv2
 
 from .. import cli
 from ..config import SENSORS, load_config
-from ..errors import EXIT_OK
+from ..errors import EXIT_OK, ConfigError, DeviceError
 from ..pipes import FifoWriter, ensure_dir, pipe_path
 from ..proc import Lifecycle
 from ..status import StatusWriter
@@ -35,16 +41,17 @@ from ..wire import TrackFrame
 from .backends import BACKENDS, make_backend
 from .capture import open_source
 from .detect import FaceDetector
-from .pipeline import Step, TrackerPipeline
+from .pipeline import NO_TRACK_VAR, Step, TrackerPipeline
 
-__all__ = ["add_arguments", "run", "track_frame", "NO_TRACK_VAR", "RateMeter"]
+__all__ = ["add_arguments", "run", "track_frame", "NO_TRACK_VAR", "FRAME_ERRORS", "LOG_EVERY_S",
+           "RateMeter"]
 
 log = logging.getLogger(__name__)
 
-#: variance on the diagonal of P while there is no track yet, mm² and mm²/s²
-NO_TRACK_VAR = 1.0e10
 #: a repeated warning is logged at most this often, s
 LOG_EVERY_S = 5.0
+#: failures of one frame, which the loop skips (counted); everything else ends the process
+FRAME_ERRORS: tuple[type[Exception], ...] = (ValueError, cv2.error)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -89,8 +96,18 @@ class RateMeter:
 
 def track_frame(step: Step, *, sensor: str, src: str, seq: int, t_send: float, R: float,
                 fps: float, detector: str) -> TrackFrame:
-    """The ``track`` frame of one pipeline step."""
+    """The ``track`` frame of one pipeline step (``t_capture = step.t``).
+
+    Raises
+    ------
+    ValueError
+        The step's track is not valid at the step's time (``x, P`` would lie about
+        ``t_capture``).
+    """
     s = step.track
+    if s is not None and s.t != step.t:
+        raise ValueError(f"track frame: the track is at t = {s.t!r} s, expected the frame's "
+                         f"t_capture {step.t!r} s")
     if s is None:
         x, P, K = (0.0, 0.0), ((NO_TRACK_VAR, 0.0), (0.0, NO_TRACK_VAR)), None
     else:
@@ -145,7 +162,7 @@ def run(args: argparse.Namespace) -> int:
     status = StatusWriter(args.fifo_dir, name)
     saver = None
     if getattr(args, "save_frames", None):
-        from .capture_replay import FrameSaver
+        from .frame_saver import FrameSaver
         saver = FrameSaver(args.save_frames, sensor=sensor)
     meter, stats = RateMeter(), _Stats()
     R = pipeline.sensor_cfg.R_mm2
@@ -167,7 +184,12 @@ def run(args: argparse.Namespace) -> int:
                 if saver is not None:
                     saver.save(frame)
                 step = pipeline.process(frame)
-            except Exception as exc:  # noqa: BLE001 — a bad frame must not stop the loop
+                frame_out = track_frame(step, sensor=sensor, src=name, seq=writer.next_seq,
+                                        t_send=time.monotonic(), R=R, fps=meter.add(step.t),
+                                        detector=pipeline.detector.backend.name)
+            except (DeviceError, ConfigError):
+                raise  # the camera or the setup failed, not one frame: exit, get restarted
+            except FRAME_ERRORS as exc:  # a bad frame must not stop the loop
                 stats.errors += 1
                 if now - last_log >= LOG_EVERY_S:
                     last_log = now
@@ -175,11 +197,8 @@ def run(args: argparse.Namespace) -> int:
                                 stats.errors, type(exc).__name__, exc)
                 time.sleep(0.01)
                 continue
-            fps = meter.add(step.t)
-            t_send = time.monotonic()
-            writer.send(track_frame(step, sensor=sensor, src=name, seq=writer.next_seq,
-                                    t_send=t_send, R=R, fps=fps,
-                                    detector=pipeline.detector.backend.name))
+            fps, t_send = frame_out.fps, frame_out.t_send
+            writer.send(frame_out)
             _count(stats, step, capture=(t_read - step.t) * 1e3,
                    send=(time.monotonic() - t_send) * 1e3,
                    total=(time.monotonic() - step.t) * 1e3)

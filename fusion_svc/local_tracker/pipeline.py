@@ -16,8 +16,12 @@ Policy per frame:
 - otherwise detect the face, then read the depth at the eyes (:mod:`.depth`);
 - the filter starts on the first measurement; on later frames it predicts to ``t_capture`` and
   updates when there is a measurement (predict only when there is none);
-- in ``lost`` the track is no longer propagated (its covariance would grow without bound); the
-  next measurement re-initialises the filter.
+- in ``lost`` the filter's track is frozen (the next measurement re-initialises it), but the
+  step reports it *predicted to the frame's* ``t_capture`` (:meth:`TrackerPipeline.coast`), so
+  ``x, P`` of every step are valid at ``Step.t``: a consumer never mistakes a stale state for a
+  current one, and the covariance shows how little the extrapolation is worth. Once the
+  predicted depth variance passes :data:`NO_TRACK_VAR` (about a minute lost at the default
+  ``σ_a²``) or the depth leaves 0..10 m, the step carries no track at all (``track = None``).
 """
 
 from __future__ import annotations
@@ -34,10 +38,15 @@ from .detect import Detection, FaceDetector
 from .kf import LocalKF, TrackState
 from .state import Phase, next_phase, start
 
-__all__ = ["Step", "TrackerPipeline", "frame_signature", "SIGNATURE_STRIDE"]
+__all__ = ["Step", "TrackerPipeline", "frame_signature", "SIGNATURE_STRIDE", "NO_TRACK_VAR"]
 
 #: grid step of the frozen-frame signature, px
 SIGNATURE_STRIDE = 8
+#: variance of "no track", mm² and mm²/s²: a track frame without a track carries it on the
+#: diagonal of P; a lost track predicted past it is dropped
+NO_TRACK_VAR = 1.0e10
+#: depths a coasting track may report, mm (the wire's plausible range)
+_DEPTH_RANGE_MM = (0.0, 10_000.0)
 
 
 def frame_signature(frame: RGBDFrame) -> bytes | None:
@@ -53,7 +62,8 @@ class Step:
 
     t : s, capture time; detection : None for measurement-only and frozen frames
     z : float or None, mm, the calibrated measurement of this frame (None: none)
-    track : the local track after this frame, None before the first measurement
+    track : the local track valid at ``t``; None before the first measurement, and in ``lost``
+        once the prediction is worthless (see :meth:`TrackerPipeline.coast`)
     phase : the state machine's phase
     updated : True if ``z`` entered the filter (not gated out)
     ms_detect, ms_depth, ms_kf : time per stage, ms
@@ -130,7 +140,19 @@ class TrackerPipeline:
                 self.rejected += track.rejected
         phase = next_phase(phase, t, updated, warmup_s=self.cfg.warmup_s,
                            lost_after_s=self.cfg.lost_after_s)
-        t3 = time.perf_counter()
         self.track, self.phase = track, phase
+        if phase.state == "lost" and track is not None:
+            track = self.coast(track, t)
+        t3 = time.perf_counter()
         return Step(t, det, z, track, phase, updated, (t1 - t0) * 1e3, (t2 - t1) * 1e3,
                     (t3 - t2) * 1e3)
+
+    def coast(self, track: TrackState, t: float) -> TrackState | None:
+        """The frozen ``track`` predicted to ``t`` (s) for reporting, or None when that
+        prediction is worthless: depth variance above :data:`NO_TRACK_VAR` (it grows as
+        ``σ_a² Δt⁴ / 4``) or depth outside 0..10 000 mm."""
+        p = self.kf.predict(track, t)
+        lo, hi = _DEPTH_RANGE_MM
+        if not (p.P[0][0] <= NO_TRACK_VAR and lo <= p.x[0] <= hi):
+            return None
+        return p

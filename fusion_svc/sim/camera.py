@@ -19,7 +19,7 @@ Haar detector and the real depth extraction run on it:
   ``σ_c²`` is chosen so that the median-of-a-window measurement has the configured variance
   ``SimConfig.noise_var_mm2[sensor]``: ``σ_c² = V − (π/2)·σ_p²/N − q²/12`` (``N`` pixels in a
   depth window, ``q`` the local Xbox quantisation step). On the Xbox, depth is quantised through
-  the Kinect-360 disparity model (:func:`mm_to_raw11`, :func:`raw11_to_mm`). With probability
+  the Kinect-360 disparity model (:mod:`fusion_svc.local_tracker.kinect360`). With probability
   ``SimConfig.dropout_prob`` a frame has no valid depth on the head at all.
 
 The colour→depth pixel mapping is explicit and affine, ``(x_d, y_d) = (s_x·x + o_x, s_y·y + o_y)``
@@ -42,9 +42,10 @@ import cv2
 import numpy as np
 
 from ..config import SENSORS, SensorConfig, SimConfig
+from ..local_tracker.kinect360 import mm_to_raw11, raw11_depth_mm
 
 __all__ = ["FACE_WIDTH_MM", "SHAPE_DEPTH_MM", "CameraModel", "camera_model", "SimFrame",
-           "SimCamera", "mm_to_raw11", "raw11_to_mm", "load_face"]
+           "SimCamera", "load_face"]
 
 #: physical width of the face photograph (the whole 200-px crop), mm; its Haar face box is
 #: about half of it (≈ 140 mm), as on a real adult face
@@ -56,40 +57,12 @@ PIXEL_SIGMA_MM = {"xbox360": 1.0, "kinect_v2": 0.8}
 #: side of the depth window the noise calibration assumes, px (TrackerConfig.depth_window_px)
 _CAL_WINDOW_PX = 5
 
-# Kinect-360 disparity model (OpenKinect): z[m] = 1 / (a·raw + b), raw 11-bit, 2047 = invalid
-_RAW_A = -0.0030711016
-_RAW_B = 3.3309495161
-RAW11_INVALID = 2047
-
 # Head geometry in the photograph, in units of the crop width (200 px) from its top-left corner:
 # ellipse of the head (hair included) and the two eye centres (measured with haarcascade_eye).
 _HEAD_C = (108.0 / 200.0, 95.0 / 200.0)
 _HEAD_AX = (78.0 / 200.0, 98.0 / 200.0)
 _FLAT_R2 = 0.2  # s(u, v) = 0 for r² < 0.2 (eyes at r² ≈ 0.12, face centre ≈ 0): flat front
 _FACE_PATH = Path(__file__).parent / "assets" / "face.png"
-
-
-def mm_to_raw11(depth_mm: np.ndarray | float) -> np.ndarray:
-    """Kinect-360 raw 11-bit disparity of a depth (inverse of :func:`raw11_to_mm`).
-
-    ``raw = round((1000/z − b)/a)`` with ``a = −0.0030711016``, ``b = 3.3309495161`` (z in mm);
-    depths ≤ 0 give :data:`RAW11_INVALID`; the result is clipped to 0..2046.
-    """
-    z = np.asarray(depth_mm, dtype=np.float64)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        raw = np.rint((1000.0 / z - _RAW_B) / _RAW_A)
-    raw = np.where(z > 0, np.clip(raw, 0, RAW11_INVALID - 1), RAW11_INVALID)
-    return raw.astype(np.uint16)
-
-
-def raw11_to_mm(raw: np.ndarray | int) -> np.ndarray:
-    """Depth in mm (float) of Kinect-360 raw disparity: ``z = 1000 / (a·raw + b)``; 0 where
-    ``raw`` is 2047 (invalid) or outside the model's valid range."""
-    r = np.asarray(raw, dtype=np.float64)
-    den = _RAW_A * r + _RAW_B
-    with np.errstate(divide="ignore"):
-        z = np.where((r < RAW11_INVALID) & (den > 0.1), 1000.0 / den, 0.0)
-    return z
 
 
 @dataclass(frozen=True, slots=True)
@@ -209,7 +182,8 @@ class SimCamera:
         n = _CAL_WINDOW_PX * _CAL_WINDOW_PX
         v = self.noise_var_mm2 - (math.pi / 2) * self.pixel_sigma_mm ** 2 / n
         if self.model.quantise:
-            q = float(raw11_to_mm(mm_to_raw11(depth_mm) - 1) - raw11_to_mm(mm_to_raw11(depth_mm)))
+            r = mm_to_raw11(depth_mm)
+            q = float(raw11_depth_mm(r - 1) - raw11_depth_mm(r))
             v -= q * q / 12.0
         return max(v, 0.0)
 
@@ -349,7 +323,7 @@ def _paste_depth(depth: np.ndarray, shape: np.ndarray, mask: np.ndarray, x0: int
     vals = shape[s][m] + np.float32(z_mm)
     vals += rng.standard_normal(vals.shape[0], dtype=np.float32) * np.float32(sigma_mm)
     if quantise:
-        vals = raw11_to_mm(mm_to_raw11(vals))
+        vals = raw11_depth_mm(mm_to_raw11(vals))
     region[m] = np.clip(np.rint(vals), 0, 65535).astype(np.uint16)
 
 
@@ -378,7 +352,7 @@ def _background_depth(size: tuple[int, int], rest_mm: float, rng: np.random.Gene
     plane = rest_mm + 250.0 - 100.0 * np.linspace(0, 1, h, dtype=np.float32)[:, None]
     d = plane + rng.normal(0.0, 2.0, (h, w)).astype(np.float32)
     if quantise:
-        d = raw11_to_mm(mm_to_raw11(d))
+        d = raw11_depth_mm(mm_to_raw11(d))
     out = np.rint(d).astype(np.uint16)
     out[rng.random((h, w)) < 0.005] = 0
     out.setflags(write=False)

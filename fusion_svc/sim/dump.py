@@ -41,7 +41,8 @@ import numpy as np
 
 from ..config import Config
 from ..errors import ConfigError
-from .camera import SimCamera, mm_to_raw11
+from ..local_tracker.kinect360 import mm_to_raw11
+from .camera import SimCamera
 
 __all__ = ["WIDTH", "HEIGHT", "COUNTS_PER_G", "TIMESTAMP_STEP", "FrameAt", "DumpInfo",
            "dump_name", "depth_pgm", "colour_ppm", "accel_dump", "write_fakenect_dump",

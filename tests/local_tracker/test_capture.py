@@ -7,7 +7,7 @@ from fusion_svc.config import Config
 from fusion_svc.errors import ConfigError
 from fusion_svc.local_tracker import capture
 from fusion_svc.local_tracker.capture import RGBDFrame, Source, open_source
-from fusion_svc.local_tracker.capture_sim import Pacer, SimSource
+from fusion_svc.local_tracker.capture_sim import SimSource
 from fusion_svc.sim.world import WorldState, WorldWriter, world_path
 
 CFG = Config()
@@ -55,34 +55,6 @@ def test_sim_source_renders_the_world_truth(tmp_path, caplog):
         w.close()
     finally:
         src.close()
-
-
-class FakeClock:
-    def __init__(self):
-        self.t = 100.0
-        self.sleeps = []
-
-    def __call__(self):
-        return self.t
-
-    def sleep(self, d):
-        self.sleeps.append(d)
-        self.t += d
-
-
-def test_pacer_keeps_absolute_deadlines_and_resyncs_when_late():
-    c = FakeClock()
-    p = Pacer(10.0, clock=c, sleep=c.sleep)
-    assert p.wait() == 100.0
-    c.t += 0.03  # work took 30 ms: sleep 70 ms
-    assert p.wait() == pytest.approx(100.1)
-    c.t += 0.099
-    assert p.wait() == pytest.approx(100.2)  # no drift from the work time
-    c.t += 0.35  # far behind: restart from now, count the skipped frames
-    assert p.wait() == pytest.approx(100.55) and p.skipped == 2
-    assert p.wait() == pytest.approx(100.65)
-    with pytest.raises(ValueError, match="rate_hz"):
-        Pacer(0.0)
 
 
 def test_frame_is_frozen():

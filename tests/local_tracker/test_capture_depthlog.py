@@ -75,15 +75,17 @@ def test_source_paces_at_the_rate_with_nominal_timestamps() -> None:
     np.testing.assert_allclose(clock.sleeps, [0.05, 0.05])
 
 
-def test_a_late_reader_gets_overdue_samples_at_once_with_their_own_times() -> None:
+def test_a_late_reader_gets_every_sample_stamped_when_delivered() -> None:
     clock = FakeClock()
     src = DepthLogSource(np.arange(1.0, 5.0) + 700, sensor="xbox360", rate_hz=10.0,
                          clock=clock, sleep=clock.sleep)
     src.read()
     clock.t += 0.35  # the loop stalled for 3.5 periods
-    times = [src.read().t_capture for _ in range(3)]
-    np.testing.assert_allclose(times, [100.1, 100.2, 100.3])
-    assert clock.sleeps == []
+    frames = [src.read() for _ in range(3)]
+    assert [f.z_mm for f in frames] == [702.0, 703.0, 704.0]  # nothing dropped
+    # t_capture is the delivery time, never a deadline in the past
+    np.testing.assert_allclose([f.t_capture for f in frames], [100.35, 100.45, 100.55])
+    np.testing.assert_allclose(clock.sleeps, [0.1, 0.1])
 
 
 def test_close_ends_the_stream() -> None:

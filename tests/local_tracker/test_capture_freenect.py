@@ -23,7 +23,7 @@ from fusion_svc.config import Config
 from fusion_svc.errors import ConfigError, DeviceError
 from fusion_svc.local_tracker import capture_freenect as cf
 from fusion_svc.local_tracker.capture import IDENTITY_MAPPING
-from fusion_svc.sim import camera
+from fusion_svc.local_tracker.kinect360 import RAW11_INVALID, mm_to_raw11, raw11_to_mm
 from fusion_svc.sim.dump import write_fakenect_dump
 
 
@@ -66,7 +66,7 @@ def _frames(n: int) -> list[tuple[np.ndarray, np.ndarray]]:
     out = []
     for k in range(n):
         raw = np.full((480, 640), 600 + k, np.uint16)
-        raw[0, 0] = cf.RAW11_INVALID
+        raw[0, 0] = RAW11_INVALID
         rgb = np.zeros((480, 640, 3), np.uint8)
         rgb[..., 0], rgb[..., 2] = 200, 10 + k  # R, B
         out.append((raw, rgb))
@@ -82,32 +82,13 @@ class Clock:
         return self.t
 
 
-def test_lut_matches_the_disparity_model_the_sim_camera_quantises_with() -> None:
-    raw = np.arange(0, 1050, dtype=np.uint16)
-    np.testing.assert_allclose(cf.raw11_to_mm(raw), camera.raw11_to_mm(raw), atol=0.5)
-    assert cf.raw11_to_mm(np.array([2047, 3000], np.uint16)).tolist() == [0, 0]
-
-
-@pytest.mark.parametrize("depth_mm", [450.0, 700.0, 1200.0, 3000.0],
-                         ids=["near", "head", "couch", "far"])
-def test_raw_round_trip_is_within_half_a_quantisation_step(depth_mm: float) -> None:
-    raw = camera.mm_to_raw11(np.array([depth_mm]))
-    step = float(camera.raw11_to_mm(raw + 1)[0] - camera.raw11_to_mm(raw - 1)[0]) / 2
-    assert abs(float(cf.raw11_to_mm(raw)[0]) - depth_mm) <= step / 2 + 0.5
-
-
-def test_raw11_to_mm_refuses_other_dtypes() -> None:
-    with pytest.raises(ValueError, match="uint16"):
-        cf.raw11_to_mm(np.zeros((2, 2), np.int32))
-
-
 def test_frames_are_copied_converted_and_bgr() -> None:
     b = StandIn(_frames(3))
     src = cf.FreenectSource(b, depth_mode="raw11", clock=Clock(), fakenect_path=None)
     f1, f2 = src.read(), src.read()
     # the stand-in reuses its buffers: equal values would mean a missing copy
-    assert f1.depth_mm[1, 1] == cf.raw11_to_mm(np.array([600], np.uint16))[0]
-    assert f2.depth_mm[1, 1] == cf.raw11_to_mm(np.array([601], np.uint16))[0]
+    assert f1.depth_mm[1, 1] == raw11_to_mm(np.array([600], np.uint16))[0]
+    assert f2.depth_mm[1, 1] == raw11_to_mm(np.array([601], np.uint16))[0]
     assert f1.depth_mm[0, 0] == 0  # 2047 = no return → invalid
     assert f1.colour.flags.c_contiguous and f1.colour.dtype == np.uint8
     assert tuple(f1.colour[5, 5]) == (10, 0, 200) and tuple(f2.colour[5, 5]) == (11, 0, 200)
@@ -235,7 +216,7 @@ def test_binding_reads_a_generated_dump_under_fakenect(tmp_path: Path) -> None:
     assert proc.returncode == 0, proc.stderr
     got = json.loads(proc.stdout.strip().splitlines()[-1])
     for k, g in enumerate(got):
-        raw = camera.mm_to_raw11(_frame_at(k / 30)[1])
+        raw = mm_to_raw11(_frame_at(k / 30)[1])
         assert (g["stamp"], g["dtype"], g["shape"]) == (k * 2_000_000, "uint16", [480, 640])
         assert g["sum"] == int(raw.astype(np.int64).sum())
 
@@ -272,3 +253,46 @@ def test_source_reads_a_sim_dump_under_fakenect(tmp_path: Path) -> None:
         assert truth is not None  # matched by device timestamp
         if depth is not None:  # None: a simulated dropout
             assert abs(depth - truth) < 20  # one frame's noise at the face centre
+
+
+# ---------------------------------------------------------------- one binding call at a time
+
+def test_a_stalled_device_leaves_one_blocked_call_and_refuses_more() -> None:
+    b = StandIn(_frames(1))
+    src = cf.FreenectSource(b, depth_mode="raw11", frame_timeout_s=0.05, clock=Clock())
+    src.read()
+    errors = []
+    for _ in range(5):  # the old loop's retries
+        with pytest.raises(DeviceError) as exc:
+            src.read()
+        errors.append(str(exc.value))
+    assert "no frame within 0.05 s" in errors[0]
+    assert all("still blocked" in e for e in errors[1:]), errors
+    assert sum(c[0] == "depth" for c in b.calls) == 2  # the first grab and the stuck one
+    src.close()  # must not enter the binding beside the blocked call
+    assert b.stopped == 0
+    b.never.set()
+
+
+def test_timed_caller_accepts_calls_again_once_the_late_one_returned() -> None:
+    call = cf.TimedCaller("probe")
+    gate, late = threading.Event(), []
+    with pytest.raises(TimeoutError, match=r"probe: no result within 0\.02 s"):
+        call(lambda: gate.wait(5) and "frame", 0.02, on_late=late.append)
+    assert call.busy and call.timeouts == 1
+    with pytest.raises(DeviceError, match="probe: .*still blocked"):
+        call(lambda: 1, 0.02)
+    gate.set()
+    for _ in range(100):
+        if not call.busy:
+            break
+        threading.Event().wait(0.01)
+    assert late == ["frame"] and call(lambda: 2, 1.0) == 2
+
+
+def test_timed_caller_hands_back_the_call_s_exception() -> None:
+    def fail() -> None:
+        raise OSError("usb")
+
+    with pytest.raises(OSError, match="usb"):
+        cf.TimedCaller("probe")(fail, 1.0)

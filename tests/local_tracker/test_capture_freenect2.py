@@ -198,6 +198,25 @@ def test_a_stalled_device_is_a_device_error() -> None:
     src.close()
 
 
+def test_a_late_frame_set_is_released_and_no_second_wait_starts() -> None:
+    b, st = _binding(n=1)
+    src = cf2.Freenect2Source(b, frame_timeout_s=0.05)
+    src.read()
+    with pytest.raises(DeviceError, match="no frame within"):
+        src.read()
+    with pytest.raises(DeviceError, match="still blocked"):
+        src.read()  # refused: no second wait on the listener
+    late = _sets(1)[0]
+    st.listener.sets.append(late)
+    st.listener.never.set()  # the device delivers after all
+    for _ in range(100):
+        if st.listener.released[-1] is late:
+            break
+        threading.Event().wait(0.01)
+    assert st.listener.released[-1] is late  # the abandoned set went back to the listener
+    src.close()
+
+
 @pytest.mark.parametrize("kwargs, match", [
     ({"sensor": "xbox360"}, "--source freenect"),
     ({"geometry": "fisheye"}, "geometry"),

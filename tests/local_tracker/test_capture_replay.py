@@ -13,6 +13,7 @@ from fusion_svc.errors import ConfigError
 from fusion_svc.local_tracker import capture
 from fusion_svc.local_tracker import capture_replay as cr
 from fusion_svc.local_tracker.capture import RGBDFrame
+from fusion_svc.local_tracker.frame_saver import FrameSaver
 
 
 class FakeClock:
@@ -38,8 +39,8 @@ def _frames(times: list[float]) -> list[RGBDFrame]:
     return out
 
 
-def _record(directory: Path, frames: list[RGBDFrame], **kw) -> cr.FrameSaver:
-    saver = cr.FrameSaver(directory, sensor="kinect_v2", **kw)
+def _record(directory: Path, frames: list[RGBDFrame], **kw) -> FrameSaver:
+    saver = FrameSaver(directory, sensor="kinect_v2", **kw)
     try:
         for f in frames:
             assert saver.save(f)
@@ -74,7 +75,7 @@ def test_rate_overrides_the_recorded_intervals(tmp_path: Path) -> None:
 
 
 def test_measurement_only_frames_round_trip(tmp_path: Path) -> None:
-    saver = cr.FrameSaver(tmp_path, sensor="xbox360")
+    saver = FrameSaver(tmp_path, sensor="xbox360")
     saver.save(RGBDFrame(None, None, 3.0, z_mm=701.5))
     saver.close()
     f = cr.ReplaySource(tmp_path, sensor="xbox360").read()
@@ -91,36 +92,11 @@ def test_archives_are_plain_npz(tmp_path: Path) -> None:
     assert (doc["format"], doc["version"], doc["sensor"]) == ("fusion-svc-rgbd", 1, "kinect_v2")
 
 
-def test_a_full_queue_drops_and_counts(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    import threading
-    gate = threading.Event()
-    real = cr._npz_bytes
-
-    def slow(frame, *, compresslevel):
-        gate.wait(5)
-        return real(frame, compresslevel=compresslevel)
-
-    monkeypatch.setattr(cr, "_npz_bytes", slow)
-    saver = cr.FrameSaver(tmp_path, sensor="kinect_v2", max_queue=2)
-    results = [saver.save(f) for f in _frames([0.0, 0.1, 0.2, 0.3, 0.4, 0.5])]
-    gate.set()
-    saver.close()
-    assert results[:2] == [True, True] and not all(results)
-    assert saver.saved == sum(results) and saver.dropped == results.count(False)
-    assert len(cr.load_index(tmp_path)[1]) == saver.saved
-
-
 def test_a_recording_without_its_index_still_replays(tmp_path: Path) -> None:
     _record(tmp_path, _frames([2.0, 2.5]))
     (tmp_path / "index.json").unlink()
     sensor, entries = cr.load_index(tmp_path)
     assert sensor is None and [e["t_capture"] for e in entries] == [2.0, 2.5]
-
-
-def test_saver_refuses_a_directory_with_a_recording(tmp_path: Path) -> None:
-    _record(tmp_path, _frames([0.0]))
-    with pytest.raises(ConfigError, match="already holds a recording"):
-        cr.FrameSaver(tmp_path)
 
 
 def _index(tmp_path: Path, frames: list, **doc) -> Path:
@@ -156,11 +132,36 @@ def test_missing_frame_file_is_named(tmp_path: Path) -> None:
 
 
 def test_corrupt_frame_is_named(tmp_path: Path) -> None:
-    _index(tmp_path, [{"file": "a.npz", "t_capture": 1.0}])
     (tmp_path / "a.npz").write_bytes(b"not a zip")
-    src = cr.ReplaySource(tmp_path, sensor="xbox360")
     with pytest.raises(ConfigError, match=r"cannot read frame .*a\.npz"):
-        src.read()
+        cr.load_frame(tmp_path / "a.npz")
+
+
+def test_an_unreadable_frame_is_skipped_counted_and_logged_once(
+        tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    _record(tmp_path, _frames([1.0, 1.05, 1.1, 1.15]))
+    (tmp_path / "000001.npz").write_bytes(b"garbage")
+    (tmp_path / "000002.npz").write_bytes(b"garbage")
+    clock = FakeClock()
+    src = cr.ReplaySource(tmp_path, sensor="kinect_v2", clock=clock, sleep=clock.sleep)
+    got = [src.read() for _ in range(3)]
+    assert [f.truth_mm for f in got[:2]] == [700.0, 703.0] and got[2] is None
+    assert src.bad == 2
+    # the skipped frames keep their place in the recorded timeline
+    np.testing.assert_allclose([f.t_capture for f in got[:2]], [500.0, 500.15])
+    warnings = [r for r in caplog.records if "unreadable" in r.getMessage()]
+    assert len(warnings) == 1 and "000001.npz" in warnings[0].getMessage()
+
+
+def test_a_late_reader_gets_frames_stamped_when_delivered(tmp_path: Path) -> None:
+    _record(tmp_path, _frames([1.0, 1.1, 1.2, 1.3]))
+    clock = FakeClock()
+    src = cr.ReplaySource(tmp_path, sensor="kinect_v2", clock=clock, sleep=clock.sleep)
+    src.read()
+    clock.t += 0.45  # the loop stalled for 4.5 frame intervals
+    times = [src.read().t_capture for _ in range(3)]
+    np.testing.assert_allclose(times, [500.45, 500.55, 500.65])  # never in the past
+    assert src.pacer.skipped == 3
 
 
 def test_wrong_sensor_is_refused(tmp_path: Path) -> None:

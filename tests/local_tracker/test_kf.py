@@ -40,15 +40,14 @@ def test_from_config_uses_sigma_a2_and_sensor_R():
     assert kf.P0 == P0_DIAG and kf.gate_nis == 25.0
 
 
-def test_step_initialises_predicts_and_updates():
+def test_predict_grows_and_update_shrinks_the_covariance():
     kf = LocalKF(sigma_a2=2000.0, R_mm2=60.0)
-    assert kf.step(None, 0.0, None) is None
-    s = kf.step(None, 0.0, 700.0)
+    s = kf.init(700.0, 0.0)
     assert s.x == (700.0, 0.0)
-    s2 = kf.step(s, 0.1, None)
-    assert s2.K is None and s2.P[0][0] > s.P[0][0]
-    s3 = kf.step(s2, 0.2, 710.0)
-    assert s3.K is not None and 700.0 < s3.x[0] < 710.0
+    s2 = kf.predict(s, 0.1)
+    assert s2.K is None and s2.t == 0.1 and s2.P[0][0] > s.P[0][0]
+    s3 = kf.update(s2, 710.0)
+    assert s3.K is not None and 700.0 < s3.x[0] < 710.0 and s3.P[0][0] < s2.P[0][0]
 
 
 def test_state_is_frozen_and_time_cannot_go_back():

@@ -1,5 +1,6 @@
 """Tests of the tracker process (fusion_svc/local_tracker/loop.py)."""
 
+import dataclasses
 import json
 import os
 import signal
@@ -46,6 +47,17 @@ def test_track_frame_carries_update_gain_face_and_z():
     # predict-only step of the same state: no gain
     assert track_frame(_step(s), sensor="kinect_v2", src="t", seq=8, t_send=2.0, R=60.0,
                        fps=29.9, detector="cpu").K is None
+
+
+def test_track_frame_of_a_lost_step_is_valid_at_its_capture_time():
+    s = TrackState((700.0, 6.0), ((50.0, 10.0), (10.0, 900.0)), 1.5)
+    f = track_frame(_step(s, state="lost"), sensor="xbox360", src="t", seq=1, t_send=2.0,
+                    R=70.0, fps=30.0, detector="cpu")
+    assert f.t_capture == s.t and f.x == s.x and f.state == "lost"
+    stale = dataclasses.replace(s, t=1.0)  # a stale state stamped with a newer time
+    with pytest.raises(ValueError, match=r"the track is at t = 1\.0 s"):
+        track_frame(_step(stale, state="lost"), sensor="xbox360", src="t", seq=1,
+                    t_send=2.0, R=70.0, fps=30.0, detector="cpu")
 
 
 def test_rate_meter():
@@ -123,3 +135,48 @@ def test_tracker_records_frames_with_save_frames(tmp_path, tracker_child):
     index = json.loads((rec / "index.json").read_text())
     assert index["sensor"] == "kinect_v2" and len(index["frames"]) >= 20
     assert len(list(rec.glob("*.npz"))) == len(index["frames"])
+
+
+#: a tracker whose camera answers once, then stalls (the source raises DeviceError, as
+#: FreenectSource does on a timeout); FRAME_BAD frames fail on their own first
+_STALLING = """
+import sys
+import numpy as np
+from fusion_svc import cli
+from fusion_svc.errors import DeviceError
+from fusion_svc.local_tracker import loop
+from fusion_svc.local_tracker.capture import RGBDFrame
+
+class Stalling:
+    sensor = "xbox360"
+    def __init__(self):
+        self.reads = 0
+    def read(self):
+        self.reads += 1
+        if self.reads <= 2:  # per-frame failures: time going back is a ValueError
+            return RGBDFrame(None, None, 10.0 - self.reads, z_mm=700.0)
+        if self.reads == 3:
+            return RGBDFrame(None, None, 20.0, z_mm=700.0)
+        print("read", self.reads, flush=True)
+        raise DeviceError("Kinect 360 (device 0): no frame within 2.0 s (unplugged or stalled?)")
+    def close(self):
+        print("closed", flush=True)
+
+loop.open_source = lambda *a, **k: Stalling()
+sys.exit(cli.main(sys.argv[1:]))
+"""
+
+
+def test_a_stalled_camera_ends_the_process_with_exit_1(tmp_path):
+    p = subprocess.Popen([sys.executable, "-c", _STALLING, "tracker", "--sensor", "xbox360",
+                          "--fifo-dir", str(tmp_path), "--duration", "10"], cwd=ROOT,
+                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    try:
+        out = p.communicate(timeout=20)[0].decode()
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    assert p.returncode == 1, out
+    assert out.count("read ") == 1 and "closed" in out, out  # no retry loop
+    assert "no frame within 2.0 s" in out and "skipped a bad frame" in out, out

@@ -108,3 +108,34 @@ def test_filter_on_real_static_logs_reduces_variance(name, sensor, n, max_ratio)
     raw, filt = z[30:].var(), x[30:].var()
     assert filt < max_ratio * raw
     assert abs(x[30:].mean() - z[30:].mean()) < 1.0
+
+
+def _lost_pipeline():
+    pipe = TrackerPipeline("kinect_v2", CFG)
+    for k in range(10):  # a moving head, measured (depth-log frames: no vision needed)
+        s = pipe.process(RGBDFrame(None, None, k / 30.0, z_mm=700.0 + 3.0 * k))
+    assert s.phase.state == "tracking"
+    k = 10
+    while s.phase.state != "lost":
+        s = pipe.process(RGBDFrame(None, None, k / 30.0))
+        k += 1
+    return pipe, s, k
+
+
+def test_a_lost_track_is_reported_predicted_to_the_frame_time():
+    pipe, s, k = _lost_pipeline()
+    frozen = pipe.track
+    later = pipe.process(RGBDFrame(None, None, k / 30.0 + 1.0))
+    assert later.phase.state == "lost" and pipe.track is frozen  # the filter does not coast
+    assert later.track.t == later.t  # x, P valid at t_capture
+    dt = later.t - frozen.t
+    assert later.track.x[0] == pytest.approx(frozen.x[0] + frozen.x[1] * dt)
+    assert later.track.P[0][0] > frozen.P[0][0] and later.track.K is None
+    assert later.track == pipe.kf.predict(frozen, later.t)
+
+
+def test_a_track_lost_for_long_is_no_track():
+    pipe, s, k = _lost_pipeline()
+    assert pipe.process(RGBDFrame(None, None, k / 30.0 + 600.0)).track is None
+    back = pipe.process(RGBDFrame(None, None, k / 30.0 + 601.0, z_mm=650.0))
+    assert back.updated and back.track.x == (650.0, 0.0)  # re-initialised

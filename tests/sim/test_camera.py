@@ -9,7 +9,7 @@ import pytest
 from fusion_svc.config import Config, SENSORS
 from fusion_svc.local_tracker.capture import map_colour_to_depth
 from fusion_svc.local_tracker.depth import window_median
-from fusion_svc.sim.camera import SimCamera, camera_model, mm_to_raw11, raw11_to_mm
+from fusion_svc.sim.camera import SimCamera, camera_model
 
 CFG = Config()
 
@@ -21,17 +21,6 @@ def _camera(sensor, **sim):
 def _eye_depth(frame):
     pts = [map_colour_to_depth(x, y, frame.colour_to_depth) for x, y in frame.eyes]
     return window_median(frame.depth_mm, pts, window_px=5, min_mm=400, max_mm=4500)
-
-
-def test_raw11_round_trip_and_step():
-    raw = np.arange(300, 1000)
-    mm = raw11_to_mm(raw)
-    assert np.all(np.diff(mm) > 0)  # farther = larger disparity value
-    np.testing.assert_array_equal(mm_to_raw11(mm), raw)
-    # step at 700 mm: dz/draw = -a z² ≈ 1.5 mm
-    r = int(mm_to_raw11(700.0))
-    assert 1.3 < raw11_to_mm(r + 1) - raw11_to_mm(r) < 1.7
-    assert int(mm_to_raw11(0.0)) == 2047 and float(raw11_to_mm(2047)) == 0.0
 
 
 @pytest.mark.parametrize("sensor, colour, depth", [

@@ -12,7 +12,8 @@ import pytest
 
 from fusion_svc.config import Config
 from fusion_svc.errors import ConfigError
-from fusion_svc.sim import camera, dump
+from fusion_svc.local_tracker import kinect360
+from fusion_svc.sim import dump
 from fusion_svc.sim import cli as sim_cli
 
 # fakenect parses each INDEX line with sscanf("%c-%lf-%u-%*s"): type, time, timestamp
@@ -51,8 +52,8 @@ def test_depth_file_is_raw_disparity_little_endian(tmp_path: Path) -> None:
     assert pgm.startswith(header) and len(pgm) == len(header) + 640 * 480 * 2
     raw = np.frombuffer(pgm[len(header):], dtype="<u2").reshape(480, 640)
     assert raw[10, 20] == 2047  # invalid depth → no return
-    assert raw[0, 0] == camera.mm_to_raw11(np.array([700.0]))[0]
-    assert abs(float(camera.raw11_to_mm(raw[0, 0])) - 700.0) < 1.0
+    assert raw[0, 0] == kinect360.mm_to_raw11(np.array([700.0]))[0]
+    assert abs(float(kinect360.raw11_depth_mm(raw[0, 0])) - 700.0) < 1.0
 
 
 def test_colour_file_is_rgb(tmp_path: Path) -> None:
