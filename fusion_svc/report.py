@@ -162,9 +162,12 @@ def plot_report(s: Series, path: str, *, title: str = "fusion-svc demo") -> None
                                    gridspec_kw={"height_ratios": [3, 1]})
     for sensor, tr in s.tracks.items():
         ax1.plot(tr["t"] - t0, tr["d"], lw=0.7, alpha=0.8, label=f"track {sensor}")
-    if s.cmd:
-        ax1.plot(s.cmd["t"] - t0, s.cmd["est"], lw=1.2, color="k", label="fused (central)")
-        ax1.step(s.cmd["t"] - t0, s.cmd["ref"], where="post", lw=1.2, ls="--", color="tab:red",
+    if s.cmd:  # hold commands before the first estimate carry no estimate or reference
+        tr = s.cmd["track"]
+        est = np.where(tr, s.cmd["est"], np.nan)
+        ref = np.where(tr, s.cmd["ref"], np.nan)
+        ax1.plot(s.cmd["t"] - t0, est, lw=1.2, color="k", label="fused (central)")
+        ax1.step(s.cmd["t"] - t0, ref, where="post", lw=1.2, ls="--", color="tab:red",
                  label="reference")
     if s.truth_t.size:
         ax1.plot(s.truth_t - t0, s.truth_mm, lw=1.5, color="tab:green", alpha=0.7,

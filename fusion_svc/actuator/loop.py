@@ -108,7 +108,8 @@ def run(args: argparse.Namespace) -> int:
                     stale += 1
                 else:
                     watchdog.feed(now)
-                    backend.start(now)
+                    if cmd.mode == "track":  # the controller has taken over
+                        backend.start(now)
                     applied = map_command(cmd.u_mA, cmd.mode, limits)
                     backend.set_valves(applied, now)
                     if cmd.mode == "track":  # capture → applied; a hold has no camera frame

@@ -20,7 +20,7 @@ class SimBackend:
     """Valves → :class:`~fusion_svc.sim.plant.BladderPlant` → shared world state.
 
     The plant starts at its operating point (``rest_mm`` with ``rest_current_mA`` flowing) and
-    stays frozen there until :meth:`start` (the actuator calls it on the first valid command):
+    stays frozen there until :meth:`start` (the actuator calls it on the first ``track`` command):
     the testbed as the operator leaves it, inflated by hand, before the controller connects.
     From then on it runs in real time, and closed valves (hold, watchdog) let the head sink
     toward the zero-flow depth as the identified model says.
