@@ -59,6 +59,8 @@ def test_kill_9_tracker_restarts_alone_loop_keeps_commanding(fifo_dir, tmp_path)
             if back_after is not None and now - t_kill > back_after + 4:
                 break
         assert killed is not None, "the set never got going (no commands / no v2 frames)"
+        gap_ms = float(np.diff([c["t_send"] for _, c in commands]).max()) * 1000
+        print(f"\nkill -9 -> back after {back_after} s; largest command gap {gap_ms:.0f} ms")
         assert back_after is not None and back_after < 2.0, \
             f"tracker.xbox360 not back within 2 s (after {back_after})"
         after = _pids(fifo_dir)
