@@ -79,5 +79,6 @@ def test_tracker_under_fakenect_tracks_the_dump_truth(tmp_path: Path) -> None:
     d = np.array([f.x[0] for f in frames])[tracking]
     truth = np.interp(t[tracking], t_truth, z_truth)
     rms = float(np.sqrt(np.mean((d - truth) ** 2)))
+    print(f"\nfakenect: track depth RMS error {rms:.2f} mm over {tracking.sum()} frames")
     assert rms < 3.0, f"track depth RMS error {rms:.2f} mm over {tracking.sum()} frames"
     assert all(f.detector == "cpu" and f.sensor == "xbox360" for f in frames)
