@@ -83,8 +83,9 @@ from ..errors import ConfigError
 from ..wire import TrackFrame
 from .crosscov import CrossCovariance
 
-__all__ = ["FusedEstimate", "Fuser", "TrackPair", "TrackStore", "TrackFuser", "NaiveFuser", "METHODS", "DEFAULT_METHOD",
-           "make_fuser", "frame_state", "predict_frame"]
+__all__ = ["FusedEstimate", "Fuser", "TrackPair", "TrackStore", "TrackFuser", "TwoTrackFuser",
+           "NaiveFuser", "METHODS", "DEFAULT_METHOD", "make_fuser", "frame_state",
+           "predict_frame"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -225,6 +226,27 @@ class TrackFuser(ABC):
         return FusedEstimate(t=t, x=np.asarray(x, dtype=float), P=0.5 * (P + P.T),
                              sensors=tuple(f.sensor for f in frames),
                              t_capture_oldest=min(f.t_capture for f in frames))
+
+
+class TwoTrackFuser(TrackFuser):
+    """A track-to-track rule for two sensors: one track alone passes through as it is; two are
+    combined by :meth:`_fuse_pair` (Bar-Shalom–Campo, covariance intersection)."""
+
+    def estimate(self, t: float, sensors: Collection[str]) -> FusedEstimate | None:
+        tr = self.tracks(t, sensors)
+        if not tr:
+            return None
+        if len(tr) == 1:
+            f, x, P = tr[0]
+            return self._result(t, [f], x, P)
+        (f1, x1, P1), (f2, x2, P2) = tr
+        x, P = self._fuse_pair(t, x1, P1, x2, P2)
+        return self._result(t, [f1, f2], x, P)
+
+    @abstractmethod
+    def _fuse_pair(self, t: float, x1: np.ndarray, P1: np.ndarray, x2: np.ndarray,
+                   P2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The fused ``(x, P)`` of two tracks predicted to ``t``."""
 
 
 class NaiveFuser(TrackFuser):

@@ -16,11 +16,9 @@ With ``P₁₂ = 0`` this is the naive rule. One healthy sensor: its own track.
 
 from __future__ import annotations
 
-from typing import Collection
-
 import numpy as np
 
-from .fusion import FusedEstimate, TrackFuser
+from .fusion import TwoTrackFuser
 
 __all__ = ["BarShalomCampoFuser", "bsc_fuse"]
 
@@ -36,7 +34,7 @@ def bsc_fuse(x1: np.ndarray, P1: np.ndarray, x2: np.ndarray, P2: np.ndarray,
     return x1 + W @ (x2 - x1), P1 - W @ A.T
 
 
-class BarShalomCampoFuser(TrackFuser):
+class BarShalomCampoFuser(TwoTrackFuser):
     """Two-track fusion with cross-covariance; see the module docstring.
 
     Parameters
@@ -44,13 +42,6 @@ class BarShalomCampoFuser(TrackFuser):
     sigma_a2 : float, mm²/s⁴, acceleration variance of the trackers' motion model
     """
 
-    def estimate(self, t: float, sensors: Collection[str]) -> FusedEstimate | None:
-        tr = self.tracks(t, sensors)
-        if not tr:
-            return None
-        if len(tr) == 1:
-            f, x, P = tr[0]
-            return self._result(t, [f], x, P)
-        (f1, x1, P1), (f2, x2, P2) = tr
-        x, P = bsc_fuse(x1, P1, x2, P2, self.cross.at(t))
-        return self._result(t, [f1, f2], x, P)
+    def _fuse_pair(self, t: float, x1: np.ndarray, P1: np.ndarray, x2: np.ndarray,
+                   P2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return bsc_fuse(x1, P1, x2, P2, self.cross.at(t))

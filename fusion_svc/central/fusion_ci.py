@@ -12,11 +12,9 @@ criterion is minimised numerically (bounded scalar search).
 
 from __future__ import annotations
 
-from typing import Collection
-
 import numpy as np
 
-from .fusion import FusedEstimate, TrackFuser
+from .fusion import TwoTrackFuser
 
 __all__ = ["CovarianceIntersectionFuser", "ci_fuse", "ci_omega"]
 
@@ -51,7 +49,7 @@ def ci_fuse(x1: np.ndarray, P1: np.ndarray, x2: np.ndarray, P2: np.ndarray, *,
     return P @ (w * I1 @ x1 + (1 - w) * I2 @ x2), P, w
 
 
-class CovarianceIntersectionFuser(TrackFuser):
+class CovarianceIntersectionFuser(TwoTrackFuser):
     """CI fusion of the two tracks; see the module docstring.
 
     Parameters
@@ -66,13 +64,7 @@ class CovarianceIntersectionFuser(TrackFuser):
             raise ValueError(f"criterion: expected 'det' or 'trace', found {criterion!r}")
         self.criterion = criterion
 
-    def estimate(self, t: float, sensors: Collection[str]) -> FusedEstimate | None:
-        tr = self.tracks(t, sensors)
-        if not tr:
-            return None
-        if len(tr) == 1:
-            f, x, P = tr[0]
-            return self._result(t, [f], x, P)
-        (f1, x1, P1), (f2, x2, P2) = tr
+    def _fuse_pair(self, t: float, x1: np.ndarray, P1: np.ndarray, x2: np.ndarray,
+                   P2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         x, P, _ = ci_fuse(x1, P1, x2, P2, criterion=self.criterion)
-        return self._result(t, [f1, f2], x, P)
+        return x, P
