@@ -174,14 +174,16 @@ def simulate_frames(sc: Scenario, *, seed: int) -> list[TrackFrame]:
     return frames
 
 
-def _central_ticks(sc: Scenario, frames: list[TrackFrame], fuser: Any, safety: SafetyMonitor):
-    """Yield ``(t, healthy)`` at each central tick after feeding the frames arrived by then."""
+def _central_ticks(sc: Scenario, frames: list[TrackFrame], consumer: Any,
+                   safety: SafetyMonitor):
+    """Yield ``(t, healthy)`` at each central tick after feeding the frames arrived by then
+    to ``safety`` and to ``consumer`` (anything with ``add(frame)``: a fuser, a test)."""
     i, t = 0, 0.0
     while t < sc.duration_s:
         t += TS
         while i < len(frames) and frames[i].t_send <= t:
             safety.add(frames[i])
-            fuser.add(frames[i])
+            consumer.add(frames[i])
             i += 1
         yield t, safety.assess(t).healthy
 
@@ -236,16 +238,9 @@ def flag_times(sc: Scenario, frames: list[TrackFrame], *, h: float = 10.0) -> np
     (:class:`~fusion_svc.central.disagreement.CusumDisagreement`, threshold ``h``) at each
     tick with two healthy tracks."""
     test = CusumDisagreement(h=h)
-    safety = SafetyMonitor(timeout_s=0.5)
     rows = []
-    i, t = 0, 0.0
-    while t < sc.duration_s:
-        t += TS
-        while i < len(frames) and frames[i].t_send <= t:
-            safety.add(frames[i])
-            test.add(frames[i])
-            i += 1
-        if len(safety.assess(t).healthy) != 2:
+    for t, healthy in _central_ticks(sc, frames, test, SafetyMonitor(timeout_s=0.5)):
+        if len(healthy) != 2:
             test.reset()
             continue
         rows.append((t, test.update(t).flagged))
