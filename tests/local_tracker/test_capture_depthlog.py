@@ -12,24 +12,9 @@ from fusion_svc.errors import ConfigError
 from fusion_svc.local_tracker import capture
 from fusion_svc.local_tracker.capture_depthlog import (DepthLogSource, parse_depth_log,
                                                        read_depth_log)
+from tests.conftest import shared_data
+from tests.local_tracker.fakeclock import FakeClock
 
-STATIC = Path(__file__).resolve().parents[3] / "shared" / "data" / "srs2015" / "sensor_logs" \
-    / "static"
-
-
-class FakeClock:
-    """Monotonic clock that advances only when slept on (fixed start time)."""
-
-    def __init__(self, t0: float = 100.0) -> None:
-        self.t = t0
-        self.sleeps: list[float] = []
-
-    def __call__(self) -> float:
-        return self.t
-
-    def sleep(self, dt: float) -> None:
-        self.sleeps.append(dt)
-        self.t += dt
 
 
 @pytest.mark.parametrize("text, expected", [
@@ -114,9 +99,7 @@ def test_capture_factory_opens_a_depth_log(tmp_path: Path) -> None:
                                         ("depth_points_a_mm.csv", None)],
                          ids=["v2", "xbox", "blank-lines"])
 def test_real_static_logs_parse(name: str, rows: int | None) -> None:
-    path = STATIC / name
-    if not path.exists():
-        pytest.skip(f"real data absent: {path}")
+    path = shared_data("sensor_logs", "static", name)
     z = read_depth_log(path)
     if rows is not None:
         assert z.shape == (rows,)

@@ -14,19 +14,7 @@ from fusion_svc.local_tracker import capture
 from fusion_svc.local_tracker import capture_replay as cr
 from fusion_svc.local_tracker.capture import RGBDFrame
 from fusion_svc.local_tracker.frame_saver import FrameSaver
-
-
-class FakeClock:
-    def __init__(self, t0: float = 500.0) -> None:
-        self.t = t0
-        self.sleeps: list[float] = []
-
-    def __call__(self) -> float:
-        return self.t
-
-    def sleep(self, dt: float) -> None:
-        self.sleeps.append(dt)
-        self.t += dt
+from tests.local_tracker.fakeclock import FakeClock
 
 
 def _frames(times: list[float]) -> list[RGBDFrame]:
@@ -53,7 +41,7 @@ def test_round_trip_keeps_images_mapping_and_truth(tmp_path: Path) -> None:
     frames = _frames([10.0, 10.05, 10.1])
     saver = _record(tmp_path / "rec", frames)
     assert (saver.saved, saver.dropped) == (3, 0)
-    clock = FakeClock()
+    clock = FakeClock(500.0)
     src = cr.ReplaySource(tmp_path / "rec", sensor="kinect_v2", clock=clock, sleep=clock.sleep)
     got = [src.read() for _ in range(3)]
     assert src.read() is None
@@ -68,7 +56,7 @@ def test_round_trip_keeps_images_mapping_and_truth(tmp_path: Path) -> None:
 
 def test_rate_overrides_the_recorded_intervals(tmp_path: Path) -> None:
     _record(tmp_path, _frames([0.0, 1.0, 5.0]))
-    clock = FakeClock()
+    clock = FakeClock(500.0)
     src = cr.ReplaySource(tmp_path, sensor="kinect_v2", rate_hz=10.0, clock=clock,
                           sleep=clock.sleep)
     np.testing.assert_allclose([src.read().t_capture for _ in range(3)], [500.0, 500.1, 500.2])
@@ -142,7 +130,7 @@ def test_an_unreadable_frame_is_skipped_counted_and_logged_once(
     _record(tmp_path, _frames([1.0, 1.05, 1.1, 1.15]))
     (tmp_path / "000001.npz").write_bytes(b"garbage")
     (tmp_path / "000002.npz").write_bytes(b"garbage")
-    clock = FakeClock()
+    clock = FakeClock(500.0)
     src = cr.ReplaySource(tmp_path, sensor="kinect_v2", clock=clock, sleep=clock.sleep)
     got = [src.read() for _ in range(3)]
     assert [f.truth_mm for f in got[:2]] == [700.0, 703.0] and got[2] is None
@@ -155,7 +143,7 @@ def test_an_unreadable_frame_is_skipped_counted_and_logged_once(
 
 def test_a_late_reader_gets_frames_stamped_when_delivered(tmp_path: Path) -> None:
     _record(tmp_path, _frames([1.0, 1.1, 1.2, 1.3]))
-    clock = FakeClock()
+    clock = FakeClock(500.0)
     src = cr.ReplaySource(tmp_path, sensor="kinect_v2", clock=clock, sleep=clock.sleep)
     src.read()
     clock.t += 0.45  # the loop stalled for 4.5 frame intervals

@@ -5,19 +5,7 @@ from __future__ import annotations
 import pytest
 
 from fusion_svc.local_tracker.pacing import Pacer
-
-
-class FakeClock:
-    def __init__(self) -> None:
-        self.t = 100.0
-        self.sleeps: list[float] = []
-
-    def __call__(self) -> float:
-        return self.t
-
-    def sleep(self, d: float) -> None:
-        self.sleeps.append(d)
-        self.t += d
+from tests.local_tracker.fakeclock import FakeClock
 
 
 def test_pacer_keeps_absolute_deadlines_and_resyncs_when_late() -> None:

@@ -1,7 +1,6 @@
 """Tests of the per-frame chain (fusion_svc/local_tracker/pipeline.py) on rendered frames."""
 
 import dataclasses
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,6 +10,7 @@ from fusion_svc.local_tracker.capture import RGBDFrame
 from fusion_svc.local_tracker.kf import LocalKF
 from fusion_svc.local_tracker.pipeline import TrackerPipeline
 from fusion_svc.sim.camera import SimCamera
+from tests.conftest import shared_data
 
 CFG = Config()
 CFG = dataclasses.replace(CFG, tracker=dataclasses.replace(CFG.tracker, warmup_s=0.2,
@@ -89,8 +89,6 @@ def test_frozen_frames_are_not_measured_again():
     assert pipe.frozen == 1 and again.track.t == pytest.approx(f.t_capture + 1 / 30)
 
 
-STATIC = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "srs2015" / \
-    "sensor_logs" / "static"
 
 
 @pytest.mark.parametrize("name, sensor, n, max_ratio", [
@@ -98,9 +96,7 @@ STATIC = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "srs20
     ("xbox_raw_face_depth_mm.csv", "xbox360", 4489, 0.4)], ids=["v2", "xbox"])
 def test_filter_on_real_static_logs_reduces_variance(name, sensor, n, max_ratio):
     """Real camera noise (srs2015 static logs) through the local filter at 30 Hz."""
-    path = STATIC / name
-    if not path.is_file():
-        pytest.skip(f"real data not present: {path}")
+    path = shared_data("sensor_logs", "static", name)
     z = np.loadtxt(path)[:n]
     pipe = TrackerPipeline(sensor, Config())
     x = np.array([pipe.process(RGBDFrame(None, None, k / 30.0, z_mm=float(v))).track.x[0]

@@ -1,21 +1,17 @@
 """The real 2015 testbed data (../shared/data/srs2015/ident); skipped when absent."""
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
 from fusion_svc.sysid.data import read_column
 from fusion_svc.sysid.fit import fit_table
-
-IDENT = Path(__file__).resolve().parents[3] / "shared" / "data" / "srs2015" / "ident"
+from tests.conftest import shared_data
 
 
 @pytest.fixture(scope="module")
 def fgwn():
-    u_path, y_path = IDENT / "fgwn_input_mA.csv", IDENT / "fgwn_output_fused_mm.csv"
-    if not (u_path.exists() and y_path.exists()):
-        pytest.skip(f"real data not present at {IDENT}")
+    u_path = shared_data("ident", "fgwn_input_mA.csv")
+    y_path = shared_data("ident", "fgwn_output_fused_mm.csv")
     return read_column(u_path), read_column(y_path)
 
 
