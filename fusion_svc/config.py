@@ -160,7 +160,10 @@ class CentralConfig:
     fusion_tau_quiet_s, fusion_tau_move_s : ``adaptive``: mean sojourn times of the two modes, s
     noise_window_s : forgetting time constant of the camera-noise estimate R̂, s
     disagreement_bias_mm : the camera bias the CUSUM disagreement test is tuned for, mm
-    disagreement_h : its alarm threshold, nats (higher: fewer false beam holds, later flags)
+    disagreement_h : the difference test's alarm threshold, nats (higher: fewer false beam
+        holds, later flags)
+    disagreement_h_fast : the cross test's threshold, nats (0: off; it names the shifted
+        camera, which then leaves the fusion while the flag is up)
     """
 
     ts_s: float = 0.048
@@ -181,11 +184,14 @@ class CentralConfig:
     noise_window_s: float = 30.0
     disagreement_bias_mm: float = 5.0
     disagreement_h: float = 10.0
+    disagreement_h_fast: float = 10.0
 
     def __post_init__(self) -> None:
         for k in ("fusion_q_quiet", "fusion_q_move", "fusion_tau_quiet_s", "fusion_tau_move_s",
                   "noise_window_s", "disagreement_bias_mm", "disagreement_h"):
             _check(getattr(self, k) > 0, f"central.{k}", "> 0", getattr(self, k))
+        _check(self.disagreement_h_fast >= 0, "central.disagreement_h_fast", ">= 0 (0: off)",
+               self.disagreement_h_fast)
         _check(self.fusion_q_quiet < self.fusion_q_move, "central.fusion_q_quiet",
                f"< central.fusion_q_move ({self.fusion_q_move!r})", self.fusion_q_quiet)
         _check(100 <= self.op_depth_mm <= 4000, "central.op_depth_mm", "100..4000 mm",

@@ -16,8 +16,8 @@ from ..wire import TrackFrame
 from .fusion import FusedEstimate, Fuser
 from .lqg import LQGController
 from .reference import Reference
-from .disagreement import CusumDisagreement
-from .safety import HOLD_U_MA, SafetyDecision, SafetyMonitor
+from .disagreement import CusumDisagreement, Disagreement
+from .safety import HOLD_U_MA, SafetyDecision, SafetyMonitor, fusion_sensors
 
 __all__ = ["Tick", "CentralCore"]
 
@@ -61,7 +61,8 @@ class CentralCore:
         self.disagreement = disagreement
         self.lqg_state = lqg.initial_state()
         self.last_est_mm = 0.0
-        self.last_disagreement: float | None = None
+        self.last_disagreement: float | None = None       # difference test statistic
+        self.last_cross: float | None = None              # cross test statistic
 
     def add(self, frame: TrackFrame) -> None:
         """Feed one track frame (arrival order)."""
@@ -70,31 +71,38 @@ class CentralCore:
         if self.disagreement is not None:
             self.disagreement.add(frame)
 
-    def _disagreement_reason(self, t: float, healthy: tuple[str, ...]) -> str:
+    def _disagreement(self, t: float, healthy: tuple[str, ...]) -> Disagreement | None:
+        """The disagreement test's tick (None without a test or two healthy cameras)."""
         if self.disagreement is None or len(healthy) != 2:
             if self.disagreement is not None:
                 self.disagreement.reset()
-            self.last_disagreement = None
-            return ""
+            self.last_disagreement = self.last_cross = None
+            return None
         res = self.disagreement.update(t)
-        self.last_disagreement = res.statistic
-        if not res.flagged:
-            return ""
-        a, b = self.disagreement.a, self.disagreement.b
-        return (f"cameras disagree: {a} − {b} ≈ {res.diff_mm:+.1f} mm, "
-                f"CUSUM {res.statistic:.1f} ≥ {res.threshold:.1f}")
+        self.last_disagreement, self.last_cross = res.statistic, res.fast_statistic
+        return res
+
+    def _reason(self, res: Disagreement) -> str:
+        a, b = self.disagreement.a, self.disagreement.b    # type: ignore[union-attr]
+        who = (f"{res.suspect} shifted (cross test {res.fast_statistic:.1f}); "
+               if res.suspect else "")
+        return (f"cameras disagree: {who}{a} − {b} ≈ {res.diff_mm:+.1f} mm, "
+                f"CUSUM {res.statistic:.1f} (limit {res.threshold:.1f})")
 
     def tick(self, t: float) -> Tick:
         """Run one control period at time ``t`` (s)."""
         decision = self.safety.assess(t)
-        est = self.fuser.estimate(t, decision.healthy) if decision.mode == "track" else None
-        if decision.mode == "track" and est is None:
-            decision = SafetyDecision("hold", True, (), "fusion produced no estimate",
-                                      decision.sensors)
+        est = None
+        if decision.mode == "track":
+            dis = self._disagreement(t, decision.healthy)
+            if dis is not None and dis.flagged:
+                decision = self.safety.assess(t, disagreement=self._reason(dis))
+            sensors = fusion_sensors(decision.healthy, dis.suspect if dis else None)
+            est = self.fuser.estimate(t, sensors)
+            if est is None:
+                decision = SafetyDecision("hold", True, (), "fusion produced no estimate",
+                                          decision.sensors)
         if est is not None:
-            reason = self._disagreement_reason(t, decision.healthy)
-            if reason:
-                decision = self.safety.assess(t, disagreement=reason)
             d_mm = float(est.x[0])
             self.last_est_mm = d_mm
             ref = self.reference.at(t, d_mm)

@@ -1,40 +1,67 @@
-"""Camera disagreement: a sequential (CUSUM) test on the difference of the raw depths.
+"""Camera disagreement: sequential (CUSUM) tests that a camera's depth has shifted.
 
-A camera that starts reading ``b`` mm long (a bias, a slipped mount, a depth-map glitch)
-shifts the difference of the two cameras' depths by ``b``; a head motion moves both and
-cancels. At each control tick, the measurements the trackers accepted since the last tick
-(:func:`~fusion_svc.central.noise.accepted_measurement`) give one difference sample::
+A camera that starts reading ``b`` mm long (a bias, a slipped mount, a depth-map glitch) must
+raise ``beam_hold`` quickly, and a head motion, which both cameras see, must not. Two tests
+run side by side on the raw depths the trackers accepted
+(:func:`~fusion_svc.central.noise.accepted_measurement`), each with the camera's real noise
+variance ``R̂`` (:class:`~fusion_svc.central.noise.NoiseEstimator`; the declared ``R`` is
+3–5× too large and would blunt them). Both are Page's CUSUM for a shift of ``±δ``
+(log-likelihood-ratio increments, Page 1954; Basseville & Nikiforov 1993, §2.2)::
 
-    d = z̄_a − z̄_b,    v = R̂_a / n_a + R̂_b / n_b       (mm, mm²)
+    g⁺ ← min(g_max, max(0, g⁺ + (δ e − δ²/2) / v)),   g⁻ likewise with −e
 
-``z̄_i`` the mean of sensor ``i``'s ``n_i`` new depths and ``R̂_i`` its real noise variance
-(:class:`~fusion_svc.central.noise.NoiseEstimator`; the trackers' declared ``R`` is 3–5× too
-large and would blunt the test). Under "no bias" ``d ~ 𝒩(0, v)``, independent from tick to
-tick (each depth is used once). Page's two-sided CUSUM for a shift of ``±δ`` (log-likelihood
-ratio increments, Page 1954; Basseville & Nikiforov 1993, §2.2)::
+**Difference test** (slow, blind to motion). At each tick, the new depths of both cameras
+give ``e = z̄_a − z̄_b`` with ``v = R̂_a/n_a + R̂_b/n_b``: a motion moves both and cancels. It
+flags at ``max(g⁺, g⁻) ≥ h``, but it cannot tell which camera is wrong, and each sample
+carries only ``I = δ²/(2v)`` ≈ 0.53 nats per 0.048 s tick here (22.7 / 11.5 mm², 30 Hz).
 
-    g⁺ ← min(g_max, max(0, g⁺ + (δ d − δ²/2) / v))
-    g⁻ ← min(g_max, max(0, g⁻ + (−δ d − δ²/2) / v))
-    flag when max(g⁺, g⁻) ≥ h;   g_max = 2h
+**Cross test** (fast, names the camera). Each camera's depth against the *other* camera's
+quiet track — a constant-velocity filter with a small process noise ``q_ref`` on that
+camera's depths alone, so a bias in one camera does not leak into the reference it is tested
+against::
 
-The flag (``beam_hold``) drops when ``max(g⁺, g⁻) < h/2`` for ``release`` ticks in a row; the
-cap ``g_max`` bounds how long a bias that went away keeps the beam held. Siegmund's
-approximation gives the mean time between false alarms of one side,
-``ARL₀ ≈ (e^h − h − 1) / I`` ticks, and the mean delay for a shift ``δ``,
-``(h − 1 + e^{−h}) / I`` ticks, with ``I = δ²/(2v)`` per tick. With the cameras' real noise
-(22.7 / 11.5 mm², 30 Hz each, 1.44 samples of each per 0.048 s tick: ``v ≈ 24 mm²``,
-``I ≈ 0.53``) and a 5 mm bias, a delay of 0.5 s (10 ticks) allows ``h ≈ 6``: a false alarm
-every few tens of seconds. Measured on the simulated cameras (``fusion-svc bench fusion``,
-and 1 h of static head): ``h = 5`` flags within 0.5 s in 75 % of the runs but raises 2.3
-false alarms a minute; ``h = 10`` (``CentralConfig.disagreement_h``) raised 1 false alarm
-in 1 h and none in the bench's 10 min, with a median delay of 0.8–1.1 s (90 % within
-1.7 s). **0.5 s is below what 0.5 s of these cameras can tell apart from noise**, for any
-test on their depths: the CUSUM is the optimal sequential test for a known shift
-(Lorden 1971); ``h`` trades false beam holds against delay.
+    e_i = z_i − d̂_j(t_i),   v_i = R̂_i + P_j,dd(t_i)
 
-Samples of one sensor with no new sample of the other wait at most ``max_age_s``. The time
-offset between the two sensors' samples (≤ ~17 ms) turns a head speed ``ḋ`` into a spurious
-difference ``ḋ·Δt`` (0.13 mm at the 10 mm raise's peak 7.5 mm/s): negligible against 5 mm.
+Each ``z_i`` carries ``δ²/(2 R̂_i)`` nats (0.55 Xbox, 1.09 v2 per sample, against 0.37 per
+pair for the difference), because the reference averages the other camera's noise down. A
+head motion makes both cross tests drift the *same* way (both references lag the head); a
+bias in camera ``i`` makes its cross test drift alone (the other's, if anything, the opposite
+way, as ``i``'s own reference follows the bias). Camera ``i`` is flagged, and named, when
+``g_i(s) ≥ h_fast``, the other camera's cross statistic of the same sign ``s`` is below
+``guard · h_fast``, and the difference test agrees in sign with ``g(s) ≥ h_confirm``. If both
+cameras qualify at once (an offset present from the start), none is named.
+
+A quiet reference lags a head that moves and then needs seconds to settle again; tested
+against during that time it would raise false flags after every repositioning. So each
+reference also runs a CUSUM of its own camera's depths against itself, and when that reaches
+``h_restart`` (its camera moved: the head, or a bias) the reference restarts at the newest
+depth and the other camera's cross test restarts with it. A reference is used only once its
+depth variance ``P_dd`` is below ``settle_mm2`` (0.6 mm²: 2.6 s of v2 depths, 5 s of Xbox
+ones after a start): its error is the same for every sample tested against it, so a young,
+uncertain reference acts like a bias and trips the test. The camera that is biased is
+still caught: it is tested against the *other* camera's reference, which has no reason to
+restart.
+
+The flag (``beam_hold``) drops when, for ``release`` ticks in a row, the difference
+statistic is below ``h/2`` and no camera is flagged by the cross test; the cap ``g_max = 2h``
+bounds how long a bias that went away keeps the beam held.
+
+What is possible: even a test that knows the true head depth, on the Xbox's depths
+(22.7 mm²) for a 5 mm shift, flags in a median 0.47 s at 0.23 false alarms a minute and in
+0.57 s at 0.05 a minute (CUSUM), or 0.50 s at 0.03 a minute (the best fixed 0.5 s window;
+``fusion-svc bench fusion`` computes these bounds, :func:`fusion_svc.bench.fusion.oracle_bound`).
+A 5 mm Xbox bias flagged within 0.5 s in most runs therefore costs a false beam hold every few
+minutes whatever the test; the v2 (11.5 mm²) is about twice as easy. With the settings here
+(``h`` = 10, ``h_fast`` = 10, ``h_confirm`` = 4, ``h_restart`` = 8) the bench measures a
+median delay of 0.58 s for a 5 mm Xbox bias (the oracle CUSUM's at h = 10: 0.60 s, the
+oracle window's 0.50 s) and 0.49 s for the v2 (oracle 0.30 s: here the difference test's
+confirmation is the slower part), the right camera named in all 20 runs, 4 false alarms in
+40 min of a static head (0.1 a minute, the beam held 0.1 % of the time) and none in 12 runs of
+raises, drifts and dropouts. The difference test alone: 0.92 / 1.11 s, no false alarm.
+
+Samples of one camera with no new sample of the other wait at most ``max_age_s`` for the
+difference test. The time offset between the cameras' samples (≤ ~17 ms) turns a head speed
+``ḋ`` into a spurious difference ``ḋ·Δt`` (0.13 mm at the 10 mm raise's peak 7.5 mm/s).
 """
 
 from __future__ import annotations
@@ -46,59 +73,132 @@ from ..config import SENSORS
 from ..wire import TrackFrame
 from .noise import NoiseEstimator, accepted_measurement
 
-__all__ = ["Disagreement", "CusumDisagreement"]
+__all__ = ["Disagreement", "QuietTrack", "CusumDisagreement"]
+
+#: the rate variance a reference starts with, (mm/s)²: a head at rest moves ≪ 10 mm/s
+_V0 = 100.0
 
 
 @dataclass(frozen=True, slots=True)
 class Disagreement:
-    """One tick of the test.
+    """One tick of the tests.
 
-    statistic : float, ``max(g⁺, g⁻)`` (log-likelihood ratio, nats)
-    threshold : float, ``h``
-    flagged : bool, the flag (raised at ``h``, released below ``h/2`` after ``release`` ticks)
+    statistic : float, the difference test's ``max(g⁺, g⁻)`` (log-likelihood ratio, nats)
+    threshold : float, its ``h``
+    flagged : bool, the flag (raised by either test, released as in the module docstring)
     diff_mm : float, mm, a smoothed difference ``z_a − z_b`` for messages (nan before any)
+    fast_statistic : float, the largest cross-test statistic (nats; 0 when it is off)
+    suspect : the camera the cross test named while the flag is up, else None
     """
 
     statistic: float
     threshold: float
     flagged: bool
     diff_mm: float
+    fast_statistic: float = 0.0
+    suspect: str | None = None
+
+
+class QuietTrack:
+    """A quiet-head filter on one camera's depths: constant velocity, continuous white-noise
+    acceleration of density ``q`` (mm²/s³), state ``[d mm, ḋ mm/s]``. Plain floats (one
+    update per camera frame; the bench runs hours of them)::
+
+        x⁻ = F x,  P⁻ = F P Fᵀ + q [[Δt³/3, Δt²/2], [Δt²/2, Δt]],  F = [[1, Δt], [0, 1]]
+        K = P⁻ Hᵀ / (P⁻_dd + R),  x = x⁻ + K (z − d⁻),  P = (I − K H) P⁻
+    """
+
+    __slots__ = ("t", "d", "v", "pdd", "pdv", "pvv")
+
+    def __init__(self, t: float, z: float, R: float) -> None:
+        self.t = float(t)
+        self.d, self.v = float(z), 0.0
+        self.pdd, self.pdv, self.pvv = float(R), 0.0, _V0
+
+    def predict(self, t: float, q: float) -> tuple[float, float, float, float, float]:
+        """``(d, ḋ, P_dd, P_dḋ, P_ḋḋ)`` at ``t`` (no earlier than the last update)."""
+        dt = max(0.0, t - self.t)
+        dt2 = dt * dt
+        return (self.d + dt * self.v, self.v,
+                self.pdd + 2.0 * dt * self.pdv + dt2 * self.pvv + q * dt2 * dt / 3.0,
+                self.pdv + dt * self.pvv + q * dt2 / 2.0,
+                self.pvv + q * dt)
+
+    def update(self, t: float, z: float, R: float, q: float) -> None:
+        """Fold in depth ``z`` (mm, variance ``R`` mm²) captured at ``t``."""
+        d, v, a, b, c = self.predict(t, q)
+        S = a + R
+        kd, kv = a / S, b / S
+        nu = z - d
+        self.d, self.v = d + kd * nu, v + kv * nu
+        self.pdd, self.pdv, self.pvv = a - kd * a, b - kd * b, c - kv * b
+        self.t = max(self.t, t)
 
 
 class CusumDisagreement:
-    """Two-sided CUSUM on the raw depth difference of two cameras; see the module docstring.
+    """The difference and cross CUSUM tests of two cameras; see the module docstring.
 
     Parameters
     ----------
     sensors : the two sensors, difference ``a − b`` in sorted order
-    bias_mm : float, mm, the shift ``δ`` the test is tuned for (> 0)
-    h : float, nats, the alarm threshold (> 0)
+    bias_mm : float, mm, the shift ``δ`` the tests are tuned for (> 0)
+    h : float, nats, the difference test's threshold (> 0)
+    h_fast : float, nats, the cross test's threshold (0: no cross test)
+    h_confirm : float, nats, what the difference test must show for a cross-test flag
+    q_ref : float, mm²/s³, process noise density of the references
+    settle_mm2 : float, mm², a reference is tested against (and tests its own camera) once
+        its depth variance is below this
+    guard : float, the other camera's same-sign cross statistic must stay below
+        ``guard · h_fast`` (a common motion moves both)
+    h_restart : float, nats, a reference whose own camera's depths have shifted this much
+        (its own CUSUM) restarts (0: never)
     release : int, ticks below ``h/2`` before the flag drops (≥ 1)
     max_age_s : float, s, how long an unpaired sample waits for the other sensor
     noise_q, noise_window_s : the :class:`NoiseEstimator` settings
     """
 
     def __init__(self, sensors: tuple[str, str] = SENSORS, *, bias_mm: float = 5.0,
-                 h: float = 10.0, release: int = 10, max_age_s: float = 0.1,
-                 noise_q: float = 0.05, noise_window_s: float = 30.0) -> None:
+                 h: float = 10.0, h_fast: float = 10.0, h_confirm: float = 4.0,
+                 q_ref: float = 0.005, settle_mm2: float = 0.6, guard: float = 0.5,
+                 h_restart: float = 8.0, release: int = 10,
+                 max_age_s: float = 0.1, noise_q: float = 0.05,
+                 noise_window_s: float = 30.0) -> None:
         if not (bias_mm > 0 and h > 0 and release >= 1 and max_age_s > 0):
             raise ValueError(f"CUSUM: expected bias_mm > 0, h > 0, release >= 1, max_age_s > 0;"
                              f" found {bias_mm!r}, {h!r}, {release!r}, {max_age_s!r}")
+        if not (h_fast >= 0 and h_confirm >= 0 and q_ref > 0 and settle_mm2 > 0
+                and 0 <= guard <= 1):
+            raise ValueError(f"CUSUM cross test: expected h_fast >= 0, h_confirm >= 0, "
+                             f"q_ref > 0, settle_mm2 > 0, 0 <= guard <= 1; found {h_fast!r}, "
+                             f"{h_confirm!r}, {q_ref!r}, {settle_mm2!r}, {guard!r}")
         self.a, self.b = sorted(sensors)
         self.delta, self.threshold = float(bias_mm), float(h)
+        self.h_fast, self.h_confirm = float(h_fast), float(h_confirm)
+        self.q_ref, self.settle_mm2, self.guard = float(q_ref), float(settle_mm2), float(guard)
+        self.h_restart = float(h_restart)
+        self.g_own: dict[str, list[float]] = {self.a: [0.0, 0.0], self.b: [0.0, 0.0]}
         self.release, self.max_age_s = int(release), float(max_age_s)
         self.noise = NoiseEstimator(q=noise_q, window_s=noise_window_s)
         self.flagged = False
+        self.suspect: str | None = None
         self.g_pos = self.g_neg = 0.0
         self.diff_mm = math.nan
         self._below = 0
         self._new: dict[str, list[tuple[float, float]]] = {self.a: [], self.b: []}
         self._t_newest: dict[str, float] = {}
+        self._cross_new: list[tuple[float, str, float]] = []
+        self.refs: dict[str, QuietTrack] = {}
+        self.g_cross: dict[str, list[float]] = {self.a: [0.0, 0.0], self.b: [0.0, 0.0]}
 
     @property
     def statistic(self) -> float:
-        """``max(g⁺, g⁻)``."""
+        """The difference test's ``max(g⁺, g⁻)``."""
         return max(self.g_pos, self.g_neg)
+
+    @property
+    def fast_statistic(self) -> float:
+        """The largest cross-test statistic."""
+        return max(max(g) for g in self.g_cross.values())
 
     def add(self, frame: TrackFrame) -> None:
         """Take one track frame (arrival order); late ones are ignored."""
@@ -110,38 +210,106 @@ class CusumDisagreement:
         z = accepted_measurement(frame)
         if z is not None:
             self._new[s].append((frame.t_capture, z))
+            if self.h_fast > 0:
+                self._cross_new.append((frame.t_capture, s, z))
 
     def reset(self) -> None:
-        """Forget the sums, the pending samples and the flag (a sensor left the fusion)."""
+        """Forget the sums, the references, the pending samples and the flag (a sensor left
+        the fusion)."""
         self.g_pos = self.g_neg = 0.0
-        self.flagged, self._below = False, 0
+        self.flagged, self.suspect, self._below = False, None, 0
         for q in self._new.values():
             q.clear()
+        self._cross_new.clear()
+        self.refs.clear()
+        self.g_cross = {self.a: [0.0, 0.0], self.b: [0.0, 0.0]}
+        self.g_own = {self.a: [0.0, 0.0], self.b: [0.0, 0.0]}
 
-    def update(self, t: float) -> Disagreement:
-        """One control tick at ``t`` (s): fold in the new samples, test."""
+    def _cross(self) -> None:
+        """Each new depth against the other camera's reference, then into its own."""
+        cap = 2.0 * self.h_fast
+        half = 0.5 * self.delta * self.delta
+        for t, s, z in sorted(self._cross_new):
+            R = self.noise.R(s)
+            ref = self.refs.get(self.b if s == self.a else self.a)
+            if ref is not None and ref.pdd <= self.settle_mm2:
+                d, _, pdd, _, _ = ref.predict(t, self.q_ref)
+                e, v = z - d, pdd + R
+                g = self.g_cross[s]
+                g[0] = min(cap, max(0.0, g[0] + (self.delta * e - half) / v))
+                g[1] = min(cap, max(0.0, g[1] + (-self.delta * e - half) / v))
+            own = self.refs.get(s)
+            if own is None:
+                self.refs[s] = QuietTrack(t, z, R)
+                continue
+            if self.h_restart > 0 and own.pdd <= self.settle_mm2:
+                d, _, pdd, _, _ = own.predict(t, self.q_ref)
+                e, v = z - d, pdd + R
+                g = self.g_own[s]
+                g[0] = max(0.0, g[0] + (self.delta * e - half) / v)
+                g[1] = max(0.0, g[1] + (-self.delta * e - half) / v)
+                if max(g) >= self.h_restart:
+                    self.refs[s] = QuietTrack(t, z, R)
+                    self.g_own[s] = [0.0, 0.0]
+                    o = self.b if s == self.a else self.a
+                    self.g_cross[o] = [0.0, 0.0]
+                    continue
+            own.update(t, z, R, self.q_ref)
+        self._cross_new.clear()
+
+    def _cross_suspect(self) -> tuple[bool, str | None]:
+        """(a camera is flagged by the cross test, the camera named or None if both)."""
+        if self.h_fast <= 0:
+            return False, None
+        named = set()
+        for s, o in ((self.a, self.b), (self.b, self.a)):
+            for k, sign in ((0, 1.0), (1, -1.0)):
+                # the difference a − b moves with a's shift, against b's
+                g_diff = self.g_pos if (sign > 0) == (s == self.a) else self.g_neg
+                if (self.g_cross[s][k] >= self.h_fast
+                        and self.g_cross[o][k] < self.guard * self.h_fast
+                        and g_diff >= self.h_confirm):
+                    named.add(s)
+        if not named:
+            return False, None
+        return True, named.pop() if len(named) == 1 else None
+
+    def _difference(self, t: float) -> None:
         for q in self._new.values():
             while q and t - q[0][0] > self.max_age_s:
                 q.pop(0)
         na, nb = self._new[self.a], self._new[self.b]
-        if na and nb:
-            za = sum(z for _, z in na) / len(na)
-            zb = sum(z for _, z in nb) / len(nb)
-            v = self.noise.R(self.a) / len(na) + self.noise.R(self.b) / len(nb)
-            d = za - zb
-            na.clear()
-            nb.clear()
-            cap = 2.0 * self.threshold
-            half = 0.5 * self.delta * self.delta
-            self.g_pos = min(cap, max(0.0, self.g_pos + (self.delta * d - half) / v))
-            self.g_neg = min(cap, max(0.0, self.g_neg + (-self.delta * d - half) / v))
-            self.diff_mm = d if math.isnan(self.diff_mm) else self.diff_mm + 0.1 * (
-                d - self.diff_mm)
+        if not (na and nb):
+            return
+        za = sum(z for _, z in na) / len(na)
+        zb = sum(z for _, z in nb) / len(nb)
+        v = self.noise.R(self.a) / len(na) + self.noise.R(self.b) / len(nb)
+        d = za - zb
+        na.clear()
+        nb.clear()
+        cap = 2.0 * self.threshold
+        half = 0.5 * self.delta * self.delta
+        self.g_pos = min(cap, max(0.0, self.g_pos + (self.delta * d - half) / v))
+        self.g_neg = min(cap, max(0.0, self.g_neg + (-self.delta * d - half) / v))
+        self.diff_mm = d if math.isnan(self.diff_mm) else self.diff_mm + 0.1 * (
+            d - self.diff_mm)
+
+    def update(self, t: float) -> Disagreement:
+        """One control tick at ``t`` (s): fold in the new samples, test."""
+        if self.h_fast > 0:
+            self._cross()
+        self._difference(t)
+        fast, named = self._cross_suspect()
         stat = self.statistic
-        if stat >= self.threshold:
+        if fast:
+            if self.suspect is None:   # latched: the first camera named keeps the blame
+                self.suspect = named
+            self.flagged, self._below = True, 0
+        elif stat >= self.threshold:
             self.flagged, self._below = True, 0
         elif self.flagged:
             self._below = self._below + 1 if stat < 0.5 * self.threshold else 0
             if self._below >= self.release:
-                self.flagged = False
-        return Disagreement(stat, self.threshold, self.flagged, self.diff_mm)
+                self.flagged, self.suspect = False, None
+        return Disagreement(stat, self.threshold, self.flagged, self.diff_mm,
+                            self.fast_statistic, self.suspect if self.flagged else None)

@@ -86,7 +86,8 @@ def build_core(cfg: Config, *, fusion: str | None = None, ref_mm: float | None =
         safety=SafetyMonitor(SENSORS, timeout_s=c.sensor_timeout_s),
         lqg=lqg, reference=Reference(ref_mm, parse_ref_script(ref_script)),
         disagreement=CusumDisagreement(SENSORS, bias_mm=c.disagreement_bias_mm,
-                                       h=c.disagreement_h, noise_q=c.fusion_q_quiet,
+                                       h=c.disagreement_h, h_fast=c.disagreement_h_fast,
+                                       noise_q=c.fusion_q_quiet,
                                        noise_window_s=c.noise_window_s))
 
 
@@ -148,6 +149,7 @@ class _Loop:
             commands_unconnected=self.writer.unconnected,
             ticks=self.ticks, tick_overruns=self.overruns,
             disagreement_cusum=self.core.last_disagreement,
+            disagreement_cross=self.core.last_cross,
             noise_R_mm2=self._noise(),
             cross_cov=self._cross_counters())
 

@@ -10,11 +10,13 @@ Policy (pure: frames and the time are passed in):
   never enter.
 - No healthy sensor → mode ``hold``, ``beam_hold`` True, ``u = 0`` (the actuator closes both
   valves on hold), with the reason naming each sensor's problem.
-- A disagreement between the two cameras (central's test is the CUSUM of
+- A disagreement between the two cameras (central's tests are the CUSUMs of
   :mod:`fusion_svc.central.disagreement`; :class:`DisagreementTest` here is the earlier
-  per-tick χ² test on the tracks, kept for comparison) keeps the loop in ``track`` but sets
-  ``beam_hold`` with the reason: the head position is not trustworthy enough to irradiate,
-  yet keeping the valves controlled is safer than freezing.
+  per-tick χ² test on the tracks, kept for comparison in ``bench fusion``) keeps the loop in
+  ``track`` but sets ``beam_hold`` with the reason: the head position is not trustworthy
+  enough to irradiate, yet keeping the valves controlled is safer than freezing. A camera the
+  test names as the shifted one leaves the fusion while the flag is up
+  (:func:`fusion_sensors`).
 """
 
 from __future__ import annotations
@@ -27,8 +29,8 @@ import numpy as np
 from ..config import SENSORS
 from ..wire import TrackFrame
 
-__all__ = ["HOLD_U_MA", "SensorHealth", "SafetyDecision", "SafetyMonitor", "Disagreement",
-           "DisagreementTest"]
+__all__ = ["HOLD_U_MA", "SensorHealth", "SafetyDecision", "SafetyMonitor", "fusion_sensors",
+           "Disagreement", "DisagreementTest"]
 
 #: the command sent with mode ``hold``: no current, both valves closed
 HOLD_U_MA = 0.0
@@ -129,6 +131,15 @@ class SafetyMonitor:
         if disagreement:
             return SafetyDecision("track", True, healthy, disagreement, verdicts)
         return SafetyDecision("track", False, healthy, "", verdicts)
+
+
+def fusion_sensors(healthy: tuple[str, ...], suspect: str | None) -> tuple[str, ...]:
+    """The sensors to fuse: the healthy ones, less a camera the disagreement test names as
+    shifted (while its flag is up), so the fusion degrades to the other camera instead of
+    being pulled by the bias. The last healthy sensor is never removed."""
+    if suspect is None or suspect not in healthy or len(healthy) < 2:
+        return healthy
+    return tuple(s for s in healthy if s != suspect)
 
 
 @dataclass(frozen=True, slots=True)

@@ -57,3 +57,41 @@ def test_disagreeing_cameras_set_beam_hold(track):
         t = c.tick(t0)
     assert t.mode == "track" and t.beam_hold and "cameras disagree" in t.reason
     assert "kinect_v2 − xbox360 ≈ +12.0 mm" in t.reason  # sensors in sorted order
+
+
+class _Blames:
+    """A disagreement test that names ``suspect`` from tick ``after`` on."""
+
+    a, b = "kinect_v2", "xbox360"
+
+    def __init__(self, suspect, after):
+        self.suspect, self.after, self.n = suspect, after, 0
+
+    def add(self, frame):
+        pass
+
+    def reset(self):
+        pass
+
+    def update(self, t):
+        from fusion_svc.central.disagreement import Disagreement
+        self.n += 1
+        on = self.n > self.after
+        return Disagreement(3.0, 10.0, on, 5.0, 12.0 if on else 0.0,
+                            self.suspect if on else None)
+
+
+def test_a_named_camera_leaves_the_fusion_while_flagged(track):
+    c = CentralCore(fuser=NaiveFuser(sigma_a2=2000.0), safety=SafetyMonitor(timeout_s=0.5),
+                    lqg=LQGController(), reference=Reference(None),
+                    disagreement=_Blames("xbox360", after=1))
+    ticks = []
+    for k in range(3):
+        t0 = 10.0 + 0.048 * k
+        c.add(track("xbox360", t0 - 0.01, (705.0, 0.0), seq=k))
+        c.add(track("kinect_v2", t0 - 0.01, (700.0, 0.0), seq=k))
+        ticks.append(c.tick(t0))
+    first, later = ticks[0], ticks[-1]
+    assert set(first.estimate.sensors) == {"xbox360", "kinect_v2"} and not first.beam_hold
+    assert later.estimate.sensors == ("kinect_v2",) and later.est_mm == pytest.approx(700.0)
+    assert later.beam_hold and "xbox360 shifted (cross test 12.0)" in later.reason

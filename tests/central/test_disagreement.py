@@ -76,3 +76,121 @@ def test_static_noise_gives_no_alarm(track):
 def test_bad_settings_are_refused():
     with pytest.raises(ValueError, match="bias_mm"):
         CusumDisagreement(bias_mm=0.0)
+
+
+# --- the cross test ------------------------------------------------------------------------
+
+SD = {"xbox360": 22.7 ** 0.5, "kinect_v2": 11.5 ** 0.5}
+
+
+def _run(test, track, seconds, depth, *, seed=5, t0=10.0):
+    """Both cameras at 30 Hz (the Xbox 11 ms after the v2) with the real noise, ticks every
+    48 ms; ``depth(sensor, t)`` is what the camera would read without noise. The frames carry
+    the true depth as their track, so the noise estimate converges to the real variance."""
+    rng = np.random.default_rng(seed)
+    frames = []
+    for s, lag in (("kinect_v2", 0.0), ("xbox360", 0.011)):
+        for k in range(int(seconds * 30)):
+            t = t0 + lag + k / 30
+            z = depth(s, t) + SD[s] * rng.standard_normal()
+            frames.append(track(s, t, (depth(s, t), 0.0), z=z, R=SD[s] ** 2, seq=k))
+    frames.sort(key=lambda f: f.t_capture)
+    out, i, t = [], 0, t0
+    while t < t0 + seconds:
+        t += 0.048
+        while i < len(frames) and frames[i].t_capture <= t:
+            test.add(frames[i])
+            i += 1
+        out.append((t, test.update(t)))
+    return out
+
+
+def _first_flag(rows, after=-np.inf):
+    return next(((t, r) for t, r in rows if r.flagged and t >= after), (None, None))
+
+
+def test_quiet_track_is_the_kalman_filter():
+    from fusion_svc import motion
+    from fusion_svc.central.disagreement import QuietTrack
+    from fusion_svc.central.noise import cwna_noise
+    q, R = 0.05, 20.0
+    qt = QuietTrack(1.0, 700.0, R)
+    x, P = np.array([700.0, 0.0]), np.diag([R, 100.0])
+    for k, z in enumerate([701.0, 699.5, 703.0, 702.0], start=1):
+        t = 1.0 + k / 30
+        F = motion.transition(1 / 30)
+        x, P = F @ x, F @ P @ F.T + cwna_noise(1 / 30, q)
+        K = P[:, 0] / (P[0, 0] + R)
+        x, P = x + K * (z - x[0]), P - np.outer(K, P[0, :])
+        qt.update(t, z, R, q)
+    assert (qt.d, qt.v) == pytest.approx(tuple(x), rel=1e-12)
+    assert (qt.pdd, qt.pdv, qt.pvv) == pytest.approx((P[0, 0], P[0, 1], P[1, 1]), rel=1e-12)
+    d, v, a, b, c = qt.predict(qt.t + 0.5, q)
+    F = motion.transition(0.5)
+    Pp = F @ P @ F.T + cwna_noise(0.5, q)
+    assert (d, a, b, c) == pytest.approx((x[0] + 0.5 * x[1], Pp[0, 0], Pp[0, 1], Pp[1, 1]))
+
+
+def test_cross_increment_by_hand(track):
+    c = CusumDisagreement(h_fast=100.0, h_restart=0.0)
+    _run(c, track, 6.0, lambda s, t: 700.0)             # both references settled
+    assert max(r.pdd for r in c.refs.values()) <= c.settle_mm2
+    g0 = list(c.g_cross["kinect_v2"])
+    t = 16.1
+    d, _, pdd, _, _ = c.refs["xbox360"].predict(t, c.q_ref)
+    R = c.noise.R("kinect_v2")
+    c.add(track("kinect_v2", t, (700.0, 0.0), z=706.0, R=11.5, seq=1000))
+    c.update(t + 0.01)
+    e, v = 706.0 - d, pdd + R
+    assert c.g_cross["kinect_v2"][0] == pytest.approx(max(0.0, g0[0] + (5 * e - 12.5) / v))
+    assert c.g_cross["kinect_v2"][1] == pytest.approx(max(0.0, g0[1] + (-5 * e - 12.5) / v))
+
+
+def _flags(sc, seed, **kw):
+    """(t, Disagreement) per tick with two healthy tracks: the bench's simulated trackers
+    (real camera noise, jitter, delays) through central's tick order."""
+    from fusion_svc.bench.fusion import central_ticks, simulate_frames
+    from fusion_svc.central.safety import SafetyMonitor
+    test = CusumDisagreement(**kw)
+    return [(t, test.update(t)) for t, healthy in
+            central_ticks(sc, simulate_frames(sc, seed=seed), test, SafetyMonitor(timeout_s=0.5))
+            if len(healthy) == 2]
+
+
+@pytest.mark.parametrize("sensor", ["kinect_v2", "xbox360"])
+def test_a_biased_camera_is_flagged_named_and_sooner(sensor):
+    from fusion_svc.bench.fusion import Scenario, static_truth
+    sc = Scenario("bias", static_truth, duration_s=13.0, bias=(sensor, 10.0, 5.0))
+    fast_t, slow_t = [], []
+    for seed in range(5):
+        fast, slow = _flags(sc, seed), _flags(sc, seed, h_fast=0.0)
+        assert not any(r.flagged for t, r in fast if t < 10.0)
+        assert fast[-1][1].flagged and fast[-1][1].suspect == sensor   # named, held
+        assert slow[-1][1].flagged and slow[-1][1].suspect is None
+        fast_t.append(_first_flag(fast)[0] - 10.0)
+        slow_t.append(_first_flag(slow)[0] - 10.0)
+    assert np.median(fast_t) < np.median(slow_t) < 2.0
+
+
+def test_a_head_motion_is_not_a_disagreement():
+    from fusion_svc.bench.fusion import SCENARIOS
+    step = next(sc for sc in SCENARIOS if sc.name == "step")    # the 10 mm raise at 10 s
+    for seed in range(4):
+        assert not any(r.flagged for _, r in _flags(step, seed)), seed
+        # without restarting the references, their lag after the raise trips the test
+        rows = _flags(step, seed, h_restart=0.0)
+        assert max(r.fast_statistic for t, r in rows if t > 12.0) > 10.0
+
+
+def test_an_offset_from_the_start_flags_but_names_nobody(track):
+    rows = _run(CusumDisagreement(), track, 6.0,
+                lambda s, t: 700.0 + (8.0 if s == "xbox360" else 0.0))
+    t, r = _first_flag(rows)
+    assert t is not None and r.suspect is None
+
+
+def test_cross_test_settings_are_refused():
+    with pytest.raises(ValueError, match="guard"):
+        CusumDisagreement(guard=1.5)
+    with pytest.raises(ValueError, match="q_ref"):
+        CusumDisagreement(q_ref=0.0)

@@ -118,3 +118,14 @@ def test_chi2_never_more_sensitive_than_the_floor():
         DisagreementTest(window=0)
     with pytest.raises(ValueError, match="min_history"):
         DisagreementTest(min_history=5000)
+
+
+@pytest.mark.parametrize("healthy, suspect, fused", [
+    (("xbox360", "kinect_v2"), "xbox360", ("kinect_v2",)),
+    (("xbox360", "kinect_v2"), None, ("xbox360", "kinect_v2")),
+    (("kinect_v2",), "kinect_v2", ("kinect_v2",)),          # never the last one
+    (("kinect_v2",), "xbox360", ("kinect_v2",)),
+], ids=["named", "none", "last", "absent"])
+def test_fusion_sensors_leave_out_the_named_camera(healthy, suspect, fused):
+    from fusion_svc.central.safety import fusion_sensors
+    assert fusion_sensors(healthy, suspect) == fused
