@@ -22,13 +22,18 @@ Every scenario is run ``mc_runs`` times (4 seeds; ticks pooled: a single 30 s ru
 ``adaptive`` filter holds too few independent NEES values to tell 90 % from 95 %).
 Per method and scenario: ``rmse_mm`` of the fused depth against truth, ``nees_mean``,
 ``nees_in_bounds`` (fraction of ticks with the 2-dof NEES inside the two-sided 95 % χ² bounds
-[0.0506, 7.38]), ``rmse_ratio_vs_centralized``; beside them ``fused_std_mm`` (std of the
+[0.0506, 7.38]; ``nees_below`` / ``nees_above``: the fractions outside, too cautious / too
+sure), ``rmse_ratio_vs_centralized``; beside them ``fused_std_mm`` (std of the
 fused-depth error, per run, rms over runs) and ``max_step_mm`` (largest tick-to-tick jump of
 the fused-depth error).
-``disagreement`` runs central's CUSUM test
-(:class:`~fusion_svc.central.disagreement.CusumDisagreement`, ``h`` = 10) over 20 seeds of a
-5 mm Xbox bias at 10 s — the delay to the first flag — and over 10 min of a static head —
-false-alarm episodes; ``tradeoff`` repeats both for other thresholds on the same data.
+The central tick mirrors :class:`~fusion_svc.central.core.CentralCore`: central's
+disagreement test (:class:`~fusion_svc.central.disagreement.CusumDisagreement`) runs on the
+same frames, and a camera it names as shifted leaves the fusion while its flag is up
+(:func:`~fusion_svc.central.safety.fusion_sensors`), for every method alike.
+``disagreement`` compares the disagreement tests and gives the information limit
+(:mod:`fusion_svc.bench.disagreement`).
+``static_truth_nees`` (:func:`static_truth_nees`): the NEES any steady-state
+constant-velocity filter can reach on a head that does not move, whatever its ``q``.
 ``real_data`` replays
 ``../shared/data/srs2015/sensor_logs/tracks`` (see :func:`replay_real_tracks`).
 """
@@ -48,12 +53,11 @@ import numpy as np
 from .. import motion
 from ..central.fusion import DEFAULT_METHOD, METHODS, make_fuser
 from ..central.disagreement import CusumDisagreement
-from ..central.safety import SafetyMonitor
+from ..central.safety import SafetyMonitor, fusion_sensors
 from ..wire import TrackFrame
 
-__all__ = ["Scenario", "SCENARIOS", "matched_scenario", "simulate_frames", "score_method",
-           "score_runs",
-           "flag_times", "disagreement_stats", "run_bench",
+__all__ = ["Scenario", "SCENARIOS", "static_truth", "matched_scenario", "simulate_frames",
+           "central_ticks", "score_method", "score_runs", "static_truth_nees", "run_bench",
            "replay_real_tracks", "add_arguments", "run"]
 
 log = logging.getLogger(__name__)
@@ -88,7 +92,7 @@ class Scenario:
     noise: str = "camera"   # camera: the real cameras' noise; filter: the filters' R
 
 
-def _static(t: float) -> tuple[float, float]:
+def static_truth(t: float) -> tuple[float, float]:
     return 700.0, 0.0
 
 
@@ -124,11 +128,11 @@ def matched_scenario(seed: int, *, duration_s: float = 20.0, block_s: float = 1 
 
 
 SCENARIOS = (
-    Scenario("static", _static),
+    Scenario("static", static_truth),
     Scenario("step", _step),
     Scenario("drift", _drift),
-    Scenario("dropout", _static, dropout=("kinect_v2", 10.0, 15.0)),
-    Scenario("bias", _static, bias=("xbox360", 10.0, 5.0)),
+    Scenario("dropout", static_truth, dropout=("kinect_v2", 10.0, 15.0)),
+    Scenario("bias", static_truth, bias=("xbox360", 10.0, 5.0)),
 )
 
 
@@ -174,16 +178,19 @@ def simulate_frames(sc: Scenario, *, seed: int) -> list[TrackFrame]:
     return frames
 
 
-def _central_ticks(sc: Scenario, frames: list[TrackFrame], consumer: Any,
+def central_ticks(sc: Scenario, frames: list[TrackFrame], consumer: Any,
                    safety: SafetyMonitor):
     """Yield ``(t, healthy)`` at each central tick after feeding the frames arrived by then
-    to ``safety`` and to ``consumer`` (anything with ``add(frame)``: a fuser, a test)."""
+    to ``safety`` and to ``consumer`` (anything with ``add(frame)``: a fuser, a test, or a
+    tuple of them)."""
+    consumers = consumer if isinstance(consumer, tuple) else (consumer,)
     i, t = 0, 0.0
     while t < sc.duration_s:
         t += TS
         while i < len(frames) and frames[i].t_send <= t:
             safety.add(frames[i])
-            consumer.add(frames[i])
+            for c in consumers:
+                c.add(frames[i])
             i += 1
         yield t, safety.assess(t).healthy
 
@@ -198,9 +205,15 @@ def score_method(method: str, sc: Scenario, frames: list[TrackFrame], *,
 def _errors(method: str, sc: Scenario, frames: list[TrackFrame],
             params: Any) -> tuple[np.ndarray, np.ndarray]:
     fuser = make_fuser(method, sigma_a2=Q, params=params)
+    test = CusumDisagreement()
     err, nees = [], []
-    for t, healthy in _central_ticks(sc, frames, fuser, SafetyMonitor(timeout_s=0.5)):
-        est = fuser.estimate(t, healthy) if healthy else None
+    for t, healthy in central_ticks(sc, frames, (fuser, test), SafetyMonitor(timeout_s=0.5)):
+        suspect = None
+        if len(healthy) == 2:
+            suspect = test.update(t).suspect
+        else:
+            test.reset()
+        est = fuser.estimate(t, fusion_sensors(healthy, suspect)) if healthy else None
         if est is None or t < WARMUP_S:
             continue
         e = est.x - np.array(sc.truth(t))
@@ -216,6 +229,8 @@ def _metrics(err_a: np.ndarray, nees_a: np.ndarray, *, runs: int = 1) -> dict[st
         "rmse_mm": float(np.sqrt(np.mean(err_a[:, 0] ** 2))),
         "nees_mean": float(np.mean(nees_a)),
         "nees_in_bounds": float(np.mean((nees_a >= NEES_BOUNDS[0]) & (nees_a <= NEES_BOUNDS[1]))),
+        "nees_below": float(np.mean(nees_a < NEES_BOUNDS[0])),
+        "nees_above": float(np.mean(nees_a > NEES_BOUNDS[1])),
         "fused_std_mm": float(np.sqrt(np.mean([np.var(e) for e in per_run]))),
         "max_step_mm": float(max(np.max(np.abs(np.diff(e))) for e in per_run)),
     }
@@ -233,62 +248,10 @@ def score_runs(method: str, runs: list[tuple[Scenario, list[TrackFrame]]], *,
     return _metrics(err, nees, runs=len(parts))
 
 
-def flag_times(sc: Scenario, frames: list[TrackFrame], *, h: float = 10.0) -> np.ndarray:
-    """``(t, flagged)`` rows of the CUSUM disagreement test
-    (:class:`~fusion_svc.central.disagreement.CusumDisagreement`, threshold ``h``) at each
-    tick with two healthy tracks."""
-    test = CusumDisagreement(h=h)
-    rows = []
-    for t, healthy in _central_ticks(sc, frames, test, SafetyMonitor(timeout_s=0.5)):
-        if len(healthy) != 2:
-            test.reset()
-            continue
-        rows.append((t, test.update(t).flagged))
-    return np.array(rows, dtype=float).reshape(-1, 2)
-
-
-def disagreement_stats(*, seed: int, runs: int = 20, quiet_s: float = 600.0,
-                       h: float = 10.0, tradeoff: tuple[float, ...] = (5.0, 7.0, 9.0, 11.0)
-                       ) -> dict[str, Any]:
-    """The CUSUM test over several seeds: delay from a 5 mm Xbox bias (at 10 s) to the flag,
-    and false-alarm episodes over ``quiet_s`` of a static head with no bias; for threshold
-    ``h`` (central's default) and, in ``tradeoff``, for other thresholds on the same data."""
-    bias_runs = []
-    for k in range(runs):
-        sc = Scenario("bias", _static, duration_s=14.0, bias=("xbox360", 10.0, 5.0))
-        bias_runs.append((sc, simulate_frames(sc, seed=seed + 1000 + k)))
-    quiet = Scenario("static", _static, duration_s=quiet_s)
-    quiet_frames = simulate_frames(quiet, seed=seed + 2000)
-
-    def one(hh: float) -> dict[str, Any]:
-        delays = []
-        for sc, fr in bias_runs:
-            rows = flag_times(sc, fr, h=hh)
-            hit = rows[(rows[:, 0] >= 10.0) & (rows[:, 1] > 0)]
-            delays.append(float(hit[0, 0] - 10.0) if len(hit) else math.inf)
-        rows = flag_times(quiet, quiet_frames, h=hh)
-        rows = rows[rows[:, 0] >= WARMUP_S + 5.0]
-        episodes = int(np.sum(np.diff(np.r_[0.0, rows[:, 1]]) > 0))
-        d = np.array(delays)
-        return {"h": hh,
-                "delay_s": [None if not math.isfinite(x) else round(x, 3) for x in delays],
-                "delay_median_s": float(np.median(d)),
-                "delay_p90_s": float(np.quantile(d, 0.9)),
-                "within_0_5_s": float(np.mean(d <= 0.5)),
-                "false_episodes": episodes,
-                "false_episodes_per_min": episodes / ((rows[-1, 0] - rows[0, 0]) / 60.0),
-                "false_flag_fraction": float(np.mean(rows[:, 1]))}
-
-    out: dict[str, Any] = {"test": "cusum", "bias_mm": 5.0, "runs": runs,
-                           "quiet_s": quiet_s} | one(h)
-    out["tradeoff"] = [{k: v for k, v in one(hh).items() if k != "delay_s"}
-                       for hh in tradeoff if hh != h]
-    return out
-
-
 def run_bench(*, seed: int = 2015, scenarios: tuple[Scenario, ...] = SCENARIOS,
-              matched: bool = True, disagreement_runs: int = 20,
-              quiet_s: float = 600.0, mc_runs: int = 4) -> dict[str, Any]:
+              matched: bool = True, disagreement_runs: int = 10,
+              quiet_s: float = 600.0, quiet_runs: int = 4, mc_runs: int = 4
+              ) -> dict[str, Any]:
     """All methods × ``scenarios`` (+ ``matched``), each over ``mc_runs`` seeds; the JSON
     document of the issue (plus the extras of the module docstring)."""
     doc: dict[str, Any] = {"scenarios": {}, "default": DEFAULT_METHOD,
@@ -310,8 +273,42 @@ def run_bench(*, seed: int = 2015, scenarios: tuple[Scenario, ...] = SCENARIOS,
                                                       r["rmse_mm"] / ref}).items()}
             for m, r in res.items()}
         log.info("bench fusion: %s done", sc.name)
-    doc["disagreement"] = disagreement_stats(seed=seed, runs=disagreement_runs, quiet_s=quiet_s)
+    doc["static_truth_nees"] = [static_truth_nees(q) for q in (0.02, 1.0, 30.0)]
+    from .disagreement import disagreement_stats   # that module builds on this one
+    doc["disagreement"] = disagreement_stats(seed=seed, runs=disagreement_runs, quiet_s=quiet_s,
+                                             quiet_runs=quiet_runs, mc_runs=mc_runs)
     return doc
+
+
+def static_truth_nees(q: float, *, R: float = 7.6, dt: float = 1 / 60,
+                      seed: int = 0) -> dict[str, float]:
+    """What a constant-velocity Kalman filter (CWNA density ``q`` mm²/s³, measurement variance
+    ``R`` mm² every ``dt`` s: the two cameras' real noise together) claims and achieves at
+    steady state on a head that does not move at all.
+
+    Its covariance ``P`` assumes motion; its actual error covariance ``Π`` (no process noise)
+    is smaller: ``Π = (I − KH) F Π Fᵀ (I − KH)ᵀ + K R Kᵀ``. Returns the two position and rate
+    variances, ``nees_mean = tr(P⁻¹ Π)`` (2 for a consistent filter) and the fraction of
+    ticks whose NEES falls inside the 95 % bounds (Monte Carlo over e ~ 𝒩(0, Π)).
+    """
+    from ..central.noise import cwna_noise
+    F, Q = motion.transition(dt), cwna_noise(dt, q)
+    H = np.array([[1.0, 0.0]])
+    P = np.diag([R, 100.0])
+    Pi = P.copy()
+    for _ in range(20000):
+        Pp = F @ P @ F.T + Q
+        K = Pp[:, :1] / (Pp[0, 0] + R)
+        A = np.eye(2) - K @ H
+        P = A @ Pp
+        Pi = A @ F @ Pi @ F.T @ A.T + R * (K @ K.T)
+    e = np.random.default_rng(seed).multivariate_normal(np.zeros(2), Pi, size=200_000)
+    nees = np.einsum("ij,ij->i", e @ np.linalg.inv(P), e)
+    return {"q": q, "P_dd": float(P[0, 0]), "actual_dd": float(Pi[0, 0]),
+            "P_vv": float(P[1, 1]), "actual_vv": float(Pi[1, 1]),
+            "nees_mean": float(np.trace(np.linalg.solve(P, Pi))),
+            "nees_in_bounds": float(np.mean((nees >= NEES_BOUNDS[0]) & (nees <= NEES_BOUNDS[1]))),
+            "nees_below": float(np.mean(nees < NEES_BOUNDS[0]))}
 
 
 def _steady_state(R: float, dt: float) -> tuple[np.ndarray, np.ndarray]:

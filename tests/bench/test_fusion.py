@@ -17,7 +17,7 @@ TRACKS = bench.DEFAULT_TRACKS
 
 
 def test_frames_arrive_out_of_capture_order_across_cameras():
-    frames = bench.simulate_frames(bench.Scenario("s", bench._static, duration_s=3.0), seed=1)
+    frames = bench.simulate_frames(bench.Scenario("s", bench.static_truth, duration_s=3.0), seed=1)
     assert [f.t_send for f in frames] == sorted(f.t_send for f in frames)
     for s in ("xbox360", "kinect_v2"):
         own = [f.t_capture for f in frames if f.sensor == s]
@@ -27,7 +27,7 @@ def test_frames_arrive_out_of_capture_order_across_cameras():
 
 
 def test_dropout_restarts_the_tracker():
-    sc = bench.Scenario("d", bench._static, duration_s=8.0, dropout=("kinect_v2", 3.0, 5.0))
+    sc = bench.Scenario("d", bench.static_truth, duration_s=8.0, dropout=("kinect_v2", 3.0, 5.0))
     v2 = [f for f in bench.simulate_frames(sc, seed=2) if f.sensor == "kinect_v2"]
     assert not any(3.0 <= f.t_capture < 5.0 for f in v2)
     first_after = next(f for f in v2 if f.t_capture >= 5.0)
@@ -37,14 +37,17 @@ def test_dropout_restarts_the_tracker():
 def test_score_method_metrics():
     frames = bench.simulate_frames(SHORT, seed=3)
     r = bench.score_method("bar-shalom-campo", SHORT, frames)
-    assert set(r) == {"rmse_mm", "nees_mean", "nees_in_bounds", "fused_std_mm", "max_step_mm"}
+    assert set(r) == {"rmse_mm", "nees_mean", "nees_in_bounds", "nees_below", "nees_above",
+                      "fused_std_mm", "max_step_mm"}
     assert 0.2 < r["rmse_mm"] < 3.0 and 0.0 <= r["nees_in_bounds"] <= 1.0
+    assert r["nees_in_bounds"] + r["nees_below"] + r["nees_above"] == pytest.approx(1.0)
 
 
 def test_bench_json_shape(tmp_path, monkeypatch):
     quick = bench.run_bench
     monkeypatch.setattr(bench, "run_bench", lambda seed: quick(
         seed=seed, scenarios=(SHORT,), matched=False, disagreement_runs=1, quiet_s=10.0,
+        quiet_runs=1,
         mc_runs=2))
     out = tmp_path / "fusion.json"
     args = argparse.Namespace(json=str(out), seed=7, tracks=tmp_path / "absent")
@@ -58,8 +61,12 @@ def test_bench_json_shape(tmp_path, monkeypatch):
     assert row["centralized"]["rmse_ratio_vs_centralized"] == 1.0
     assert doc["real_data"].startswith("skipped")
     dis = doc["disagreement"]
-    assert {"delay_median_s", "within_0_5_s", "false_episodes_per_min", "tradeoff"} <= set(dis)
-    assert [r["h"] for r in dis["tradeoff"]] == [5.0, 7.0, 9.0, 11.0]
+    assert set(dis["tests"]) == {"cusum+cross", "cusum", "chi2-tracks"}
+    for row in dis["tests"].values():
+        for s in ("xbox360", "kinect_v2"):
+            assert {"delay_median_s", "delay_p90_s", "within_0_5_s"} <= set(row[s])
+        assert "false_episodes_per_min" in row and "false_episodes_in_motion_runs" in row
+    assert {"cusum", "window"} <= set(dis["oracle"]["xbox360"])
 
 
 def test_monte_carlo_pools_the_runs():
@@ -70,12 +77,6 @@ def test_monte_carlo_pools_the_runs():
                                             rel=0.02)
     assert min(r["nees_in_bounds"] for r in one) <= both["nees_in_bounds"] <= max(
         r["nees_in_bounds"] for r in one)
-
-
-def test_cusum_flags_a_bias_and_not_a_static_head():
-    sc = bench.Scenario("b", bench._static, duration_s=14.0, bias=("xbox360", 10.0, 5.0))
-    rows = bench.flag_times(sc, bench.simulate_frames(sc, seed=11), h=10.0)
-    assert not rows[rows[:, 0] < 10.0, 1].any() and rows[rows[:, 0] > 13.0, 1].all()
 
 
 def test_real_tracks_replay():
@@ -90,3 +91,11 @@ def test_real_tracks_replay():
         assert naive < bsc < min(v.values())  # correlation makes fusion gain less
         assert np.isfinite(row["bar-shalom-campo"]["rms_diff_vs_logged_fused_mm"])
         assert 0.0 < row["logged_fused_weight_on_v2"] < 1.0
+
+
+@pytest.mark.parametrize("q", [0.02, 30.0], ids=["quiet", "fast"])
+def test_a_static_head_makes_any_steady_filter_cautious(q):
+    r = bench.static_truth_nees(q)
+    assert r["actual_dd"] < r["P_dd"] and r["actual_vv"] < 0.5 * r["P_vv"]
+    assert r["nees_mean"] == pytest.approx(1.0, abs=0.05)      # not 2, whatever q
+    assert 0.90 < r["nees_in_bounds"] < 0.95 and r["nees_below"] > 0.05

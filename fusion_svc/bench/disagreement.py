@@ -1,0 +1,240 @@
+"""The ``disagreement`` part of ``fusion-svc bench fusion``: how fast each camera-disagreement
+test flags a 5 mm bias, how often it flags nothing, and what no test can beat.
+
+Tests, on the frames of :func:`fusion_svc.bench.fusion.simulate_frames` (the real cameras'
+noise, 22.7 / 11.5 mm², 30 Hz, the trackers' filters), through the ticks central runs:
+
+- ``cusum+cross`` — central's test (:class:`~fusion_svc.central.disagreement.
+  CusumDisagreement` with its defaults: the difference test at ``h`` = 10 and the cross test
+  at ``h_fast`` = 10, which names the camera);
+- ``cusum`` — the difference test alone (``h_fast`` = 0: what central ran before);
+- ``chi2-tracks`` — the per-tick χ² test on the two local tracks
+  (:class:`~fusion_svc.central.safety.DisagreementTest` with the Bar-Shalom-Campo
+  cross-covariance), for comparison.
+
+Per test: for a bias of ±5 mm in each camera from 10 s (``runs`` seeds each, alternating
+sign), the delay to the first flag (median, p90, fraction within 0.5 s) and, for a test that
+names a camera, how often it named the right one; false-alarm episodes per minute over
+``quiet_runs`` × ``quiet_s`` of a static head (from the start: a test must not trip while
+it settles either) and the fraction of that time the beam was held; false-alarm episodes in
+the motion scenarios (the 10 mm raise,
+the drift, the dropout and restart; ``mc_runs`` seeds each). ``tradeoff`` repeats the bias and
+quiet runs of ``cusum+cross`` for other ``h_fast`` and of ``cusum`` for other ``h``.
+
+``oracle`` (:func:`oracle_bound`): a test that knows the true head depth and watches one
+camera's depths — the information limit for that camera. Page's CUSUM for several ``h`` and a
+fixed 0.5 s window mean for several thresholds, each with its median delay, fraction within
+0.5 s and false alarms per minute over an hour.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Callable, Protocol
+
+import numpy as np
+
+from ..central.disagreement import CusumDisagreement
+from ..central.fusion import make_fuser
+from ..central.safety import Disagreement, DisagreementTest, SafetyMonitor
+from ..config import SENSORS
+from ..wire import TrackFrame
+from .fusion import (NOISE_VAR, Q, SCENARIOS, WARMUP_S, Scenario, central_ticks, simulate_frames,
+                     static_truth)
+
+__all__ = ["Test", "TESTS", "TrackChi2", "flag_times", "disagreement_stats", "oracle_bound"]
+
+BIAS_MM = 5.0
+BIAS_AT_S = 10.0
+
+
+class Test(Protocol):
+    """What the bench drives: central's disagreement-test interface."""
+
+    def add(self, frame: TrackFrame) -> None: ...
+    def update(self, t: float) -> Any: ...
+    def reset(self) -> None: ...
+
+
+class TrackChi2:
+    """:class:`~fusion_svc.central.safety.DisagreementTest` on the two local tracks predicted
+    to the tick, their difference's covariance ``P₁ + P₂ − P₁₂ − P₁₂ᵀ`` from the
+    Bar-Shalom-Campo fuser's carried cross-covariance."""
+
+    def __init__(self) -> None:
+        self.fuser = make_fuser("bar-shalom-campo", sigma_a2=Q)
+        self.test = DisagreementTest()
+
+    def add(self, frame: TrackFrame) -> None:
+        self.fuser.add(frame)
+
+    def reset(self) -> None:
+        self.test.reset()
+
+    def update(self, t: float) -> Disagreement:
+        pair = self.fuser.pair(t, SENSORS)
+        if pair is None:
+            return Disagreement(0.0, self.test.threshold, self.test.flagged)
+        (x1, P1), (x2, P2), P12 = pair
+        return self.test.update(x1, x2, P1 + P2 - P12 - P12.T)
+
+
+#: test name → factory
+TESTS: dict[str, Callable[[], Test]] = {
+    "cusum+cross": CusumDisagreement,
+    "cusum": lambda: CusumDisagreement(h_fast=0.0),
+    "chi2-tracks": TrackChi2,
+}
+
+
+def flag_times(sc: Scenario, frames: list[TrackFrame], test: Test) -> np.ndarray:
+    """``(t, flagged, suspect)`` rows of ``test`` at each tick with two healthy tracks
+    (``suspect``: index in :data:`~fusion_svc.config.SENSORS`, −1 for none); the test is reset
+    whenever a sensor is not healthy, as central does."""
+    rows = []
+    for t, healthy in central_ticks(sc, frames, test, SafetyMonitor(timeout_s=0.5)):
+        if len(healthy) != 2:
+            test.reset()
+            continue
+        r = test.update(t)
+        who = getattr(r, "suspect", None)
+        rows.append((t, r.flagged, SENSORS.index(who) if who in SENSORS else -1))
+    return np.array(rows, dtype=float).reshape(-1, 3)
+
+
+def _episodes(rows: np.ndarray, t_from: float) -> tuple[int, float]:
+    """(flag episodes, minutes) of the rows from ``t_from`` on."""
+    rows = rows[rows[:, 0] >= t_from]
+    if len(rows) < 2:
+        return 0, 0.0
+    return int(np.sum(np.diff(np.r_[0.0, rows[:, 1]]) > 0)), (rows[-1, 0] - rows[0, 0]) / 60.0
+
+
+def _delays(d: list[float]) -> dict[str, Any]:
+    a = np.array(d)
+    return {"delay_median_s": round(float(np.median(a)), 3),
+            "delay_p90_s": round(float(np.quantile(a, 0.9)), 3),
+            "within_0_5_s": round(float(np.mean(a <= 0.5)), 3)}
+
+
+def _score(make: Callable[[], Test], bias_runs, quiet, motion_runs) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for sensor in SENSORS:
+        delays, named = [], []
+        for sc, fr in bias_runs[sensor]:
+            rows = flag_times(sc, fr, make())
+            hit = rows[(rows[:, 0] >= BIAS_AT_S) & (rows[:, 1] > 0)]
+            delays.append(float(hit[0, 0] - BIAS_AT_S) if len(hit) else math.inf)
+            if len(hit) and hit[0, 2] >= 0:
+                named.append(SENSORS[int(hit[0, 2])] == sensor)
+        out[sensor] = _delays(delays) | (
+            {"named_right": round(float(np.mean(named)), 3), "named": len(named)}
+            if named else {})
+    ep = minutes = held = ticks = 0.0
+    for sc, fr in quiet:
+        rows = flag_times(sc, fr, make())
+        e, m = _episodes(rows, 0.0)
+        ep, minutes = ep + e, minutes + m
+        held, ticks = held + float(np.sum(rows[:, 1])), ticks + len(rows)
+    out["false_episodes"] = int(ep)
+    out["false_episodes_per_min"] = round(ep / minutes, 4) if minutes else math.nan
+    out["false_hold_fraction"] = round(held / ticks, 5) if ticks else math.nan
+    moving = {}
+    for sc, fr in motion_runs:
+        e, _ = _episodes(flag_times(sc, fr, make()), 0.0)
+        moving[sc.name] = moving.get(sc.name, 0) + e
+    out["false_episodes_in_motion_runs"] = moving
+    return out
+
+
+def disagreement_stats(*, seed: int, runs: int = 10, quiet_s: float = 600.0, quiet_runs: int = 4,
+                       mc_runs: int = 4,
+                       h_fast_tradeoff: tuple[float, ...] = (6.0, 8.0, 12.0),
+                       h_tradeoff: tuple[float, ...] = (5.0, 7.0, 9.0)) -> dict[str, Any]:
+    """Every test of :data:`TESTS` over the same runs (module docstring), the trade-offs and
+    the oracle bound."""
+    bias_runs = {}
+    for sensor in SENSORS:
+        bias_runs[sensor] = []
+        for k in range(runs):
+            b = BIAS_MM if k % 2 == 0 else -BIAS_MM
+            sc = Scenario("bias", static_truth, duration_s=14.0, bias=(sensor, BIAS_AT_S, b))
+            bias_runs[sensor].append((sc, simulate_frames(sc, seed=seed + 1000 + k)))
+    quiet_sc = Scenario("static", static_truth, duration_s=quiet_s)
+    quiet = [(quiet_sc, simulate_frames(quiet_sc, seed=seed + 2000 + k))
+             for k in range(quiet_runs)]
+    motion_runs = [(sc, simulate_frames(sc, seed=seed + 3000 + 7919 * r))
+                   for sc in SCENARIOS if sc.name in ("step", "drift", "dropout")
+                   for r in range(mc_runs)]
+    doc: dict[str, Any] = {"bias_mm": BIAS_MM, "runs_per_camera": runs,
+                           "quiet_s": quiet_s * quiet_runs,
+                           "motion_runs": len(motion_runs), "tests": {}}
+    for name, make in TESTS.items():
+        doc["tests"][name] = _score(make, bias_runs, quiet, motion_runs)
+    trade = []
+    for hf in h_fast_tradeoff:
+        r = _score(lambda: CusumDisagreement(h_fast=hf), bias_runs, quiet, [])
+        trade.append({"test": "cusum+cross", "h_fast": hf} | r)
+    for h in h_tradeoff:
+        r = _score(lambda: CusumDisagreement(h=h, h_fast=0.0), bias_runs, quiet, [])
+        trade.append({"test": "cusum", "h": h} | r)
+    for r in trade:
+        r.pop("false_episodes_in_motion_runs", None)
+    doc["tradeoff"] = trade
+    doc["oracle"] = {s: oracle_bound(NOISE_VAR[s], seed=seed) for s in SENSORS}
+    return doc
+
+
+def oracle_bound(R: float, *, seed: int, rate_hz: float = 30.0, bias_mm: float = BIAS_MM,
+                 hs: tuple[float, ...] = (6.0, 8.0, 10.0, 12.0),
+                 window_s: float = 0.5, levels_mm: tuple[float, ...] = (4.0, 4.5, 5.0),
+                 runs: int = 300, quiet_s: float = 3600.0) -> dict[str, Any]:
+    """The best a test can do on one camera's depths (noise variance ``R`` mm², white, at
+    ``rate_hz``) when it knows the true head depth: the shift ``±bias_mm`` from sample 0.
+
+    ``cusum``: Page's two-sided CUSUM at each threshold ``h`` (restarted after an alarm in the
+    quiet run). ``window``: ``|mean of the last window_s of depths − truth| ≥ level``.
+    Per setting: median delay, fraction within 0.5 s, false alarms per minute.
+    """
+    rng = np.random.default_rng(seed)
+    sd = math.sqrt(R)
+    half = 0.5 * bias_mm * bias_mm
+    n_after = int(4 * rate_hz)
+    shifted = bias_mm + sd * rng.standard_normal((runs, n_after))
+    quiet = sd * rng.standard_normal(int(quiet_s * rate_hz))
+    out: dict[str, Any] = {"R_mm2": R, "rate_hz": rate_hz, "cusum": [], "window": []}
+
+    def cusum_first(z: np.ndarray, h: float, *, restart: bool) -> list[int]:
+        gp = gn = 0.0
+        hits = []
+        up, dn = (bias_mm * z - half) / R, (-bias_mm * z - half) / R
+        for k in range(len(z)):
+            gp = max(0.0, gp + up[k])
+            gn = max(0.0, gn + dn[k])
+            if gp >= h or gn >= h:
+                hits.append(k)
+                if not restart:
+                    break
+                gp = gn = 0.0
+        return hits
+
+    for h in hs:
+        d = [(hit[0] + 1) / rate_hz if (hit := cusum_first(row, h, restart=False)) else math.inf
+             for row in shifted]
+        fa = len(cusum_first(quiet, h, restart=True))
+        out["cusum"].append({"h": h} | _delays(d) | {
+            "false_per_min": round(fa / (quiet_s / 60.0), 4)})
+    n = int(round(window_s * rate_hz))
+    kernel = np.ones(n) / n
+    for level in levels_mm:
+        before = sd * rng.standard_normal((runs, n))
+        d = []
+        for pre, post in zip(before, shifted):
+            m = np.convolve(np.r_[pre, post], kernel, "valid")[1:]   # windows ending after 0
+            hit = np.nonzero(np.abs(m) >= level)[0]
+            d.append((hit[0] + 1) / rate_hz if len(hit) else math.inf)
+        over = np.abs(np.convolve(quiet, kernel, "valid")) >= level
+        fa = int(np.sum(np.diff(over.astype(np.int8)) > 0))
+        out["window"].append({"window_s": window_s, "level_mm": level} | _delays(d) | {
+            "false_per_min": round(fa / (quiet_s / 60.0), 4)})
+    return out

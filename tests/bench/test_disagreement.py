@@ -1,0 +1,47 @@
+"""The disagreement part of `bench fusion`: flag rows, the tests side by side, the oracle."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from fusion_svc.bench import disagreement as bench
+from fusion_svc.bench.fusion import Scenario, simulate_frames, static_truth
+from fusion_svc.central.disagreement import CusumDisagreement
+from fusion_svc.config import SENSORS
+
+
+@pytest.mark.parametrize("sensor", ["xbox360", "kinect_v2"])
+def test_central_test_flags_and_names_a_biased_camera(sensor):
+    sc = Scenario("b", static_truth, duration_s=13.0, bias=(sensor, 10.0, 5.0))
+    rows = bench.flag_times(sc, simulate_frames(sc, seed=11), CusumDisagreement())
+    assert not rows[rows[:, 0] < 10.0, 1].any()
+    assert rows[rows[:, 0] > 12.0, 1].all()
+    first = rows[rows[:, 1] > 0][0]
+    assert 10.0 < first[0] < 12.0 and first[2] == SENSORS.index(sensor)
+
+
+def test_difference_only_names_nobody_and_chi2_runs():
+    sc = Scenario("b", static_truth, duration_s=14.0, bias=("xbox360", 10.0, 5.0))
+    frames = simulate_frames(sc, seed=12)
+    rows = bench.flag_times(sc, frames, CusumDisagreement(h_fast=0.0))
+    assert rows[rows[:, 0] > 13.5, 1].all() and (rows[:, 2] == -1).all()
+    chi2 = bench.flag_times(sc, frames, bench.TrackChi2())
+    assert len(chi2) == len(rows) and not chi2[chi2[:, 0] < 10.0, 1].any()
+
+
+def test_oracle_bound_is_monotone_and_matches_theory():
+    o = bench.oracle_bound(22.7, seed=1, hs=(4.0, 10.0), levels_mm=(4.0, 5.0), runs=200,
+                           quiet_s=1200.0)
+    lo, hi = o["cusum"]
+    # a higher threshold: later flags, fewer false alarms
+    assert lo["delay_median_s"] < hi["delay_median_s"]
+    assert lo["false_per_min"] > hi["false_per_min"]
+    # Siegmund: mean delay ≈ (h − 1 + e^−h) / I samples, I = δ²/(2R) = 0.55 per sample
+    I = 25.0 / (2 * 22.7)
+    assert hi["delay_median_s"] == pytest.approx((10.0 - 1 + math.exp(-10)) / I / 30.0, rel=0.2)
+    w_lo, w_hi = o["window"]
+    assert w_lo["within_0_5_s"] > w_hi["within_0_5_s"]
+    # a 0.5 s mean at the bias level itself crosses it about half the time at 0.5 s
+    assert 0.35 < w_hi["within_0_5_s"] < 0.75
