@@ -38,25 +38,38 @@ the real cameras' noise 22.7 / 11.5 mm² under the trackers' declared 70 / 60 mm
 std of the fused depth error, mm)::
 
               static          step            drift           dropout         bias
-    naive     .96/.20/.71/.77 .98/.35/.78/.90 .97/.22/.73/.80 .98/.19/.72/.83 1.0/2.2/.90/1.3
-    bsc       .96/.17/.65/.77 .98/.28/.74/.90 .97/.19/.68/.80 .98/.17/.67/.83 .99/1.9/.89/1.3
-    ci        1.27/.19/.70/1. 1.24/.27/.75/1. 1.26/.20/.73/1. 1.20/.18/.68/1. .83/.69/.65/1.7
-    central.  1.0/.20/.72/.80 1.0/.32/.78/.92 1.0/.22/.74/.82 1.0/.19/.72/.84 1.0/2.0/.90/1.3
-    adaptive  .45/.69/.92/.35 .86/27./.88/.79 .48/.93/.94/.37 .48/.82/.91/.39 .69/.80/.97/.83
+    naive     .96/.20/.71/.77 .98/.35/.78/.90 .97/.22/.73/.80 .98/.19/.72/.83 .99/.19/.65/.92
+    bsc       .96/.17/.65/.77 .98/.28/.74/.90 .97/.19/.68/.80 .98/.17/.67/.83 .99/.18/.64/.92
+    ci        1.3/.19/.70/1.0 1.2/.27/.75/1.1 1.3/.20/.72/1.0 1.2/.18/.68/1.0 1.1/.18/.65/.99
+    central.  1.0/.20/.72/.80 1.0/.32/.78/.92 1.0/.22/.74/.82 1.0/.19/.72/.84 1.0/.19/.66/.93
+    adaptive  .45/.69/.92/.35 .86/27./.88/.79 .48/.93/.94/.37 .48/.82/.91/.39 .50/1.0/.91/.46
+
+(In ``bias``, central's disagreement test names the biased camera after ~0.6 s and it leaves
+the fusion, for every method alike; see :mod:`.disagreement`.)
 
 - Honesty: every track method and ``centralized`` inherit the declared ``R`` (3–5× the real
   noise): NEES ≈ 0.2, only 65–78 % of ticks inside the bounds. ``adaptive`` estimates each
   camera's real noise from the tracker innovations the frames carry
-  (:mod:`~fusion_svc.central.noise`) and is close to consistent: 91–97 % inside the bounds,
-  except during the 10 mm raise (88–89 %, over these and 6 other seeds): at its onset the
-  IMM needs ~0.5 s to move to its moving model, and the quiet model's small rate variance
-  makes those ticks' NEES large (mean 27). Mean NEES 0.7–0.9 at rest (< 2: the quiet model
-  allows a motion these runs do not have).
+  (:mod:`~fusion_svc.central.noise`) and is close to consistent: 91–94 % inside the bounds,
+  except during the 10 mm raise (88–89 %, over these and 6 other seeds; target 90 %). Of the
+  raise's 12 % outside, 5 % are too sure and 7 % too cautious (``nees_above`` /
+  ``nees_below``). Too sure: in the first 0.5 s of the raise the head moves 1 mm, under the
+  noise of the cameras' samples, so a filter sure that the head rests cannot see it sooner;
+  the IMM moves to its moving model ~1 s in, when the error has reached 3–4 mm, and those
+  ticks' NEES are large (mean 27). Too cautious: against a head that does not move at all, *every*
+  steady-state constant-velocity filter reports ~1.3× its real depth variance and 4× its
+  real rate variance, NEES mean 1.0 instead of 2 and only 93 % inside the bounds, whatever
+  its process noise (``static_truth_nees`` in the bench JSON: q = 0.02 … 30 give the same).
+  With ~25 of the raise's 27 s at rest, 90 % is at the edge of what such a filter can do;
+  no setting of this IMM got there with the static std ≤ 0.5 mm (sweeps of q, τ and a third
+  mode: step ≥ 0.90 came only with static std ≥ 0.68 mm and static in-bounds < 0.90; a plain
+  Kalman filter with q = 30 and the estimated R reaches ≥ 0.90 everywhere but at 0.90 mm
+  static std).
 - Accuracy: ``adaptive`` has half the RMSE of ``centralized`` at rest (static fused std
   0.35–0.40 mm over seeds, target ≤ 0.5; every other method 0.77–0.80 mm, limited by the
   trackers' fast σ_a² = 2000), 0.86× during the 10 mm raise (but its largest tick-to-tick
-  step of the error is 4.0 mm at the raise's onset vs 1.4 mm) and 0.69× with a biased camera
-  (weights from the real noise). In the closed-loop demo (45 s, one run each) the fused
+  step of the error is 4.0 mm at the raise's onset vs 1.4 mm) and 0.50× with a biased camera
+  (weights from the real noise until the biased camera is named and left out). In the closed-loop demo (45 s, one run each) the fused
   error during the controlled raise lagged ~0.5 mm more than with ``naive``.
 - Where it is worse: in the bench's ``matched`` run (truth drawn from the trackers' own
   model: a head accelerating all the time at σ_a ≈ 45 mm/s², noise at the declared R) the
