@@ -18,7 +18,8 @@ names a camera, how often it named the right one; false-alarm episodes per minut
 ``quiet_runs`` × ``quiet_s`` of a static head (from the start: a test must not trip while
 it settles either) and the fraction of that time the beam was held; false-alarm episodes in
 the motion scenarios (the 10 mm raise,
-the drift, the dropout and restart; ``mc_runs`` seeds each). ``tradeoff`` repeats the bias and
+the drift, the dropout and restart, and three controlled approaches of 10 mm with time
+constants of 1.5, 3 and 5 s; ``mc_runs`` seeds each). ``tradeoff`` repeats the bias and
 quiet runs of ``cusum+cross`` for other ``h_fast`` and of ``cusum`` for other ``h``.
 
 ``oracle`` (:func:`oracle_bound`): a test that knows the true head depth and watches one
@@ -46,6 +47,20 @@ __all__ = ["Test", "TESTS", "TrackChi2", "flag_times", "disagreement_stats", "or
 
 BIAS_MM = 5.0
 BIAS_AT_S = 10.0
+#: time constants of the controlled approaches among the motion runs, s
+APPROACH_TAU_S = (1.5, 3.0, 5.0)
+
+
+def _approach(tau: float) -> Callable[[float], tuple[float, float]]:
+    """A 10 mm raise from 10 s as the controller makes it: critically damped, time constant
+    ``tau`` (peak rate 10/(e·tau) mm/s) — slow and long, unlike the bench's 2 s raise."""
+    def truth(t: float) -> tuple[float, float]:
+        if t < 10.0:
+            return 700.0, 0.0
+        u = (t - 10.0) / tau
+        e = math.exp(-u)
+        return 700.0 - 10.0 * (1.0 - (1.0 + u) * e), -10.0 * u * e / tau
+    return truth
 
 
 class Test(Protocol):
@@ -163,9 +178,10 @@ def disagreement_stats(*, seed: int, runs: int = 10, quiet_s: float = 600.0, qui
     quiet_sc = Scenario("static", static_truth, duration_s=quiet_s)
     quiet = [(quiet_sc, simulate_frames(quiet_sc, seed=seed + 2000 + k))
              for k in range(quiet_runs)]
+    moves = [sc for sc in SCENARIOS if sc.name in ("step", "drift", "dropout")] + [
+        Scenario(f"approach{tau:g}", _approach(tau), duration_s=30.0) for tau in APPROACH_TAU_S]
     motion_runs = [(sc, simulate_frames(sc, seed=seed + 3000 + 7919 * r))
-                   for sc in SCENARIOS if sc.name in ("step", "drift", "dropout")
-                   for r in range(mc_runs)]
+                   for sc in moves for r in range(mc_runs)]
     doc: dict[str, Any] = {"bias_mm": BIAS_MM, "runs_per_camera": runs,
                            "quiet_s": quiet_s * quiet_runs,
                            "motion_runs": len(motion_runs), "tests": {}}

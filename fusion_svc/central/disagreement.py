@@ -23,24 +23,28 @@ against::
     e_i = z_i − d̂_j(t_i),   v_i = R̂_i + P_j,dd(t_i)
 
 Each ``z_i`` carries ``δ²/(2 R̂_i)`` nats (0.55 Xbox, 1.09 v2 per sample, against 0.37 per
-pair for the difference), because the reference averages the other camera's noise down. A
-head motion makes both cross tests drift the *same* way (both references lag the head); a
-bias in camera ``i`` makes its cross test drift alone (the other's, if anything, the opposite
-way, as ``i``'s own reference follows the bias). Camera ``i`` is flagged, and named, when
-``g_i(s) ≥ h_fast``, the other camera's cross statistic of the same sign ``s`` is below
-``guard · h_fast``, and the difference test agrees in sign with ``g(s) ≥ h_confirm``. If both
-cameras qualify at once (an offset present from the start), none is named.
+pair for the difference), because the reference averages the other camera's noise down. That
+gain rests on the head being still: a reference lags a head that moves, and the noisier
+camera's reference lags more, so during a slow controlled approach the *other* camera's cross
+test drifts as if it were biased. Four conditions together tell a bias in camera ``i`` (sign
+``s``) from a motion:
 
-A quiet reference lags a head that moves and then needs seconds to settle again; tested
-against during that time it would raise false flags after every repositioning. So each
-reference also runs a CUSUM of its own camera's depths against itself, and when that reaches
-``h_restart`` (its camera moved: the head, or a bias) the reference restarts at the newest
-depth and the other camera's cross test restarts with it. A reference is used only once its
-depth variance ``P_dd`` is below ``settle_mm2`` (0.6 mm²: 2.6 s of v2 depths, 5 s of Xbox
-ones after a start): its error is the same for every sample tested against it, so a young,
-uncertain reference acts like a bias and trips the test. The camera that is biased is
-still caught: it is tested against the *other* camera's reference, which has no reason to
-restart.
+1. ``g_i(s) ≥ h_fast`` — ``i`` disagrees with the other camera's reference;
+2. ``i``'s depths jumped against its *own* reference within ``jump_window_s`` — each
+   reference runs a CUSUM of its own camera's depths against itself, and at ``h_restart``
+   (its camera moved: the head, or a bias) records the jump and restarts at the newest depth
+   (the other camera's cross test restarts with it). A reference that lags a slow approach
+   by a millimetre or two never gets there; a 5 mm bias does in ~0.4 s;
+3. the other camera did not jump the same way in that window, and its cross statistic of
+   sign ``s`` is below ``guard · h_fast`` (a quick head motion moves both);
+4. the difference test agrees: its log-likelihood ratio for sign ``s`` summed since ``g_i(s)``
+   last left 0 is at least ``h_confirm`` (the evidence has to come with this episode; the
+   CUSUM's own level may be left from any earlier noise).
+
+If both cameras qualify at once (an offset present from the start), none is named. A
+reference is used only once its depth variance ``P_dd`` is below ``settle_mm2`` (0.6 mm²:
+2.6 s of v2 depths, 5 s of Xbox ones after a start or restart): its error is the same for
+every sample tested against it, so a young, uncertain reference acts like a bias.
 
 The flag (``beam_hold``) drops when, for ``release`` ticks in a row, the difference
 statistic is below ``h/2`` and no camera is flagged by the cross test; the cap ``g_max = 2h``
@@ -52,12 +56,14 @@ What is possible: even a test that knows the true head depth, on the Xbox's dept
 ``fusion-svc bench fusion`` computes these bounds, :func:`fusion_svc.bench.fusion.oracle_bound`).
 A 5 mm Xbox bias flagged within 0.5 s in most runs therefore costs a false beam hold every few
 minutes whatever the test; the v2 (11.5 mm²) is about twice as easy. With the settings here
-(``h`` = 10, ``h_fast`` = 10, ``h_confirm`` = 4, ``h_restart`` = 8) the bench measures a
-median delay of 0.58 s for a 5 mm Xbox bias (the oracle CUSUM's at h = 10: 0.60 s, the
-oracle window's 0.50 s) and 0.49 s for the v2 (oracle 0.30 s: here the difference test's
-confirmation is the slower part), the right camera named in all 20 runs, 4 false alarms in
-40 min of a static head (0.1 a minute, the beam held 0.1 % of the time) and none in 12 runs of
-raises, drifts and dropouts. The difference test alone: 0.92 / 1.11 s, no false alarm.
+(``h`` = 10, ``h_fast`` = 10, ``h_confirm`` = 4, ``h_restart`` = 6, 2 s jump window) the
+bench measures a median delay of 0.66 s for a 5 mm Xbox bias (p90 1.03 s) and 0.58 s for the
+v2 (p90 0.80 s); the camera named at the first flag in 18 of 20 runs, rightly every time
+(the other 2 were flagged first by the difference test); 1 false alarm in 40 min of a static
+head and 1 in 24 runs of raises, drifts, dropouts and controlled approaches. The difference
+test alone at the same false-alarm rate (``h`` = 9): 0.85 / 0.82 s. The cross test's price
+is its four conditions: without the jump and confirmation conditions it was 0.58 / 0.49 s
+but flagged (and named the wrong camera) in a third of slow approaches.
 
 Samples of one camera with no new sample of the other wait at most ``max_age_s`` for the
 difference test. The time offset between the cameras' samples (≤ ~17 ms) turns a head speed
@@ -160,7 +166,7 @@ class CusumDisagreement:
     def __init__(self, sensors: tuple[str, str] = SENSORS, *, bias_mm: float = 5.0,
                  h: float = 10.0, h_fast: float = 10.0, h_confirm: float = 4.0,
                  q_ref: float = 0.005, settle_mm2: float = 0.6, guard: float = 0.5,
-                 h_restart: float = 8.0, release: int = 10,
+                 h_restart: float = 6.0, jump_window_s: float = 2.0, release: int = 10,
                  max_age_s: float = 0.1, noise_q: float = 0.05,
                  noise_window_s: float = 30.0) -> None:
         if not (bias_mm > 0 and h > 0 and release >= 1 and max_age_s > 0):
@@ -175,8 +181,12 @@ class CusumDisagreement:
         self.delta, self.threshold = float(bias_mm), float(h)
         self.h_fast, self.h_confirm = float(h_fast), float(h_confirm)
         self.q_ref, self.settle_mm2, self.guard = float(q_ref), float(settle_mm2), float(guard)
-        self.h_restart = float(h_restart)
+        self.h_restart, self.jump_window_s = float(h_restart), float(jump_window_s)
         self.g_own: dict[str, list[float]] = {self.a: [0.0, 0.0], self.b: [0.0, 0.0]}
+        #: when each camera's depths last jumped against its own reference, per sign
+        self.jumped: dict[str, list[float]] = {self.a: [-math.inf, -math.inf],
+                                               self.b: [-math.inf, -math.inf]}
+        self.t_last = -math.inf
         self.release, self.max_age_s = int(release), float(max_age_s)
         self.noise = NoiseEstimator(q=noise_q, window_s=noise_window_s)
         self.flagged = False
@@ -189,6 +199,8 @@ class CusumDisagreement:
         self._cross_new: list[tuple[float, str, float]] = []
         self.refs: dict[str, QuietTrack] = {}
         self.g_cross: dict[str, list[float]] = {self.a: [0.0, 0.0], self.b: [0.0, 0.0]}
+        #: the difference test's LLR since each cross statistic last left 0 (same sign)
+        self.a_diff: dict[str, list[float]] = {self.a: [0.0, 0.0], self.b: [0.0, 0.0]}
 
     @property
     def statistic(self) -> float:
@@ -223,7 +235,9 @@ class CusumDisagreement:
         self._cross_new.clear()
         self.refs.clear()
         self.g_cross = {self.a: [0.0, 0.0], self.b: [0.0, 0.0]}
+        self.a_diff = {self.a: [0.0, 0.0], self.b: [0.0, 0.0]}
         self.g_own = {self.a: [0.0, 0.0], self.b: [0.0, 0.0]}
+        self.jumped = {self.a: [-math.inf, -math.inf], self.b: [-math.inf, -math.inf]}
 
     def _cross(self) -> None:
         """Each new depth against the other camera's reference, then into its own."""
@@ -249,6 +263,7 @@ class CusumDisagreement:
                 g[0] = max(0.0, g[0] + (self.delta * e - half) / v)
                 g[1] = max(0.0, g[1] + (-self.delta * e - half) / v)
                 if max(g) >= self.h_restart:
+                    self.jumped[s][0 if g[0] >= g[1] else 1] = t
                     self.refs[s] = QuietTrack(t, z, R)
                     self.g_own[s] = [0.0, 0.0]
                     o = self.b if s == self.a else self.a
@@ -265,22 +280,23 @@ class CusumDisagreement:
         for s, o in ((self.a, self.b), (self.b, self.a)):
             for k, sign in ((0, 1.0), (1, -1.0)):
                 # the difference a − b moves with a's shift, against b's
-                g_diff = self.g_pos if (sign > 0) == (s == self.a) else self.g_neg
                 if (self.g_cross[s][k] >= self.h_fast
+                        and self.t_last - self.jumped[s][k] <= self.jump_window_s
+                        and self.t_last - self.jumped[o][k] > self.jump_window_s
                         and self.g_cross[o][k] < self.guard * self.h_fast
-                        and g_diff >= self.h_confirm):
+                        and self.a_diff[s][k] >= self.h_confirm):
                     named.add(s)
         if not named:
             return False, None
         return True, named.pop() if len(named) == 1 else None
 
-    def _difference(self, t: float) -> None:
+    def _difference(self, t: float) -> tuple[float, float] | None:
         for q in self._new.values():
             while q and t - q[0][0] > self.max_age_s:
                 q.pop(0)
         na, nb = self._new[self.a], self._new[self.b]
         if not (na and nb):
-            return
+            return None
         za = sum(z for _, z in na) / len(na)
         zb = sum(z for _, z in nb) / len(nb)
         v = self.noise.R(self.a) / len(na) + self.noise.R(self.b) / len(nb)
@@ -289,16 +305,32 @@ class CusumDisagreement:
         nb.clear()
         cap = 2.0 * self.threshold
         half = 0.5 * self.delta * self.delta
-        self.g_pos = min(cap, max(0.0, self.g_pos + (self.delta * d - half) / v))
-        self.g_neg = min(cap, max(0.0, self.g_neg + (-self.delta * d - half) / v))
+        up, down = (self.delta * d - half) / v, (-self.delta * d - half) / v
+        self.g_pos = min(cap, max(0.0, self.g_pos + up))
+        self.g_neg = min(cap, max(0.0, self.g_neg + down))
         self.diff_mm = d if math.isnan(self.diff_mm) else self.diff_mm + 0.1 * (
             d - self.diff_mm)
+        return up, down
+
+    def _confirm(self, inc: tuple[float, float] | None) -> None:
+        """Add the difference test's increments to each running cross statistic's sum (a
+        shift of ``a`` moves ``a − b`` its way, a shift of ``b`` the other way); a cross
+        statistic back at 0 starts its sum again."""
+        for s in (self.a, self.b):
+            for k in (0, 1):
+                if self.g_cross[s][k] <= 0.0:
+                    self.a_diff[s][k] = 0.0
+                elif inc is not None:
+                    self.a_diff[s][k] += inc[k if s == self.a else 1 - k]
 
     def update(self, t: float) -> Disagreement:
         """One control tick at ``t`` (s): fold in the new samples, test."""
+        self.t_last = t
         if self.h_fast > 0:
             self._cross()
-        self._difference(t)
+        inc = self._difference(t)
+        if self.h_fast > 0:
+            self._confirm(inc)
         fast, named = self._cross_suspect()
         stat = self.statistic
         if fast:

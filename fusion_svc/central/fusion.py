@@ -44,7 +44,7 @@ std of the fused depth error, mm)::
     central.  1.0/.20/.72/.80 1.0/.32/.78/.92 1.0/.22/.74/.82 1.0/.19/.72/.84 1.0/.19/.66/.93
     adaptive  .45/.69/.92/.35 .86/27./.88/.79 .48/.93/.94/.37 .48/.82/.91/.39 .50/1.0/.91/.46
 
-(In ``bias``, central's disagreement test names the biased camera after ~0.6 s and it leaves
+(In ``bias``, central's disagreement test names the biased camera after ~0.7 s and it leaves
 the fusion, for every method alike; see :mod:`.disagreement`.)
 
 - Honesty: every track method and ``centralized`` inherit the declared ``R`` (3–5× the real

@@ -194,3 +194,17 @@ def test_cross_test_settings_are_refused():
         CusumDisagreement(guard=1.5)
     with pytest.raises(ValueError, match="q_ref"):
         CusumDisagreement(q_ref=0.0)
+
+
+def test_a_slow_controlled_approach_is_rarely_a_disagreement():
+    # the references lag a slow approach; the other camera's cross test then drifts as if
+    # biased. Only the jump and confirmation conditions keep it quiet (the bench measures
+    # the rate over more runs: `disagreement.tests["cusum+cross"]`)
+    from fusion_svc.bench.disagreement import _approach
+    from fusion_svc.bench.fusion import Scenario
+    sc = Scenario("approach", _approach(3.0), duration_s=25.0)
+    episodes = 0
+    for seed in range(8):
+        f = np.array([r.flagged for _, r in _flags(sc, 100 + seed)], dtype=int)
+        episodes += int(np.sum(np.diff(np.r_[0, f]) > 0))
+    assert episodes <= 1
