@@ -24,7 +24,8 @@ in capture order, the same replay window for late frames) and fixes both:
   bias). The depth difference of the two cameras is tracked with an exponentially weighted
   mean ``d̄`` (time constant ``tau_diff``) of known variance ``σ_d̄² = Σ_i α_i/(2−α_i) R̂_i``;
   its excess over noise enters the fused depth variance:
-  ``P_dd += w_max² · max(0, d̄² − 4 σ_d̄²)``, ``w_max = max_i R̂_j/(R̂_1 + R̂_2)`` (either
+  ``P_dd += w_max² · max(0, d̄² − 9 σ_d̄²)`` (beyond 3σ: 2σ would trip by chance 5 % of the
+  time and make the estimate needlessly cautious), ``w_max = max_i R̂_j/(R̂_1 + R̂_2)`` (either
   camera may be the wrong one). The estimate stays where it is (the disagreement flag of
   :mod:`.disagreement` holds the beam); only its claimed precision drops. Once the
   disagreement test names the shifted camera, central leaves it out of the fusion
@@ -238,7 +239,7 @@ class AdaptiveFuser(CentralizedFuser):
         Ra, Rb = (self.noise.R(s) for s in sensors)
         var_d = a.var_factor * Ra + b.var_factor * Rb
         w = max(Ra, Rb) / (Ra + Rb)
-        return w * w * max(0.0, (a.mean - b.mean) ** 2 - 4.0 * var_d)
+        return w * w * max(0.0, (a.mean - b.mean) ** 2 - 9.0 * var_d)
 
     def estimate(self, t: float, sensors) -> FusedEstimate | None:
         est = super().estimate(t, sensors)
