@@ -42,7 +42,7 @@ std of the fused depth error, mm)::
     bsc       .96/.17/.65/.77 .98/.28/.74/.90 .97/.19/.68/.80 .98/.17/.67/.83 .99/.18/.64/.92
     ci        1.3/.19/.70/1.0 1.2/.27/.75/1.1 1.3/.20/.72/1.0 1.2/.18/.68/1.0 1.1/.18/.65/.99
     central.  1.0/.20/.72/.80 1.0/.32/.78/.92 1.0/.22/.74/.82 1.0/.19/.72/.84 1.0/.19/.66/.93
-    adaptive  .45/.69/.92/.35 .86/27./.88/.79 .48/.93/.94/.37 .48/.82/.91/.39 .50/1.0/.91/.46
+    adaptive  .45/.69/.92/.35 .86/28./.89/.79 .48/.95/.94/.37 .48/.83/.91/.39 .50/1.0/.91/.46
 
 (In ``bias``, central's disagreement test names the biased camera after ~0.7 s and it leaves
 the fusion, for every method alike; see :mod:`.disagreement`.)
@@ -51,8 +51,8 @@ the fusion, for every method alike; see :mod:`.disagreement`.)
   noise): NEES ≈ 0.2, only 65–78 % of ticks inside the bounds. ``adaptive`` estimates each
   camera's real noise from the tracker innovations the frames carry
   (:mod:`~fusion_svc.central.noise`) and is close to consistent: 91–94 % inside the bounds,
-  except during the 10 mm raise (88–89 %, over these and 6 other seeds; target 90 %). Of the
-  raise's 12 % outside, 5 % are too sure and 7 % too cautious (``nees_above`` /
+  except during the 10 mm raise (88.5 % here, 88–89 % over 6 other seeds; target 90 %). Of
+  the raise's 11.5 % outside, 5.2 % are too sure and 6.3 % too cautious (``nees_above`` /
   ``nees_below``). Too sure: in the first 0.5 s of the raise the head moves 1 mm, under the
   noise of the cameras' samples, so a filter sure that the head rests cannot see it sooner;
   the IMM moves to its moving model ~1 s in, when the error has reached 3–4 mm, and those
