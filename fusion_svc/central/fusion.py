@@ -56,7 +56,7 @@ the fusion, for every method alike; see :mod:`.disagreement`.)
   ``nees_below``). Too sure: in the first 0.5 s of the raise the head moves 1 mm, under the
   noise of the cameras' samples, so a filter sure that the head rests cannot see it sooner;
   the IMM moves to its moving model ~1 s in, when the error has reached 3–4 mm, and those
-  ticks' NEES are large (mean 27). Too cautious: against a head that does not move at all, *every*
+  ticks' NEES are large (mean 28). Too cautious: against a head that does not move at all, *every*
   steady-state constant-velocity filter reports ~1.3× its real depth variance and 4× its
   real rate variance, NEES mean 1.0 instead of 2 and only 93 % inside the bounds, whatever
   its process noise (``static_truth_nees`` in the bench JSON: q = 0.02 … 30 give the same).
