@@ -56,8 +56,8 @@ the fusion, for every method alike; see :mod:`.disagreement`.)
   ``nees_below``). Too sure: in the first 0.5 s of the raise the head moves 1 mm, under the
   noise of the cameras' samples, so a filter sure that the head rests cannot see it sooner;
   the IMM moves to its moving model ~1 s in, when the error has reached 3–4 mm, and those
-  ticks' NEES are large (mean 28). Too cautious: against a head that does not move at all, *every*
-  steady-state constant-velocity filter reports ~1.3× its real depth variance and 4× its
+  ticks' NEES are large (mean 28). Too cautious: against a head that does not move at all,
+  *every* steady-state constant-velocity filter reports ~1.3× its real depth variance and 4× its
   real rate variance, NEES mean 1.0 instead of 2 and only 93 % inside the bounds, whatever
   its process noise (``static_truth_nees`` in the bench JSON: q = 0.02 … 30 give the same).
   With ~25 of the raise's 27 s at rest, 90 % is at the edge of what such a filter can do;
@@ -69,8 +69,9 @@ the fusion, for every method alike; see :mod:`.disagreement`.)
   0.35–0.40 mm over seeds, target ≤ 0.5; every other method 0.77–0.80 mm, limited by the
   trackers' fast σ_a² = 2000), 0.86× during the 10 mm raise (but its largest tick-to-tick
   step of the error is 4.0 mm at the raise's onset vs 1.4 mm) and 0.50× with a biased camera
-  (weights from the real noise until the biased camera is named and left out). In the closed-loop demo (45 s, one run each) the fused
-  error during the controlled raise lagged ~0.5 mm more than with ``naive``.
+  (weights from the real noise until the biased camera is named and left out). In the
+  closed-loop demo (45 s, one run each) the fused error during the controlled raise lagged
+  ~0.5 mm more than with ``naive``.
 - Where it is worse: in the bench's ``matched`` run (truth drawn from the trackers' own
   model: a head accelerating all the time at σ_a ≈ 45 mm/s², noise at the declared R) the
   quiet prior is wrong: RMSE 1.34× ``centralized``, NEES inside the bounds 35 %. A head on
