@@ -126,23 +126,33 @@ def _episodes(rows: np.ndarray, t_from: float) -> tuple[int, float]:
 
 
 def _delays(d: list[float]) -> dict[str, Any]:
+    """Median, p90 (of the runs, a missed run counting as ∞) and fraction within 0.5 s."""
     a = np.array(d)
-    return {"delay_median_s": round(float(np.median(a)), 3),
-            "delay_p90_s": round(float(np.quantile(a, 0.9)), 3),
+
+    def q(p: float) -> float:   # linear interpolation; between two ∞ it is ∞, not nan
+        with np.errstate(invalid="ignore"):
+            v = float(np.quantile(a, p))
+        return math.inf if math.isnan(v) else round(v, 3)
+
+    return {"delay_median_s": q(0.5), "delay_p90_s": q(0.9),
             "within_0_5_s": round(float(np.mean(a <= 0.5)), 3)}
 
 
 def _score(make: Callable[[], Test], bias_runs, quiet, motion_runs) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for sensor in SENSORS:
-        delays, named = [], []
+        delays, named, up = [], [], 0
         for sc, fr in bias_runs[sensor]:
             rows = flag_times(sc, fr, make())
+            before = rows[rows[:, 0] < BIAS_AT_S]
+            if len(before) and before[-1, 1] > 0:   # a false alarm still up at the onset
+                up += 1
+                continue
             hit = rows[(rows[:, 0] >= BIAS_AT_S) & (rows[:, 1] > 0)]
             delays.append(float(hit[0, 0] - BIAS_AT_S) if len(hit) else math.inf)
             if len(hit) and hit[0, 2] >= 0:
                 named.append(SENSORS[int(hit[0, 2])] == sensor)
-        out[sensor] = _delays(delays) | (
+        out[sensor] = _delays(delays) | {"flag_up_at_onset": up} | (
             {"named_right": round(float(np.mean(named)), 3), "named": len(named)}
             if named else {})
     ep = minutes = held = ticks = 0.0
@@ -208,6 +218,8 @@ def oracle_bound(R: float, *, seed: int, rate_hz: float = 30.0, bias_mm: float =
     """The best a test can do on one camera's depths (noise variance ``R`` mm², white, at
     ``rate_hz``) when it knows the true head depth: the shift ``±bias_mm`` from sample 0.
 
+    The shift starts at the instant of the first shifted sample, and a flag on the ``k``-th
+    shifted sample counts ``k / rate_hz`` s (the most favourable reading: a lower bound).
     ``cusum``: Page's two-sided CUSUM at each threshold ``h`` (restarted after an alarm in the
     quiet run). ``window``: ``|mean of the last window_s of depths − truth| ≥ level``.
     Per setting: median delay, fraction within 0.5 s, false alarms per minute.
@@ -235,7 +247,7 @@ def oracle_bound(R: float, *, seed: int, rate_hz: float = 30.0, bias_mm: float =
         return hits
 
     for h in hs:
-        d = [(hit[0] + 1) / rate_hz if (hit := cusum_first(row, h, restart=False)) else math.inf
+        d = [hit[0] / rate_hz if (hit := cusum_first(row, h, restart=False)) else math.inf
              for row in shifted]
         fa = len(cusum_first(quiet, h, restart=True))
         out["cusum"].append({"h": h} | _delays(d) | {
@@ -248,7 +260,7 @@ def oracle_bound(R: float, *, seed: int, rate_hz: float = 30.0, bias_mm: float =
         for pre, post in zip(before, shifted):
             m = np.convolve(np.r_[pre, post], kernel, "valid")[1:]   # windows ending after 0
             hit = np.nonzero(np.abs(m) >= level)[0]
-            d.append((hit[0] + 1) / rate_hz if len(hit) else math.inf)
+            d.append(hit[0] / rate_hz if len(hit) else math.inf)
         over = np.abs(np.convolve(quiet, kernel, "valid")) >= level
         fa = int(np.sum(np.diff(over.astype(np.int8)) > 0))
         out["window"].append({"window_s": window_s, "level_mm": level} | _delays(d) | {

@@ -28,8 +28,8 @@ fused-depth error, per run, rms over runs) and ``max_step_mm`` (largest tick-to-
 the fused-depth error).
 The central tick mirrors :class:`~fusion_svc.central.core.CentralCore`: central's
 disagreement test (:class:`~fusion_svc.central.disagreement.CusumDisagreement`) runs on the
-same frames, and a camera it names as shifted leaves the fusion while its flag is up
-(:func:`~fusion_svc.central.safety.fusion_sensors`), for every method alike.
+same frames, and a camera it names as shifted leaves the fusion until the cameras agree
+(:class:`~fusion_svc.central.safety.ShiftedCamera`), for every method alike.
 ``disagreement`` compares the disagreement tests and gives the information limit
 (:mod:`fusion_svc.bench.disagreement`).
 ``static_truth_nees`` (:func:`static_truth_nees`): the NEES any steady-state
@@ -53,7 +53,7 @@ import numpy as np
 from .. import motion
 from ..central.fusion import DEFAULT_METHOD, METHODS, make_fuser
 from ..central.disagreement import CusumDisagreement
-from ..central.safety import SafetyMonitor, fusion_sensors
+from ..central.safety import SafetyMonitor, ShiftedCamera
 from ..wire import TrackFrame
 
 __all__ = ["Scenario", "SCENARIOS", "static_truth", "matched_scenario", "simulate_frames",
@@ -205,15 +205,15 @@ def score_method(method: str, sc: Scenario, frames: list[TrackFrame], *,
 def _errors(method: str, sc: Scenario, frames: list[TrackFrame],
             params: Any) -> tuple[np.ndarray, np.ndarray]:
     fuser = make_fuser(method, sigma_a2=Q, params=params)
-    test = CusumDisagreement()
+    test, shifted = CusumDisagreement(), ShiftedCamera()
     err, nees = [], []
     for t, healthy in central_ticks(sc, frames, (fuser, test), SafetyMonitor(timeout_s=0.5)):
-        suspect = None
-        if len(healthy) == 2:
-            suspect = test.update(t).suspect
-        else:
+        res = test.update(t) if len(healthy) == 2 else None
+        if res is None:
             test.reset()
-        est = fuser.estimate(t, fusion_sensors(healthy, suspect)) if healthy else None
+        shifted.update(t, res)
+        trusted = shifted.trusted(healthy)
+        est = fuser.estimate(t, trusted) if trusted else None
         if est is None or t < WARMUP_S:
             continue
         e = est.x - np.array(sc.truth(t))

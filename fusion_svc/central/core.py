@@ -17,7 +17,7 @@ from .fusion import FusedEstimate, Fuser
 from .lqg import LQGController
 from .reference import Reference
 from .disagreement import CusumDisagreement, Disagreement
-from .safety import HOLD_U_MA, SafetyDecision, SafetyMonitor, fusion_sensors
+from .safety import HOLD_U_MA, SafetyDecision, SafetyMonitor, ShiftedCamera
 
 __all__ = ["Tick", "CentralCore"]
 
@@ -63,6 +63,7 @@ class CentralCore:
         self.last_est_mm = 0.0
         self.last_disagreement: float | None = None       # difference test statistic
         self.last_cross: float | None = None              # cross test statistic
+        self.shifted = ShiftedCamera()
 
     def add(self, frame: TrackFrame) -> None:
         """Feed one track frame (arrival order)."""
@@ -95,13 +96,25 @@ class CentralCore:
         est = None
         if decision.mode == "track":
             dis = self._disagreement(t, decision.healthy)
-            if dis is not None and dis.flagged:
-                decision = self.safety.assess(t, disagreement=self._reason(dis))
-            sensors = fusion_sensors(decision.healthy, dis.suspect if dis else None)
-            est = self.fuser.estimate(t, sensors)
-            if est is None:
-                decision = SafetyDecision("hold", True, (), "fusion produced no estimate",
-                                          decision.sensors)
+            self.shifted.update(t, dis)
+            trusted = self.shifted.trusted(decision.healthy)
+            if not trusted:
+                decision = SafetyDecision(
+                    "hold", True, (), f"no trusted sensor: {self.shifted.name} was found "
+                    "shifted by the disagreement test and no other camera is healthy",
+                    decision.sensors)
+            else:
+                reason = self._reason(dis) if dis is not None and dis.flagged else (
+                    f"{self.shifted.name} was found shifted: out of the fusion until the "
+                    f"cameras agree for {self.shifted.clear_s:g} s" if self.shifted.name else "")
+                if reason:
+                    decision = self.safety.assess(t, disagreement=reason)
+                est = self.fuser.estimate(t, trusted)
+                if est is None:
+                    decision = SafetyDecision("hold", True, (), "fusion produced no estimate",
+                                              decision.sensors)
+        else:
+            self._disagreement(t, ())       # no camera: the test starts afresh
         if est is not None:
             d_mm = float(est.x[0])
             self.last_est_mm = d_mm

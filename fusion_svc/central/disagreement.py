@@ -51,11 +51,12 @@ statistic is below ``h/2`` and no camera is flagged by the cross test; the cap `
 bounds how long a bias that went away keeps the beam held.
 
 What is possible: even a test that knows the true head depth, on the Xbox's depths
-(22.7 mm²) for a 5 mm shift, flags in a median 0.47 s at 0.23 false alarms a minute and in
-0.57 s at 0.05 a minute (CUSUM), or 0.50 s at 0.03 a minute (the best fixed 0.5 s window;
-``fusion-svc bench fusion`` computes these bounds, :func:`fusion_svc.bench.fusion.oracle_bound`).
-A 5 mm Xbox bias flagged within 0.5 s in most runs therefore costs a false beam hold every few
-minutes whatever the test; the v2 (11.5 mm²) is about twice as easy. With the settings here
+(22.7 mm²) for a 5 mm shift, flags in a median 0.43 s at 0.25 false alarms a minute and in
+0.57 s at 0.017 a minute (CUSUM, h = 8 / 10), or 0.47 s at 0.017 a minute (a 0.5 s window
+mean at the bias level; ``fusion-svc bench fusion`` computes these bounds,
+:func:`fusion_svc.bench.disagreement.oracle_bound`). A 5 mm Xbox bias flagged within 0.5 s in
+most runs therefore costs a false beam hold every few minutes whatever the test; the v2
+(11.5 mm²) is about twice as easy (CUSUM h = 10: 0.27 s). With the settings here
 (``h`` = 10, ``h_fast`` = 10, ``h_confirm`` = 4, ``h_restart`` = 6, 2 s jump window) the
 bench measures a median delay of 0.66 s for a 5 mm Xbox bias (p90 1.03 s) and 0.58 s for the
 v2 (p90 0.80 s); the camera named at the first flag in 18 of 20 runs, rightly every time
@@ -157,7 +158,8 @@ class CusumDisagreement:
     guard : float, the other camera's same-sign cross statistic must stay below
         ``guard · h_fast`` (a common motion moves both)
     h_restart : float, nats, a reference whose own camera's depths have shifted this much
-        (its own CUSUM) restarts (0: never)
+        (its own CUSUM) records a jump and restarts (> 0: the cross test needs the jumps)
+    jump_window_s : float, s, how recent a jump must be to count (> 0)
     release : int, ticks below ``h/2`` before the flag drops (≥ 1)
     max_age_s : float, s, how long an unpaired sample waits for the other sensor
     noise_q, noise_window_s : the :class:`NoiseEstimator` settings
@@ -173,10 +175,11 @@ class CusumDisagreement:
             raise ValueError(f"CUSUM: expected bias_mm > 0, h > 0, release >= 1, max_age_s > 0;"
                              f" found {bias_mm!r}, {h!r}, {release!r}, {max_age_s!r}")
         if not (h_fast >= 0 and h_confirm >= 0 and q_ref > 0 and settle_mm2 > 0
-                and 0 <= guard <= 1):
+                and 0 <= guard <= 1 and h_restart > 0 and jump_window_s > 0):
             raise ValueError(f"CUSUM cross test: expected h_fast >= 0, h_confirm >= 0, "
-                             f"q_ref > 0, settle_mm2 > 0, 0 <= guard <= 1; found {h_fast!r}, "
-                             f"{h_confirm!r}, {q_ref!r}, {settle_mm2!r}, {guard!r}")
+                             f"q_ref > 0, settle_mm2 > 0, 0 <= guard <= 1, h_restart > 0, "
+                             f"jump_window_s > 0; found {h_fast!r}, {h_confirm!r}, {q_ref!r}, "
+                             f"{settle_mm2!r}, {guard!r}, {h_restart!r}, {jump_window_s!r}")
         self.a, self.b = sorted(sensors)
         self.delta, self.threshold = float(bias_mm), float(h)
         self.h_fast, self.h_confirm = float(h_fast), float(h_confirm)
@@ -220,7 +223,7 @@ class CusumDisagreement:
         self._t_newest[s] = frame.t_capture
         self.noise.add(frame)
         z = accepted_measurement(frame)
-        if z is not None:
+        if z is not None and math.isfinite(z):   # the wire rejects NaN; a direct caller may not
             self._new[s].append((frame.t_capture, z))
             if self.h_fast > 0:
                 self._cross_new.append((frame.t_capture, s, z))
@@ -256,7 +259,7 @@ class CusumDisagreement:
             if own is None:
                 self.refs[s] = QuietTrack(t, z, R)
                 continue
-            if self.h_restart > 0 and own.pdd <= self.settle_mm2:
+            if own.pdd <= self.settle_mm2:
                 d, _, pdd, _, _ = own.predict(t, self.q_ref)
                 e, v = z - d, pdd + R
                 g = self.g_own[s]

@@ -29,7 +29,7 @@ in capture order, the same replay window for late frames) and fixes both:
   camera may be the wrong one). The estimate stays where it is (the disagreement flag of
   :mod:`.disagreement` holds the beam); only its claimed precision drops. Once the
   disagreement test names the shifted camera, central leaves it out of the fusion
-  (:func:`~fusion_svc.central.safety.fusion_sensors`) and the estimate rests on the other.
+  (:class:`~fusion_svc.central.safety.ShiftedCamera`) and the estimate rests on the other.
 
 Only measurements the tracker accepted enter (``K`` not None, or a tracker's first frame);
 the trackers gate outliers at 5σ.

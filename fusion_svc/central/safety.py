@@ -15,8 +15,8 @@ Policy (pure: frames and the time are passed in):
   per-tick χ² test on the tracks, kept for comparison in ``bench fusion``) keeps the loop in
   ``track`` but sets ``beam_hold`` with the reason: the head position is not trustworthy
   enough to irradiate, yet keeping the valves controlled is safer than freezing. A camera the
-  test names as the shifted one leaves the fusion while the flag is up
-  (:func:`fusion_sensors`).
+  test names as the shifted one leaves the fusion until the cameras agree again
+  (:class:`ShiftedCamera`); if it is the only healthy one left, the loop holds.
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ import numpy as np
 from ..config import SENSORS
 from ..wire import TrackFrame
 
-__all__ = ["HOLD_U_MA", "SensorHealth", "SafetyDecision", "SafetyMonitor", "fusion_sensors",
+__all__ = ["HOLD_U_MA", "SensorHealth", "SafetyDecision", "SafetyMonitor", "ShiftedCamera",
            "Disagreement", "DisagreementTest"]
 
 #: the command sent with mode ``hold``: no current, both valves closed
@@ -133,13 +133,44 @@ class SafetyMonitor:
         return SafetyDecision("track", False, healthy, "", verdicts)
 
 
-def fusion_sensors(healthy: tuple[str, ...], suspect: str | None) -> tuple[str, ...]:
-    """The sensors to fuse: the healthy ones, less a camera the disagreement test names as
-    shifted (while its flag is up), so the fusion degrades to the other camera instead of
-    being pulled by the bias. The last healthy sensor is never removed."""
-    if suspect is None or suspect not in healthy or len(healthy) < 2:
-        return healthy
-    return tuple(s for s in healthy if s != suspect)
+class ShiftedCamera:
+    """The camera the disagreement test found shifted, remembered until the cameras agree.
+
+    A camera the test names leaves the fusion (the other carries on) and the beam stays held.
+    It stays out while the other camera is gone too — the test cannot run on one camera, so
+    then no camera is trusted and the loop holds — and until both are healthy again and the
+    test has been quiet for ``clear_s``: long enough for the difference test to find a bias
+    that is still there (5 mm: p90 1.5 s). Pure: the test's results and the time come in.
+
+    Parameters
+    ----------
+    clear_s : float, s, how long the cameras must agree before the named one is trusted again
+    """
+
+    def __init__(self, *, clear_s: float = 5.0) -> None:
+        if not clear_s >= 0:
+            raise ValueError(f"clear_s: expected >= 0 s, found {clear_s!r}")
+        self.clear_s = float(clear_s)
+        self.name: str | None = None
+        self._agree_since: float | None = None
+
+    def update(self, t: float, result) -> None:
+        """Take one tick's disagreement result (anything with ``flagged`` and ``suspect``;
+        None when the test could not run: fewer than two healthy cameras)."""
+        if result is not None and result.flagged and result.suspect:
+            self.name, self._agree_since = result.suspect, None
+        elif self.name is not None:
+            if result is None or result.flagged:
+                self._agree_since = None
+            else:
+                if self._agree_since is None:
+                    self._agree_since = t
+                if t - self._agree_since >= self.clear_s:
+                    self.name, self._agree_since = None, None
+
+    def trusted(self, healthy: tuple[str, ...]) -> tuple[str, ...]:
+        """The healthy sensors less the shifted one (possibly none)."""
+        return tuple(s for s in healthy if s != self.name)
 
 
 @dataclass(frozen=True, slots=True)

@@ -45,3 +45,9 @@ def test_oracle_bound_is_monotone_and_matches_theory():
     assert w_lo["within_0_5_s"] > w_hi["within_0_5_s"]
     # a 0.5 s mean at the bias level itself crosses it about half the time at 0.5 s
     assert 0.35 < w_hi["within_0_5_s"] < 0.75
+
+
+def test_missed_runs_count_as_infinitely_late():
+    d = bench._delays([0.3] * 8 + [math.inf] * 2)
+    assert d["delay_p90_s"] == math.inf and d["delay_median_s"] == 0.3
+    assert d["within_0_5_s"] == 0.8

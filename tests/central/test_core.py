@@ -95,3 +95,16 @@ def test_a_named_camera_leaves_the_fusion_while_flagged(track):
     assert set(first.estimate.sensors) == {"xbox360", "kinect_v2"} and not first.beam_hold
     assert later.estimate.sensors == ("kinect_v2",) and later.est_mm == pytest.approx(700.0)
     assert later.beam_hold and "xbox360 shifted (cross test 12.0)" in later.reason
+
+
+def test_the_shifted_camera_alone_is_not_trusted(track):
+    c = CentralCore(fuser=NaiveFuser(sigma_a2=2000.0), safety=SafetyMonitor(timeout_s=0.5),
+                    lqg=LQGController(), reference=Reference(None),
+                    disagreement=_Blames("xbox360", after=0))
+    c.add(track("xbox360", 9.99, (705.0, 0.0), seq=0))
+    c.add(track("kinect_v2", 9.99, (700.0, 0.0), seq=0))
+    assert c.tick(10.0).estimate.sensors == ("kinect_v2",)
+    c.add(track("xbox360", 10.59, (705.0, 0.0), seq=1))     # kinect_v2 falls silent
+    t = c.tick(10.6)
+    assert (t.mode, t.beam_hold, t.u_mA) == ("hold", True, 0.0)
+    assert "no trusted sensor: xbox360 was found shifted" in t.reason

@@ -132,7 +132,7 @@ def test_quiet_track_is_the_kalman_filter():
 
 
 def test_cross_increment_by_hand(track):
-    c = CusumDisagreement(h_fast=100.0, h_restart=0.0)
+    c = CusumDisagreement(h_fast=100.0, h_restart=1e9)
     _run(c, track, 6.0, lambda s, t: 700.0)             # both references settled
     assert max(r.pdd for r in c.refs.values()) <= c.settle_mm2
     g0 = list(c.g_cross["kinect_v2"])
@@ -178,7 +178,7 @@ def test_a_head_motion_is_not_a_disagreement():
     for seed in range(4):
         assert not any(r.flagged for _, r in _flags(step, seed)), seed
         # without restarting the references, their lag after the raise trips the test
-        rows = _flags(step, seed, h_restart=0.0)
+        rows = _flags(step, seed, h_restart=1e9)
         assert max(r.fast_statistic for t, r in rows if t > 12.0) > 10.0
 
 
@@ -194,6 +194,8 @@ def test_cross_test_settings_are_refused():
         CusumDisagreement(guard=1.5)
     with pytest.raises(ValueError, match="q_ref"):
         CusumDisagreement(q_ref=0.0)
+    with pytest.raises(ValueError, match="h_restart"):
+        CusumDisagreement(h_restart=0.0)     # no jumps: no camera could ever be named
 
 
 def test_a_slow_controlled_approach_is_rarely_a_disagreement():

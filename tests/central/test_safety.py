@@ -120,12 +120,26 @@ def test_chi2_never_more_sensitive_than_the_floor():
         DisagreementTest(min_history=5000)
 
 
-@pytest.mark.parametrize("healthy, suspect, fused", [
-    (("xbox360", "kinect_v2"), "xbox360", ("kinect_v2",)),
-    (("xbox360", "kinect_v2"), None, ("xbox360", "kinect_v2")),
-    (("kinect_v2",), "kinect_v2", ("kinect_v2",)),          # never the last one
-    (("kinect_v2",), "xbox360", ("kinect_v2",)),
-], ids=["named", "none", "last", "absent"])
-def test_fusion_sensors_leave_out_the_named_camera(healthy, suspect, fused):
-    from fusion_svc.central.safety import fusion_sensors
-    assert fusion_sensors(healthy, suspect) == fused
+def _said(flagged, suspect=None):
+    from fusion_svc.central.disagreement import Disagreement
+    return Disagreement(0.0, 10.0, flagged, 0.0, 0.0, suspect)
+
+
+def test_a_shifted_camera_stays_out_until_the_cameras_agree():
+    from fusion_svc.central.safety import ShiftedCamera
+    both = ("xbox360", "kinect_v2")
+    s = ShiftedCamera(clear_s=2.0)
+    assert s.trusted(both) == both
+    s.update(10.0, _said(True, "xbox360"))
+    assert s.trusted(both) == ("kinect_v2",)
+    s.update(10.5, None)                          # kinect_v2 gone: the test cannot run
+    assert s.trusted(("xbox360",)) == ()          # the shifted one alone is not trusted
+    s.update(11.0, _said(False))                  # both back, quiet...
+    s.update(12.5, _said(True))                   # ...then flagged again (unnamed): restart
+    s.update(13.0, _said(False))
+    s.update(14.9, _said(False))
+    assert s.name == "xbox360"                    # 1.9 s of agreement: not yet
+    s.update(15.0, _said(False))
+    assert s.name is None and s.trusted(both) == both
+    with pytest.raises(ValueError, match="clear_s"):
+        ShiftedCamera(clear_s=-1.0)
