@@ -83,12 +83,18 @@ class CentralCore:
         self.last_disagreement, self.last_cross = res.statistic, res.fast_statistic
         return res
 
-    def _reason(self, res: Disagreement) -> str:
-        a, b = self.disagreement.a, self.disagreement.b    # type: ignore[union-attr]
-        who = (f"{res.suspect} shifted (cross test {res.fast_statistic:.1f}); "
-               if res.suspect else "")
-        return (f"cameras disagree: {who}{a} − {b} ≈ {res.diff_mm:+.1f} mm, "
-                f"CUSUM {res.statistic:.1f} (limit {res.threshold:.1f})")
+    def _beam_reason(self, res: Disagreement | None) -> str:
+        """Why the cameras keep the beam held while tracking ('' when they do not)."""
+        if res is not None and res.flagged:
+            a, b = self.disagreement.a, self.disagreement.b    # type: ignore[union-attr]
+            who = (f"{res.suspect} shifted (cross test {res.fast_statistic:.1f}); "
+                   if res.suspect else "")
+            return (f"cameras disagree: {who}{a} − {b} ≈ {res.diff_mm:+.1f} mm, "
+                    f"CUSUM {res.statistic:.1f} (limit {res.threshold:.1f})")
+        if self.shifted.name:
+            return (f"{self.shifted.name} was found shifted: out of the fusion until the "
+                    f"cameras agree for {self.shifted.clear_s:g} s")
+        return ""
 
     def tick(self, t: float) -> Tick:
         """Run one control period at time ``t`` (s)."""
@@ -104,9 +110,7 @@ class CentralCore:
                     "shifted by the disagreement test and no other camera is healthy",
                     decision.sensors)
             else:
-                reason = self._reason(dis) if dis is not None and dis.flagged else (
-                    f"{self.shifted.name} was found shifted: out of the fusion until the "
-                    f"cameras agree for {self.shifted.clear_s:g} s" if self.shifted.name else "")
+                reason = self._beam_reason(dis)
                 if reason:
                     decision = self.safety.assess(t, disagreement=reason)
                 est = self.fuser.estimate(t, trusted)

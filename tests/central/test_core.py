@@ -64,8 +64,8 @@ class _Blames:
 
     a, b = "kinect_v2", "xbox360"
 
-    def __init__(self, suspect, after):
-        self.suspect, self.after, self.n = suspect, after, 0
+    def __init__(self, suspect, after, until=10**9):
+        self.suspect, self.after, self.until, self.n = suspect, after, until, 0
 
     def add(self, frame):
         pass
@@ -76,7 +76,7 @@ class _Blames:
     def update(self, t):
         from fusion_svc.central.disagreement import Disagreement
         self.n += 1
-        on = self.n > self.after
+        on = self.after < self.n <= self.until
         return Disagreement(3.0, 10.0, on, 5.0, 12.0 if on else 0.0,
                             self.suspect if on else None)
 
@@ -108,3 +108,18 @@ def test_the_shifted_camera_alone_is_not_trusted(track):
     t = c.tick(10.6)
     assert (t.mode, t.beam_hold, t.u_mA) == ("hold", True, 0.0)
     assert "no trusted sensor: xbox360 was found shifted" in t.reason
+
+
+def test_a_shifted_camera_stays_out_after_the_flag_until_agreement(track):
+    c = CentralCore(fuser=NaiveFuser(sigma_a2=2000.0), safety=SafetyMonitor(timeout_s=0.5),
+                    lqg=LQGController(), reference=Reference(None),
+                    disagreement=_Blames("xbox360", after=0, until=1))
+    ticks = []
+    for k in range(4):
+        t0 = 10.0 + 0.048 * k
+        c.add(track("xbox360", t0 - 0.01, (705.0, 0.0), seq=k))
+        c.add(track("kinect_v2", t0 - 0.01, (700.0, 0.0), seq=k))
+        ticks.append(c.tick(t0))
+    later = ticks[-1]                              # the test is quiet again, 0.14 s later
+    assert later.beam_hold and later.estimate.sensors == ("kinect_v2",)
+    assert "xbox360 was found shifted: out of the fusion until the cameras agree" in later.reason
