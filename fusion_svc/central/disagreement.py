@@ -242,35 +242,38 @@ class CusumDisagreement:
         self.g_own = {self.a: [0.0, 0.0], self.b: [0.0, 0.0]}
         self.jumped = {self.a: [-math.inf, -math.inf], self.b: [-math.inf, -math.inf]}
 
+    def _other(self, s: str) -> str:
+        return self.b if s == self.a else self.a
+
+    def _page(self, g: list[float], ref: QuietTrack, t: float, z: float, R: float,
+              cap: float) -> None:
+        """One depth ``z`` (variance ``R``) into the two-sided sums ``g`` of a test against
+        ``ref``: ``e = z − d̂(t)``, ``v = P_dd(t) + R`` (module docstring)."""
+        d, _, pdd, _, _ = ref.predict(t, self.q_ref)
+        e, v = z - d, pdd + R
+        half = 0.5 * self.delta * self.delta
+        g[0] = min(cap, max(0.0, g[0] + (self.delta * e - half) / v))
+        g[1] = min(cap, max(0.0, g[1] + (-self.delta * e - half) / v))
+
     def _cross(self) -> None:
         """Each new depth against the other camera's reference, then into its own."""
-        cap = 2.0 * self.h_fast
-        half = 0.5 * self.delta * self.delta
         for t, s, z in sorted(self._cross_new):
             R = self.noise.R(s)
-            ref = self.refs.get(self.b if s == self.a else self.a)
+            ref = self.refs.get(self._other(s))
             if ref is not None and ref.pdd <= self.settle_mm2:
-                d, _, pdd, _, _ = ref.predict(t, self.q_ref)
-                e, v = z - d, pdd + R
-                g = self.g_cross[s]
-                g[0] = min(cap, max(0.0, g[0] + (self.delta * e - half) / v))
-                g[1] = min(cap, max(0.0, g[1] + (-self.delta * e - half) / v))
+                self._page(self.g_cross[s], ref, t, z, R, 2.0 * self.h_fast)
             own = self.refs.get(s)
             if own is None:
                 self.refs[s] = QuietTrack(t, z, R)
                 continue
             if own.pdd <= self.settle_mm2:
-                d, _, pdd, _, _ = own.predict(t, self.q_ref)
-                e, v = z - d, pdd + R
                 g = self.g_own[s]
-                g[0] = max(0.0, g[0] + (self.delta * e - half) / v)
-                g[1] = max(0.0, g[1] + (-self.delta * e - half) / v)
+                self._page(g, own, t, z, R, math.inf)
                 if max(g) >= self.h_restart:
                     self.jumped[s][0 if g[0] >= g[1] else 1] = t
                     self.refs[s] = QuietTrack(t, z, R)
                     self.g_own[s] = [0.0, 0.0]
-                    o = self.b if s == self.a else self.a
-                    self.g_cross[o] = [0.0, 0.0]
+                    self.g_cross[self._other(s)] = [0.0, 0.0]
                     continue
             own.update(t, z, R, self.q_ref)
         self._cross_new.clear()

@@ -12,10 +12,10 @@ from fusion_svc.central.disagreement import CusumDisagreement
 from fusion_svc.central.safety import SafetyMonitor
 
 
-def _core(ref=None):
+def _core(ref=None, disagreement=None):
     return CentralCore(fuser=NaiveFuser(sigma_a2=2000.0), safety=SafetyMonitor(timeout_s=0.5),
                        lqg=LQGController(), reference=Reference(ref),
-                       disagreement=CusumDisagreement())
+                       disagreement=disagreement or CusumDisagreement())
 
 
 def test_hold_before_any_frame():
@@ -81,16 +81,19 @@ class _Blames:
                             self.suspect if on else None)
 
 
-def test_a_named_camera_leaves_the_fusion_while_flagged(track):
-    c = CentralCore(fuser=NaiveFuser(sigma_a2=2000.0), safety=SafetyMonitor(timeout_s=0.5),
-                    lqg=LQGController(), reference=Reference(None),
-                    disagreement=_Blames("xbox360", after=1))
+def _ticks(c, track, n):
+    """``n`` ticks with fresh frames: the Xbox reading 705 mm, the v2 700 mm."""
     ticks = []
-    for k in range(3):
+    for k in range(n):
         t0 = 10.0 + 0.048 * k
         c.add(track("xbox360", t0 - 0.01, (705.0, 0.0), seq=k))
         c.add(track("kinect_v2", t0 - 0.01, (700.0, 0.0), seq=k))
         ticks.append(c.tick(t0))
+    return ticks
+
+
+def test_a_named_camera_leaves_the_fusion_while_flagged(track):
+    ticks = _ticks(_core(disagreement=_Blames("xbox360", after=1)), track, 3)
     first, later = ticks[0], ticks[-1]
     assert set(first.estimate.sensors) == {"xbox360", "kinect_v2"} and not first.beam_hold
     assert later.estimate.sensors == ("kinect_v2",) and later.est_mm == pytest.approx(700.0)
@@ -98,12 +101,8 @@ def test_a_named_camera_leaves_the_fusion_while_flagged(track):
 
 
 def test_the_shifted_camera_alone_is_not_trusted(track):
-    c = CentralCore(fuser=NaiveFuser(sigma_a2=2000.0), safety=SafetyMonitor(timeout_s=0.5),
-                    lqg=LQGController(), reference=Reference(None),
-                    disagreement=_Blames("xbox360", after=0))
-    c.add(track("xbox360", 9.99, (705.0, 0.0), seq=0))
-    c.add(track("kinect_v2", 9.99, (700.0, 0.0), seq=0))
-    assert c.tick(10.0).estimate.sensors == ("kinect_v2",)
+    c = _core(disagreement=_Blames("xbox360", after=0))
+    assert _ticks(c, track, 1)[0].estimate.sensors == ("kinect_v2",)
     c.add(track("xbox360", 10.59, (705.0, 0.0), seq=1))     # kinect_v2 falls silent
     t = c.tick(10.6)
     assert (t.mode, t.beam_hold, t.u_mA) == ("hold", True, 0.0)
@@ -111,15 +110,6 @@ def test_the_shifted_camera_alone_is_not_trusted(track):
 
 
 def test_a_shifted_camera_stays_out_after_the_flag_until_agreement(track):
-    c = CentralCore(fuser=NaiveFuser(sigma_a2=2000.0), safety=SafetyMonitor(timeout_s=0.5),
-                    lqg=LQGController(), reference=Reference(None),
-                    disagreement=_Blames("xbox360", after=0, until=1))
-    ticks = []
-    for k in range(4):
-        t0 = 10.0 + 0.048 * k
-        c.add(track("xbox360", t0 - 0.01, (705.0, 0.0), seq=k))
-        c.add(track("kinect_v2", t0 - 0.01, (700.0, 0.0), seq=k))
-        ticks.append(c.tick(t0))
-    later = ticks[-1]                              # the test is quiet again, 0.14 s later
+    later = _ticks(_core(disagreement=_Blames("xbox360", after=0, until=1)), track, 4)[-1]                              # the test is quiet again, 0.14 s later
     assert later.beam_hold and later.estimate.sensors == ("kinect_v2",)
     assert "xbox360 was found shifted: out of the fusion until the cameras agree" in later.reason
