@@ -158,6 +158,7 @@ class CentralConfig:
     fusion_q_quiet, fusion_q_move : ``adaptive`` fusion: CWNA densities, mm²/s³, of the head
         at rest on the bladder (its dynamics have an ~8 s time constant) and of a repositioning
     fusion_tau_quiet_s, fusion_tau_move_s : ``adaptive``: mean sojourn times of the two modes, s
+        (100 s / 1 s: chosen on the bench's commanded raise, see ``central/fusion.py``)
     noise_window_s : forgetting time constant of the camera-noise estimate R̂, s
     disagreement_bias_mm : the camera bias the CUSUM disagreement test is tuned for, mm
     disagreement_h : the difference test's alarm threshold, nats (higher: fewer false beam
@@ -179,8 +180,8 @@ class CentralConfig:
     op_current_mA: float = 100.0
     fusion_q_quiet: float = 0.02
     fusion_q_move: float = 30.0
-    fusion_tau_quiet_s: float = 1000.0
-    fusion_tau_move_s: float = 0.5
+    fusion_tau_quiet_s: float = 100.0
+    fusion_tau_move_s: float = 1.0
     noise_window_s: float = 30.0
     disagreement_bias_mm: float = 5.0
     disagreement_h: float = 10.0

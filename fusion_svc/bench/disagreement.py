@@ -40,8 +40,8 @@ from ..central.fusion import make_fuser
 from ..central.safety import Disagreement, DisagreementTest, SafetyMonitor
 from ..config import SENSORS
 from ..wire import TrackFrame
-from .fusion import (NOISE_VAR, Q, SCENARIOS, WARMUP_S, Scenario, central_ticks, simulate_frames,
-                     static_truth)
+from .fusion import WARMUP_S, central_ticks
+from .scenarios import NOISE_VAR, Q, SCENARIOS, Scenario, simulate_frames, static_truth
 
 __all__ = ["Test", "TESTS", "TrackChi2", "flag_times", "disagreement_stats", "oracle_bound"]
 
@@ -188,7 +188,7 @@ def disagreement_stats(*, seed: int, runs: int = 10, quiet_s: float = 600.0, qui
     quiet_sc = Scenario("static", static_truth, duration_s=quiet_s)
     quiet = [(quiet_sc, simulate_frames(quiet_sc, seed=seed + 2000 + k))
              for k in range(quiet_runs)]
-    moves = [sc for sc in SCENARIOS if sc.name in ("step", "drift", "dropout")] + [
+    moves = [sc for sc in SCENARIOS if sc.name in ("raise", "step", "drift", "dropout")] + [
         Scenario(f"approach{tau:g}", _approach(tau), duration_s=30.0) for tau in APPROACH_TAU_S]
     motion_runs = [(sc, simulate_frames(sc, seed=seed + 3000 + 7919 * r))
                    for sc in moves for r in range(mc_runs)]

@@ -1,24 +1,15 @@
 """``fusion-svc bench fusion --json OUT``: every fusion method on the same simulated runs.
 
-No processes: the two local trackers are simulated with the trackers' own filter
-(:mod:`fusion_svc.motion` constant-velocity model, σ_a² = 2000 mm²/s⁴, R = 70 mm² for
-``xbox360`` and 60 mm² for ``kinect_v2``), each camera at 30 Hz with capture jitter
-(N(0, 3 ms)) and a random phase, measuring the true depth plus the real cameras' static-target
-noise (22.7 mm² Xbox, 11.5 mm² v2). Each frame reaches central 10–30 ms after capture
-(detection time), so frames arrive out of capture order across cameras. Central ticks every
-0.048 s: frames that have arrived are fed to the method, the safety gate
+The simulated runs (the two trackers, the scenarios: ``static``, ``raise``, ``step``,
+``drift``, ``dropout``, ``bias`` and ``matched``) are :mod:`fusion_svc.bench.scenarios`.
+Central ticks every 0.048 s: frames that have arrived are fed to the method, the safety gate
 (:class:`~fusion_svc.central.safety.SafetyMonitor`, 0.5 s timeout) picks the healthy sensors
-and the method fuses them at the tick; the CUSUM disagreement test runs beside it.
+and the method fuses them at the tick. The first 3 s (filter start-up) are not scored.
+In ``matched`` the filters' model is right; with the real cameras' noise the trackers'
+R = 70/60 mm² overstates it 3–5×, so every track method's NEES is far below 2 whatever the
+fusion does.
 
-Scenarios (30 s each, the event at 10 s, the first 3 s — filter start-up — not scored):
-``static`` head at 700 mm; ``step`` a 10 mm raise (minimum-jerk over 2 s: the plant moves
-smoothly); ``drift`` 0.3 mm/s; ``dropout`` the v2 tracker dies for 5 s and restarts (new filter,
-``seq`` from 0); ``bias`` the Xbox reads 5 mm long from 10 s on. Beside them, ``matched``
-(20 s): truth drawn from the filters' own motion model and noise at the filters' R — the one
-case where NEES can be judged (with the real cameras' noise the filters' R = 70/60 mm²
-overstates it 3–5×, so every method's NEES is far below 2 whatever the fusion does).
-
-Every scenario is run ``mc_runs`` times (4 seeds; ticks pooled: a single 30 s run of the slow
+Every scenario is run ``mc_runs`` times (8 seeds; ticks pooled: a single 30 s run of the slow
 ``adaptive`` filter holds too few independent NEES values to tell 90 % from 95 %).
 Per method and scenario: ``rmse_mm`` of the fused depth against truth, ``nees_mean``,
 ``nees_in_bounds`` (fraction of ticks with the 2-dof NEES inside the two-sided 95 % χ² bounds
@@ -43,10 +34,8 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import math
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -55,127 +44,18 @@ from ..central.fusion import DEFAULT_METHOD, METHODS, make_fuser
 from ..central.disagreement import CusumDisagreement
 from ..central.safety import SafetyMonitor, ShiftedCamera
 from ..wire import TrackFrame
+from .scenarios import (NOISE_VAR, Q, R_FILTER, SCENARIOS, TS, Scenario, matched_scenario,
+                        simulate_frames)
 
-__all__ = ["Scenario", "SCENARIOS", "static_truth", "matched_scenario", "simulate_frames",
-           "central_ticks", "score_method", "score_runs", "static_truth_nees", "run_bench",
+__all__ = ["central_ticks", "score_method", "score_runs", "static_truth_nees", "run_bench",
            "replay_real_tracks", "add_arguments", "run"]
 
 log = logging.getLogger(__name__)
 
-Q = 2000.0
-R_FILTER = {"xbox360": 70.0, "kinect_v2": 60.0}
-NOISE_VAR = {"xbox360": 22.7, "kinect_v2": 11.5}
-TS = 0.048
 WARMUP_S = 3.0
 NEES_BOUNDS = (0.05063561596857975, 7.377758908227871)  # chi2.ppf([0.025, 0.975], 2)
 DEFAULT_TRACKS = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "srs2015" \
     / "sensor_logs" / "tracks"
-
-
-def _min_jerk(t: float, t0: float, T: float, amp: float) -> tuple[float, float]:
-    """Minimum-jerk move of ``amp`` mm from ``t0`` over ``T`` s: (offset mm, rate mm/s)."""
-    s = min(max((t - t0) / T, 0.0), 1.0)
-    pos = amp * (10 * s**3 - 15 * s**4 + 6 * s**5)
-    vel = amp * (30 * s**2 - 60 * s**3 + 30 * s**4) / T if 0.0 < s < 1.0 else 0.0
-    return pos, vel
-
-
-@dataclass(frozen=True, slots=True)
-class Scenario:
-    """A simulated run: ``truth(t) -> (d mm, ḋ mm/s)``; optional dropout and bias."""
-
-    name: str
-    truth: Callable[[float], tuple[float, float]]
-    duration_s: float = 30.0
-    dropout: tuple[str, float, float] | None = None   # sensor, from s, to s
-    bias: tuple[str, float, float] | None = None      # sensor, from s, mm
-    noise: str = "camera"   # camera: the real cameras' noise; filter: the filters' R
-
-
-def static_truth(t: float) -> tuple[float, float]:
-    return 700.0, 0.0
-
-
-def _step(t: float) -> tuple[float, float]:
-    p, v = _min_jerk(t, 10.0, 2.0, -10.0)
-    return 700.0 + p, v
-
-
-def _drift(t: float) -> tuple[float, float]:
-    return 700.0 + 0.3 * t, 0.3
-
-
-def matched_scenario(seed: int, *, duration_s: float = 20.0, block_s: float = 1 / 30,
-                     dt: float = 1 / 3000) -> Scenario:
-    """Truth drawn from the filters' own model and, in :func:`simulate_frames`, noise at the
-    filters' R: the case where the models are (nearly) right and ``centralized`` optimal, a
-    consistency check of NEES. The model is the discrete white-noise acceleration one: an
-    acceleration constant over each ``block_s`` (the cameras' period), of variance σ_a² = 2000
-    (exact only for a filter whose steps coincide with the blocks; the jittered captures do
-    not quite)."""
-    rng = np.random.default_rng(seed)
-    n = int(duration_s / dt) + 2
-    per_block = int(round(block_s / dt))
-    acc = np.repeat(math.sqrt(Q) * rng.standard_normal(n // per_block + 1), per_block)[:n]
-    vel = np.concatenate([[0.0], np.cumsum(acc[:-1] * dt)])
-    pos = 700.0 + np.concatenate([[0.0], np.cumsum((vel[:-1] + 0.5 * acc[:-1] * dt) * dt)])
-
-    def truth(t: float) -> tuple[float, float]:
-        k = min(n - 1, max(0, int(round(t / dt))))
-        return float(pos[k]), float(vel[k])
-
-    return Scenario("matched", truth, duration_s=duration_s, noise="filter")
-
-
-SCENARIOS = (
-    Scenario("static", static_truth),
-    Scenario("step", _step),
-    Scenario("drift", _drift),
-    Scenario("dropout", static_truth, dropout=("kinect_v2", 10.0, 15.0)),
-    Scenario("bias", static_truth, bias=("xbox360", 10.0, 5.0)),
-)
-
-
-def simulate_frames(sc: Scenario, *, seed: int) -> list[TrackFrame]:
-    """The two simulated trackers' frames, in arrival (``t_send``) order."""
-    rng = np.random.default_rng(seed)
-    frames: list[TrackFrame] = []
-    for sensor in ("xbox360", "kinect_v2"):
-        R = R_FILTER[sensor]
-        sd = math.sqrt(NOISE_VAR[sensor] if sc.noise == "camera" else R)
-        t = rng.uniform(0.0, 1 / 30)
-        x = P = None
-        t_prev, seq = 0.0, 0
-        while t < sc.duration_s:
-            if sc.dropout and sc.dropout[0] == sensor and sc.dropout[1] <= t < sc.dropout[2]:
-                x = None  # the tracker is dead; it restarts with a new filter
-                seq = 0
-                t += 1 / 30
-                continue
-            d, _ = sc.truth(t)
-            if sc.bias and sc.bias[0] == sensor and t >= sc.bias[1]:
-                d += sc.bias[2]
-            z = d + sd * rng.standard_normal()
-            if x is None:
-                x, P, K = np.array([z, 0.0]), np.diag([R, 1000.0]), None
-            else:
-                x, P = motion.predict(x, P, t - t_prev, Q)
-                S = P[0, 0] + R
-                K = P[:, 0] / S
-                x = x + K * (z - x[0])
-                P = P - np.outer(K, P[0, :])
-                P = 0.5 * (P + P.T)
-            frames.append(TrackFrame(
-                src=f"tracker.{sensor}", seq=seq, t_send=t + rng.uniform(0.010, 0.030),
-                sensor=sensor, t_capture=t, x=(float(x[0]), float(x[1])),
-                P=((float(P[0, 0]), float(P[0, 1])), (float(P[1, 0]), float(P[1, 1]))),
-                z=float(z), R=R, K=None if K is None else (float(K[0]), float(K[1])),
-                state="tracking", face=None, fps=30.0, detector="cpu"))
-            seq += 1
-            t_prev = t
-            t += max(0.02, 1 / 30 + 0.003 * rng.standard_normal())
-    frames.sort(key=lambda f: f.t_send)
-    return frames
 
 
 def central_ticks(sc: Scenario, frames: list[TrackFrame], consumer: Any,
@@ -250,7 +130,7 @@ def score_runs(method: str, runs: list[tuple[Scenario, list[TrackFrame]]], *,
 
 def run_bench(*, seed: int = 2015, scenarios: tuple[Scenario, ...] = SCENARIOS,
               matched: bool = True, disagreement_runs: int = 10,
-              quiet_s: float = 600.0, quiet_runs: int = 4, mc_runs: int = 4
+              quiet_s: float = 600.0, quiet_runs: int = 4, mc_runs: int = 8
               ) -> dict[str, Any]:
     """All methods × ``scenarios`` (+ ``matched``), each over ``mc_runs`` seeds; the JSON
     document of the issue (plus the extras of the module docstring)."""

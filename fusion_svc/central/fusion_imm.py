@@ -38,10 +38,11 @@ the trackers gate outliers at 5σ.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
+from ..config import CentralConfig
 from ..wire import TrackFrame
 from .fusion import FusedEstimate
 from .fusion_kf import CentralizedFuser
@@ -51,11 +52,13 @@ __all__ = ["ImmParams", "ImmState", "Model", "AdaptiveFuser", "imm_predict", "im
            "imm_combine"]
 
 _MU_FLOOR = 1e-6
+#: central's configuration defaults, the one place the IMM's default settings are written
+_CFG = {f.name: f.default for f in fields(CentralConfig)}
 
 
 @dataclass(frozen=True, slots=True)
 class ImmParams:
-    """Settings of :class:`AdaptiveFuser` (``CentralConfig.fusion_*``).
+    """Settings of :class:`AdaptiveFuser` (defaults: ``CentralConfig.fusion_*``).
 
     q_quiet, q_move : float, mm²/s³, CWNA densities of the two models
     tau_quiet, tau_move : float, s, mean sojourn times of the Markov switch
@@ -63,12 +66,12 @@ class ImmParams:
     noise_window_s : float, s, forgetting time constant of ``R̂``
     """
 
-    q_quiet: float = 0.02
-    q_move: float = 30.0
-    tau_quiet: float = 1000.0
-    tau_move: float = 0.5
+    q_quiet: float = _CFG["fusion_q_quiet"]
+    q_move: float = _CFG["fusion_q_move"]
+    tau_quiet: float = _CFG["fusion_tau_quiet_s"]
+    tau_move: float = _CFG["fusion_tau_move_s"]
     tau_diff: float = 1.0
-    noise_window_s: float = 30.0
+    noise_window_s: float = _CFG["noise_window_s"]
 
     def __post_init__(self) -> None:
         for k in ("q_quiet", "q_move", "tau_quiet", "tau_move", "tau_diff", "noise_window_s"):

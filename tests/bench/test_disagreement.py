@@ -7,7 +7,7 @@ import math
 import pytest
 
 from fusion_svc.bench import disagreement as bench
-from fusion_svc.bench.fusion import Scenario, simulate_frames, static_truth
+from fusion_svc.bench.scenarios import Scenario, simulate_frames, static_truth
 from fusion_svc.central.disagreement import CusumDisagreement
 from fusion_svc.config import SENSORS
 

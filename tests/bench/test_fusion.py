@@ -10,32 +10,15 @@ import numpy as np
 import pytest
 
 from fusion_svc.bench import fusion as bench
+from fusion_svc.bench import scenarios
 from fusion_svc.central.fusion import METHODS
 
-SHORT = bench.Scenario("short", bench._drift, duration_s=6.0)
+SHORT = scenarios.Scenario("short", scenarios._drift, duration_s=6.0)
 TRACKS = bench.DEFAULT_TRACKS
 
 
-def test_frames_arrive_out_of_capture_order_across_cameras():
-    frames = bench.simulate_frames(bench.Scenario("s", bench.static_truth, duration_s=3.0), seed=1)
-    assert [f.t_send for f in frames] == sorted(f.t_send for f in frames)
-    for s in ("xbox360", "kinect_v2"):
-        own = [f.t_capture for f in frames if f.sensor == s]
-        assert own == sorted(own) and 80 <= len(own) <= 100  # 30 Hz with jitter
-    assert any(a.t_capture > b.t_capture for a, b in zip(frames, frames[1:]))
-    assert frames[-1].K is not None and frames[-1].z is not None
-
-
-def test_dropout_restarts_the_tracker():
-    sc = bench.Scenario("d", bench.static_truth, duration_s=8.0, dropout=("kinect_v2", 3.0, 5.0))
-    v2 = [f for f in bench.simulate_frames(sc, seed=2) if f.sensor == "kinect_v2"]
-    assert not any(3.0 <= f.t_capture < 5.0 for f in v2)
-    first_after = next(f for f in v2 if f.t_capture >= 5.0)
-    assert first_after.seq == 0 and first_after.K is None
-
-
 def test_score_method_metrics():
-    frames = bench.simulate_frames(SHORT, seed=3)
+    frames = scenarios.simulate_frames(SHORT, seed=3)
     r = bench.score_method("bar-shalom-campo", SHORT, frames)
     assert set(r) == {"rmse_mm", "nees_mean", "nees_in_bounds", "nees_below", "nees_above",
                       "fused_std_mm", "max_step_mm"}
@@ -70,7 +53,7 @@ def test_bench_json_shape(tmp_path, monkeypatch):
 
 
 def test_monte_carlo_pools_the_runs():
-    runs = [(SHORT, bench.simulate_frames(SHORT, seed=s)) for s in (3, 4)]
+    runs = [(SHORT, scenarios.simulate_frames(SHORT, seed=s)) for s in (3, 4)]
     one = [bench.score_method("adaptive", sc, fr) for sc, fr in runs]
     both = bench.score_runs("adaptive", runs)
     assert both["rmse_mm"] == pytest.approx(np.sqrt(np.mean([r["rmse_mm"] ** 2 for r in one])),

@@ -149,7 +149,8 @@ def test_cross_increment_by_hand(track):
 def _flags(sc, seed, **kw):
     """(t, Disagreement) per tick with two healthy tracks: the bench's simulated trackers
     (real camera noise, jitter, delays) through central's tick order."""
-    from fusion_svc.bench.fusion import central_ticks, simulate_frames
+    from fusion_svc.bench.fusion import central_ticks
+    from fusion_svc.bench.scenarios import simulate_frames
     from fusion_svc.central.safety import SafetyMonitor
     test = CusumDisagreement(**kw)
     return [(t, test.update(t)) for t, healthy in
@@ -159,7 +160,7 @@ def _flags(sc, seed, **kw):
 
 @pytest.mark.parametrize("sensor", ["kinect_v2", "xbox360"])
 def test_a_biased_camera_is_flagged_named_and_sooner(sensor):
-    from fusion_svc.bench.fusion import Scenario, static_truth
+    from fusion_svc.bench.scenarios import Scenario, static_truth
     sc = Scenario("bias", static_truth, duration_s=13.0, bias=(sensor, 10.0, 5.0))
     fast_t, slow_t = [], []
     for seed in range(5):
@@ -173,7 +174,7 @@ def test_a_biased_camera_is_flagged_named_and_sooner(sensor):
 
 
 def test_a_head_motion_is_not_a_disagreement():
-    from fusion_svc.bench.fusion import SCENARIOS
+    from fusion_svc.bench.scenarios import SCENARIOS
     step = next(sc for sc in SCENARIOS if sc.name == "step")    # the 10 mm raise at 10 s
     for seed in range(4):
         assert not any(r.flagged for _, r in _flags(step, seed)), seed
@@ -203,7 +204,7 @@ def test_a_slow_controlled_approach_is_rarely_a_disagreement():
     # biased. Only the jump and confirmation conditions keep it quiet (the bench measures
     # the rate over more runs: `disagreement.tests["cusum+cross"]`)
     from fusion_svc.bench.disagreement import _approach
-    from fusion_svc.bench.fusion import Scenario
+    from fusion_svc.bench.scenarios import Scenario
     sc = Scenario("approach", _approach(3.0), duration_s=25.0)
     episodes = 0
     for seed in range(8):

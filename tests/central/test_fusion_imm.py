@@ -98,3 +98,18 @@ def test_a_lasting_camera_bias_enters_the_fused_variance(track):
     # the difference ≈ 8 mm: about (w_max · 8)² = (60/130 · 8)² ≈ 14 mm² are added
     assert 5.0 < biased.disagreement_var(b.sensors) < 30.0
     assert b.P[0, 0] > q.P[0, 0] + 5.0
+
+
+def test_the_default_is_not_over_confident_during_a_commanded_raise():
+    """The closed-loop raise (the bladder moving the head at up to 2.3 mm/s for ~10 s) was
+    where the former default (τ_quiet 1000 s, τ_move 0.5 s) claimed the head at rest:
+    ~27 % of its ticks too sure. Fixed seeds; the bench gives the figures."""
+    from fusion_svc.bench.fusion import score_runs
+    from fusion_svc.bench.scenarios import SCENARIOS, simulate_frames
+    raise_ = next(sc for sc in SCENARIOS if sc.name == "raise")
+    runs = [(raise_, simulate_frames(raise_, seed=s)) for s in (11, 12)]
+    new = score_runs("adaptive", runs)
+    old = score_runs("adaptive", runs,
+                     params=ImmParams(q_quiet=0.02, q_move=30.0, tau_quiet=1000.0, tau_move=0.5))
+    assert old["nees_above"] > 0.15
+    assert new["nees_above"] < 0.10 and new["nees_in_bounds"] > 0.85

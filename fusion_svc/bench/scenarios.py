@@ -1,0 +1,181 @@
+"""The simulated runs of ``fusion-svc bench fusion``: scenarios and the two simulated trackers.
+
+No processes: the two local trackers are simulated with the trackers' own filter
+(:mod:`fusion_svc.motion` constant-velocity model, σ_a² = 2000 mm²/s⁴, R = 70 mm² for
+``xbox360`` and 60 mm² for ``kinect_v2``), each camera at 30 Hz with capture jitter
+(N(0, 3 ms)) and a random phase, measuring the true depth plus the real cameras' static-target
+noise (22.7 mm² Xbox, 11.5 mm² v2). Each frame reaches central 10–30 ms after capture
+(detection time), so frames arrive out of capture order across cameras.
+
+Scenarios (30 s each, the event at 10 s): ``static`` head at 700 mm; ``raise`` the demo's
+commanded 10 mm raise as the closed loop makes it (:class:`ClosedLoopRaise`: the published LQG
+on the simulated bladder; the head moves at up to 2.3 mm/s, overshoots by 3 mm at ~20 s and is
+still settling at 30 s); ``step`` a 10 mm move in 2 s (minimum jerk: faster than the bladder
+can move the head, a patient's own move); ``drift`` 0.3 mm/s; ``dropout`` the v2 tracker dies
+for 5 s and restarts (new filter, ``seq`` from 0); ``bias`` the Xbox reads 5 mm long from 10 s
+on. Beside them, ``matched`` (20 s): truth drawn from the filters' own motion model and noise
+at the filters' R — the one case where NEES can be judged against a known-right model.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import cached_property
+from typing import Callable
+
+import numpy as np
+
+from .. import motion
+from ..wire import TrackFrame
+
+__all__ = ["Q", "R_FILTER", "NOISE_VAR", "TS", "Scenario", "ClosedLoopRaise", "SCENARIOS",
+           "static_truth", "matched_scenario", "simulate_frames"]
+
+Q = 2000.0
+R_FILTER = {"xbox360": 70.0, "kinect_v2": 60.0}
+NOISE_VAR = {"xbox360": 22.7, "kinect_v2": 11.5}
+TS = 0.048
+
+
+def _min_jerk(t: float, t0: float, T: float, amp: float) -> tuple[float, float]:
+    """Minimum-jerk move of ``amp`` mm from ``t0`` over ``T`` s: (offset mm, rate mm/s)."""
+    s = min(max((t - t0) / T, 0.0), 1.0)
+    pos = amp * (10 * s**3 - 15 * s**4 + 6 * s**5)
+    vel = amp * (30 * s**2 - 60 * s**3 + 30 * s**4) / T if 0.0 < s < 1.0 else 0.0
+    return pos, vel
+
+
+@dataclass(frozen=True, slots=True)
+class Scenario:
+    """A simulated run: ``truth(t) -> (d mm, ḋ mm/s)``; optional dropout and bias."""
+
+    name: str
+    truth: Callable[[float], tuple[float, float]]
+    duration_s: float = 30.0
+    dropout: tuple[str, float, float] | None = None   # sensor, from s, to s
+    bias: tuple[str, float, float] | None = None      # sensor, from s, mm
+    noise: str = "camera"   # camera: the real cameras' noise; filter: the filters' R
+
+
+def static_truth(t: float) -> tuple[float, float]:
+    return 700.0, 0.0
+
+
+def _step(t: float) -> tuple[float, float]:
+    p, v = _min_jerk(t, 10.0, 2.0, -10.0)
+    return 700.0 + p, v
+
+
+def _drift(t: float) -> tuple[float, float]:
+    return 700.0 + 0.3 * t, 0.3
+
+
+def matched_scenario(seed: int, *, duration_s: float = 20.0, block_s: float = 1 / 30,
+                     dt: float = 1 / 3000) -> Scenario:
+    """Truth drawn from the filters' own model and, in :func:`simulate_frames`, noise at the
+    filters' R: the case where the models are (nearly) right and ``centralized`` optimal, a
+    consistency check of NEES. The model is the discrete white-noise acceleration one: an
+    acceleration constant over each ``block_s`` (the cameras' period), of variance σ_a² = 2000
+    (exact only for a filter whose steps coincide with the blocks; the jittered captures do
+    not quite)."""
+    rng = np.random.default_rng(seed)
+    n = int(duration_s / dt) + 2
+    per_block = int(round(block_s / dt))
+    acc = np.repeat(math.sqrt(Q) * rng.standard_normal(n // per_block + 1), per_block)[:n]
+    vel = np.concatenate([[0.0], np.cumsum(acc[:-1] * dt)])
+    pos = 700.0 + np.concatenate([[0.0], np.cumsum((vel[:-1] + 0.5 * acc[:-1] * dt) * dt)])
+
+    def truth(t: float) -> tuple[float, float]:
+        k = min(n - 1, max(0, int(round(t / dt))))
+        return float(pos[k]), float(vel[k])
+
+    return Scenario("matched", truth, duration_s=duration_s, noise="filter")
+
+
+class ClosedLoopRaise:
+    """Truth of a commanded raise: the published LQG (:class:`~fusion_svc.central.lqg.
+    LQGController`, default settings) drives the simulated bladder
+    (:class:`~fusion_svc.sim.plant.BladderPlant`, default valve and operating point 700 mm at
+    100 mA) from rest, with the reference ``offset_mm`` away from ``at_s`` on, as in the demo.
+    The controller is fed the true depth (its gain is < 0.01 mA per 10 mm, so the command is
+    the feed-forward of the reference and the same for every fusion method). The plant's
+    samples (period ``TS``) are joined linearly: ``(d, ḋ)`` at any time."""
+
+    def __init__(self, *, at_s: float = 10.0, offset_mm: float = -10.0,
+                 duration_s: float = 30.0) -> None:
+        self.at_s, self.offset_mm, self.duration_s = at_s, offset_mm, duration_s
+
+    @cached_property
+    def depths(self) -> np.ndarray:
+        from ..central.lqg import LQGController
+        from ..sim.plant import BladderPlant
+        plant, lqg = BladderPlant(), LQGController()
+        s, st = plant.rest_state(), lqg.initial_state()
+        ref0 = s.depth_mm
+        out = []
+        for k in range(int(self.duration_s / TS) + 2):
+            ref = ref0 + (self.offset_mm if k * TS >= self.at_s else 0.0)
+            o = lqg.step(st, s.depth_mm, ref)
+            st = o.state
+            out.append(s.depth_mm)
+            s = plant.step(s, o.u_mA)
+        return np.array(out)
+
+    def __call__(self, t: float) -> tuple[float, float]:
+        d = self.depths
+        k = min(max(int(t / TS), 0), len(d) - 2)
+        f = min(max(t / TS - k, 0.0), 1.0)      # held at the ends
+        return float(d[k] + (d[k + 1] - d[k]) * f), float((d[k + 1] - d[k]) / TS)
+
+
+SCENARIOS = (
+    Scenario("static", static_truth),
+    Scenario("raise", ClosedLoopRaise()),
+    Scenario("step", _step),
+    Scenario("drift", _drift),
+    Scenario("dropout", static_truth, dropout=("kinect_v2", 10.0, 15.0)),
+    Scenario("bias", static_truth, bias=("xbox360", 10.0, 5.0)),
+)
+
+
+def simulate_frames(sc: Scenario, *, seed: int) -> list[TrackFrame]:
+    """The two simulated trackers' frames, in arrival (``t_send``) order."""
+    rng = np.random.default_rng(seed)
+    frames: list[TrackFrame] = []
+    for sensor in ("xbox360", "kinect_v2"):
+        R = R_FILTER[sensor]
+        sd = math.sqrt(NOISE_VAR[sensor] if sc.noise == "camera" else R)
+        t = rng.uniform(0.0, 1 / 30)
+        x = P = None
+        t_prev, seq = 0.0, 0
+        while t < sc.duration_s:
+            if sc.dropout and sc.dropout[0] == sensor and sc.dropout[1] <= t < sc.dropout[2]:
+                x = None  # the tracker is dead; it restarts with a new filter
+                seq = 0
+                t += 1 / 30
+                continue
+            d, _ = sc.truth(t)
+            if sc.bias and sc.bias[0] == sensor and t >= sc.bias[1]:
+                d += sc.bias[2]
+            z = d + sd * rng.standard_normal()
+            if x is None:
+                x, P, K = np.array([z, 0.0]), np.diag([R, 1000.0]), None
+            else:
+                x, P = motion.predict(x, P, t - t_prev, Q)
+                S = P[0, 0] + R
+                K = P[:, 0] / S
+                x = x + K * (z - x[0])
+                P = P - np.outer(K, P[0, :])
+                P = 0.5 * (P + P.T)
+            frames.append(TrackFrame(
+                src=f"tracker.{sensor}", seq=seq, t_send=t + rng.uniform(0.010, 0.030),
+                sensor=sensor, t_capture=t, x=(float(x[0]), float(x[1])),
+                P=((float(P[0, 0]), float(P[0, 1])), (float(P[1, 0]), float(P[1, 1]))),
+                z=float(z), R=R, K=None if K is None else (float(K[0]), float(K[1])),
+                state="tracking", face=None, fps=30.0, detector="cpu"))
+            seq += 1
+            t_prev = t
+            t += max(0.02, 1 / 30 + 0.003 * rng.standard_normal())
+    frames.sort(key=lambda f: f.t_send)
+    return frames

@@ -1,0 +1,52 @@
+"""The bench's simulated runs: the two simulated trackers and the scenarios."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fusion_svc.bench import scenarios
+from fusion_svc.bench.scenarios import TS, ClosedLoopRaise
+
+
+def test_frames_arrive_out_of_capture_order_across_cameras():
+    frames = scenarios.simulate_frames(scenarios.Scenario("s", scenarios.static_truth, duration_s=3.0), seed=1)
+    assert [f.t_send for f in frames] == sorted(f.t_send for f in frames)
+    for s in ("xbox360", "kinect_v2"):
+        own = [f.t_capture for f in frames if f.sensor == s]
+        assert own == sorted(own) and 80 <= len(own) <= 100  # 30 Hz with jitter
+    assert any(a.t_capture > b.t_capture for a, b in zip(frames, frames[1:]))
+    assert frames[-1].K is not None and frames[-1].z is not None
+
+
+def test_dropout_restarts_the_tracker():
+    sc = scenarios.Scenario("d", scenarios.static_truth, duration_s=8.0, dropout=("kinect_v2", 3.0, 5.0))
+    v2 = [f for f in scenarios.simulate_frames(sc, seed=2) if f.sensor == "kinect_v2"]
+    assert not any(3.0 <= f.t_capture < 5.0 for f in v2)
+    first_after = next(f for f in v2 if f.t_capture >= 5.0)
+    assert first_after.seq == 0 and first_after.K is None
+
+
+def test_closed_loop_raise_is_the_plant_under_the_published_lqg():
+    r = ClosedLoopRaise()
+    d = r.depths
+    assert d[0] == pytest.approx(700.0) and len(d) == int(30.0 / TS) + 2
+    k10 = int(10.0 / TS)
+    assert np.all(d[:k10 + 1] == d[0])                   # at rest until the reference moves
+    t = np.arange(len(d)) * TS
+    # the bladder's own speed: it reaches the new depth in ~6 s, overshoots ~3 mm, and the
+    # rate stays well below the 2 s minimum-jerk step's 9.4 mm/s
+    assert 4.5 < t[np.argmax(d < 690.0)] - 10.0 < 7.0
+    assert 2.0 < 690.0 - d.min() < 4.5
+    rate = np.diff(d) / TS
+    assert 1.5 < -rate.min() < 3.0
+    # the callable joins the samples linearly, with the segment's slope as the rate
+    x, v = r(10.5 * TS + 1e-9)
+    assert x == pytest.approx(0.5 * (d[10] + d[11]))
+    assert v == pytest.approx((d[11] - d[10]) / TS)
+    assert r(1e6)[0] == pytest.approx(d[-1], abs=abs(d[-1] - d[-2]) + 1e-9)
+
+
+def test_scenarios_have_unique_names():
+    names = [sc.name for sc in scenarios.SCENARIOS]
+    assert len(set(names)) == len(names) and {"static", "raise", "step", "bias"} <= set(names)
