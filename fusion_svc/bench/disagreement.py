@@ -184,14 +184,17 @@ def disagreement_stats(*, seed: int, runs: int = 10, quiet_s: float = 600.0, qui
         for k in range(runs):
             b = BIAS_MM if k % 2 == 0 else -BIAS_MM
             sc = Scenario("bias", static_truth, duration_s=14.0, bias=(sensor, BIAS_AT_S, b))
-            bias_runs[sensor].append((sc, simulate_frames(sc, seed=seed + 1000 + k)))
+            bias_runs[sensor].append((sc, simulate_frames(
+                sc, seed=seed + 1000 + 500 * SENSORS.index(sensor) + k)))  # own noise each
     quiet_sc = Scenario("static", static_truth, duration_s=quiet_s)
     quiet = [(quiet_sc, simulate_frames(quiet_sc, seed=seed + 2000 + k))
              for k in range(quiet_runs)]
     moves = [sc for sc in SCENARIOS if sc.name in ("raise", "step", "drift", "dropout")] + [
         Scenario(f"approach{tau:g}", _approach(tau), duration_s=30.0) for tau in APPROACH_TAU_S]
-    motion_runs = [(sc, simulate_frames(sc, seed=seed + 3000 + 7919 * r))
-                   for sc in moves for r in range(mc_runs)]
+    # each run its own noise: with one seed per r for every scenario, a false alarm at rest
+    # before the move repeated itself in every scenario
+    motion_runs = [(sc, simulate_frames(sc, seed=seed + 3000 + 101 * k + 7919 * r))
+                   for k, sc in enumerate(moves) for r in range(mc_runs)]
     doc: dict[str, Any] = {"bias_mm": BIAS_MM, "runs_per_camera": runs,
                            "quiet_s": quiet_s * quiet_runs,
                            "motion_runs": len(motion_runs), "tests": {}}

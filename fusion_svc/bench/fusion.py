@@ -9,7 +9,7 @@ In ``matched`` the filters' model is right; with the real cameras' noise the tra
 R = 70/60 mm² overstates it 3–5×, so every track method's NEES is far below 2 whatever the
 fusion does.
 
-Every scenario is run ``mc_runs`` times (8 seeds; ticks pooled: a single 30 s run of the slow
+Every scenario is run ``mc_runs`` times (24 seeds; ticks pooled: a single 30 s run of the slow
 ``adaptive`` filter holds too few independent NEES values to tell 90 % from 95 %).
 Per method and scenario: ``rmse_mm`` of the fused depth against truth, ``nees_mean``,
 ``nees_in_bounds`` (fraction of ticks with the 2-dof NEES inside the two-sided 95 % χ² bounds
@@ -129,8 +129,8 @@ def score_runs(method: str, runs: list[tuple[Scenario, list[TrackFrame]]], *,
 
 
 def run_bench(*, seed: int = 2015, scenarios: tuple[Scenario, ...] = SCENARIOS,
-              matched: bool = True, disagreement_runs: int = 10,
-              quiet_s: float = 600.0, quiet_runs: int = 4, mc_runs: int = 8
+              matched: bool = True, disagreement_runs: int = 20,
+              quiet_s: float = 600.0, quiet_runs: int = 4, mc_runs: int = 24
               ) -> dict[str, Any]:
     """All methods × ``scenarios`` (+ ``matched``), each over ``mc_runs`` seeds; the JSON
     document of the issue (plus the extras of the module docstring)."""
@@ -256,13 +256,26 @@ def replay_real_tracks(path: Path, *, dt: float = 1 / 30) -> dict[str, Any] | No
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", required=True, metavar="OUT", help="write the results here")
     p.add_argument("--seed", type=int, default=2015, help="random seed (default 2015)")
+    p.add_argument("--mc-runs", type=_positive_int, default=24, metavar="N",
+                   help="Monte-Carlo runs per scenario (default 24, ~5 min; the NEES fractions "
+                        "of the slow adaptive filter vary by about ±0.03 between batches of 8)")
     p.add_argument("--tracks", type=Path, default=DEFAULT_TRACKS,
                    help="folder of the real runs' tracks (default: ../shared/data/srs2015/"
                         "sensor_logs/tracks; skipped when absent)")
 
 
+def _positive_int(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, found {text!r}")
+    return n
+
+
 def run(args: argparse.Namespace) -> int:
-    doc = run_bench(seed=args.seed)
+    doc = run_bench(seed=args.seed, mc_runs=args.mc_runs)
     real = replay_real_tracks(Path(args.tracks))
     doc["real_data"] = real if real is not None else f"skipped: {args.tracks} not found"
     Path(args.json).write_text(json.dumps(doc, indent=2) + "\n")

@@ -58,11 +58,13 @@ mean at the bias level; ``fusion-svc bench fusion`` computes these bounds,
 most runs therefore costs a false beam hold every few minutes whatever the test; the v2
 (11.5 mm²) is about twice as easy (CUSUM h = 10: 0.27 s). With the settings here
 (``h`` = 10, ``h_fast`` = 10, ``h_confirm`` = 4, ``h_restart`` = 6, 2 s jump window) the
-bench measures a median delay of 0.66 s for a 5 mm Xbox bias (p90 1.03 s) and 0.58 s for the
-v2 (p90 0.80 s); the camera named at the first flag in 18 of 20 runs, rightly every time
-(the other 2 were flagged first by the difference test); 1 false alarm in 40 min of a static
-head and 1 in 24 runs of raises, drifts, dropouts and controlled approaches. The difference
-test alone at the same false-alarm rate (``h`` = 9): 0.85 / 0.82 s. The cross test's price
+bench measures a median delay of 0.66 s for a 5 mm Xbox bias (p90 1.33 s) and 0.49 s for the
+v2 (p90 0.66 s), 20 runs each; the camera named at the first flag in 32 of 40 runs, rightly
+every time (the other 8 were flagged first by the difference test); 1 false alarm in 40 min
+of a static head, and flags in 13 of 168 30-s runs of raises, drifts, dropouts and controlled
+approaches (the difference test alone: 3; about half of the 13 at rest, the rest within a few
+seconds of a move's onset). The difference
+test alone at the same false-alarm rate (``h`` = 9): 0.82 / 0.75 s. The cross test's price
 is its four conditions: without the jump and confirmation conditions it was 0.58 / 0.49 s
 but flagged (and named the wrong camera) in a third of slow approaches.
 

@@ -32,54 +32,73 @@ back, or a new ``src``) restarts the cross-covariance at 0.
 
 Default method: ``adaptive``
 ----------------------------
-Chosen from ``fusion-svc bench fusion`` (seed 2015, 4 Monte-Carlo runs of 30 s per scenario,
+Chosen from ``fusion-svc bench fusion`` (seed 2015, 24 Monte-Carlo runs of 30 s per scenario,
 the real cameras' noise 22.7 / 11.5 mm² under the trackers' declared 70 / 60 mm²; RMSE ratio to
 ``centralized`` / mean NEES / fraction of ticks with the 2-dof NEES inside the 95 % bounds /
 std of the fused depth error, mm)::
 
-              static          step            drift           dropout         bias
-    naive     .96/.20/.71/.77 .98/.35/.78/.90 .97/.22/.73/.80 .98/.19/.72/.83 .99/.19/.65/.92
-    bsc       .96/.17/.65/.77 .98/.28/.74/.90 .97/.19/.68/.80 .98/.17/.67/.83 .99/.18/.64/.92
-    ci        1.3/.19/.70/1.0 1.2/.27/.75/1.1 1.3/.20/.72/1.0 1.2/.18/.68/1.0 1.1/.18/.65/.99
-    central.  1.0/.20/.72/.80 1.0/.32/.78/.92 1.0/.22/.74/.82 1.0/.19/.72/.84 1.0/.19/.66/.93
-    adaptive  .45/.69/.92/.35 .86/28./.89/.79 .48/.95/.94/.37 .48/.83/.91/.39 .50/1.0/.91/.46
+              static          raise           step
+    naive     .96/.24/.75/.83 .97/.24/.77/.84 .98/.36/.78/.92
+    bsc       .96/.21/.70/.83 .97/.21/.72/.84 .98/.29/.74/.92
+    ci        1.2/.21/.72/1.1 1.2/.21/.72/1.1 1.2/.27/.77/1.1
+    central.  1.0/.24/.75/.86 1.0/.24/.76/.87 1.0/.33/.78/.94
+    adaptive  .54/.88/.912/.46 .76/2.2/.902/.65 .79/6.0/.897/.74
 
-(In ``bias``, central's disagreement test names the biased camera after ~0.7 s and it leaves
-the fusion, for every method alike; see :mod:`.disagreement`.)
+              drift           dropout         bias
+    naive     .97/.24/.76/.83 .98/.27/.76/.97 .99/.33/.74/1.0
+    bsc       .96/.21/.71/.83 .98/.24/.72/.97 .99/.30/.72/1.0
+    ci        1.2/.20/.71/1.0 1.2/.23/.72/1.1 .98/.22/.71/1.1
+    central.  1.0/.24/.76/.86 1.0/.26/.76/.99 1.0/.32/.74/1.0
+    adaptive  .56/.94/.910/.48 .53/.90/.910/.51 .57/.97/.920/.56
+
+``raise`` is the demo's commanded 10 mm raise as the closed loop makes it (the published LQG on
+the simulated bladder: up to 2.3 mm/s, 3 mm overshoot); ``step`` a 10 mm move in 2 s, faster
+than the bladder moves the head (a patient's own move). In ``bias``, central's disagreement
+test names the biased camera after ~0.5–0.7 s and it leaves the fusion, for every method
+alike; see :mod:`.disagreement`.
 
 - Honesty: every track method and ``centralized`` inherit the declared ``R`` (3–5× the real
-  noise): NEES ≈ 0.2, only 65–78 % of ticks inside the bounds. ``adaptive`` estimates each
+  noise): NEES ≈ 0.2–0.4, only 70–78 % of ticks inside the bounds. ``adaptive`` estimates each
   camera's real noise from the tracker innovations the frames carry
-  (:mod:`~fusion_svc.central.noise`) and is close to consistent: 91–94 % inside the bounds,
-  except during the 10 mm raise (88.5 % here, 88–89 % over 6 other seeds; target 90 %). Of
-  the raise's 11.5 % outside, 5.2 % are too sure and 6.3 % too cautious (``nees_above`` /
-  ``nees_below``). Too sure: in the first 0.5 s of the raise the head moves 1 mm, under the
-  noise of the cameras' samples, so a filter sure that the head rests cannot see it sooner;
-  the IMM moves to its moving model ~1 s in, when the error has reached 3–4 mm, and those
-  ticks' NEES are large (mean 28). Too cautious: against a head that does not move at all,
-  *every* steady-state constant-velocity filter reports ~1.3× its real depth variance and 4× its
-  real rate variance, NEES mean 1.0 instead of 2 and only 93 % inside the bounds, whatever
-  its process noise (``static_truth_nees`` in the bench JSON: q = 0.02 … 30 give the same).
-  With ~25 of the raise's 27 s at rest, 90 % is at the edge of what such a filter can do;
-  no setting of this IMM got there with the static std ≤ 0.5 mm (sweeps of q, τ and a third
-  mode: step ≥ 0.90 came only with static std ≥ 0.68 mm and static in-bounds < 0.90; a plain
-  Kalman filter with q = 30 and the estimated R reaches ≥ 0.90 everywhere but at 0.90 mm
-  static std).
-- Accuracy: ``adaptive`` has half the RMSE of ``centralized`` at rest (static fused std
-  0.35–0.40 mm over seeds, target ≤ 0.5; every other method 0.77–0.80 mm, limited by the
-  trackers' fast σ_a² = 2000), 0.86× during the 10 mm raise (but its largest tick-to-tick
-  step of the error is 4.0 mm at the raise's onset vs 1.4 mm) and 0.50× with a biased camera
-  (weights from the real noise until the biased camera is named and left out). In the
-  closed-loop demo (45 s, one run each) the fused error during the controlled raise lagged
-  ~0.5 mm more than with ``naive``.
+  (:mod:`~fusion_svc.central.noise`) and is close to consistent: 90–92 % inside the bounds in
+  every scenario; the 2 s ``step`` is at the edge (0.897, 6.2 % too cautious, 4.1 % too sure;
+  batches of 8 runs give 0.86–0.91). What limits it:
+
+  * Too cautious at rest: against a head that does not move at all, *every* steady-state
+    constant-velocity filter reports ~1.3× its real depth variance and 4× its real rate
+    variance, NEES mean 1.0 instead of 2 and only 93 % inside the bounds, whatever its process
+    noise (``static_truth_nees`` in the bench JSON: q = 0.02 … 30 give the same). Every
+    scenario is mostly rest, so ~92 % is the most such a filter can reach.
+  * Too sure at the onset of a move: in the first 0.5 s of the 2 s step the head moves 1 mm,
+    under the noise of the cameras' samples, so a filter sure that the head rests cannot see
+    it sooner; the IMM moves to its moving model ~0.5–1 s in.
+  * The sojourn times set the balance. The former default (τ_quiet 1000 s, τ_move 0.5 s),
+    tuned on the 2 s step alone, claimed the head at rest through much of the commanded raise:
+    0.715 inside the bounds, 26 % of ticks too sure (24 runs of other seeds; 12 more: 0.713),
+    for a static std of 0.39 mm. τ_quiet 100 s / τ_move 1 s (the same 24 runs: static 0.917,
+    raise 0.908, step 0.889) costs 0.07 mm of static std. τ_quiet 200 / 300 s: raise 0.86 / 0.83;
+    q_quiet 0.01–0.05, τ_move 2 s, q_move 60: within ±0.02 of the default everywhere, the
+    step at 0.885–0.89 in all of them. A third, slow mode (q 0.3–3, τ 5–30 s) did no better.
+  * A plain Kalman filter with q = 30 and the estimated R reaches ≥ 0.90 everywhere but at
+    0.90 mm static std.
+- Accuracy: ``adaptive`` has about half the RMSE of ``centralized`` at rest (static fused std
+  0.46 mm, target ≤ 0.5; every other method 0.83–1.06 mm, limited by the trackers' fast
+  σ_a² = 2000), 0.76× during the commanded raise, 0.79× during the 2 s step (its largest
+  tick-to-tick step of the error there is 2.9 mm at the onset) and 0.57× with a biased camera
+  (weights from the real noise until the biased camera is named and left out).
+- The controller's command is not used. The published model's response to the command does
+  not describe the real head: on the real identification run
+  (``../shared/data/srs2015/ident/fgwn_*``, last 40 %) the depth changes it predicts over
+  0.24–2 s correlate −0.15…−0.17 with the measured ones and are 3.5× larger. A fusion that
+  predicted motion from ``u`` with that model would look perfect in the simulator, whose
+  plant *is* that model, and be wrong on the testbed.
 - Where it is worse: in the bench's ``matched`` run (truth drawn from the trackers' own
   model: a head accelerating all the time at σ_a ≈ 45 mm/s², noise at the declared R) the
-  quiet prior is wrong: RMSE 1.34× ``centralized``, NEES inside the bounds 35 %. A head on
+  quiet prior is wrong: RMSE 1.21× ``centralized``, NEES inside the bounds 55 %. A head on
   the bladder (identified time constant ~8 s) does not move like that; if it did, use
   ``central.fusion = "centralized"`` or raise ``central.fusion_q_move`` /
-  ``fusion_tau_move_s`` (q_move 60, τ_move 2 s: matched 1.08×, 78 %; the raise's in-bounds
-  fraction then drops to 0.89 and the static std rises to ~0.45 mm).
-- ``ci`` is 20–27 % worse and jumps when ω flips; ``bar-shalom-campo`` is the best of the
+  ``fusion_tau_move_s``.
+- ``ci`` is 15–24 % worse and jumps when ω flips; ``bar-shalom-campo`` is the best of the
   track-only methods (no raw measurements needed: the method to use when ``z`` is not sent).
 """
 

@@ -28,15 +28,14 @@ def test_score_method_metrics():
 
 def test_bench_json_shape(tmp_path, monkeypatch):
     quick = bench.run_bench
-    monkeypatch.setattr(bench, "run_bench", lambda seed: quick(
+    monkeypatch.setattr(bench, "run_bench", lambda seed, mc_runs: quick(
         seed=seed, scenarios=(SHORT,), matched=False, disagreement_runs=1, quiet_s=10.0,
-        quiet_runs=1,
-        mc_runs=2))
+        quiet_runs=1, mc_runs=mc_runs))
     out = tmp_path / "fusion.json"
-    args = argparse.Namespace(json=str(out), seed=7, tracks=tmp_path / "absent")
+    args = argparse.Namespace(json=str(out), seed=7, tracks=tmp_path / "absent", mc_runs=2)
     assert bench.run(args) == 0
     doc = json.loads(out.read_text())
-    assert doc["default"] in METHODS
+    assert doc["default"] in METHODS and doc["settings"]["mc_runs"] == 2
     row = doc["scenarios"]["short"]
     assert set(row) == set(METHODS)
     for m, v in row.items():
@@ -82,3 +81,13 @@ def test_a_static_head_makes_any_steady_filter_cautious(q):
     assert r["actual_dd"] < r["P_dd"] and r["actual_vv"] < 0.5 * r["P_vv"]
     assert r["nees_mean"] == pytest.approx(1.0, abs=0.05)      # not 2, whatever q
     assert 0.90 < r["nees_in_bounds"] < 0.95 and r["nees_below"] > 0.05
+
+
+def test_mc_runs_must_be_a_positive_whole_number(capsys):
+    p = argparse.ArgumentParser()
+    bench.add_arguments(p)
+    assert p.parse_args(["--json", "x", "--mc-runs", "3"]).mc_runs == 3
+    for bad in ("0", "two"):
+        with pytest.raises(SystemExit):
+            p.parse_args(["--json", "x", "--mc-runs", bad])
+        assert f"expected a whole number >= 1, found {bad!r}" in capsys.readouterr().err
