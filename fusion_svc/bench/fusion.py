@@ -25,7 +25,8 @@ same frames, and a camera it names as shifted leaves the fusion until the camera
 (:mod:`fusion_svc.bench.disagreement`).
 ``static_truth_nees`` (:func:`static_truth_nees`): the NEES any steady-state
 constant-velocity filter can reach on a head that does not move, whatever its ``q``.
-``real_data`` replays
+``recorded`` (``--recording FILE``): every method on a recording of a simulated run, the
+real trackers in the loop (:mod:`fusion_svc.bench.recorded`). ``real_data`` replays
 ``../shared/data/srs2015/sensor_logs/tracks`` (see :func:`replay_real_tracks`).
 """
 
@@ -43,6 +44,7 @@ from .. import motion
 from ..central.fusion import DEFAULT_METHOD, METHODS, make_fuser
 from ..central.disagreement import CusumDisagreement
 from ..central.safety import SafetyMonitor, ShiftedCamera
+from ..errors import ConfigError
 from ..wire import TrackFrame
 from .scenarios import (NOISE_VAR, Q, R_FILTER, SCENARIOS, TS, Scenario, matched_scenario,
                         simulate_frames)
@@ -259,6 +261,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mc-runs", type=_positive_int, default=24, metavar="N",
                    help="Monte-Carlo runs per scenario (default 24, ~5 min; the NEES fractions "
                         "of the slow adaptive filter vary by about ±0.03 between batches of 8)")
+    p.add_argument("--recording", type=Path, action="append", default=[], metavar="FILE",
+                   help="also score every method on this recording of a simulated run (e.g. "
+                        "a demo's run.msgpack: the real trackers in the loop); repeatable")
     p.add_argument("--tracks", type=Path, default=DEFAULT_TRACKS,
                    help="folder of the real runs' tracks (default: ../shared/data/srs2015/"
                         "sensor_logs/tracks; skipped when absent)")
@@ -275,7 +280,17 @@ def _positive_int(text: str) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
+    from .recorded import score_recording
+    for path in args.recording:        # fail on a bad file before minutes of bench
+        if not Path(path).is_file():
+            raise ConfigError(f"--recording {path}: no such file")
     doc = run_bench(seed=args.seed, mc_runs=args.mc_runs)
+    if args.recording:
+        # from 30 s: three time constants of the sim cameras' common warm-up drift
+        # (sim.warmup_tau_s = 10 s), which no fusion can see
+        doc["recorded"] = [{"all": score_recording(p),
+                            "from_30_s": score_recording(p, skip_s=30.0)}
+                           for p in args.recording]
     real = replay_real_tracks(Path(args.tracks))
     doc["real_data"] = real if real is not None else f"skipped: {args.tracks} not found"
     Path(args.json).write_text(json.dumps(doc, indent=2) + "\n")

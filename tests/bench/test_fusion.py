@@ -32,7 +32,8 @@ def test_bench_json_shape(tmp_path, monkeypatch):
         seed=seed, scenarios=(SHORT,), matched=False, disagreement_runs=1, quiet_s=10.0,
         quiet_runs=1, mc_runs=mc_runs))
     out = tmp_path / "fusion.json"
-    args = argparse.Namespace(json=str(out), seed=7, tracks=tmp_path / "absent", mc_runs=2)
+    args = argparse.Namespace(json=str(out), seed=7, tracks=tmp_path / "absent", mc_runs=2,
+                              recording=[])
     assert bench.run(args) == 0
     doc = json.loads(out.read_text())
     assert doc["default"] in METHODS and doc["settings"]["mc_runs"] == 2

@@ -1,0 +1,106 @@
+"""Every fusion method on a recorded simulated run (``fusion-svc bench fusion --recording``).
+
+The bench's scenarios (:mod:`fusion_svc.bench.scenarios`) simulate the trackers with Gaussian
+noise. A recording of the whole set on the simulated testbed (``fusion-svc demo`` writes
+``DIR/run.msgpack``) holds what the real trackers sent: Haar detection on the synthetic
+images, depth at the detected eyes, Xbox quantisation, dropouts and the cameras' warm-up
+drift, with the head moved by the closed loop. Its ``world`` records hold the true depth.
+
+The recorded track frames are fed to each method in their send order and central's tick is
+run as the bench runs it (:func:`fusion_svc.bench.fusion.score_runs`: safety gate,
+disagreement test, shifted camera left out; the first 3 s not scored). The true rate is the
+slope of the true depth over ±``TS``. Times are shifted so that the first capture is 0.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..central.fusion import METHODS
+from ..errors import ConfigError, FrameError
+from ..record import read_recording
+from ..wire import TrackFrame, from_map
+from .fusion import score_runs
+from .scenarios import TS, Scenario
+
+__all__ = ["recorded_run", "score_recording"]
+
+log = logging.getLogger(__name__)
+
+#: the least a recording must hold after the skipped start (the bench skips 3 s of start-up)
+_MIN_SCORED_S = 5.0
+
+
+def recorded_run(path: str | Path) -> tuple[Scenario, list[TrackFrame], int]:
+    """The recording's truth as a :class:`Scenario`, its track frames in send order, and the
+    number of track records that were not valid frames (skipped).
+
+    Raises :class:`ConfigError` if the file cannot be read, holds no ``world`` records (not a
+    simulated run) or no track frames.
+    """
+    records, _ = read_recording(path)
+    world = sorted((r["frame"] for r in records if r.get("pipe") == "world"
+                    and isinstance(r.get("frame"), dict)), key=lambda w: w.get("t", 0.0))
+    if not world:
+        raise ConfigError(f"recording {path}: no 'world' records (the true depth): only a run "
+                          "on the simulated testbed can be scored")
+    frames: list[TrackFrame] = []
+    bad = 0
+    for r in records:
+        if not str(r.get("pipe", "")).startswith("track."):
+            continue
+        try:
+            f = from_map(r.get("frame"))
+        except FrameError:
+            bad += 1
+            continue
+        if isinstance(f, TrackFrame):
+            frames.append(f)
+    if not frames:
+        raise ConfigError(f"recording {path}: no track frames")
+    t0 = min(f.t_capture for f in frames)
+    frames = sorted((replace(f, t_send=f.t_send - t0, t_capture=f.t_capture - t0)
+                     for f in frames), key=lambda f: f.t_send)
+    wt = np.array([float(w["t"]) for w in world]) - t0
+    wd = np.array([float(w["depth_mm"]) for w in world])
+
+    def truth(t: float) -> tuple[float, float]:
+        d = float(np.interp(t, wt, wd))
+        v = float(np.interp(t + TS, wt, wd) - np.interp(t - TS, wt, wd)) / (2 * TS)
+        return d, v
+
+    end = min(frames[-1].t_send, float(wt[-1]))
+    return Scenario(Path(path).name, truth, duration_s=end), frames, bad
+
+
+def score_recording(path: str | Path, *, methods: tuple[str, ...] = METHODS,
+                    skip_s: float = 0.0) -> dict[str, Any]:
+    """Per method: the metrics of :func:`fusion_svc.bench.fusion.score_runs` on the recorded
+    run (scored from ``skip_s`` after the first capture, and never in the first 3 s), and the
+    RMSE ratio to ``centralized`` when it is among ``methods``. A recording that holds less
+    than 5 s after ``skip_s`` is not scored (``methods`` says why)."""
+    sc, frames, bad = recorded_run(path)
+    frames = [f for f in frames if f.t_send >= skip_s]
+    out: dict[str, Any] = {"path": str(path), "duration_s": round(sc.duration_s, 2),
+                           "track_frames": len(frames), "bad_frames_skipped": bad,
+                           "skip_s": skip_s, "methods": {}}
+    if sc.duration_s - skip_s < _MIN_SCORED_S:
+        out["methods"] = f"not scored: {sc.duration_s:.1f} s recorded, less than " \
+                         f"{skip_s + _MIN_SCORED_S:g} s"
+        return out
+    res = {m: score_runs(m, [(sc, frames)]) for m in methods}
+    ref = res.get("centralized", {}).get("rmse_mm")
+    for m, r in res.items():
+        row = {k: round(v, 5) for k, v in r.items()}
+        if ref:
+            row["rmse_ratio_vs_centralized"] = round(r["rmse_mm"] / ref, 5)
+        out["methods"][m] = row
+    log.info("bench fusion: recording %s: %d frames, %s", path, len(frames), "  ".join(
+        f"{m} {r['rmse_mm']:.3f} mm NEES {r['nees_mean']:.2f}/{r['nees_in_bounds']:.2f}"
+        for m, r in res.items()))
+    return out
