@@ -25,7 +25,8 @@ same frames, and a camera it names as shifted leaves the fusion until the camera
 (:mod:`fusion_svc.bench.disagreement`).
 ``static_truth_nees`` (:func:`static_truth_nees`): the NEES any steady-state
 constant-velocity filter can reach on a head that does not move, whatever its ``q``.
-``recorded`` (``--recording FILE``): every method on a recording of a simulated run, the
+``command_model`` (:func:`command_model_check`): whether the published model, fed the
+real runs' command, predicts the real head's motion. ``recorded`` (``--recording FILE``): every method on a recording of a simulated run, the
 real trackers in the loop (:mod:`fusion_svc.bench.recorded`). ``real_data`` replays
 ``../shared/data/srs2015/sensor_logs/tracks`` (see :func:`replay_real_tracks`).
 """
@@ -50,7 +51,7 @@ from .scenarios import (NOISE_VAR, Q, R_FILTER, SCENARIOS, TS, Scenario, matched
                         simulate_frames)
 
 __all__ = ["central_ticks", "score_method", "score_runs", "static_truth_nees", "run_bench",
-           "replay_real_tracks", "add_arguments", "run"]
+           "replay_real_tracks", "command_model_check", "add_arguments", "run"]
 
 log = logging.getLogger(__name__)
 
@@ -255,6 +256,35 @@ def replay_real_tracks(path: Path, *, dt: float = 1 / 30) -> dict[str, Any] | No
     return out
 
 
+#: real identification runs: (input file, output file, first sample judged); fgwn is judged on
+#: its last 40 % (the 60:40 split of the data README), the sawtooth runs whole
+IDENT_RUNS = {"fgwn": ("fgwn_input_mA.csv", "fgwn_output_fused_mm.csv", 0.6),
+              "sawtooth": ("sawtooth_input_mA.csv", "sawtooth_output_mm.csv", 0.0),
+              "sawtooth_val": ("sawtooth_val_input_mA.csv", "sawtooth_val_output_fused_mm.csv",
+                               0.0)}
+
+
+def command_model_check(ident: Path) -> dict[str, Any] | None:
+    """Would the controller's command, through the published model, predict the head's motion?
+    :func:`~fusion_svc.sysid.metrics.motion_agreement` on the real identification runs of
+    ``ident`` (the sawtooth runs' period is not stated; the model's 0.048 s is assumed).
+    None when the folder is absent."""
+    from ..model import PUBLISHED
+    from ..sysid.data import read_column
+    from ..sysid.metrics import motion_agreement
+    if not ident.is_dir():
+        return None
+    out: dict[str, Any] = {"model": "published", "runs": {}}
+    for name, (uf, yf, frac) in IDENT_RUNS.items():
+        if not ((ident / uf).is_file() and (ident / yf).is_file()):
+            continue
+        u, y = read_column(ident / uf), read_column(ident / yf)
+        n = min(u.size, y.size)
+        rows = motion_agreement(PUBLISHED, u[:n], y[:n], start=int(frac * n))
+        out["runs"][name] = [{k: round(v, 4) for k, v in r.items()} for r in rows]
+    return out
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", required=True, metavar="OUT", help="write the results here")
     p.add_argument("--seed", type=int, default=2015, help="random seed (default 2015)")
@@ -264,6 +294,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--recording", type=Path, action="append", default=[], metavar="FILE",
                    help="also score every method on this recording of a simulated run (e.g. "
                         "a demo's run.msgpack: the real trackers in the loop); repeatable")
+    p.add_argument("--ident", type=Path, default=DEFAULT_TRACKS.parents[1] / "ident",
+                   help="folder of the real identification runs (default: ../shared/data/"
+                        "srs2015/ident; skipped when absent)")
     p.add_argument("--tracks", type=Path, default=DEFAULT_TRACKS,
                    help="folder of the real runs' tracks (default: ../shared/data/srs2015/"
                         "sensor_logs/tracks; skipped when absent)")
@@ -293,6 +326,8 @@ def run(args: argparse.Namespace) -> int:
                            for p in args.recording]
     real = replay_real_tracks(Path(args.tracks))
     doc["real_data"] = real if real is not None else f"skipped: {args.tracks} not found"
+    cmd = command_model_check(Path(args.ident))
+    doc["command_model"] = cmd if cmd is not None else f"skipped: {args.ident} not found"
     Path(args.json).write_text(json.dumps(doc, indent=2) + "\n")
     for name, row in doc["scenarios"].items():
         log.info("%-8s %s", name, "  ".join(

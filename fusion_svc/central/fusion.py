@@ -87,11 +87,12 @@ alike; see :mod:`.disagreement`.
   tick-to-tick step of the error there is 2.9 mm at the onset) and 0.57× with a biased camera
   (weights from the real noise until the biased camera is named and left out).
 - The controller's command is not used. The published model's response to the command does
-  not describe the real head: on the real identification run
-  (``../shared/data/srs2015/ident/fgwn_*``, last 40 %) the depth changes it predicts over
-  0.24–2 s correlate −0.15…−0.17 with the measured ones and are 3.5× larger. A fusion that
-  predicted motion from ``u`` with that model would look perfect in the simulator, whose
-  plant *is* that model, and be wrong on the testbed.
+  not describe the real head well enough to predict its motion: on the real identification
+  runs (``../shared/data/srs2015/ident``; ``command_model`` in the bench JSON) the depth
+  changes it predicts over 0.24–2 s correlate −0.15…−0.17 (``fgwn``, last 40 %),
+  +0.39…+0.54 (``sawtooth``, its period assumed 0.048 s) and ~0 (``sawtooth_val``) with the
+  measured ones, at 3.3–3.8×, 0.3× and 0.3–0.5× their size. A fusion that predicted motion from ``u`` with that model would look perfect in
+  the simulator, whose plant *is* that model, and be wrong on the testbed.
 - Where it is worse: in the bench's ``matched`` run (truth drawn from the trackers' own
   model: a head accelerating all the time at σ_a ≈ 45 mm/s², noise at the declared R) the
   quiet prior is wrong: RMSE 1.21× ``centralized``, NEES inside the bounds 55 %. A head on

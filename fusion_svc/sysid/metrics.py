@@ -18,9 +18,10 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from ..model import LinearModel
 from .polymodel import PolyModel, predict, simulate
 
-__all__ = ["mse", "fit_percent", "fpe", "Scores", "score"]
+__all__ = ["mse", "fit_percent", "fpe", "Scores", "score", "motion_agreement"]
 
 
 def mse(y: np.ndarray, yhat: np.ndarray) -> float:
@@ -77,3 +78,39 @@ def score(model: PolyModel, u: np.ndarray, y: np.ndarray, *, skip: int | None = 
     n = y.size - skip
     return Scores(mse=v, fit_1step=fit_percent(y[s], yp[s]), fit_sim=fit_percent(y[s], ys[s]),
                   fpe=fpe(v, model.n_params, n)), yp, ys
+
+
+def motion_agreement(model: LinearModel, u: np.ndarray, y_mm: np.ndarray, *,
+                     horizons: tuple[int, ...] = (5, 21, 42), start: int = 0
+                     ) -> list[dict[str, float]]:
+    """How well the model's response to the input predicts the *changes* of the output over
+    short horizons: what a fusion that used the command would rely on.
+
+    The model (deviation form, zero initial state) is driven with ``u − ū`` (mA); for each
+    horizon ``H`` (samples), from sample ``start`` on, the predicted changes
+    ``ŷ(k+H) − ŷ(k)`` (mm) are compared with the measured ``y(k+H) − y(k)``: their
+    correlation and the ratio of their standard deviations (1 and 1 for a model that explains
+    the motion; a model that explains nothing has correlation ~0).
+    """
+    u = np.asarray(u, float)
+    y = np.asarray(y_mm, float)
+    if u.shape != y.shape or u.ndim != 1:
+        raise ValueError(f"motion_agreement: u and y must be 1-D of one length, found "
+                         f"{u.shape} and {y.shape}")
+    A, B, C = model.A, model.B[:, 0], model.C[0]
+    x = np.zeros(model.order)
+    yhat = np.empty(u.size)
+    v = u - u.mean()
+    for k in range(u.size):
+        yhat[k] = 1000.0 * float(C @ x + model.D * v[k])
+        x = A @ x + B * v[k]
+    out = []
+    for H in horizons:
+        if not 0 < H < u.size - start - 2:
+            raise ValueError(f"motion_agreement: horizon {H} does not fit {u.size - start} "
+                             "samples")
+        dm, dy = yhat[start + H:] - yhat[start:-H], y[start + H:] - y[start:-H]
+        out.append({"horizon_s": round(H * model.ts, 4),
+                    "correlation": float(np.corrcoef(dm, dy)[0, 1]),
+                    "std_ratio_model_vs_measured": float(np.std(dm) / np.std(dy))})
+    return out

@@ -33,7 +33,7 @@ def test_bench_json_shape(tmp_path, monkeypatch):
         quiet_runs=1, mc_runs=mc_runs))
     out = tmp_path / "fusion.json"
     args = argparse.Namespace(json=str(out), seed=7, tracks=tmp_path / "absent", mc_runs=2,
-                              recording=[])
+                              recording=[], ident=tmp_path / "absent")
     assert bench.run(args) == 0
     doc = json.loads(out.read_text())
     assert doc["default"] in METHODS and doc["settings"]["mc_runs"] == 2
@@ -43,6 +43,7 @@ def test_bench_json_shape(tmp_path, monkeypatch):
         assert {"rmse_mm", "nees_mean", "nees_in_bounds", "rmse_ratio_vs_centralized"} <= set(v)
     assert row["centralized"]["rmse_ratio_vs_centralized"] == 1.0
     assert doc["real_data"].startswith("skipped")
+    assert doc["command_model"].startswith("skipped")
     dis = doc["disagreement"]
     assert set(dis["tests"]) == {"cusum+cross", "cusum", "chi2-tracks"}
     for row in dis["tests"].values():
@@ -92,3 +93,17 @@ def test_mc_runs_must_be_a_positive_whole_number(capsys):
         with pytest.raises(SystemExit):
             p.parse_args(["--json", "x", "--mc-runs", bad])
         assert f"expected a whole number >= 1, found {bad!r}" in capsys.readouterr().err
+
+
+def test_the_published_model_does_not_predict_the_real_heads_motion():
+    ident = TRACKS.parents[1] / "ident"
+    if not ident.is_dir():
+        pytest.skip(f"real data not present at {ident}")
+    res = bench.command_model_check(ident)
+    assert set(res["runs"]) == {"fgwn", "sawtooth", "sawtooth_val"}
+    corr = {name: [r["correlation"] for r in rows] for name, rows in res["runs"].items()}
+    ratio = {name: [r["std_ratio_model_vs_measured"] for r in rows]
+             for name, rows in res["runs"].items()}
+    assert max(corr["fgwn"]) < 0.0 and min(ratio["fgwn"]) > 3.0     # the wrong way, 3× too big
+    assert max(map(abs, corr["sawtooth_val"])) < 0.1                # nothing
+    assert max(corr["sawtooth"]) < 0.6 and max(ratio["sawtooth"]) < 0.5

@@ -3,7 +3,8 @@ import math
 import numpy as np
 import pytest
 
-from fusion_svc.sysid.metrics import fit_percent, fpe, mse, score
+from fusion_svc.model import PUBLISHED
+from fusion_svc.sysid.metrics import fit_percent, fpe, motion_agreement, mse, score
 from fusion_svc.sysid.polymodel import PolyModel
 
 
@@ -43,3 +44,35 @@ def test_score_of_an_fir_model_by_hand():
                                                / np.linalg.norm(y[1:] - y[1:].mean())))
     assert s.fpe == pytest.approx(s.mse * (1 + 1 / 5) / (1 - 1 / 5))
     np.testing.assert_allclose(yp, ys)  # C = A = 1: prediction is simulation
+
+
+def _published_response(u):
+    x, out = np.zeros(2), []
+    for v in u - u.mean():
+        out.append(700.0 + 1000.0 * float(PUBLISHED.C[0] @ x))
+        x = PUBLISHED.A @ x + PUBLISHED.B[:, 0] * v
+    return np.array(out)
+
+
+def test_motion_agreement_of_a_model_with_its_own_output_is_perfect():
+    u = 100.0 + 40.0 * np.sign(np.sin(np.arange(4000) / 300.0))
+    rows = motion_agreement(PUBLISHED, u, _published_response(u), horizons=(5, 42))
+    assert [r["horizon_s"] for r in rows] == [0.24, 2.016]
+    for r in rows:
+        assert r["correlation"] == pytest.approx(1.0)
+        assert r["std_ratio_model_vs_measured"] == pytest.approx(1.0)
+
+
+def test_motion_agreement_of_unrelated_motion_is_near_zero():
+    rng = np.random.default_rng(3)
+    u = 100.0 + 40.0 * np.sign(np.sin(np.arange(6000) / 300.0))
+    y = 700.0 + np.cumsum(rng.standard_normal(6000)) * 0.05   # a wandering head, u ignored
+    (r,) = motion_agreement(PUBLISHED, u, y, horizons=(21,), start=1000)
+    assert abs(r["correlation"]) < 0.15
+
+
+def test_motion_agreement_checks_its_input():
+    with pytest.raises(ValueError, match="one length"):
+        motion_agreement(PUBLISHED, np.zeros(10), np.zeros(11))
+    with pytest.raises(ValueError, match="horizon 50 does not fit"):
+        motion_agreement(PUBLISHED, np.zeros(40), np.zeros(40), horizons=(50,))
