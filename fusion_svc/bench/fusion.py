@@ -44,7 +44,7 @@ import numpy as np
 from .. import motion
 from ..central.fusion import DEFAULT_METHOD, METHODS, make_fuser
 from ..central.disagreement import CusumDisagreement
-from ..central.safety import SafetyMonitor, ShiftedCamera
+from ..central.safety import CameraGate, SafetyMonitor
 from ..errors import ConfigError
 from ..wire import TrackFrame
 from .scenarios import (NOISE_VAR, Q, R_FILTER, SCENARIOS, TS, Scenario, matched_scenario,
@@ -88,14 +88,10 @@ def score_method(method: str, sc: Scenario, frames: list[TrackFrame], *,
 def _errors(method: str, sc: Scenario, frames: list[TrackFrame],
             params: Any) -> tuple[np.ndarray, np.ndarray]:
     fuser = make_fuser(method, sigma_a2=Q, params=params)
-    test, shifted = CusumDisagreement(), ShiftedCamera()
+    gate = CameraGate(CusumDisagreement())
     err, nees = [], []
-    for t, healthy in central_ticks(sc, frames, (fuser, test), SafetyMonitor(timeout_s=0.5)):
-        res = test.update(t) if len(healthy) == 2 else None
-        if res is None:
-            test.reset()
-        shifted.update(t, res)
-        trusted = shifted.trusted(healthy)
+    for t, healthy in central_ticks(sc, frames, (fuser, gate.test), SafetyMonitor(timeout_s=0.5)):
+        _, trusted = gate.update(t, healthy)
         est = fuser.estimate(t, trusted) if trusted else None
         if est is None or t < WARMUP_S:
             continue

@@ -17,7 +17,7 @@ from .fusion import FusedEstimate, Fuser
 from .lqg import LQGController
 from .reference import Reference
 from .disagreement import CusumDisagreement, Disagreement
-from .safety import HOLD_U_MA, SafetyDecision, SafetyMonitor, ShiftedCamera
+from .safety import HOLD_U_MA, CameraGate, SafetyDecision, SafetyMonitor
 
 __all__ = ["Tick", "CentralCore"]
 
@@ -63,7 +63,8 @@ class CentralCore:
         self.last_est_mm = 0.0
         self.last_disagreement: float | None = None       # difference test statistic
         self.last_cross: float | None = None              # cross test statistic
-        self.shifted = ShiftedCamera()
+        self.gate = CameraGate(disagreement)
+        self.shifted = self.gate.shifted
 
     def add(self, frame: TrackFrame) -> None:
         """Feed one track frame (arrival order)."""
@@ -72,16 +73,13 @@ class CentralCore:
         if self.disagreement is not None:
             self.disagreement.add(frame)
 
-    def _disagreement(self, t: float, healthy: tuple[str, ...]) -> Disagreement | None:
-        """The disagreement test's tick (None without a test or two healthy cameras)."""
-        if self.disagreement is None or len(healthy) != 2:
-            if self.disagreement is not None:
-                self.disagreement.reset()
-            self.last_disagreement = self.last_cross = None
-            return None
-        res = self.disagreement.update(t)
-        self.last_disagreement, self.last_cross = res.statistic, res.fast_statistic
-        return res
+    def _gate(self, t: float, healthy: tuple[str, ...]) -> tuple[Disagreement | None,
+                                                                   tuple[str, ...]]:
+        """The disagreement test's tick and the trusted sensors (:class:`CameraGate`)."""
+        res, trusted = self.gate.update(t, healthy)
+        self.last_disagreement = None if res is None else res.statistic
+        self.last_cross = None if res is None else res.fast_statistic
+        return res, trusted  # type: ignore[return-value]
 
     def _beam_reason(self, res: Disagreement | None) -> str:
         """Why the cameras keep the beam held while tracking ('' when they do not)."""
@@ -101,9 +99,7 @@ class CentralCore:
         decision = self.safety.assess(t)
         est = None
         if decision.mode == "track":
-            dis = self._disagreement(t, decision.healthy)
-            self.shifted.update(t, dis)
-            trusted = self.shifted.trusted(decision.healthy)
+            dis, trusted = self._gate(t, decision.healthy)
             if not trusted:
                 decision = SafetyDecision(
                     "hold", True, (), f"no trusted sensor: {self.shifted.name} was found "
@@ -118,7 +114,7 @@ class CentralCore:
                     decision = SafetyDecision("hold", True, (), "fusion produced no estimate",
                                               decision.sensors)
         else:
-            self._disagreement(t, ())       # no camera: the test starts afresh
+            self._gate(t, ())       # no camera: the test starts afresh
         if est is not None:
             d_mm = float(est.x[0])
             self.last_est_mm = d_mm

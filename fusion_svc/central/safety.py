@@ -30,7 +30,7 @@ from ..config import SENSORS
 from ..wire import TrackFrame
 
 __all__ = ["HOLD_U_MA", "SensorHealth", "SafetyDecision", "SafetyMonitor", "ShiftedCamera",
-           "Disagreement", "DisagreementTest"]
+           "CameraGate", "Disagreement", "DisagreementTest"]
 
 #: the command sent with mode ``hold``: no current, both valves closed
 HOLD_U_MA = 0.0
@@ -171,6 +171,37 @@ class ShiftedCamera:
     def trusted(self, healthy: tuple[str, ...]) -> tuple[str, ...]:
         """The healthy sensors less the shifted one (possibly none)."""
         return tuple(s for s in healthy if s != self.name)
+
+
+class CameraGate:
+    """The cameras the fusion may use at one tick: the disagreement test and the shifted camera.
+
+    Each tick: with two healthy cameras the test runs; with fewer it cannot, and starts afresh
+    (:meth:`reset`), and the :class:`ShiftedCamera` hears None (so agreement seen before an
+    outage does not count after it). The trusted cameras are the healthy ones less the
+    shifted one. Central's core and the fusion bench both run their ticks through this.
+
+    Parameters
+    ----------
+    test : the disagreement test (anything with ``update(t)`` and ``reset()``), or None
+    clear_s : float, s, see :class:`ShiftedCamera`
+    """
+
+    def __init__(self, test=None, *, clear_s: float = 5.0) -> None:
+        self.test = test
+        self.shifted = ShiftedCamera(clear_s=clear_s)
+
+    def update(self, t: float, healthy: tuple[str, ...]) -> tuple[object, tuple[str, ...]]:
+        """``(result, trusted)`` at time ``t`` (s): the test's result (None when it did not
+        run) and the healthy sensors the fusion may use."""
+        result = None
+        if self.test is not None:
+            if len(healthy) == 2:
+                result = self.test.update(t)
+            else:
+                self.test.reset()
+        self.shifted.update(t, result)
+        return result, self.shifted.trusted(healthy)
 
 
 @dataclass(frozen=True, slots=True)

@@ -113,3 +113,21 @@ def test_a_shifted_camera_stays_out_after_the_flag_until_agreement(track):
     later = _ticks(_core(disagreement=_Blames("xbox360", after=0, until=1)), track, 4)[-1]                              # the test is quiet again, 0.14 s later
     assert later.beam_hold and later.estimate.sensors == ("kinect_v2",)
     assert "xbox360 was found shifted: out of the fusion until the cameras agree" in later.reason
+
+
+def test_agreement_before_an_outage_of_both_cameras_does_not_count_after_it(track):
+    """The named camera must be seen agreeing for ``clear_s`` after the cameras come back:
+    the time they agreed before both fell silent does not count."""
+    c = _core(disagreement=_Blames("xbox360", after=0, until=1))
+    ticks = _ticks(c, track, 80)            # named at once, then quiet for 3.8 s
+    assert ticks[-1].estimate.sensors == ("kinect_v2",)
+    t_last = 10.0 + 0.048 * 79
+    assert c.tick(t_last + 3.0).mode == "hold"       # both silent for 3 s
+    back = []
+    for k in range(3):
+        t0 = t_last + 3.5 + 0.048 * k
+        c.add(track("xbox360", t0 - 0.01, (705.0, 0.0), seq=100 + k))
+        c.add(track("kinect_v2", t0 - 0.01, (700.0, 0.0), seq=100 + k))
+        back.append(c.tick(t0))
+    assert all(t.estimate.sensors == ("kinect_v2",) for t in back)
+    assert all(t.beam_hold for t in back)

@@ -143,3 +143,35 @@ def test_a_shifted_camera_stays_out_until_the_cameras_agree():
     assert s.name is None and s.trusted(both) == both
     with pytest.raises(ValueError, match="clear_s"):
         ShiftedCamera(clear_s=-1.0)
+
+
+class _Counting:
+    """A disagreement test that names ``kinect_v2`` on its first run, then is quiet."""
+
+    def __init__(self):
+        self.updates = self.resets = 0
+
+    def update(self, t):
+        from fusion_svc.central.disagreement import Disagreement
+        self.updates += 1
+        first = self.updates == 1
+        return Disagreement(0.0, 10.0, first, 0.0, 0.0, "kinect_v2" if first else None)
+
+    def reset(self):
+        self.resets += 1
+
+
+def test_camera_gate_runs_the_test_only_on_two_cameras():
+    from fusion_svc.central.safety import CameraGate
+    test = _Counting()
+    gate = CameraGate(test, clear_s=1.0)
+    res, trusted = gate.update(0.0, ("kinect_v2", "xbox360"))
+    assert res.flagged and trusted == ("xbox360",) and test.updates == 1
+    res, trusted = gate.update(0.5, ("xbox360",))               # one camera: no test
+    assert res is None and trusted == ("xbox360",) and test.resets == 1
+    for k in range(10):                                         # quiet, but only 0.9 s
+        res, trusted = gate.update(0.6 + 0.1 * k, ("kinect_v2", "xbox360"))
+    assert trusted == ("xbox360",)
+    _, trusted = gate.update(1.7, ("kinect_v2", "xbox360"))     # 1.1 s of agreement
+    assert trusted == ("kinect_v2", "xbox360")
+    assert CameraGate().update(0.0, ("xbox360",)) == (None, ("xbox360",))   # no test at all
