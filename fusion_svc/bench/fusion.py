@@ -26,8 +26,9 @@ same frames, and a camera it names as shifted leaves the fusion until the camera
 ``static_truth_nees`` (:func:`static_truth_nees`): the NEES any steady-state
 constant-velocity filter can reach on a head that does not move, whatever its ``q``.
 ``command_model`` (:func:`command_model_check`): whether the published model, fed the
-real runs' command, predicts the real head's motion. ``recorded`` (``--recording FILE``): every method on a recording of a simulated run, the
-real trackers in the loop (:mod:`fusion_svc.bench.recorded`). ``real_data`` replays
+real runs' command, predicts the real head's motion. ``recorded`` (``--recording FILE``):
+every method on a recording of a simulated run, the real trackers in the loop
+(:mod:`fusion_svc.bench.recorded`). ``real_data`` replays
 ``../shared/data/srs2015/sensor_logs/tracks`` (see :func:`replay_real_tracks`).
 """
 
@@ -45,7 +46,6 @@ from .. import motion
 from ..central.fusion import DEFAULT_METHOD, METHODS, make_fuser
 from ..central.disagreement import CusumDisagreement
 from ..central.safety import CameraGate, SafetyMonitor
-from ..errors import ConfigError
 from ..wire import TrackFrame
 from .scenarios import (NOISE_VAR, Q, R_FILTER, SCENARIOS, TS, Scenario, matched_scenario,
                         simulate_frames)
@@ -85,15 +85,18 @@ def score_method(method: str, sc: Scenario, frames: list[TrackFrame], *,
     return _metrics(err, nees)
 
 
-def _errors(method: str, sc: Scenario, frames: list[TrackFrame],
-            params: Any) -> tuple[np.ndarray, np.ndarray]:
+def _errors(method: str, sc: Scenario, frames: list[TrackFrame], params: Any, *,
+            score_from: float = WARMUP_S) -> tuple[np.ndarray, np.ndarray]:
+    """Fused-state errors and NEES at the ticks from ``score_from`` (s) on; every frame is
+    fed from the start."""
     fuser = make_fuser(method, sigma_a2=Q, params=params)
     gate = CameraGate(CusumDisagreement())
     err, nees = [], []
-    for t, healthy in central_ticks(sc, frames, (fuser, gate.test), SafetyMonitor(timeout_s=0.5)):
+    ticks = central_ticks(sc, frames, (fuser, gate.test), SafetyMonitor(timeout_s=0.5))
+    for t, healthy in ticks:
         _, trusted = gate.update(t, healthy)
         est = fuser.estimate(t, trusted) if trusted else None
-        if est is None or t < WARMUP_S:
+        if est is None or t < score_from:
             continue
         e = est.x - np.array(sc.truth(t))
         err.append(e)
@@ -116,12 +119,16 @@ def _metrics(err_a: np.ndarray, nees_a: np.ndarray, *, runs: int = 1) -> dict[st
 
 
 def score_runs(method: str, runs: list[tuple[Scenario, list[TrackFrame]]], *,
-               params: Any = None) -> dict[str, float]:
+               params: Any = None, score_from: float = WARMUP_S) -> dict[str, float]:
     """One method over several runs (Monte Carlo) of a scenario, ticks pooled: a single
     30 s run holds only ~15 independent NEES values of the slow ``adaptive`` filter, too few
-    to tell a 90 % from a 95 % in-bounds fraction."""
-    parts = [_errors(method, sc, fr, params) for sc, fr in runs]
+    to tell a 90 % from a 95 % in-bounds fraction. Ticks before ``score_from`` (s) are not
+    scored. Raises ValueError when a run has fewer than two ticks with a fused estimate."""
+    parts = [_errors(method, sc, fr, params, score_from=score_from) for sc, fr in runs]
     n = min(len(e) for e, _ in parts)
+    if n < 2:
+        raise ValueError(f"{method}: a run has {n} tick(s) with a fused estimate from "
+                         f"{score_from:g} s on, too few to score")
     err = np.concatenate([e[:n] for e, _ in parts])
     nees = np.concatenate([v[:n] for _, v in parts])
     return _metrics(err, nees, runs=len(parts))
@@ -309,10 +316,9 @@ def _positive_int(text: str) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-    from .recorded import score_recording
-    for path in args.recording:        # fail on a bad file before minutes of bench
-        if not Path(path).is_file():
-            raise ConfigError(f"--recording {path}: no such file")
+    from .recorded import recorded_run, score_recording
+    for path in args.recording:        # a bad file fails now, not after minutes of bench
+        recorded_run(path)
     doc = run_bench(seed=args.seed, mc_runs=args.mc_runs)
     if args.recording:
         # from 30 s: three time constants of the sim cameras' common warm-up drift

@@ -8,13 +8,17 @@ drift, with the head moved by the closed loop. Its ``world`` records hold the tr
 
 The recorded track frames are fed to each method in their send order and central's tick is
 run as the bench runs it (:func:`fusion_svc.bench.fusion.score_runs`: safety gate,
-disagreement test, shifted camera left out; the first 3 s not scored). The true rate is the
-slope of the true depth over ±``TS``. Times are shifted so that the first capture is 0.
+disagreement test, shifted camera left out; the first 3 s not scored, or more on request:
+the filters still see every frame from the start). The true rate is the slope of the true
+depth over ±``TS``; the true depth is the world samples joined linearly (the sim cameras see
+each plant step held, so the truth leads them by up to one step, ~0.05 mm here). Times are
+shifted so that the first capture is 0.
 """
 
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -25,14 +29,14 @@ from ..central.fusion import METHODS
 from ..errors import ConfigError, FrameError
 from ..record import read_recording
 from ..wire import TrackFrame, from_map
-from .fusion import score_runs
+from .fusion import WARMUP_S, score_runs
 from .scenarios import TS, Scenario
 
 __all__ = ["recorded_run", "score_recording"]
 
 log = logging.getLogger(__name__)
 
-#: the least a recording must hold after the skipped start (the bench skips 3 s of start-up)
+#: the least a recording must hold to be scored, after the part not scored, s
 _MIN_SCORED_S = 5.0
 
 
@@ -44,9 +48,17 @@ def recorded_run(path: str | Path) -> tuple[Scenario, list[TrackFrame], int]:
     simulated run) or no track frames.
     """
     records, _ = read_recording(path)
-    world = sorted((r["frame"] for r in records if r.get("pipe") == "world"
-                    and isinstance(r.get("frame"), dict)), key=lambda w: w.get("t", 0.0))
-    if not world:
+    world = []
+    for r in records:
+        w = r.get("frame") if r.get("pipe") == "world" else None
+        try:
+            t, d = float(w["t"]), float(w["depth_mm"])          # type: ignore[index]
+        except (TypeError, KeyError, ValueError):
+            continue
+        if math.isfinite(t) and math.isfinite(d):
+            world.append((t, d))
+    world.sort()
+    if len(world) < 2:
         raise ConfigError(f"recording {path}: no 'world' records (the true depth): only a run "
                           "on the simulated testbed can be scored")
     frames: list[TrackFrame] = []
@@ -66,41 +78,47 @@ def recorded_run(path: str | Path) -> tuple[Scenario, list[TrackFrame], int]:
     t0 = min(f.t_capture for f in frames)
     frames = sorted((replace(f, t_send=f.t_send - t0, t_capture=f.t_capture - t0)
                      for f in frames), key=lambda f: f.t_send)
-    wt = np.array([float(w["t"]) for w in world]) - t0
-    wd = np.array([float(w["depth_mm"]) for w in world])
+    wt = np.array([w[0] for w in world]) - t0
+    wd = np.array([w[1] for w in world])
 
     def truth(t: float) -> tuple[float, float]:
         d = float(np.interp(t, wt, wd))
         v = float(np.interp(t + TS, wt, wd) - np.interp(t - TS, wt, wd)) / (2 * TS)
         return d, v
 
-    end = min(frames[-1].t_send, float(wt[-1]))
+    # truth is held outside the world samples' span: score only inside it
+    end = min(frames[-1].t_send, float(wt[-1]) - TS)
     return Scenario(Path(path).name, truth, duration_s=end), frames, bad
 
 
 def score_recording(path: str | Path, *, methods: tuple[str, ...] = METHODS,
                     skip_s: float = 0.0) -> dict[str, Any]:
     """Per method: the metrics of :func:`fusion_svc.bench.fusion.score_runs` on the recorded
-    run (scored from ``skip_s`` after the first capture, and never in the first 3 s), and the
-    RMSE ratio to ``centralized`` when it is among ``methods``. A recording that holds less
-    than 5 s after ``skip_s`` is not scored (``methods`` says why)."""
+    run, fed every frame from the start and scored from ``max(3 s, skip_s)`` after the first
+    capture; and the RMSE ratio to ``centralized`` when it is among ``methods``. A recording
+    that holds less than 5 s to score, or no fused estimate there, is not scored
+    (``methods`` says why)."""
     sc, frames, bad = recorded_run(path)
-    frames = [f for f in frames if f.t_send >= skip_s]
+    score_from = max(WARMUP_S, skip_s)
     out: dict[str, Any] = {"path": str(path), "duration_s": round(sc.duration_s, 2),
                            "track_frames": len(frames), "bad_frames_skipped": bad,
-                           "skip_s": skip_s, "methods": {}}
-    if sc.duration_s - skip_s < _MIN_SCORED_S:
-        out["methods"] = f"not scored: {sc.duration_s:.1f} s recorded, less than " \
-                         f"{skip_s + _MIN_SCORED_S:g} s"
+                           "scored_from_s": score_from, "methods": {}}
+    if sc.duration_s - score_from < _MIN_SCORED_S:
+        out["methods"] = (f"not scored: {sc.duration_s:.1f} s recorded, less than "
+                          f"{score_from + _MIN_SCORED_S:g} s")
         return out
-    res = {m: score_runs(m, [(sc, frames)]) for m in methods}
+    try:
+        res = {m: score_runs(m, [(sc, frames)], score_from=score_from) for m in methods}
+    except ValueError as exc:
+        out["methods"] = f"not scored: {exc}"
+        return out
     ref = res.get("centralized", {}).get("rmse_mm")
     for m, r in res.items():
         row = {k: round(v, 5) for k, v in r.items()}
         if ref:
             row["rmse_ratio_vs_centralized"] = round(r["rmse_mm"] / ref, 5)
         out["methods"][m] = row
-    log.info("bench fusion: recording %s: %d frames, %s", path, len(frames), "  ".join(
+    log.info("bench fusion: recording %s from %g s: %s", path, score_from, "  ".join(
         f"{m} {r['rmse_mm']:.3f} mm NEES {r['nees_mean']:.2f}/{r['nees_in_bounds']:.2f}"
         for m, r in res.items()))
     return out

@@ -59,6 +59,7 @@ class Scenario:
 
 
 def static_truth(t: float) -> tuple[float, float]:
+    """A head at rest at 700 mm: ``(d mm, ḋ mm/s)`` at any ``t`` (s)."""
     return 700.0, 0.0
 
 
@@ -124,9 +125,11 @@ class ClosedLoopRaise:
 
     def __call__(self, t: float) -> tuple[float, float]:
         d = self.depths
-        k = min(max(int(t / TS), 0), len(d) - 2)
-        f = min(max(t / TS - k, 0.0), 1.0)      # held at the ends
-        return float(d[k] + (d[k + 1] - d[k]) * f), float((d[k + 1] - d[k]) / TS)
+        x = t / TS
+        if not 0.0 <= x <= len(d) - 1:          # held at rest beyond the ends
+            return float(d[0] if x < 0 else d[-1]), 0.0
+        k = min(int(x), len(d) - 2)
+        return float(d[k] + (d[k + 1] - d[k]) * (x - k)), float((d[k + 1] - d[k]) / TS)
 
 
 SCENARIOS = (

@@ -91,8 +91,9 @@ alike; see :mod:`.disagreement`.
   runs (``../shared/data/srs2015/ident``; ``command_model`` in the bench JSON) the depth
   changes it predicts over 0.24–2 s correlate −0.15…−0.17 (``fgwn``, last 40 %),
   +0.39…+0.54 (``sawtooth``, its period assumed 0.048 s) and ~0 (``sawtooth_val``) with the
-  measured ones, at 3.3–3.8×, 0.3× and 0.3–0.5× their size. A fusion that predicted motion from ``u`` with that model would look perfect in
-  the simulator, whose plant *is* that model, and be wrong on the testbed.
+  measured ones, at 3.3–3.8×, 0.3× and 0.3–0.5× their size. A fusion that predicted motion
+  from ``u`` with that model would look perfect in the simulator, whose plant *is* that
+  model, and be wrong on the testbed.
 - Where it is worse: in the bench's ``matched`` run (truth drawn from the trackers' own
   model: a head accelerating all the time at σ_a ≈ 45 mm/s², noise at the declared R) the
   quiet prior is wrong: RMSE 1.21× ``centralized``, NEES inside the bounds 55 %. A head on

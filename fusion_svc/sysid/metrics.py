@@ -90,13 +90,31 @@ def motion_agreement(model: LinearModel, u: np.ndarray, y_mm: np.ndarray, *,
     horizon ``H`` (samples), from sample ``start`` on, the predicted changes
     ``ŷ(k+H) − ŷ(k)`` (mm) are compared with the measured ``y(k+H) − y(k)``: their
     correlation and the ratio of their standard deviations (1 and 1 for a model that explains
-    the motion; a model that explains nothing has correlation ~0).
+    the motion; a model that explains nothing has correlation ~0). The model's input
+    nonlinearity, if any, is not applied (the published model has none).
+
+    Parameters
+    ----------
+    model : the linear model (``ts`` gives the horizons in seconds)
+    u : (N,) input, mA
+    y_mm : (N,) measured output, mm
+    horizons : horizons in samples
+    start : first sample judged (the model runs from sample 0: its start-up transient
+        from the zero state is in the judged part when ``start`` is small)
+
+    Returns
+    -------
+    One dict per horizon: ``horizon_s``, ``correlation``, ``std_ratio_model_vs_measured``.
+    Raises ValueError on inputs of different lengths, a horizon or ``start`` that does not fit,
+    or a series that does not move.
     """
     u = np.asarray(u, float)
     y = np.asarray(y_mm, float)
     if u.shape != y.shape or u.ndim != 1:
         raise ValueError(f"motion_agreement: u and y must be 1-D of one length, found "
                          f"{u.shape} and {y.shape}")
+    if not 0 <= start < u.size:
+        raise ValueError(f"motion_agreement: start must be in 0..{u.size - 1}, found {start}")
     A, B, C = model.A, model.B[:, 0], model.C[0]
     x = np.zeros(model.order)
     yhat = np.empty(u.size)
@@ -110,6 +128,9 @@ def motion_agreement(model: LinearModel, u: np.ndarray, y_mm: np.ndarray, *,
             raise ValueError(f"motion_agreement: horizon {H} does not fit {u.size - start} "
                              "samples")
         dm, dy = yhat[start + H:] - yhat[start:-H], y[start + H:] - y[start:-H]
+        if np.std(dm) == 0.0 or np.std(dy) == 0.0:
+            raise ValueError(f"motion_agreement: over {H} samples the "
+                             f"{'model' if np.std(dm) == 0.0 else 'output'} does not move")
         out.append({"horizon_s": round(H * model.ts, 4),
                     "correlation": float(np.corrcoef(dm, dy)[0, 1]),
                     "std_ratio_model_vs_measured": float(np.std(dm) / np.std(dy))})

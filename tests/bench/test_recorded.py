@@ -20,7 +20,7 @@ T0 = 5000.0      # monotonic seconds of the recording's first capture
 def _write(path, frames, *, world=True, garbage=False):
     with open(path, "wb") as f:
         if world:
-            for k in range(int(12.0 / TS)):
+            for k in range(int(16.0 / TS)):
                 t = k * TS
                 f.write(pack_map({"pipe": "world", "t_rx": T0 + t, "frame": {
                     "t": T0 + t, "depth_mm": 700.0 + 0.3 * t, "u_cmd_mA": 0.0}}))
@@ -38,7 +38,7 @@ def _drift(t):
 
 
 def test_a_recording_scores_like_the_same_run_in_the_bench(tmp_path):
-    sc = Scenario("d", _drift, duration_s=10.0)
+    sc = Scenario("d", _drift, duration_s=14.0)
     frames = simulate_frames(sc, seed=5)
     path = tmp_path / "run.msgpack"
     _write(path, frames, garbage=True)
@@ -55,8 +55,22 @@ def test_a_recording_scores_like_the_same_run_in_the_bench(tmp_path):
     # the same frames in the bench (shifted by t0, which only moves the ticks' phase)
     direct = bench.score_runs("adaptive", [(sc, frames)])
     assert res["methods"]["adaptive"]["rmse_mm"] == pytest.approx(direct["rmse_mm"], rel=0.15)
+    # scored from 5 s on, the filters having seen every frame from the start: not a cold start
     late = score_recording(path, methods=("adaptive",), skip_s=5.0)
-    assert late["track_frames"] < res["track_frames"]
+    warm = bench.score_runs("adaptive", [(rsc, rframes)], score_from=5.0)
+    cold = bench.score_runs("adaptive", [(rsc, [f for f in rframes if f.t_send >= 5.0])],
+                            score_from=5.0)
+    assert late["scored_from_s"] == 5.0 and late["track_frames"] == res["track_frames"]
+    assert late["methods"]["adaptive"]["rmse_mm"] == pytest.approx(warm["rmse_mm"], abs=1e-5)
+    assert abs(warm["rmse_mm"] - cold["rmse_mm"]) > 1e-4
+
+
+def test_a_recording_with_no_fused_estimate_is_not_scored(tmp_path):
+    from dataclasses import replace
+    frames = simulate_frames(Scenario("d", _drift, duration_s=10.0), seed=7)
+    _write(tmp_path / "lost.msgpack", [replace(f, state="lost") for f in frames])
+    res = score_recording(tmp_path / "lost.msgpack", methods=("adaptive",))
+    assert res["methods"].startswith("not scored: adaptive: a run has 0 tick(s)")
 
 
 def test_a_recording_without_truth_or_frames_is_refused(tmp_path):
@@ -85,6 +99,11 @@ def test_the_bench_command_scores_a_recording(tmp_path, monkeypatch):
     assert set(row) == {"all", "from_30_s"}
     assert np.isfinite(row["all"]["methods"]["adaptive"]["nees_mean"])
     assert row["from_30_s"]["methods"] == "not scored: 10.0 s recorded, less than 35 s"
+    monkeypatch.setattr(bench, "run_bench", None)     # refused before the bench runs
     args.recording = [tmp_path / "missing.msgpack"]
-    with pytest.raises(ConfigError, match="no such file"):
+    with pytest.raises(ConfigError, match="cannot open"):
+        bench.run(args)
+    _write(tmp_path / "real.msgpack", frames, world=False)   # a real testbed's: no truth
+    args.recording = [tmp_path / "real.msgpack"]
+    with pytest.raises(ConfigError, match="no 'world' records"):
         bench.run(args)

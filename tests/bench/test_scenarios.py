@@ -10,7 +10,8 @@ from fusion_svc.bench.scenarios import TS, ClosedLoopRaise
 
 
 def test_frames_arrive_out_of_capture_order_across_cameras():
-    frames = scenarios.simulate_frames(scenarios.Scenario("s", scenarios.static_truth, duration_s=3.0), seed=1)
+    sc = scenarios.Scenario("s", scenarios.static_truth, duration_s=3.0)
+    frames = scenarios.simulate_frames(sc, seed=1)
     assert [f.t_send for f in frames] == sorted(f.t_send for f in frames)
     for s in ("xbox360", "kinect_v2"):
         own = [f.t_capture for f in frames if f.sensor == s]
@@ -20,7 +21,8 @@ def test_frames_arrive_out_of_capture_order_across_cameras():
 
 
 def test_dropout_restarts_the_tracker():
-    sc = scenarios.Scenario("d", scenarios.static_truth, duration_s=8.0, dropout=("kinect_v2", 3.0, 5.0))
+    sc = scenarios.Scenario("d", scenarios.static_truth, duration_s=8.0,
+                            dropout=("kinect_v2", 3.0, 5.0))
     v2 = [f for f in scenarios.simulate_frames(sc, seed=2) if f.sensor == "kinect_v2"]
     assert not any(3.0 <= f.t_capture < 5.0 for f in v2)
     first_after = next(f for f in v2 if f.t_capture >= 5.0)
@@ -40,11 +42,14 @@ def test_closed_loop_raise_is_the_plant_under_the_published_lqg():
     assert 2.0 < 690.0 - d.min() < 4.5
     rate = np.diff(d) / TS
     assert 1.5 < -rate.min() < 3.0
-    # the callable joins the samples linearly, with the segment's slope as the rate
-    x, v = r(10.5 * TS + 1e-9)
-    assert x == pytest.approx(0.5 * (d[10] + d[11]))
-    assert v == pytest.approx((d[11] - d[10]) / TS)
-    assert r(1e6)[0] == pytest.approx(d[-1], abs=abs(d[-1] - d[-2]) + 1e-9)
+    # the callable joins the samples linearly, with the segment's slope as the rate (at 12 s:
+    # the head is moving)
+    k = int(12.0 / TS)
+    assert d[k + 1] < d[k] - 0.05
+    x, v = r((k + 0.25) * TS)
+    assert x == pytest.approx(0.75 * d[k] + 0.25 * d[k + 1])
+    assert v == pytest.approx((d[k + 1] - d[k]) / TS) and v < -1.0
+    assert r(1e6) == (pytest.approx(d[-1]), 0.0) and r(-1.0) == (pytest.approx(d[0]), 0.0)
 
 
 def test_scenarios_have_unique_names():

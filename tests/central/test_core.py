@@ -110,7 +110,8 @@ def test_the_shifted_camera_alone_is_not_trusted(track):
 
 
 def test_a_shifted_camera_stays_out_after_the_flag_until_agreement(track):
-    later = _ticks(_core(disagreement=_Blames("xbox360", after=0, until=1)), track, 4)[-1]                              # the test is quiet again, 0.14 s later
+    # named on the first tick; the test is quiet again from the second, 0.14 s before the last
+    later = _ticks(_core(disagreement=_Blames("xbox360", after=0, until=1)), track, 4)[-1]
     assert later.beam_hold and later.estimate.sensors == ("kinect_v2",)
     assert "xbox360 was found shifted: out of the fusion until the cameras agree" in later.reason
 

@@ -76,3 +76,7 @@ def test_motion_agreement_checks_its_input():
         motion_agreement(PUBLISHED, np.zeros(10), np.zeros(11))
     with pytest.raises(ValueError, match="horizon 50 does not fit"):
         motion_agreement(PUBLISHED, np.zeros(40), np.zeros(40), horizons=(50,))
+    with pytest.raises(ValueError, match="start must be in 0..39, found 40"):
+        motion_agreement(PUBLISHED, np.zeros(40), np.zeros(40), start=40)
+    with pytest.raises(ValueError, match="the model does not move"):
+        motion_agreement(PUBLISHED, np.zeros(40), np.arange(40.0), horizons=(5,))
