@@ -177,7 +177,11 @@ def disagreement_stats(*, seed: int, runs: int = 10, quiet_s: float = 600.0, qui
                        h_fast_tradeoff: tuple[float, ...] = (6.0, 8.0, 12.0),
                        h_tradeoff: tuple[float, ...] = (5.0, 7.0, 9.0)) -> dict[str, Any]:
     """Every test of :data:`TESTS` over the same runs (module docstring), the trade-offs and
-    the oracle bound."""
+    the oracle bound. Raises ValueError for more runs than the seed layout keeps apart
+    (``runs`` ≤ 500 per camera, ``quiet_runs`` ≤ 1000)."""
+    if not (1 <= runs <= 500 and 1 <= quiet_runs <= 1000):
+        raise ValueError(f"disagreement_stats: expected 1..500 bias runs and 1..1000 quiet "
+                         f"runs (each run its own seed), found {runs} and {quiet_runs}")
     bias_runs = {}
     for sensor in SENSORS:
         bias_runs[sensor] = []

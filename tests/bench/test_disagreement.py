@@ -51,3 +51,8 @@ def test_missed_runs_count_as_infinitely_late():
     d = bench._delays([0.3] * 8 + [math.inf] * 2)
     assert d["delay_p90_s"] == math.inf and d["delay_median_s"] == 0.3
     assert d["within_0_5_s"] == 0.8
+
+
+def test_more_runs_than_the_seeds_keep_apart_are_refused():
+    with pytest.raises(ValueError, match="expected 1..500 bias runs .* found 501 and 4"):
+        bench.disagreement_stats(seed=1, runs=501)

@@ -46,21 +46,23 @@ def test_score_of_an_fir_model_by_hand():
     np.testing.assert_allclose(yp, ys)  # C = A = 1: prediction is simulation
 
 
-def _published_response(u):
-    x, out = np.zeros(2), []
-    for v in u - u.mean():
-        out.append(700.0 + 1000.0 * float(PUBLISHED.C[0] @ x))
-        x = PUBLISHED.A @ x + PUBLISHED.B[:, 0] * v
-    return np.array(out)
-
-
-def test_motion_agreement_of_a_model_with_its_own_output_is_perfect():
-    u = 100.0 + 40.0 * np.sign(np.sin(np.arange(4000) / 300.0))
-    rows = motion_agreement(PUBLISHED, u, _published_response(u), horizons=(5, 42))
+def test_motion_agreement_of_the_plant_the_model_describes_is_perfect():
+    """The simulated bladder (its own implementation of the published model, inside the
+    valve's working band) against the model: the delay conventions agree."""
+    from fusion_svc.sim.plant import BladderPlant
+    plant = BladderPlant()
+    u = 100.0 + 40.0 * np.tile(np.r_[np.ones(300), -np.ones(300)], 7)   # mean exactly 100
+    s, depth = plant.rest_state(), []
+    for v in u:
+        depth.append(s.depth_mm)
+        s = plant.step(s, v)
+    rows = motion_agreement(PUBLISHED, u, np.array(depth), horizons=(5, 42))
     assert [r["horizon_s"] for r in rows] == [0.24, 2.016]
     for r in rows:
-        assert r["correlation"] == pytest.approx(1.0)
-        assert r["std_ratio_model_vs_measured"] == pytest.approx(1.0)
+        assert r["correlation"] == pytest.approx(1.0, abs=1e-9)
+        assert r["std_ratio_model_vs_measured"] == pytest.approx(1.0, abs=1e-9)
+    shifted = motion_agreement(PUBLISHED, u[1:], np.array(depth)[:-1], horizons=(5,))
+    assert shifted[0]["correlation"] < 1.0 - 1e-6    # one sample off is seen (≈ 1 − 1e-4)
 
 
 def test_motion_agreement_of_unrelated_motion_is_near_zero():
