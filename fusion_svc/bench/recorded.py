@@ -41,11 +41,21 @@ _MIN_SCORED_S = 5.0
 
 
 def recorded_run(path: str | Path) -> tuple[Scenario, list[TrackFrame], int]:
-    """The recording's truth as a :class:`Scenario`, its track frames in send order, and the
-    number of track records that were not valid frames (skipped).
+    """A recording as a bench run.
 
-    Raises :class:`ConfigError` if the file cannot be read, holds no ``world`` records (not a
-    simulated run) or no track frames.
+    Parameters
+    ----------
+    path : the recording (``fusion-svc record`` / ``demo``: ``run.msgpack``)
+
+    Returns
+    -------
+    scenario : its truth ``(d mm, ḋ mm/s)`` at time ``t`` s since the first capture, and
+        ``duration_s`` up to the last frame sent (within the truth's span)
+    frames : its track frames in send order, times shifted by the first capture
+    bad : track-pipe records that were not valid track frames (skipped)
+
+    Raises :class:`ConfigError` if the file cannot be read, holds fewer than two valid
+    ``world`` records (not a simulated run) or no track frames.
     """
     records, _ = read_recording(path)
     world = []
@@ -73,6 +83,8 @@ def recorded_run(path: str | Path) -> tuple[Scenario, list[TrackFrame], int]:
             continue
         if isinstance(f, TrackFrame):
             frames.append(f)
+        else:
+            bad += 1
     if not frames:
         raise ConfigError(f"recording {path}: no track frames")
     t0 = min(f.t_capture for f in frames)
@@ -93,11 +105,23 @@ def recorded_run(path: str | Path) -> tuple[Scenario, list[TrackFrame], int]:
 
 def score_recording(path: str | Path, *, methods: tuple[str, ...] = METHODS,
                     skip_s: float = 0.0) -> dict[str, Any]:
-    """Per method: the metrics of :func:`fusion_svc.bench.fusion.score_runs` on the recorded
-    run, fed every frame from the start and scored from ``max(3 s, skip_s)`` after the first
-    capture; and the RMSE ratio to ``centralized`` when it is among ``methods``. A recording
-    that holds less than 5 s to score, or no fused estimate there, is not scored
-    (``methods`` says why)."""
+    """Every method of ``methods`` on a recording (see the module docstring).
+
+    Parameters
+    ----------
+    path : the recording
+    methods : fusion method names
+    skip_s : float, s since the first capture: score from ``max(3 s, skip_s)`` on (the
+        filters are fed every frame from the start)
+
+    Returns
+    -------
+    A JSON-ready dict: ``path``, ``duration_s``, ``track_frames``, ``bad_frames_skipped``,
+    ``scored_from_s`` and ``methods``: per method the metrics of
+    :func:`fusion_svc.bench.fusion.score_runs` and, when ``centralized`` is among
+    ``methods``, ``rmse_ratio_vs_centralized``. A recording that holds less than 5 s to
+    score, or no fused estimate there, is not scored: ``methods`` is then a string saying why.
+    """
     sc, frames, bad = recorded_run(path)
     score_from = max(WARMUP_S, skip_s)
     out: dict[str, Any] = {"path": str(path), "duration_s": round(sc.duration_s, 2),

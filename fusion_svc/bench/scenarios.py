@@ -101,7 +101,14 @@ class ClosedLoopRaise:
     100 mA) from rest, with the reference ``offset_mm`` away from ``at_s`` on, as in the demo.
     The controller is fed the true depth (its gain is < 0.01 mA per 10 mm, so the command is
     the feed-forward of the reference and the same for every fusion method). The plant's
-    samples (period ``TS``) are joined linearly: ``(d, ḋ)`` at any time."""
+    samples (period ``TS``) are joined linearly: ``(d, ḋ)`` at any time.
+
+    Parameters
+    ----------
+    at_s : float, s, when the reference moves
+    offset_mm : float, mm, how far (negative: closer to the camera, a raise)
+    duration_s : float, s, how long the plant is run (held at rest beyond it)
+    """
 
     def __init__(self, *, at_s: float = 10.0, offset_mm: float = -10.0,
                  duration_s: float = 30.0) -> None:

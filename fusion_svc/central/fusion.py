@@ -90,8 +90,8 @@ alike; see :mod:`.disagreement`.
   not describe the real head well enough to predict its motion: on the real identification
   runs (``../shared/data/srs2015/ident``; ``command_model`` in the bench JSON) the depth
   changes it predicts over 0.24–2 s correlate −0.15…−0.17 (``fgwn``, last 40 %),
-  +0.39…+0.54 (``sawtooth``, its period assumed 0.048 s) and ~0 (``sawtooth_val``) with the
-  measured ones, at 3.3–3.8×, 0.3× and 0.3–0.5× their size. A fusion that predicted motion
+  +0.22…+0.42 (``sawtooth``, its period assumed 0.048 s) and ~0 (``sawtooth_val``) with the
+  measured ones, at 3.3–3.8×, 0.4–0.5× and 0.6–0.7× their size. A fusion that predicted motion
   from ``u`` with that model would look perfect in the simulator, whose plant *is* that
   model, and be wrong on the testbed.
 - Where it is worse: in the bench's ``matched`` run (truth drawn from the trackers' own

@@ -86,7 +86,8 @@ def motion_agreement(model: LinearModel, u: np.ndarray, y_mm: np.ndarray, *,
     """How well the model's response to the input predicts the *changes* of the output over
     short horizons: what a fusion that used the command would rely on.
 
-    The model (deviation form, zero initial state) is driven with ``u − ū`` (mA); for each
+    The model (deviation form, at rest with the first input) is driven with ``u − ū`` (mA);
+    for each
     horizon ``H`` (samples), from sample ``start`` on, the predicted changes
     ``ŷ(k+H) − ŷ(k)`` (mm) are compared with the measured ``y(k+H) − y(k)``: their
     correlation and the ratio of their standard deviations (1 and 1 for a model that explains
@@ -99,14 +100,13 @@ def motion_agreement(model: LinearModel, u: np.ndarray, y_mm: np.ndarray, *,
     u : (N,) input, mA
     y_mm : (N,) measured output, mm
     horizons : horizons in samples
-    start : first sample judged (the model runs from sample 0: its start-up transient
-        from the zero state is in the judged part when ``start`` is small)
+    start : first sample judged (the model runs from sample 0)
 
     Returns
     -------
     One dict per horizon: ``horizon_s``, ``correlation``, ``std_ratio_model_vs_measured``.
     Raises ValueError on inputs of different lengths, a horizon or ``start`` that does not fit,
-    or a series that does not move.
+    a series that does not move, or a model with an input nonlinearity.
     """
     u = np.asarray(u, float)
     y = np.asarray(y_mm, float)
@@ -115,10 +115,13 @@ def motion_agreement(model: LinearModel, u: np.ndarray, y_mm: np.ndarray, *,
                          f"{u.shape} and {y.shape}")
     if not 0 <= start < u.size:
         raise ValueError(f"motion_agreement: start must be in 0..{u.size - 1}, found {start}")
+    if model.input_nonlinearity is not None:
+        raise ValueError("motion_agreement: the model has an input nonlinearity; only a "
+                         "linear model is supported")
     A, B, C = model.A, model.B[:, 0], model.C[0]
-    x = np.zeros(model.order)
-    yhat = np.empty(u.size)
     v = u - u.mean()
+    x = model.steady_state(float(v[0]))      # at rest with the first input: no start-up
+    yhat = np.empty(u.size)
     for k in range(u.size):
         yhat[k] = 1000.0 * float(C @ x + model.D * v[k])
         x = A @ x + B * v[k]

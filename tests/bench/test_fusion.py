@@ -106,4 +106,4 @@ def test_the_published_model_does_not_predict_the_real_heads_motion():
              for name, rows in res["runs"].items()}
     assert max(corr["fgwn"]) < 0.0 and min(ratio["fgwn"]) > 3.0     # the wrong way, 3× too big
     assert max(map(abs, corr["sawtooth_val"])) < 0.1                # nothing
-    assert max(corr["sawtooth"]) < 0.6 and max(ratio["sawtooth"]) < 0.5
+    assert max(corr["sawtooth"]) < 0.6 and max(ratio["sawtooth"]) < 0.6

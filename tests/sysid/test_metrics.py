@@ -49,10 +49,11 @@ def test_score_of_an_fir_model_by_hand():
 def test_motion_agreement_of_the_plant_the_model_describes_is_perfect():
     """The simulated bladder (its own implementation of the published model, inside the
     valve's working band) against the model: the delay conventions agree."""
-    from fusion_svc.sim.plant import BladderPlant
+    from fusion_svc.sim.plant import BladderPlant, PlantState
     plant = BladderPlant()
     u = 100.0 + 40.0 * np.tile(np.r_[np.ones(300), -np.ones(300)], 7)   # mean exactly 100
-    s, depth = plant.rest_state(), []
+    x0 = plant.model.steady_state(u[0])              # at rest with the first input
+    s, depth = PlantState(x0, plant.depth(x0), u[0]), []
     for v in u:
         depth.append(s.depth_mm)
         s = plant.step(s, v)
@@ -80,5 +81,10 @@ def test_motion_agreement_checks_its_input():
         motion_agreement(PUBLISHED, np.zeros(40), np.zeros(40), horizons=(50,))
     with pytest.raises(ValueError, match="start must be in 0..39, found 40"):
         motion_agreement(PUBLISHED, np.zeros(40), np.zeros(40), start=40)
+    from dataclasses import replace
+    from fusion_svc.model import DeadBandSaturation
+    hammerstein = replace(PUBLISHED, input_nonlinearity=DeadBandSaturation(60.0, 190.0, 0.0))
+    with pytest.raises(ValueError, match="input nonlinearity"):
+        motion_agreement(hammerstein, np.arange(40.0), np.arange(40.0), horizons=(5,))
     with pytest.raises(ValueError, match="the model does not move"):
         motion_agreement(PUBLISHED, np.zeros(40), np.arange(40.0), horizons=(5,))
