@@ -177,7 +177,7 @@ class CameraGate:
     """The cameras the fusion may use at one tick: the disagreement test and the shifted camera.
 
     Each tick: with two healthy cameras the test runs; with fewer it cannot, and starts afresh
-    (:meth:`reset`), and the :class:`ShiftedCamera` hears None (so agreement seen before an
+    (``test.reset()``), and the :class:`ShiftedCamera` hears None (so agreement seen before an
     outage does not count after it). The trusted cameras are the healthy ones less the
     shifted one. Central's core and the fusion bench both run their ticks through this.
 
