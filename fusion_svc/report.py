@@ -30,7 +30,7 @@ import numpy as np
 
 from .config import SENSORS
 
-__all__ = ["Series", "series_from_records", "compute_metrics", "plot_report"]
+__all__ = ["Series", "world_samples", "series_from_records", "compute_metrics", "plot_report"]
 
 
 class Series:
@@ -51,11 +51,26 @@ class Series:
         return np.interp(t, self.truth_t, self.truth_mm)
 
 
+def world_samples(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The recording's ``world`` frames (the simulated truth) with a finite time ``t`` (s) and
+    true depth ``depth_mm`` (mm), sorted by time; any other is skipped."""
+    out = []
+    for r in records:
+        w = r.get("frame") if r.get("pipe") == "world" else None
+        try:
+            t, d = float(w["t"]), float(w["depth_mm"])          # type: ignore[index]
+        except (TypeError, KeyError, ValueError):
+            continue
+        if math.isfinite(t) and math.isfinite(d):
+            out.append(w)
+    out.sort(key=lambda w: float(w["t"]))
+    return out
+
+
 def series_from_records(records: list[dict[str, Any]]) -> Series:
     s = Series()
-    world = [r["frame"] for r in records if r.get("pipe") == "world"]
+    world = world_samples(records)
     if world:
-        world.sort(key=lambda w: w["t"])
         s.truth_t = np.array([w["t"] for w in world])
         s.truth_mm = np.array([w["depth_mm"] for w in world])
         s.current_t = s.truth_t

@@ -76,3 +76,13 @@ def test_no_world_samples_gives_nulls_not_a_crash():
     recs = [r for r in _records() if r["pipe"] != "world"]
     m = compute_metrics(series_from_records(recs))
     assert m["settling_time_s"] is None and m["rmse_mm"]["fused"] is None
+
+
+def test_bad_world_samples_are_skipped_not_a_crash():
+    good = _records()
+    bad = [{"pipe": "world", "t_rx": 1.0, "frame": f} for f in (
+        {"t": 1.0}, {"t": float("nan"), "depth_mm": 700.0}, {"t": 2.0, "depth_mm": "x"}, None)]
+    s = series_from_records(good + bad)
+    ref = series_from_records(good)
+    assert np.array_equal(s.truth_t, ref.truth_t) and np.array_equal(s.truth_mm, ref.truth_mm)
+    assert compute_metrics(s) == compute_metrics(ref)

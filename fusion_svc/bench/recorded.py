@@ -18,7 +18,6 @@ shifted so that the first capture is 0.
 from __future__ import annotations
 
 import logging
-import math
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -28,6 +27,7 @@ import numpy as np
 from ..central.fusion import METHODS
 from ..errors import ConfigError, FrameError
 from ..record import read_recording
+from ..report import world_samples
 from ..wire import TrackFrame, from_map
 from .fusion import WARMUP_S, score_runs
 from .scenarios import TS, Scenario
@@ -58,16 +58,7 @@ def recorded_run(path: str | Path) -> tuple[Scenario, list[TrackFrame], int]:
     ``world`` records (not a simulated run) or no track frames.
     """
     records, _ = read_recording(path)
-    world = []
-    for r in records:
-        w = r.get("frame") if r.get("pipe") == "world" else None
-        try:
-            t, d = float(w["t"]), float(w["depth_mm"])          # type: ignore[index]
-        except (TypeError, KeyError, ValueError):
-            continue
-        if math.isfinite(t) and math.isfinite(d):
-            world.append((t, d))
-    world.sort()
+    world = world_samples(records)
     if len(world) < 2:
         raise ConfigError(f"recording {path}: no 'world' records (the true depth): only a run "
                           "on the simulated testbed can be scored")
@@ -90,8 +81,8 @@ def recorded_run(path: str | Path) -> tuple[Scenario, list[TrackFrame], int]:
     t0 = min(f.t_capture for f in frames)
     frames = sorted((replace(f, t_send=f.t_send - t0, t_capture=f.t_capture - t0)
                      for f in frames), key=lambda f: f.t_send)
-    wt = np.array([w[0] for w in world]) - t0
-    wd = np.array([w[1] for w in world])
+    wt = np.array([float(w["t"]) for w in world]) - t0
+    wd = np.array([float(w["depth_mm"]) for w in world])
 
     def truth(t: float) -> tuple[float, float]:
         d = float(np.interp(t, wt, wd))
