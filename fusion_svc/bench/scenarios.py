@@ -22,7 +22,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Callable
+from typing import Callable, Mapping
 
 import numpy as np
 
@@ -36,6 +36,7 @@ Q = 2000.0
 R_FILTER = {"xbox360": 70.0, "kinect_v2": 60.0}
 NOISE_VAR = {"xbox360": 22.7, "kinect_v2": 11.5}
 TS = 0.048
+_GATE_NIS = 25.0   # the trackers' innovation gate (TrackerConfig.gate_nis)
 
 
 def _min_jerk(t: float, t0: float, T: float, amp: float) -> tuple[float, float]:
@@ -149,8 +150,14 @@ SCENARIOS = (
 )
 
 
-def simulate_frames(sc: Scenario, *, seed: int) -> list[TrackFrame]:
-    """The two simulated trackers' frames, in arrival (``t_send``) order."""
+def simulate_frames(sc: Scenario, *, seed: int,
+                    noise_seq: Mapping[str, np.ndarray] | None = None) -> list[TrackFrame]:
+    """The two simulated trackers' frames, in arrival (``t_send``) order.
+
+    ``noise_seq`` gives a sensor's measurement errors (mm, one per frame, in order) instead of
+    white noise: a recorded error series (:mod:`fusion_svc.bench.recorded_noise`); a sensor
+    whose series runs out stops sending. Like the real trackers (``tracker.gate_nis`` 25),
+    each tracker leaves out a measurement more than 5σ from its prediction (``K`` None)."""
     rng = np.random.default_rng(seed)
     frames: list[TrackFrame] = []
     for sensor in ("xbox360", "kinect_v2"):
@@ -159,6 +166,8 @@ def simulate_frames(sc: Scenario, *, seed: int) -> list[TrackFrame]:
         t = rng.uniform(0.0, 1 / 30)
         x = P = None
         t_prev, seq = 0.0, 0
+        seq_noise = None if noise_seq is None else noise_seq.get(sensor)
+        k_noise = 0
         while t < sc.duration_s:
             if sc.dropout and sc.dropout[0] == sensor and sc.dropout[1] <= t < sc.dropout[2]:
                 x = None  # the tracker is dead; it restarts with a new filter
@@ -168,16 +177,23 @@ def simulate_frames(sc: Scenario, *, seed: int) -> list[TrackFrame]:
             d, _ = sc.truth(t)
             if sc.bias and sc.bias[0] == sensor and t >= sc.bias[1]:
                 d += sc.bias[2]
-            z = d + sd * rng.standard_normal()
+            n = sd * rng.standard_normal()
+            if seq_noise is not None:
+                if k_noise >= len(seq_noise):
+                    break
+                n, k_noise = float(seq_noise[k_noise]), k_noise + 1
+            z = d + n
             if x is None:
                 x, P, K = np.array([z, 0.0]), np.diag([R, 1000.0]), None
             else:
                 x, P = motion.predict(x, P, t - t_prev, Q)
                 S = P[0, 0] + R
-                K = P[:, 0] / S
-                x = x + K * (z - x[0])
-                P = P - np.outer(K, P[0, :])
-                P = 0.5 * (P + P.T)
+                K = None
+                if (z - x[0]) ** 2 <= _GATE_NIS * S:
+                    K = P[:, 0] / S
+                    x = x + K * (z - x[0])
+                    P = P - np.outer(K, P[0, :])
+                    P = 0.5 * (P + P.T)
             frames.append(TrackFrame(
                 src=f"tracker.{sensor}", seq=seq, t_send=t + rng.uniform(0.010, 0.030),
                 sensor=sensor, t_capture=t, x=(float(x[0]), float(x[1])),

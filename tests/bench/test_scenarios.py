@@ -55,3 +55,17 @@ def test_closed_loop_raise_is_the_plant_under_the_published_lqg():
 def test_scenarios_have_unique_names():
     names = [sc.name for sc in scenarios.SCENARIOS]
     assert len(set(names)) == len(names) and {"static", "raise", "step", "bias"} <= set(names)
+
+
+def test_recorded_errors_replace_the_white_noise_and_outliers_are_gated():
+    sc = scenarios.Scenario("s", scenarios.static_truth, duration_s=3.0)
+    errs = np.zeros(50)
+    errs[20] = 60.0   # far beyond 5σ of the tracker's prediction
+    frames = scenarios.simulate_frames(sc, seed=3, noise_seq={"xbox360": errs})
+    xb = [f for f in frames if f.sensor == "xbox360"]
+    assert len(xb) == 50                           # the series ran out: the sensor stops
+    assert [f.z - 700.0 for f in xb] == pytest.approx(list(errs))
+    assert xb[20].K is None and abs(xb[20].x[0] - 700.0) < 0.5   # left out, not applied
+    assert all(f.K is not None for f in xb[1:20] + xb[21:])
+    v2 = [f for f in frames if f.sensor == "kinect_v2"]
+    assert len(v2) > 80 and np.std([f.z for f in v2]) > 1.0   # the other camera: white noise
