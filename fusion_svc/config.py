@@ -160,6 +160,10 @@ class CentralConfig:
     fusion_tau_quiet_s, fusion_tau_move_s : ``adaptive``: mean sojourn times of the two modes, s
         (100 s / 1 s: chosen on the bench's commanded raise, see ``central/fusion.py``)
     noise_window_s : forgetting time constant of the camera-noise estimate R̂, s
+    fusion_slow_var_mm2, fusion_slow_tau_s : ``adaptive``: per sensor, the variance (mm²) and
+        time constant (s) of the camera's slow depth error, carried as a state
+        (``central/fusion_slow.py``); empty (the default, right for the simulator's white
+        noise): none. ``config/testbed.toml`` has the real cameras' values
     disagreement_bias_mm : the camera bias the CUSUM disagreement test is tuned for, mm
     disagreement_h : the difference test's alarm threshold, nats (higher: fewer false beam
         holds, later flags)
@@ -183,6 +187,8 @@ class CentralConfig:
     fusion_tau_quiet_s: float = 100.0
     fusion_tau_move_s: float = 1.0
     noise_window_s: float = 30.0
+    fusion_slow_var_mm2: Mapping[str, float] = field(default_factory=dict)
+    fusion_slow_tau_s: Mapping[str, float] = field(default_factory=dict)
     disagreement_bias_mm: float = 5.0
     disagreement_h: float = 10.0
     disagreement_h_fast: float = 10.0
@@ -206,6 +212,17 @@ class CentralConfig:
             v = getattr(self, k)
             _check(v > 0, f"central.{k}", "> 0", v)
         _check(self.ref_mm >= 0, "central.ref_mm", ">= 0 mm", self.ref_mm)
+        for k, v in self.fusion_slow_var_mm2.items():
+            _check(k in SENSORS and v > 0, f"central.fusion_slow_var_mm2.{k}",
+                   "a sensor and > 0 mm²", v)
+        for k, v in self.fusion_slow_tau_s.items():
+            _check(k in SENSORS and v > 0, f"central.fusion_slow_tau_s.{k}", "a sensor and > 0 s",
+                   v)
+        _check(set(self.fusion_slow_var_mm2) == set(self.fusion_slow_tau_s),
+               "central.fusion_slow_tau_s", "the sensors of central.fusion_slow_var_mm2 "
+               f"({sorted(self.fusion_slow_var_mm2)})", sorted(self.fusion_slow_tau_s))
+        for k in ("fusion_slow_var_mm2", "fusion_slow_tau_s"):
+            object.__setattr__(self, k, MappingProxyType(dict(getattr(self, k))))
 
 
 @dataclass(frozen=True, slots=True)

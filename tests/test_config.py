@@ -1,3 +1,5 @@
+from pathlib import Path
+
 import pytest
 
 from fusion_svc.config import Config, config_from_dict, load_config
@@ -57,3 +59,27 @@ def test_config_cannot_be_mutated_after_start():
         c.tracker.sensors["xbox360"] = None
     with pytest.raises(dataclasses.FrozenInstanceError):
         c.central.ts_s = 1.0
+
+
+@pytest.mark.parametrize("central,match", [
+    ({"fusion_slow_var_mm2": {"xbox360": 5.0}}, "central.fusion_slow_tau_s expected the sensors"),
+    ({"fusion_slow_var_mm2": {"xbox360": -1.0}, "fusion_slow_tau_s": {"xbox360": 1.0}},
+     "central.fusion_slow_var_mm2.xbox360 expected a sensor and > 0"),
+    ({"fusion_slow_var_mm2": {"webcam": 1.0}, "fusion_slow_tau_s": {"webcam": 1.0}},
+     "central.fusion_slow_var_mm2.webcam expected a sensor"),
+    ({"fusion_slow_var_mm2": {"xbox360": 1.0}, "fusion_slow_tau_s": {"xbox360": "slow"}},
+     "central.fusion_slow_tau_s.xbox360 expected a number"),
+], ids=["no-tau", "negative", "not-a-sensor", "not-a-number"])
+def test_bad_slow_error_settings_name_the_key(central, match):
+    with pytest.raises(ConfigError, match=match):
+        config_from_dict({"central": central})
+
+
+def test_testbed_config_loads_and_models_the_cameras_slow_errors():
+    from fusion_svc.central.loop import build_core
+    c = load_config(Path(__file__).resolve().parents[1] / "config" / "testbed.toml")
+    assert c.actuator.backend == "myrio"
+    assert set(c.central.fusion_slow_var_mm2) == {"xbox360", "kinect_v2"}
+    assert c.central.fusion == "adaptive"
+    from fusion_svc.central.fusion_slow import SlowErrorFuser
+    assert isinstance(build_core(c).fuser, SlowErrorFuser)

@@ -323,6 +323,9 @@ def _kf(sigma_a2: float, params: Any) -> Fuser:
 
 def _adaptive(sigma_a2: float, params: Any) -> Fuser:
     from .fusion_imm import AdaptiveFuser
+    if params is not None and params.slow:      # the cameras' slow errors as states
+        from .fusion_slow import SlowErrorFuser
+        return SlowErrorFuser(sigma_a2=sigma_a2, params=params)
     return AdaptiveFuser(sigma_a2=sigma_a2, params=params)
 
 

@@ -64,6 +64,8 @@ class ImmParams:
     tau_quiet, tau_move : float, s, mean sojourn times of the Markov switch
     tau_diff : float, s, time constant of the camera-difference mean
     noise_window_s : float, s, forgetting time constant of ``R̂``
+    slow : ``((sensor, var mm², tau s), …)``, each camera's slow (Gauss–Markov) depth error,
+        modelled as a state by :class:`~.fusion_slow.SlowErrorFuser`; empty: white noise only
     """
 
     q_quiet: float = _CFG["fusion_q_quiet"]
@@ -72,12 +74,21 @@ class ImmParams:
     tau_move: float = _CFG["fusion_tau_move_s"]
     tau_diff: float = 1.0
     noise_window_s: float = _CFG["noise_window_s"]
+    slow: tuple[tuple[str, float, float], ...] = ()
 
     def __post_init__(self) -> None:
         for k in ("q_quiet", "q_move", "tau_quiet", "tau_move", "tau_diff", "noise_window_s"):
             v = getattr(self, k)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"{k}: expected a finite number > 0, found {v!r}")
+        for row in self.slow:
+            ok = (isinstance(row, tuple) and len(row) == 3 and isinstance(row[0], str)
+                  and all(isinstance(v, (int, float)) and math.isfinite(v) for v in row[1:])
+                  and row[1] > 0 and row[2] > 0)
+            if not ok:
+                raise ValueError(f"slow: expected (sensor, var mm² > 0, tau s > 0), found {row!r}")
+        if len({row[0] for row in self.slow}) != len(self.slow):
+            raise ValueError(f"slow: a sensor is listed twice in {self.slow!r}")
         if not self.q_quiet < self.q_move:
             raise ValueError(f"q_quiet: expected < q_move = {self.q_move!r}, "
                              f"found {self.q_quiet!r}")

@@ -80,7 +80,9 @@ def build_core(cfg: Config, *, fusion: str | None = None, ref_mm: float | None =
         ref_mm = c.ref_mm
     params = ImmParams(q_quiet=c.fusion_q_quiet, q_move=c.fusion_q_move,
                        tau_quiet=c.fusion_tau_quiet_s, tau_move=c.fusion_tau_move_s,
-                       noise_window_s=c.noise_window_s)
+                       noise_window_s=c.noise_window_s,
+                       slow=tuple((s, c.fusion_slow_var_mm2[s], c.fusion_slow_tau_s[s])
+                                  for s in sorted(c.fusion_slow_var_mm2)))
     return CentralCore(
         fuser=make_fuser(fusion or c.fusion, sigma_a2=cfg.tracker.sigma_a2, params=params),
         safety=SafetyMonitor(SENSORS, timeout_s=c.sensor_timeout_s),
