@@ -220,24 +220,46 @@ def disagreement_stats(*, seed: int, runs: int = 10, quiet_s: float = 600.0, qui
 
 def oracle_bound(R: float, *, seed: int, rate_hz: float = 30.0, bias_mm: float = BIAS_MM,
                  hs: tuple[float, ...] = (6.0, 8.0, 10.0, 12.0),
-                 window_s: float = 0.5, levels_mm: tuple[float, ...] = (4.0, 4.5, 5.0),
-                 runs: int = 300, quiet_s: float = 3600.0) -> dict[str, Any]:
+                 window_s: float | tuple[float, ...] = 0.5,
+                 levels_mm: tuple[float, ...] = (4.0, 4.5, 5.0),
+                 runs: int = 300, quiet_s: float = 3600.0,
+                 slow: tuple[float, float] | None = None, after_s: float = 4.0
+                 ) -> dict[str, Any]:
     """The best a test can do on one camera's depths (noise variance ``R`` mm², white, at
     ``rate_hz``) when it knows the true head depth: the shift ``±bias_mm`` from sample 0.
 
     The shift starts at the instant of the first shifted sample, and a flag on the ``k``-th
     shifted sample counts ``k / rate_hz`` s (the most favourable reading: a lower bound).
     ``cusum``: Page's two-sided CUSUM at each threshold ``h`` (restarted after an alarm in the
-    quiet run). ``window``: ``|mean of the last window_s of depths − truth| ≥ level``.
-    Per setting: median delay, fraction within 0.5 s, false alarms per minute.
+    quiet run). ``window``: ``|mean of the last window_s of depths − truth| ≥ level``, for
+    each window length. Per setting: median delay, fraction within 0.5 s, false alarms per
+    minute. A run not flagged within ``after_s`` counts as missed (∞).
+
+    ``slow = (var mm², tau s)``: the noise is not white but white (``R − var``) plus a
+    stationary Gauss–Markov part (the real cameras', :mod:`fusion_svc.sysid.camera_noise`);
+    the CUSUM still takes it for white noise of variance ``R``, and only the window test's
+    longer windows can average the slow part down.
     """
+    if slow is not None and not (0 < slow[0] < R and slow[1] > 0):
+        raise ValueError(f"oracle_bound: expected slow = (0 < var < R = {R!r}, tau > 0), "
+                         f"found {slow!r}")
     rng = np.random.default_rng(seed)
-    sd = math.sqrt(R)
+    sd = math.sqrt(R if slow is None else R - slow[0])
     half = 0.5 * bias_mm * bias_mm
-    n_after = int(4 * rate_hz)
+    n_after = int(after_s * rate_hz)
     shifted = bias_mm + sd * rng.standard_normal((runs, n_after))
     quiet = sd * rng.standard_normal(int(quiet_s * rate_hz))
+    windows = window_s if isinstance(window_s, tuple) else (window_s,)
+    n_max = max(int(round(w * rate_hz)) for w in windows)
+    gm_pre = np.zeros((runs, n_max))
+    if slow is not None:
+        gm = _gauss_markov(rng, slow[0], math.exp(-1.0 / (rate_hz * slow[1])))
+        g = gm((runs, n_max + n_after))          # one slow path through the change
+        gm_pre, shifted = g[:, :n_max], shifted + g[:, n_max:]
+        quiet = quiet + gm((1, quiet.size))[0]
     out: dict[str, Any] = {"R_mm2": R, "rate_hz": rate_hz, "cusum": [], "window": []}
+    if slow is not None:
+        out["slow"] = {"var_mm2": slow[0], "tau_s": slow[1]}
 
     def cusum_first(z: np.ndarray, h: float, *, restart: bool) -> list[int]:
         gp = gn = 0.0
@@ -259,17 +281,30 @@ def oracle_bound(R: float, *, seed: int, rate_hz: float = 30.0, bias_mm: float =
         fa = len(cusum_first(quiet, h, restart=True))
         out["cusum"].append({"h": h} | _delays(d) | {
             "false_per_min": round(fa / (quiet_s / 60.0), 4)})
-    n = int(round(window_s * rate_hz))
-    kernel = np.ones(n) / n
-    for level in levels_mm:
-        before = sd * rng.standard_normal((runs, n))
-        d = []
-        for pre, post in zip(before, shifted):
-            m = np.convolve(np.r_[pre, post], kernel, "valid")[1:]   # windows ending after 0
-            hit = np.nonzero(np.abs(m) >= level)[0]
-            d.append(hit[0] / rate_hz if len(hit) else math.inf)
-        over = np.abs(np.convolve(quiet, kernel, "valid")) >= level
-        fa = int(np.sum(np.diff(over.astype(np.int8)) > 0))
-        out["window"].append({"window_s": window_s, "level_mm": level} | _delays(d) | {
-            "false_per_min": round(fa / (quiet_s / 60.0), 4)})
+    for w_s in windows:
+        n = int(round(w_s * rate_hz))
+        kernel = np.ones(n) / n
+        for level in levels_mm:
+            before = sd * rng.standard_normal((runs, n)) + gm_pre[:, n_max - n:]
+            d = []
+            for pre, post in zip(before, shifted):
+                m = np.convolve(np.r_[pre, post], kernel, "valid")[1:]  # windows ending after 0
+                hit = np.nonzero(np.abs(m) >= level)[0]
+                d.append(hit[0] / rate_hz if len(hit) else math.inf)
+            over = np.abs(np.convolve(quiet, kernel, "valid")) >= level
+            fa = int(np.sum(np.diff(over.astype(np.int8)) > 0))
+            out["window"].append({"window_s": w_s, "level_mm": level} | _delays(d) | {
+                "false_per_min": round(fa / (quiet_s / 60.0), 4)})
     return out
+
+
+def _gauss_markov(rng: np.random.Generator, var: float, phi: float):
+    """A sampler of stationary Gauss–Markov rows ``b_{k+1} = φ b_k + w`` of variance ``var``."""
+    from scipy.signal import lfilter
+
+    def draw(shape: tuple[int, int]) -> np.ndarray:
+        w = math.sqrt(var * (1.0 - phi * phi)) * rng.standard_normal(shape)
+        b0 = math.sqrt(var) * rng.standard_normal((shape[0], 1))   # b before the first sample
+        return lfilter([1.0], [1.0, -phi], w, axis=1, zi=phi * b0)[0]
+
+    return draw

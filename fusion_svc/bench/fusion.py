@@ -28,7 +28,9 @@ constant-velocity filter can reach on a head that does not move, whatever its ``
 ``command_model`` (:func:`command_model_check`): whether the published model, fed the
 real runs' command, predicts the real head's motion. ``recorded`` (``--recording FILE``):
 every method on a recording of a simulated run, the real trackers in the loop
-(:mod:`fusion_svc.bench.recorded`). ``real_data`` replays
+(:mod:`fusion_svc.bench.recorded`). ``recorded_noise``: a head at rest seen through the real
+cameras' recorded static-target errors, which are not white
+(:mod:`fusion_svc.bench.recorded_noise`). ``real_data`` replays
 ``../shared/data/srs2015/sensor_logs/tracks`` (see :func:`replay_real_tracks`).
 """
 
@@ -300,6 +302,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ident", type=Path, default=DEFAULT_TRACKS.parents[1] / "ident",
                    help="folder of the real identification runs (default: ../shared/data/"
                         "srs2015/ident; skipped when absent)")
+    p.add_argument("--static", type=Path, default=DEFAULT_TRACKS.parent / "static",
+                   help="folder of the real cameras' static-target logs (default: ../shared/"
+                        "data/srs2015/sensor_logs/static; skipped when absent)")
     p.add_argument("--tracks", type=Path, default=DEFAULT_TRACKS,
                    help="folder of the real runs' tracks (default: ../shared/data/srs2015/"
                         "sensor_logs/tracks; skipped when absent)")
@@ -326,6 +331,9 @@ def run(args: argparse.Namespace) -> int:
         doc["recorded"] = [{"all": score_recording(p),
                             "from_30_s": score_recording(p, skip_s=30.0)}
                            for p in args.recording]
+    from .recorded_noise import recorded_noise_bench
+    noise = recorded_noise_bench(Path(args.static), seed=args.seed)
+    doc["recorded_noise"] = noise if noise is not None else f"skipped: {args.static} not found"
     real = replay_real_tracks(Path(args.tracks))
     doc["real_data"] = real if real is not None else f"skipped: {args.tracks} not found"
     cmd = command_model_check(Path(args.ident))

@@ -47,6 +47,23 @@ def test_oracle_bound_is_monotone_and_matches_theory():
     assert 0.35 < w_hi["within_0_5_s"] < 0.75
 
 
+def test_oracle_bound_on_slow_noise():
+    """Part of the same variance made slow: the white-noise CUSUM false-alarms far more, and
+    only a long window gets back to few false alarms, at a long delay."""
+    kw = dict(seed=2, hs=(10.0,), levels_mm=(4.0,), runs=200, quiet_s=1200.0)
+    white = bench.oracle_bound(22.7, **kw)
+    slow = bench.oracle_bound(22.7, slow=(5.6, 1.3), window_s=(0.5, 10.0), after_s=30.0, **kw)
+    assert slow["slow"] == {"var_mm2": 5.6, "tau_s": 1.3}
+    assert slow["cusum"][0]["false_per_min"] > 20 * max(white["cusum"][0]["false_per_min"],
+                                                        0.05)
+    short, long_ = slow["window"]
+    assert short["window_s"] == 0.5 and long_["window_s"] == 10.0
+    assert long_["false_per_min"] < 0.2 * short["false_per_min"]
+    assert long_["delay_median_s"] > 5.0
+    with pytest.raises(ValueError, match="expected slow"):
+        bench.oracle_bound(22.7, seed=1, slow=(30.0, 1.0))
+
+
 def test_missed_runs_count_as_infinitely_late():
     d = bench._delays([0.3] * 8 + [math.inf] * 2)
     assert d["delay_p90_s"] == math.inf and d["delay_median_s"] == 0.3

@@ -1,0 +1,139 @@
+"""``recorded_noise`` of ``fusion-svc bench fusion``: a head at rest seen through the real
+cameras' recorded errors instead of the simulator's white noise.
+
+The simulated cameras add white noise of the real cameras' static-target variance. The real
+static-target logs (``../shared/data/srs2015/sensor_logs/static``: raw face depth, Xbox
+4489 samples at 860 mm, v2 1063 samples at 651 mm) have that variance but stay correlated for
+seconds (:mod:`fusion_svc.sysid.camera_noise`), so every figure measured on the simulator
+that rests on averaging, the fused std and the NEES at rest above all, is optimistic for the
+real cameras. This section measures by how much, on the bench's own trackers and central tick
+(:func:`~fusion_svc.bench.fusion.score_runs`): the ``static`` scenario (head at 700 mm, 30 s,
+scored from 3 s) with each camera's errors taken in order from its log (about its mean; the
+Xbox's scaled to 700 mm, :func:`~fusion_svc.sysid.camera_noise.load_static_noise`).
+
+Beside every method with its default settings, ``adaptive+``: ``adaptive`` with the slow part
+of the two logs' fitted error models as states (:mod:`fusion_svc.central.fusion_slow`, the
+values of ``config/testbed.toml``), and the same two on the simulator's white noise
+(``white``, the bench's ``static`` runs): what modelling the slow errors costs where there
+are none.
+
+Pairings: ``xbox_recorded`` (Xbox log, v2 white), ``v2_recorded`` (v2 log, Xbox white),
+``both_recorded``. The Xbox log gives four disjoint 1000-sample (33 s) stretches; the v2 log
+only one, which every run of a pairing with ``v2_recorded`` reuses (with different jitter and
+white noise of the other camera): those figures rest on one 35 s recording. Beside the
+fusion figures, the disagreement test's flags (rising edges of the beam hold it would raise)
+per minute, the fitted error models of the two logs, and ``oracle``: the best a test that
+knows the true depth can do against a 5 mm bias under each fitted model
+(:func:`~fusion_svc.bench.disagreement.oracle_bound` with ``slow``).
+
+The logs have no timestamps (the trackers ran at "roughly 15–30 Hz"); the samples are played
+at the simulated cameras' 30 Hz. Whether the static target itself was perfectly still is not
+recorded; a motion of the target would be common to both cameras, and these logs are of
+separate sessions, so they cannot tell.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Any
+
+from ..central.disagreement import CusumDisagreement
+from ..central.fusion import METHODS
+from ..central.fusion_imm import ImmParams
+from ..central.safety import SafetyMonitor
+from ..sysid.camera_noise import STATIC_LOGS, block_variance, fit_white_gm, load_static_noise
+from .disagreement import oracle_bound
+from .scenarios import NOISE_VAR, SCENARIOS, simulate_frames
+
+__all__ = ["DEFAULT_STATIC", "PAIRINGS", "recorded_noise_runs", "recorded_noise_bench"]
+
+log = logging.getLogger(__name__)
+
+DEFAULT_STATIC = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "srs2015" \
+    / "sensor_logs" / "static"
+PAIRINGS = {"xbox_recorded": ("xbox360",), "v2_recorded": ("kinect_v2",),
+            "both_recorded": ("xbox360", "kinect_v2")}
+_STRETCH = 1000          # samples per run: 33 s at 30 Hz, more than a 30 s run uses
+_STATIC = next(sc for sc in SCENARIOS if sc.name == "static")
+#: the settings of the oracle bound on each log's fitted error model: the slow part takes
+#: thresholds and windows well beyond the white-noise ones to reach a false alarm an hour
+ORACLE = {"hs": (10.0, 14.0, 20.0, 30.0), "window_s": (0.5, 1.0, 2.0, 5.0, 10.0),
+          "levels_mm": (3.5, 4.0, 4.5), "after_s": 30.0}
+
+
+def recorded_noise_runs(folder: Path, pairing: str, *, seed: int
+                        ) -> list[tuple[Any, list]]:
+    """The ``(scenario, frames)`` runs of one pairing (see the module docstring)."""
+    logs = {s: load_static_noise(folder, s) for s in PAIRINGS[pairing]}
+    # as many runs as the Xbox log has stretches, in every pairing
+    n_runs = len(load_static_noise(folder, "xbox360")) // _STRETCH
+    runs = []
+    for r in range(n_runs):
+        seqs = {s: (x[r * _STRETCH:(r + 1) * _STRETCH] if s == "xbox360" else x)
+                for s, x in logs.items()}
+        runs.append((_STATIC, simulate_frames(_STATIC, seed=seed + 7919 * r, noise_seq=seqs)))
+    return runs
+
+
+def _flags_per_min(runs: list[tuple[Any, list]]) -> tuple[float, int]:
+    """Rising edges of the disagreement flag (central's test), per minute of the runs."""
+    from .fusion import central_ticks
+    flags, minutes = 0, 0.0
+    for sc, frames in runs:
+        test, was = CusumDisagreement(), False
+        for t, _ in central_ticks(sc, frames, test, SafetyMonitor(timeout_s=0.5)):
+            up = test.update(t).flagged
+            flags += up and not was
+            was = up
+        minutes += sc.duration_s / 60.0
+    return flags / minutes, flags
+
+
+def recorded_noise_bench(folder: Path = DEFAULT_STATIC, *, seed: int = 2015,
+                         methods: tuple[str, ...] = METHODS, white_runs: int = 24
+                         ) -> dict[str, Any] | None:
+    """The section's JSON (module docstring); None when ``folder`` or a log is absent."""
+    from .fusion import score_runs
+    if not all((Path(folder) / f).is_file() for f in STATIC_LOGS.values()):
+        return None
+    out: dict[str, Any] = {"logs": {}, "pairings": {}, "white_var_mm2": NOISE_VAR,
+                           "oracle": {}}
+    slow = []
+    for s in STATIC_LOGS:
+        x = load_static_noise(folder, s)
+        fit = fit_white_gm(x)
+        if round(fit.slow_var, 2) > 0.01 * fit.white_var:   # a log with no slow part: none
+            slow.append((s, round(fit.slow_var, 2), round(fit.tau_s, 2)))
+            out["oracle"][s] = oracle_bound(fit.white_var + fit.slow_var, seed=seed,
+                                            slow=(fit.slow_var, fit.tau_s), **ORACLE)
+        out["logs"][s] = {
+            "samples": int(x.size), "var_mm2": round(float(x.var()), 3),
+            "block_var_mm2": {n: {"measured": round(v, 3),
+                                  "if_white": round(float(x.var()) / n, 3)}
+                              for n, _, v in block_variance(x)},
+            "fit": {"white_var_mm2": round(fit.white_var, 3),
+                    "slow_var_mm2": round(fit.slow_var, 3), "tau_s": round(fit.tau_s, 3),
+                    "tau_resolved": fit.tau_resolved, "rel_rms": round(fit.rel_rms, 4),
+                    "dt_s_assumed": round(fit.dt_s, 5)}}
+    plus = ImmParams(slow=tuple(slow))
+    out["adaptive+_slow"] = [list(row) for row in slow]
+
+    def scored(runs: list, ms: tuple[str, ...]) -> dict[str, Any]:
+        row: dict[str, Any] = {"runs": len(runs)}
+        for m in ms:
+            row[m] = {k: round(v, 4) for k, v in score_runs(m, runs).items()}
+        row["adaptive+"] = {k: round(v, 4)
+                            for k, v in score_runs("adaptive", runs, params=plus).items()}
+        rate, n = _flags_per_min(runs)
+        row["disagreement_flags"] = n
+        row["disagreement_flags_per_min"] = round(rate, 3)
+        return row
+
+    for name in PAIRINGS:
+        out["pairings"][name] = scored(recorded_noise_runs(folder, name, seed=seed), methods)
+        log.info("bench fusion: recorded noise, %s done", name)
+    white = [(_STATIC, simulate_frames(_STATIC, seed=seed + 7919 * r)) for r in range(white_runs)]
+    out["white"] = scored(white, ("adaptive",))
+    return out
+

@@ -1,0 +1,68 @@
+"""``bench fusion``'s ``recorded_noise``: a head at rest through recorded camera errors."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from fusion_svc.bench.fusion import score_runs
+from fusion_svc.bench.recorded_noise import recorded_noise_bench, recorded_noise_runs
+from fusion_svc.central.fusion_imm import ImmParams
+from fusion_svc.sysid.camera_noise import fit_white_gm, load_static_noise
+from fusion_svc.sysid.data import write_column
+from tests.conftest import shared_data
+
+
+def _logs(folder, *, xbox_slow: float, n: int = 2000):
+    """A stand-in of the static logs: v2 white; Xbox white plus a slow Gauss–Markov part."""
+    rng = np.random.default_rng(7)
+    phi = math.exp(-(1 / 30) / 2.0)
+    b = np.zeros(n)
+    for k in range(1, b.size):
+        b[k] = phi * b[k - 1] + math.sqrt(xbox_slow * (1 - phi ** 2)) * rng.standard_normal()
+    write_column(folder / "xbox_raw_face_depth_mm.csv", 860 + b + 4 * rng.standard_normal(n))
+    write_column(folder / "v2_raw_face_depth_mm.csv", 651 + 3 * rng.standard_normal(1100))
+
+
+def test_absent_logs_skip_the_section(tmp_path):
+    assert recorded_noise_bench(tmp_path) is None
+
+
+def test_runs_take_the_recorded_errors_in_order(tmp_path):
+    _logs(tmp_path, xbox_slow=8.0)
+    runs = recorded_noise_runs(tmp_path, "xbox_recorded", seed=1)
+    assert len(runs) == 2          # two disjoint 1000-sample stretches of the Xbox log
+    x = np.loadtxt(tmp_path / "xbox_raw_face_depth_mm.csv")
+    err = (x - x.mean()) * (700 / 860) ** 2
+    for r, (_, frames) in enumerate(runs):
+        z = [f.z for f in frames if f.sensor == "xbox360"]
+        np.testing.assert_allclose(np.array(z) - 700.0, err[1000 * r:1000 * r + len(z)])
+
+
+def test_section_reports_every_pairing_and_the_slow_model(tmp_path):
+    _logs(tmp_path, xbox_slow=8.0, n=1000)       # one run per pairing
+    doc = recorded_noise_bench(tmp_path, methods=("adaptive",), white_runs=1)
+    assert set(doc["pairings"]) == {"xbox_recorded", "v2_recorded", "both_recorded"}
+    fit = doc["logs"]["xbox360"]["fit"]
+    assert fit["tau_resolved"] and fit["slow_var_mm2"] > 1.0
+    v2 = doc["logs"]["kinect_v2"]["fit"]
+    assert v2["slow_var_mm2"] < 0.05 * v2["white_var_mm2"]
+    row = doc["pairings"]["xbox_recorded"]
+    assert row["runs"] == 1 and {"adaptive", "adaptive+"} <= set(row)
+    # the slow Xbox error makes the white-noise filter too sure; its model makes it less so
+    assert row["adaptive+"]["nees_above"] < row["adaptive"]["nees_above"]
+    assert doc["white"]["runs"] == 1 and "disagreement_flags_per_min" in doc["white"]
+
+
+def test_real_logs_show_the_white_noise_filter_too_sure():
+    folder = shared_data("sensor_logs", "static")
+    runs = recorded_noise_runs(folder, "both_recorded", seed=2015)
+    slow = tuple((s, fit_white_gm(load_static_noise(folder, s)).slow_var,
+                  fit_white_gm(load_static_noise(folder, s)).tau_s)
+                 for s in ("xbox360", "kinect_v2"))
+    plain = score_runs("adaptive", runs)
+    plus = score_runs("adaptive", runs, params=ImmParams(slow=slow))
+    assert plain["nees_above"] > 0.1          # ≈ 22 % of the ticks too sure
+    assert plus["nees_above"] < 0.02 and plus["nees_in_bounds"] > 0.9
