@@ -68,6 +68,16 @@ test alone at the same false-alarm rate (``h`` = 9): 0.82 / 0.75 s. The cross te
 is its four conditions: without the jump and confirmation conditions it was 0.58 / 0.49 s
 but flagged (and named the wrong camera) in a third of slow approaches.
 
+All of this is on the simulator's white noise. On the real cameras' recorded static-target
+errors, which stay off for seconds (:mod:`fusion_svc.sysid.camera_noise`), the same test holds
+the beam 2–3 times a minute with the head at rest (``recorded_noise`` in the bench JSON: 4 and
+6 flags in 2 min, against none in 12 min of white noise), and the information limit moves by
+an order of magnitude: under the Xbox's fitted error model (a slow part of 5.56 mm², τ 1.3 s),
+a test that knows the true depth reaches one false alarm an hour only with a 10 s window, at a
+median delay of 8 s for a 5 mm bias (its CUSUM at h = 10: 12 false alarms a minute). A test
+for the real cameras has to model their slow errors, and cannot be fast for a 5 mm shift of
+the Xbox; that is future work.
+
 Samples of one camera with no new sample of the other wait at most ``max_age_s`` for the
 difference test. The time offset between the cameras' samples (≤ ~17 ms) turns a head speed
 ``ḋ`` into a spurious difference ``ḋ·Δt`` (0.13 mm at the 10 mm raise's peak 7.5 mm/s).

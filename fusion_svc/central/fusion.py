@@ -102,6 +102,29 @@ alike; see :mod:`.disagreement`.
   ``fusion_tau_move_s``.
 - ``ci`` is 15–24 % worse and jumps when ω flips; ``bar-shalom-campo`` is the best of the
   track-only methods (no raw measurements needed: the method to use when ``z`` is not sent).
+- **The real cameras' noise is not white, and every figure above assumes it is.** The
+  simulator's noise is white at the real cameras' static-target variance; the real
+  static-target logs (``../shared/data/srs2015/sensor_logs/static``) have that variance but
+  stay off for seconds: means of 1 s vary 6.3× (Xbox) and 2.3× (v2) what white noise would
+  give (:mod:`fusion_svc.sysid.camera_noise`: Xbox at 700 mm white 18.4 + slow 5.56 mm², τ
+  1.3 s; v2 white 11.4 + 2.2 mm² at τ 35 s, the log's length, not resolved). Played through
+  the bench's trackers and central tick (``recorded_noise`` in the bench JSON, 4 runs of 30 s
+  per pairing; the v2 figures rest on its one 35 s log), ``adaptive`` at rest::
+
+                            in bounds  too sure  fused std
+      simulator (white)       .912      .001     0.46 mm
+      Xbox log, v2 white      .925      .018     0.56 mm
+      v2 log, Xbox white      .804      .130     0.66 mm
+      both logs               .755      .220     0.82 mm
+
+  It averages the slow errors down as if they were white and claims a precision they do not
+  allow; the static std target (≤ 0.5 mm) is not met on the recorded errors by any method
+  (the others: 1.06–1.17 mm). With the slow errors as states
+  (:mod:`.fusion_slow`, ``central.fusion_slow_var_mm2`` / ``fusion_slow_tau_s``, set in
+  ``config/testbed.toml``) it is honest on them: inside the bounds .901 / .973 / .934, never
+  too sure, at the same std (0.60 / 0.65 / 0.77 mm). On the simulator's white noise the same
+  model is too cautious (inside .809, std 0.51 mm): so it is the testbed's setting, not the
+  default, until the simulator's cameras make the slow errors too.
 """
 
 from __future__ import annotations
