@@ -266,6 +266,10 @@ class SimConfig:
     saturation_mA : inlet current above which the flow grows no more
     travel_mm : bladder travel; the head stays within [zero-flow depth − travel, zero-flow depth]
     noise_var_mm2 : per-sensor static-target depth variance, mm² (real cameras)
+    noise_slow_var_mm2, noise_slow_tau_s : per sensor, the part of ``noise_var_mm2`` that is
+        slow (a Gauss–Markov error of this variance, mm², and time constant, s) instead of
+        white; empty (the default): all white. ``config/sim-recorded-noise.toml`` sets the
+        real cameras' fitted values
     dropout_prob : probability that a depth frame has no valid depth at the face
     warmup_drift_mm, warmup_tau_s : depth drift at start, decaying with this time constant
     seed : random seed of the camera noise
@@ -278,6 +282,8 @@ class SimConfig:
     travel_mm: float = 80.0
     noise_var_mm2: Mapping[str, float] = field(
         default_factory=lambda: {"xbox360": 22.7, "kinect_v2": 11.5})
+    noise_slow_var_mm2: Mapping[str, float] = field(default_factory=dict)
+    noise_slow_tau_s: Mapping[str, float] = field(default_factory=dict)
     dropout_prob: float = 0.01
     warmup_drift_mm: float = 3.0
     warmup_tau_s: float = 10.0
@@ -294,6 +300,17 @@ class SimConfig:
         for k, v in self.noise_var_mm2.items():
             _check(k in SENSORS and v >= 0, f"sim.noise_var_mm2.{k}", "a sensor and >= 0", v)
         object.__setattr__(self, "noise_var_mm2", MappingProxyType(dict(self.noise_var_mm2)))
+        for k, v in self.noise_slow_var_mm2.items():
+            _check(k in SENSORS and 0 < v <= self.noise_var_mm2.get(k, 0.0),
+                   f"sim.noise_slow_var_mm2.{k}", f"a sensor and 0 < var <= sim.noise_var_mm2"
+                   f" ({self.noise_var_mm2.get(k)!r})", v)
+        for k, v in self.noise_slow_tau_s.items():
+            _check(k in SENSORS and v > 0, f"sim.noise_slow_tau_s.{k}", "a sensor and > 0 s", v)
+        _check(set(self.noise_slow_var_mm2) == set(self.noise_slow_tau_s),
+               "sim.noise_slow_tau_s", "the sensors of sim.noise_slow_var_mm2 "
+               f"({sorted(self.noise_slow_var_mm2)})", sorted(self.noise_slow_tau_s))
+        for k in ("noise_slow_var_mm2", "noise_slow_tau_s"):
+            object.__setattr__(self, k, MappingProxyType(dict(getattr(self, k))))
 
 
 @dataclass(frozen=True, slots=True)

@@ -83,3 +83,11 @@ def test_testbed_config_loads_and_models_the_cameras_slow_errors():
     assert c.central.fusion == "adaptive"
     from fusion_svc.central.fusion_slow import SlowErrorFuser
     assert isinstance(build_core(c).fuser, SlowErrorFuser)
+
+
+def test_sim_recorded_noise_config_makes_the_testbed_slow_errors():
+    root = Path(__file__).resolve().parents[1] / "config"
+    sim = load_config(root / "sim-recorded-noise.toml").sim
+    central = load_config(root / "testbed.toml").central
+    assert dict(sim.noise_slow_var_mm2) == dict(central.fusion_slow_var_mm2)
+    assert dict(sim.noise_slow_tau_s) == dict(central.fusion_slow_tau_s)

@@ -14,10 +14,13 @@ Haar detector and the real depth extraction run on it:
   .. math:: D(u, v) = z + δ(t) + n_c + s(u, v) + n_p(u, v)
 
   with ``δ(t) = δ₀·e^{-t/τ}`` the warm-up drift, ``n_c ~ N(0, σ_c²)`` one common-mode term per
-  frame, ``s`` a mild face-shape surface (flat over the eyes and face centre, curving back by up
+  frame (plus, where ``SimConfig.noise_slow_var_mm2`` names the sensor, a slow Gauss–Markov
+  error ``b(t)`` of that variance and time constant ``noise_slow_tau_s``: the real cameras'
+  errors stay off for seconds, :mod:`fusion_svc.sysid.camera_noise`; ``b`` is a fixed seeded
+  path of the camera's time, held over 1/120 s steps, so rendering stays pure), ``s`` a mild face-shape surface (flat over the eyes and face centre, curving back by up
   to :data:`SHAPE_DEPTH_MM` at the rim) and ``n_p ~ N(0, σ_p²)`` small per-pixel noise.
   ``σ_c²`` is chosen so that the median-of-a-window measurement has the configured variance
-  ``SimConfig.noise_var_mm2[sensor]``: ``σ_c² = V − (π/2)·σ_p²/N − q²/12`` (``N`` pixels in a
+  ``SimConfig.noise_var_mm2[sensor]``: ``σ_c² = V − σ_b² − (π/2)·σ_p²/N − q²/12`` (``N`` pixels in a
   depth window, ``q`` the local Xbox quantisation step). On the Xbox, depth is quantised through
   the Kinect-360 disparity model (:mod:`fusion_svc.local_tracker.kinect360`). With probability
   ``SimConfig.dropout_prob`` a frame has no valid depth on the head at all.
@@ -150,6 +153,27 @@ def _rot(cx: float, cy: float, roll_deg: float):
     return lambda x, y: (cx + c * (x - cx) - s * (y - cy), cy + s * (x - cx) + c * (y - cy))
 
 
+class _SlowPath:
+    """A stationary Gauss–Markov path ``b(t)`` (variance ``var`` mm², time constant ``tau``
+    s), on a grid of ``step`` s from ``t = 0``, drawn in chunks as time goes on: a function of
+    ``t`` (the same ``t`` gives the same value, whatever was asked before)."""
+
+    def __init__(self, var: float, tau: float, rng: np.random.Generator, *,
+                 step: float = 1 / 120, chunk: int = 12000) -> None:
+        self.var, self.phi, self.step, self.chunk = var, math.exp(-step / tau), step, chunk
+        self.rng = rng
+        self.path = np.array([math.sqrt(var) * rng.standard_normal()])
+
+    def __call__(self, t_s: float) -> float:
+        from scipy.signal import lfilter
+        k = max(0, int(t_s / self.step))
+        while k >= self.path.size:
+            w = math.sqrt(self.var * (1 - self.phi ** 2)) * self.rng.standard_normal(self.chunk)
+            more = lfilter([1.0], [1.0, -self.phi], w, zi=[self.phi * self.path[-1]])[0]
+            self.path = np.concatenate([self.path, more])
+        return float(self.path[k])
+
+
 class SimCamera:
     """Renderer of one simulated camera.
 
@@ -172,6 +196,10 @@ class SimCamera:
                                             self.model.quantise) for _ in range(4)]
         self._face_cache: dict[tuple[int, float], tuple[np.ndarray, np.ndarray]] = {}
         self._shape_cache: dict[tuple[int, float], tuple[np.ndarray, np.ndarray]] = {}
+        self.slow_var_mm2 = float(sim_cfg.noise_slow_var_mm2.get(sensor, 0.0))
+        self._slow = (None if self.slow_var_mm2 <= 0 else _SlowPath(
+            self.slow_var_mm2, sim_cfg.noise_slow_tau_s[sensor],
+            np.random.default_rng([sim_cfg.seed, 2000 + SENSORS.index(sensor)])))
 
     def rng(self) -> np.random.Generator:
         """The camera's noise generator, seeded by ``(SimConfig.seed, sensor index)``."""
@@ -180,7 +208,8 @@ class SimCamera:
     def common_var_mm2(self, depth_mm: float) -> float:
         """σ_c², mm², so that the window-median measurement has variance ``noise_var_mm2``."""
         n = _CAL_WINDOW_PX * _CAL_WINDOW_PX
-        v = self.noise_var_mm2 - (math.pi / 2) * self.pixel_sigma_mm ** 2 / n
+        v = (self.noise_var_mm2 - self.slow_var_mm2
+             - (math.pi / 2) * self.pixel_sigma_mm ** 2 / n)
         if self.model.quantise:
             r = mm_to_raw11(depth_mm)
             q = float(raw11_depth_mm(r - 1) - raw11_depth_mm(r))
@@ -232,6 +261,8 @@ class SimCamera:
         yd0 = int(round(dcy - shape.shape[0] / 2))
         drift = self.sim.warmup_drift_mm * math.exp(-max(t_s, 0.0) / self.sim.warmup_tau_s)
         z = truth_mm + drift + rng.normal(0.0, math.sqrt(self.common_var_mm2(truth_mm)))
+        if self._slow is not None:
+            z += self._slow(t_s)
         _paste_depth(depth, shape, mask, xd0, yd0, z, self.pixel_sigma_mm, rng,
                      quantise=m.quantise, dropout=dropout)
         return SimFrame(colour, depth, m.colour_to_depth, float(truth_mm), face_box,

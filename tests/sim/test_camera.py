@@ -67,6 +67,31 @@ def test_measured_depth_variance_matches_config(sensor):
     assert z.mean() == pytest.approx(700.0, abs=1.0)
 
 
+def test_slow_error_keeps_the_variance_and_is_not_white():
+    """Part of the variance slow (the real Xbox's fit): the same total, but 1 s means vary
+    several times what white noise would give; the slow path is a function of time."""
+    cam = _camera("xbox360", dropout_prob=0.0, noise_slow_var_mm2={"xbox360": 5.56},
+                  noise_slow_tau_s={"xbox360": 1.31})
+    rng = np.random.default_rng(8)
+    z = np.array([_eye_depth(cam.render(700.0, 60 + k / 30, rng)) for k in range(900)])
+    assert z.var() == pytest.approx(CFG.sim.noise_var_mm2["xbox360"], rel=0.3)
+    means = z.reshape(30, 30).mean(axis=1)
+    assert means.var(ddof=1) > 2.5 * z.var() / 30
+    assert cam._slow(61.0) == cam._slow(61.0) != cam._slow(62.0)
+
+
+@pytest.mark.parametrize("sim,match", [
+    ({"noise_slow_var_mm2": {"xbox360": 30.0}, "noise_slow_tau_s": {"xbox360": 1.0}},
+     "0 < var <= sim.noise_var_mm2"),
+    ({"noise_slow_var_mm2": {"xbox360": 3.0}}, "sim.noise_slow_tau_s expected the sensors"),
+], ids=["more-than-total", "no-tau"])
+def test_bad_slow_error_settings_are_refused(sim, match):
+    from fusion_svc.config import config_from_dict
+    from fusion_svc.errors import ConfigError
+    with pytest.raises(ConfigError, match=match):
+        config_from_dict({"sim": sim})
+
+
 def test_seeded_frames_repeat():
     a = _camera("xbox360").render(700.0, 1.0, np.random.default_rng(3))
     b = _camera("xbox360").render(700.0, 1.0, np.random.default_rng(3))
