@@ -33,7 +33,8 @@ def test_bench_json_shape(tmp_path, monkeypatch):
         quiet_runs=1, mc_runs=mc_runs))
     out = tmp_path / "fusion.json"
     args = argparse.Namespace(json=str(out), seed=7, tracks=tmp_path / "absent", mc_runs=2,
-                              recording=[], ident=tmp_path / "absent")
+                              recording=[], ident=tmp_path / "absent",
+                              static=tmp_path / "absent")
     assert bench.run(args) == 0
     doc = json.loads(out.read_text())
     assert doc["default"] in METHODS and doc["settings"]["mc_runs"] == 2
@@ -44,6 +45,7 @@ def test_bench_json_shape(tmp_path, monkeypatch):
     assert row["centralized"]["rmse_ratio_vs_centralized"] == 1.0
     assert doc["real_data"].startswith("skipped")
     assert doc["command_model"].startswith("skipped")
+    assert doc["recorded_noise"].startswith("skipped")
     dis = doc["disagreement"]
     assert set(dis["tests"]) == {"cusum+cross", "cusum", "chi2-tracks"}
     for row in dis["tests"].values():

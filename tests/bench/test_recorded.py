@@ -92,7 +92,8 @@ def test_the_bench_command_scores_a_recording(tmp_path, monkeypatch):
     monkeypatch.setattr(bench, "run_bench", lambda seed, mc_runs: {"scenarios": {}})
     out = tmp_path / "b.json"
     args = argparse.Namespace(json=str(out), seed=1, mc_runs=1, tracks=tmp_path / "absent",
-                              ident=tmp_path / "absent", recording=[rec])
+                              ident=tmp_path / "absent", recording=[rec],
+                              static=tmp_path / "absent")
     assert bench.run(args) == 0
     doc = json.loads(out.read_text())
     (row,) = doc["recorded"]
