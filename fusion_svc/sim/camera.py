@@ -155,23 +155,37 @@ def _rot(cx: float, cy: float, roll_deg: float):
 
 class _SlowPath:
     """A stationary Gauss–Markov path ``b(t)`` (variance ``var`` mm², time constant ``tau``
-    s), on a grid of ``step`` s from ``t = 0``, drawn in chunks as time goes on: a function of
-    ``t`` (the same ``t`` gives the same value, whatever was asked before)."""
+    s) on a grid of ``step`` s from ``t = 0``: a function of ``t`` (the same ``t`` gives the
+    same value whatever was asked before). Drawn in chunks of ``chunk`` steps, chunk ``k`` from
+    its own generator ``(seed, k)`` and the end of chunk ``k − 1``; only each chunk's end and
+    the chunk last used are kept, so a tracker that runs for hours holds a few kB."""
 
-    def __init__(self, var: float, tau: float, rng: np.random.Generator, *,
+    def __init__(self, var: float, tau: float, seed: tuple[int, ...], *,
                  step: float = 1 / 120, chunk: int = 12000) -> None:
         self.var, self.phi, self.step, self.chunk = var, math.exp(-step / tau), step, chunk
-        self.rng = rng
-        self.path = np.array([math.sqrt(var) * rng.standard_normal()])
+        self.seed = tuple(seed)
+        b0 = math.sqrt(var) * np.random.default_rng(self.seed + (0,)).standard_normal()
+        self._ends = [b0]                  # b just before chunk k starts, k = 0, 1, …
+        self._cached: tuple[int, np.ndarray] | None = None
+
+    def _chunk(self, k: int) -> np.ndarray:
+        from scipy.signal import lfilter
+        if self._cached is not None and self._cached[0] == k:
+            return self._cached[1]
+        while len(self._ends) <= k:        # the ends up to chunk k, each from the one before
+            self._ends.append(float(self._draw(len(self._ends) - 1, lfilter)[-1]))
+        path = self._draw(k, lfilter)
+        self._cached = (k, path)
+        return path
+
+    def _draw(self, k: int, lfilter) -> np.ndarray:
+        rng = np.random.default_rng(self.seed + (k + 1,))
+        w = math.sqrt(self.var * (1 - self.phi ** 2)) * rng.standard_normal(self.chunk)
+        return lfilter([1.0], [1.0, -self.phi], w, zi=[self.phi * self._ends[k]])[0]
 
     def __call__(self, t_s: float) -> float:
-        from scipy.signal import lfilter
-        k = max(0, int(t_s / self.step))
-        while k >= self.path.size:
-            w = math.sqrt(self.var * (1 - self.phi ** 2)) * self.rng.standard_normal(self.chunk)
-            more = lfilter([1.0], [1.0, -self.phi], w, zi=[self.phi * self.path[-1]])[0]
-            self.path = np.concatenate([self.path, more])
-        return float(self.path[k])
+        n = max(0, int(t_s / self.step))
+        return float(self._chunk(n // self.chunk)[n % self.chunk])
 
 
 class SimCamera:
@@ -199,7 +213,7 @@ class SimCamera:
         self.slow_var_mm2 = float(sim_cfg.noise_slow_var_mm2.get(sensor, 0.0))
         self._slow = (None if self.slow_var_mm2 <= 0 else _SlowPath(
             self.slow_var_mm2, sim_cfg.noise_slow_tau_s[sensor],
-            np.random.default_rng([sim_cfg.seed, 2000 + SENSORS.index(sensor)])))
+            (sim_cfg.seed, 2000 + SENSORS.index(sensor))))
 
     def rng(self) -> np.random.Generator:
         """The camera's noise generator, seeded by ``(SimConfig.seed, sensor index)``."""

@@ -80,6 +80,17 @@ def test_slow_error_keeps_the_variance_and_is_not_white():
     assert cam._slow(61.0) == cam._slow(61.0) != cam._slow(62.0)
 
 
+def test_slow_path_is_a_function_of_time_and_holds_little():
+    from fusion_svc.sim.camera import _SlowPath
+    ts = [0.0, 0.5, 99.99, 100.0, 250.0, 3600.0]
+    fwd = _SlowPath(2.2, 35.0, (1, 2))
+    a = [fwd(t) for t in ts]
+    back = _SlowPath(2.2, 35.0, (1, 2))
+    assert [back(t) for t in reversed(ts)][::-1] == a
+    assert len(fwd._ends) == 37          # one float per 100 s chunk, after an hour
+    assert abs(fwd(100.0) - fwd(99.99)) < 0.2   # continuous across a chunk's end
+
+
 @pytest.mark.parametrize("sim,match", [
     ({"noise_slow_var_mm2": {"xbox360": 30.0}, "noise_slow_tau_s": {"xbox360": 1.0}},
      "0 < var <= sim.noise_var_mm2"),
