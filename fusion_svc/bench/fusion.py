@@ -294,8 +294,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", required=True, metavar="OUT", help="write the results here")
     p.add_argument("--seed", type=int, default=2015, help="random seed (default 2015)")
     p.add_argument("--mc-runs", type=_positive_int, default=24, metavar="N",
-                   help="Monte-Carlo runs per scenario (default 24, ~5 min; the NEES fractions "
-                        "of the slow adaptive filter vary by about ±0.03 between batches of 8)")
+                   help="Monte-Carlo runs per scenario (default 24: the whole bench takes ~7 min; "
+                        "the NEES fractions of the slow adaptive filter vary by about ±0.03 "
+                        "between batches of 8)")
     p.add_argument("--recording", type=Path, action="append", default=[], metavar="FILE",
                    help="also score every method on this recording of a simulated run (e.g. "
                         "a demo's run.msgpack: the real trackers in the loop); repeatable")
