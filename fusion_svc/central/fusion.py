@@ -124,7 +124,10 @@ alike; see :mod:`.disagreement`.
   ``config/testbed.toml``) it is honest on them: inside the bounds .901 / .973 / .934, never
   too sure, at the same std (0.60 / 0.65 / 0.77 mm). On the simulator's white noise the same
   model is too cautious (inside .809, std 0.51 mm): so it is the testbed's setting, not the
-  default, until the simulator's cameras make the slow errors too.
+  default, until the simulator's cameras make the slow errors too. They can
+  (``config/sim-recorded-noise.toml``); on a 60 s demo so configured, replayed with
+  ``bench fusion --recording``, ``adaptive`` is inside the bounds 50 % of the time (the rest
+  too sure) at 1.9 mm RMSE, with the slow-error states 91 % at 1.26 mm (one run).
 """
 
 from __future__ import annotations
