@@ -46,6 +46,7 @@ import numpy as np
 
 from .. import motion
 from ..central.fusion import DEFAULT_METHOD, METHODS, make_fuser
+from ..central.fusion_imm import ImmParams
 from ..central.disagreement import CusumDisagreement
 from ..central.safety import CameraGate, SafetyMonitor
 from ..wire import TrackFrame
@@ -326,15 +327,18 @@ def run(args: argparse.Namespace) -> int:
     for path in args.recording:        # a bad file fails now, not after minutes of bench
         recorded_run(path)
     doc = run_bench(seed=args.seed, mc_runs=args.mc_runs)
-    if args.recording:
-        # from 30 s: three time constants of the sim cameras' common warm-up drift
-        # (sim.warmup_tau_s = 10 s), which no fusion can see
-        doc["recorded"] = [{"all": score_recording(p),
-                            "from_30_s": score_recording(p, skip_s=30.0)}
-                           for p in args.recording]
     from .recorded_noise import recorded_noise_bench
     noise = recorded_noise_bench(Path(args.static), seed=args.seed)
     doc["recorded_noise"] = noise if noise is not None else f"skipped: {args.static} not found"
+    if args.recording:
+        # with the real logs: also adaptive with their fitted slow errors as states
+        plus = {} if noise is None else {"adaptive+": ("adaptive", ImmParams(
+            slow=tuple(tuple(row) for row in noise["adaptive+_slow"])))}
+        # from 30 s: three time constants of the sim cameras' common warm-up drift
+        # (sim.warmup_tau_s = 10 s), which no fusion can see
+        doc["recorded"] = [{"all": score_recording(p, variants=plus),
+                            "from_30_s": score_recording(p, skip_s=30.0, variants=plus)}
+                           for p in args.recording]
     real = replay_real_tracks(Path(args.tracks))
     doc["real_data"] = real if real is not None else f"skipped: {args.tracks} not found"
     cmd = command_model_check(Path(args.ident))

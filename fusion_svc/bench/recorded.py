@@ -20,7 +20,7 @@ from __future__ import annotations
 import logging
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Mapping
 
 import numpy as np
 
@@ -95,7 +95,8 @@ def recorded_run(path: str | Path) -> tuple[Scenario, list[TrackFrame], int]:
 
 
 def score_recording(path: str | Path, *, methods: tuple[str, ...] = METHODS,
-                    skip_s: float = 0.0) -> dict[str, Any]:
+                    skip_s: float = 0.0,
+                    variants: Mapping[str, tuple[str, Any]] | None = None) -> dict[str, Any]:
     """Every method of ``methods`` on a recording (see the module docstring).
 
     Parameters
@@ -104,6 +105,8 @@ def score_recording(path: str | Path, *, methods: tuple[str, ...] = METHODS,
     methods : fusion method names
     skip_s : float, s since the first capture: score from ``max(3 s, skip_s)`` on (the
         filters are fed every frame from the start)
+    variants : name → ``(method, params)``: further settings of a method, scored beside
+        ``methods`` under their own names (e.g. ``adaptive+``, the slow-error states)
 
     Returns
     -------
@@ -124,6 +127,8 @@ def score_recording(path: str | Path, *, methods: tuple[str, ...] = METHODS,
         return out
     try:
         res = {m: score_runs(m, [(sc, frames)], score_from=score_from) for m in methods}
+        for name, (m, params) in (variants or {}).items():
+            res[name] = score_runs(m, [(sc, frames)], params=params, score_from=score_from)
     except ValueError as exc:
         out["methods"] = f"not scored: {exc}"
         return out

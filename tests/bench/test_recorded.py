@@ -65,6 +65,21 @@ def test_a_recording_scores_like_the_same_run_in_the_bench(tmp_path):
     assert abs(warm["rmse_mm"] - cold["rmse_mm"]) > 1e-4
 
 
+def test_a_variant_is_scored_beside_the_methods(tmp_path):
+    from fusion_svc.central.fusion_imm import ImmParams
+    sc = Scenario("s", _drift, duration_s=10.0)
+    frames = simulate_frames(sc, seed=6)
+    path = tmp_path / "run.msgpack"
+    _write(path, frames)
+    p = ImmParams(slow=(("kinect_v2", 2.0, 30.0),))
+    res = score_recording(path, methods=("adaptive",), variants={"adaptive+": ("adaptive", p)})
+    rsc, rframes, _ = recorded_run(path)
+    assert set(res["methods"]) == {"adaptive", "adaptive+"}
+    direct = bench.score_runs("adaptive", [(rsc, rframes)], params=p)
+    assert res["methods"]["adaptive+"]["rmse_mm"] == pytest.approx(direct["rmse_mm"], abs=1e-5)
+    assert res["methods"]["adaptive+"]["rmse_mm"] != res["methods"]["adaptive"]["rmse_mm"]
+
+
 def test_a_recording_with_no_fused_estimate_is_not_scored(tmp_path):
     from dataclasses import replace
     frames = simulate_frames(Scenario("d", _drift, duration_s=10.0), seed=7)
