@@ -42,9 +42,10 @@ from ..central.disagreement import CusumDisagreement
 from ..central.fusion import METHODS
 from ..central.fusion_imm import ImmParams
 from ..central.safety import SafetyMonitor
-from ..sysid.camera_noise import STATIC_LOGS, block_variance, fit_white_gm, load_static_noise
+from ..sysid.camera_noise import (STATIC_LOGS, block_variance, fit_white_gm, load_static_noise,
+                                  tracker_accepted)
 from .disagreement import oracle_bound
-from .scenarios import NOISE_VAR, SCENARIOS, simulate_frames
+from .scenarios import NOISE_VAR, R_FILTER, SCENARIOS, simulate_frames
 
 __all__ = ["DEFAULT_STATIC", "PAIRINGS", "recorded_noise_runs", "recorded_noise_bench"]
 
@@ -102,7 +103,7 @@ def recorded_noise_bench(folder: Path = DEFAULT_STATIC, *, seed: int = 2015,
     slow = []
     for s in STATIC_LOGS:
         x = load_static_noise(folder, s)
-        fit = fit_white_gm(x)
+        fit = fit_white_gm(tracker_accepted(x, R_FILTER[s]))   # what the trackers pass on
         if round(fit.slow_var, 2) > 0.01 * fit.white_var:   # a log with no slow part: none
             slow.append((s, round(fit.slow_var, 2), round(fit.tau_s, 2)))
             out["oracle"][s] = oracle_bound(fit.white_var + fit.slow_var, seed=seed,

@@ -19,7 +19,9 @@ variance ``V(m) = σ_w²/m + σ_b² g(m)``,
 and the sample variance (ddof 1) of ``N`` non-overlapping block means of width ``n``, taken
 about their common mean, has expectation ``N/(N−1)·(V(n) − V(nN))`` exactly (the log's own
 mean takes out what the blocks share). That is what is fitted, by weighted least squares in
-``(σ_w², σ_b²)`` (relative residuals) over a grid of ``τ`` up to the log's own length. A
+``(σ_w², σ_b²)`` over a grid of ``τ`` up to the log's own length: each width's relative
+residual weighted by ``√((N−1)/2)``, the inverse of the relative standard error of a variance
+from ``N`` blocks (a width of 10 blocks is known to ±47 %, of 4489 to ±2 %). A
 best ``τ`` at that top is not resolved: the log cannot tell a slower process from a drift,
 and the fit says so (``tau_resolved`` False: ``slow_var`` is then what the log shows over its
 length, and a slower process could be larger).
@@ -39,7 +41,7 @@ import numpy as np
 from .data import read_column
 
 __all__ = ["STATIC_LOGS", "LOG_DEPTH_MM", "block_variance", "gm_mean_factor", "WhiteGM",
-           "fit_white_gm", "load_static_noise"]
+           "fit_white_gm", "tracker_accepted", "load_static_noise"]
 
 #: the raw face-depth logs of a static target, per sensor (data README, sensor_logs/static)
 STATIC_LOGS = {"xbox360": "xbox_raw_face_depth_mm.csv", "kinect_v2": "v2_raw_face_depth_mm.csv"}
@@ -79,9 +81,9 @@ def gm_mean_factor(m: float | np.ndarray, phi: float) -> np.ndarray:
 class WhiteGM:
     """A fitted error model: white ``white_var`` (mm²) plus Gauss–Markov ``slow_var`` (mm²)
     of time constant ``tau_s`` (s, at sample period ``dt_s``); ``tau_resolved`` is False when
-    the best ``τ`` is at the top of the grid, the log's length (too short to tell a slower
-    process from a drift), or there is no slow part; ``rel_rms`` the fit's relative rms
-    residual."""
+    the best ``τ`` is at an end of the grid (at the top, the log's length: too short to tell a
+    slower process from a drift; at the bottom: a slow part no slower than white noise) or
+    there is no slow part; ``rel_rms`` the fit's relative rms residual (unweighted)."""
 
     white_var: float
     slow_var: float
@@ -116,19 +118,24 @@ def fit_white_gm(x: np.ndarray, *, dt_s: float = 1 / 30,
     top = x.size * dt_s
     taus = np.geomspace(0.05, top, 121) if taus_s is None else np.asarray(taus_s, float)
     k = N / (N - 1)
+    sw = np.sqrt((N - 1) / 2)                  # 1 / relative standard error of each s²
     best = None
     for tau in taus:
         phi = math.exp(-dt_s / tau)
         a = k * (1 / n - 1 / (n * N))                       # white
         c = k * (gm_mean_factor(n, phi) - gm_mean_factor(n * N, phi))
-        A = np.stack([a / s2, c / s2], axis=1)
-        coef = _nnls2(A, np.ones_like(s2))
-        r = float(np.sqrt(np.mean((A @ coef - 1.0) ** 2)))
+        A = np.stack([a / s2 * sw, c / s2 * sw], axis=1)
+        coef = _nnls2(A, sw)
+        r = float(np.sum((A @ coef - sw) ** 2))
         if best is None or r < best[0]:
             best = (r, tau, coef)
-    r, tau, (w, b) = best
+    _, tau, (w, b) = best
+    phi = math.exp(-dt_s / tau)
+    model = k * (w * (1 / n - 1 / (n * N))
+                 + b * (gm_mean_factor(n, phi) - gm_mean_factor(n * N, phi)))
+    rel = float(np.sqrt(np.mean((model / s2 - 1.0) ** 2)))
     return WhiteGM(white_var=float(w), slow_var=float(b), tau_s=float(tau), dt_s=dt_s,
-                   tau_resolved=bool(tau < taus[-1] and b > 0.01 * w), rel_rms=r)
+                   tau_resolved=bool(taus[0] < tau < taus[-1] and b > 0.01 * w), rel_rms=rel)
 
 
 def _nnls2(A: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -142,6 +149,14 @@ def _nnls2(A: np.ndarray, y: np.ndarray) -> np.ndarray:
         cj = max(0.0, float(col @ y / (col @ col)))
         cands.append(np.array([cj, 0.0]) if j == 0 else np.array([0.0, cj]))
     return min(cands, key=lambda c: float(np.sum((A @ c - y) ** 2)))
+
+
+def tracker_accepted(x: np.ndarray, R: float, *, gate_nis: float = 25.0) -> np.ndarray:
+    """The samples of an error series at rest that a tracker would accept: within
+    ``√(gate_nis · R)`` (5σ of the declared variance ``R``, mm²) of the series' median, its
+    prediction for a target at rest. What the fusion sees, and what is fitted."""
+    x = np.asarray(x, dtype=float)
+    return x[np.abs(x - np.median(x)) <= math.sqrt(gate_nis * R)]
 
 
 def load_static_noise(folder: Path, sensor: str, *, depth_mm: float = 700.0) -> np.ndarray:

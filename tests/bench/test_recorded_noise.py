@@ -10,7 +10,7 @@ import pytest
 from fusion_svc.bench.fusion import score_runs
 from fusion_svc.bench.recorded_noise import recorded_noise_bench, recorded_noise_runs
 from fusion_svc.central.fusion_imm import ImmParams
-from fusion_svc.sysid.camera_noise import fit_white_gm, load_static_noise
+from fusion_svc.sysid.camera_noise import fit_white_gm, load_static_noise, tracker_accepted
 from fusion_svc.sysid.data import write_column
 from tests.conftest import shared_data
 
@@ -59,9 +59,9 @@ def test_section_reports_every_pairing_and_the_slow_model(tmp_path):
 def test_real_logs_show_the_white_noise_filter_too_sure():
     folder = shared_data("sensor_logs", "static")
     runs = recorded_noise_runs(folder, "both_recorded", seed=2015)
-    slow = tuple((s, fit_white_gm(load_static_noise(folder, s)).slow_var,
-                  fit_white_gm(load_static_noise(folder, s)).tau_s)
-                 for s in ("xbox360", "kinect_v2"))
+    fits = {s: fit_white_gm(tracker_accepted(load_static_noise(folder, s), R))
+            for s, R in (("xbox360", 70.0), ("kinect_v2", 60.0))}
+    slow = tuple((s, f.slow_var, f.tau_s) for s, f in fits.items())
     plain = score_runs("adaptive", runs)
     plus = score_runs("adaptive", runs, params=ImmParams(slow=slow))
     assert plain["nees_above"] > 0.1          # ≈ 22 % of the ticks too sure

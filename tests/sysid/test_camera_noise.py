@@ -7,7 +7,7 @@ import pytest
 
 from fusion_svc.errors import ConfigError
 from fusion_svc.sysid.camera_noise import (block_variance, fit_white_gm, gm_mean_factor,
-                                           load_static_noise)
+                                           load_static_noise, tracker_accepted)
 from tests.conftest import shared_data
 
 
@@ -87,6 +87,10 @@ def test_real_logs_are_not_white():
         assert v30 > 2.0 * np.var(x) / 30
     fx = fit_white_gm(xb)
     assert fx.tau_resolved and 0.5 < fx.tau_s < 5 and 3 < fx.slow_var < 9
+    # the trackers' gate (5σ of R = 60 mm²) takes one v2 sample out: a quarter of its variance
+    v2g = tracker_accepted(v2, 60.0)
+    assert v2.size - v2g.size == 1 and np.var(v2g) < 0.8 * np.var(v2)
+    assert tracker_accepted(xb, 70.0).size == xb.size
 
 
 def test_testbed_config_holds_the_fitted_slow_errors():
@@ -95,7 +99,7 @@ def test_testbed_config_holds_the_fitted_slow_errors():
     from fusion_svc.config import load_config
     folder = shared_data("sensor_logs", "static")
     c = load_config(Path(__file__).resolve().parents[2] / "config" / "testbed.toml").central
-    for s in ("xbox360", "kinect_v2"):
-        fit = fit_white_gm(load_static_noise(folder, s))
+    for s, R in (("xbox360", 70.0), ("kinect_v2", 60.0)):   # the trackers' declared R
+        fit = fit_white_gm(tracker_accepted(load_static_noise(folder, s), R))
         assert c.fusion_slow_var_mm2[s] == pytest.approx(fit.slow_var, abs=0.01)
-        assert c.fusion_slow_tau_s[s] == pytest.approx(fit.tau_s, abs=0.05)
+        assert c.fusion_slow_tau_s[s] == pytest.approx(fit.tau_s, abs=0.01)
