@@ -2,8 +2,8 @@
 
 The real cameras' depth errors are not white: a static target's depth stays off by a
 millimetre or two for seconds (:mod:`fusion_svc.sysid.camera_noise`; the Xbox's error has a
-slow part of ≈ 5.5 mm² with τ ≈ 1.3 s at 700 mm, the v2's ≈ 0.6 mm² over its whole 35 s
-log). A filter that takes them for white noise averages them down that it cannot, and claims a
+slow part of ≈ 6 mm² with τ ≈ 1 s at 700 mm, the v2's ≈ 0.8 mm² with τ ≈ 2 s, from a log
+of only 35 s). A filter that takes them for white noise averages down what it cannot, and claims a
 precision it does not have (``bench fusion``'s ``recorded_noise`` section measures it). The
 textbook remedy for coloured measurement noise (Bryson & Johansen 1965; Gelb 1974, §4.5) is to
 make it a state: with ``ImmParams.slow`` set, each listed camera ``i`` gets a bias ``b_i``,
@@ -13,13 +13,19 @@ make it a state: with ``ImmParams.slow`` set, each listed camera ``i`` gets a bi
     b_i(t+Δt) = φ_i b_i(t) + w_i,\\quad φ_i = e^{−Δt/τ_i},\\quad
     \\operatorname{var} w_i = σ_i^2 (1 − φ_i^2),\\qquad z_i = d + b_i + v_i,
 
-the white part ``v_i`` of variance ``R̂_i − σ_i²`` (``R̂_i``, the innovation-based estimate of
-:class:`~fusion_svc.central.noise.NoiseEstimator`, measures the whole error; floored at a
-quarter of ``R̂_i``). Both IMM models share the bias dynamics; state
-``[d, ḋ, b_1, …]``, the mixing and mode probabilities exactly as in :mod:`.fusion_imm`. The
-output is the marginal of ``[d, ḋ]``: the part of the cameras' slow errors that no amount of
-averaging removes stays in ``P_dd``. With ``slow`` empty, ``adaptive`` is the two-state
-filter of :mod:`.fusion_imm` (faster, plain floats); this one uses numpy (4×4).
+the white part ``v_i`` of variance ``R̂_i``, the innovation-based estimate of
+:class:`~fusion_svc.central.noise.NoiseEstimator`. That estimate sees little of a slow error:
+the trackers are fast and follow it, so their innovations hold mostly the white part (on
+white 18.4 + slow 5.56 mm², τ 1.3 s, ``R̂`` comes out at 19.5 mm²; with τ 35 s, at the white
+part itself). ``R̂_i`` is therefore taken for the white part as it is (a little cautious for
+a fast slow error); subtracting ``σ_i²`` from it would understate the white part by a
+quarter. Both IMM models share the bias dynamics; state ``[d, ḋ, b_1, …]``, the mixing and
+mode probabilities exactly as in :mod:`.fusion_imm`. The filter starts at the first frame's
+depth, which holds that camera's bias: its depth error and bias state start correlated
+(``P_db = −σ_i²``). The output is the marginal of ``[d, ḋ]``: the part of the cameras' slow
+errors that no amount of averaging removes stays in ``P_dd``. With ``slow`` empty,
+``adaptive`` is the two-state filter of :mod:`.fusion_imm` (faster, plain floats); this one
+uses numpy (4×4).
 """
 
 from __future__ import annotations
@@ -59,6 +65,9 @@ class SlowErrorFuser(AdaptiveFuser):
         P[:2, :2] = frame.P
         for i, var, _ in self._slow.values():
             P[i, i] = var
+        if frame.sensor in self._slow:          # x[0] = z = d + b + v: its error holds b
+            i, var, _ = self._slow[frame.sensor]
+            P[0, i] = P[i, 0] = -min(var, 0.99 * P[0, 0])
         return ImmState(frame.t_capture, ((x, P), (x.copy(), P.copy())), (0.5, 0.5))
 
     def _transition(self, dt: float, q: float) -> tuple[np.ndarray, np.ndarray]:
@@ -90,9 +99,7 @@ class SlowErrorFuser(AdaptiveFuser):
         H = np.zeros(self._dim)
         H[0] = 1.0
         if sensor in self._slow:
-            i, var, _ = self._slow[sensor]
-            H[i] = 1.0
-            R = max(R - var, 0.25 * R)
+            H[self._slow[sensor][0]] = 1.0
         out, logL = [], []
         for x, P in s.models:
             PH = P @ H
