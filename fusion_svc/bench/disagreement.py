@@ -220,7 +220,7 @@ def disagreement_stats(*, seed: int, runs: int = 10, quiet_s: float = 600.0, qui
 
 def oracle_bound(R: float, *, seed: int, rate_hz: float = 30.0, bias_mm: float = BIAS_MM,
                  hs: tuple[float, ...] = (6.0, 8.0, 10.0, 12.0),
-                 window_s: float | tuple[float, ...] = 0.5,
+                 window_s: float | tuple[float, ...] | list[float] = 0.5,
                  levels_mm: tuple[float, ...] = (4.0, 4.5, 5.0),
                  runs: int = 300, quiet_s: float = 3600.0,
                  slow: tuple[float, float] | None = None, after_s: float = 4.0
@@ -249,7 +249,7 @@ def oracle_bound(R: float, *, seed: int, rate_hz: float = 30.0, bias_mm: float =
     n_after = int(after_s * rate_hz)
     shifted = bias_mm + sd * rng.standard_normal((runs, n_after))
     quiet = sd * rng.standard_normal(int(quiet_s * rate_hz))
-    windows = window_s if isinstance(window_s, tuple) else (window_s,)
+    windows = tuple(window_s) if isinstance(window_s, (tuple, list)) else (window_s,)
     n_max = max(int(round(w * rate_hz)) for w in windows)
     gm_pre = np.zeros((runs, n_max))
     if slow is not None:

@@ -45,6 +45,7 @@ import cv2
 import numpy as np
 
 from ..config import SENSORS, SensorConfig, SimConfig
+from ..errors import ConfigError
 from ..local_tracker.kinect360 import mm_to_raw11, raw11_depth_mm
 
 __all__ = ["FACE_WIDTH_MM", "SHAPE_DEPTH_MM", "CameraModel", "camera_model", "SimFrame",
@@ -214,6 +215,11 @@ class SimCamera:
         self._slow = (None if self.slow_var_mm2 <= 0 else _SlowPath(
             self.slow_var_mm2, sim_cfg.noise_slow_tau_s[sensor],
             (sim_cfg.seed, 2000 + SENSORS.index(sensor))))
+        if self._slow is not None and self.common_var_mm2(sim_cfg.rest_mm) <= 0:
+            raise ConfigError(
+                f"sim.noise_slow_var_mm2.{sensor}: expected less than the part of "
+                f"sim.noise_var_mm2.{sensor} ({self.noise_var_mm2:g} mm²) left after the "
+                f"per-pixel noise and quantisation, found {self.slow_var_mm2:g}")
 
     def rng(self) -> np.random.Generator:
         """The camera's noise generator, seeded by ``(SimConfig.seed, sensor index)``."""

@@ -62,6 +62,8 @@ def test_oracle_bound_on_slow_noise():
     assert long_["delay_median_s"] > 5.0
     with pytest.raises(ValueError, match="expected slow"):
         bench.oracle_bound(22.7, seed=1, slow=(30.0, 1.0))
+    as_list = bench.oracle_bound(22.7, slow=(5.6, 1.3), window_s=[0.5, 10.0], after_s=30.0, **kw)
+    assert as_list["window"] == slow["window"]
 
 
 def test_missed_runs_count_as_infinitely_late():

@@ -91,6 +91,21 @@ def test_slow_path_is_a_function_of_time_and_holds_little():
     assert abs(fwd(100.0) - fwd(99.99)) < 0.2   # continuous across a chunk's end
 
 
+def test_slow_path_is_stationary_gauss_markov():
+    """Over 40 seeds, 1 s apart (a 2.3 s τ): the variance and lag-one correlation of the
+    model, also across the 100 s chunks' ends."""
+    from fusion_svc.sim.camera import _SlowPath
+    var, tau = 0.77, 2.3
+    paths = [_SlowPath(var, tau, (s, 9)) for s in range(40)]
+    b = np.array([[p(float(t)) for t in range(400)] for p in paths])
+    assert np.var(b) == pytest.approx(var, rel=0.06)
+    lag1 = np.mean(b[:, :-1] * b[:, 1:]) / np.mean(b * b)
+    assert lag1 == pytest.approx(math.exp(-1 / tau), abs=0.03)
+    ends = b[:, 99::100][:, :3]                 # t = 99, 199, 299 s and the next second
+    nxt = b[:, 100::100][:, :3]
+    assert np.mean(ends * nxt) / np.mean(b * b) == pytest.approx(math.exp(-1 / tau), abs=0.12)
+
+
 @pytest.mark.parametrize("sim,match", [
     ({"noise_slow_var_mm2": {"xbox360": 30.0}, "noise_slow_tau_s": {"xbox360": 1.0}},
      "0 < var <= sim.noise_var_mm2"),
@@ -101,6 +116,13 @@ def test_bad_slow_error_settings_are_refused(sim, match):
     from fusion_svc.errors import ConfigError
     with pytest.raises(ConfigError, match=match):
         config_from_dict({"sim": sim})
+
+
+def test_slow_error_needs_room_in_the_variance():
+    from fusion_svc.errors import ConfigError
+    with pytest.raises(ConfigError, match="sim.noise_slow_var_mm2.kinect_v2: expected less"):
+        _camera("kinect_v2", noise_slow_var_mm2={"kinect_v2": 11.5},
+                noise_slow_tau_s={"kinect_v2": 1.0})
 
 
 def test_seeded_frames_repeat():
