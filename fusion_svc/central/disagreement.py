@@ -72,11 +72,12 @@ All of this is on the simulator's white noise. On the real cameras' recorded sta
 errors, which stay off for seconds (:mod:`fusion_svc.sysid.camera_noise`), the same test holds
 the beam 2–3 times a minute with the head at rest (``recorded_noise`` in the bench JSON: 4 and
 6 flags in 2 min, against none in 12 min of white noise), and the information limit moves by
-an order of magnitude: under the Xbox's fitted error model (a slow part of 5.56 mm², τ 1.3 s),
-a test that knows the true depth reaches one false alarm an hour only with a 10 s window, at a
-median delay of 8 s for a 5 mm bias (its CUSUM at h = 10: 12 false alarms a minute). A test
-for the real cameras has to model their slow errors, and cannot be fast for a 5 mm shift of
-the Xbox; that is future work.
+an order of magnitude for the Xbox: under its fitted error model (a slow part of 6.09 mm²,
+τ 1.0 s), a test that knows the true depth reaches one false alarm an hour only with a 10 s
+window, at a median delay of 8 s for a 5 mm bias (its CUSUM at h = 10: 13 false alarms a
+minute). The v2's slow part is small (0.77 mm², τ 2.3 s): there, the oracle's CUSUM at h = 30
+still flags in 0.73 s at 0.03 false alarms a minute. A test for the real cameras has to model
+their slow errors, and cannot be fast for a 5 mm shift of the Xbox; that is future work.
 
 Samples of one camera with no new sample of the other wait at most ``max_age_s`` for the
 difference test. The time offset between the cameras' samples (≤ ~17 ms) turns a head speed

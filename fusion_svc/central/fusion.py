@@ -106,28 +106,28 @@ alike; see :mod:`.disagreement`.
   simulator's noise is white at the real cameras' static-target variance; the real
   static-target logs (``../shared/data/srs2015/sensor_logs/static``) have that variance but
   stay off for seconds: means of 1 s vary 6.3× (Xbox) and 2.3× (v2) what white noise would
-  give (:mod:`fusion_svc.sysid.camera_noise`: Xbox at 700 mm white 18.4 + slow 5.56 mm², τ
-  1.3 s; v2 white 11.4 + 2.2 mm² at τ 35 s, the log's length, not resolved). Played through
+  give (:mod:`fusion_svc.sysid.camera_noise`, fitted on what the trackers' 5σ gate passes:
+  Xbox at 700 mm white 17.2 + slow 6.09 mm², τ 1.0 s; v2 white 8.2 + slow 0.77 mm², τ 2.3 s,
+  from a log of only 35 s). The Xbox's errors are also heavy-tailed: 5.6 % of its samples read
+  ≥ 11 mm long, in bursts of up to 12, and carry two thirds of its variance. Played through
   the bench's trackers and central tick (``recorded_noise`` in the bench JSON, 4 runs of 30 s
-  per pairing; the v2 figures rest on its one 35 s log), ``adaptive`` at rest::
+  per pairing; the v2 figures rest on its one log), ``adaptive`` at rest, and beside it with
+  the slow errors as states (:mod:`.fusion_slow`; ``central.fusion_slow_var_mm2`` /
+  ``fusion_slow_tau_s``, set in ``config/testbed.toml``)::
 
-                            in bounds  too sure  fused std
-      simulator (white)       .912      .001     0.46 mm
-      Xbox log, v2 white      .925      .018     0.56 mm
-      v2 log, Xbox white      .804      .130     0.66 mm
-      both logs               .755      .220     0.82 mm
+                            adaptive                   with the slow errors as states
+                            in bounds too sure  std    in bounds too sure  std
+      simulator (white)       .912     .001  0.46 mm     .789     .000  0.48 mm
+      Xbox log, v2 white      .925     .018  0.56        .819     .000  0.51
+      v2 log, Xbox white      .804     .130  0.66        .852     .000  0.71
+      both logs               .755     .220  0.82        .903     .000  0.80
 
-  It averages the slow errors down as if they were white and claims a precision they do not
-  allow; the static std target (≤ 0.5 mm) is not met on the recorded errors by any method
-  (the others: 1.06–1.17 mm). With the slow errors as states
-  (:mod:`.fusion_slow`, ``central.fusion_slow_var_mm2`` / ``fusion_slow_tau_s``, set in
-  ``config/testbed.toml``) it is honest on them: inside the bounds .901 / .973 / .934, never
-  too sure, at the same std (0.60 / 0.65 / 0.77 mm). On the simulator's white noise the same
-  model is too cautious (inside .809, std 0.51 mm): so it is the testbed's setting, not the
-  default, until the simulator's cameras make the slow errors too. They can
-  (``config/sim-recorded-noise.toml``); on a 60 s demo so configured, replayed with
-  ``bench fusion --recording``, ``adaptive`` is inside the bounds 50 % of the time (the rest
-  too sure) at 1.9 mm RMSE, with the slow-error states 91 % at 1.26 mm (one run).
+  ``adaptive`` averages the slow errors down as if they were white and claims a precision
+  they do not allow. With them as states it is never too sure, at about the same std;
+  no method meets the static std target (≤ 0.5 mm) on both logs (the others: 1.06–1.17 mm).
+  On the simulator's white noise the states only cost caution, so they are the testbed's
+  setting, not the default. The simulated cameras can make the slow errors
+  (``config/sim-recorded-noise.toml``); see README for a demo so configured.
 """
 
 from __future__ import annotations
