@@ -169,6 +169,9 @@ class CentralConfig:
         holds, later flags)
     disagreement_h_fast : the cross test's threshold, nats (0: off; it names the shifted
         camera, which then leaves the fusion while the flag is up)
+    disagreement_window_s, disagreement_level_mm : > 0: instead of the CUSUM tests, the
+        window test of ``central/disagreement_window.py`` (the cameras' mean depths over this
+        window differ by this much), for cameras with slow errors; 0 (the default): off
     """
 
     ts_s: float = 0.048
@@ -192,6 +195,8 @@ class CentralConfig:
     disagreement_bias_mm: float = 5.0
     disagreement_h: float = 10.0
     disagreement_h_fast: float = 10.0
+    disagreement_window_s: float = 0.0
+    disagreement_level_mm: float = 4.0
 
     def __post_init__(self) -> None:
         for k in ("fusion_q_quiet", "fusion_q_move", "fusion_tau_quiet_s", "fusion_tau_move_s",
@@ -199,6 +204,10 @@ class CentralConfig:
             _check(getattr(self, k) > 0, f"central.{k}", "> 0", getattr(self, k))
         _check(self.disagreement_h_fast >= 0, "central.disagreement_h_fast", ">= 0 (0: off)",
                self.disagreement_h_fast)
+        _check(0 <= self.disagreement_window_s <= 600, "central.disagreement_window_s",
+               "0..600 s (0: the CUSUM tests)", self.disagreement_window_s)
+        _check(self.disagreement_level_mm > 0, "central.disagreement_level_mm", "> 0 mm",
+               self.disagreement_level_mm)
         _check(self.fusion_q_quiet < self.fusion_q_move, "central.fusion_q_quiet",
                f"< central.fusion_q_move ({self.fusion_q_move!r})", self.fusion_q_quiet)
         _check(100 <= self.op_depth_mm <= 4000, "central.op_depth_mm", "100..4000 mm",

@@ -126,7 +126,10 @@ def _episodes(rows: np.ndarray, t_from: float) -> tuple[int, float]:
 
 
 def _delays(d: list[float]) -> dict[str, Any]:
-    """Median, p90 (of the runs, a missed run counting as ∞) and fraction within 0.5 s."""
+    """Median, p90 (of the runs, a missed run counting as ∞) and fraction within 0.5 s; None
+    for each when no run could be scored (every one had a false alarm up at the onset)."""
+    if not d:
+        return {"delay_median_s": None, "delay_p90_s": None, "within_0_5_s": None}
     a = np.array(d)
 
     def q(p: float) -> float:   # linear interpolation; between two ∞ it is ∞, not nan
@@ -138,18 +141,20 @@ def _delays(d: list[float]) -> dict[str, Any]:
             "within_0_5_s": round(float(np.mean(a <= 0.5)), 3)}
 
 
-def _score(make: Callable[[], Test], bias_runs, quiet, motion_runs) -> dict[str, Any]:
+def _score(make: Callable[[], Test], bias_runs, quiet, motion_runs, *,
+           at_s: float = BIAS_AT_S) -> dict[str, Any]:
+    """Delays (bias from ``at_s``), false episodes at rest and in the motion runs."""
     out: dict[str, Any] = {}
     for sensor in SENSORS:
         delays, named, up = [], [], 0
         for sc, fr in bias_runs[sensor]:
             rows = flag_times(sc, fr, make())
-            before = rows[rows[:, 0] < BIAS_AT_S]
+            before = rows[rows[:, 0] < at_s]
             if len(before) and before[-1, 1] > 0:   # a false alarm still up at the onset
                 up += 1
                 continue
-            hit = rows[(rows[:, 0] >= BIAS_AT_S) & (rows[:, 1] > 0)]
-            delays.append(float(hit[0, 0] - BIAS_AT_S) if len(hit) else math.inf)
+            hit = rows[(rows[:, 0] >= at_s) & (rows[:, 1] > 0)]
+            delays.append(float(hit[0, 0] - at_s) if len(hit) else math.inf)
             if len(hit) and hit[0, 2] >= 0:
                 named.append(SENSORS[int(hit[0, 2])] == sensor)
         out[sensor] = _delays(delays) | {"flag_up_at_onset": up} | (

@@ -22,9 +22,12 @@ Pairings: ``xbox_recorded`` (Xbox log, v2 white), ``v2_recorded`` (v2 log, Xbox 
 only one, which every run of a pairing with ``v2_recorded`` reuses (with different jitter and
 white noise of the other camera): those figures rest on one 35 s recording. Beside the
 fusion figures, the disagreement test's flags (rising edges of the beam hold it would raise)
-per minute, the fitted error models of the two logs, and ``oracle``: the best a test that
+per minute, the fitted error models of the two logs, ``oracle``: the best a test that
 knows the true depth can do against a 5 mm bias under each fitted model
-(:func:`~fusion_svc.bench.disagreement.oracle_bound` with ``slow``).
+(:func:`~fusion_svc.bench.disagreement.oracle_bound` with ``slow``), and
+``disagreement_fitted``: central's CUSUM tests and the window test on errors drawn from the
+fitted models, long enough to count false holds and bias delays
+(:func:`disagreement_on_fitted_noise`).
 
 The logs have no timestamps (the trackers ran at "roughly 15–30 Hz"); the samples are played
 at the simulated cameras' 30 Hz. Whether the static target itself was perfectly still is not
@@ -35,17 +38,21 @@ separate sessions, so they cannot tell.
 from __future__ import annotations
 
 import logging
+import math
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from ..central.disagreement import CusumDisagreement
+from ..central.disagreement_window import WindowDisagreement
 from ..central.fusion import METHODS
 from ..central.fusion_imm import ImmParams
 from ..central.safety import SafetyMonitor
-from ..sysid.camera_noise import (STATIC_LOGS, block_variance, fit_white_gm, load_static_noise,
-                                  tracker_accepted)
+from ..sysid.camera_noise import (STATIC_LOGS, WhiteGM, block_variance, fit_white_gm,
+                                  load_static_noise, tracker_accepted)
 from .disagreement import oracle_bound
-from .scenarios import NOISE_VAR, R_FILTER, SCENARIOS, simulate_frames
+from .scenarios import NOISE_VAR, R_FILTER, SCENARIOS, Scenario, simulate_frames, static_truth
 
 __all__ = ["DEFAULT_STATIC", "PAIRINGS", "recorded_noise_runs", "recorded_noise_bench"]
 
@@ -92,18 +99,18 @@ def _flags_per_min(runs: list[tuple[Any, list]]) -> tuple[float, int]:
 
 
 def recorded_noise_bench(folder: Path = DEFAULT_STATIC, *, seed: int = 2015,
-                         methods: tuple[str, ...] = METHODS, white_runs: int = 24
-                         ) -> dict[str, Any] | None:
+                         methods: tuple[str, ...] = METHODS, white_runs: int = 24,
+                         fitted_runs: int = 20) -> dict[str, Any] | None:
     """The section's JSON (module docstring); None when ``folder`` or a log is absent."""
     from .fusion import score_runs
     if not all((Path(folder) / f).is_file() for f in STATIC_LOGS.values()):
         return None
     out: dict[str, Any] = {"logs": {}, "pairings": {}, "white_var_mm2": NOISE_VAR,
                            "oracle": {}}
-    slow = []
+    slow, fits = [], {}
     for s in STATIC_LOGS:
         x = load_static_noise(folder, s)
-        fit = fit_white_gm(tracker_accepted(x, R_FILTER[s]))   # what the trackers pass on
+        fit = fits[s] = fit_white_gm(tracker_accepted(x, R_FILTER[s]))   # what trackers pass
         if round(fit.slow_var, 2) > 0.01 * fit.white_var:   # a log with no slow part: none
             slow.append((s, round(fit.slow_var, 2), round(fit.tau_s, 2)))
             out["oracle"][s] = oracle_bound(fit.white_var + fit.slow_var, seed=seed,
@@ -136,5 +143,68 @@ def recorded_noise_bench(folder: Path = DEFAULT_STATIC, *, seed: int = 2015,
         log.info("bench fusion: recorded noise, %s done", name)
     white = [(_STATIC, simulate_frames(_STATIC, seed=seed + 7919 * r)) for r in range(white_runs)]
     out["white"] = scored(white, ("adaptive",))
+    if fitted_runs:
+        out["disagreement_fitted"] = disagreement_on_fitted_noise(fits, seed=seed,
+                                                                  runs=fitted_runs)
+    return out
+
+
+#: the disagreement tests compared on the fitted error models: central's default, and the
+#: window test of ``config/testbed.toml`` (and a shorter window beside it)
+FITTED_TESTS = {
+    "cusum+cross": CusumDisagreement,
+    "window 10 s / 4 mm": lambda: WindowDisagreement(window_s=10.0, level_mm=4.0),
+    "window 5 s / 4 mm": lambda: WindowDisagreement(window_s=5.0, level_mm=4.0),
+}
+_FIT_BIAS_AT_S, _FIT_BIAS_RUN_S = 20.0, 45.0
+
+
+def _fitted_noise(fit: WhiteGM, n: int, rng: np.random.Generator) -> np.ndarray:
+    """``n`` errors (one per 1/30 s frame) drawn from a fitted white + Gauss–Markov model."""
+    phi = math.exp(-fit.dt_s / fit.tau_s)
+    b = np.empty(n)
+    b[0] = math.sqrt(fit.slow_var) * rng.standard_normal()
+    w = math.sqrt(fit.slow_var * (1 - phi * phi)) * rng.standard_normal(n)
+    for k in range(1, n):
+        b[k] = phi * b[k - 1] + w[k]
+    return b + math.sqrt(fit.white_var) * rng.standard_normal(n)
+
+
+def disagreement_on_fitted_noise(fits: dict[str, WhiteGM], *, seed: int, runs: int = 20,
+                                 quiet_s: float = 300.0, quiet_runs: int = 4
+                                 ) -> dict[str, Any]:
+    """The tests of :data:`FITTED_TESTS` with both cameras' errors drawn from their fitted
+    models: ``runs`` 5 mm bias runs per camera (the bias from 20 s of 45, so that a 10 s window
+    is full before it), ``quiet_runs`` head-at-rest runs of ``quiet_s``, and 4 runs each of
+    the commanded raise and the 2 s step. Per test: the delays and false episodes of
+    :func:`~fusion_svc.bench.disagreement._score`."""
+    from .disagreement import BIAS_MM, _score
+
+    def frames(sc, k: int) -> list:
+        rng = np.random.default_rng([seed, 77, k])
+        n = int(sc.duration_s * 33) + 100
+        return simulate_frames(sc, seed=seed + 9000 + k,
+                               noise_seq={s: _fitted_noise(f, n, rng) for s, f in fits.items()})
+
+    bias_runs, k = {}, 0
+    for sensor in fits:
+        bias_runs[sensor] = []
+        for r in range(runs):
+            b = BIAS_MM if r % 2 == 0 else -BIAS_MM
+            sc = Scenario("bias", static_truth, duration_s=_FIT_BIAS_RUN_S,
+                          bias=(sensor, _FIT_BIAS_AT_S, b))
+            bias_runs[sensor].append((sc, frames(sc, k)))
+            k += 1
+    quiet_sc = Scenario("static", static_truth, duration_s=quiet_s)
+    quiet = [(quiet_sc, frames(quiet_sc, 5000 + r)) for r in range(quiet_runs)]
+    moves = [sc for sc in SCENARIOS if sc.name in ("raise", "step")]
+    motion = [(sc, frames(sc, 6000 + 10 * i + r)) for i, sc in enumerate(moves)
+              for r in range(4)]
+    out: dict[str, Any] = {"bias_mm": BIAS_MM, "bias_at_s": _FIT_BIAS_AT_S,
+                           "runs_per_camera": runs, "quiet_s": quiet_s * quiet_runs,
+                           "tests": {}}
+    for name, make in FITTED_TESTS.items():
+        out["tests"][name] = _score(make, bias_runs, quiet, motion, at_s=_FIT_BIAS_AT_S)
+        log.info("bench fusion: disagreement on the fitted noise, %s done", name)
     return out
 

@@ -17,6 +17,7 @@ from .fusion import FusedEstimate, Fuser
 from .lqg import LQGController
 from .reference import Reference
 from .disagreement import CusumDisagreement, Disagreement
+from .disagreement_window import WindowDisagreement
 from .safety import HOLD_U_MA, CameraGate, SafetyDecision, SafetyMonitor
 
 __all__ = ["Tick", "CentralCore"]
@@ -53,7 +54,8 @@ class CentralCore:
     """Central's pure per-tick logic. Call :meth:`add` for every frame, :meth:`tick` per period."""
 
     def __init__(self, *, fuser: Fuser, safety: SafetyMonitor, lqg: LQGController,
-                 reference: Reference, disagreement: CusumDisagreement | None = None) -> None:
+                 reference: Reference,
+                 disagreement: CusumDisagreement | WindowDisagreement | None = None) -> None:
         self.fuser = fuser
         self.safety = safety
         self.lqg = lqg
@@ -87,8 +89,9 @@ class CentralCore:
             a, b = self.disagreement.a, self.disagreement.b    # type: ignore[union-attr]
             who = (f"{res.suspect} shifted (cross test {res.fast_statistic:.1f}); "
                    if res.suspect else "")
+            label = getattr(self.disagreement, "label", "CUSUM")
             return (f"cameras disagree: {who}{a} − {b} ≈ {res.diff_mm:+.1f} mm, "
-                    f"CUSUM {res.statistic:.1f} (limit {res.threshold:.1f})")
+                    f"{label} {res.statistic:.1f} (limit {res.threshold:.1f})")
         if self.shifted.name:
             return (f"{self.shifted.name} was found shifted: out of the fusion until the "
                     f"cameras agree for {self.shifted.clear_s:g} s")

@@ -77,7 +77,8 @@ an order of magnitude for the Xbox: under its fitted error model (a slow part of
 window, at a median delay of 8 s for a 5 mm bias (its CUSUM at h = 10: 13 false alarms a
 minute). The v2's slow part is small (0.77 mm², τ 2.3 s): there, the oracle's CUSUM at h = 30
 still flags in 0.73 s at 0.03 false alarms a minute. A test for the real cameras has to model
-their slow errors, and cannot be fast for a 5 mm shift of the Xbox; that is future work.
+their slow errors, and cannot be fast for a 5 mm shift of the Xbox: the window test of
+:mod:`.disagreement_window` (``config/testbed.toml``) is one, at a median delay of ~8 s.
 
 Samples of one camera with no new sample of the other wait at most ``max_age_s`` for the
 difference test. The time offset between the cameras' samples (≤ ~17 ms) turns a head speed
@@ -177,6 +178,9 @@ class CusumDisagreement:
     max_age_s : float, s, how long an unpaired sample waits for the other sensor
     noise_q, noise_window_s : the :class:`NoiseEstimator` settings
     """
+
+    #: what central's beam-hold reason calls the statistic
+    label = "CUSUM"
 
     def __init__(self, sensors: tuple[str, str] = SENSORS, *, bias_mm: float = 5.0,
                  h: float = 10.0, h_fast: float = 10.0, h_confirm: float = 4.0,

@@ -35,6 +35,7 @@ from .fusion import METHODS, make_fuser
 from .lqg import LQGController, load_controller_model
 from .reference import Reference, parse_ref_script
 from .disagreement import CusumDisagreement
+from .disagreement_window import WindowDisagreement
 from .fusion_imm import ImmParams
 from .safety import SafetyMonitor
 
@@ -87,10 +88,13 @@ def build_core(cfg: Config, *, fusion: str | None = None, ref_mm: float | None =
         fuser=make_fuser(fusion or c.fusion, sigma_a2=cfg.tracker.sigma_a2, params=params),
         safety=SafetyMonitor(SENSORS, timeout_s=c.sensor_timeout_s),
         lqg=lqg, reference=Reference(ref_mm, parse_ref_script(ref_script)),
-        disagreement=CusumDisagreement(SENSORS, bias_mm=c.disagreement_bias_mm,
-                                       h=c.disagreement_h, h_fast=c.disagreement_h_fast,
-                                       noise_q=c.fusion_q_quiet,
-                                       noise_window_s=c.noise_window_s))
+        disagreement=(WindowDisagreement(SENSORS, window_s=c.disagreement_window_s,
+                                         level_mm=c.disagreement_level_mm)
+                      if c.disagreement_window_s > 0 else
+                      CusumDisagreement(SENSORS, bias_mm=c.disagreement_bias_mm,
+                                        h=c.disagreement_h, h_fast=c.disagreement_h_fast,
+                                        noise_q=c.fusion_q_quiet,
+                                        noise_window_s=c.noise_window_s)))
 
 
 class _Loop:

@@ -47,6 +47,12 @@ def test_oracle_bound_is_monotone_and_matches_theory():
     assert 0.35 < w_hi["within_0_5_s"] < 0.75
 
 
+def test_delays_of_no_scored_run_are_none():
+    assert bench._delays([]) == {"delay_median_s": None, "delay_p90_s": None,
+                                 "within_0_5_s": None}
+    assert bench._delays([0.4, math.inf])["within_0_5_s"] == 0.5
+
+
 def test_oracle_bound_on_slow_noise():
     """Part of the same variance made slow: the white-noise CUSUM false-alarms far more, and
     only a long window gets back to few false alarms, at a long delay."""

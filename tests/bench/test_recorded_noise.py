@@ -43,7 +43,7 @@ def test_runs_take_the_recorded_errors_in_order(tmp_path):
 
 def test_section_reports_every_pairing_and_the_slow_model(tmp_path):
     _logs(tmp_path, xbox_slow=8.0, n=1000)       # one run per pairing
-    doc = recorded_noise_bench(tmp_path, methods=("adaptive",), white_runs=1)
+    doc = recorded_noise_bench(tmp_path, methods=("adaptive",), white_runs=1, fitted_runs=0)
     assert set(doc["pairings"]) == {"xbox_recorded", "v2_recorded", "both_recorded"}
     fit = doc["logs"]["xbox360"]["fit"]
     assert fit["tau_resolved"] and fit["slow_var_mm2"] > 1.0
@@ -54,6 +54,7 @@ def test_section_reports_every_pairing_and_the_slow_model(tmp_path):
     # the slow Xbox error makes the white-noise filter too sure; its model makes it less so
     assert row["adaptive+"]["nees_above"] < row["adaptive"]["nees_above"]
     assert doc["white"]["runs"] == 1 and "disagreement_flags_per_min" in doc["white"]
+    assert "disagreement_fitted" not in doc          # fitted_runs=0: left out
 
 
 def test_real_logs_show_the_white_noise_filter_too_sure():
@@ -66,3 +67,18 @@ def test_real_logs_show_the_white_noise_filter_too_sure():
     plus = score_runs("adaptive", runs, params=ImmParams(slow=slow))
     assert plain["nees_above"] > 0.1          # ≈ 22 % of the ticks too sure
     assert plus["nees_above"] < 0.02 and plus["nees_in_bounds"] > 0.9
+
+
+def test_disagreement_on_fitted_noise_compares_the_tests():
+    from fusion_svc.bench.recorded_noise import FITTED_TESTS, disagreement_on_fitted_noise
+    from fusion_svc.sysid.camera_noise import WhiteGM
+    fits = {"xbox360": WhiteGM(17.0, 6.0, 1.0, 1 / 30, True, 0.0),
+            "kinect_v2": WhiteGM(8.0, 0.8, 2.3, 1 / 30, True, 0.0)}
+    doc = disagreement_on_fitted_noise(fits, seed=3, runs=2, quiet_s=60.0, quiet_runs=1)
+    assert set(doc["tests"]) == set(FITTED_TESTS) and doc["quiet_s"] == 60.0
+    cusum, window = doc["tests"]["cusum+cross"], doc["tests"]["window 10 s / 4 mm"]
+    for row in (cusum, window):
+        assert {"xbox360", "kinect_v2", "false_episodes_per_min"} <= set(row)
+    # the CUSUM takes the slow errors for a bias; the 10 s window does not, and is slow
+    assert cusum["false_episodes"] > window["false_episodes"]
+    assert window["xbox360"]["delay_median_s"] > 3.0

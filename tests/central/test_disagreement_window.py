@@ -1,0 +1,76 @@
+"""The window-mean disagreement test (for cameras with slow errors)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from fusion_svc.central.disagreement_window import WindowDisagreement
+
+
+def _feed(test, track, k, za, zb, *, dt=1 / 30):
+    """One sample of each camera at tick ``k``; returns the test at that time."""
+    t = k * dt
+    test.add(track("kinect_v2", t - 0.004, (za, 0.0), z=za, R=60.0, seq=k, K=(0.3, 1.0)))
+    test.add(track("xbox360", t - 0.002, (zb, 0.0), z=zb, R=70.0, seq=k, K=(0.3, 1.0)))
+    return test.update(t)
+
+
+def test_window_means_by_hand(track):
+    w = WindowDisagreement(window_s=1.0, level_mm=4.0, fill=0.8)
+    for k in range(24):          # 0.77 s of samples: less than 0.8 of the window, not full
+        r = _feed(w, track, k, 705.0 if k % 2 else 703.0, 700.0)
+        assert not r.flagged and math.isnan(r.diff_mm) and r.statistic == 0.0
+    r = _feed(w, track, 24, 705.0, 700.0)
+    assert r.diff_mm == pytest.approx((13 * 705 + 12 * 703) / 25 - 700.0)   # a − b, sorted
+    assert r.flagged and r.threshold == 4.0
+    for k in range(25, 100):     # the window slides: 30 samples of each, mean 704 vs 700
+        r = _feed(w, track, k, 705.0 if k % 2 else 703.0, 700.0)
+    assert r.diff_mm == pytest.approx(4.0, abs=0.04) and len(w._z["xbox360"]) == 30
+
+
+def test_a_common_motion_cancels_and_a_shift_is_held_then_released(track):
+    w = WindowDisagreement(window_s=2.0, level_mm=4.0, release=0.5)
+    ramp = lambda k: 700.0 - 0.3 * k             # 9 mm/s, both cameras
+    flags = [_feed(w, track, k, ramp(k), ramp(k)).flagged for k in range(200)]
+    assert not any(flags)
+    k0 = 200
+    for k in range(k0, k0 + 90):                 # the Xbox reads 6 mm long from here
+        r = _feed(w, track, k, 700.0, 706.0)
+    assert r.flagged and r.diff_mm == pytest.approx(-6.0)
+    held = []
+    for k in range(k0 + 90, k0 + 200):           # it is gone: the mean falls back
+        r = _feed(w, track, k, 700.0, 700.0)
+        held.append(r.flagged)
+    first_off = held.index(False)
+    # held while |D| ≥ 2 mm: 6 mm · (remaining share) ≥ 2 → about 2/3 of the 60-sample window
+    assert 35 <= first_off <= 45 and not any(held[first_off:])
+
+
+def test_late_rejected_and_reset(track):
+    w = WindowDisagreement(window_s=1.0, level_mm=4.0)
+    for k in range(40):
+        _feed(w, track, k, 710.0, 700.0)
+    n = len(w._z["kinect_v2"])
+    w.add(track("kinect_v2", 0.1, (900.0, 0.0), z=900.0, R=60.0, seq=99, K=(0.3, 1.0)))   # late
+    w.add(track("kinect_v2", 5.0, (900.0, 0.0), z=900.0, R=60.0, seq=99, K=None))   # rejected
+    assert len(w._z["kinect_v2"]) == n and w.update(1.34).flagged
+    w.reset()
+    assert not w.update(1.4).flagged and w.statistic == 0.0
+
+
+@pytest.mark.parametrize("kw", [{"window_s": 0.0}, {"level_mm": -1.0}, {"release": 1.5},
+                                {"fill": 0.0}], ids=["window", "level", "release", "fill"])
+def test_bad_settings_are_refused(kw):
+    with pytest.raises(ValueError, match="window test: expected"):
+        WindowDisagreement(**kw)
+
+
+def test_central_uses_it_when_configured():
+    from fusion_svc.central.loop import build_core
+    from fusion_svc.config import config_from_dict
+    core = build_core(config_from_dict({"central": {"disagreement_window_s": 10.0,
+                                                    "disagreement_level_mm": 3.5}}))
+    assert isinstance(core.disagreement, WindowDisagreement)
+    assert core.disagreement.window_s == 10.0 and core.disagreement.level == 3.5
