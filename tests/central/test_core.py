@@ -59,6 +59,21 @@ def test_disagreeing_cameras_set_beam_hold(track):
     assert "kinect_v2 − xbox360 ≈ +12.0 mm" in t.reason  # sensors in sorted order
 
 
+def test_the_window_test_holds_the_beam_without_naming_a_camera(track):
+    from fusion_svc.central.disagreement_window import WindowDisagreement
+    c = _core(disagreement=WindowDisagreement(window_s=1.0, level_mm=4.0))
+    P = ((6.4, 10.9), (10.9, 38.1))
+    for k in range(40):
+        t0 = 10.0 + 0.048 * k
+        c.add(track("xbox360", t0 - 0.01, (700.0, 0.0), P, z=700.0, R=70.0, seq=k))
+        c.add(track("kinect_v2", t0 - 0.01, (706.0, 0.0), P, z=706.0, seq=k))
+        t = c.tick(t0)
+    assert t.mode == "track" and t.beam_hold
+    assert "kinect_v2 − xbox360 ≈ +6.0 mm, window mean difference, mm: 6.0 (limit 4.0)" \
+        in t.reason
+    assert c.shifted.name is None            # no camera named: both stay in the fusion
+
+
 class _Blames:
     """A disagreement test that names ``suspect`` from tick ``after`` on."""
 
