@@ -118,11 +118,16 @@ def flag_times(sc: Scenario, frames: list[TrackFrame], test: Test) -> np.ndarray
 
 
 def _episodes(rows: np.ndarray, t_from: float) -> tuple[int, float]:
-    """(flag episodes, minutes) of the rows from ``t_from`` on."""
+    """(flag episodes, minutes) of the rows from ``t_from`` on (a flag already up then, with
+    ``t_from`` > 0, is the tail of the start-up hold, not an episode)."""
+    up0 = 0.0
+    if t_from > 0:
+        before = rows[rows[:, 0] < t_from]
+        up0 = float(before[-1, 1]) if len(before) else 0.0
     rows = rows[rows[:, 0] >= t_from]
     if len(rows) < 2:
         return 0, 0.0
-    return int(np.sum(np.diff(np.r_[0.0, rows[:, 1]]) > 0)), (rows[-1, 0] - rows[0, 0]) / 60.0
+    return int(np.sum(np.diff(np.r_[up0, rows[:, 1]]) > 0)), (rows[-1, 0] - rows[0, 0]) / 60.0
 
 
 def _delays(d: list[float]) -> dict[str, Any]:
@@ -142,8 +147,9 @@ def _delays(d: list[float]) -> dict[str, Any]:
 
 
 def _score(make: Callable[[], Test], bias_runs, quiet, motion_runs, *,
-           at_s: float = BIAS_AT_S) -> dict[str, Any]:
-    """Delays (bias from ``at_s``), false episodes at rest and in the motion runs."""
+           at_s: float = BIAS_AT_S, settle_s: float = 0.0) -> dict[str, Any]:
+    """Delays (bias from ``at_s``), false episodes at rest and in the motion runs (counted
+    from ``settle_s``: a test that holds the beam until it has seen enough, by design)."""
     out: dict[str, Any] = {}
     for sensor in SENSORS:
         delays, named, up = [], [], 0
@@ -163,15 +169,16 @@ def _score(make: Callable[[], Test], bias_runs, quiet, motion_runs, *,
     ep = minutes = held = ticks = 0.0
     for sc, fr in quiet:
         rows = flag_times(sc, fr, make())
-        e, m = _episodes(rows, 0.0)
+        e, m = _episodes(rows, settle_s)
         ep, minutes = ep + e, minutes + m
+        rows = rows[rows[:, 0] >= settle_s]
         held, ticks = held + float(np.sum(rows[:, 1])), ticks + len(rows)
     out["false_episodes"] = int(ep)
     out["false_episodes_per_min"] = round(ep / minutes, 4) if minutes else math.nan
     out["false_hold_fraction"] = round(held / ticks, 5) if ticks else math.nan
     moving = {}
     for sc, fr in motion_runs:
-        e, _ = _episodes(flag_times(sc, fr, make()), 0.0)
+        e, _ = _episodes(flag_times(sc, fr, make()), settle_s)
         moving[sc.name] = moving.get(sc.name, 0) + e
     out["false_episodes_in_motion_runs"] = moving
     return out

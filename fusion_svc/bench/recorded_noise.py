@@ -151,10 +151,13 @@ def recorded_noise_bench(folder: Path = DEFAULT_STATIC, *, seed: int = 2015,
 
 #: the disagreement tests compared on the fitted error models: central's default, and the
 #: window test of ``config/testbed.toml`` (and a shorter window beside it)
+#: name → (factory, s from the start before false holds count: the window tests hold the beam
+#: until their window is full, by design)
 FITTED_TESTS = {
-    "cusum+cross": CusumDisagreement,
-    "window 10 s / 4 mm": lambda: WindowDisagreement(window_s=10.0, level_mm=4.0),
-    "window 5 s / 4 mm": lambda: WindowDisagreement(window_s=5.0, level_mm=4.0),
+    "cusum+cross": (CusumDisagreement, 0.0),
+    "window 10 s / 4 mm": (lambda: WindowDisagreement(window_s=10.0, level_mm=4.0), 10.0),
+    "window 10 s / 4.5 mm": (lambda: WindowDisagreement(window_s=10.0, level_mm=4.5), 10.0),
+    "window 5 s / 4 mm": (lambda: WindowDisagreement(window_s=5.0, level_mm=4.0), 5.0),
 }
 _FIT_BIAS_AT_S, _FIT_BIAS_RUN_S = 20.0, 45.0
 
@@ -171,12 +174,13 @@ def _fitted_noise(fit: WhiteGM, n: int, rng: np.random.Generator) -> np.ndarray:
 
 
 def disagreement_on_fitted_noise(fits: dict[str, WhiteGM], *, seed: int, runs: int = 20,
-                                 quiet_s: float = 300.0, quiet_runs: int = 4
+                                 quiet_s: float = 300.0, quiet_runs: int = 24
                                  ) -> dict[str, Any]:
     """The tests of :data:`FITTED_TESTS` with both cameras' errors drawn from their fitted
     models: ``runs`` 5 mm bias runs per camera (the bias from 20 s of 45, so that a 10 s window
-    is full before it), ``quiet_runs`` head-at-rest runs of ``quiet_s``, and 4 runs each of
-    the commanded raise and the 2 s step. Per test: the delays and false episodes of
+    is full before it), ``quiet_runs`` head-at-rest runs of ``quiet_s`` (2 h by default: a
+    rate of false holds an hour needs hours), and 4 runs each of the commanded raise and the
+    2 s step. Per test: the delays and false episodes of
     :func:`~fusion_svc.bench.disagreement._score`."""
     from .disagreement import BIAS_MM, _score
 
@@ -203,8 +207,9 @@ def disagreement_on_fitted_noise(fits: dict[str, WhiteGM], *, seed: int, runs: i
     out: dict[str, Any] = {"bias_mm": BIAS_MM, "bias_at_s": _FIT_BIAS_AT_S,
                            "runs_per_camera": runs, "quiet_s": quiet_s * quiet_runs,
                            "tests": {}}
-    for name, make in FITTED_TESTS.items():
-        out["tests"][name] = _score(make, bias_runs, quiet, motion, at_s=_FIT_BIAS_AT_S)
+    for name, (make, settle) in FITTED_TESTS.items():
+        out["tests"][name] = _score(make, bias_runs, quiet, motion, at_s=_FIT_BIAS_AT_S,
+                                    settle_s=settle)
         log.info("bench fusion: disagreement on the fitted noise, %s done", name)
     return out
 

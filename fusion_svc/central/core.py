@@ -2,12 +2,14 @@
 
 :class:`CentralCore` is handed its components (a :class:`~.fusion.Fuser`, a
 :class:`~.safety.SafetyMonitor`, an :class:`~.lqg.LQGController`, a :class:`~.reference.Reference`
-and optionally a :class:`~.disagreement.CusumDisagreement`) and is called once per control period
+and optionally a disagreement test: :class:`~.disagreement.CusumDisagreement` or
+:class:`~.disagreement_window.WindowDisagreement`) and is called once per control period
 with the time; the process loop (:mod:`fusion_svc.central.loop`) owns the pipes and the clock.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -79,12 +81,19 @@ class CentralCore:
                                                                    tuple[str, ...]]:
         """The disagreement test's tick and the trusted sensors (:class:`CameraGate`)."""
         res, trusted = self.gate.update(t, healthy)
-        self.last_disagreement = None if res is None else res.statistic
-        self.last_cross = None if res is None else res.fast_statistic
+        # None: the test did not run, or could not compare the cameras yet (its window is
+        # filling), or has no cross test
+        self.last_disagreement = (None if res is None or math.isnan(res.statistic)
+                                  else res.statistic)
+        self.last_cross = (None if res is None or getattr(self.disagreement, "h_fast", 0) <= 0
+                           else res.fast_statistic)
         return res, trusted  # type: ignore[return-value]
 
     def _beam_reason(self, res: Disagreement | None) -> str:
         """Why the cameras keep the beam held while tracking ('' when they do not)."""
+        if res is not None and res.flagged and math.isnan(res.diff_mm):
+            return ("cameras not compared yet: the disagreement test's window is filling "
+                    "(after a start, or an outage longer than the window)")
         if res is not None and res.flagged:
             a, b = self.disagreement.a, self.disagreement.b    # type: ignore[union-attr]
             who = (f"{res.suspect} shifted (cross test {res.fast_statistic:.1f}); "

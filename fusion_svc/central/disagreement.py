@@ -179,8 +179,9 @@ class CusumDisagreement:
     noise_q, noise_window_s : the :class:`NoiseEstimator` settings
     """
 
-    #: what central's beam-hold reason calls the statistic
+    #: what central's beam-hold reason calls the statistic, and the status file the test
     label = "CUSUM"
+    name = "cusum"
 
     def __init__(self, sensors: tuple[str, str] = SENSORS, *, bias_mm: float = 5.0,
                  h: float = 10.0, h_fast: float = 10.0, h_confirm: float = 4.0,

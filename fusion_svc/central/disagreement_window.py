@@ -9,28 +9,37 @@ cameras' mean depths over the last ``window_s``,
 
 .. math::
 
-    D(t) = \\bar z_a − \\bar z_b,\\qquad \\bar z_i = \\text{mean of camera } i\\text{'s accepted
-    depths captured in } (t − W, t],
+    D(t) = \\bar z_a − \\bar z_b,\\qquad \\bar z_i = \\text{time-weighted mean of camera }
+    i\\text{'s accepted depths captured in } (t − W, t],
 
-and flags while ``|D| ≥ level_mm`` (it drops below ``release · level_mm``). A head motion
-moves both means alike and cancels. Under the fitted error models a 10 s window has
-``σ_D ≈ 0.8 mm`` (:meth:`~fusion_svc.sysid.camera_noise.WhiteGM.mean_var` of both cameras), so
-a 4 mm level is ~5σ; the best a test that knew the true depth could do on the Xbox's errors
-at one false alarm an hour is this window, at a median of ~8 s for a 5 mm bias
-(``bench fusion``, ``recorded_noise``, ``oracle``). It does not say which camera shifted (the
-difference is symmetric): the beam is held, no camera is left out. Not full until both
-cameras have covered ``fill`` of the window. Central reports ``|D|`` where the CUSUM tests
-report their statistic (the status file's ``disagreement_cusum``).
+and flags while ``|D| ≥ level_mm`` (it drops below ``release · level_mm``). Each sample
+weighs the time since its camera's previous one (capped at 0.2 s), so a camera whose frame rate
+changes during a move does not tilt its mean toward either part. A head motion moves both
+means alike and cancels. It does not say which camera shifted (the difference is symmetric):
+the beam is held, no camera is left out.
 
-Measured on both cameras' errors drawn from their fitted models (``bench fusion``,
-``recorded_noise.disagreement_fitted``: 20 min at rest, 20 runs of a 5 mm bias per camera,
-8 runs of the commanded raise and the 2 s step), against central's CUSUM tests::
+Until both cameras' samples span ``fill`` of the window (after a start, or an outage longer
+than the window) the cameras have not been compared, and the beam is held. A camera leaving
+the fusion for a moment (``reset``) forgets nothing: the window ages its samples out by itself,
+and a flag stays up until a full window reads below the release level, so a short outage does
+not free the beam over a bias that is still there. Central's status file reports ``|D|`` as
+``disagreement_cusum`` (None while the window fills) with ``disagreement_test`` "window".
 
-                          false holds at rest   held   in motion runs   5 mm bias: median / p90
-    CUSUM + cross test       7.1 a minute       34 %        29          0.78 / 2.7 s (Xbox)
-    window 10 s, 4 mm        1 in 20 min        0.8 %        0          8.4 / 13 s (Xbox),
-                                                                        8.7 / 15 s (v2)
-    window 5 s, 4 mm         0.35 a minute      2.6 %        2          4.4 / 7.8 s
+Under the fitted error models a 10 s window has ``σ_D = 1.21 mm``
+(:meth:`~fusion_svc.sysid.camera_noise.WhiteGM.mean_var` of both cameras), so a 4 mm level is
+3.3σ; against the truth, on the Xbox's errors, the best of the oracle's tests at one false
+alarm an hour is this window, at a median of ~8 s for a 5 mm bias (``bench fusion``,
+``recorded_noise``, ``oracle``). Measured on both cameras' errors drawn from their fitted
+models (``recorded_noise.disagreement_fitted``: 2 h at rest, 20 runs of a 5 mm bias per
+camera, 8 runs of the commanded raise and the 2 s step; false holds counted once the window
+is full), against central's CUSUM tests::
+
+                          false holds at rest    held    in motion   5 mm bias: median / p90
+    CUSUM + cross test       7.2 a minute        34 %       29       0.78 / 2.7 s (Xbox)
+    window 10 s, 4 mm        3 in 2 h            0.3 %       0       8.4 / 13 s (Xbox),
+                                                                     8.7 / 15 s (v2)
+    window 10 s, 4.5 mm      none in 2 h         0           0       9.6 / 18 s, 9.2 / 17 s
+    window 5 s, 4 mm         0.38 a minute       2.7 %       1       4.4 / 7.9 s, 4.1 / 7.7 s
 
 (The CUSUM's delays count only the runs without a false hold already up at the bias onset:
 9 of 20 Xbox runs had one.)
@@ -61,8 +70,11 @@ class WindowDisagreement:
     fill : float, the fraction of the window both cameras' samples must span (0 < fill ≤ 1)
     """
 
-    #: what central's beam-hold reason calls the statistic
+    #: what central's beam-hold reason calls the statistic, and the status file the test
     label = "window mean difference, mm:"
+    name = "window"
+    #: the longest interval one sample stands for in the time-weighted mean, s
+    max_weight_s = 0.2
 
     def __init__(self, sensors: tuple[str, str] = SENSORS, *, window_s: float = 10.0,
                  level_mm: float = 4.0, release: float = 0.5, fill: float = 0.8) -> None:
@@ -74,16 +86,24 @@ class WindowDisagreement:
         self.window_s, self.level, self.release, self.fill = (float(window_s), float(level_mm),
                                                               float(release), float(fill))
         self.threshold = self.level
-        self._z: dict[str, deque[tuple[float, float]]] = {self.a: deque(), self.b: deque()}
-        self._sum = {self.a: 0.0, self.b: 0.0}
+        #: per camera: (t, z, weight) of the samples in the window, and their Σw, Σw·z
+        self._z: dict[str, deque[tuple[float, float, float]]] = {self.a: deque(),
+                                                                 self.b: deque()}
+        self._sw = {self.a: 0.0, self.b: 0.0}
+        self._swz = {self.a: 0.0, self.b: 0.0}
         self._newest = {self.a: -math.inf, self.b: -math.inf}
         self.flagged = False
         self.diff_mm = math.nan
 
     @property
+    def full(self) -> bool:
+        """Whether the last :meth:`update` had both cameras' samples spanning the window."""
+        return not math.isnan(self.diff_mm)
+
+    @property
     def statistic(self) -> float:
-        """``|D|`` (mm; 0 before the window is full)."""
-        return 0.0 if math.isnan(self.diff_mm) else abs(self.diff_mm)
+        """``|D|`` (mm; nan while the window is not full)."""
+        return abs(self.diff_mm)
 
     def add(self, frame: TrackFrame) -> None:
         """Take one track frame (arrival order); late ones and rejected depths are ignored."""
@@ -93,31 +113,38 @@ class WindowDisagreement:
         z = accepted_measurement(frame)
         if z is None or not math.isfinite(z):
             return
+        # each sample stands for the time since the camera's previous one (capped): a camera
+        # whose rate changes during a move does not tilt its mean toward either part
+        w = min(frame.t_capture - self._newest[s], self.max_weight_s)
         self._newest[s] = frame.t_capture
-        self._z[s].append((frame.t_capture, z))
-        self._sum[s] += z
+        self._z[s].append((frame.t_capture, z, w))
+        self._sw[s] += w
+        self._swz[s] += w * z
 
     def reset(self) -> None:
-        """Forget the samples and the flag (a sensor left the fusion)."""
-        for s in self._z:
-            self._z[s].clear()
-            self._sum[s] = 0.0
-        self.flagged, self.diff_mm = False, math.nan
+        """A camera left the fusion: nothing is forgotten. The window ages its samples out by
+        itself, and a flag stays up until a full window reads below the release level (a
+        short outage must not free the beam over a bias that is still there)."""
 
     def update(self, t: float) -> Disagreement:
-        """The test at time ``t`` (s)."""
+        """The test at time ``t`` (s). While the window is not full (after a start, or an
+        outage longer than it) the cameras have not been compared, and the beam is held."""
         full = True
         for s, q in self._z.items():
             while q and q[0][0] <= t - self.window_s:
-                self._sum[s] -= q.popleft()[1]
+                _, z, w = q.popleft()
+                self._sw[s] -= w
+                self._swz[s] -= w * z
+            if not q:
+                self._sw[s] = self._swz[s] = 0.0      # no rounding left over from old sums
             if len(q) < 2 or t - q[0][0] < self.fill * self.window_s:
                 full = False
         if full:
-            self.diff_mm = self._sum[self.a] / len(self._z[self.a]) \
-                - self._sum[self.b] / len(self._z[self.b])
+            self.diff_mm = self._swz[self.a] / self._sw[self.a] \
+                - self._swz[self.b] / self._sw[self.b]
             d = abs(self.diff_mm)
             self.flagged = d >= self.level or (self.flagged and d >= self.release * self.level)
         else:
-            self.diff_mm, self.flagged = math.nan, False
+            self.diff_mm, self.flagged = math.nan, True
         return Disagreement(statistic=self.statistic, threshold=self.level,
                             flagged=self.flagged, diff_mm=self.diff_mm)

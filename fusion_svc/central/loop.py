@@ -154,6 +154,7 @@ class _Loop:
             commands_sent=self.writer.sent, commands_dropped=self.writer.dropped,
             commands_unconnected=self.writer.unconnected,
             ticks=self.ticks, tick_overruns=self.overruns,
+            disagreement_test=getattr(self.core.disagreement, "name", None),
             disagreement_cusum=self.core.last_disagreement,
             disagreement_cross=self.core.last_cross,
             noise_R_mm2=self._noise(),

@@ -11,7 +11,8 @@ Policy (pure: frames and the time are passed in):
 - No healthy sensor → mode ``hold``, ``beam_hold`` True, ``u = 0`` (the actuator closes both
   valves on hold), with the reason naming each sensor's problem.
 - A disagreement between the two cameras (central's tests are the CUSUMs of
-  :mod:`fusion_svc.central.disagreement`; :class:`DisagreementTest` here is the earlier
+  :mod:`fusion_svc.central.disagreement`, or, for cameras with slow errors, the window test of
+  :mod:`fusion_svc.central.disagreement_window`; :class:`DisagreementTest` here is the earlier
   per-tick χ² test on the tracks, kept for comparison in ``bench fusion``) keeps the loop in
   ``track`` but sets ``beam_hold`` with the reason: the head position is not trustworthy
   enough to irradiate, yet keeping the valves controlled is safer than freezing. A camera the

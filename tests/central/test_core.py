@@ -63,7 +63,12 @@ def test_the_window_test_holds_the_beam_without_naming_a_camera(track):
     from fusion_svc.central.disagreement_window import WindowDisagreement
     c = _core(disagreement=WindowDisagreement(window_s=1.0, level_mm=4.0))
     P = ((6.4, 10.9), (10.9, 38.1))
-    for k in range(40):
+    c.add(track("xbox360", 9.99, (700.0, 0.0), P, z=700.0, R=70.0, seq=0))
+    c.add(track("kinect_v2", 9.99, (700.0, 0.0), P, z=700.0, seq=0))
+    t = c.tick(10.0)         # the window is not full: not compared yet, so held
+    assert t.beam_hold and "not compared yet" in t.reason
+    assert c.last_disagreement is None and c.last_cross is None
+    for k in range(1, 40):
         t0 = 10.0 + 0.048 * k
         c.add(track("xbox360", t0 - 0.01, (700.0, 0.0), P, z=700.0, R=70.0, seq=k))
         c.add(track("kinect_v2", t0 - 0.01, (706.0, 0.0), P, z=706.0, seq=k))
