@@ -48,10 +48,9 @@ from ..central.disagreement import CusumDisagreement
 from ..central.disagreement_window import WindowDisagreement
 from ..central.fusion import METHODS
 from ..central.fusion_imm import ImmParams
-from ..central.safety import SafetyMonitor
 from ..sysid.camera_noise import (STATIC_LOGS, WhiteGM, block_variance, fit_white_gm,
                                   load_static_noise, tracker_accepted)
-from .disagreement import oracle_bound
+from .disagreement import BIAS_MM, _episodes, _gauss_markov, _score, flag_times, oracle_bound
 from .scenarios import NOISE_VAR, R_FILTER, SCENARIOS, Scenario, simulate_frames, static_truth
 
 __all__ = ["DEFAULT_STATIC", "PAIRINGS", "recorded_noise_runs", "recorded_noise_bench"]
@@ -85,16 +84,12 @@ def recorded_noise_runs(folder: Path, pairing: str, *, seed: int
 
 
 def _flags_per_min(runs: list[tuple[Any, list]]) -> tuple[float, int]:
-    """Rising edges of the disagreement flag (central's test), per minute of the runs."""
-    from .fusion import central_ticks
+    """Episodes of the disagreement flag (central's test, run as central runs it), per
+    minute of the runs."""
     flags, minutes = 0, 0.0
     for sc, frames in runs:
-        test, was = CusumDisagreement(), False
-        for t, _ in central_ticks(sc, frames, test, SafetyMonitor(timeout_s=0.5)):
-            up = test.update(t).flagged
-            flags += up and not was
-            was = up
-        minutes += sc.duration_s / 60.0
+        e, m = _episodes(flag_times(sc, frames, CusumDisagreement()), 0.0)
+        flags, minutes = flags + e, minutes + m
     return flags / minutes, flags
 
 
@@ -149,10 +144,9 @@ def recorded_noise_bench(folder: Path = DEFAULT_STATIC, *, seed: int = 2015,
     return out
 
 
-#: the disagreement tests compared on the fitted error models: central's default, and the
-#: window test of ``config/testbed.toml`` (and a shorter window beside it)
-#: name → (factory, s from the start before false holds count: the window tests hold the beam
-#: until their window is full, by design)
+#: the disagreement tests compared on the fitted error models, central's default and the
+#: window test of ``config/testbed.toml`` with two variants: name → (factory, s from the start
+#: before false holds count: the window tests hold the beam until their window is full)
 FITTED_TESTS = {
     "cusum+cross": (CusumDisagreement, 0.0),
     "window 10 s / 4 mm": (lambda: WindowDisagreement(window_s=10.0, level_mm=4.0), 10.0),
@@ -164,13 +158,8 @@ _FIT_BIAS_AT_S, _FIT_BIAS_RUN_S = 20.0, 45.0
 
 def _fitted_noise(fit: WhiteGM, n: int, rng: np.random.Generator) -> np.ndarray:
     """``n`` errors (one per 1/30 s frame) drawn from a fitted white + Gauss–Markov model."""
-    phi = math.exp(-fit.dt_s / fit.tau_s)
-    b = np.empty(n)
-    b[0] = math.sqrt(fit.slow_var) * rng.standard_normal()
-    w = math.sqrt(fit.slow_var * (1 - phi * phi)) * rng.standard_normal(n)
-    for k in range(1, n):
-        b[k] = phi * b[k - 1] + w[k]
-    return b + math.sqrt(fit.white_var) * rng.standard_normal(n)
+    slow = _gauss_markov(rng, fit.slow_var, math.exp(-fit.dt_s / fit.tau_s))((1, n))[0]
+    return slow + math.sqrt(fit.white_var) * rng.standard_normal(n)
 
 
 def disagreement_on_fitted_noise(fits: dict[str, WhiteGM], *, seed: int, runs: int = 20,
@@ -182,8 +171,6 @@ def disagreement_on_fitted_noise(fits: dict[str, WhiteGM], *, seed: int, runs: i
     rate of false holds an hour needs hours), and 4 runs each of the commanded raise and the
     2 s step. Per test: the delays and false episodes of
     :func:`~fusion_svc.bench.disagreement._score`."""
-    from .disagreement import BIAS_MM, _score
-
     def frames(sc, k: int) -> list:
         rng = np.random.default_rng([seed, 77, k])
         n = int(sc.duration_s * 33) + 100
