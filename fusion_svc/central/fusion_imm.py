@@ -49,7 +49,7 @@ from .fusion_kf import CentralizedFuser
 from .noise import NoiseEstimator, accepted_measurement
 
 __all__ = ["ImmParams", "ImmState", "Model", "AdaptiveFuser", "imm_predict", "imm_update",
-           "imm_combine"]
+           "imm_combine", "mode_posterior"]
 
 _MU_FLOOR = 1e-6
 #: central's configuration defaults, the one place the IMM's default settings are written
@@ -157,12 +157,18 @@ def imm_update(s: ImmState, z: float, R: float) -> ImmState:
         logL.append(-0.5 * (nu * nu / S + math.log(2.0 * math.pi * S)))
         kd, kv = a / S, b / S
         out.append((d + kd * nu, v + kv * nu, a - kd * a, b - kd * b, c - kv * b))
+    return ImmState(s.t, tuple(out), mode_posterior(s.mu, logL))
+
+
+def mode_posterior(c: tuple[float, ...], logL: list[float]) -> tuple[float, ...]:
+    """``μ_j ∝ c_j L_j`` from the predicted mode probabilities ``c`` and each model's
+    log-likelihood, each kept above a floor of 10⁻⁶ (a mode never dies out)."""
     top = max(logL)
-    w = [max(mu * math.exp(L - top), 0.0) for mu, L in zip(s.mu, logL)]
+    w = [max(mu * math.exp(L - top), 0.0) for mu, L in zip(c, logL)]
     tot = sum(w)
     mu = [max(x / tot, _MU_FLOOR) for x in w]
     tot = sum(mu)
-    return ImmState(s.t, tuple(out), tuple(x / tot for x in mu))
+    return tuple(x / tot for x in mu)
 
 
 def imm_combine(s: ImmState) -> tuple[np.ndarray, np.ndarray]:

@@ -35,7 +35,7 @@ import math
 import numpy as np
 
 from ..wire import TrackFrame
-from .fusion_imm import _MU_FLOOR, AdaptiveFuser, ImmParams, ImmState, _switch
+from .fusion_imm import AdaptiveFuser, ImmParams, ImmState, _switch, mode_posterior
 from .noise import cwna_noise
 
 __all__ = ["SlowErrorFuser"]
@@ -109,10 +109,7 @@ class SlowErrorFuser(AdaptiveFuser):
             K = PH / S
             A = np.eye(self._dim) - np.outer(K, H)
             out.append((x + K * nu, A @ P @ A.T + R * np.outer(K, K)))
-        top = max(logL)
-        w = [mu * math.exp(L - top) for mu, L in zip(s.mu, logL)]
-        mu = [max(v / sum(w), _MU_FLOOR) for v in w]
-        return ImmState(s.t, tuple(out), tuple(v / sum(mu) for v in mu))
+        return ImmState(s.t, tuple(out), mode_posterior(s.mu, logL))
 
     def _output(self, state: ImmState, t: float) -> tuple[np.ndarray, np.ndarray]:
         s = self._predict(state, t)
