@@ -89,11 +89,12 @@ def score_method(method: str, sc: Scenario, frames: list[TrackFrame], *,
 
 
 def _errors(method: str, sc: Scenario, frames: list[TrackFrame], params: Any, *,
-            score_from: float = WARMUP_S) -> tuple[np.ndarray, np.ndarray]:
+            score_from: float = WARMUP_S, test: Any = CusumDisagreement
+            ) -> tuple[np.ndarray, np.ndarray]:
     """Fused-state errors and NEES at the ticks from ``score_from`` (s) on; every frame is
-    fed from the start."""
+    fed from the start. ``test``: the disagreement test's factory (central's default)."""
     fuser = make_fuser(method, sigma_a2=Q, params=params)
-    gate = CameraGate(CusumDisagreement())
+    gate = CameraGate(test())
     err, nees = [], []
     ticks = central_ticks(sc, frames, (fuser, gate.test), SafetyMonitor(timeout_s=0.5))
     for t, healthy in ticks:
@@ -122,12 +123,15 @@ def _metrics(err_a: np.ndarray, nees_a: np.ndarray, *, runs: int = 1) -> dict[st
 
 
 def score_runs(method: str, runs: list[tuple[Scenario, list[TrackFrame]]], *,
-               params: Any = None, score_from: float = WARMUP_S) -> dict[str, float]:
+               params: Any = None, score_from: float = WARMUP_S,
+               test: Any = CusumDisagreement) -> dict[str, float]:
     """One method over several runs (Monte Carlo) of a scenario, ticks pooled: a single
     30 s run holds only ~15 independent NEES values of the slow ``adaptive`` filter, too few
     to tell a 90 % from a 95 % in-bounds fraction. Ticks before ``score_from`` (s) are not
-    scored. Raises ValueError when a run has fewer than two ticks with a fused estimate."""
-    parts = [_errors(method, sc, fr, params, score_from=score_from) for sc, fr in runs]
+    scored; ``test`` makes the disagreement test the ticks run through (central's default).
+    Raises ValueError when a run has fewer than two ticks with a fused estimate."""
+    parts = [_errors(method, sc, fr, params, score_from=score_from, test=test)
+             for sc, fr in runs]
     n = min(len(e) for e, _ in parts)
     if n < 2:
         raise ValueError(f"{method}: a run has {n} tick(s) with a fused estimate from "

@@ -27,7 +27,8 @@ knows the true depth can do against a 5 mm bias under each fitted model
 (:func:`~fusion_svc.bench.disagreement.oracle_bound` with ``slow``), and
 ``disagreement_fitted``: central's CUSUM tests and the window test on errors drawn from the
 fitted models, long enough to count false holds and bias delays
-(:func:`disagreement_on_fitted_noise`).
+(:func:`disagreement_on_fitted_noise`), and ``fusion_fitted``: the bench's scenarios on such
+errors, central's default against the testbed profile (:func:`fusion_on_fitted_noise`).
 
 The logs have no timestamps (the trackers ran at "roughly 15–30 Hz"); the samples are played
 at the simulated cameras' 30 Hz. Whether the static target itself was perfectly still is not
@@ -141,6 +142,7 @@ def recorded_noise_bench(folder: Path = DEFAULT_STATIC, *, seed: int = 2015,
     if fitted_runs:
         out["disagreement_fitted"] = disagreement_on_fitted_noise(fits, seed=seed,
                                                                   runs=fitted_runs)
+        out["fusion_fitted"] = fusion_on_fitted_noise(fits, seed=seed)
     return out
 
 
@@ -162,6 +164,35 @@ def _fitted_noise(fit: WhiteGM, n: int, rng: np.random.Generator) -> np.ndarray:
     return slow + math.sqrt(fit.white_var) * rng.standard_normal(n)
 
 
+def _fitted_frames(sc: Scenario, fits: dict[str, WhiteGM], *, seed: int, k: int) -> list:
+    """Run ``k`` of ``sc`` with both cameras' errors drawn from their fitted models."""
+    rng = np.random.default_rng([seed, 77, k])
+    n = int(sc.duration_s * 33) + 100            # frames at up to 33 Hz, and a margin
+    return simulate_frames(sc, seed=seed + 9000 + k,
+                           noise_seq={s: _fitted_noise(f, n, rng) for s, f in fits.items()})
+
+
+def fusion_on_fitted_noise(fits: dict[str, WhiteGM], *, seed: int, runs: int = 8
+                           ) -> dict[str, Any]:
+    """The bench's scenarios (but ``drift``) with both cameras' errors drawn from their fitted
+    models, ``runs`` each: ``centralized`` and ``adaptive`` as central runs by default (the
+    CUSUM tests gating the cameras), and ``testbed``: ``adaptive`` with the slow errors as
+    states, gated by the window test, as ``config/testbed.toml`` runs it. Per scenario the
+    metrics of :func:`~fusion_svc.bench.fusion.score_runs` (``max_step_mm``: the largest
+    tick-to-tick jump of the fused error, for the dropout and the bias)."""
+    from .fusion import score_runs
+    plus = ImmParams(slow=tuple((s, f.slow_var, f.tau_s) for s, f in fits.items()))
+    out: dict[str, Any] = {"runs": runs}
+    for i, sc in enumerate(x for x in SCENARIOS if x.name != "drift"):
+        batch = [(sc, _fitted_frames(sc, fits, seed=seed, k=20000 + 100 * i + r))
+                 for r in range(runs)]
+        row = {m: score_runs(m, batch) for m in ("centralized", "adaptive")}
+        row["testbed"] = score_runs("adaptive", batch, params=plus, test=WindowDisagreement)
+        out[sc.name] = {m: {k: round(v, 4) for k, v in r.items()} for m, r in row.items()}
+        log.info("bench fusion: fusion on the fitted noise, %s done", sc.name)
+    return out
+
+
 def disagreement_on_fitted_noise(fits: dict[str, WhiteGM], *, seed: int, runs: int = 20,
                                  quiet_s: float = 300.0, quiet_runs: int = 24
                                  ) -> dict[str, Any]:
@@ -172,10 +203,7 @@ def disagreement_on_fitted_noise(fits: dict[str, WhiteGM], *, seed: int, runs: i
     2 s step. Per test: the delays and false episodes of
     :func:`~fusion_svc.bench.disagreement._score`."""
     def frames(sc, k: int) -> list:
-        rng = np.random.default_rng([seed, 77, k])
-        n = int(sc.duration_s * 33) + 100
-        return simulate_frames(sc, seed=seed + 9000 + k,
-                               noise_seq={s: _fitted_noise(f, n, rng) for s, f in fits.items()})
+        return _fitted_frames(sc, fits, seed=seed, k=k)
 
     bias_runs, k = {}, 0
     for sensor in fits:

@@ -126,7 +126,10 @@ alike; see :mod:`.disagreement`.
   they do not allow. With them as states it is never too sure, at about the same std;
   no method meets the static std target (≤ 0.5 mm) on both logs (the others: 1.06–1.17 mm).
   On the simulator's white noise the states only cost caution, so they are the testbed's
-  setting, not the default. The simulated cameras can make the slow errors
+  setting, not the default. On errors drawn from the fitted models (``fusion_fitted``, 8 runs
+  per scenario), ``config/testbed.toml``'s fusion (slow states, window test) against the
+  default: inside the bounds .933 / .860 / .884 / .954 / .925 (static, raise, step, dropout,
+  bias) against .787 / .731 / .788 / .793 / .810, at 0.84–1.2 mm RMSE against 1.0–1.4 mm. The simulated cameras can make the slow errors
   (``config/sim-recorded-noise.toml``); see README for a demo so configured.
 """
 

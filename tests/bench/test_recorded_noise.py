@@ -54,7 +54,7 @@ def test_section_reports_every_pairing_and_the_slow_model(tmp_path):
     # the slow Xbox error makes the white-noise filter too sure; its model makes it less so
     assert row["adaptive+"]["nees_above"] < row["adaptive"]["nees_above"]
     assert doc["white"]["runs"] == 1 and "disagreement_flags_per_min" in doc["white"]
-    assert "disagreement_fitted" not in doc          # fitted_runs=0: left out
+    assert "disagreement_fitted" not in doc and "fusion_fitted" not in doc   # fitted_runs=0
 
 
 def test_real_logs_show_the_white_noise_filter_too_sure():
@@ -82,3 +82,18 @@ def test_disagreement_on_fitted_noise_compares_the_tests():
     # the CUSUM takes the slow errors for a bias; the 10 s window does not, and is slow
     assert cusum["false_episodes"] > window["false_episodes"]
     assert window["xbox360"]["delay_median_s"] > 3.0
+
+
+def test_fusion_on_fitted_noise_scores_default_and_testbed():
+    from fusion_svc.bench.recorded_noise import fusion_on_fitted_noise
+    from fusion_svc.sysid.camera_noise import WhiteGM
+    fits = {"xbox360": WhiteGM(17.0, 6.0, 1.0, 1 / 30, True, 0.0),
+            "kinect_v2": WhiteGM(8.0, 0.8, 2.3, 1 / 30, True, 0.0)}
+    doc = fusion_on_fitted_noise(fits, seed=4, runs=1)
+    assert doc["runs"] == 1
+    assert set(doc) - {"runs"} == {"static", "raise", "step", "dropout", "bias"}
+    for row in (v for k, v in doc.items() if k != "runs"):
+        assert set(row) == {"centralized", "adaptive", "testbed"}
+        assert {"rmse_mm", "nees_in_bounds", "nees_above", "max_step_mm"} <= set(row["testbed"])
+    # at rest, slow errors make the white-noise filter too sure, the slow-error states not
+    assert doc["static"]["testbed"]["nees_above"] < doc["static"]["adaptive"]["nees_above"]
