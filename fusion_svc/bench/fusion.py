@@ -299,7 +299,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", required=True, metavar="OUT", help="write the results here")
     p.add_argument("--seed", type=int, default=2015, help="random seed (default 2015)")
     p.add_argument("--mc-runs", type=_positive_int, default=24, metavar="N",
-                   help="Monte-Carlo runs per scenario (default 24: the whole bench takes ~7 min; "
+                   help="Monte-Carlo runs per scenario (default 24: the whole bench takes ~9 min; "
                         "the NEES fractions of the slow adaptive filter vary by about ±0.03 "
                         "between batches of 8)")
     p.add_argument("--recording", type=Path, action="append", default=[], metavar="FILE",
