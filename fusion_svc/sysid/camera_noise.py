@@ -119,21 +119,18 @@ def fit_white_gm(x: np.ndarray, *, dt_s: float = 1 / 30,
     taus = np.geomspace(0.05, top, 121) if taus_s is None else np.asarray(taus_s, float)
     k = N / (N - 1)
     sw = np.sqrt((N - 1) / 2)                  # 1 / relative standard error of each s²
+    a = k * (1 / n - 1 / (n * N))              # the white part's column (τ-free)
     best = None
     for tau in taus:
         phi = math.exp(-dt_s / tau)
-        a = k * (1 / n - 1 / (n * N))                       # white
         c = k * (gm_mean_factor(n, phi) - gm_mean_factor(n * N, phi))
         A = np.stack([a / s2 * sw, c / s2 * sw], axis=1)
         coef = _nnls2(A, sw)
         r = float(np.sum((A @ coef - sw) ** 2))
         if best is None or r < best[0]:
-            best = (r, tau, coef)
-    _, tau, (w, b) = best
-    phi = math.exp(-dt_s / tau)
-    model = k * (w * (1 / n - 1 / (n * N))
-                 + b * (gm_mean_factor(n, phi) - gm_mean_factor(n * N, phi)))
-    rel = float(np.sqrt(np.mean((model / s2 - 1.0) ** 2)))
+            best = (r, tau, coef, c)
+    _, tau, (w, b), c = best
+    rel = float(np.sqrt(np.mean(((w * a + b * c) / s2 - 1.0) ** 2)))
     return WhiteGM(white_var=float(w), slow_var=float(b), tau_s=float(tau), dt_s=dt_s,
                    tau_resolved=bool(taus[0] < tau < taus[-1] and b > 0.01 * w), rel_rms=rel)
 
