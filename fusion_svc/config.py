@@ -41,6 +41,18 @@ def _check(cond: bool, key: str, expected: str, found: Any) -> None:
         raise ConfigError(f"config: {key} expected {expected}, found {found!r}")
 
 
+def _slow_taus(cfg: Any, section: str, var_key: str, tau_key: str) -> None:
+    """A per-sensor slow error's time constants (``tau_key``): each a sensor and > 0 s, the
+    same sensors as its variances (``var_key``, checked by the caller); both made read-only."""
+    var, tau = getattr(cfg, var_key), getattr(cfg, tau_key)
+    for k, v in tau.items():
+        _check(k in SENSORS and v > 0, f"{section}.{tau_key}.{k}", "a sensor and > 0 s", v)
+    _check(set(var) == set(tau), f"{section}.{tau_key}",
+           f"the sensors of {section}.{var_key} ({sorted(var)})", sorted(tau))
+    for k in (var_key, tau_key):
+        object.__setattr__(cfg, k, MappingProxyType(dict(getattr(cfg, k))))
+
+
 @dataclass(frozen=True, slots=True)
 class SensorConfig:
     """Per-camera settings.
@@ -224,14 +236,7 @@ class CentralConfig:
         for k, v in self.fusion_slow_var_mm2.items():
             _check(k in SENSORS and v > 0, f"central.fusion_slow_var_mm2.{k}",
                    "a sensor and > 0 mm²", v)
-        for k, v in self.fusion_slow_tau_s.items():
-            _check(k in SENSORS and v > 0, f"central.fusion_slow_tau_s.{k}", "a sensor and > 0 s",
-                   v)
-        _check(set(self.fusion_slow_var_mm2) == set(self.fusion_slow_tau_s),
-               "central.fusion_slow_tau_s", "the sensors of central.fusion_slow_var_mm2 "
-               f"({sorted(self.fusion_slow_var_mm2)})", sorted(self.fusion_slow_tau_s))
-        for k in ("fusion_slow_var_mm2", "fusion_slow_tau_s"):
-            object.__setattr__(self, k, MappingProxyType(dict(getattr(self, k))))
+        _slow_taus(self, "central", "fusion_slow_var_mm2", "fusion_slow_tau_s")
 
 
 @dataclass(frozen=True, slots=True)
@@ -313,13 +318,7 @@ class SimConfig:
             _check(k in SENSORS and 0 < v <= self.noise_var_mm2.get(k, 0.0),
                    f"sim.noise_slow_var_mm2.{k}", f"a sensor and 0 < var <= sim.noise_var_mm2"
                    f" ({self.noise_var_mm2.get(k)!r})", v)
-        for k, v in self.noise_slow_tau_s.items():
-            _check(k in SENSORS and v > 0, f"sim.noise_slow_tau_s.{k}", "a sensor and > 0 s", v)
-        _check(set(self.noise_slow_var_mm2) == set(self.noise_slow_tau_s),
-               "sim.noise_slow_tau_s", "the sensors of sim.noise_slow_var_mm2 "
-               f"({sorted(self.noise_slow_var_mm2)})", sorted(self.noise_slow_tau_s))
-        for k in ("noise_slow_var_mm2", "noise_slow_tau_s"):
-            object.__setattr__(self, k, MappingProxyType(dict(getattr(self, k))))
+        _slow_taus(self, "sim", "noise_slow_var_mm2", "noise_slow_tau_s")
 
 
 @dataclass(frozen=True, slots=True)
