@@ -70,12 +70,21 @@ ORACLE = {"hs": (10.0, 14.0, 20.0, 30.0), "window_s": (0.5, 1.0, 2.0, 5.0, 10.0)
           "levels_mm": (3.5, 4.0, 4.5), "after_s": 30.0}
 
 
+def slow_state(sensor: str, fit: WhiteGM) -> tuple[str, float, float] | None:
+    """``(sensor, var mm², tau s)`` of a fit's slow part as the slow-error fuser takes it
+    (rounded as ``config/testbed.toml`` holds it), or None for a log with no slow part."""
+    if round(fit.slow_var, 2) <= 0.01 * fit.white_var:
+        return None
+    return sensor, round(fit.slow_var, 2), round(fit.tau_s, 2)
+
+
 def recorded_noise_runs(folder: Path, pairing: str, *, seed: int
                         ) -> list[tuple[Any, list]]:
     """The ``(scenario, frames)`` runs of one pairing (see the module docstring)."""
     logs = {s: load_static_noise(folder, s) for s in PAIRINGS[pairing]}
     # as many runs as the Xbox log has stretches, in every pairing
-    n_runs = len(load_static_noise(folder, "xbox360")) // _STRETCH
+    xbox = logs["xbox360"] if "xbox360" in logs else load_static_noise(folder, "xbox360")
+    n_runs = len(xbox) // _STRETCH
     runs = []
     for r in range(n_runs):
         seqs = {s: (x[r * _STRETCH:(r + 1) * _STRETCH] if s == "xbox360" else x)
@@ -103,12 +112,11 @@ def recorded_noise_bench(folder: Path = DEFAULT_STATIC, *, seed: int = 2015,
         return None
     out: dict[str, Any] = {"logs": {}, "pairings": {}, "white_var_mm2": NOISE_VAR,
                            "oracle": {}}
-    slow, fits = [], {}
+    fits: dict[str, WhiteGM] = {}
     for s in STATIC_LOGS:
         x = load_static_noise(folder, s)
         fit = fits[s] = fit_white_gm(tracker_accepted(x, R_FILTER[s]))   # what trackers pass
-        if round(fit.slow_var, 2) > 0.01 * fit.white_var:   # a log with no slow part: none
-            slow.append((s, round(fit.slow_var, 2), round(fit.tau_s, 2)))
+        if slow_state(s, fit):
             out["oracle"][s] = oracle_bound(fit.white_var + fit.slow_var, seed=seed,
                                             slow=(fit.slow_var, fit.tau_s), **ORACLE)
         out["logs"][s] = {
@@ -120,6 +128,7 @@ def recorded_noise_bench(folder: Path = DEFAULT_STATIC, *, seed: int = 2015,
                     "slow_var_mm2": round(fit.slow_var, 3), "tau_s": round(fit.tau_s, 3),
                     "tau_resolved": fit.tau_resolved, "rel_rms": round(fit.rel_rms, 4),
                     "dt_s_assumed": round(fit.dt_s, 5)}}
+    slow = [row for s, f in fits.items() if (row := slow_state(s, f))]
     plus = ImmParams(slow=tuple(slow))
     out["adaptive+_slow"] = [list(row) for row in slow]
 
@@ -181,7 +190,7 @@ def fusion_on_fitted_noise(fits: dict[str, WhiteGM], *, seed: int, runs: int = 8
     metrics of :func:`~fusion_svc.bench.fusion.score_runs` (``max_step_mm``: the largest
     tick-to-tick jump of the fused error, for the dropout and the bias)."""
     from .fusion import score_runs
-    plus = ImmParams(slow=tuple((s, f.slow_var, f.tau_s) for s, f in fits.items()))
+    plus = ImmParams(slow=tuple(row for s, f in fits.items() if (row := slow_state(s, f))))
     out: dict[str, Any] = {"runs": runs}
     for i, sc in enumerate(x for x in SCENARIOS if x.name != "drift"):
         batch = [(sc, _fitted_frames(sc, fits, seed=seed, k=20000 + 100 * i + r))
