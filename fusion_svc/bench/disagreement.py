@@ -16,11 +16,18 @@ Per test: for a bias of ±5 mm in each camera from 10 s (``runs`` seeds each, al
 sign), the delay to the first flag (median, p90, fraction within 0.5 s) and, for a test that
 names a camera, how often it named the right one; false-alarm episodes per minute over
 ``quiet_runs`` × ``quiet_s`` of a static head (from the start: a test must not trip while
-it settles either) and the fraction of that time the beam was held; false-alarm episodes in
+it settles either) and the fraction of that time the beam was held (the flag up, or a camera it
+named still out of the fusion: central holds the beam for both); false-alarm episodes in
 the motion scenarios (the 10 mm raise,
 the drift, the dropout and restart, and three controlled approaches of 10 mm with time
 constants of 1.5, 3 and 5 s; ``mc_runs`` seeds each). ``tradeoff`` repeats the bias and
 quiet runs of ``cusum+cross`` for other ``h_fast`` and of ``cusum`` for other ``h``.
+
+``bias_outcome`` (:func:`bias_outcome`): what central as shipped (its default fusion and
+test, through :class:`~fusion_svc.central.safety.CameraGate`) does with the same bias runs —
+how far the fused depth strays while the beam is still on, and which cameras the fusion is
+left with at the run's end (the first flag's naming, above, does not tell: a camera may be
+named after it, rightly or not, or never).
 
 ``oracle`` (:func:`oracle_bound`): a test that knows the true head depth and watches one
 camera's depths — the information limit for that camera. Page's CUSUM for several ``h`` and a
@@ -36,14 +43,15 @@ from typing import Any, Callable, Protocol
 import numpy as np
 
 from ..central.disagreement import CusumDisagreement
-from ..central.fusion import make_fuser
-from ..central.safety import Disagreement, DisagreementTest, SafetyMonitor
+from ..central.fusion import DEFAULT_METHOD, make_fuser
+from ..central.safety import CameraGate, Disagreement, DisagreementTest, SafetyMonitor
 from ..config import SENSORS
 from ..wire import TrackFrame
 from .fusion import WARMUP_S, central_ticks
 from .scenarios import NOISE_VAR, Q, SCENARIOS, Scenario, simulate_frames, static_truth
 
-__all__ = ["Test", "TESTS", "TrackChi2", "flag_times", "disagreement_stats", "oracle_bound"]
+__all__ = ["Test", "TESTS", "TrackChi2", "flag_times", "bias_outcome", "disagreement_stats",
+           "oracle_bound"]
 
 BIAS_MM = 5.0
 BIAS_AT_S = 10.0
@@ -103,18 +111,22 @@ TESTS: dict[str, Callable[[], Test]] = {
 
 
 def flag_times(sc: Scenario, frames: list[TrackFrame], test: Test) -> np.ndarray:
-    """``(t, flagged, suspect)`` rows of ``test`` at each tick with two healthy tracks
-    (``suspect``: index in :data:`~fusion_svc.config.SENSORS`, −1 for none); the test is reset
-    whenever a sensor is not healthy, as central does."""
+    """``(t, flagged, suspect, held)`` rows of ``test`` at each tick with two healthy tracks
+    (``suspect``: index in :data:`~fusion_svc.config.SENSORS`, −1 for none; ``held``: the
+    beam held for the cameras, as central holds it: the flag up, or a named camera still out
+    of the fusion until the cameras have agreed for 5 s). Ticks run through
+    :class:`~fusion_svc.central.safety.CameraGate`: the test is reset whenever a sensor is
+    not healthy, as central does."""
     rows = []
+    gate = CameraGate(test)
     for t, healthy in central_ticks(sc, frames, test, SafetyMonitor(timeout_s=0.5)):
-        if len(healthy) != 2:
-            test.reset()
+        r, _ = gate.update(t, healthy)
+        if r is None:
             continue
-        r = test.update(t)
         who = getattr(r, "suspect", None)
-        rows.append((t, r.flagged, SENSORS.index(who) if who in SENSORS else -1))
-    return np.array(rows, dtype=float).reshape(-1, 3)
+        rows.append((t, r.flagged, SENSORS.index(who) if who in SENSORS else -1,
+                     r.flagged or gate.shifted.name is not None))
+    return np.array(rows, dtype=float).reshape(-1, 4)
 
 
 def _episodes(rows: np.ndarray, t_from: float) -> tuple[int, float]:
@@ -172,7 +184,7 @@ def _score(make: Callable[[], Test], bias_runs, quiet, motion_runs, *,
         e, m = _episodes(rows, settle_s)
         ep, minutes = ep + e, minutes + m
         rows = rows[rows[:, 0] >= settle_s]
-        held, ticks = held + float(np.sum(rows[:, 1])), ticks + len(rows)
+        held, ticks = held + float(np.sum(rows[:, 3])), ticks + len(rows)
     out["false_episodes"] = int(ep)
     out["false_episodes_per_min"] = round(ep / minutes, 4) if minutes else math.nan
     out["false_hold_fraction"] = round(held / ticks, 5) if ticks else math.nan
@@ -182,6 +194,70 @@ def _score(make: Callable[[], Test], bias_runs, quiet, motion_runs, *,
         moving[sc.name] = moving.get(sc.name, 0) + e
     out["false_episodes_in_motion_runs"] = moving
     return out
+
+
+def bias_outcome(bias_runs: dict[str, list[tuple[Scenario, list[TrackFrame]]]], *,
+                 make: Callable[[], Test] = CusumDisagreement, method: str = DEFAULT_METHOD,
+                 at_s: float = BIAS_AT_S) -> dict[str, Any]:
+    """Central's tick on each bias run (``bias_runs[sensor]``: that camera biased from
+    ``at_s``): the fusion ``method`` on the cameras :class:`~fusion_svc.central.safety.
+    CameraGate` trusts, the beam held while the test flags or a camera is out, as
+    :class:`~fusion_svc.central.core.CentralCore` does.
+
+    Per camera: ``beam_on_err_mm``, the largest ``|fused − true|`` depth from the onset to the
+    first held tick (median, p90, max over the runs; 0 when held at once), beside
+    ``rest_err_mm``, the same over as many ticks just before the onset (what the noise alone
+    gives); ``ended_with``, the cameras the fusion used at the last tick: ``other`` (the
+    shifted one left out), ``shifted`` (the other one left out: the wrong camera named),
+    ``both`` (none named; the beam stays held) or ``none``; ``not_held``, runs whose beam was
+    never held after the onset; ``up_at_onset``, runs left out of all of these because the
+    beam was already held at the onset (a false alarm just before it).
+    """
+    out: dict[str, Any] = {"method": method}
+    for sensor in SENSORS:
+        other = SENSORS[1 - SENSORS.index(sensor)]
+        on, rest, up, never = [], [], 0, 0
+        ended = {"other": 0, "shifted": 0, "both": 0, "none": 0}
+        for sc, fr in bias_runs[sensor]:
+            fuser, gate = make_fuser(method, sigma_a2=Q), CameraGate(make())
+            errs, held, trusted = [], [], ()
+            for t, healthy in central_ticks(sc, fr, (fuser, gate.test),
+                                             SafetyMonitor(timeout_s=0.5)):
+                res, trusted = gate.update(t, healthy)
+                est = fuser.estimate(t, trusted) if trusted else None
+                if t < WARMUP_S:
+                    continue
+                errs.append((t, math.nan if est is None else float(est.x[0] - sc.truth(t)[0])))
+                held.append(est is None or bool(res is not None and res.flagged)
+                            or gate.shifted.name is not None)
+            ts, e, h = (np.array([r[0] for r in errs]), np.array([r[1] for r in errs]),
+                        np.array(held))
+            pre = ts < at_s
+            if h[pre][-1:].any():
+                up += 1
+                continue
+            ended["other" if trusted == (other,) else "shifted" if trusted == (sensor,)
+                  else "both" if len(trusted) == 2 else "none"] += 1
+            after = np.nonzero(~pre & h)[0]
+            first = after[0] if len(after) else len(ts)
+            never += int(not len(after))
+            start = int(np.argmax(~pre))
+            n = first - start
+            on.append(float(np.max(np.abs(e[start:first]))) if n else 0.0)
+            if n:
+                rest.append(float(np.max(np.abs(e[max(0, start - n):start]))))
+        out[sensor] = {"beam_on_err_mm": _spread(on), "rest_err_mm": _spread(rest),
+                       "ended_with": ended, "not_held": never, "up_at_onset": up}
+    return out
+
+
+def _spread(v: list[float]) -> dict[str, float | None]:
+    """Median, p90 and max of ``v`` (mm, rounded), None for each when empty."""
+    if not v:
+        return {"median": None, "p90": None, "max": None}
+    a = np.array(v)
+    return {"median": round(float(np.median(a)), 3),
+            "p90": round(float(np.quantile(a, 0.9)), 3), "max": round(float(a.max()), 3)}
 
 
 def disagreement_stats(*, seed: int, runs: int = 10, quiet_s: float = 600.0, quiet_runs: int = 4,
@@ -226,6 +302,7 @@ def disagreement_stats(*, seed: int, runs: int = 10, quiet_s: float = 600.0, qui
     for r in trade:
         r.pop("false_episodes_in_motion_runs", None)
     doc["tradeoff"] = trade
+    doc["bias_outcome"] = bias_outcome(bias_runs)
     doc["oracle"] = {s: oracle_bound(NOISE_VAR[s], seed=seed) for s in SENSORS}
     return doc
 

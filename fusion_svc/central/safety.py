@@ -212,11 +212,14 @@ class Disagreement:
     statistic : float, the normalised squared difference (see the test)
     threshold : float, the χ² quantile it is compared with
     flagged : bool, the flag: raised when statistic > threshold, held by the hysteresis
+    suspect : always None: the test cannot tell which camera is wrong (the field lets
+        :class:`ShiftedCamera` take this result like the CUSUM tests')
     """
 
     statistic: float
     threshold: float
     flagged: bool
+    suspect: None = None
 
 
 class DisagreementTest:

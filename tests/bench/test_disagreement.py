@@ -81,3 +81,59 @@ def test_missed_runs_count_as_infinitely_late():
 def test_more_runs_than_the_seeds_keep_apart_are_refused():
     with pytest.raises(ValueError, match="expected 1..500 bias runs .* found 501 and 4"):
         bench.disagreement_stats(seed=1, runs=501)
+
+
+class _Fixed:
+    """A stand-in disagreement test: flags from ``at`` (s) on, naming ``suspect``."""
+
+    def __init__(self, at: float, suspect: str | None) -> None:
+        self.at, self.suspect, self.t = at, suspect, 0.0
+
+    def add(self, frame) -> None:
+        pass
+
+    def reset(self) -> None:
+        pass
+
+    def update(self, t: float):
+        from fusion_svc.central.disagreement import Disagreement
+        up = t >= self.at
+        return Disagreement(0.0, 1.0, up, 0.0, 0.0, self.suspect if up else None)
+
+
+def _bias_runs(sensor, seed):
+    sc = Scenario("b", static_truth, duration_s=14.0, bias=(sensor, 10.0, 5.0))
+    return {s: [(sc, simulate_frames(sc, seed=seed))] if s == sensor else [] for s in SENSORS}
+
+
+def test_bias_outcome_of_central_as_shipped():
+    out = bench.bias_outcome(_bias_runs("kinect_v2", 11))
+    v2 = out["kinect_v2"]
+    assert v2["ended_with"] == {"other": 1, "shifted": 0, "both": 0, "none": 0}
+    assert v2["not_held"] == 0 and v2["up_at_onset"] == 0
+    # the beam-on window is the flag's delay (< 2 s): the fused depth strays, but not by 5 mm
+    assert 0.0 < v2["beam_on_err_mm"]["max"] < 5.0 and v2["rest_err_mm"]["max"] < 3.0
+    assert out["xbox360"]["ended_with"] == {"other": 0, "shifted": 0, "both": 0, "none": 0}
+    assert out["xbox360"]["beam_on_err_mm"]["median"] is None
+
+
+@pytest.mark.parametrize("make, ended, not_held", [
+    (lambda: _Fixed(10.0, "xbox360"), "shifted", 0),   # the wrong camera named at once
+    (lambda: _Fixed(10.0, None), "both", 0),           # held, nobody named
+    (lambda: _Fixed(math.inf, None), "both", 1),       # never held
+], ids=["wrong-camera", "unnamed", "never"])
+def test_bias_outcome_counts_what_the_fusion_was_left_with(make, ended, not_held):
+    v2 = bench.bias_outcome(_bias_runs("kinect_v2", 12), make=make)["kinect_v2"]
+    assert v2["ended_with"][ended] == 1 and sum(v2["ended_with"].values()) == 1
+    assert v2["not_held"] == not_held
+    if not_held:   # 4 s of a 5 mm v2 bias, the v2 fused at ~2/3 weight: well beyond the noise
+        assert v2["beam_on_err_mm"]["max"] > 2.0 > v2["rest_err_mm"]["max"]
+    else:          # held from the onset's tick: the beam was never on with the bias
+        assert v2["beam_on_err_mm"]["max"] == 0.0 and v2["rest_err_mm"]["max"] is None
+
+
+def test_bias_outcome_leaves_out_a_run_held_before_the_onset():
+    v2 = bench.bias_outcome(_bias_runs("kinect_v2", 12),
+                            make=lambda: _Fixed(9.0, "xbox360"))["kinect_v2"]
+    assert v2["up_at_onset"] == 1 and sum(v2["ended_with"].values()) == 0
+    assert v2["beam_on_err_mm"]["median"] is None
