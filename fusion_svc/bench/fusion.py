@@ -302,6 +302,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="Monte-Carlo runs per scenario (default 24: the whole bench takes ~9 min; "
                         "the NEES fractions of the slow adaptive filter vary by about ±0.03 "
                         "between batches of 8)")
+    p.add_argument("--bias-runs", type=_bias_runs, default=20, metavar="N",
+                   help="runs of a 5 mm bias per camera in the disagreement section (default "
+                        "20, ≤ 500; each one is run by every test and trade-off setting)")
     p.add_argument("--recording", type=Path, action="append", default=[], metavar="FILE",
                    help="also score every method on this recording of a simulated run (e.g. "
                         "a demo's run.msgpack: the real trackers in the loop); repeatable")
@@ -326,11 +329,18 @@ def _positive_int(text: str) -> int:
     return n
 
 
+def _bias_runs(text: str) -> int:
+    n = _positive_int(text)
+    if n > 500:     # the seed layout keeps 500 runs per camera apart
+        raise argparse.ArgumentTypeError(f"expected at most 500 runs per camera, found {n}")
+    return n
+
+
 def run(args: argparse.Namespace) -> int:
     from .recorded import recorded_run, score_recording
     for path in args.recording:        # a bad file fails now, not after minutes of bench
         recorded_run(path)
-    doc = run_bench(seed=args.seed, mc_runs=args.mc_runs)
+    doc = run_bench(seed=args.seed, mc_runs=args.mc_runs, disagreement_runs=args.bias_runs)
     from .recorded_noise import recorded_noise_bench
     noise = recorded_noise_bench(Path(args.static), seed=args.seed)
     doc["recorded_noise"] = noise if noise is not None else f"skipped: {args.static} not found"

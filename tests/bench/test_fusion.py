@@ -28,11 +28,12 @@ def test_score_method_metrics():
 
 def test_bench_json_shape(tmp_path, monkeypatch):
     quick = bench.run_bench
-    monkeypatch.setattr(bench, "run_bench", lambda seed, mc_runs: quick(
-        seed=seed, scenarios=(SHORT,), matched=False, disagreement_runs=1, quiet_s=10.0,
-        quiet_runs=1, mc_runs=mc_runs))
+    monkeypatch.setattr(bench, "run_bench", lambda seed, mc_runs, disagreement_runs: quick(
+        seed=seed, scenarios=(SHORT,), matched=False, disagreement_runs=disagreement_runs,
+        quiet_s=10.0, quiet_runs=1, mc_runs=mc_runs))
     out = tmp_path / "fusion.json"
     args = argparse.Namespace(json=str(out), seed=7, tracks=tmp_path / "absent", mc_runs=2,
+                              bias_runs=1,
                               recording=[], ident=tmp_path / "absent",
                               static=tmp_path / "absent")
     assert bench.run(args) == 0
@@ -53,6 +54,9 @@ def test_bench_json_shape(tmp_path, monkeypatch):
             assert {"delay_median_s", "delay_p90_s", "within_0_5_s"} <= set(row[s])
         assert "false_episodes_per_min" in row and "false_episodes_in_motion_runs" in row
     assert {"cusum", "window"} <= set(dis["oracle"]["xbox360"])
+    for s in ("xbox360", "kinect_v2"):   # one bias run per camera: scored, or held at onset
+        out = dis["bias_outcome"][s]
+        assert sum(out["ended_with"].values()) + out["up_at_onset"] == 1
 
 
 def test_monte_carlo_pools_the_runs():
@@ -95,6 +99,19 @@ def test_mc_runs_must_be_a_positive_whole_number(capsys):
         with pytest.raises(SystemExit):
             p.parse_args(["--json", "x", "--mc-runs", bad])
         assert f"expected a whole number >= 1, found {bad!r}" in capsys.readouterr().err
+
+
+def test_bias_runs_are_bounded_by_the_seed_layout(capsys):
+    p = argparse.ArgumentParser()
+    bench.add_arguments(p)
+    assert p.parse_args(["--json", "x"]).bias_runs == 20
+    assert p.parse_args(["--json", "x", "--bias-runs", "100"]).bias_runs == 100
+    with pytest.raises(SystemExit):
+        p.parse_args(["--json", "x", "--bias-runs", "501"])
+    assert "expected at most 500 runs per camera, found 501" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        p.parse_args(["--json", "x", "--bias-runs", "0"])
+    assert "expected a whole number >= 1, found '0'" in capsys.readouterr().err
 
 
 def test_the_published_model_does_not_predict_the_real_heads_motion():

@@ -104,10 +104,12 @@ def test_the_bench_command_scores_a_recording(tmp_path, monkeypatch):
     frames = simulate_frames(Scenario("d", _drift, duration_s=10.0), seed=6)
     rec = tmp_path / "run.msgpack"
     _write(rec, frames)
-    monkeypatch.setattr(bench, "run_bench", lambda seed, mc_runs: {"scenarios": {}})
+    monkeypatch.setattr(bench, "run_bench",
+                        lambda seed, mc_runs, disagreement_runs: {"scenarios": {}})
     out = tmp_path / "b.json"
-    args = argparse.Namespace(json=str(out), seed=1, mc_runs=1, tracks=tmp_path / "absent",
-                              ident=tmp_path / "absent", recording=[rec],
+    args = argparse.Namespace(json=str(out), seed=1, mc_runs=1, bias_runs=1,
+                              tracks=tmp_path / "absent", ident=tmp_path / "absent",
+                              recording=[rec],
                               static=tmp_path / "absent")
     assert bench.run(args) == 0
     doc = json.loads(out.read_text())
