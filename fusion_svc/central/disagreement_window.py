@@ -35,14 +35,16 @@ camera, 8 runs of the commanded raise and the 2 s step; false holds counted once
 is full), against central's CUSUM tests::
 
                           false holds at rest    held    in motion   5 mm bias: median / p90
-    CUSUM + cross test       7.2 a minute        34 %       27       0.78 / 2.7 s (Xbox)
+    CUSUM + cross test       7.2 a minute        63 %       27       0.78 / 2.7 s (Xbox)
     window 10 s, 4 mm        3 in 2 h            0.4 %       0       8.4 / 13 s (Xbox),
                                                                      8.7 / 15 s (v2)
     window 10 s, 4.5 mm      none in 2 h         0           0       9.6 / 18 s, 9.2 / 17 s
     window 5 s, 4 mm         0.37 a minute       2.8 %       1       4.4 / 7.9 s, 4.1 / 7.7 s
 
-(The CUSUM's delays count only the runs without a false hold already up at the bias onset:
-9 of 20 Xbox runs had one.)
+("Held": the fraction of the time at rest that central holds the beam for the test: its flag
+up, or a camera the CUSUM test named still out of the fusion, for 5 s after the cameras
+agree again. The CUSUM's delays count only the runs without a false hold already up at the
+bias onset: 9 of 20 Xbox runs had one.)
 """
 
 from __future__ import annotations

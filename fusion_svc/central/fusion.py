@@ -54,8 +54,9 @@ std of the fused depth error, mm)::
 ``raise`` is the demo's commanded 10 mm raise as the closed loop makes it (the published LQG on
 the simulated bladder: up to 2.3 mm/s, 3 mm overshoot); ``step`` a 10 mm move in 2 s, faster
 than the bladder moves the head (a patient's own move). In ``bias``, central's disagreement
-test names the biased camera after ~0.5–0.7 s and it leaves the fusion, for every method
-alike; see :mod:`.disagreement`.
+test names the biased camera after ~0.5–0.7 s in most runs and it leaves the fusion, for
+every method alike; see :mod:`.disagreement` (and ``disagreement.bias_outcome`` in the
+bench JSON for the runs where it is not, or where another camera is named).
 
 - Honesty: every track method and ``centralized`` inherit the declared ``R`` (3–5× the real
   noise): NEES ≈ 0.2–0.4, only 70–78 % of ticks inside the bounds. ``adaptive`` estimates each
