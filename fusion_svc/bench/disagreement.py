@@ -24,10 +24,10 @@ constants of 1.5, 3 and 5 s; ``mc_runs`` seeds each). ``tradeoff`` repeats the b
 quiet runs of ``cusum+cross`` for other ``h_fast`` and of ``cusum`` for other ``h``.
 
 ``bias_outcome`` (:func:`bias_outcome`): what central as shipped (its default fusion and
-test, through :class:`~fusion_svc.central.safety.CameraGate`) does with the same bias runs —
-how far the fused depth strays while the beam is still on, and which cameras the fusion is
-left with at the run's end (the first flag's naming, above, does not tell: a camera may be
-named after it, rightly or not, or never).
+test, through :class:`~fusion_svc.central.safety.CameraGate`) does with a bias that lasts —
+``runs`` runs per camera of their own, 30 s from the onset: how far the fused depth strays
+while the beam is still on, and which cameras the fusion is left with at the end (the first
+flag's naming, above, does not tell: a camera may be named after it, or never).
 
 ``oracle`` (:func:`oracle_bound`): a test that knows the true head depth and watches one
 camera's depths — the information limit for that camera. Page's CUSUM for several ``h`` and a
@@ -55,6 +55,8 @@ __all__ = ["Test", "TESTS", "TrackChi2", "flag_times", "bias_outcome", "disagree
 
 BIAS_MM = 5.0
 BIAS_AT_S = 10.0
+#: how long the bias of ``bias_outcome``'s runs lasts, s
+BIAS_LASTS_S = 30.0
 #: time constants of the controlled approaches among the motion runs, s
 APPROACH_TAU_S = (1.5, 3.0, 5.0)
 
@@ -209,14 +211,16 @@ def bias_outcome(bias_runs: dict[str, list[tuple[Scenario, list[TrackFrame]]]], 
     ``rest_err_mm``, the same over as many ticks just before the onset (what the noise alone
     gives); ``ended_with``, the cameras the fusion used at the last tick: ``other`` (the
     shifted one left out), ``shifted`` (the other one left out: the wrong camera named),
-    ``both`` (none named; the beam stays held) or ``none``; ``not_held``, runs whose beam was
-    never held after the onset; ``up_at_onset``, runs left out of all of these because the
-    beam was already held at the onset (a false alarm just before it).
+    ``both`` (none named, or the beam never held) or ``none``; ``not_held``, runs whose beam
+    was never held after the onset; ``released``, runs whose beam was on again, the bias still
+    there, after the first hold; ``up_at_onset``, runs left out of all of these because the
+    beam was already held at the onset (a false alarm just before it). A tick without a
+    fused estimate counts as held and, in the rest window, is left out.
     """
     out: dict[str, Any] = {"method": method}
     for sensor in SENSORS:
         other = SENSORS[1 - SENSORS.index(sensor)]
-        on, rest, up, never = [], [], 0, 0
+        on, rest, up, never, released = [], [], 0, 0, 0
         ended = {"other": 0, "shifted": 0, "both": 0, "none": 0}
         for sc, fr in bias_runs[sensor]:
             fuser, gate = make_fuser(method, sigma_a2=Q), CameraGate(make())
@@ -241,13 +245,15 @@ def bias_outcome(bias_runs: dict[str, list[tuple[Scenario, list[TrackFrame]]]], 
             after = np.nonzero(~pre & h)[0]
             first = after[0] if len(after) else len(ts)
             never += int(not len(after))
+            released += int(not h[first:].all())
             start = int(np.argmax(~pre))
             n = first - start
             on.append(float(np.max(np.abs(e[start:first]))) if n else 0.0)
-            if n:
-                rest.append(float(np.max(np.abs(e[max(0, start - n):start]))))
+            if n and np.isfinite(e[max(0, start - n):start]).any():
+                rest.append(float(np.nanmax(np.abs(e[max(0, start - n):start]))))
         out[sensor] = {"beam_on_err_mm": _spread(on), "rest_err_mm": _spread(rest),
-                       "ended_with": ended, "not_held": never, "up_at_onset": up}
+                       "ended_with": ended, "not_held": never, "released": released,
+                       "up_at_onset": up}
     return out
 
 
@@ -302,7 +308,14 @@ def disagreement_stats(*, seed: int, runs: int = 10, quiet_s: float = 600.0, qui
     for r in trade:
         r.pop("false_episodes_in_motion_runs", None)
     doc["tradeoff"] = trade
-    doc["bias_outcome"] = bias_outcome(bias_runs)
+    lasting: dict[str, list[tuple[Scenario, list[TrackFrame]]]] = {}
+    for i, sensor in enumerate(SENSORS):     # runs of their own: a bias that lasts
+        lasting[sensor] = []
+        for k in range(runs):
+            sc = Scenario("bias", static_truth, duration_s=BIAS_AT_S + BIAS_LASTS_S,
+                          bias=(sensor, BIAS_AT_S, BIAS_MM if k % 2 == 0 else -BIAS_MM))
+            lasting[sensor].append((sc, simulate_frames(sc, seed=seed + 4000 + 500 * i + k)))
+    doc["bias_outcome"] = bias_outcome(lasting) | {"lasts_s": BIAS_LASTS_S}
     doc["oracle"] = {s: oracle_bound(NOISE_VAR[s], seed=seed) for s in SENSORS}
     return doc
 

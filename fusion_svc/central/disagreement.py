@@ -41,7 +41,14 @@ test drifts as if it were biased. Four conditions together tell a bias in camera
    last left 0 is at least ``h_confirm`` (the evidence has to come with this episode; the
    CUSUM's own level may be left from any earlier noise).
 
-If both cameras qualify at once (an offset present from the start), none is named. A
+If both cameras qualify at once (an offset present from the start), none is named. A camera
+is named only within ``name_window_s`` (2 s) of the flag going up. Who moved first shows in
+the jumps, and they are recent only at the start of an episode. Later, each reference has
+re-centred on its own camera's depths and both cross statistics sit at their caps, so the
+first camera whose noise makes a jump would be named: a coin toss. Without this limit, 4 of
+the 22 runs left unnamed 4 s after the onset of a lasting bias named the wrong camera in the
+next 16 s (100 runs per camera, 30 s each). With it, the beam stays held with both cameras in
+the fusion, and the status says that they disagree without naming either. A
 reference is used only once its depth variance ``P_dd`` is below ``settle_mm2`` (0.6 mm²:
 2.6 s of v2 depths, 5 s of Xbox ones after a start or restart): its error is the same for
 every sample tested against it, so a young, uncertain reference acts like a bias.
@@ -178,6 +185,8 @@ class CusumDisagreement:
     h_restart : float, nats, a reference whose own camera's depths have shifted this much
         (its own CUSUM) records a jump and restarts (> 0: the cross test needs the jumps)
     jump_window_s : float, s, how recent a jump must be to count (> 0)
+    name_window_s : float, s, a camera is named only this soon after the flag went up
+        (≥ 0; see the module docstring)
     release : int, ticks below ``h/2`` before the flag drops (≥ 1)
     max_age_s : float, s, how long an unpaired sample waits for the other sensor
     noise_q, noise_window_s : the :class:`NoiseEstimator` settings
@@ -190,18 +199,21 @@ class CusumDisagreement:
     def __init__(self, sensors: tuple[str, str] = SENSORS, *, bias_mm: float = 5.0,
                  h: float = 10.0, h_fast: float = 10.0, h_confirm: float = 4.0,
                  q_ref: float = 0.005, settle_mm2: float = 0.6, guard: float = 0.5,
-                 h_restart: float = 6.0, jump_window_s: float = 2.0, release: int = 10,
+                 h_restart: float = 6.0, jump_window_s: float = 2.0,
+                 name_window_s: float = 2.0, release: int = 10,
                  max_age_s: float = 0.1, noise_q: float = 0.05,
                  noise_window_s: float = 30.0) -> None:
         if not (bias_mm > 0 and h > 0 and release >= 1 and max_age_s > 0):
             raise ValueError(f"CUSUM: expected bias_mm > 0, h > 0, release >= 1, max_age_s > 0;"
                              f" found {bias_mm!r}, {h!r}, {release!r}, {max_age_s!r}")
         if not (h_fast >= 0 and h_confirm >= 0 and q_ref > 0 and settle_mm2 > 0
-                and 0 <= guard <= 1 and h_restart > 0 and jump_window_s > 0):
+                and 0 <= guard <= 1 and h_restart > 0 and jump_window_s > 0
+                and name_window_s >= 0):
             raise ValueError(f"CUSUM cross test: expected h_fast >= 0, h_confirm >= 0, "
                              f"q_ref > 0, settle_mm2 > 0, 0 <= guard <= 1, h_restart > 0, "
-                             f"jump_window_s > 0; found {h_fast!r}, {h_confirm!r}, {q_ref!r}, "
-                             f"{settle_mm2!r}, {guard!r}, {h_restart!r}, {jump_window_s!r}")
+                             f"jump_window_s > 0, name_window_s >= 0; found {h_fast!r}, "
+                             f"{h_confirm!r}, {q_ref!r}, {settle_mm2!r}, {guard!r}, "
+                             f"{h_restart!r}, {jump_window_s!r}, {name_window_s!r}")
         self.a, self.b = sorted(sensors)
         self.delta, self.threshold = float(bias_mm), float(h)
         self.h_fast, self.h_confirm = float(h_fast), float(h_confirm)
@@ -212,7 +224,10 @@ class CusumDisagreement:
         self.jumped: dict[str, list[float]] = {self.a: [-math.inf, -math.inf],
                                                self.b: [-math.inf, -math.inf]}
         self.t_last = -math.inf
+        self.name_window_s = float(name_window_s)
         self.release, self.max_age_s = int(release), float(max_age_s)
+        #: when the flag now up went up (None while it is down)
+        self.t_up: float | None = None
         self.noise = NoiseEstimator(q=noise_q, window_s=noise_window_s)
         self.flagged = False
         self.suspect: str | None = None
@@ -254,7 +269,7 @@ class CusumDisagreement:
         """Forget the sums, the references, the pending samples and the flag (a sensor left
         the fusion)."""
         self.g_pos = self.g_neg = 0.0
-        self.flagged, self.suspect, self._below = False, None, 0
+        self.flagged, self.suspect, self._below, self.t_up = False, None, 0, None
         for q in self._new.values():
             q.clear()
         self._cross_new.clear()
@@ -361,15 +376,17 @@ class CusumDisagreement:
             self._confirm(inc)
         fast, named = self._cross_suspect()
         stat = self.statistic
-        if fast:
-            if self.suspect is None:   # latched: the first camera named keeps the blame
+        if fast or stat >= self.threshold:
+            if not self.flagged:
+                self.t_up = t
+            # latched: the first camera named keeps the blame; and only early in the episode
+            # (module docstring: later, who moved first can no longer be told)
+            if fast and self.suspect is None and t - self.t_up <= self.name_window_s:
                 self.suspect = named
-            self.flagged, self._below = True, 0
-        elif stat >= self.threshold:
             self.flagged, self._below = True, 0
         elif self.flagged:
             self._below = self._below + 1 if stat < 0.5 * self.threshold else 0
             if self._below >= self.release:
-                self.flagged, self.suspect = False, None
+                self.flagged, self.suspect, self.t_up = False, None, None
         return Disagreement(stat, self.threshold, self.flagged, self.diff_mm,
                             self.fast_statistic, self.suspect if self.flagged else None)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 from fusion_svc.bench import disagreement as bench
@@ -111,7 +112,8 @@ def test_bias_outcome_of_central_as_shipped():
     v2 = out["kinect_v2"]
     assert v2["ended_with"] == {"other": 1, "shifted": 0, "both": 0, "none": 0}
     assert v2["not_held"] == 0 and v2["up_at_onset"] == 0
-    # the beam-on window is the flag's delay (< 2 s): the fused depth strays, but not by 5 mm
+    # the beam-on window is the flag's delay (< 2 s); in this run the fused depth strays
+    # during it by less than the bias
     assert 0.0 < v2["beam_on_err_mm"]["max"] < 5.0 and v2["rest_err_mm"]["max"] < 3.0
     assert out["xbox360"]["ended_with"] == {"other": 0, "shifted": 0, "both": 0, "none": 0}
     assert out["xbox360"]["beam_on_err_mm"]["median"] is None
@@ -137,3 +139,48 @@ def test_bias_outcome_leaves_out_a_run_held_before_the_onset():
                             make=lambda: _Fixed(9.0, "xbox360"))["kinect_v2"]
     assert v2["up_at_onset"] == 1 and sum(v2["ended_with"].values()) == 0
     assert v2["beam_on_err_mm"]["median"] is None
+
+
+class _Blip(_Fixed):
+    """Flags from ``at`` until ``until`` (s), naming ``suspect``."""
+
+    def __init__(self, at: float, until: float, suspect: str | None) -> None:
+        super().__init__(at, suspect)
+        self.until = until
+
+    def update(self, t: float):
+        r = super().update(t)
+        return r if t < self.until else type(r)(0.0, 1.0, False, 0.0, 0.0, None)
+
+
+@pytest.mark.parametrize("suspect, held_s", [("xbox360", 5.5), (None, 0.5)],
+                         ids=["named", "unnamed"])
+def test_the_beam_stays_held_while_a_named_camera_is_out(suspect, held_s):
+    """A flag from 5 to 5.5 s: central holds the beam for it, and, when it named a camera,
+    until the cameras have agreed for 5 s more."""
+    sc = Scenario("s", static_truth, duration_s=20.0)
+    frames = simulate_frames(sc, seed=5)
+    rows = bench.flag_times(sc, frames, _Blip(5.0, 5.5, suspect))
+    t, flag, held = rows[:, 0], rows[:, 1] > 0, rows[:, 3] > 0
+    assert np.all(flag == ((t >= 5.0) & (t < 5.5)))
+    t_agree = t[t >= 5.5][0]               # the first tick the cameras agree again
+    out = (t >= t_agree) & (t < t_agree + 5.0) if suspect else np.zeros_like(flag)
+    assert np.all(held == (flag | out))
+    quiet = bench._score(lambda: _Blip(5.0, 5.5, suspect), {s: [] for s in SENSORS},
+                         [(sc, frames)], [])
+    assert quiet["false_episodes"] == 1
+    assert quiet["false_hold_fraction"] == pytest.approx(held_s / 20.0, abs=0.01)
+
+
+def test_bias_outcome_holds_for_a_camera_still_out_at_the_onset():
+    # flagged 9-9.5 s naming the Xbox: out, and the beam held, until 14.5 s
+    v2 = bench.bias_outcome(_bias_runs("kinect_v2", 12),
+                            make=lambda: _Blip(9.0, 9.5, "xbox360"))["kinect_v2"]
+    assert v2["up_at_onset"] == 1 and sum(v2["ended_with"].values()) == 0
+
+
+def test_bias_outcome_counts_a_beam_released_over_the_bias():
+    v2 = bench.bias_outcome(_bias_runs("kinect_v2", 12),
+                            make=lambda: _Blip(10.5, 11.0, None))["kinect_v2"]
+    assert v2["released"] == 1 and v2["not_held"] == 0 and v2["ended_with"]["both"] == 1
+    assert v2["beam_on_err_mm"]["max"] > 0.0

@@ -211,3 +211,37 @@ def test_a_slow_controlled_approach_is_rarely_a_disagreement():
         f = np.array([r.flagged for _, r in _flags(sc, 100 + seed)], dtype=int)
         episodes += int(np.sum(np.diff(np.r_[0, f]) > 0))
     assert episodes <= 1
+
+
+@pytest.mark.parametrize("t_cross, named", [(2.5, "xbox360"), (3.5, None)],
+                         ids=["within-2-s", "too-late"])
+def test_a_camera_is_named_only_early_in_an_episode(t_cross, named):
+    d = CusumDisagreement()
+    d._cross_suspect = lambda: (False, None)
+    d.g_pos = 20.0                         # the difference test flags at 1 s, naming nobody
+    r = d.update(1.0)
+    assert r.flagged and r.suspect is None and d.t_up == 1.0
+    d._cross_suspect = lambda: (True, "xbox360")    # the cross test would name the Xbox
+    r = d.update(t_cross)
+    assert r.flagged and r.suspect == named
+    d.g_pos, d._cross_suspect = 0.0, lambda: (False, None)
+    for k in range(d.release):             # the flag drops, and the episode with it
+        r = d.update(4.0 + 0.048 * k)
+    assert not r.flagged and d.t_up is None
+    with pytest.raises(ValueError, match="name_window_s"):
+        CusumDisagreement(name_window_s=-1.0)
+
+
+def test_a_lasting_bias_left_unnamed_stays_unnamed():
+    """A run where the cross test, without the naming window, blamed the unbiased Xbox ~10 s
+    into a lasting v2 bias (the first flag named nobody): the fusion was left with the
+    biased camera alone. With the window both stay in, and the beam stays held."""
+    import math
+    from fusion_svc.bench.disagreement import bias_outcome
+    from fusion_svc.bench.scenarios import Scenario, simulate_frames, static_truth
+    sc = Scenario("bias", static_truth, duration_s=30.0, bias=("kinect_v2", 10.0, -5.0))
+    runs = {"kinect_v2": [(sc, simulate_frames(sc, seed=777 + 1509))], "xbox360": []}
+    old = bias_outcome(runs, make=lambda: CusumDisagreement(name_window_s=math.inf))
+    new = bias_outcome(runs)
+    assert old["kinect_v2"]["ended_with"]["shifted"] == 1
+    assert new["kinect_v2"]["ended_with"]["both"] == 1 and new["kinect_v2"]["not_held"] == 0
