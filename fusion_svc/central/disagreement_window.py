@@ -35,7 +35,7 @@ camera, 8 runs of the commanded raise and the 2 s step; false holds counted once
 is full), against central's CUSUM tests::
 
                           false holds at rest    held    in motion   5 mm bias: median / p90
-    CUSUM + cross test       7.2 a minute        63 %       27       0.78 / 2.7 s (Xbox)
+    CUSUM + cross test       7.2 a minute        62 %       27       0.78 / 2.7 s (Xbox)
     window 10 s, 4 mm        3 in 2 h            0.4 %       0       8.4 / 13 s (Xbox),
                                                                      8.7 / 15 s (v2)
     window 10 s, 4.5 mm      none in 2 h         0           0       9.6 / 18 s, 9.2 / 17 s

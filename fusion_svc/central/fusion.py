@@ -130,7 +130,8 @@ bench JSON for the runs where it is not, or where another camera is named).
   setting, not the default. On errors drawn from the fitted models (``fusion_fitted``, 8 runs
   per scenario), ``config/testbed.toml``'s fusion (slow states, window test) against the
   default: inside the bounds .933 / .860 / .884 / .954 / .925 (static, raise, step, dropout,
-  bias) against .787 / .731 / .788 / .793 / .810, at 0.84–1.2 mm RMSE against 1.0–1.4 mm. The simulated cameras can make the slow errors
+  bias) against .792 / .729 / .788 / .793 / .824, at 0.84–1.2 mm RMSE against 1.0–1.4 mm.
+  The simulated cameras can make the slow errors
   (``config/sim-recorded-noise.toml``); see README for a demo so configured.
 """
 
