@@ -67,11 +67,11 @@ most runs therefore costs a false beam hold every few minutes whatever the test;
 (``h`` = 10, ``h_fast`` = 10, ``h_confirm`` = 4, ``h_restart`` = 6, 2 s jump window) the
 bench measures a median delay of 0.66 s for a 5 mm Xbox bias (p90 1.33 s) and 0.49 s for the
 v2 (p90 0.66 s), 20 runs each; the camera named at the first flag in 32 of 40 runs, rightly
-every time (the other 8 were flagged first by the difference test). By the run's end, 4 s
-after the onset, the fusion was left with the other camera in 33 of the 40 runs, with both
-(none named; the beam stays held) in 6, and with the shifted camera alone in 1: there the v2
-was named after a first, unnamed flag (bench ``bias_outcome``; on 100 runs per camera of
-other seeds, 199 scored: 182 right, 17 unnamed, none wrong). 1 false alarm in 40 min
+every time (the other 8 were flagged first by the difference test). Over 30 s of a lasting
+bias (bench ``bias_outcome``, 20 runs per camera of their own), the fusion was left with the
+other camera in 38 of 40 runs and with both in 2 (none named; the beam stays held); in none
+with the biased camera alone, and in none was the beam on again (100 runs per camera of other
+seeds, 199 scored: 183 right, 16 unnamed, none wrong). 1 false alarm in 40 min
 of a static head, and flags in 13 of 168 30-s runs of raises, drifts, dropouts and controlled
 approaches (the difference test alone: 3; about half of the 13 at rest, the rest within a few
 seconds of a move's onset). The difference
