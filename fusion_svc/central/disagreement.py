@@ -47,8 +47,10 @@ the jumps, and they are recent only at the start of an episode. Later, each refe
 re-centred on its own camera's depths and both cross statistics sit at their caps, so the
 first camera whose noise makes a jump would be named: a coin toss. Without this limit, 4 of
 the 22 runs left unnamed 4 s after the onset of a lasting bias named the wrong camera in the
-next 16 s (100 runs per camera, 30 s each). With it, the beam stays held with both cameras in
-the fusion, and the status says that they disagree without naming either. A
+next 16 s (100 runs per camera, 30 s each, seed 777). With it, the beam stays held with both
+cameras in the fusion, and the status says that they disagree without naming either. So too
+for a bias that starts while the flag has already been up for more than 2 s: it is not
+named. A
 reference is used only once its depth variance ``P_dd`` is below ``settle_mm2`` (0.6 mm²:
 2.6 s of v2 depths, 5 s of Xbox ones after a start or restart): its error is the same for
 every sample tested against it, so a young, uncertain reference acts like a bias.
@@ -67,7 +69,10 @@ most runs therefore costs a false beam hold every few minutes whatever the test;
 (``h`` = 10, ``h_fast`` = 10, ``h_confirm`` = 4, ``h_restart`` = 6, 2 s jump window) the
 bench measures a median delay of 0.66 s for a 5 mm Xbox bias (p90 1.33 s) and 0.49 s for the
 v2 (p90 0.66 s), 20 runs each; the camera named at the first flag in 32 of 40 runs, rightly
-every time (the other 8 were flagged first by the difference test). Over 30 s of a lasting
+every time. The other 8 were flagged first by the difference test, naming nobody. In one of
+those 8 (Xbox run k = 4), the cross test named the unbiased v2 0.19 s later, inside the
+naming window: a race that leaves the fusion with the biased camera alone (once in the 716
+bias runs of ``docs/decisions.md`` §1d). Over 30 s of a lasting
 bias (bench ``bias_outcome``, 20 runs per camera of their own), the fusion was left with the
 other camera in 38 of 40 runs and with both in 2 (none named; the beam stays held); in none
 with the biased camera alone, and in none was the beam on again (100 runs per camera of other

@@ -184,3 +184,10 @@ def test_bias_outcome_counts_a_beam_released_over_the_bias():
                             make=lambda: _Blip(10.5, 11.0, None))["kinect_v2"]
     assert v2["released"] == 1 and v2["not_held"] == 0 and v2["ended_with"]["both"] == 1
     assert v2["beam_on_err_mm"]["max"] > 0.0
+
+
+def test_bias_outcome_scores_a_run_whose_false_hold_ended_before_the_onset():
+    # unnamed, 5-5.5 s: the beam is on again long before the onset, so the run counts
+    v2 = bench.bias_outcome(_bias_runs("kinect_v2", 12),
+                            make=lambda: _Blip(5.0, 5.5, None))["kinect_v2"]
+    assert v2["up_at_onset"] == 0 and v2["not_held"] == 1

@@ -228,6 +228,10 @@ def test_a_camera_is_named_only_early_in_an_episode(t_cross, named):
     for k in range(d.release):             # the flag drops, and the episode with it
         r = d.update(4.0 + 0.048 * k)
     assert not r.flagged and d.t_up is None
+    d.g_pos = 20.0
+    d.update(5.0)
+    d.reset()                              # a sensor left: the episode is forgotten too
+    assert d.t_up is None and not d.flagged
     with pytest.raises(ValueError, match="name_window_s"):
         CusumDisagreement(name_window_s=-1.0)
 
@@ -245,3 +249,4 @@ def test_a_lasting_bias_left_unnamed_stays_unnamed():
     new = bias_outcome(runs)
     assert old["kinect_v2"]["ended_with"]["shifted"] == 1
     assert new["kinect_v2"]["ended_with"]["both"] == 1 and new["kinect_v2"]["not_held"] == 0
+    assert new["kinect_v2"]["released"] == 0
