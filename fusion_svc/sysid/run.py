@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import os
 import signal
 import subprocess
@@ -199,9 +200,11 @@ def play_on_testbed(u: np.ndarray, *, ts: float, sim: bool = True,
                     progress: Callable[[str], None] | None = None) -> Recording:
     """Play ``u`` open loop through the actuator of a freshly started process set.
 
-    Every command, from the first one on, is sent on one clock grid ``t₀ + j·Ts`` (a late
-    turn is not made up by sending twice), so the sim plant, which starts at the first command
-    and steps every Ts, sees each value for exactly one period.
+    Every command is sent on one clock grid ``t₀ + j·Ts`` (a late turn is not made up by
+    sending twice), so the sim plant, which starts at the first command and steps every Ts,
+    sees each value for exactly one period. With the sim, the grid is moved once, before the
+    settling, to half a period between the plant's steps (read from the world's time stamps),
+    so that jitter cannot put a turn on either side of a step by chance.
 
     Parameters
     ----------
@@ -218,8 +221,9 @@ def play_on_testbed(u: np.ndarray, *, ts: float, sim: bool = True,
     Recording; with ``sim``, ``truth`` is the world's depth and ``applied`` the command in force
     at each sample, and ``meta`` has the rig checks: ``late_commands`` (samples where
     ``applied[k] ≠ u[k − 1]``), ``late_turns`` (turns that started over Ts/2 late),
-    ``watchdog_trips``, ``samples_at_travel_limit``, ``replay`` (:func:`replay_check`) and
-    ``y_minus_truth_std_mm``.
+    ``watchdog_trips``, ``samples_at_travel_limit``, ``replay`` (:func:`replay_check`),
+    ``read_after_step_s`` (the least and most time from a plant step to a world read, s;
+    ≈ Ts/2 when the grid holds its place) and ``y_minus_truth_std_mm``.
     """
     from .. import wire
     from ..central.fusion import make_fuser
@@ -275,6 +279,18 @@ def play_on_testbed(u: np.ndarray, *, ts: float, sim: bool = True,
             elif -lag > 0.5 * ts:
                 late_turns += 1
 
+        def align_to_plant() -> None:
+            """Move the turns half a period off the sim plant's steps: a turn that reads the
+            world and sends as the plant steps would see the step on one side of it or the
+            other by chance (the recording one step off, or a command one step late)."""
+            nonlocal t_next
+            w = world.read() if world is not None else None
+            if w is None:
+                return
+            now = time.monotonic()
+            n = math.floor((now - w.t) / ts - 0.5) + 1   # next half-period after now
+            t_next = w.t + (n + 0.5) * ts - ts           # wait_turn adds one ts
+
         t_start = time.monotonic()
         say(f"started {' '.join(cmd)} (pid {proc.pid}); waiting for both cameras to track")
         u_mean = float(np.mean(u))
@@ -290,6 +306,7 @@ def play_on_testbed(u: np.ndarray, *, ts: float, sim: bool = True,
             send(u_mean, 0.0)
             wait_turn()
         say(f"cameras tracking after {time.monotonic() - t_start:.1f} s; settling {settle_s:g} s")
+        align_to_plant()
         for value in _settle_ramp(u, ts=ts, settle_s=settle_s):
             poll()
             send(value, 0.0)
@@ -300,6 +317,7 @@ def play_on_testbed(u: np.ndarray, *, ts: float, sim: bool = True,
         truth = np.full(u.size, np.nan) if sim else None
         applied = np.full(u.size, np.nan) if sim else None
         stale = 0
+        phase: list[float] = []     # s from the plant's last step to each world read
         last_report = time.monotonic()
         for k, value in enumerate(u):
             poll()
@@ -314,6 +332,7 @@ def play_on_testbed(u: np.ndarray, *, ts: float, sim: bool = True,
                 w = world.read()
                 if w is not None:
                     truth[k], applied[k] = w.depth_mm, w.u_cmd_mA
+                    phase.append(time.monotonic() - w.t)
             send(value, y[k] if np.isfinite(y[k]) else 0.0)
             if now - last_report > 5.0:
                 say(f"sample {k + 1}/{u.size} ({100.0 * (k + 1) / u.size:.0f} %)")
@@ -344,6 +363,8 @@ def play_on_testbed(u: np.ndarray, *, ts: float, sim: bool = True,
                 late_commands=int(np.sum(~np.isclose(applied, want, atol=1e-9))),
                 samples_at_travel_limit=int(np.sum((truth <= lo + 1e-6) | (truth >= hi - 1e-6))),
                 replay=replay_check(np.asarray(delivered), first, truth, plant=plant),
+                read_after_step_s=[round(min(phase), 4), round(max(phase), 4)] if phase
+                else None,
                 y_minus_truth_std_mm=float(np.nanstd(y - truth)))
         return Recording(u=u, y=y, truth=truth, meta=meta, applied=applied)
     finally:
