@@ -127,7 +127,7 @@ def flag_times(sc: Scenario, frames: list[TrackFrame], test: Test) -> np.ndarray
             continue
         who = getattr(r, "suspect", None)
         rows.append((t, r.flagged, SENSORS.index(who) if who in SENSORS else -1,
-                     r.flagged or gate.shifted.name is not None))
+                     gate.holds_beam(r)))
     return np.array(rows, dtype=float).reshape(-1, 4)
 
 
@@ -232,8 +232,7 @@ def bias_outcome(bias_runs: dict[str, list[tuple[Scenario, list[TrackFrame]]]], 
                 if t < WARMUP_S:
                     continue
                 errs.append((t, math.nan if est is None else float(est.x[0] - sc.truth(t)[0])))
-                held.append(est is None or bool(res is not None and res.flagged)
-                            or gate.shifted.name is not None)
+                held.append(est is None or gate.holds_beam(res))
             ts, e, h = (np.array([r[0] for r in errs]), np.array([r[1] for r in errs]),
                         np.array(held))
             pre = ts < at_s
@@ -266,6 +265,20 @@ def _spread(v: list[float]) -> dict[str, float | None]:
             "p90": round(float(np.quantile(a, 0.9)), 3), "max": round(float(a.max()), 3)}
 
 
+def _bias_runs(runs: int, *, duration_s: float, seed: int
+               ) -> dict[str, list[tuple[Scenario, list[TrackFrame]]]]:
+    """``runs`` runs per camera of a ±5 mm bias (sign alternating) from :data:`BIAS_AT_S`,
+    each its own noise: seed ``seed + 500·i + k`` for run ``k`` of camera ``i``."""
+    out: dict[str, list[tuple[Scenario, list[TrackFrame]]]] = {}
+    for i, sensor in enumerate(SENSORS):
+        out[sensor] = []
+        for k in range(runs):
+            sc = Scenario("bias", static_truth, duration_s=duration_s,
+                          bias=(sensor, BIAS_AT_S, BIAS_MM if k % 2 == 0 else -BIAS_MM))
+            out[sensor].append((sc, simulate_frames(sc, seed=seed + 500 * i + k)))
+    return out
+
+
 def disagreement_stats(*, seed: int, runs: int = 10, quiet_s: float = 600.0, quiet_runs: int = 4,
                        mc_runs: int = 4,
                        h_fast_tradeoff: tuple[float, ...] = (6.0, 8.0, 12.0),
@@ -276,14 +289,7 @@ def disagreement_stats(*, seed: int, runs: int = 10, quiet_s: float = 600.0, qui
     if not (1 <= runs <= 500 and 1 <= quiet_runs <= 1000):
         raise ValueError(f"disagreement_stats: expected 1..500 bias runs and 1..1000 quiet "
                          f"runs (each run its own seed), found {runs} and {quiet_runs}")
-    bias_runs = {}
-    for sensor in SENSORS:
-        bias_runs[sensor] = []
-        for k in range(runs):
-            b = BIAS_MM if k % 2 == 0 else -BIAS_MM
-            sc = Scenario("bias", static_truth, duration_s=14.0, bias=(sensor, BIAS_AT_S, b))
-            bias_runs[sensor].append((sc, simulate_frames(
-                sc, seed=seed + 1000 + 500 * SENSORS.index(sensor) + k)))  # own noise each
+    bias_runs = _bias_runs(runs, duration_s=14.0, seed=seed + 1000)
     quiet_sc = Scenario("static", static_truth, duration_s=quiet_s)
     quiet = [(quiet_sc, simulate_frames(quiet_sc, seed=seed + 2000 + k))
              for k in range(quiet_runs)]
@@ -308,13 +314,7 @@ def disagreement_stats(*, seed: int, runs: int = 10, quiet_s: float = 600.0, qui
     for r in trade:
         r.pop("false_episodes_in_motion_runs", None)
     doc["tradeoff"] = trade
-    lasting: dict[str, list[tuple[Scenario, list[TrackFrame]]]] = {}
-    for i, sensor in enumerate(SENSORS):     # runs of their own: a bias that lasts
-        lasting[sensor] = []
-        for k in range(runs):
-            sc = Scenario("bias", static_truth, duration_s=BIAS_AT_S + BIAS_LASTS_S,
-                          bias=(sensor, BIAS_AT_S, BIAS_MM if k % 2 == 0 else -BIAS_MM))
-            lasting[sensor].append((sc, simulate_frames(sc, seed=seed + 4000 + 500 * i + k)))
+    lasting = _bias_runs(runs, duration_s=BIAS_AT_S + BIAS_LASTS_S, seed=seed + 4000)
     doc["bias_outcome"] = bias_outcome(lasting) | {"lasts_s": BIAS_LASTS_S}
     doc["oracle"] = {s: oracle_bound(NOISE_VAR[s], seed=seed) for s in SENSORS}
     return doc

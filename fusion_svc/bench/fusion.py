@@ -302,7 +302,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="Monte-Carlo runs per scenario (default 24: the whole bench takes ~9 min; "
                         "the NEES fractions of the slow adaptive filter vary by about ±0.03 "
                         "between batches of 8)")
-    p.add_argument("--bias-runs", type=_bias_runs, default=20, metavar="N",
+    p.add_argument("--bias-runs", type=_bias_runs_arg, default=20, metavar="N",
                    help="runs of a 5 mm bias per camera in the disagreement section (default "
                         "20, ≤ 500; each one is run by every test and trade-off setting)")
     p.add_argument("--recording", type=Path, action="append", default=[], metavar="FILE",
@@ -329,7 +329,7 @@ def _positive_int(text: str) -> int:
     return n
 
 
-def _bias_runs(text: str) -> int:
+def _bias_runs_arg(text: str) -> int:
     n = _positive_int(text)
     if n > 500:     # the seed layout keeps 500 runs per camera apart
         raise argparse.ArgumentTypeError(f"expected at most 500 runs per camera, found {n}")

@@ -204,6 +204,12 @@ class CameraGate:
         self.shifted.update(t, result)
         return result, self.shifted.trusted(healthy)
 
+    def holds_beam(self, result) -> bool:
+        """Whether the cameras hold the beam after the tick that gave ``result`` (as
+        :meth:`update` returned it): the test's flag is up, or a camera it named is still out
+        of the fusion."""
+        return bool(result is not None and result.flagged) or self.shifted.name is not None
+
 
 @dataclass(frozen=True, slots=True)
 class Disagreement:

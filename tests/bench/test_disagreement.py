@@ -88,7 +88,7 @@ class _Fixed:
     """A stand-in disagreement test: flags from ``at`` (s) on, naming ``suspect``."""
 
     def __init__(self, at: float, suspect: str | None) -> None:
-        self.at, self.suspect, self.t = at, suspect, 0.0
+        self.at, self.suspect = at, suspect
 
     def add(self, frame) -> None:
         pass
