@@ -1,8 +1,9 @@
 """``fusion-svc``: the command line. Start here to follow the code.
 
 Each sub-command lives in the module named in :data:`COMMANDS`; that module has
-``add_arguments(parser)`` and ``run(args) -> int``. This file only dispatches, and it is the one
-place that turns an exception into a log line and an exit code (STYLE rule 9):
+``add_arguments(parser)`` (the shared options come from :mod:`fusion_svc.cliargs`) and
+``run(args) -> int``. This file only dispatches, and it is the one place that turns an exception
+into a log line and an exit code (STYLE rule 9):
 
 - :class:`~fusion_svc.errors.ConfigError` / :class:`~fusion_svc.errors.PipeError` → exit 78
   (bad configuration: the supervisor does not restart such a process);
@@ -23,12 +24,11 @@ from __future__ import annotations
 import argparse
 import importlib
 import logging
-import os
 import sys
 
 from .errors import EXIT_CONFIG, EXIT_FAILURE, ConfigError, DeviceError, PipeError
 
-__all__ = ["COMMANDS", "main", "add_common", "build_parser"]
+__all__ = ["COMMANDS", "main", "build_parser"]
 
 log = logging.getLogger("fusion_svc")
 
@@ -52,17 +52,6 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "sysid": ("fusion_svc.sysid.cli", "system identification: design, run, fit"),
     "bench": ("fusion_svc.bench", "benchmarks that write JSON"),
 }
-
-
-def add_common(p: argparse.ArgumentParser, *, fifo: bool = True, config: bool = True) -> None:
-    """The options every process command takes."""
-    if fifo:
-        p.add_argument("--fifo-dir", default=os.environ.get("FUSION_SVC_FIFO_DIR", "fifo"),
-                       help="pipe directory (default: ./fifo, or $FUSION_SVC_FIFO_DIR)")
-    if config:
-        p.add_argument("--config", default=os.environ.get("FUSION_SVC_CONFIG"),
-                       help="TOML configuration file (default: built-in defaults)")
-    p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
 
 
 def build_parser(argv: list[str]) -> argparse.ArgumentParser:

@@ -20,10 +20,11 @@ from typing import Any
 
 import psutil
 
-from .cli import add_common
+from .cliargs import add_common
 from .config import load_config
 from .errors import ConfigError
-from .record import PIPES, Recorder, read_recording
+from .record import PIPES, Recorder
+from .recording import read_recording
 from .report import compute_metrics, plot_report, series_from_records
 from .status import read_status
 from .supervisor import Supervisor, default_specs, prepare_fifo_dir

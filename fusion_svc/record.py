@@ -1,6 +1,7 @@
 """Recording, replay, export, and the people's views of the pipes (``tap``, ``decode``).
 
-A recording (``run.msgpack``) is a stream of msgpack maps, one per record::
+A recording (``run.msgpack``; read back by :mod:`fusion_svc.recording`) is a stream of msgpack
+maps, one per record::
 
     {"pipe": "track.xbox360" | "track.kinect_v2" | "command" | "world",
      "t_rx": monotonic s when the recorder saw it, "frame": {the frame's map}}
@@ -23,16 +24,17 @@ import threading
 import time
 from dataclasses import asdict, replace
 from pathlib import Path
-from typing import Any, BinaryIO, Iterator
+from typing import Any, BinaryIO
 
-from .cli import add_common
+from .cliargs import add_common
 from .config import SENSORS, load_config
 from .errors import ConfigError, FrameError
 from .pipes import FifoWriter, TapReader, pipe_path, tap_path
+from .recording import iter_chunks, read_recording
 from .sim.world import WorldReader, world_path
 from .wire import FrameDecoder, from_map, pack_map
 
-__all__ = ["PIPES", "Recorder", "read_recording", "add_arguments", "run"]
+__all__ = ["PIPES", "Recorder", "add_arguments", "run"]
 
 log = logging.getLogger(__name__)
 
@@ -87,7 +89,7 @@ class Recorder:
     def bad_lines(self) -> int:
         return sum(t.bad_lines for t in self.taps)
 
-    def start(self) -> "Recorder":
+    def start(self) -> Recorder:
         """Record in a background thread until :meth:`stop`."""
         def loop() -> None:
             while not self._stop.is_set():
@@ -111,29 +113,6 @@ class Recorder:
             t.close()
         if self.world is not None:
             self.world.close()
-
-
-def _iter_bytes(src: BinaryIO) -> Iterator[bytes]:
-    while True:
-        chunk = src.read1(65536) if hasattr(src, "read1") else src.read(65536)
-        if not chunk:
-            return
-        yield chunk
-
-
-def read_recording(path: str | Path) -> tuple[list[dict[str, Any]], FrameDecoder]:
-    """All records of a recording, and the decoder (its counters say what was skipped)."""
-    dec = FrameDecoder(validate=False, max_frame=1 << 16, max_buffer=1 << 20)
-    out: list[dict[str, Any]] = []
-    try:
-        f = open(path, "rb")
-    except OSError as exc:
-        raise ConfigError(f"recording {path}: cannot open ({exc.strerror})") from None
-    with f:
-        for chunk in _iter_bytes(f):
-            dec.feed(chunk)
-            out.extend(dec)
-    return out, dec
 
 
 # ---------------------------------------------------------------- commands
@@ -194,7 +173,7 @@ def _tap(args: argparse.Namespace) -> int:
 
 
 def _decode(args: argparse.Namespace) -> int:
-    dec = FrameDecoder(validate=False, max_frame=1 << 16, max_buffer=1 << 20)
+    dec = FrameDecoder(max_frame=1 << 16, max_buffer=1 << 20)
     src = sys.stdin.buffer if args.file == "-" else None
     if src is None:
         try:
@@ -203,9 +182,9 @@ def _decode(args: argparse.Namespace) -> int:
             raise ConfigError(f"decode: cannot open {args.file} ({exc.strerror})") from None
     n = 0
     try:
-        for chunk in _iter_bytes(src):
+        for chunk in iter_chunks(src):
             dec.feed(chunk)
-            for obj in dec:
+            for obj in dec.iter_maps():
                 sys.stdout.write(json.dumps(obj, default=repr) + "\n")
                 n += 1
     except BrokenPipeError:

@@ -1,6 +1,6 @@
 """The demo report: figures computed from a recording against the simulated truth, and a plot.
 
-Pure functions over the records of :func:`fusion_svc.record.read_recording` (and the status
+Pure functions over the records of :func:`fusion_svc.recording.read_recording` (and the status
 files), so they are tested on hand-made records. Definitions (the DESIGN.md report keys):
 
 - ``fps.<sensor>``: track frames / time span of their capture stamps.
@@ -109,7 +109,8 @@ def _r(v: float | None, nd: int = 3) -> float | None:
     return None if v is None or not math.isfinite(v) else round(float(v), nd)
 
 
-def _steps(t: np.ndarray, ref: np.ndarray, min_step_mm: float = 0.5) -> list[tuple[float, float, float]]:
+def _steps(t: np.ndarray, ref: np.ndarray,
+           min_step_mm: float = 0.5) -> list[tuple[float, float, float]]:
     """Reference steps as (time, old ref, new ref)."""
     out = []
     for i in np.flatnonzero(np.abs(np.diff(ref)) >= min_step_mm):

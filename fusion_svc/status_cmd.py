@@ -6,7 +6,7 @@ import argparse
 import json
 import sys
 
-from .cli import add_common
+from .cliargs import add_common
 from .status import collect
 
 __all__ = ["add_arguments", "run", "format_table"]
@@ -23,7 +23,8 @@ def format_table(doc: dict) -> str:
         rows.append((name, *("-" if r[k] is None else str(r[k]) for k in
                              ("pid", "state", "cpu_percent", "rss_mb", "uptime_s", "restarts"))))
     widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
-    return "\n".join("  ".join(c.ljust(w) for c, w in zip(row, widths)) for row in rows)
+    return "\n".join("  ".join(c.ljust(w) for c, w in zip(row, widths, strict=True))
+                     for row in rows)
 
 
 def run(args: argparse.Namespace) -> int:

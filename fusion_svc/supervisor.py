@@ -38,7 +38,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, TextIO
 
-from .cli import add_common
+from .cliargs import add_common
 from .config import SENSORS, load_config
 from .errors import EXIT_CONFIG, ConfigError
 from .pipes import ensure_dir, ensure_fifo, pipe_path, tap_path
@@ -112,7 +112,7 @@ class Supervisor:
     def __init__(self, specs: list[ChildSpec], *, fifo_dir: str | os.PathLike,
                  duration_s: float | None = None, startsecs: float = 3.0, max_fails: int = 5,
                  grace_s: float = 3.0, log_dir: str | os.PathLike | None = None,
-                 on_tick: Callable[["Supervisor"], None] | None = None,
+                 on_tick: Callable[[Supervisor], None] | None = None,
                  status_line: bool = True, hang_s: float = 5.0) -> None:
         self.children = {s.name: _Child(s) for s in specs}
         self.fifo_dir = Path(fifo_dir)
@@ -234,7 +234,8 @@ class Supervisor:
 
     def _reconcile(self, now: float) -> None:
         for c in self.children.values():
-            if c.state == "starting" and c.proc is not None and now - c.started_at >= self.startsecs:
+            if (c.state == "starting" and c.proc is not None
+                    and now - c.started_at >= self.startsecs):
                 c.state = "up"
             elif c.state == "backoff" and now >= c.next_start:
                 c.restarts += 1
@@ -275,6 +276,8 @@ class Supervisor:
                 for n, c in self.children.items()}
 
     def _write_status(self, now: float, *, force: bool = False) -> None:
+        if not (force or self.status.due(now)):  # the loop turns at 10 Hz, the file is 1 Hz
+            return
         self.status.update(now, force=force, state="stopping" if self._stopping else "running",
                            restarts={n: c.restarts for n, c in self.children.items()},
                            children=self.table())

@@ -4,7 +4,8 @@ import sys
 
 from fusion_svc import wire
 from fusion_svc.pipes import FifoReader, FifoWriter
-from fusion_svc.record import Recorder, read_recording
+from fusion_svc.record import Recorder
+from fusion_svc.recording import read_recording
 from fusion_svc.sim.world import WorldState, WorldWriter, world_path
 from tests.test_wire import command, track
 

@@ -85,3 +85,18 @@ def test_hung_child_is_killed_and_restarted(fifo_dir):
     sup.run()
     assert "new" in events and sup.table()["actuator"]["restarts"] == 1
     assert not pid_alive(events["stopped"])
+
+
+def test_status_fields_are_built_only_when_the_file_is_due(fifo_dir, monkeypatch):
+    # the loop turns every 0.1 s; the status file is written at 1 Hz, and its fields (the
+    # child table) are built for those writes only
+    turns, built, writes = [], [], []
+    sup = Supervisor([], fifo_dir=fifo_dir, duration_s=1.5, status_line=False,
+                     on_tick=lambda s: turns.append(1))
+    table, update = sup.table, sup.status.update
+    monkeypatch.setattr(sup, "table", lambda: built.append(1) or table())
+    monkeypatch.setattr(sup.status, "update",
+                        lambda now, **kw: update(now, **kw) and not writes.append(now))
+    assert sup.run() == 0
+    assert 2 <= len(writes) <= 3 < len(turns)  # the first turn, maybe t + 1 s, the final one
+    assert len(built) == len(writes)

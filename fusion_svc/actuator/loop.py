@@ -9,6 +9,7 @@ closed.
 from __future__ import annotations
 
 import argparse
+import importlib
 import logging
 import math
 import os
@@ -18,7 +19,7 @@ from collections import deque
 
 import numpy as np
 
-from ..cli import add_common
+from ..cliargs import add_common
 from ..config import Config, load_config
 from ..errors import ConfigError
 from ..pipes import FifoReader, ensure_dir, pipe_path
@@ -48,8 +49,9 @@ def make_backend(name: str, cfg: Config, fifo_dir: str | os.PathLike, *, t0: flo
     which must equal ``actuator.ts_s``.
     """
     if name == "sim":
-        from .sim_backend import SimBackend
-        backend = SimBackend(fifo_dir, cfg.sim, t0=t0)
+        # by module name: the actuator imports nothing of the simulated testbed
+        sim_backend = importlib.import_module("fusion_svc.sim.backend")
+        backend = sim_backend.SimBackend(fifo_dir, cfg.sim, t0=t0)
         if not math.isclose(backend.ts, cfg.actuator.ts_s, rel_tol=1e-6):
             raise ConfigError(f"actuator.ts_s = {cfg.actuator.ts_s:g} s: expected the sim "
                               f"plant's period {backend.ts:g} s")
@@ -124,7 +126,8 @@ def run(args: argparse.Namespace) -> int:
                 backend.set_valves(CLOSED, now)
                 state = "watchdog"
             backend.tick(now)
-            status.update(now, **counters(state, applied))
+            if status.due(now):  # the percentiles cost: only for a file that will be written
+                status.update(now, **counters(state, applied))
     finally:
         backend.close()
         status.update(time.monotonic(), force=True, **counters("stopped", CLOSED))

@@ -34,7 +34,7 @@ def _parse(line: bytes, max_mA: float) -> tuple[int, ValveCurrents]:
         raise ValueError("expected a JSON object")
     seq = msg.get("seq")
     vals = [msg.get("ao0_mA"), msg.get("ao1_mA")]
-    for name, v in zip(("ao0_mA", "ao1_mA"), vals):
+    for name, v in zip(("ao0_mA", "ao1_mA"), vals, strict=True):
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
                 or not 0 <= v <= max_mA:
             raise ValueError(f"{name}: expected a number in [0, {max_mA}] mA, found {v!r}")

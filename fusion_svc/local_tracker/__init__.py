@@ -2,9 +2,9 @@
 
 ===================  ===========================================================
 ``capture.py``       the capture interface (:class:`RGBDFrame`, ``Source``, ``open_source``)
-``capture_*.py``     the sources: ``sim``, ``freenect``, ``freenect2``, ``replay``, ``depth-log``
+``capture_*.py``     the sources: ``freenect``, ``freenect2``, ``replay``, ``depth-log``
+                     (``sim`` is :mod:`fusion_svc.sim.capture`, loaded by name)
 ``pacing.py``        the one pacing policy of the self-paced sources (``t_capture`` = delivery)
-``kinect360.py``     the Kinect 360's raw disparity ↔ mm model (capture and simulator)
 ``frame_saver.py``   ``--save-frames``: the background recorder of the replay format
 ``detect.py``        grey + equalise, downsample, Haar face (ROI tracking) then eyes
 ``backends.py``      where the cascades run: ``cpu``, ``opencl`` (``cv2.UMat``), ``cuda``

@@ -130,7 +130,7 @@ def track_from_frames(frames: Iterable[dict[str, Any]], *, signal: str = "filter
 def tracks_from_recording(path: str | os.PathLike, *,
                           signal: str = "filtered") -> tuple[Track, Track]:
     """``(xbox360, kinect_v2)`` tracks of a recording (records ``{"pipe", "t_rx", "frame"}``)."""
-    from ..record import read_recording
+    from ..recording import read_recording
 
     records, dec = read_recording(path)
     if dec.garbage_bytes:

@@ -7,8 +7,8 @@ source's own pace. The tracker loop only sees this interface.
 Sources are chosen by a spec string (``--source``):
 
 =================  ==============================================================
-``sim[:SEQ]``      the simulated camera (:mod:`.capture_sim`), paced at ``SensorConfig.fps``;
-                   ``SEQ`` adds a scripted sequence's effects (``sim:hard``)
+``sim[:SEQ]``      the simulated camera (:mod:`fusion_svc.sim.capture`), paced at
+                   ``SensorConfig.fps``; ``SEQ`` adds a scripted sequence's effects (``sim:hard``)
 ``freenect``       Kinect 360 through libfreenect (:mod:`.capture_freenect`)
 ``freenect2``      Kinect v2 through libfreenect2 (:mod:`.capture_freenect2`)
 ``replay:PATH``    a sequence recorded with ``--save-frames`` (:mod:`.capture_replay`)
@@ -16,7 +16,8 @@ Sources are chosen by a spec string (``--source``):
 =================  ==============================================================
 
 Each source module exposes ``open_source(arg, *, sensor, config, fifo_dir, rate_hz) -> Source``
-(``arg`` is the text after ``:``, or None) and is imported only when asked for.
+(``arg`` is the text after ``:``, or None) and is imported only when asked for, by the module
+name in :data:`SOURCES`: that is how the tracker reaches the simulator without importing it.
 """
 
 from __future__ import annotations
@@ -39,7 +40,7 @@ IDENTITY_MAPPING = (1.0, 1.0, 0.0, 0.0)
 
 #: spec prefix → (module, its ``:ARG``: ``"none"`` | ``"optional"`` | ``"required"``)
 SOURCES: dict[str, tuple[str, str]] = {
-    "sim": ("fusion_svc.local_tracker.capture_sim", "optional"),
+    "sim": ("fusion_svc.sim.capture", "optional"),
     "freenect": ("fusion_svc.local_tracker.capture_freenect", "none"),
     "freenect2": ("fusion_svc.local_tracker.capture_freenect2", "none"),
     "replay": ("fusion_svc.local_tracker.capture_replay", "required"),

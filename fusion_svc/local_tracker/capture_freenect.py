@@ -12,7 +12,7 @@ Depth, in order of preference:
                 (libfreenect ≥ 0.2; the default on a real device);
 ``mm``          ``DEPTH_MM``: mm in the depth camera's own geometry;
 ``raw11``       ``DEPTH_11BIT``: raw 11-bit disparity ``r`` (2047 = no return), converted here
-                with the Kinect-360 disparity model of :mod:`.kinect360`,
+                with the Kinect-360 disparity model of :mod:`fusion_svc.kinect360`,
                 ``z = 1000 / (a r + b)`` mm (the mode used under ``fakenect``, whose dumps
                 hold raw disparity and whose Debian 0.5.3 build knows no other depth format).
 
@@ -56,8 +56,8 @@ import numpy as np
 
 from ..config import Config
 from ..errors import ConfigError, DeviceError
+from ..kinect360 import raw11_to_mm
 from .capture import IDENTITY_MAPPING, RGBDFrame
-from .kinect360 import raw11_to_mm
 
 __all__ = ["FRAME_TIMEOUT_S", "DEPTH_MODES", "INSTALL_HINT", "TimedCaller", "load_binding",
            "select_depth_mode", "read_truth", "FreenectSource", "open_source"]

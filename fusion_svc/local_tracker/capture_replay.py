@@ -10,12 +10,13 @@ A recording is a directory::
                           BGR), ``depth_mm`` ((h, w) uint16 mm, 0 = invalid), ``t_capture``
                           (float64 s); an array is absent where the frame had none
 
-:class:`~.frame_saver.FrameSaver` writes it from the tracker loop: :meth:`~.frame_saver.FrameSaver.save` only queues the
-frame; one background thread compresses (zlib level 1, ~20 ms per 640×480 frame, off the loop's
-core) and writes; a full queue drops the frame and counts it, so recording never slows the
-tracker. ``index.json`` is rewritten atomically every :data:`INDEX_EVERY_S` and at
-:meth:`~.frame_saver.FrameSaver.close`; a recording cut off before its first index is still readable (the
-reader then takes the frames in file order with the ``t_capture`` stored in each archive).
+:class:`~.frame_saver.FrameSaver` writes it from the tracker loop:
+:meth:`~.frame_saver.FrameSaver.save` only queues the frame; one background thread compresses
+(zlib level 1, ~20 ms per 640×480 frame, off the loop's core) and writes; a full queue drops the
+frame and counts it, so recording never slows the tracker. ``index.json`` is rewritten atomically
+every :data:`INDEX_EVERY_S` and at :meth:`~.frame_saver.FrameSaver.close`; a recording cut off
+before its first index is still readable (the reader then takes the frames in file order with the
+``t_capture`` stored in each archive).
 
 :class:`ReplaySource` plays it back through :class:`~.pacing.Pacer`: frame ``k`` is due the
 recorded interval ``t_k − t_{k−1}`` (or ``1/rate`` with ``--rate``) after the previous one and

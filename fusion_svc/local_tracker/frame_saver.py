@@ -166,7 +166,7 @@ class FrameSaver:
         log.info("--save-frames: %d frames saved to %s, %d dropped", self.saved, self.dir,
                  self.dropped)
 
-    def __enter__(self) -> "FrameSaver":
+    def __enter__(self) -> FrameSaver:
         return self
 
     def __exit__(self, *exc: object) -> None:

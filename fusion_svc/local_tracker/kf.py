@@ -123,7 +123,7 @@ class LocalKF:
         self._kf.R = np.array([[self.R]])
 
     @classmethod
-    def from_config(cls, tracker_cfg: TrackerConfig, sensor_cfg: SensorConfig) -> "LocalKF":
+    def from_config(cls, tracker_cfg: TrackerConfig, sensor_cfg: SensorConfig) -> LocalKF:
         """The filter with ``σ_a² = tracker_cfg.sigma_a2``, ``R = sensor_cfg.R_mm2`` and the
         gate ``tracker_cfg.gate_nis`` (0: none)."""
         return cls(sigma_a2=tracker_cfg.sigma_a2, R_mm2=sensor_cfg.R_mm2,

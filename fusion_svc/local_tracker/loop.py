@@ -31,7 +31,7 @@ import time
 
 import cv2
 
-from .. import cli
+from ..cliargs import add_common
 from ..config import SENSORS, load_config
 from ..errors import EXIT_OK, ConfigError, DeviceError
 from ..pipes import FifoWriter, ensure_dir, pipe_path
@@ -71,7 +71,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "--source replay:DIR); a slow disk drops frames, never the loop")
     p.add_argument("--threads", type=int, default=1, metavar="N",
                    help="OpenCV worker threads (default 1: four processes share the cores)")
-    cli.add_common(p)
+    add_common(p)
 
 
 class RateMeter:
@@ -167,7 +167,7 @@ def run(args: argparse.Namespace) -> int:
     meter, stats = RateMeter(), _Stats()
     R = pipeline.sensor_cfg.R_mm2
     t_end = None if args.duration is None else time.monotonic() + args.duration
-    last_log = last_status = -math.inf
+    last_log = -math.inf
     log.info("%s: source %s, detector %s, writing %s", name, args.source,
              pipeline.detector.backend.name, writer.path)
     try:
@@ -203,8 +203,7 @@ def run(args: argparse.Namespace) -> int:
                    send=(time.monotonic() - t_send) * 1e3,
                    total=(time.monotonic() - step.t) * 1e3)
             now = time.monotonic()
-            if now - last_status >= status.period_s:
-                last_status = now
+            if status.due(now):  # the fields (and the stage medians) only for a file written
                 _write_status(status, now, step, stats, pipeline, writer, fps, args.source)
     finally:
         source.close()
@@ -221,7 +220,7 @@ def run(args: argparse.Namespace) -> int:
 def _write_status(status: StatusWriter, now: float, step: Step, stats: _Stats,
                   pipeline: TrackerPipeline, writer: FifoWriter, fps: float,
                   source: str) -> None:
-    status.update(now, force=True, state=step.phase.state, sensor=pipeline.sensor,
+    status.update(now, state=step.phase.state, sensor=pipeline.sensor,
                   source=source, backend=pipeline.detector.backend.name, fps=round(fps, 2),
                   frames=stats.frames,
                   detect_rate=round(stats.faces / max(stats.searched, 1), 4),

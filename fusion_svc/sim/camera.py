@@ -17,12 +17,13 @@ Haar detector and the real depth extraction run on it:
   frame (plus, where ``SimConfig.noise_slow_var_mm2`` names the sensor, a slow Gauss–Markov
   error ``b(t)`` of that variance and time constant ``noise_slow_tau_s``: the real cameras'
   errors stay off for seconds, :mod:`fusion_svc.sysid.camera_noise`; ``b`` is a fixed seeded
-  path of the camera's time, held over 1/120 s steps, so rendering stays pure), ``s`` a mild face-shape surface (flat over the eyes and face centre, curving back by up
-  to :data:`SHAPE_DEPTH_MM` at the rim) and ``n_p ~ N(0, σ_p²)`` small per-pixel noise.
+  path of the camera's time, held over 1/120 s steps, so rendering stays pure), ``s`` a mild
+  face-shape surface (flat over the eyes and face centre, curving back by up to
+  :data:`SHAPE_DEPTH_MM` at the rim) and ``n_p ~ N(0, σ_p²)`` small per-pixel noise.
   ``σ_c²`` is chosen so that the median-of-a-window measurement has the configured variance
   ``SimConfig.noise_var_mm2[sensor]``: ``σ_c² = V − σ_b² − (π/2)·σ_p²/N − q²/12`` (``N`` pixels in a
   depth window, ``q`` the local Xbox quantisation step). On the Xbox, depth is quantised through
-  the Kinect-360 disparity model (:mod:`fusion_svc.local_tracker.kinect360`). With probability
+  the Kinect-360 disparity model (:mod:`fusion_svc.kinect360`). With probability
   ``SimConfig.dropout_prob`` a frame has no valid depth on the head at all.
 
 The colour→depth pixel mapping is explicit and affine, ``(x_d, y_d) = (s_x·x + o_x, s_y·y + o_y)``
@@ -46,7 +47,7 @@ import numpy as np
 
 from ..config import SENSORS, SensorConfig, SimConfig
 from ..errors import ConfigError
-from ..local_tracker.kinect360 import mm_to_raw11, raw11_depth_mm
+from ..kinect360 import mm_to_raw11, raw11_depth_mm
 
 __all__ = ["FACE_WIDTH_MM", "SHAPE_DEPTH_MM", "CameraModel", "camera_model", "SimFrame",
            "SimCamera", "load_face"]

@@ -23,7 +23,7 @@ log = logging.getLogger(__name__)
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The ``sim`` sub-commands and their options."""
-    from ..cli import add_common
+    from ..cliargs import add_common
 
     sub = p.add_subparsers(dest="sim_command", metavar="SIM_COMMAND")
     d = sub.add_parser("dump-fakenect", help="write a fakenect dump directory from the sim "

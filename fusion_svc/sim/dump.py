@@ -41,7 +41,7 @@ import numpy as np
 
 from ..config import Config
 from ..errors import ConfigError
-from ..local_tracker.kinect360 import mm_to_raw11
+from ..kinect360 import mm_to_raw11
 from .camera import SimCamera
 
 __all__ = ["WIDTH", "HEIGHT", "COUNTS_PER_G", "TIMESTAMP_STEP", "FrameAt", "DumpInfo",

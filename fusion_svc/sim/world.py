@@ -104,7 +104,7 @@ class WorldReader:
             vals = struct.unpack_from("<" + "d" * len(_FIELDS), mm, off + 8)
             seq2 = struct.unpack_from("<Q", mm, off)[0]
             if seq1 == seq2 and seq1 % 2 == 0:
-                return None if seq1 == 0 else WorldState(**dict(zip(_FIELDS, vals)))
+                return None if seq1 == 0 else WorldState(**dict(zip(_FIELDS, vals, strict=True)))
         return None
 
     def close(self) -> None:

@@ -35,7 +35,7 @@ log = logging.getLogger(__name__)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from ..cli import add_common
+    from ..cliargs import add_common
     from .fit import STRUCTURES
     from .signals import KINDS, RNG_NAME
 
@@ -156,8 +156,14 @@ def _design(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from .run import (DEFAULT_SETTLE_S, FUSED_NOISE_MM, plant_only, play_on_testbed,
-                      predict_travel, save_recording)
+    from .run import (
+        DEFAULT_SETTLE_S,
+        FUSED_NOISE_MM,
+        plant_only,
+        play_on_testbed,
+        predict_travel,
+        save_recording,
+    )
 
     u = read_column(args.signal, what="signal")
     if not args.ts > 0.0:

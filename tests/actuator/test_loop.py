@@ -66,3 +66,74 @@ def test_garbage_on_command_pipe_is_counted_not_fatal(fifo_dir, spawn):
     st = _wait(lambda: (lambda d: d if d["garbage_bytes"] > 0 else None)(
         json.loads((fifo_dir / "status" / "actuator.json").read_text())), timeout=3)
     assert st is not None
+
+
+class _Clock:
+    """Monotonic time that moves only when the loop waits in select()."""
+
+    def __init__(self, t0=100.0):
+        self.t = t0
+        self.wakeups = 0
+
+    def monotonic(self):
+        return self.t
+
+    def select(self, r, w, x, timeout):
+        self.t += timeout
+        self.wakeups += 1
+        return [], [], []
+
+
+class _Backend:
+    name = "fake"
+
+    def __init__(self, t0):
+        self.next_tick = t0 + 0.25
+
+    def tick(self, now):
+        while self.next_tick <= now:
+            self.next_tick += 0.25
+
+    def start(self, now):
+        pass
+
+    def set_valves(self, valves, now):
+        pass
+
+    def close(self):
+        pass
+
+
+def test_status_fields_are_built_only_when_the_file_is_due(tmp_path, monkeypatch):
+    # the percentiles over up to 50,000 latencies are for the status file, once a second; the
+    # loop wakes up at every backend tick (here every 0.25 s) and must not build them there
+    import argparse
+    import types
+
+    from fusion_svc.actuator import loop
+    from fusion_svc.status import StatusWriter
+
+    clock = _Clock()
+    writes = []
+
+    class Status(StatusWriter):
+        def update(self, now, *, force=False, **fields):
+            wrote = super().update(now, force=force, **fields)
+            writes.extend([now] if wrote else [])
+            return wrote
+
+    built = []
+    percentile = loop._percentile_ms
+    monkeypatch.setattr(loop, "_percentile_ms", lambda v, q: built.append(q) or percentile(v, q))
+    monkeypatch.setattr(loop, "time", types.SimpleNamespace(monotonic=clock.monotonic))
+    monkeypatch.setattr(loop, "select", types.SimpleNamespace(select=clock.select))
+    monkeypatch.setattr(loop, "make_backend", lambda name, cfg, fifo, *, t0: _Backend(t0))
+    monkeypatch.setattr(loop, "Lifecycle", lambda: types.SimpleNamespace(should_stop=bool))
+    monkeypatch.setattr(loop, "StatusWriter", Status)
+    args = argparse.Namespace(config=None, fifo_dir=str(tmp_path), backend=None, duration=3.0)
+    assert loop.run(args) == 0
+    assert writes == [100.0, 101.0, 102.0, 103.0, 103.0]  # 1 Hz, then the final forced one
+    assert clock.wakeups == 13  # at 100.0 (timeout 0), then every 0.25 s to 103.0
+    assert len(built) == 2 * len(writes)  # p50 and p99, for each file written only
+    st = json.loads((tmp_path / "status" / "actuator.json").read_text())
+    assert st["state"] == "stopped" and st["latency_ms"] == {"p50": None, "p99": None, "n": 0}

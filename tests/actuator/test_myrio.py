@@ -5,7 +5,7 @@ import pytest
 
 from fusion_svc.actuator.myrio import MyRioClient, NiFpgaOutputs, ma_to_volts
 from fusion_svc.actuator.myrio_agent import serve
-from fusion_svc.actuator.valves import CLOSED, ValveCurrents
+from fusion_svc.actuator.valves import ValveCurrents
 from fusion_svc.errors import ConfigError, DeviceError
 
 

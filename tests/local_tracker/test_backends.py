@@ -11,8 +11,12 @@ import pytest
 from fusion_svc.config import SENSORS, Config
 from fusion_svc.errors import ConfigError
 from fusion_svc.local_tracker import backends
-from fusion_svc.local_tracker.backends import (CpuBackend, available_backends, make_backend,
-                                               opencl_info)
+from fusion_svc.local_tracker.backends import (
+    CpuBackend,
+    available_backends,
+    make_backend,
+    opencl_info,
+)
 from fusion_svc.local_tracker.detect import FaceDetector
 from fusion_svc.sim.camera import SimCamera
 from fusion_svc.sim.scenes import render_sequence

@@ -10,11 +10,13 @@ import pytest
 from fusion_svc.config import Config
 from fusion_svc.errors import ConfigError
 from fusion_svc.local_tracker import capture
-from fusion_svc.local_tracker.capture_depthlog import (DepthLogSource, parse_depth_log,
-                                                       read_depth_log)
+from fusion_svc.local_tracker.capture_depthlog import (
+    DepthLogSource,
+    parse_depth_log,
+    read_depth_log,
+)
 from tests.conftest import shared_data
 from tests.local_tracker.fakeclock import FakeClock
-
 
 
 @pytest.mark.parametrize("text, expected", [

@@ -21,9 +21,9 @@ import pytest
 
 from fusion_svc.config import Config
 from fusion_svc.errors import ConfigError, DeviceError
+from fusion_svc.kinect360 import RAW11_INVALID, mm_to_raw11, raw11_to_mm
 from fusion_svc.local_tracker import capture_freenect as cf
 from fusion_svc.local_tracker.capture import IDENTITY_MAPPING
-from fusion_svc.local_tracker.kinect360 import RAW11_INVALID, mm_to_raw11, raw11_to_mm
 from fusion_svc.sim.dump import write_fakenect_dump
 
 

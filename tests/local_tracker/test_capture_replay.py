@@ -45,7 +45,7 @@ def test_round_trip_keeps_images_mapping_and_truth(tmp_path: Path) -> None:
     src = cr.ReplaySource(tmp_path / "rec", sensor="kinect_v2", clock=clock, sleep=clock.sleep)
     got = [src.read() for _ in range(3)]
     assert src.read() is None
-    for a, b in zip(frames, got):
+    for a, b in zip(frames, got, strict=True):
         np.testing.assert_array_equal(a.colour, b.colour)
         np.testing.assert_array_equal(a.depth_mm, b.depth_mm)
         assert b.colour_to_depth == a.colour_to_depth and b.truth_mm == a.truth_mm

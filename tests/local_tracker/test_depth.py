@@ -6,8 +6,12 @@ import numpy as np
 import pytest
 
 from fusion_svc.config import Config
-from fusion_svc.local_tracker.depth import (calibrate, measure_depth, measurement_points,
-                                            window_median)
+from fusion_svc.local_tracker.depth import (
+    calibrate,
+    measure_depth,
+    measurement_points,
+    window_median,
+)
 from fusion_svc.local_tracker.detect import Detection
 
 CFG = Config().tracker

@@ -7,8 +7,13 @@ import pytest
 
 from fusion_svc.config import SENSORS, Config
 from fusion_svc.errors import ConfigError
-from fusion_svc.local_tracker.detect import (FaceDetector, load_cascade, pick_eyes, roi_window,
-                                             size_range)
+from fusion_svc.local_tracker.detect import (
+    FaceDetector,
+    load_cascade,
+    pick_eyes,
+    roi_window,
+    size_range,
+)
 from fusion_svc.sim.camera import SimCamera
 
 CFG = Config()

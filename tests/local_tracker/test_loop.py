@@ -180,3 +180,47 @@ def test_a_stalled_camera_ends_the_process_with_exit_1(tmp_path):
     assert p.returncode == 1, out
     assert out.count("read ") == 1 and "closed" in out, out  # no retry loop
     assert "no frame within 2.0 s" in out and "skipped a bad frame" in out, out
+
+
+def test_status_fields_are_built_only_when_the_file_is_due(tmp_path, monkeypatch):
+    # 12 camera frames, 0.25 s apart, on a clock that moves only when the camera answers: the
+    # status file (1 Hz) is due at 3 of them, and its fields are built at those 3 only
+    import argparse
+    import types
+
+    from fusion_svc.local_tracker import loop
+    from fusion_svc.local_tracker.capture import RGBDFrame
+
+    clock = types.SimpleNamespace(t=100.0)
+
+    class Source:
+        sensor = "xbox360"
+        reads = 0
+
+        def read(self):
+            if self.reads == 12:
+                return None
+            self.reads += 1
+            clock.t += 0.25
+            return RGBDFrame(None, None, clock.t, z_mm=700.0)  # a measurement-only source
+
+        def close(self):
+            pass
+
+    built = []
+    write_status = loop._write_status
+    monkeypatch.setattr(loop, "_write_status",
+                        lambda status, now, *a: built.append(now) or write_status(status, now, *a))
+    monkeypatch.setattr(loop, "time", types.SimpleNamespace(monotonic=lambda: clock.t,
+                                                            sleep=lambda s: None))
+    monkeypatch.setattr(loop, "open_source", lambda *a, **k: Source())
+    monkeypatch.setattr(loop, "Lifecycle", lambda: types.SimpleNamespace(should_stop=bool))
+    monkeypatch.setattr(loop.cv2, "setNumThreads", lambda n: None)
+    p = argparse.ArgumentParser()
+    loop.add_arguments(p)
+    args = p.parse_args(["--sensor", "xbox360", "--source", "fake", "--fifo-dir", str(tmp_path)])
+    args.config = None
+    assert loop.run(args) == 0
+    assert built == [100.25, 101.25, 102.25]
+    status = json.loads((tmp_path / "status" / "tracker.xbox360.json").read_text())
+    assert status["t_mono"] == 102.25 and status["frames"] == 9

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from fusion_svc.config import Config, SENSORS
+from fusion_svc.config import SENSORS, Config
 from fusion_svc.local_tracker.capture import map_colour_to_depth
 from fusion_svc.local_tracker.depth import window_median
 from fusion_svc.sim.camera import SimCamera, camera_model

@@ -10,11 +10,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from fusion_svc import kinect360
 from fusion_svc.config import Config
 from fusion_svc.errors import ConfigError
-from fusion_svc.local_tracker import kinect360
-from fusion_svc.sim import dump
 from fusion_svc.sim import cli as sim_cli
+from fusion_svc.sim import dump
 
 # fakenect parses each INDEX line with sscanf("%c-%lf-%u-%*s"): type, time, timestamp
 _NAME = re.compile(r"^([dra])-(\d+\.\d{6})-(\d+)\.(pgm|ppm|dump)$")

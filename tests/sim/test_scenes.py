@@ -5,8 +5,14 @@ import pytest
 
 from fusion_svc.config import Config
 from fusion_svc.sim.camera import SimCamera
-from fusion_svc.sim.scenes import (HARD_SEQUENCES, SEQUENCES, Effects, apply_effects,
-                                   render_sequence, sequence_step)
+from fusion_svc.sim.scenes import (
+    HARD_SEQUENCES,
+    SEQUENCES,
+    Effects,
+    apply_effects,
+    render_sequence,
+    sequence_step,
+)
 
 CFG = Config()
 

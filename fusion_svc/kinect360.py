@@ -12,10 +12,12 @@ return). The OpenKinect model (N. Burrus' calibration) maps it to depth:
 so a disparity step is ``|dz/dr| = -a z² / 1000`` mm (≈ 1.5 mm at 0.7 m). Depths beyond
 :data:`MAX_MM` (where ``a r + b`` approaches 0) count as invalid, like 2047.
 
-This one module is used by the capture side (:mod:`.capture_freenect`, converting a fakenect
-dump or a ``DEPTH_11BIT`` stream) and by the simulator (:mod:`fusion_svc.sim.camera`, which
-quantises its Xbox depth through the same model, and :mod:`fusion_svc.sim.dump`, which writes
-raw disparity), so the two can never disagree.
+This one module is used by the capture side (:mod:`fusion_svc.local_tracker.capture_freenect`,
+converting a fakenect dump or a ``DEPTH_11BIT`` stream) and by the simulator
+(:mod:`fusion_svc.sim.camera`, which quantises its Xbox depth through the same model, and
+:mod:`fusion_svc.sim.dump`, which writes raw disparity), so the two can never disagree. It is a
+sensor model, not a tracker step, so it sits at the top level where both sides import it and
+neither imports the other.
 """
 
 from __future__ import annotations

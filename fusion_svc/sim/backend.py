@@ -2,16 +2,19 @@
 
 The plant is stepped at its model period in real (monotonic) time; if the loop falls behind it
 catches up with several steps, so simulated time never drifts from the clock the cameras use.
+
+The actuator reaches this module only by name (:func:`fusion_svc.actuator.loop.make_backend`
+imports it when the backend is ``sim``), so the product imports nothing of the sim.
 """
 
 from __future__ import annotations
 
 import os
 
+from ..actuator.valves import CLOSED, ValveCurrents
 from ..config import SimConfig
-from ..sim.plant import BladderPlant, Valve
-from ..sim.world import WorldState, WorldWriter, world_path
-from .valves import CLOSED, ValveCurrents
+from .plant import BladderPlant, Valve
+from .world import WorldState, WorldWriter, world_path
 
 __all__ = ["SimBackend"]
 

@@ -1,11 +1,11 @@
-"""Tests of the Kinect-360 disparity model (fusion_svc/local_tracker/kinect360.py)."""
+"""Tests of the Kinect-360 disparity model (fusion_svc/kinect360.py)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from fusion_svc.local_tracker import kinect360 as k3
+from fusion_svc import kinect360 as k3
 
 
 def test_model_round_trip_and_step() -> None:

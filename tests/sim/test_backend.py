@@ -1,8 +1,10 @@
+"""Tests of the simulated valve backend (fusion_svc/sim/backend.py)."""
+
 import pytest
 
-from fusion_svc.actuator.sim_backend import SimBackend
 from fusion_svc.actuator.valves import CLOSED, ValveCurrents
 from fusion_svc.config import SimConfig
+from fusion_svc.sim.backend import SimBackend
 from fusion_svc.sim.world import WorldReader, world_path
 
 

@@ -5,9 +5,13 @@ actuator's sim backend) at capture time and renders a frame with
 :class:`~fusion_svc.sim.camera.SimCamera`. With a sequence name (``sim:hard``, see
 :mod:`fusion_svc.sim.scenes`), that sequence's head translation/roll is added to the world's
 pose and its image effects (lighting, blur, noise, occlusion, frozen camera) are applied; the
-depth stays the world's truth. Frames are paced by :class:`~.pacing.Pacer` (absolute deadlines
-``1/fps`` apart, the schedule restarting when the loop falls more than one period behind);
-``t_capture`` is the time the frame was rendered.
+depth stays the world's truth. Frames are paced by
+:class:`~fusion_svc.local_tracker.pacing.Pacer` (absolute deadlines ``1/fps`` apart, the schedule
+restarting when the loop falls more than one period behind); ``t_capture`` is the time the frame
+was rendered.
+
+The tracker reaches this module only by name, from the source registry
+(:data:`fusion_svc.local_tracker.capture.SOURCES`), so the product imports nothing of the sim.
 """
 
 from __future__ import annotations
@@ -18,11 +22,11 @@ import os
 
 from ..config import Config
 from ..errors import ConfigError
-from ..sim.camera import SimCamera
-from ..sim.scenes import SEQUENCES, apply_effects, sequence_step
-from ..sim.world import WorldReader, WorldState, world_path
-from .capture import RGBDFrame
-from .pacing import Pacer
+from ..local_tracker.capture import RGBDFrame
+from ..local_tracker.pacing import Pacer
+from .camera import SimCamera
+from .scenes import SEQUENCES, apply_effects, sequence_step
+from .world import WorldReader, WorldState, world_path
 
 __all__ = ["SimSource", "open_source"]
 
@@ -30,7 +34,7 @@ log = logging.getLogger(__name__)
 
 
 class SimSource:
-    """The simulated camera of ``sensor`` as a :class:`~.capture.Source`."""
+    """The simulated camera of ``sensor`` as a :class:`~fusion_svc.local_tracker.capture.Source`."""
 
     def __init__(self, sensor: str, config: Config, fifo_dir: str | os.PathLike, *,
                  rate_hz: float | None = None, sequence: str | None = None) -> None:
@@ -89,5 +93,6 @@ class SimSource:
 
 def open_source(arg: str | None, *, sensor: str, config: Config, fifo_dir: str | os.PathLike,
                 rate_hz: float | None) -> SimSource:
-    """Factory used by :func:`~.capture.open_source` for ``sim`` (``arg``: a sequence name)."""
+    """Factory used by :func:`fusion_svc.local_tracker.capture.open_source` for ``sim``
+    (``arg``: a sequence name)."""
     return SimSource(sensor, config, fifo_dir, rate_hz=rate_hz, sequence=arg)
