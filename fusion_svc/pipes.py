@@ -160,7 +160,6 @@ class FifoReader:
     Parameters
     ----------
     path : path of the FIFO (created if missing, checked either way)
-    validate : bool, passed to :class:`~fusion_svc.wire.FrameDecoder`
 
     Attributes
     ----------
@@ -168,13 +167,12 @@ class FifoReader:
     seq_gaps : frames missing from ``seq`` sequences (someone else read them)
     """
 
-    def __init__(self, path: str | os.PathLike, *, validate: bool = True,
-                 group: str | None = None) -> None:
+    def __init__(self, path: str | os.PathLike, *, group: str | None = None) -> None:
         self.path = ensure_fifo(path, group=group)
         self.name = self.path.name
         self._fd = os.open(self.path, os.O_RDWR | os.O_NONBLOCK | os.O_CLOEXEC)
         _shrink(self._fd)
-        self.decoder = wire.FrameDecoder(validate=validate)
+        self.decoder = wire.FrameDecoder()
         self.seq_gaps = 0
         self._gap_logged = False
         self._last_bad = 0
@@ -184,10 +182,16 @@ class FifoReader:
     def fileno(self) -> int:
         return self._fd
 
-    def read(self) -> list[Any]:
+    def read(self) -> list[wire.Frame]:
         """Drain the pipe; return every complete frame now available, oldest first."""
-        self.decoder.feed(_drain(self._fd))
-        frames = list(self.decoder)
+        data = _drain(self._fd)
+        frames: list[wire.Frame] = []
+        # in pieces that the decoder's bounded buffer holds (it keeps at most max_frame bytes
+        # between them): a pipe whose shrink failed can hold more than max_buffer bytes
+        step = self.decoder.max_buffer - self.decoder.max_frame
+        for i in range(0, max(len(data), 1), step):
+            self.decoder.feed(data[i:i + step])
+            frames.extend(self.decoder.iter_frames())
         for f in frames:
             self._check_seq(f)
         bad = self.decoder.rejected + self.decoder.garbage_bytes
@@ -201,11 +205,8 @@ class FifoReader:
                 self._last_bad = bad
         return frames
 
-    def _check_seq(self, frame: Any) -> None:
-        src = frame.src if not isinstance(frame, dict) else frame.get("src")
-        seq = frame.seq if not isinstance(frame, dict) else frame.get("seq")
-        if not isinstance(seq, int) or not isinstance(src, str):
-            return
+    def _check_seq(self, frame: wire.Frame) -> None:
+        src, seq = frame.src, frame.seq
         last = self._last_seq.get(src)
         self._last_seq[src] = seq
         if last is None or seq <= last:  # first frame, or the writer restarted
@@ -224,7 +225,7 @@ class FifoReader:
             os.close(self._fd)
             self._fd = -1
 
-    def __enter__(self) -> "FifoReader":
+    def __enter__(self) -> FifoReader:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -333,7 +334,7 @@ class FifoWriter:
         if self.tap is not None:
             self.tap.close()
 
-    def __enter__(self) -> "FifoWriter":
+    def __enter__(self) -> FifoWriter:
         return self
 
     def __exit__(self, *exc: object) -> None:

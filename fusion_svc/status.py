@@ -30,7 +30,13 @@ def status_dir(fifo_dir: str | os.PathLike) -> Path:
 
 
 class StatusWriter:
-    """Writes one process's status file, at most every ``period_s`` (1 Hz by default)."""
+    """Writes one process's status file, at most every ``period_s`` (1 Hz by default).
+
+    A loop builds the fields only when the file is due, not on every wake-up::
+
+        if status.due(now):
+            status.update(now, **fields())
+    """
 
     def __init__(self, fifo_dir: str | os.PathLike, name: str, *, period_s: float = 1.0) -> None:
         self.dir = status_dir(fifo_dir)
@@ -48,13 +54,18 @@ class StatusWriter:
         """Monotonic time of the next periodic write (for loops computing a select timeout)."""
         return self._last + self.period_s
 
+    def due(self, now: float) -> bool:
+        """Whether :meth:`update` at ``now`` (monotonic s) writes the file without ``force``:
+        a period has passed since the last write. Cheap: call it on every wake-up."""
+        return now - self._last >= self.period_s
+
     def update(self, now: float, *, force: bool = False, **fields: Any) -> bool:
-        """Write the file if a period has passed since the last write (or ``force``).
+        """Write the file if it is :meth:`due` (or ``force``).
 
         ``now`` is monotonic seconds. Returns whether it wrote; a write that fails (directory
         gone, disk full) is counted in ``errors`` and logged at most every 10 s, never raised.
         """
-        if not force and now - self._last < self.period_s:
+        if not force and not self.due(now):
             return False
         self._last = now
         doc = {"name": self.name, "pid": os.getpid(), "started_wall": self.started_wall,

@@ -44,7 +44,7 @@ def test_foreign_owner_refused(fifo_dir):
 def test_writer_without_reader_does_not_block_and_counts(fifo_dir):
     w = FifoWriter(fifo_dir / "track.xbox360")
     t0 = time.monotonic()
-    for i in range(100):
+    for _ in range(100):
         assert w.send(track(seq=w.next_seq)) is False
     assert time.monotonic() - t0 < 1.0
     assert w.unconnected == 100 and w.sent == 0 and w.next_seq == 0
@@ -170,3 +170,21 @@ def test_bad_frames_logged_rate_limited(fifo_dir, caplog):
             r.read()
     assert r.decoder.garbage_bytes == 40
     assert len([m for m in caplog.messages if "garbage byte" in m]) == 1
+
+
+def test_a_drain_larger_than_the_decoder_buffer_loses_nothing(fifo_dir):
+    import fcntl
+    path = fifo_dir / "track.xbox360"
+    r = FifoReader(path)
+    frames = b"".join(pipes.wire.encode(track(seq=i)) for i in range(200))
+    assert len(frames) > r.decoder.max_buffer
+    fd = os.open(path, os.O_WRONLY | os.O_NONBLOCK)
+    try:  # a pipe whose shrink failed: it holds 64 KiB
+        fcntl.fcntl(fd, getattr(fcntl, "F_SETPIPE_SZ", 1031), 65536)
+        for i in range(0, len(frames), 4096):
+            os.write(fd, frames[i:i + 4096])
+    finally:
+        os.close(fd)
+    assert [f.seq for f in r.read()] == list(range(200))
+    assert r.decoder.garbage_bytes == 0 and r.decoder.pending == 0 and r.seq_gaps == 0
+    r.close()

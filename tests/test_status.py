@@ -39,3 +39,13 @@ def test_collect_marks_dead_pids(tmp_path):
     rows = collect(tmp_path, cpu_interval_s=0.0)["processes"]
     assert rows["tracker.xbox360"]["state"] == "dead"
     assert rows["central"]["state"] == "absent"
+
+
+def test_due_says_whether_update_would_write(tmp_path):
+    w = StatusWriter(tmp_path, "actuator", period_s=1.0)
+    assert w.due(10.0)  # never written
+    assert w.update(10.0, state="x")
+    assert not w.due(10.5) and not w.update(10.5, state="x")
+    assert w.due(11.0) and w.update(11.0, state="x")
+    assert w.update(11.25, force=True, state="stopped")  # a forced write restarts the period
+    assert not w.due(12.0) and w.due(12.25) and w.next_due == 12.25

@@ -139,9 +139,129 @@ def test_raw_records_split_anywhere_come_out_whole():
     recs = [{"pipe": "track.xbox360", "t_rx": 1.0 + i / 3, "frame": {"x": [700.0 + i / 7, 0.1]}}
             for i in range(200)]
     data = b"".join(wire.pack_map(r) for r in recs)
-    dec = FrameDecoder(validate=False)
+    dec = FrameDecoder()
     out = []
     for i in range(0, len(data), 100):
         dec.feed(data[i:i + 100])
-        out.extend(dec)
+        out.extend(dec.iter_maps())
     assert out == recs and dec.garbage_bytes == 0
+
+
+def _streams():
+    a, b, c = wire.encode(track(seq=1)), wire.encode(command(seq=2)), wire.encode(track(seq=3))
+    bad = msgpack.packb(wire.to_json_dict(track()) | {"x": [math.inf, 0.0]})
+    return {"clean": a + b + c, "garbage-between": b"\x00\x01hello" + a + b"\xc1\xc1" + b + c,
+            "map-looking-garbage": b"\x81\x93" + a + b + c, "invalid-frame": a + bad + c,
+            "huge-map-header": b"\xdf\x7f\xff\xff\xff" + b"\x00" * (wire.MAX_FRAME + 10) + a}
+
+
+@pytest.mark.parametrize("name", list(_streams()), ids=list(_streams()))
+def test_one_byte_at_a_time_equals_one_big_feed(name):
+    data = _streams()[name]
+    whole = FrameDecoder()
+    whole.feed(data)
+    expected = list(whole)
+    dec = FrameDecoder()
+    out = []
+    for b in data:
+        dec.feed(bytes([b]))
+        out.extend(dec)
+    assert out == expected and expected
+    assert (dec.frames, dec.rejected, dec.garbage_bytes, dec.pending) == (
+        whole.frames, whole.rejected, whole.garbage_bytes, whole.pending)
+
+
+def test_stalled_half_frame_then_its_rest(monkeypatch):
+    data = wire.encode(track())
+    probes = []
+    real = msgpack.unpackb
+    monkeypatch.setattr(wire.msgpack, "unpackb", lambda *a, **k: probes.append(1) or real(*a, **k))
+    dec = FrameDecoder()
+    dec.feed(data[:100])
+    assert list(dec) == [] and dec.pending == 100
+    tried = len(probes)
+    assert list(dec) == [] and len(probes) == tried  # no new bytes: nothing is tried again
+    assert (dec.rejected, dec.garbage_bytes, dec.last_error) == (0, 0, None)
+    dec.feed(data[100:])
+    assert list(dec) == [track()] and dec.pending == 0 and dec.garbage_bytes == 0
+
+
+def test_later_map_starts_behind_a_stalled_head_are_tried_once(monkeypatch):
+    # the head waits for a 4000-byte bin; behind it, 2000 bytes that each start a complete
+    # (empty, so invalid) map: each is tried once however often the decoder is iterated
+    head = b"\x81\xa1k\xc5\x0f\xa0"
+    tail = b"\x80" * 2000
+    probes = []
+    real = msgpack.unpackb
+    monkeypatch.setattr(wire.msgpack, "unpackb", lambda *a, **k: probes.append(1) or real(*a, **k))
+    dec = FrameDecoder()
+    data = head + tail
+    for i in range(0, len(data), 100):
+        dec.feed(data[i:i + 100])
+        assert list(dec) == []
+    assert len(probes) == len(tail) and dec.pending == len(data)
+    dec.feed(b"\x00" * (4000 - len(tail)) + wire.encode(track(seq=5)))
+    assert [f.seq for f in dec] == [5]
+    assert dec.rejected == 1 and "missing key 'type'" in dec.last_error  # the head, a map
+
+
+def test_frames_and_maps_are_two_iterators():
+    record = wire.pack_map({"pipe": "command", "t_rx": 1.0, "frame": wire.to_json_dict(command())})
+    data = record + wire.encode(track())
+    maps, frames = FrameDecoder(), FrameDecoder()
+    maps.feed(data), frames.feed(data)
+    assert [m.get("pipe", m.get("type")) for m in maps.iter_maps()] == ["command", "track"]
+    assert maps.rejected == 0
+    assert list(frames.iter_frames()) == [track()] and frames.rejected == 1
+    assert "missing key 'type'" in frames.last_error  # the record is no frame
+
+
+def test_a_flood_past_the_buffer_bound_stays_bounded():
+    frames = [wire.encode(track(seq=i)) for i in range(200)]
+    dec = FrameDecoder()
+    for f in frames:  # never iterated: the oldest bytes are pushed out
+        dec.feed(f)
+        assert dec.pending <= dec.max_buffer
+    total = sum(map(len, frames))
+    assert dec.garbage_bytes == total - dec.max_buffer
+    assert f"more than {dec.max_buffer} bytes waiting" in dec.last_error
+    seqs = [f.seq for f in dec]  # the newest frames survive, in order
+    assert seqs == list(range(200 - len(seqs), 200)) and len(seqs) >= 60
+    dec.feed(b"\x00" * (3 * dec.max_buffer) + frames[0])  # one feed larger than the bound
+    assert dec.pending <= dec.max_buffer and [f.seq for f in dec] == [0]
+
+
+def test_a_head_that_never_completes_stays_bounded():
+    dec = FrameDecoder()
+    dec.feed(b"\x81\xa1k\xc6\x00\x00\xff\xff")  # a bin announcing 65535 bytes: over max_frame
+    for _ in range(100):
+        dec.feed(b"\x00" * 1000)
+        assert list(dec) == [] and dec.pending <= dec.max_frame
+    dec.feed(wire.encode(track(seq=8)))
+    assert [f.seq for f in dec] == [8]
+
+
+@pytest.mark.parametrize("pieces", ["4KiB", "frame", "byte"], ids=["4KiB-chunks",
+                                                                   "one-frame-per-feed",
+                                                                   "one-byte-per-feed"])
+@pytest.mark.parametrize("validated", [True, False], ids=["iter_frames", "iter_maps"])
+def test_one_unpacker_per_stream_not_per_frame(monkeypatch, pieces, validated):
+    made = []
+    real = msgpack.Unpacker
+    monkeypatch.setattr(wire.msgpack, "Unpacker", lambda *a, **k: made.append(1) or real(*a, **k))
+    frames = [wire.encode(track(seq=i)) for i in range(20 if pieces == "byte" else 300)]
+    data = b"".join(frames)
+    chunks = {"4KiB": [data[i:i + 4096] for i in range(0, len(data), 4096)], "frame": frames,
+              "byte": [data[i:i + 1] for i in range(len(data))]}[pieces]
+    dec = FrameDecoder()
+    n = 0
+    for c in chunks:
+        dec.feed(c)
+        n += sum(1 for _ in (dec.iter_frames() if validated else dec.iter_maps()))
+    assert n == len(frames) and dec.pending == 0
+    assert len(made) == 1
+
+
+def test_buffer_must_hold_a_frame():
+    with pytest.raises(ValueError, match="expected 0 < max_frame < max_buffer"):
+        FrameDecoder(max_frame=4096, max_buffer=4096)
