@@ -168,13 +168,13 @@ class CentralConfig:
     op_depth_mm, op_current_mA : operating point of the model (depth held by that inlet
         current; the sim's rest point): sets the depth offset y0 of the model's output
     fusion_q_quiet, fusion_q_move : ``adaptive`` fusion: CWNA densities, mm²/s³, of the head
-        at rest on the bladder (its dynamics have an ~8 s time constant) and of a repositioning
+        at rest on the bladder (its dynamics are slow) and of a repositioning
     fusion_tau_quiet_s, fusion_tau_move_s : ``adaptive``: mean sojourn times of the two modes, s
-        (100 s / 1 s: chosen on the bench's commanded raise, see ``central/fusion.py``)
+        (chosen on the bench's commanded raise: ``docs/decisions.md``)
     noise_window_s : forgetting time constant of the camera-noise estimate R̂, s
     fusion_slow_var_mm2, fusion_slow_tau_s : ``adaptive``: per sensor, the variance (mm²) and
         time constant (s) of the camera's slow depth error, carried as a state
-        (``central/fusion_slow.py``); empty (the default, right for the simulator's white
+        (``central/fusion/slow.py``); empty (the default, right for the simulator's white
         noise): none. ``config/testbed.toml`` has the real cameras' values
     disagreement_bias_mm : the camera bias the CUSUM disagreement test is tuned for, mm
     disagreement_h : the difference test's alarm threshold, nats (higher: fewer false beam
@@ -182,7 +182,7 @@ class CentralConfig:
     disagreement_h_fast : the cross test's threshold, nats (0: off; it names the shifted
         camera, which then leaves the fusion while the flag is up)
     disagreement_window_s, disagreement_level_mm : > 0: instead of the CUSUM tests, the
-        window test of ``central/disagreement_window.py`` (the cameras' mean depths over this
+        window test of ``central/gate/window.py`` (the cameras' mean depths over this
         window differ by this much), for cameras with slow errors; 0 (the default): off
     """
 

@@ -81,8 +81,8 @@ def test_testbed_config_loads_and_models_the_cameras_slow_errors():
     assert c.actuator.backend == "myrio"
     assert set(c.central.fusion_slow_var_mm2) == {"xbox360", "kinect_v2"}
     assert c.central.fusion == "adaptive"
-    from fusion_svc.central.disagreement_window import WindowDisagreement
-    from fusion_svc.central.fusion_slow import SlowErrorFuser
+    from fusion_svc.central.fusion.slow import SlowErrorFuser
+    from fusion_svc.central.gate.window import WindowDisagreement
     core = build_core(c)
     assert isinstance(core.fuser, SlowErrorFuser)
     assert isinstance(core.disagreement, WindowDisagreement)

@@ -1,15 +1,15 @@
 """The ``disagreement`` part of ``fusion-svc bench fusion``: how fast each camera-disagreement
 test flags a 5 mm bias, how often it flags nothing, and what no test can beat.
 
-Tests, on the frames of :func:`fusion_svc.bench.fusion.simulate_frames` (the real cameras'
+Tests, on the frames of :func:`fusion_svc.bench.scenarios.simulate_frames` (the real cameras'
 noise, 22.7 / 11.5 mm², 30 Hz, the trackers' filters), through the ticks central runs:
 
-- ``cusum+cross`` — central's test (:class:`~fusion_svc.central.disagreement.
-  CusumDisagreement` with its defaults: the difference test at ``h`` = 10 and the cross test
-  at ``h_fast`` = 10, which names the camera);
+- ``cusum+cross`` — central's test (:class:`~fusion_svc.central.gate.cusum.
+  CusumDisagreement` with its defaults: the difference test and the cross test, which names
+  the camera);
 - ``cusum`` — the difference test alone (``h_fast`` = 0: what central ran before);
 - ``chi2-tracks`` — the per-tick χ² test on the two local tracks
-  (:class:`~fusion_svc.central.safety.DisagreementTest` with the Bar-Shalom-Campo
+  (:class:`~fusion_svc.bench.track_chi2.TrackChi2` with the Bar-Shalom-Campo
   cross-covariance), for comparison.
 
 Per test: for a bias of ±5 mm in each camera from 10 s (``runs`` seeds each, alternating
@@ -24,7 +24,8 @@ constants of 1.5, 3 and 5 s; ``mc_runs`` seeds each). ``tradeoff`` repeats the b
 quiet runs of ``cusum+cross`` for other ``h_fast`` and of ``cusum`` for other ``h``.
 
 ``bias_outcome`` (:func:`bias_outcome`): what central as shipped (its default fusion and
-test, through :class:`~fusion_svc.central.safety.CameraGate`) does with a bias that lasts —
+test, through the real :class:`~fusion_svc.central.core.CentralCore`) does with a bias that
+lasts —
 ``runs`` runs per camera of their own, 30 s from the onset: how far the fused depth strays
 while the beam is still on, and which cameras the fusion is left with at the end (the first
 flag's naming, above, does not tell: a camera may be named after it, or never).
@@ -38,20 +39,23 @@ fixed 0.5 s window mean for several thresholds, each with its median delay, frac
 from __future__ import annotations
 
 import math
-from typing import Any, Callable, Protocol
+from typing import Any, Callable
 
 import numpy as np
 
-from ..central.disagreement import CusumDisagreement
-from ..central.fusion import DEFAULT_METHOD, make_fuser
-from ..central.safety import CameraGate, Disagreement, DisagreementTest, SafetyMonitor
+from ..central.fusion import DEFAULT_METHOD
+from ..central.gate.base import Disagreement, DisagreementTest
+from ..central.gate.camera_gate import CameraGate
+from ..central.gate.cusum import CusumDisagreement
+from ..central.gate.health import SafetyMonitor
 from ..config import SENSORS
 from ..wire import TrackFrame
-from .fusion import WARMUP_S, central_ticks
-from .scenarios import NOISE_VAR, Q, SCENARIOS, Scenario, simulate_frames, static_truth
+from .scenarios import NOISE_VAR, SCENARIOS, Scenario, simulate_frames, static_truth
+from .scoring import WARMUP_S, arrivals, bench_core, central_ticks
+from .track_chi2 import TrackChi2
 
-__all__ = ["Test", "TESTS", "TrackChi2", "flag_times", "bias_outcome", "disagreement_stats",
-           "oracle_bound"]
+__all__ = ["TESTS", "cameras_hold_beam", "flag_times", "flag_episodes", "score_test",
+           "bias_outcome", "disagreement_stats", "oracle_bound", "gauss_markov"]
 
 BIAS_MM = 5.0
 BIAS_AT_S = 10.0
@@ -73,65 +77,44 @@ def _approach(tau: float) -> Callable[[float], tuple[float, float]]:
     return truth
 
 
-class Test(Protocol):
-    """What the bench drives: central's disagreement-test interface."""
-
-    def add(self, frame: TrackFrame) -> None: ...
-    def update(self, t: float) -> Any: ...
-    def reset(self) -> None: ...
-
-
-class TrackChi2:
-    """:class:`~fusion_svc.central.safety.DisagreementTest` on the two local tracks predicted
-    to the tick, their difference's covariance ``P₁ + P₂ − P₁₂ − P₁₂ᵀ`` from the
-    Bar-Shalom-Campo fuser's carried cross-covariance."""
-
-    def __init__(self) -> None:
-        self.fuser = make_fuser("bar-shalom-campo", sigma_a2=Q)
-        self.test = DisagreementTest()
-
-    def add(self, frame: TrackFrame) -> None:
-        self.fuser.add(frame)
-
-    def reset(self) -> None:
-        self.test.reset()
-
-    def update(self, t: float) -> Disagreement:
-        pair = self.fuser.pair(t, SENSORS)
-        if pair is None:
-            return Disagreement(0.0, self.test.threshold, self.test.flagged)
-        (x1, P1), (x2, P2), P12 = pair
-        return self.test.update(x1, x2, P1 + P2 - P12 - P12.T)
+def cameras_hold_beam(gate: CameraGate, result: Disagreement | None) -> bool:
+    """Whether the cameras hold the beam after the tick that gave ``result`` (as
+    :meth:`CameraGate.update` returned it): the test's flag is up, or a camera it named is
+    still out of the fusion (central's core gives the reason for both)."""
+    return bool(result is not None and result.flagged) or gate.shifted.name is not None
 
 
 #: test name → factory
-TESTS: dict[str, Callable[[], Test]] = {
+TESTS: dict[str, Callable[[], DisagreementTest]] = {
     "cusum+cross": CusumDisagreement,
     "cusum": lambda: CusumDisagreement(h_fast=0.0),
     "chi2-tracks": TrackChi2,
 }
 
 
-def flag_times(sc: Scenario, frames: list[TrackFrame], test: Test) -> np.ndarray:
+def flag_times(sc: Scenario, frames: list[TrackFrame], test: DisagreementTest) -> np.ndarray:
     """``(t, flagged, suspect, held)`` rows of ``test`` at each tick with two healthy tracks
     (``suspect``: index in :data:`~fusion_svc.config.SENSORS`, −1 for none; ``held``: the
     beam held for the cameras, as central holds it: the flag up, or a named camera still out
     of the fusion until the cameras have agreed for 5 s). Ticks run through
-    :class:`~fusion_svc.central.safety.CameraGate`: the test is reset whenever a sensor is
-    not healthy, as central does."""
+    :class:`~fusion_svc.central.gate.camera_gate.CameraGate`: the test is reset whenever a
+    sensor is not healthy, as central does (the test alone: no fusion is run)."""
     rows = []
-    gate = CameraGate(test)
-    for t, healthy in central_ticks(sc, frames, test, SafetyMonitor(timeout_s=0.5)):
-        r, _ = gate.update(t, healthy)
+    gate, safety = CameraGate(test), SafetyMonitor(timeout_s=0.5)
+    for t, new in arrivals(sc, frames):
+        for f in new:
+            safety.add(f)
+            test.add(f)
+        r, _ = gate.update(t, safety.assess(t).healthy)
         if r is None:
             continue
-        who = getattr(r, "suspect", None)
+        who = r.suspect
         rows.append((t, r.flagged, SENSORS.index(who) if who in SENSORS else -1,
-                     gate.holds_beam(r)))
+                     cameras_hold_beam(gate, r)))
     return np.array(rows, dtype=float).reshape(-1, 4)
 
 
-def _episodes(rows: np.ndarray, t_from: float) -> tuple[int, float]:
+def flag_episodes(rows: np.ndarray, t_from: float) -> tuple[int, float]:
     """(flag episodes, minutes) of the rows from ``t_from`` on (a flag already up then, with
     ``t_from`` > 0, is the tail of the start-up hold, not an episode)."""
     up0 = 0.0
@@ -160,7 +143,7 @@ def _delays(d: list[float]) -> dict[str, Any]:
             "within_0_5_s": round(float(np.mean(a <= 0.5)), 3)}
 
 
-def _score(make: Callable[[], Test], bias_runs, quiet, motion_runs, *,
+def score_test(make: Callable[[], DisagreementTest], bias_runs, quiet, motion_runs, *,
            at_s: float = BIAS_AT_S, settle_s: float = 0.0) -> dict[str, Any]:
     """Delays (bias from ``at_s``), false episodes at rest and in the motion runs (counted
     from ``settle_s``: a test that holds the beam until it has seen enough, by design)."""
@@ -183,7 +166,7 @@ def _score(make: Callable[[], Test], bias_runs, quiet, motion_runs, *,
     ep = minutes = held = ticks = 0.0
     for sc, fr in quiet:
         rows = flag_times(sc, fr, make())
-        e, m = _episodes(rows, settle_s)
+        e, m = flag_episodes(rows, settle_s)
         ep, minutes = ep + e, minutes + m
         rows = rows[rows[:, 0] >= settle_s]
         held, ticks = held + float(np.sum(rows[:, 3])), ticks + len(rows)
@@ -192,19 +175,20 @@ def _score(make: Callable[[], Test], bias_runs, quiet, motion_runs, *,
     out["false_hold_fraction"] = round(held / ticks, 5) if ticks else math.nan
     moving = {}
     for sc, fr in motion_runs:
-        e, _ = _episodes(flag_times(sc, fr, make()), settle_s)
+        e, _ = flag_episodes(flag_times(sc, fr, make()), settle_s)
         moving[sc.name] = moving.get(sc.name, 0) + e
     out["false_episodes_in_motion_runs"] = moving
     return out
 
 
 def bias_outcome(bias_runs: dict[str, list[tuple[Scenario, list[TrackFrame]]]], *,
-                 make: Callable[[], Test] = CusumDisagreement, method: str = DEFAULT_METHOD,
+                 make: Callable[[], DisagreementTest] = CusumDisagreement,
+                 method: str = DEFAULT_METHOD,
                  at_s: float = BIAS_AT_S) -> dict[str, Any]:
     """Central's tick on each bias run (``bias_runs[sensor]``: that camera biased from
-    ``at_s``): the fusion ``method`` on the cameras :class:`~fusion_svc.central.safety.
-    CameraGate` trusts, the beam held while the test flags or a camera is out, as
-    :class:`~fusion_svc.central.core.CentralCore` does.
+    ``at_s``), ticked by :class:`~fusion_svc.central.core.CentralCore` with the fusion
+    ``method`` and the test ``make()``: the beam held while the test flags or a camera is
+    out, the fusion on the cameras the gate trusts.
 
     Per camera: ``beam_on_err_mm``, the largest ``|fused − true|`` depth from the onset to the
     first held tick (median, p90, max over the runs; 0 when held at once), beside
@@ -223,24 +207,22 @@ def bias_outcome(bias_runs: dict[str, list[tuple[Scenario, list[TrackFrame]]]], 
         on, rest, up, never, released = [], [], 0, 0, 0
         ended = {"other": 0, "shifted": 0, "both": 0, "none": 0}
         for sc, fr in bias_runs[sensor]:
-            fuser, gate = make_fuser(method, sigma_a2=Q), CameraGate(make())
-            errs, held, trusted = [], [], ()
-            for t, healthy in central_ticks(sc, fr, (fuser, gate.test),
-                                             SafetyMonitor(timeout_s=0.5)):
-                res, trusted = gate.update(t, healthy)
-                est = fuser.estimate(t, trusted) if trusted else None
+            errs, held, fused = [], [], frozenset()
+            for tick in central_ticks(sc, fr, bench_core(method, test=make())):
+                est, t = tick.estimate, tick.t
+                fused = frozenset(() if est is None else est.sensors)
                 if t < WARMUP_S:
                     continue
                 errs.append((t, math.nan if est is None else float(est.x[0] - sc.truth(t)[0])))
-                held.append(est is None or gate.holds_beam(res))
+                held.append(tick.beam_hold)
             ts, e, h = (np.array([r[0] for r in errs]), np.array([r[1] for r in errs]),
                         np.array(held))
             pre = ts < at_s
             if h[pre][-1:].any():
                 up += 1
                 continue
-            ended["other" if trusted == (other,) else "shifted" if trusted == (sensor,)
-                  else "both" if len(trusted) == 2 else "none"] += 1
+            ended["other" if fused == {other} else "shifted" if fused == {sensor}
+                  else "both" if len(fused) == 2 else "none"] += 1
             after = np.nonzero(~pre & h)[0]
             first = after[0] if len(after) else len(ts)
             never += int(not len(after))
@@ -303,13 +285,13 @@ def disagreement_stats(*, seed: int, runs: int = 10, quiet_s: float = 600.0, qui
                            "quiet_s": quiet_s * quiet_runs,
                            "motion_runs": len(motion_runs), "tests": {}}
     for name, make in TESTS.items():
-        doc["tests"][name] = _score(make, bias_runs, quiet, motion_runs)
+        doc["tests"][name] = score_test(make, bias_runs, quiet, motion_runs)
     trade = []
     for hf in h_fast_tradeoff:
-        r = _score(lambda: CusumDisagreement(h_fast=hf), bias_runs, quiet, [])
+        r = score_test(lambda hf=hf: CusumDisagreement(h_fast=hf), bias_runs, quiet, [])
         trade.append({"test": "cusum+cross", "h_fast": hf} | r)
     for h in h_tradeoff:
-        r = _score(lambda: CusumDisagreement(h=h, h_fast=0.0), bias_runs, quiet, [])
+        r = score_test(lambda h=h: CusumDisagreement(h=h, h_fast=0.0), bias_runs, quiet, [])
         trade.append({"test": "cusum", "h": h} | r)
     for r in trade:
         r.pop("false_episodes_in_motion_runs", None)
@@ -355,7 +337,7 @@ def oracle_bound(R: float, *, seed: int, rate_hz: float = 30.0, bias_mm: float =
     n_max = max(int(round(w * rate_hz)) for w in windows)
     gm_pre = np.zeros((runs, n_max))
     if slow is not None:
-        gm = _gauss_markov(rng, slow[0], math.exp(-1.0 / (rate_hz * slow[1])))
+        gm = gauss_markov(rng, slow[0], math.exp(-1.0 / (rate_hz * slow[1])))
         g = gm((runs, n_max + n_after))          # one slow path through the change
         gm_pre, shifted = g[:, :n_max], shifted + g[:, n_max:]
         quiet = quiet + gm((1, quiet.size))[0]
@@ -389,7 +371,7 @@ def oracle_bound(R: float, *, seed: int, rate_hz: float = 30.0, bias_mm: float =
         for level in levels_mm:
             before = sd * rng.standard_normal((runs, n)) + gm_pre[:, n_max - n:]
             d = []
-            for pre, post in zip(before, shifted):
+            for pre, post in zip(before, shifted, strict=True):
                 m = np.convolve(np.r_[pre, post], kernel, "valid")[1:]  # windows ending after 0
                 hit = np.nonzero(np.abs(m) >= level)[0]
                 d.append(hit[0] / rate_hz if len(hit) else math.inf)
@@ -400,7 +382,7 @@ def oracle_bound(R: float, *, seed: int, rate_hz: float = 30.0, bias_mm: float =
     return out
 
 
-def _gauss_markov(rng: np.random.Generator, var: float, phi: float):
+def gauss_markov(rng: np.random.Generator, var: float, phi: float):
     """A sampler of stationary Gauss–Markov rows ``b_{k+1} = φ b_k + w`` of variance ``var``."""
     from scipy.signal import lfilter
 

@@ -1,15 +1,16 @@
 """``fusion-svc bench fusion --json OUT``: every fusion method on the same simulated runs.
 
-The simulated runs (the two trackers, the scenarios: ``static``, ``raise``, ``step``,
-``drift``, ``dropout``, ``bias`` and ``matched``) are :mod:`fusion_svc.bench.scenarios`.
-Central ticks every 0.048 s: frames that have arrived are fed to the method, the safety gate
-(:class:`~fusion_svc.central.safety.SafetyMonitor`, 0.5 s timeout) picks the healthy sensors
-and the method fuses them at the tick. The first 3 s (filter start-up) are not scored.
-In ``matched`` the filters' model is right; with the real cameras' noise the trackers'
-R = 70/60 mm² overstates it 3–5×, so every track method's NEES is far below 2 whatever the
-fusion does.
+The simulated runs (the two trackers, the scenarios: ``static``, ``raise``, ``step``, ``drift``,
+``dropout``, ``bias`` and ``matched``) are :mod:`fusion_svc.bench.scenarios`. Central's own tick
+(:class:`~fusion_svc.central.core.CentralCore`, built by
+:func:`~fusion_svc.bench.scoring.bench_core`) runs on a simulated clock every 0.048 s: frames that
+have arrived are fed to it, the sensor health (0.5 s timeout) picks the healthy sensors, the
+disagreement test and the shifted camera the trusted ones, and the method fuses them at the tick.
+The first 3 s (filter start-up) are not scored. In ``matched`` the filters' model is right; with
+the real cameras' noise the trackers' declared ``R`` overstates it several times, so every track
+method's NEES is far below 2 whatever the fusion does.
 
-Every scenario is run ``mc_runs`` times (24 seeds; ticks pooled: a single 30 s run of the slow
+Every scenario is run ``mc_runs`` times (ticks pooled: a single 30 s run of the slow
 ``adaptive`` filter holds too few independent NEES values to tell 90 % from 95 %).
 Per method and scenario: ``rmse_mm`` of the fused depth against truth, ``nees_mean``,
 ``nees_in_bounds`` (fraction of ticks with the 2-dof NEES inside the two-sided 95 % χ² bounds
@@ -17,10 +18,9 @@ Per method and scenario: ``rmse_mm`` of the fused depth against truth, ``nees_me
 sure), ``rmse_ratio_vs_centralized``; beside them ``fused_std_mm`` (std of the
 fused-depth error, per run, rms over runs) and ``max_step_mm`` (largest tick-to-tick jump of
 the fused-depth error).
-The central tick mirrors :class:`~fusion_svc.central.core.CentralCore`: central's
-disagreement test (:class:`~fusion_svc.central.disagreement.CusumDisagreement`) runs on the
-same frames, and a camera it names as shifted leaves the fusion until the cameras agree
-(:class:`~fusion_svc.central.safety.ShiftedCamera`), for every method alike.
+Central's disagreement test (:class:`~fusion_svc.central.gate.cusum.CusumDisagreement`)
+runs in the tick, and a camera it names as shifted leaves the fusion until the cameras agree,
+for every method alike.
 ``disagreement`` compares the disagreement tests and gives the information limit
 (:mod:`fusion_svc.bench.disagreement`).
 ``static_truth_nees`` (:func:`static_truth_nees`): the NEES any steady-state
@@ -45,100 +45,29 @@ from typing import Any
 import numpy as np
 
 from .. import motion
-from ..central.fusion import DEFAULT_METHOD, METHODS, make_fuser
-from ..central.fusion_imm import ImmParams
-from ..central.disagreement import CusumDisagreement
-from ..central.safety import CameraGate, SafetyMonitor
-from ..wire import TrackFrame
-from .scenarios import (NOISE_VAR, Q, R_FILTER, SCENARIOS, TS, Scenario, matched_scenario,
-                        simulate_frames)
+from ..central.fusion import DEFAULT_METHOD, METHODS, ImmParams
+from .disagreement import disagreement_stats
+from .recorded import recorded_run, score_recording
+from .recorded_noise import recorded_noise_bench
+from .scenarios import (
+    NOISE_VAR,
+    R_FILTER,
+    SCENARIOS,
+    TS,
+    Q,
+    Scenario,
+    matched_scenario,
+    simulate_frames,
+)
+from .scoring import NEES_BOUNDS, WARMUP_S, score_runs
 
-__all__ = ["central_ticks", "score_method", "score_runs", "static_truth_nees", "run_bench",
+__all__ = ["static_truth_nees", "run_bench",
            "replay_real_tracks", "command_model_check", "add_arguments", "run"]
 
 log = logging.getLogger(__name__)
 
-WARMUP_S = 3.0
-NEES_BOUNDS = (0.05063561596857975, 7.377758908227871)  # chi2.ppf([0.025, 0.975], 2)
 DEFAULT_TRACKS = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "srs2015" \
     / "sensor_logs" / "tracks"
-
-
-def central_ticks(sc: Scenario, frames: list[TrackFrame], consumer: Any,
-                   safety: SafetyMonitor):
-    """Yield ``(t, healthy)`` at each central tick after feeding the frames arrived by then
-    to ``safety`` and to ``consumer`` (anything with ``add(frame)``: a fuser, a test, or a
-    tuple of them)."""
-    consumers = consumer if isinstance(consumer, tuple) else (consumer,)
-    i, t = 0, 0.0
-    while t < sc.duration_s:
-        t += TS
-        while i < len(frames) and frames[i].t_send <= t:
-            safety.add(frames[i])
-            for c in consumers:
-                c.add(frames[i])
-            i += 1
-        yield t, safety.assess(t).healthy
-
-
-def score_method(method: str, sc: Scenario, frames: list[TrackFrame], *,
-                 params: Any = None) -> dict[str, float]:
-    """Run one method over one scenario's frames; the metrics of the module docstring."""
-    err, nees = _errors(method, sc, frames, params)
-    return _metrics(err, nees)
-
-
-def _errors(method: str, sc: Scenario, frames: list[TrackFrame], params: Any, *,
-            score_from: float = WARMUP_S, test: Any = CusumDisagreement
-            ) -> tuple[np.ndarray, np.ndarray]:
-    """Fused-state errors and NEES at the ticks from ``score_from`` (s) on; every frame is
-    fed from the start. ``test``: the disagreement test's factory (central's default)."""
-    fuser = make_fuser(method, sigma_a2=Q, params=params)
-    gate = CameraGate(test())
-    err, nees = [], []
-    ticks = central_ticks(sc, frames, (fuser, gate.test), SafetyMonitor(timeout_s=0.5))
-    for t, healthy in ticks:
-        _, trusted = gate.update(t, healthy)
-        est = fuser.estimate(t, trusted) if trusted else None
-        if est is None or t < score_from:
-            continue
-        e = est.x - np.array(sc.truth(t))
-        err.append(e)
-        nees.append(float(e @ np.linalg.solve(est.P, e)))
-    return np.array(err).reshape(-1, 2), np.array(nees)
-
-
-def _metrics(err_a: np.ndarray, nees_a: np.ndarray, *, runs: int = 1) -> dict[str, float]:
-    """Metrics of the pooled ticks of ``runs`` runs (each run's rows in order)."""
-    per_run = np.array_split(err_a[:, 0], runs)
-    return {
-        "rmse_mm": float(np.sqrt(np.mean(err_a[:, 0] ** 2))),
-        "nees_mean": float(np.mean(nees_a)),
-        "nees_in_bounds": float(np.mean((nees_a >= NEES_BOUNDS[0]) & (nees_a <= NEES_BOUNDS[1]))),
-        "nees_below": float(np.mean(nees_a < NEES_BOUNDS[0])),
-        "nees_above": float(np.mean(nees_a > NEES_BOUNDS[1])),
-        "fused_std_mm": float(np.sqrt(np.mean([np.var(e) for e in per_run]))),
-        "max_step_mm": float(max(np.max(np.abs(np.diff(e))) for e in per_run)),
-    }
-
-
-def score_runs(method: str, runs: list[tuple[Scenario, list[TrackFrame]]], *,
-               params: Any = None, score_from: float = WARMUP_S,
-               test: Any = CusumDisagreement) -> dict[str, float]:
-    """One method over several runs (Monte Carlo) of a scenario, ticks pooled: a single
-    30 s run holds only ~15 independent NEES values of the slow ``adaptive`` filter, too few
-    to tell a 90 % from a 95 % in-bounds fraction. Ticks before ``score_from`` (s) are not
-    scored; ``test`` makes the disagreement test the ticks run through (central's default).
-    Raises ValueError when a run has fewer than two ticks with a fused estimate."""
-    parts = [_errors(method, sc, fr, params, score_from=score_from, test=test)
-             for sc, fr in runs]
-    n = min(len(e) for e, _ in parts)
-    if n < 2:
-        raise ValueError(f"{method}: a run has {n} tick(s) with a fused estimate from "
-                         f"{score_from:g} s on, too few to score")
-    err = np.concatenate([e[:n] for e, _ in parts])
-    nees = np.concatenate([v[:n] for _, v in parts])
-    return _metrics(err, nees, runs=len(parts))
 
 
 def run_bench(*, seed: int = 2015, scenarios: tuple[Scenario, ...] = SCENARIOS,
@@ -167,7 +96,6 @@ def run_bench(*, seed: int = 2015, scenarios: tuple[Scenario, ...] = SCENARIOS,
             for m, r in res.items()}
         log.info("bench fusion: %s done", sc.name)
     doc["static_truth_nees"] = [static_truth_nees(q) for q in (0.02, 1.0, 30.0)]
-    from .disagreement import disagreement_stats   # that module builds on this one
     doc["disagreement"] = disagreement_stats(seed=seed, runs=disagreement_runs, quiet_s=quiet_s,
                                              quiet_runs=quiet_runs, mc_runs=mc_runs)
     return doc
@@ -184,7 +112,7 @@ def static_truth_nees(q: float, *, R: float = 7.6, dt: float = 1 / 60,
     variances, ``nees_mean = tr(P⁻¹ Π)`` (2 for a consistent filter) and the fraction of
     ticks whose NEES falls inside the 95 % bounds (Monte Carlo over e ~ 𝒩(0, Π)).
     """
-    from ..central.noise import cwna_noise
+    from ..central.fusion.noise import cwna_noise
     F, Q = motion.transition(dt), cwna_noise(dt, q)
     H = np.array([[1.0, 0.0]])
     P = np.diag([R, 100.0])
@@ -223,9 +151,9 @@ def replay_real_tracks(path: Path, *, dt: float = 1 / 30) -> dict[str, Any] | No
     of the two tracks is taken as 0. ``centralized`` needs the raw measurements: not possible.
     Returns None when the folder is absent.
     """
-    from ..central.crosscov import propagate, update_left, update_right
-    from ..central.fusion_bsc import bsc_fuse
-    from ..central.fusion_ci import ci_fuse
+    from ..central.fusion.bar_shalom_campo import bsc_fuse
+    from ..central.fusion.ci import ci_fuse
+    from ..central.fusion.crosscov import propagate, update_left, update_right
     if not path.is_dir():
         return None
     P1, K1 = _steady_state(R_FILTER["xbox360"], dt)
@@ -255,7 +183,7 @@ def replay_real_tracks(path: Path, *, dt: float = 1 / 30) -> dict[str, Any] | No
                 ("naive", lambda a, b: bsc_fuse(a, P1, b, P2, np.zeros((2, 2)))),
                 ("bar-shalom-campo", lambda a, b: bsc_fuse(a, P1, b, P2, P12)),
                 ("ci", lambda a, b: ci_fuse(a, P1, b, P2)[:2])):
-            fused = np.array([fuse(zero + [a, 0], zero + [b, 0])[0][0] for a, b in zip(xb, v2)])
+            fused = np.array([fuse(zero + [a, 0], zero + [b, 0])[0][0] for a, b in zip(xb, v2, strict=True)])
             var = float(fuse(np.array([0.0, 0]), np.array([0.0, 0]))[1][0, 0])
             row[method] = {"fused_var_mm2": var,
                            "rms_diff_vs_logged_fused_mm": float(np.sqrt(np.mean((fused - fu)
@@ -296,12 +224,18 @@ def command_model_check(ident: Path) -> dict[str, Any] | None:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--json", required=True, metavar="OUT", help="write the results here")
+    p.add_argument("--json", metavar="OUT", help="write the results here (required unless "
+                   "--from-json)")
+    p.add_argument("--markdown", type=Path, metavar="PAGE",
+                   help="also write the results page (Markdown tables generated from the JSON, "
+                        "e.g. docs/results/fusion.md)")
+    p.add_argument("--from-json", type=Path, metavar="IN",
+                   help="run nothing: write --markdown from this earlier --json file")
     p.add_argument("--seed", type=int, default=2015, help="random seed (default 2015)")
     p.add_argument("--mc-runs", type=_positive_int, default=24, metavar="N",
-                   help="Monte-Carlo runs per scenario (default 24: the whole bench takes ~9 min; "
-                        "the NEES fractions of the slow adaptive filter vary by about ±0.03 "
-                        "between batches of 8)")
+                   help="Monte-Carlo runs per scenario (default 24; the whole bench takes several "
+                        "minutes; fewer runs leave the NEES fractions of the slow adaptive "
+                        "filter visibly noisy)")
     p.add_argument("--bias-runs", type=_bias_runs_arg, default=20, metavar="N",
                    help="runs of a 5 mm bias per camera in the disagreement section (default "
                         "20, ≤ 500; each one is run by every test and trade-off setting)")
@@ -336,12 +270,31 @@ def _bias_runs_arg(text: str) -> int:
     return n
 
 
+def _write_page(doc: dict[str, Any], page: Path, source: Path) -> None:
+    from .results import fusion_markdown
+    page.parent.mkdir(parents=True, exist_ok=True)
+    page.write_text(fusion_markdown(doc, source=str(source)))
+    log.info("wrote %s", page)
+
+
 def run(args: argparse.Namespace) -> int:
-    from .recorded import recorded_run, score_recording
+    from ..errors import ConfigError
+    if args.from_json is not None:
+        if args.markdown is None:
+            raise ConfigError("--from-json: expected --markdown PAGE to write, found none")
+        try:
+            doc = json.loads(Path(args.from_json).read_text())
+            _write_page(doc, args.markdown, args.from_json)
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise ConfigError(f"--from-json {args.from_json}: expected a bench fusion JSON "
+                              f"document, found {type(exc).__name__}: {exc}") from None
+        return 0
+    if args.json is None:
+        raise ConfigError("bench fusion: expected --json OUT (or --from-json IN --markdown "
+                          "PAGE), found neither")
     for path in args.recording:        # a bad file fails now, not after minutes of bench
         recorded_run(path)
     doc = run_bench(seed=args.seed, mc_runs=args.mc_runs, disagreement_runs=args.bias_runs)
-    from .recorded_noise import recorded_noise_bench
     noise = recorded_noise_bench(Path(args.static), seed=args.seed)
     doc["recorded_noise"] = noise if noise is not None else f"skipped: {args.static} not found"
     if args.recording:
@@ -358,6 +311,8 @@ def run(args: argparse.Namespace) -> int:
     cmd = command_model_check(Path(args.ident))
     doc["command_model"] = cmd if cmd is not None else f"skipped: {args.ident} not found"
     Path(args.json).write_text(json.dumps(doc, indent=2) + "\n")
+    if args.markdown is not None:
+        _write_page(doc, args.markdown, Path(args.json))
     for name, row in doc["scenarios"].items():
         log.info("%-8s %s", name, "  ".join(
             f"{m} {r['rmse_mm']:.3f} mm ×{r['rmse_ratio_vs_centralized']:.3f} "

@@ -7,7 +7,7 @@ images, depth at the detected eyes, Xbox quantisation, dropouts and the cameras'
 drift, with the head moved by the closed loop. Its ``world`` records hold the true depth.
 
 The recorded track frames are fed to each method in their send order and central's tick is
-run as the bench runs it (:func:`fusion_svc.bench.fusion.score_runs`: safety gate,
+run as the bench runs it (:func:`fusion_svc.bench.scoring.score_runs`: safety gate,
 disagreement test, shifted camera left out; the first 3 s not scored, or more on request:
 the filters still see every frame from the start). The true rate is the slope of the true
 depth over ±``TS``; the true depth is the world samples joined linearly (the sim cameras see
@@ -26,11 +26,11 @@ import numpy as np
 
 from ..central.fusion import METHODS
 from ..errors import ConfigError, FrameError
-from ..record import read_recording
+from ..recording import read_recording
 from ..report import world_samples
 from ..wire import TrackFrame, from_map
-from .fusion import WARMUP_S, score_runs
 from .scenarios import TS, Scenario
+from .scoring import WARMUP_S, score_runs
 
 __all__ = ["recorded_run", "score_recording"]
 
@@ -112,7 +112,7 @@ def score_recording(path: str | Path, *, methods: tuple[str, ...] = METHODS,
     -------
     A JSON-ready dict: ``path``, ``duration_s``, ``track_frames``, ``bad_frames_skipped``,
     ``scored_from_s`` and ``methods``: per method the metrics of
-    :func:`fusion_svc.bench.fusion.score_runs` and, when ``centralized`` is among
+    :func:`fusion_svc.bench.scoring.score_runs` and, when ``centralized`` is among
     ``methods``, ``rmse_ratio_vs_centralized``. A recording that holds less than 5 s to
     score, or no fused estimate there, is not scored: ``methods`` is then a string saying why.
     """

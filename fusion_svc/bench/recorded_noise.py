@@ -7,12 +7,12 @@ static-target logs (``../shared/data/srs2015/sensor_logs/static``: raw face dept
 seconds (:mod:`fusion_svc.sysid.camera_noise`), so every figure measured on the simulator
 that rests on averaging, the fused std and the NEES at rest above all, is optimistic for the
 real cameras. This section measures by how much, on the bench's own trackers and central tick
-(:func:`~fusion_svc.bench.fusion.score_runs`): the ``static`` scenario (head at 700 mm, 30 s,
+(:func:`~fusion_svc.bench.scoring.score_runs`): the ``static`` scenario (head at 700 mm, 30 s,
 scored from 3 s) with each camera's errors taken in order from its log (about its mean; the
 Xbox's scaled to 700 mm, :func:`~fusion_svc.sysid.camera_noise.load_static_noise`).
 
 Beside every method with its default settings, ``adaptive+``: ``adaptive`` with the slow part
-of the two logs' fitted error models as states (:mod:`fusion_svc.central.fusion_slow`, the
+of the two logs' fitted error models as states (:mod:`fusion_svc.central.fusion.slow`, the
 values of ``config/testbed.toml``), and the same two on the simulator's white noise
 (``white``, the bench's ``static`` runs): what modelling the slow errors costs where there
 are none.
@@ -45,14 +45,20 @@ from typing import Any
 
 import numpy as np
 
-from ..central.disagreement import CusumDisagreement
-from ..central.disagreement_window import WindowDisagreement
-from ..central.fusion import METHODS
-from ..central.fusion_imm import ImmParams
-from ..sysid.camera_noise import (STATIC_LOGS, WhiteGM, block_variance, fit_white_gm,
-                                  load_static_noise, tracker_accepted)
-from .disagreement import BIAS_MM, _episodes, _gauss_markov, _score, flag_times, oracle_bound
+from ..central.fusion import METHODS, ImmParams
+from ..central.gate.cusum import CusumDisagreement
+from ..central.gate.window import WindowDisagreement
+from ..sysid.camera_noise import (
+    STATIC_LOGS,
+    WhiteGM,
+    block_variance,
+    fit_white_gm,
+    load_static_noise,
+    tracker_accepted,
+)
+from .disagreement import BIAS_MM, flag_episodes, flag_times, gauss_markov, oracle_bound, score_test
 from .scenarios import NOISE_VAR, R_FILTER, SCENARIOS, Scenario, simulate_frames, static_truth
+from .scoring import score_runs
 
 __all__ = ["DEFAULT_STATIC", "PAIRINGS", "recorded_noise_runs", "recorded_noise_bench"]
 
@@ -98,7 +104,7 @@ def _flags_per_min(runs: list[tuple[Any, list]]) -> tuple[float, int]:
     minute of the runs."""
     flags, minutes = 0, 0.0
     for sc, frames in runs:
-        e, m = _episodes(flag_times(sc, frames, CusumDisagreement()), 0.0)
+        e, m = flag_episodes(flag_times(sc, frames, CusumDisagreement()), 0.0)
         flags, minutes = flags + e, minutes + m
     return flags / minutes, flags
 
@@ -107,7 +113,6 @@ def recorded_noise_bench(folder: Path = DEFAULT_STATIC, *, seed: int = 2015,
                          methods: tuple[str, ...] = METHODS, white_runs: int = 24,
                          fitted_runs: int = 20) -> dict[str, Any] | None:
     """The section's JSON (module docstring); None when ``folder`` or a log is absent."""
-    from .fusion import score_runs
     if not all((Path(folder) / f).is_file() for f in STATIC_LOGS.values()):
         return None
     out: dict[str, Any] = {"logs": {}, "pairings": {}, "white_var_mm2": NOISE_VAR,
@@ -169,7 +174,7 @@ _FIT_BIAS_AT_S, _FIT_BIAS_RUN_S = 20.0, 45.0
 
 def _fitted_noise(fit: WhiteGM, n: int, rng: np.random.Generator) -> np.ndarray:
     """``n`` errors (one per 1/30 s frame) drawn from a fitted white + Gauss–Markov model."""
-    slow = _gauss_markov(rng, fit.slow_var, math.exp(-fit.dt_s / fit.tau_s))((1, n))[0]
+    slow = gauss_markov(rng, fit.slow_var, math.exp(-fit.dt_s / fit.tau_s))((1, n))[0]
     return slow + math.sqrt(fit.white_var) * rng.standard_normal(n)
 
 
@@ -187,9 +192,8 @@ def fusion_on_fitted_noise(fits: dict[str, WhiteGM], *, seed: int, runs: int = 8
     models, ``runs`` each: ``centralized`` and ``adaptive`` as central runs by default (the
     CUSUM tests gating the cameras), and ``testbed``: ``adaptive`` with the slow errors as
     states, gated by the window test, as ``config/testbed.toml`` runs it. Per scenario the
-    metrics of :func:`~fusion_svc.bench.fusion.score_runs` (``max_step_mm``: the largest
+    metrics of :func:`~fusion_svc.bench.scoring.score_runs` (``max_step_mm``: the largest
     tick-to-tick jump of the fused error, for the dropout and the bias)."""
-    from .fusion import score_runs
     plus = ImmParams(slow=tuple(row for s, f in fits.items() if (row := slow_state(s, f))))
     out: dict[str, Any] = {"runs": runs}
     for i, sc in enumerate(x for x in SCENARIOS if x.name != "drift"):
@@ -210,7 +214,7 @@ def disagreement_on_fitted_noise(fits: dict[str, WhiteGM], *, seed: int, runs: i
     is full before it), ``quiet_runs`` head-at-rest runs of ``quiet_s`` (2 h by default: a
     rate of false holds an hour needs hours), and 4 runs each of the commanded raise and the
     2 s step. Per test: the delays and false episodes of
-    :func:`~fusion_svc.bench.disagreement._score`."""
+    :func:`~fusion_svc.bench.disagreement.score_test`."""
     def frames(sc, k: int) -> list:
         return _fitted_frames(sc, fits, seed=seed, k=k)
 
@@ -232,7 +236,7 @@ def disagreement_on_fitted_noise(fits: dict[str, WhiteGM], *, seed: int, runs: i
                            "runs_per_camera": runs, "quiet_s": quiet_s * quiet_runs,
                            "tests": {}}
     for name, (make, settle) in FITTED_TESTS.items():
-        out["tests"][name] = _score(make, bias_runs, quiet, motion, at_s=_FIT_BIAS_AT_S,
+        out["tests"][name] = score_test(make, bias_runs, quiet, motion, at_s=_FIT_BIAS_AT_S,
                                     settle_s=settle)
         log.info("bench fusion: disagreement on the fitted noise, %s done", name)
     return out

@@ -96,7 +96,7 @@ def matched_scenario(seed: int, *, duration_s: float = 20.0, block_s: float = 1 
 
 
 class ClosedLoopRaise:
-    """Truth of a commanded raise: the published LQG (:class:`~fusion_svc.central.lqg.
+    """Truth of a commanded raise: the published LQG (:class:`~fusion_svc.central.control.lqg.
     LQGController`, default settings) drives the simulated bladder
     (:class:`~fusion_svc.sim.plant.BladderPlant`, default valve and operating point 700 mm at
     100 mA) from rest, with the reference ``offset_mm`` away from ``at_s`` on, as in the demo.
@@ -117,7 +117,7 @@ class ClosedLoopRaise:
 
     @cached_property
     def depths(self) -> np.ndarray:
-        from ..central.lqg import LQGController
+        from ..central.control.lqg import LQGController
         from ..sim.plant import BladderPlant
         plant, lqg = BladderPlant(), LQGController()
         s, st = plant.rest_state(), lqg.initial_state()

@@ -1,13 +1,16 @@
-"""Central: fuse the local camera tracks, gate them, and run the LQG controller of the bladder.
+"""Central: fuse the local camera tracks, gate them, and control the bladder.
 
-Data flow, one module per step::
+The folders are the tick, in its order::
 
-    track pipes → fusion.py (Fuser: naive, fusion_bsc, fusion_ci, fusion_kf, fusion_imm)
-                  noise.py (each camera's real noise from the tracker innovations)
-                → safety.py (healthy sensors, hold)
-                  disagreement.py (CUSUM on the cameras' depth difference → beam_hold)
-                → lqg.py (published LQG: LQR + steady-state Kalman filter, reference tracking)
+    track pipes → fusion/   (Fuser: naive, bar_shalom_campo, ci, centralized, adaptive, slow;
+                             noise.py each camera's real noise, crosscov.py the tracks'
+                             cross-covariance)
+                → gate/     (health.py healthy sensors and hold; cusum.py / window.py camera
+                             disagreement → beam_hold; camera_gate.py the shifted camera out)
+                → control/  (lqg.py the published LQG; reference.py the reference depth)
                 → command pipe
-    core.py      one tick of the above, pure;   loop.py  the process (pipes, timer, status)
-    reference.py the reference depth and its script
+    core.py      one tick of the above, pure;   loop.py  the process (pipes, clock, status)
+
+``loop`` imports ``core``, ``core`` imports ``fusion``, ``gate`` and ``control``, and never back
+(the import-linter contracts in ``pyproject.toml``).
 """

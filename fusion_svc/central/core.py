@@ -1,10 +1,17 @@
-"""One control tick of central, without I/O: frames in → gate → fuse → LQG → command values.
+"""One control tick of central, without I/O: frames in → gate → fuse → control → command values.
 
-:class:`CentralCore` is handed its components (a :class:`~.fusion.Fuser`, a
-:class:`~.safety.SafetyMonitor`, an :class:`~.lqg.LQGController`, a :class:`~.reference.Reference`
-and optionally a disagreement test: :class:`~.disagreement.CusumDisagreement` or
-:class:`~.disagreement_window.WindowDisagreement`) and is called once per control period
-with the time; the process loop (:mod:`fusion_svc.central.loop`) owns the pipes and the clock.
+:class:`CentralCore` is handed its components — a :class:`~.fusion.base.Fuser`, a
+:class:`~.gate.health.SafetyMonitor`, an :class:`~.control.lqg.LQGController`, a
+:class:`~.control.reference.Reference` and optionally a disagreement test (a
+:class:`~.gate.base.DisagreementTest`) — and is called once per control period with the
+time; the process loop (:mod:`fusion_svc.central.loop`) owns the pipes and the clock, and the
+benchmarks drive the same core with a simulated clock. One tick::
+
+    health      SafetyMonitor.assess(t): the healthy cameras (none → hold)
+    gate        CameraGate.update(t, healthy): the disagreement test, the shifted camera left
+                out → the trusted cameras, and why the beam is held
+    fuse        Fuser.estimate(t, trusted)
+    control     Reference.at(t) and LQGController.step → the command
 """
 
 from __future__ import annotations
@@ -15,12 +22,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..wire import TrackFrame
-from .fusion import FusedEstimate, Fuser
-from .lqg import LQGController
-from .reference import Reference
-from .disagreement import CusumDisagreement, Disagreement
-from .disagreement_window import WindowDisagreement
-from .safety import HOLD_U_MA, CameraGate, SafetyDecision, SafetyMonitor
+from .control.lqg import LQGController
+from .control.reference import Reference
+from .fusion.base import FusedEstimate, Fuser
+from .gate.base import Disagreement, DisagreementTest
+from .gate.camera_gate import CameraGate
+from .gate.health import HOLD_U_MA, SafetyDecision, SafetyMonitor
 
 __all__ = ["Tick", "CentralCore"]
 
@@ -56,8 +63,7 @@ class CentralCore:
     """Central's pure per-tick logic. Call :meth:`add` for every frame, :meth:`tick` per period."""
 
     def __init__(self, *, fuser: Fuser, safety: SafetyMonitor, lqg: LQGController,
-                 reference: Reference,
-                 disagreement: CusumDisagreement | WindowDisagreement | None = None) -> None:
+                 reference: Reference, disagreement: DisagreementTest | None = None) -> None:
         self.fuser = fuser
         self.safety = safety
         self.lqg = lqg
@@ -85,22 +91,20 @@ class CentralCore:
         # filling), or has no cross test
         self.last_disagreement = (None if res is None or math.isnan(res.statistic)
                                   else res.statistic)
-        self.last_cross = (None if res is None or getattr(self.disagreement, "h_fast", 0) <= 0
-                           else res.fast_statistic)
-        return res, trusted  # type: ignore[return-value]
+        self.last_cross = None if res is None else res.fast_statistic
+        return res, trusted
 
     def _beam_reason(self, res: Disagreement | None) -> str:
         """Why the cameras keep the beam held while tracking ('' when they do not)."""
         if res is not None and res.flagged and math.isnan(res.diff_mm):
             return ("cameras not compared yet: the disagreement test's window is filling "
                     "(after a start, or an outage longer than the window)")
-        if res is not None and res.flagged:
-            a, b = self.disagreement.a, self.disagreement.b    # type: ignore[union-attr]
+        test = self.disagreement
+        if res is not None and res.flagged and test is not None:
             who = (f"{res.suspect} shifted (cross test {res.fast_statistic:.1f}); "
                    if res.suspect else "")
-            label = getattr(self.disagreement, "label", "CUSUM")
-            return (f"cameras disagree: {who}{a} − {b} ≈ {res.diff_mm:+.1f} mm, "
-                    f"{label} {res.statistic:.1f} (limit {res.threshold:.1f})")
+            return (f"cameras disagree: {who}{test.a} − {test.b} ≈ {res.diff_mm:+.1f} mm, "
+                    f"{test.label} {res.statistic:.1f} (limit {res.threshold:.1f})")
         if self.shifted.name:
             return (f"{self.shifted.name} was found shifted: out of the fusion until the "
                     f"cameras agree for {self.shifted.clear_s:g} s")

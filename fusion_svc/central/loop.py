@@ -23,21 +23,20 @@ import select
 import time
 from typing import Any
 
-from .. import cli
+from ..cliargs import add_common
 from ..config import SENSORS, Config, load_config
 from ..errors import ConfigError
 from ..pipes import FifoReader, FifoWriter, ensure_dir, pipe_path
 from ..proc import Lifecycle
 from ..status import StatusWriter
 from ..wire import CommandFrame, TrackFrame
+from .control.lqg import LQGController, load_controller_model
+from .control.reference import Reference, parse_ref_script
 from .core import CentralCore, Tick
-from .fusion import METHODS, make_fuser
-from .lqg import LQGController, load_controller_model
-from .reference import Reference, parse_ref_script
-from .disagreement import CusumDisagreement
-from .disagreement_window import WindowDisagreement
-from .fusion_imm import ImmParams
-from .safety import SafetyMonitor
+from .fusion import METHODS, ImmParams, make_fuser
+from .gate.cusum import CusumDisagreement
+from .gate.health import SafetyMonitor
+from .gate.window import WindowDisagreement
 
 __all__ = ["add_arguments", "run", "build_core", "NAME"]
 
@@ -49,7 +48,7 @@ NAME = "central"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    cli.add_common(p)
+    add_common(p)
     p.add_argument("--fusion", metavar="METHOD", default=None,
                    help=f"fusion method: {', '.join(METHODS)} (default: central.fusion of the "
                         f"config)")
@@ -137,6 +136,9 @@ class _Loop:
             self._last_reason = key
 
     def write_status(self, now: float, *, force: bool = False, state: str | None = None) -> None:
+        """The status file, its fields built only when it is due (or ``force``)."""
+        if not (force or self.status.due(now)):
+            return
         t = self.last
         self.status.update(
             now, force=force,
@@ -154,23 +156,11 @@ class _Loop:
             commands_sent=self.writer.sent, commands_dropped=self.writer.dropped,
             commands_unconnected=self.writer.unconnected,
             ticks=self.ticks, tick_overruns=self.overruns,
-            disagreement_test=getattr(self.core.disagreement, "name", None),
+            disagreement_test=None if self.core.disagreement is None
+            else self.core.disagreement.name,
             disagreement_cusum=self.core.last_disagreement,
             disagreement_cross=self.core.last_cross,
-            noise_R_mm2=self._noise(),
-            cross_cov=self._cross_counters())
-
-    def _noise(self) -> dict[str, float] | None:
-        noise = getattr(self.core.fuser, "noise", None)
-        if noise is None:
-            return None
-        return {s: round(noise.R(s), 3) for s in SENSORS if noise.samples(s)}
-
-    def _cross_counters(self) -> dict[str, int] | None:
-        cross = getattr(self.core.fuser, "cross", None)
-        if cross is None:
-            return None
-        return {"tracker_restarts": cross.restarts, "gains_skipped": cross.skipped}
+            **self.core.fuser.diagnostics())
 
     def run(self, life: Lifecycle, duration: float | None) -> int:
         t0 = time.monotonic()

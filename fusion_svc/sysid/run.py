@@ -226,11 +226,11 @@ def play_on_testbed(u: np.ndarray, *, ts: float, sim: bool = True,
     ≈ Ts/2 when the grid holds its place) and ``y_minus_truth_std_mm``.
     """
     from .. import wire
+    from ..actuator.valves import ValveLimits, map_command
     from ..central.fusion import make_fuser
     from ..config import load_config
     from ..pipes import FifoReader, FifoWriter, pipe_path
     from ..status import read_status
-    from ..actuator.valves import ValveLimits, map_command
 
     say = progress or (lambda line: log.info("%s", line))
     u = np.asarray(u, dtype=float).ravel()

@@ -9,7 +9,8 @@ import pytest
 
 from fusion_svc.bench import disagreement as bench
 from fusion_svc.bench.scenarios import Scenario, simulate_frames, static_truth
-from fusion_svc.central.disagreement import CusumDisagreement
+from fusion_svc.bench.track_chi2 import TrackChi2
+from fusion_svc.central.gate.cusum import CusumDisagreement
 from fusion_svc.config import SENSORS
 
 
@@ -28,7 +29,7 @@ def test_difference_only_names_nobody_and_chi2_runs():
     frames = simulate_frames(sc, seed=12)
     rows = bench.flag_times(sc, frames, CusumDisagreement(h_fast=0.0))
     assert rows[rows[:, 0] > 13.5, 1].all() and (rows[:, 2] == -1).all()
-    chi2 = bench.flag_times(sc, frames, bench.TrackChi2())
+    chi2 = bench.flag_times(sc, frames, TrackChi2())
     assert len(chi2) == len(rows) and not chi2[chi2[:, 0] < 10.0, 1].any()
 
 
@@ -40,8 +41,9 @@ def test_oracle_bound_is_monotone_and_matches_theory():
     assert lo["delay_median_s"] < hi["delay_median_s"]
     assert lo["false_per_min"] > hi["false_per_min"]
     # Siegmund: mean delay ≈ (h − 1 + e^−h) / I samples, I = δ²/(2R) = 0.55 per sample
-    I = 25.0 / (2 * 22.7)
-    assert hi["delay_median_s"] == pytest.approx((10.0 - 1 + math.exp(-10)) / I / 30.0, rel=0.2)
+    info = 25.0 / (2 * 22.7)
+    assert hi["delay_median_s"] == pytest.approx((10.0 - 1 + math.exp(-10)) / info / 30.0,
+                                                 rel=0.2)
     w_lo, w_hi = o["window"]
     assert w_lo["within_0_5_s"] > w_hi["within_0_5_s"]
     # a 0.5 s mean at the bias level itself crosses it about half the time at 0.5 s
@@ -87,6 +89,9 @@ def test_more_runs_than_the_seeds_keep_apart_are_refused():
 class _Fixed:
     """A stand-in disagreement test: flags from ``at`` (s) on, naming ``suspect``."""
 
+    name, label = "stand-in", "stand-in"
+    a, b = sorted(SENSORS)
+
     def __init__(self, at: float, suspect: str | None) -> None:
         self.at, self.suspect = at, suspect
 
@@ -97,7 +102,7 @@ class _Fixed:
         pass
 
     def update(self, t: float):
-        from fusion_svc.central.disagreement import Disagreement
+        from fusion_svc.central.gate.base import Disagreement
         up = t >= self.at
         return Disagreement(0.0, 1.0, up, 0.0, 0.0, self.suspect if up else None)
 
@@ -166,7 +171,7 @@ def test_the_beam_stays_held_while_a_named_camera_is_out(suspect, held_s):
     t_agree = t[t >= 5.5][0]               # the first tick the cameras agree again
     out = (t >= t_agree) & (t < t_agree + 5.0) if suspect else np.zeros_like(flag)
     assert np.all(held == (flag | out))
-    quiet = bench._score(lambda: _Blip(5.0, 5.5, suspect), {s: [] for s in SENSORS},
+    quiet = bench.score_test(lambda: _Blip(5.0, 5.5, suspect), {s: [] for s in SENSORS},
                          [(sc, frames)], [])
     assert quiet["false_episodes"] == 1
     assert quiet["false_hold_fraction"] == pytest.approx(held_s / 20.0, abs=0.01)

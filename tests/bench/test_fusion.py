@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 
 from fusion_svc.bench import fusion as bench
-from fusion_svc.bench import scenarios
+from fusion_svc.bench import scenarios, scoring
 from fusion_svc.central.fusion import METHODS
+from fusion_svc.errors import ConfigError
 
 SHORT = scenarios.Scenario("short", scenarios._drift, duration_s=6.0)
 TRACKS = bench.DEFAULT_TRACKS
@@ -19,11 +20,17 @@ TRACKS = bench.DEFAULT_TRACKS
 
 def test_score_method_metrics():
     frames = scenarios.simulate_frames(SHORT, seed=3)
-    r = bench.score_method("bar-shalom-campo", SHORT, frames)
+    r = scoring.score_method("bar-shalom-campo", SHORT, frames)
     assert set(r) == {"rmse_mm", "nees_mean", "nees_in_bounds", "nees_below", "nees_above",
                       "fused_std_mm", "max_step_mm"}
     assert 0.2 < r["rmse_mm"] < 3.0 and 0.0 <= r["nees_in_bounds"] <= 1.0
     assert r["nees_in_bounds"] + r["nees_below"] + r["nees_above"] == pytest.approx(1.0)
+
+
+def _parse(*argv: str) -> argparse.Namespace:
+    p = argparse.ArgumentParser()
+    bench.add_arguments(p)
+    return p.parse_args(argv)
 
 
 def test_bench_json_shape(tmp_path, monkeypatch):
@@ -32,16 +39,27 @@ def test_bench_json_shape(tmp_path, monkeypatch):
         seed=seed, scenarios=(SHORT,), matched=False, disagreement_runs=disagreement_runs,
         quiet_s=10.0, quiet_runs=1, mc_runs=mc_runs))
     out = tmp_path / "fusion.json"
-    args = argparse.Namespace(json=str(out), seed=7, tracks=tmp_path / "absent", mc_runs=2,
-                              bias_runs=1,
-                              recording=[], ident=tmp_path / "absent",
-                              static=tmp_path / "absent")
-    assert bench.run(args) == 0
+    absent = str(tmp_path / "absent")
+    page = tmp_path / "results" / "fusion.md"
+    assert bench.run(_parse("--json", str(out), "--seed", "7", "--tracks", absent, "--mc-runs",
+                            "2", "--bias-runs", "1", "--ident", absent, "--static", absent,
+                            "--markdown", str(page))) == 0
     doc = json.loads(out.read_text())
+    text = page.read_text()        # the results page, generated from the same document
+    assert "### short" in text and f"| {doc['default']} | " in text
+    assert f"{doc['scenarios']['short']['adaptive']['rmse_mm']:.4g}" in text
+    again = tmp_path / "again.md"  # and again from the JSON alone, without running anything
+    monkeypatch.setattr(bench, "run_bench", None)
+    assert bench.run(_parse("--from-json", str(out), "--markdown", str(again))) == 0
+    assert again.read_text() == text
+    with pytest.raises(ConfigError, match="expected --markdown"):
+        bench.run(_parse("--from-json", str(out)))
+    with pytest.raises(ConfigError, match="expected --json"):
+        bench.run(_parse("--seed", "7"))
     assert doc["default"] in METHODS and doc["settings"]["mc_runs"] == 2
     row = doc["scenarios"]["short"]
     assert set(row) == set(METHODS)
-    for m, v in row.items():
+    for v in row.values():
         assert {"rmse_mm", "nees_mean", "nees_in_bounds", "rmse_ratio_vs_centralized"} <= set(v)
     assert row["centralized"]["rmse_ratio_vs_centralized"] == 1.0
     assert doc["real_data"].startswith("skipped")
@@ -61,8 +79,8 @@ def test_bench_json_shape(tmp_path, monkeypatch):
 
 def test_monte_carlo_pools_the_runs():
     runs = [(SHORT, scenarios.simulate_frames(SHORT, seed=s)) for s in (3, 4)]
-    one = [bench.score_method("adaptive", sc, fr) for sc, fr in runs]
-    both = bench.score_runs("adaptive", runs)
+    one = [scoring.score_method("adaptive", sc, fr) for sc, fr in runs]
+    both = scoring.score_runs("adaptive", runs)
     assert both["rmse_mm"] == pytest.approx(np.sqrt(np.mean([r["rmse_mm"] ** 2 for r in one])),
                                             rel=0.02)
     assert min(r["nees_in_bounds"] for r in one) <= both["nees_in_bounds"] <= max(

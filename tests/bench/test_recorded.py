@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from fusion_svc.bench import fusion as bench
+from fusion_svc.bench import scoring
 from fusion_svc.bench.recorded import recorded_run, score_recording
 from fusion_svc.bench.scenarios import TS, Scenario, simulate_frames, static_truth
 from fusion_svc.errors import ConfigError
@@ -53,12 +54,12 @@ def test_a_recording_scores_like_the_same_run_in_the_bench(tmp_path):
     assert res["bad_frames_skipped"] == 1
     assert res["methods"]["centralized"]["rmse_ratio_vs_centralized"] == 1.0
     # the same frames in the bench (shifted by t0, which only moves the ticks' phase)
-    direct = bench.score_runs("adaptive", [(sc, frames)])
+    direct = scoring.score_runs("adaptive", [(sc, frames)])
     assert res["methods"]["adaptive"]["rmse_mm"] == pytest.approx(direct["rmse_mm"], rel=0.15)
     # scored from 5 s on, the filters having seen every frame from the start: not a cold start
     late = score_recording(path, methods=("adaptive",), skip_s=5.0)
-    warm = bench.score_runs("adaptive", [(rsc, rframes)], score_from=5.0)
-    cold = bench.score_runs("adaptive", [(rsc, [f for f in rframes if f.t_send >= 5.0])],
+    warm = scoring.score_runs("adaptive", [(rsc, rframes)], score_from=5.0)
+    cold = scoring.score_runs("adaptive", [(rsc, [f for f in rframes if f.t_send >= 5.0])],
                             score_from=5.0)
     assert late["scored_from_s"] == 5.0 and late["track_frames"] == res["track_frames"]
     assert late["methods"]["adaptive"]["rmse_mm"] == pytest.approx(warm["rmse_mm"], abs=1e-5)
@@ -66,7 +67,7 @@ def test_a_recording_scores_like_the_same_run_in_the_bench(tmp_path):
 
 
 def test_a_variant_is_scored_beside_the_methods(tmp_path):
-    from fusion_svc.central.fusion_imm import ImmParams
+    from fusion_svc.central.fusion.adaptive import ImmParams
     sc = Scenario("s", _drift, duration_s=10.0)
     frames = simulate_frames(sc, seed=6)
     path = tmp_path / "run.msgpack"
@@ -75,7 +76,7 @@ def test_a_variant_is_scored_beside_the_methods(tmp_path):
     res = score_recording(path, methods=("adaptive",), variants={"adaptive+": ("adaptive", p)})
     rsc, rframes, _ = recorded_run(path)
     assert set(res["methods"]) == {"adaptive", "adaptive+"}
-    direct = bench.score_runs("adaptive", [(rsc, rframes)], params=p)
+    direct = scoring.score_runs("adaptive", [(rsc, rframes)], params=p)
     assert res["methods"]["adaptive+"]["rmse_mm"] == pytest.approx(direct["rmse_mm"], abs=1e-5)
     assert res["methods"]["adaptive+"]["rmse_mm"] != res["methods"]["adaptive"]["rmse_mm"]
 
@@ -107,10 +108,12 @@ def test_the_bench_command_scores_a_recording(tmp_path, monkeypatch):
     monkeypatch.setattr(bench, "run_bench",
                         lambda seed, mc_runs, disagreement_runs: {"scenarios": {}})
     out = tmp_path / "b.json"
-    args = argparse.Namespace(json=str(out), seed=1, mc_runs=1, bias_runs=1,
-                              tracks=tmp_path / "absent", ident=tmp_path / "absent",
-                              recording=[rec],
-                              static=tmp_path / "absent")
+    p = argparse.ArgumentParser()
+    bench.add_arguments(p)
+    absent = str(tmp_path / "absent")
+    args = p.parse_args(["--json", str(out), "--seed", "1", "--mc-runs", "1", "--bias-runs", "1",
+                         "--tracks", absent, "--ident", absent, "--static", absent,
+                         "--recording", str(rec)])
     assert bench.run(args) == 0
     doc = json.loads(out.read_text())
     (row,) = doc["recorded"]

@@ -5,11 +5,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pytest
 
-from fusion_svc.bench.fusion import score_runs
 from fusion_svc.bench.recorded_noise import recorded_noise_bench, recorded_noise_runs
-from fusion_svc.central.fusion_imm import ImmParams
+from fusion_svc.bench.scoring import score_runs
+from fusion_svc.central.fusion.adaptive import ImmParams
 from fusion_svc.sysid.camera_noise import fit_white_gm, load_static_noise, tracker_accepted
 from fusion_svc.sysid.data import write_column
 from tests.conftest import shared_data

@@ -16,7 +16,7 @@ def test_frames_arrive_out_of_capture_order_across_cameras():
     for s in ("xbox360", "kinect_v2"):
         own = [f.t_capture for f in frames if f.sensor == s]
         assert own == sorted(own) and 80 <= len(own) <= 100  # 30 Hz with jitter
-    assert any(a.t_capture > b.t_capture for a, b in zip(frames, frames[1:]))
+    assert any(a.t_capture > b.t_capture for a, b in zip(frames, frames[1:], strict=False))
     assert frames[-1].K is not None and frames[-1].z is not None
 
 

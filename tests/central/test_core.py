@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import pytest
 
+from fusion_svc.central.control.lqg import LQGController
+from fusion_svc.central.control.reference import Reference
 from fusion_svc.central.core import CentralCore
-from fusion_svc.central.fusion import NaiveFuser
-from fusion_svc.central.lqg import LQGController
-from fusion_svc.central.reference import Reference
-from fusion_svc.central.disagreement import CusumDisagreement
-from fusion_svc.central.safety import SafetyMonitor
+from fusion_svc.central.fusion.naive import NaiveFuser
+from fusion_svc.central.gate.cusum import CusumDisagreement
+from fusion_svc.central.gate.health import SafetyMonitor
 
 
 def _core(ref=None, disagreement=None):
@@ -60,7 +60,7 @@ def test_disagreeing_cameras_set_beam_hold(track):
 
 
 def test_the_window_test_holds_the_beam_without_naming_a_camera(track):
-    from fusion_svc.central.disagreement_window import WindowDisagreement
+    from fusion_svc.central.gate.window import WindowDisagreement
     c = _core(disagreement=WindowDisagreement(window_s=1.0, level_mm=4.0))
     P = ((6.4, 10.9), (10.9, 38.1))
     c.add(track("xbox360", 9.99, (700.0, 0.0), P, z=700.0, R=70.0, seq=0))
@@ -83,6 +83,7 @@ class _Blames:
     """A disagreement test that names ``suspect`` from tick ``after`` on."""
 
     a, b = "kinect_v2", "xbox360"
+    name, label = "stand-in", "CUSUM"
 
     def __init__(self, suspect, after, until=10**9):
         self.suspect, self.after, self.until, self.n = suspect, after, until, 0
@@ -94,7 +95,7 @@ class _Blames:
         pass
 
     def update(self, t):
-        from fusion_svc.central.disagreement import Disagreement
+        from fusion_svc.central.gate.base import Disagreement
         self.n += 1
         on = self.after < self.n <= self.until
         return Disagreement(3.0, 10.0, on, 5.0, 12.0 if on else 0.0,

@@ -104,3 +104,31 @@ def test_central_refuses_an_unknown_fusion_method(tmp_path, central):
     p = central("--fusion", "magic")
     assert p.wait(timeout=20) == 78
     assert b"'magic'" in p.stderr.read()
+
+
+def test_status_fields_are_built_only_when_the_file_is_due(tmp_path, monkeypatch):
+    """Central's ~20 status fields (the fuser's diagnostics among them) are built once a
+    status period, not on every wake-up of the loop."""
+    from fusion_svc.central import loop
+    from fusion_svc.config import load_config
+    cfg = load_config(None)
+    core = loop.build_core(cfg)
+    lp = loop._Loop(core, cfg, str(tmp_path))
+    built = []
+    diagnostics = core.fuser.diagnostics
+    monkeypatch.setattr(core.fuser, "diagnostics", lambda: built.append(1) or diagnostics())
+    try:
+        t0 = time.monotonic()
+        lp.write_status(t0)                             # the first write is due
+        for k in range(1, 24):                          # 23 wake-ups within the period
+            lp.write_status(t0 + 0.04 * k)
+        assert len(built) == 1
+        lp.write_status(t0 + 1.01)                      # the next period
+        assert len(built) == 2
+        lp.write_status(t0 + 1.02, force=True)          # forced (stop): always
+        assert len(built) == 3
+        assert read_status(tmp_path)["central"]["noise_R_mm2"] == {}
+    finally:
+        lp.writer.close()
+        for r in lp.readers.values():
+            r.close()

@@ -1,12 +1,12 @@
 """``adaptive`` fusion with each camera's slow depth error as a state (Gauss–Markov).
 
-The real cameras' depth errors are not white: a static target's depth stays off by a
-millimetre or two for seconds (:mod:`fusion_svc.sysid.camera_noise`; the Xbox's error has a
-slow part of ≈ 6 mm² with τ ≈ 1 s at 700 mm, the v2's ≈ 0.8 mm² with τ ≈ 2 s, from a log
-of only 35 s). A filter that takes them for white noise averages down what it cannot, and claims a
-precision it does not have (``bench fusion``'s ``recorded_noise`` section measures it). The
-textbook remedy for coloured measurement noise (Bryson & Johansen 1965; Gelb 1974, §4.5) is to
-make it a state: with ``ImmParams.slow`` set, each listed camera ``i`` gets a bias ``b_i``,
+The real cameras' depth errors are not white: a static target's depth stays off by a millimetre or
+two for seconds (:mod:`fusion_svc.sysid.camera_noise` fits each camera's slow part, a variance and
+a time constant, to the static-target logs). A filter that takes them for white noise averages down
+what it cannot, and claims a precision it does not have (``bench fusion``'s ``recorded_noise``
+section measures it). The textbook remedy for coloured measurement noise (Bryson & Johansen 1965;
+Gelb 1974, §4.5) is to make it a state: with ``ImmParams.slow`` set, each listed camera ``i`` gets
+a bias ``b_i``,
 
 .. math::
 
@@ -14,18 +14,17 @@ make it a state: with ``ImmParams.slow`` set, each listed camera ``i`` gets a bi
     \\operatorname{var} w_i = σ_i^2 (1 − φ_i^2),\\qquad z_i = d + b_i + v_i,
 
 the white part ``v_i`` of variance ``R̂_i``, the innovation-based estimate of
-:class:`~fusion_svc.central.noise.NoiseEstimator`. That estimate sees little of a slow error:
-the trackers are fast and follow it, so their innovations hold mostly the white part (on
-white 18.4 + slow 5.56 mm², τ 1.3 s, ``R̂`` comes out at 19.5 mm²; with τ 35 s, at the white
-part itself). ``R̂_i`` is therefore taken for the white part as it is (a little cautious for
-a fast slow error); subtracting ``σ_i²`` from it would understate the white part by a
-quarter. Both IMM models share the bias dynamics; state ``[d, ḋ, b_1, …]``, the mixing and
-mode probabilities exactly as in :mod:`.fusion_imm`. The filter starts at the first frame's
-depth, which holds that camera's bias: its depth error and bias state start correlated
-(``P_db = −σ_i²``). The output is the marginal of ``[d, ḋ]``: the part of the cameras' slow
-errors that no amount of averaging removes stays in ``P_dd``. With ``slow`` empty,
-``adaptive`` is the two-state filter of :mod:`.fusion_imm` (faster, plain floats); this one
-uses numpy (4×4).
+:class:`~fusion_svc.central.fusion.noise.NoiseEstimator`. That estimate sees little of a slow
+error: the trackers are fast and follow it, so their innovations hold mostly the white part (a
+little more of the slow part the faster it is; with a slow part much slower than the trackers, none
+of it). ``R̂_i`` is therefore taken for the white part as it is (a little cautious for a fast slow
+error); subtracting ``σ_i²`` from it would understate the white part. Both IMM models share the
+bias dynamics; state ``[d, ḋ, b_1, …]``, the mixing and mode probabilities exactly as in
+:mod:`.adaptive`. The filter starts at the first frame's depth, which holds that camera's bias: its
+depth error and bias state start correlated (``P_db = −σ_i²``). The output is the marginal
+of ``[d, ḋ]``: the part of the cameras' slow errors that no amount of averaging removes stays
+in ``P_dd``. With ``slow`` empty, ``adaptive`` is the two-state filter of :mod:`.adaptive`
+(faster, plain floats); this one uses numpy (4×4).
 """
 
 from __future__ import annotations
@@ -34,19 +33,19 @@ import math
 
 import numpy as np
 
-from ..wire import TrackFrame
-from .fusion_imm import AdaptiveFuser, ImmParams, ImmState, _switch, mode_posterior
+from ...wire import TrackFrame
+from .adaptive import AdaptiveFuser, ImmParams, ImmState, mode_posterior, switch_probabilities
 from .noise import cwna_noise
 
 __all__ = ["SlowErrorFuser"]
 
 
 class SlowErrorFuser(AdaptiveFuser):
-    """:class:`~.fusion_imm.AdaptiveFuser` with camera bias states; see the module docstring.
+    """:class:`~.adaptive.AdaptiveFuser` with camera bias states; see the module docstring.
 
     Parameters
     ----------
-    sigma_a2 : float, mm²/s⁴, as for :class:`~.fusion_imm.AdaptiveFuser`
+    sigma_a2 : float, mm²/s⁴, as for :class:`~.adaptive.AdaptiveFuser`
     params : the IMM settings, ``params.slow`` non-empty
     window_s : float, s, how long measurements stay re-orderable
     """
@@ -82,13 +81,13 @@ class SlowErrorFuser(AdaptiveFuser):
 
     def _predict(self, s: ImmState, t: float) -> ImmState:
         dt = max(0.0, t - s.t)
-        sw = _switch(dt, self.params)
+        sw = switch_probabilities(dt, self.params)
         out, cs = [], []
         for j, q in enumerate((self.params.q_quiet, self.params.q_move)):
             c = sw[0][j] * s.mu[0] + sw[1][j] * s.mu[1]
             w = (sw[0][j] * s.mu[0] / c, sw[1][j] * s.mu[1] / c)
             x0 = w[0] * s.models[0][0] + w[1] * s.models[1][0]
-            P0 = sum(wi * (P + np.outer(x - x0, x - x0)) for wi, (x, P) in zip(w, s.models))
+            P0 = sum(wi * (P + np.outer(x - x0, x - x0)) for wi, (x, P) in zip(w, s.models, strict=True))
             F, Q = self._transition(dt, q)
             out.append((F @ x0, F @ P0 @ F.T + Q))
             cs.append(c)
@@ -114,5 +113,5 @@ class SlowErrorFuser(AdaptiveFuser):
     def _output(self, state: ImmState, t: float) -> tuple[np.ndarray, np.ndarray]:
         s = self._predict(state, t)
         x = s.mu[0] * s.models[0][0] + s.mu[1] * s.models[1][0]
-        P = sum(mu * (Pj + np.outer(xj - x, xj - x)) for mu, (xj, Pj) in zip(s.mu, s.models))
+        P = sum(mu * (Pj + np.outer(xj - x, xj - x)) for mu, (xj, Pj) in zip(s.mu, s.models, strict=True))
         return x[:2].copy(), P[:2, :2].copy()

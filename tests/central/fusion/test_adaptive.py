@@ -9,10 +9,16 @@ import pytest
 
 from fusion_svc import motion
 from fusion_svc.central.fusion import make_fuser
-from fusion_svc.central.fusion_imm import (AdaptiveFuser, ImmParams, ImmState, imm_combine,
-                                           imm_predict, imm_update)
-from fusion_svc.central.fusion_kf import kf_update
-from fusion_svc.central.noise import cwna_noise
+from fusion_svc.central.fusion.adaptive import (
+    AdaptiveFuser,
+    ImmParams,
+    ImmState,
+    imm_combine,
+    imm_predict,
+    imm_update,
+)
+from fusion_svc.central.fusion.centralized import kf_update
+from fusion_svc.central.fusion.noise import cwna_noise
 
 BOTH = ("xbox360", "kinect_v2")
 P_ = ImmParams(q_quiet=0.1, q_move=10.0, tau_quiet=10.0, tau_move=1.0)
@@ -104,8 +110,8 @@ def test_the_default_is_not_over_confident_during_a_commanded_raise():
     """The closed-loop raise (the bladder moving the head at up to 2.3 mm/s for ~10 s) was
     where the former default (τ_quiet 1000 s, τ_move 0.5 s) claimed the head at rest:
     ~27 % of its ticks too sure. Fixed seeds; the bench gives the figures."""
-    from fusion_svc.bench.fusion import score_runs
     from fusion_svc.bench.scenarios import SCENARIOS, simulate_frames
+    from fusion_svc.bench.scoring import score_runs
     raise_ = next(sc for sc in SCENARIOS if sc.name == "raise")
     runs = [(raise_, simulate_frames(raise_, seed=s)) for s in (11, 12)]
     new = score_runs("adaptive", runs)

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fusion_svc.central.fusion import METHODS, FusedEstimate, NaiveFuser, make_fuser
+from fusion_svc.central.fusion import METHODS, FusedEstimate, make_fuser
+from fusion_svc.central.fusion.naive import NaiveFuser
 from fusion_svc.errors import ConfigError
 
 Q = 2000.0

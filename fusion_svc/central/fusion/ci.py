@@ -1,4 +1,4 @@
-"""Covariance intersection: a fused covariance that is consistent for any unknown correlation.
+"""``ci``: covariance intersection, a fused covariance consistent for any unknown correlation.
 
 .. math::
 
@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .fusion import TwoTrackFuser
+from .base import TwoTrackFuser
 
 __all__ = ["CovarianceIntersectionFuser", "ci_fuse", "ci_omega"]
 

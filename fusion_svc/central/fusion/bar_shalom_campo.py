@@ -1,7 +1,7 @@
 """Bar-Shalom–Campo two-track fusion with the recursively carried cross-covariance.
 
 With the two local tracks ``(x₁, P₁)``, ``(x₂, P₂)`` predicted to the control instant and
-their cross-covariance ``P₁₂`` (:class:`~fusion_svc.central.crosscov.CrossCovariance`, from the
+their cross-covariance ``P₁₂`` (:class:`~.crosscov.CrossCovariance`, from the
 trackers' gains ``K_i`` sent in the frames, ``H`` and the common ``F``, ``Q``), the fused
 estimate is the linear minimum-variance combination of the two (Bar-Shalom & Campo, 1986):
 
@@ -11,14 +11,19 @@ estimate is the linear minimum-variance combination of the two (Bar-Shalom & Cam
 
     x_F = x_1 + W (x_2 - x_1),\\qquad P_F = P_1 - (P_1 - P_{12}) S^{-1} (P_1 - P_{12})^T
 
-With ``P₁₂ = 0`` this is the naive rule. One healthy sensor: its own track.
+With ``P₁₂ = 0`` this is the naive rule. One healthy sensor: its own track. This is the only
+method that needs the cross-covariance, so it alone carries the recursion (on every frame it
+keeps).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from .fusion import TwoTrackFuser
+from ...config import SENSORS
+from ...wire import TrackFrame
+from .base import TwoTrackFuser
+from .crosscov import CrossCovariance
 
 __all__ = ["BarShalomCampoFuser", "bsc_fuse"]
 
@@ -40,7 +45,24 @@ class BarShalomCampoFuser(TwoTrackFuser):
     Parameters
     ----------
     sigma_a2 : float, mm²/s⁴, acceleration variance of the trackers' motion model
+    sensors : the two sensors whose cross-covariance is carried (default both cameras)
+
+    Attributes
+    ----------
+    cross : the carried :class:`~.crosscov.CrossCovariance` of the two tracks
     """
+
+    def __init__(self, *, sigma_a2: float, sensors: tuple[str, str] = SENSORS) -> None:
+        super().__init__(sigma_a2=sigma_a2)
+        a, b = sorted(sensors)
+        self.cross = CrossCovariance(a, b, sigma_a2=self.sigma_a2)
+
+    def _accepted(self, frame: TrackFrame) -> None:
+        self.cross.add(frame)
+
+    def diagnostics(self) -> dict[str, object]:
+        return {"noise_R_mm2": None, "cross_cov": {"tracker_restarts": self.cross.restarts,
+                                                   "gains_skipped": self.cross.skipped}}
 
     def _fuse_pair(self, t: float, x1: np.ndarray, P1: np.ndarray, x2: np.ndarray,
                    P2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

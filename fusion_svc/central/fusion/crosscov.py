@@ -26,8 +26,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import motion
-from ..wire import TrackFrame
+from ... import motion
+from ...wire import TrackFrame
 
 __all__ = ["CrossCovariance", "propagate", "update_left", "update_right"]
 

@@ -24,15 +24,11 @@ A model identified about its own operating point (``u_offset_mA``/``y_offset_m``
 1000·y_offset_m`` and the command is ``u_offset_mA + u``. The Hammerstein input map of such a
 model, if any, is the actuator's business (it linearises the valve), not the controller's.
 
-The published design, on the published model (Ts = 0.048 s), gives::
-
-    K  = [0.6462, −0.6543] mA/m           (tiny: a 10 mm error moves u by < 0.01 mA)
-    closed-loop poles  0.99400 ± 0.01625j  (|z| = 0.99413, the open-loop poles: τ ≈ 8.2 s)
-    L  = [1.5960, 2.1887]ᵀ  (predictor),  M = [0.9958, 1.5960]ᵀ  (filter)
-    estimator poles (eig(A − L C)) 0.0109, 0.3811
-
-So tracking comes from the feed-forward ``u_ss(r)`` and the loop settles at the plant's own
-open-loop speed. This is implemented as published, not retuned.
+On the published model, the published weights give a feedback gain ``K`` of under 1 mA per
+metre and closed-loop poles at the plant's own open-loop poles: tracking comes from the
+feed-forward ``u_ss(r)`` alone, and the loop settles at the plant's own open-loop speed
+(``describe()`` gives the gains and poles; central logs them at start-up). This is
+implemented as published, not retuned.
 """
 
 from __future__ import annotations
@@ -42,8 +38,8 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ConfigError
-from ..model import PUBLISHED, LinearModel, load_model
+from ...errors import ConfigError
+from ...model import PUBLISHED, LinearModel, load_model
 
 __all__ = ["LQGState", "LQGOutput", "LQGController", "load_controller_model"]
 

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from fusion_svc import motion
-from fusion_svc.central.fusion import NaiveFuser
-from fusion_svc.central.fusion_bsc import BarShalomCampoFuser, bsc_fuse
-from fusion_svc.central.fusion_ci import CovarianceIntersectionFuser, ci_fuse, ci_omega
-from fusion_svc.central.fusion_kf import CentralizedFuser, kf_update
+from fusion_svc.central.fusion.bar_shalom_campo import BarShalomCampoFuser, bsc_fuse
+from fusion_svc.central.fusion.centralized import CentralizedFuser, kf_update
+from fusion_svc.central.fusion.ci import CovarianceIntersectionFuser, ci_fuse, ci_omega
+from fusion_svc.central.fusion.naive import NaiveFuser
 
 Q = 2000.0
 BOTH = ("xbox360", "kinect_v2")
@@ -49,14 +49,15 @@ def test_bsc_fuser_uses_the_carried_cross_covariance(track):
     f.add(track("xbox360", 10.033, (700.0, 0.0), P, K=(0.1, 0.17), seq=1))
     f.add(track("kinect_v2", 10.036, (702.0, 0.0), P, K=(0.1, 0.18), seq=1))
     t = 10.05
-    (x1, P1), (x2, P2), P12 = f.pair(t, BOTH)
+    (_, x1, P1), (_, x2, P2) = f.tracks(t, BOTH)
+    P12 = f.cross.at(t)
     assert P12[0, 0] > 0
     est = f.estimate(t, BOTH)
     x, PF = bsc_fuse(x1, P1, x2, P2, P12)
     np.testing.assert_allclose(est.x, x)
     naive = NaiveFuser(sigma_a2=Q)
-    for fr in f._store.newest.values():
-        naive.add(fr)
+    for fr in f.tracks(t, BOTH):
+        naive.add(fr[0])
     assert est.P[0, 0] > naive.estimate(t, BOTH).P[0, 0]  # honest: larger than naive
 
 

@@ -1,4 +1,4 @@
-"""Centralized fusion: one Kalman filter in central on the raw camera measurements.
+"""``centralized``: one Kalman filter in central on the raw camera measurements.
 
 Each track frame carries the raw depth ``z_i`` (mm, None when the tracker had no measurement)
 and the variance ``R_i`` its tracker used. Central runs the trackers' own constant-velocity
@@ -23,9 +23,9 @@ from typing import Any, Collection
 
 import numpy as np
 
-from .. import motion
-from ..wire import TrackFrame
-from .fusion import FusedEstimate, TrackFuser, frame_state
+from ... import motion
+from ...wire import TrackFrame
+from .base import FusedEstimate, TrackFuser, frame_state
 
 __all__ = ["CentralizedFuser", "kf_update"]
 
@@ -90,7 +90,6 @@ class CentralizedFuser(TrackFuser):
     def add(self, frame: TrackFrame) -> None:
         if not self._store.add(frame):
             return
-        self.cross.add(frame)
         self._accepted(frame)
         m = self._measurement(frame)
         if m is None:
@@ -104,9 +103,6 @@ class CentralizedFuser(TrackFuser):
         self._n += 1
         bisect.insort(self._events, (frame.t_capture, self._n, frame.sensor, *m))
         self._fold(self._events[-1][0] - self.window_s)
-
-    def _accepted(self, frame: TrackFrame) -> None:
-        """Hook: every frame the store kept (before its measurement is queued)."""
 
     def _run(self, state, events: list[tuple[float, int, str, float, float]],
              sensors: frozenset[str] | None):

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from fusion_svc import motion
-from fusion_svc.central.noise import NoiseEstimator, accepted_measurement, cwna_noise
+from fusion_svc.central.fusion.noise import NoiseEstimator, accepted_measurement, cwna_noise
 
 
 def _tracker_frames(track, *, sensor="kinect_v2", R_true=11.5, R_decl=60.0, n=900, seed=4,

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from fusion_svc import motion
-from fusion_svc.central.crosscov import CrossCovariance
+from fusion_svc.central.fusion.crosscov import CrossCovariance
 from fusion_svc.wire import TrackFrame
 
 Q = 2000.0

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from fusion_svc.central.disagreement_window import WindowDisagreement
+from fusion_svc.central.gate.window import WindowDisagreement
 
 
 def _feed(test, track, k, za, zb, *, dt=1 / 30):
@@ -37,7 +37,10 @@ def test_window_means_by_hand(track):
 
 def test_a_common_motion_cancels_and_a_shift_is_held_then_released(track):
     w = WindowDisagreement(window_s=2.0, level_mm=4.0, release=0.5)
-    ramp = lambda k: 700.0 - 0.3 * k             # 9 mm/s, both cameras
+
+    def ramp(k):                                 # 9 mm/s, both cameras
+        return 700.0 - 0.3 * k
+
     flags = [(_feed(w, track, k, ramp(k), ramp(k)).flagged, w.full) for k in range(200)]
     assert all(f for f, full in flags if not full)            # held until the window is full
     assert sum(full for _, full in flags) > 140 and not any(f for f, full in flags if full)

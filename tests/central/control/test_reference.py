@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from fusion_svc.central.reference import Reference, parse_ref_script
+from fusion_svc.central.control.reference import Reference, parse_ref_script
 from fusion_svc.errors import ConfigError
 
 

@@ -6,7 +6,7 @@ import control
 import numpy as np
 import pytest
 
-from fusion_svc.central.lqg import LQGController, LQGState, load_controller_model
+from fusion_svc.central.control.lqg import LQGController, LQGState, load_controller_model
 from fusion_svc.errors import ConfigError
 from fusion_svc.model import PUBLISHED, LinearModel
 

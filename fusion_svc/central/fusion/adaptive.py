@@ -1,17 +1,17 @@
-"""Adaptive centralized fusion: an IMM of a quiet and a moving head on the raw measurements.
+"""``adaptive``: an IMM of a quiet and a moving head on the raw measurements, noise estimated.
 
-The ``centralized`` filter (:mod:`.fusion_kf`) is optimal only if its model is right, and two
-parts of it are not: the trackers' ``R`` (70/60 mm²) is 3–5× the cameras' real noise, and
-their process noise (σ_a² = 2000 mm²/s⁴, a head that may accelerate at ~45 mm/s²) is meant
-for fast local tracks, not for a head resting on a bladder whose identified dynamics have a
-time constant of ~8 s. Method ``adaptive`` keeps the centralized structure (every raw ``z_i``
-in capture order, the same replay window for late frames) and fixes both:
+The ``centralized`` filter (:mod:`.centralized`) is optimal only if its model is right, and two
+parts of it are not: the trackers' declared ``R`` is several times the cameras' real noise,
+and their process noise (σ_a² = 2000 mm²/s⁴, a head that may accelerate at ~45 mm/s²) is
+meant for fast local tracks, not for a head resting on a bladder whose dynamics are slow (the
+published model's time constant is ~8 s). Method ``adaptive`` keeps the centralized structure
+(every raw ``z_i`` in capture order, the same replay window for late frames) and fixes both:
 
 - **Noise**: each ``z_i`` enters with ``R̂_i`` estimated from its tracker's innovations
-  (:class:`~fusion_svc.central.noise.NoiseEstimator`), not the declared ``R_i``.
+  (:class:`~fusion_svc.central.fusion.noise.NoiseEstimator`), not the declared ``R_i``.
 - **Motion**: an interacting multiple model (IMM, Blom & Bar-Shalom 1988) of two constant-
   velocity models with continuous white-noise acceleration
-  (:func:`~fusion_svc.central.noise.cwna_noise`): *quiet* (density ``q_quiet``, the head
+  (:func:`~fusion_svc.central.fusion.noise.cwna_noise`): *quiet* (density ``q_quiet``, the head
   at rest or drifting with the bladder) and *moving* (``q_move``, a repositioning such as the
   10 mm raise), with a Markov switch of mean sojourn times ``tau_quiet`` / ``tau_move``:
   ``p_ij(Δt) = 1 − e^{−Δt/τ_i}`` (i ≠ j). Per measurement: mixing
@@ -27,9 +27,9 @@ in capture order, the same replay window for late frames) and fixes both:
   ``P_dd += w_max² · max(0, d̄² − 9 σ_d̄²)`` (beyond 3σ: 2σ would trip by chance 5 % of the
   time and make the estimate needlessly cautious), ``w_max = max_i R̂_j/(R̂_1 + R̂_2)`` (either
   camera may be the wrong one). The estimate stays where it is (the disagreement flag of
-  :mod:`.disagreement` holds the beam); only its claimed precision drops. Once the
+  :mod:`~fusion_svc.central.gate.cusum` holds the beam); only its claimed precision drops. Once the
   disagreement test names the shifted camera, central leaves it out of the fusion
-  (:class:`~fusion_svc.central.safety.ShiftedCamera`) and the estimate rests on the other.
+  (:class:`~fusion_svc.central.gate.camera_gate.ShiftedCamera`) and the estimate rests on the other.
 
 Only measurements the tracker accepted enter (``K`` not None, or a tracker's first frame);
 the trackers gate outliers at 5σ.
@@ -42,14 +42,14 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from ..config import CentralConfig
-from ..wire import TrackFrame
-from .fusion import FusedEstimate
-from .fusion_kf import CentralizedFuser
+from ...config import SENSORS, CentralConfig
+from ...wire import TrackFrame
+from .base import FusedEstimate
+from .centralized import CentralizedFuser
 from .noise import NoiseEstimator, accepted_measurement
 
 __all__ = ["ImmParams", "ImmState", "Model", "AdaptiveFuser", "imm_predict", "imm_update",
-           "imm_combine", "mode_posterior"]
+           "imm_combine", "mode_posterior", "switch_probabilities"]
 
 _MU_FLOOR = 1e-6
 #: central's configuration defaults, the one place the IMM's default settings are written
@@ -65,7 +65,7 @@ class ImmParams:
     tau_diff : float, s, time constant of the camera-difference mean
     noise_window_s : float, s, forgetting time constant of ``R̂``
     slow : ``((sensor, var mm², tau s), …)``, each camera's slow (Gauss–Markov) depth error,
-        modelled as a state by :class:`~.fusion_slow.SlowErrorFuser`; empty: white noise only
+        modelled as a state by :class:`~.slow.SlowErrorFuser`; empty: white noise only
     """
 
     q_quiet: float = _CFG["fusion_q_quiet"]
@@ -102,14 +102,17 @@ Model = tuple[float, float, float, float, float]
 class ImmState:
     """IMM state at time ``t`` (s): each model's :data:`Model` and the mode probabilities
     ``mu`` (quiet, moving). Plain floats: the filter runs per measurement and per tick over
-    the replay window, where 2×2 numpy calls would cost ten times more."""
+    the replay window, where 2×2 numpy calls would cost several times more."""
 
     t: float
     models: tuple[Model, ...]
     mu: tuple[float, ...]
 
 
-def _switch(dt: float, p: ImmParams) -> tuple[tuple[float, float], tuple[float, float]]:
+def switch_probabilities(dt: float, p: ImmParams) -> tuple[tuple[float, float],
+                                                          tuple[float, float]]:
+    """The Markov switch over ``dt`` s: ``((p_qq, p_qm), (p_mq, p_mm))``,
+    ``p_ij = 1 − e^{−Δt/τ_i}`` (i ≠ j)."""
     a, b = -math.expm1(-dt / p.tau_quiet), -math.expm1(-dt / p.tau_move)
     return (1.0 - a, a), (b, 1.0 - b)
 
@@ -121,7 +124,7 @@ def imm_predict(s: ImmState, t: float, p: ImmParams) -> ImmState:
         x_j = F x0_j,  P_j = F P0_j Fᵀ + Q_j(Δt)   (CWNA, density q_j)
     """
     dt = max(0.0, t - s.t)
-    sw = _switch(dt, p)
+    sw = switch_probabilities(dt, p)
     m = len(s.mu)
     out: list[Model] = []
     cs: list[float] = []
@@ -164,7 +167,7 @@ def mode_posterior(c: tuple[float, ...], logL: list[float]) -> tuple[float, ...]
     """``μ_j ∝ c_j L_j`` from the predicted mode probabilities ``c`` and each model's
     log-likelihood, each kept above a floor of 10⁻⁶ (a mode never dies out)."""
     top = max(logL)
-    w = [max(mu * math.exp(L - top), 0.0) for mu, L in zip(c, logL)]
+    w = [max(mu * math.exp(L - top), 0.0) for mu, L in zip(c, logL, strict=True)]
     tot = sum(w)
     mu = [max(x / tot, _MU_FLOOR) for x in w]
     tot = sum(mu)
@@ -173,10 +176,10 @@ def mode_posterior(c: tuple[float, ...], logL: list[float]) -> tuple[float, ...]
 
 def imm_combine(s: ImmState) -> tuple[np.ndarray, np.ndarray]:
     """Moment-matched mixture ``(x, P)`` of the models (arrays (2,), (2, 2))."""
-    d = sum(mu * m[0] for mu, m in zip(s.mu, s.models))
-    v = sum(mu * m[1] for mu, m in zip(s.mu, s.models))
+    d = sum(mu * m[0] for mu, m in zip(s.mu, s.models, strict=True))
+    v = sum(mu * m[1] for mu, m in zip(s.mu, s.models, strict=True))
     a = b = c = 0.0
-    for mu, (di, vi, ai, bi, ci) in zip(s.mu, s.models):
+    for mu, (di, vi, ai, bi, ci) in zip(s.mu, s.models, strict=True):
         ed, ev = di - d, vi - v
         a += mu * (ai + ed * ed)
         b += mu * (bi + ed * ev)
@@ -200,8 +203,8 @@ class AdaptiveFuser(CentralizedFuser):
 
     Parameters
     ----------
-    sigma_a2 : float, mm²/s⁴, the trackers' σ_a² (kept for the cross-covariance of
-        :meth:`pair`, which describes the local tracks, not this filter)
+    sigma_a2 : float, mm²/s⁴, the trackers' σ_a² (kept for the base class; this filter's
+        motion models are the IMM's)
     params : the IMM and noise settings
     window_s : float, s, how long measurements stay re-orderable
     """
@@ -245,6 +248,11 @@ class AdaptiveFuser(CentralizedFuser):
     @staticmethod
     def _time(state: ImmState) -> float:
         return state.t
+
+    def diagnostics(self) -> dict[str, object]:
+        return {"noise_R_mm2": {s: round(self.noise.R(s), 3) for s in SENSORS
+                                if self.noise.samples(s)},
+                "cross_cov": None}
 
     # --- the estimate, with the unresolved disagreement -----------------------------------
     def disagreement_var(self, sensors: tuple[str, ...]) -> float:

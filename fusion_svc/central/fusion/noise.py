@@ -1,7 +1,8 @@
 """Each camera's real measurement noise, estimated in central from its tracker's innovations.
 
-The trackers keep their published ``R`` (70 mm² Xbox, 60 mm² v2, issue #2), but the cameras'
-static-target noise is 22.7 / 11.5 mm²: the declared covariances are 3–5× too large. Every
+The trackers keep their published ``R`` (``tracker.sensors.<name>.R_mm2``), but the cameras'
+static-target noise (DESIGN.md, the simulator's ``sim`` section) is several times smaller: the
+declared covariances are too large. Every
 track frame carries the raw depth ``z``, the gain ``K`` and the posterior ``x``, so central
 can rebuild each local filter's innovation from two consecutive frames (same ``src``,
 ``seq`` + 1) and match its variance (covariance matching, Mehra 1972 / Myers & Tapley 1976)::
@@ -22,7 +23,7 @@ and, with exponential forgetting of time constant ``window_s`` (weights ``λ = e
 
     \\hat R = \\frac{\\sum_k w_k (ν_k^2 − H Π^-_k H^T)}{\\sum_k w_k}
 
-Because the trackers are fast (σ_a² = 2000), ``H Π⁻ Hᵀ`` is only ~10 % of ``R``: the estimate
+Because the trackers are fast (σ_a² = 2000), ``H Π⁻ Hᵀ`` is a small part of ``R``: the estimate
 hardly depends on the motion model, and a moving head (tracked by the fast filters) barely
 enters ``ν``. The declared ``R`` enters as a prior of ``prior_samples`` pseudo-innovations
 that is forgotten like the data (``R̂`` starts at the declared value and moves smoothly to
@@ -42,8 +43,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .. import motion
-from ..wire import TrackFrame
+from ... import motion
+from ...wire import TrackFrame
 
 __all__ = ["cwna_noise", "accepted_measurement", "NoiseEstimator"]
 

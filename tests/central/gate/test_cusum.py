@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fusion_svc.central.disagreement import CusumDisagreement
+from fusion_svc.central.gate.cusum import CusumDisagreement
 
 
 def _feed(test, track, k, za, zb, *, t0=10.0):
@@ -111,8 +111,8 @@ def _first_flag(rows, after=-np.inf):
 
 def test_quiet_track_is_the_kalman_filter():
     from fusion_svc import motion
-    from fusion_svc.central.disagreement import QuietTrack
-    from fusion_svc.central.noise import cwna_noise
+    from fusion_svc.central.fusion.noise import cwna_noise
+    from fusion_svc.central.gate.quiet_track import QuietTrack
     q, R = 0.05, 20.0
     qt = QuietTrack(1.0, 700.0, R)
     x, P = np.array([700.0, 0.0]), np.diag([R, 100.0])
@@ -149,13 +149,18 @@ def test_cross_increment_by_hand(track):
 def _flags(sc, seed, **kw):
     """(t, Disagreement) per tick with two healthy tracks: the bench's simulated trackers
     (real camera noise, jitter, delays) through central's tick order."""
-    from fusion_svc.bench.fusion import central_ticks
     from fusion_svc.bench.scenarios import simulate_frames
-    from fusion_svc.central.safety import SafetyMonitor
-    test = CusumDisagreement(**kw)
-    return [(t, test.update(t)) for t, healthy in
-            central_ticks(sc, simulate_frames(sc, seed=seed), test, SafetyMonitor(timeout_s=0.5))
-            if len(healthy) == 2]
+    from fusion_svc.bench.scoring import arrivals
+    from fusion_svc.central.gate.health import SafetyMonitor
+    test, safety = CusumDisagreement(**kw), SafetyMonitor(timeout_s=0.5)
+    rows = []
+    for t, new in arrivals(sc, simulate_frames(sc, seed=seed)):
+        for f in new:
+            safety.add(f)
+            test.add(f)
+        if len(safety.assess(t).healthy) == 2:
+            rows.append((t, test.update(t)))
+    return rows
 
 
 @pytest.mark.parametrize("sensor", ["kinect_v2", "xbox360"])
@@ -241,6 +246,7 @@ def test_a_lasting_bias_left_unnamed_stays_unnamed():
     into a lasting v2 bias (the first flag named nobody): the fusion was left with the
     biased camera alone. With the window both stay in, and the beam stays held."""
     import math
+
     from fusion_svc.bench.disagreement import bias_outcome
     from fusion_svc.bench.scenarios import Scenario, simulate_frames, static_truth
     sc = Scenario("bias", static_truth, duration_s=30.0, bias=("kinect_v2", 10.0, -5.0))

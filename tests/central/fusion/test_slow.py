@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from fusion_svc.central.fusion import make_fuser
-from fusion_svc.central.fusion_imm import AdaptiveFuser, ImmParams
-from fusion_svc.central.fusion_slow import SlowErrorFuser
-from fusion_svc.central.noise import cwna_noise
+from fusion_svc.central.fusion.adaptive import AdaptiveFuser, ImmParams
+from fusion_svc.central.fusion.noise import cwna_noise
+from fusion_svc.central.fusion.slow import SlowErrorFuser
 from fusion_svc.wire import TrackFrame
 
 Q = 2000.0

@@ -1,11 +1,10 @@
-"""A camera disagreement test for slow camera errors: the difference of window means.
+"""Camera disagreement for slow camera errors: the difference of the cameras' window means.
 
-The CUSUM tests of :mod:`.disagreement` take each camera's depth errors for white noise. The
-real cameras' are not: a static target reads off by a millimetre or two for seconds
-(:mod:`fusion_svc.sysid.camera_noise`; the Xbox's slow part is ≈ 6 mm², τ ≈ 1 s), and on
-those errors the CUSUM tests hold the beam 2–3 times a minute with the head at rest. Against
-an error that stays for seconds, only a long average helps: this test compares the two
-cameras' mean depths over the last ``window_s``,
+The CUSUM tests of :mod:`.cusum` take each camera's depth errors for white noise. The real
+cameras' are not: a static target reads off by a millimetre or two for seconds
+(:mod:`fusion_svc.sysid.camera_noise`), and on those errors the CUSUM tests hold the beam
+often with the head at rest. Against an error that stays for seconds, only a long average
+helps: this test compares the two cameras' mean depths over the last ``window_s``,
 
 .. math::
 
@@ -13,10 +12,10 @@ cameras' mean depths over the last ``window_s``,
     i\\text{'s accepted depths captured in } (t − W, t],
 
 and flags while ``|D| ≥ level_mm`` (it drops below ``release · level_mm``). Each sample
-weighs the time since its camera's previous one (capped at 0.2 s), so a camera whose frame rate
-changes during a move does not tilt its mean toward either part. A head motion moves both
-means alike and cancels. It does not say which camera shifted (the difference is symmetric):
-the beam is held, no camera is left out.
+weighs the time since its camera's previous one (capped at ``max_weight_s``), so a camera
+whose frame rate changes during a move does not tilt its mean toward either part. A head
+motion moves both means alike and cancels. It does not say which camera shifted (the
+difference is symmetric): the beam is held, no camera is left out.
 
 Until both cameras' samples span ``fill`` of the window (after a start, or an outage longer
 than the window) the cameras have not been compared, and the beam is held. A camera leaving
@@ -25,26 +24,11 @@ and a flag stays up until a full window reads below the release level, so a shor
 not free the beam over a bias that is still there. Central's status file reports ``|D|`` as
 ``disagreement_cusum`` (None while the window fills) with ``disagreement_test`` "window".
 
-Under the fitted error models a 10 s window has ``σ_D = 1.21 mm``
-(:meth:`~fusion_svc.sysid.camera_noise.WhiteGM.mean_var` of both cameras), so a 4 mm level is
-3.3σ; against the truth, on the Xbox's errors, the best of the oracle's tests at one false
-alarm an hour is this window, at a median of ~8 s for a 5 mm bias (``bench fusion``,
-``recorded_noise``, ``oracle``). Measured on both cameras' errors drawn from their fitted
-models (``recorded_noise.disagreement_fitted``: 2 h at rest, 20 runs of a 5 mm bias per
-camera, 8 runs of the commanded raise and the 2 s step; false holds counted once the window
-is full), against central's CUSUM tests::
-
-                          false holds at rest    held    in motion   5 mm bias: median / p90
-    CUSUM + cross test       7.2 a minute        62 %       27       0.78 / 2.7 s (Xbox)
-    window 10 s, 4 mm        3 in 2 h            0.4 %       0       8.4 / 13 s (Xbox),
-                                                                     8.7 / 15 s (v2)
-    window 10 s, 4.5 mm      none in 2 h         0           0       9.6 / 18 s, 9.2 / 17 s
-    window 5 s, 4 mm         0.37 a minute       2.8 %       1       4.4 / 7.9 s, 4.1 / 7.7 s
-
-("Held": the fraction of the time at rest that central holds the beam for the test: its flag
-up, or a camera the CUSUM test named still out of the fusion, for 5 s after the cameras
-agree again. The CUSUM's delays count only the runs without a false hold already up at the
-bias onset: 9 of 20 Xbox runs had one.)
+The level is a multiple of ``σ_D``, the standard deviation of ``D`` under the cameras' fitted
+error models (:meth:`~fusion_svc.sysid.camera_noise.WhiteGM.mean_var` of both cameras); its
+false holds, delays and the settings compared are ``fusion-svc bench fusion``'s
+(``docs/results/fusion.md``, the recorded-noise section; the choice for the testbed in
+``config/testbed.toml`` and ``docs/decisions.md``).
 """
 
 from __future__ import annotations
@@ -52,10 +36,11 @@ from __future__ import annotations
 import math
 from collections import deque
 
-from ..config import SENSORS
-from ..wire import TrackFrame
-from .disagreement import Disagreement
-from .noise import accepted_measurement
+from ...config import SENSORS
+from ...wire import TrackFrame
+from ..fusion.base import NewestFrames
+from ..fusion.noise import accepted_measurement
+from .base import Disagreement
 
 __all__ = ["WindowDisagreement"]
 
@@ -93,7 +78,9 @@ class WindowDisagreement:
                                                                  self.b: deque()}
         self._sw = {self.a: 0.0, self.b: 0.0}
         self._swz = {self.a: 0.0, self.b: 0.0}
-        self._newest = {self.a: -math.inf, self.b: -math.inf}
+        self._frames = NewestFrames()
+        #: capture time of each camera's last sample in the window sums
+        self._last_z = {self.a: -math.inf, self.b: -math.inf}
         self.flagged = False
         self.diff_mm = math.nan
 
@@ -110,15 +97,15 @@ class WindowDisagreement:
     def add(self, frame: TrackFrame) -> None:
         """Take one track frame (arrival order); late ones and rejected depths are ignored."""
         s = frame.sensor
-        if s not in self._z or frame.t_capture <= self._newest[s]:
+        if s not in self._z or not self._frames.add(frame):
             return
         z = accepted_measurement(frame)
         if z is None or not math.isfinite(z):
             return
         # each sample stands for the time since the camera's previous one (capped): a camera
         # whose rate changes during a move does not tilt its mean toward either part
-        w = min(frame.t_capture - self._newest[s], self.max_weight_s)
-        self._newest[s] = frame.t_capture
+        w = min(frame.t_capture - self._last_z[s], self.max_weight_s)
+        self._last_z[s] = frame.t_capture
         self._z[s].append((frame.t_capture, z, w))
         self._sw[s] += w
         self._swz[s] += w * z

@@ -1,0 +1,122 @@
+"""Sensor health: which cameras may enter the fusion, and when the loop must hold.
+
+Policy (pure: frames and the time are passed in):
+
+- A sensor is **healthy** when its newest frame is younger than ``timeout_s`` (``now −
+  t_capture``) and its state is ``tracking``, or ``searching`` while its last *measured* frame
+  (one with a raw depth ``z``) is still younger than ``timeout_s``. A searching tracker only
+  predicts, so its covariance grows and the fusion weighs it down by itself; past the timeout
+  its track is a pure extrapolation and leaves. ``warming_up`` (start-up drift) and ``lost``
+  never enter.
+- No healthy sensor → mode ``hold``, ``beam_hold`` True, ``u = 0`` (the actuator closes both
+  valves on hold), with the reason naming each sensor's problem.
+- A disagreement between the two cameras (a reason from :mod:`.camera_gate`'s test) keeps the
+  loop in ``track`` but sets ``beam_hold`` with the reason: the head position is not
+  trustworthy enough to irradiate, yet keeping the valves controlled is safer than freezing.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Iterable
+
+from ...config import SENSORS
+from ...wire import TrackFrame
+from ..fusion.base import NewestFrames
+
+__all__ = ["HOLD_U_MA", "SensorHealth", "SafetyDecision", "SafetyMonitor"]
+
+#: the command sent with mode ``hold``: no current, both valves closed
+HOLD_U_MA = 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class SensorHealth:
+    """One sensor's verdict.
+
+    sensor : name;  healthy : bool;  reason : '' when healthy, else why not
+    age_s : float or None, s since the newest frame's capture (None: never seen)
+    state : the newest frame's tracker state, or None
+    """
+
+    sensor: str
+    healthy: bool
+    reason: str
+    age_s: float | None
+    state: str | None
+
+
+@dataclass(frozen=True, slots=True)
+class SafetyDecision:
+    """What the loop does this tick.
+
+    mode : ``track`` | ``hold``
+    beam_hold : bool, True asks the linac to hold the beam
+    healthy : tuple of the healthy sensors' names (fixed order)
+    reason : '' when all is well, else why (for the status file and the log)
+    sensors : per-sensor :class:`SensorHealth`
+    """
+
+    mode: str
+    beam_hold: bool
+    healthy: tuple[str, ...]
+    reason: str
+    sensors: tuple[SensorHealth, ...]
+
+
+class SafetyMonitor:
+    """Keeps each sensor's newest frame time, state and last measurement time.
+
+    Parameters
+    ----------
+    sensors : the sensors expected (default both cameras)
+    timeout_s : float, s, a sensor silent (or unmeasured) for longer is unhealthy
+    """
+
+    def __init__(self, sensors: Iterable[str] = SENSORS, *, timeout_s: float) -> None:
+        if not timeout_s > 0:
+            raise ValueError(f"timeout_s: expected > 0 s, found {timeout_s!r}")
+        self.sensors = tuple(sensors)
+        self.timeout_s = float(timeout_s)
+        self._frames = NewestFrames()
+        self._t_measured: dict[str, float] = {}
+
+    def add(self, frame: TrackFrame) -> None:
+        """Note a track frame (not newer than the newest one held: ignored)."""
+        if frame.sensor not in self.sensors or not self._frames.add(frame):
+            return
+        if frame.z is not None:
+            self._t_measured[frame.sensor] = frame.t_capture
+
+    def health(self, sensor: str, now: float) -> SensorHealth:
+        """The verdict for one sensor at time ``now`` (s)."""
+        f = self._frames.newest.get(sensor)
+        if f is None:
+            return SensorHealth(sensor, False, "no frame yet", None, None)
+        age = now - f.t_capture
+        state = f.state
+        if age > self.timeout_s:
+            return SensorHealth(sensor, False, f"silent for {age:.2f} s "
+                                f"(timeout {self.timeout_s:g} s)", age, state)
+        if state == "tracking":
+            return SensorHealth(sensor, True, "", age, state)
+        if state == "searching":
+            t_m = self._t_measured.get(sensor)
+            if t_m is not None and now - t_m <= self.timeout_s:
+                return SensorHealth(sensor, True, "", age, state)
+            return SensorHealth(sensor, False, "searching with no face for longer than "
+                                f"{self.timeout_s:g} s", age, state)
+        return SensorHealth(sensor, False, f"state {state}", age, state)
+
+    def assess(self, now: float, *, disagreement: str = "") -> SafetyDecision:
+        """The decision at time ``now`` (s); ``disagreement``: the cameras' disagreement reason,
+        or ''."""
+        verdicts = tuple(self.health(s, now) for s in self.sensors)
+        healthy = tuple(v.sensor for v in verdicts if v.healthy)
+        if not healthy:
+            reason = "no healthy sensor: " + "; ".join(f"{v.sensor} {v.reason}"
+                                                       for v in verdicts)
+            return SafetyDecision("hold", True, (), reason, verdicts)
+        if disagreement:
+            return SafetyDecision("track", True, healthy, disagreement, verdicts)
+        return SafetyDecision("track", False, healthy, "", verdicts)
