@@ -128,3 +128,24 @@ def test_the_bench_command_scores_a_recording(tmp_path, monkeypatch):
     args.recording = [tmp_path / "real.msgpack"]
     with pytest.raises(ConfigError, match="no 'world' records"):
         bench.run(args)
+
+
+def test_the_tick_bench_times_central_on_a_recording(tmp_path):
+    """``bench tick``: every tick of the recording timed, per method, through central's core."""
+    from fusion_svc.bench import tick
+    frames = simulate_frames(Scenario("d", _drift, duration_s=6.0), seed=8)
+    rec = tmp_path / "run.msgpack"
+    _write(rec, frames)
+    out = tmp_path / "tick.json"
+    p = argparse.ArgumentParser()
+    tick.add_arguments(p)
+    assert tick.run(p.parse_args(["--recording", str(rec), "--json", str(out),
+                                  "--methods", "naive,adaptive", "--repeats", "2"])) == 0
+    doc = json.loads(out.read_text())
+    ticks = 2 * int(np.ceil(doc["duration_s"] / doc["ts_s"]))
+    for m in ("naive", "adaptive"):
+        r = doc["methods"][m]
+        assert abs(r["ticks"] - ticks) <= 2
+        assert 0 < r["us_median"] <= r["us_p90"] <= r["us_p99"] <= r["us_max"]
+    with pytest.raises(ConfigError, match="--repeats"):
+        tick.run(p.parse_args(["--recording", str(rec), "--json", str(out), "--repeats", "0"]))
