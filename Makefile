@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 DURATION ?= 60
 OUT ?= demo-out
 
-.PHONY: demo test venv clean
+.PHONY: demo lint test venv clean
 
 # The Kinect 360 binding (`freenect`) builds only where Debian's libfreenect-dev is installed
 # (`.ci/run` installs it); elsewhere its tests skip, saying why.
@@ -25,7 +25,13 @@ venv: $(BIN)/fusion-svc
 demo: venv
 	$(BIN)/fusion-svc demo --duration $(DURATION) --out $(OUT)
 
-test: venv
+# ruff (rules, format) and the import contracts: [tool.ruff], [tool.importlinter] in pyproject.toml
+lint: venv
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+	$(BIN)/lint-imports
+
+test: lint
 	$(BIN)/python -m pytest -q
 
 clean:

@@ -169,7 +169,8 @@ def _matrix(data: dict, key: str, shape: tuple[int | None, int | None], path: Pa
     except (TypeError, ValueError):
         raise ConfigError(f"{path}: {key}: expected a matrix of numbers, "
                           f"found {data[key]!r}") from None
-    if m.ndim != 2 or any(s is not None and s != f for s, f in zip(shape, m.shape)):
+    if m.ndim != 2 or any(s is not None and s != f
+                          for s, f in zip(shape, m.shape, strict=True)):
         raise ConfigError(f"{path}: {key}: expected shape {shape}, found {m.shape}")
     if not np.all(np.isfinite(m)):
         raise ConfigError(f"{path}: {key}: expected finite numbers, found {m.tolist()}")

@@ -112,7 +112,7 @@ def fit_white_gm(x: np.ndarray, *, dt_s: float = 1 / 30,
     if len(curve) < 4:
         raise ValueError(f"fit_white_gm: {x.size} samples give {len(curve)} block widths; "
                          f"expected at least 4 (about 100 samples)")
-    n, N, s2 = (np.array(c, dtype=float) for c in zip(*curve))
+    n, N, s2 = (np.array(c, dtype=float) for c in zip(*curve, strict=True))
     if not np.all(s2 > 0):
         raise ValueError("fit_white_gm: the series does not vary (a block variance is 0)")
     top = x.size * dt_s

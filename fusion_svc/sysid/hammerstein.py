@@ -100,7 +100,8 @@ def hammerstein(u: np.ndarray, y: np.ndarray, n: int, *, u_offset: float = 0.0,
             d, s, j = float(p[0]), float(p[1]), float(p[2])
             if not (lo <= d <= mid <= s <= top and s > d and 0.0 <= j <= 1.0):
                 return np.inf
-            return _b_fit(DeadBandSaturation(d, s, j).apply(ua), yf, lin.c, n)[0]
+            # yf and lin are this sweep's: cost is called only within it (grid, then simplex)
+            return _b_fit(DeadBandSaturation(d, s, j).apply(ua), yf, lin.c, n)[0]  # noqa: B023
 
         candidates = [(cost(np.array([d, s, j])), d, s, j) for d in d_grid for s in s_grid
                       for j in (0.0, 0.5, 1.0) if s > d]

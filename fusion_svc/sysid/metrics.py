@@ -3,7 +3,8 @@
 .. math::
 
     \\mathrm{MSE} = \\frac1N \\sum_k ε(k)^2, \\qquad
-    \\mathrm{fit} = 100 \\left(1 - \\frac{\\lVert y - \\hat y\\rVert}{\\lVert y - \\bar y\\rVert}\\right)
+    \\mathrm{fit} = 100 \\left(1 - \\frac{\\lVert y - \\hat y\\rVert}
+                                   {\\lVert y - \\bar y\\rVert}\\right)
     \\,\\%, \\qquad
     \\mathrm{FPE} = V \\frac{1 + d/N}{1 - d/N}
 

@@ -90,7 +90,7 @@ def _plot(path: Path, result: FitResult, row: FitRow, *, y_unit: str) -> None:
     fig, axes = plt.subplots(2, 1, figsize=(12, 7), sharex=True)
     for ax, (name, e, v, fe, fv) in zip(axes, (
             ("one-step prediction", yp_e, yp_v, row.train.fit_1step, row.test.fit_1step),
-            ("simulation", ys_e, ys_v, row.train.fit_sim, row.test.fit_sim))):
+            ("simulation", ys_e, ys_v, row.train.fit_sim, row.test.fit_sim)), strict=True):
         ax.plot(t, d.y, color="0.3", lw=0.8, label="measured")
         ax.plot(t[:k], e, color="C0", lw=0.8, label=f"{name}, train (fit {fe:.1f} %)")
         ax.plot(t[k:], v, color="C1", lw=0.8, label=f"{name}, test (fit {fv:.1f} %)")

@@ -80,7 +80,8 @@ def subspace_data(u: np.ndarray, y: np.ndarray, *, horizon: int = 15) -> Subspac
     Z = np.vstack([Wp, Uf])
     L, *_ = np.linalg.lstsq(Z.T, Yf.T, rcond=None)   # Yf ≈ Lᵀ Z
     Lw = L[:2 * i].T
-    O = Lw @ Wp
+    # O: the oblique projection, named as in the docstring and the N4SID literature
+    O = Lw @ Wp  # noqa: E741
     U, s, Vt = np.linalg.svd(O, full_matrices=False)
     return SubspaceData(U=U, s=s, Vt=Vt, u=u, y=y, horizon=i)
 

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 from scipy.signal import lfilter
 
-#: a known stable second-order system: A = 1 − 1.5 q⁻¹ + 0.7 q⁻², B = q⁻¹ + 0.5 q⁻², C = 1 − 0.5 q⁻¹ + 0.2 q⁻²
+#: a known stable second-order system:
+#: A = 1 − 1.5 q⁻¹ + 0.7 q⁻², B = q⁻¹ + 0.5 q⁻², C = 1 − 0.5 q⁻¹ + 0.2 q⁻²
 A_TRUE = np.array([1.0, -1.5, 0.7])
 B_TRUE = np.array([0.0, 1.0, 0.5])
 C_TRUE = np.array([1.0, -0.5, 0.2])

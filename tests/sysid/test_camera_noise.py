@@ -6,8 +6,13 @@ import numpy as np
 import pytest
 
 from fusion_svc.errors import ConfigError
-from fusion_svc.sysid.camera_noise import (block_variance, fit_white_gm, gm_mean_factor,
-                                           load_static_noise, tracker_accepted)
+from fusion_svc.sysid.camera_noise import (
+    block_variance,
+    fit_white_gm,
+    gm_mean_factor,
+    load_static_noise,
+    tracker_accepted,
+)
 from tests.conftest import shared_data
 
 
@@ -39,7 +44,8 @@ def test_block_variance_of_white_noise_falls_as_one_over_n():
 
 def test_fit_recovers_white_plus_gauss_markov():
     dt = 1 / 30
-    x = _gm(30000, 10.0, 2.0, dt, 1) + math.sqrt(30.0) * np.random.default_rng(2).standard_normal(30000)
+    x = (_gm(30000, 10.0, 2.0, dt, 1)
+         + math.sqrt(30.0) * np.random.default_rng(2).standard_normal(30000))
     fit = fit_white_gm(x, dt_s=dt)
     assert fit.white_var == pytest.approx(30.0, rel=0.1)
     assert fit.slow_var == pytest.approx(10.0, rel=0.3)

@@ -50,8 +50,8 @@ def test_design_run_fit_end_to_end(tmp_path, capsys):
                  "--out", str(exp)]) == 0
     fit = tmp_path / "fit"
     assert main(["sysid", "fit", "--input", str(exp / "input.csv"), "--output",
-                 str(exp / "output.csv"), "--ts", "0.048", "--orders", "2", "3", "--structure", "ss", "armax", "arx",
-                 "--no-plots", "--out", str(fit)]) == 0
+                 str(exp / "output.csv"), "--ts", "0.048", "--orders", "2", "3",
+                 "--structure", "ss", "armax", "arx", "--no-plots", "--out", str(fit)]) == 0
     doc = json.loads((fit / "fit.json").read_text())
     assert doc["ts"] == 0.048 and doc["split"] == 0.6
     assert {(m["structure"], m["order"]) for m in doc["models"]} == {

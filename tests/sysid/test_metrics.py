@@ -82,6 +82,7 @@ def test_motion_agreement_checks_its_input():
     with pytest.raises(ValueError, match="start must be in 0..39, found 40"):
         motion_agreement(PUBLISHED, np.zeros(40), np.zeros(40), start=40)
     from dataclasses import replace
+
     from fusion_svc.model import DeadBandSaturation
     hammerstein = replace(PUBLISHED, input_nonlinearity=DeadBandSaturation(60.0, 190.0, 0.0))
     with pytest.raises(ValueError, match="input nonlinearity"):

@@ -1,6 +1,5 @@
 """The real 2015 testbed data (../shared/data/srs2015/ident); skipped when absent."""
 
-import numpy as np
 import pytest
 
 from fusion_svc.sysid.data import read_column

@@ -6,8 +6,13 @@ import pytest
 from fusion_svc.model import PUBLISHED
 from fusion_svc.sim.plant import BladderPlant, Valve
 from fusion_svc.sysid.fit import fit_table
-from fusion_svc.sysid.run import (FUSED_NOISE_MM, plant_only, predict_travel, replay_check,
-                                  save_recording)
+from fusion_svc.sysid.run import (
+    FUSED_NOISE_MM,
+    plant_only,
+    predict_travel,
+    replay_check,
+    save_recording,
+)
 from fusion_svc.sysid.signals import SignalSpec, design
 
 
