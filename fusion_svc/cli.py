@@ -35,8 +35,10 @@ log = logging.getLogger("fusion_svc")
 #: sub-command → (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "up": ("fusion_svc.supervisor", "start the whole set (actuator, central, both trackers)"),
-    "demo": ("fusion_svc.demo", "run the set on the simulated testbed with a scripted reference "
-                                "and write a report"),
+    "demo": (
+        "fusion_svc.demo",
+        "run the set on the simulated testbed with a scripted reference and write a report",
+    ),
     "tracker": ("fusion_svc.local_tracker.loop", "run one camera's tracker process"),
     "central": ("fusion_svc.central.loop", "run the fusion + LQG control process"),
     "actuator": ("fusion_svc.actuator.loop", "run the valve actuator process"),
@@ -46,8 +48,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "record": ("fusion_svc.record", "record every frame seen on the taps to a file"),
     "replay": ("fusion_svc.record", "write a recording's frames back onto pipes"),
     "export": ("fusion_svc.record", "export a recording to CSV files"),
-    "calibrate": ("fusion_svc.local_tracker.calibrate",
-                  "fit the Xbox→v2 depth mapping from a recording and write it to a config"),
+    "calibrate": (
+        "fusion_svc.local_tracker.calibrate",
+        "fit the Xbox→v2 depth mapping from a recording and write it to a config",
+    ),
     "sim": ("fusion_svc.sim.cli", "simulated-testbed tools (dump-fakenect)"),
     "sysid": ("fusion_svc.sysid.cli", "system identification: design, run, fit"),
     "bench": ("fusion_svc.bench", "benchmarks that write JSON"),
@@ -56,7 +60,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
 
 def build_parser(argv: list[str]) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="fusion-svc", description="Vision-guided soft-robot head positioning.")
+        prog="fusion-svc", description="Vision-guided soft-robot head positioning."
+    )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     # import only the chosen command's module: `--help` stays fast, and one broken optional
     # dependency does not take the other commands down
@@ -72,6 +77,7 @@ def build_parser(argv: list[str]) -> argparse.ArgumentParser:
 
 def _takes_name(mod: object) -> bool:
     import inspect
+
     return len(inspect.signature(mod.add_arguments).parameters) >= 2  # type: ignore[attr-defined]
 
 
@@ -84,6 +90,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if not logging.getLogger().handlers:
         from .proc import setup_logging
+
         setup_logging(args.command, verbose=getattr(args, "verbose", False))
     try:
         return int(args._run(args) or 0)

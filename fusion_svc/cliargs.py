@@ -27,9 +27,15 @@ def add_common(p: argparse.ArgumentParser, *, fifo: bool = True, config: bool = 
         Add ``--config`` (default ``$FUSION_SVC_CONFIG``, else the built-in defaults).
     """
     if fifo:
-        p.add_argument("--fifo-dir", default=os.environ.get("FUSION_SVC_FIFO_DIR", "fifo"),
-                       help="pipe directory (default: ./fifo, or $FUSION_SVC_FIFO_DIR)")
+        p.add_argument(
+            "--fifo-dir",
+            default=os.environ.get("FUSION_SVC_FIFO_DIR", "fifo"),
+            help="pipe directory (default: ./fifo, or $FUSION_SVC_FIFO_DIR)",
+        )
     if config:
-        p.add_argument("--config", default=os.environ.get("FUSION_SVC_CONFIG"),
-                       help="TOML configuration file (default: built-in defaults)")
+        p.add_argument(
+            "--config",
+            default=os.environ.get("FUSION_SVC_CONFIG"),
+            help="TOML configuration file (default: built-in defaults)",
+        )
     p.add_argument("-v", "--verbose", action="store_true", help="debug logging")

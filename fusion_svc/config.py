@@ -29,8 +29,18 @@ from typing import Any, Mapping
 
 from .errors import ConfigError
 
-__all__ = ["SENSORS", "SensorConfig", "TrackerConfig", "CentralConfig", "ActuatorConfig",
-           "SimConfig", "PipesConfig", "Config", "load_config", "config_from_dict"]
+__all__ = [
+    "SENSORS",
+    "SensorConfig",
+    "TrackerConfig",
+    "CentralConfig",
+    "ActuatorConfig",
+    "SimConfig",
+    "PipesConfig",
+    "Config",
+    "load_config",
+    "config_from_dict",
+]
 
 #: the two cameras, by their frame/pipe name
 SENSORS = ("xbox360", "kinect_v2")
@@ -47,8 +57,12 @@ def _slow_taus(cfg: Any, section: str, var_key: str, tau_key: str) -> None:
     var, tau = getattr(cfg, var_key), getattr(cfg, tau_key)
     for k, v in tau.items():
         _check(k in SENSORS and v > 0, f"{section}.{tau_key}.{k}", "a sensor and > 0 s", v)
-    _check(set(var) == set(tau), f"{section}.{tau_key}",
-           f"the sensors of {section}.{var_key} ({sorted(var)})", sorted(tau))
+    _check(
+        set(var) == set(tau),
+        f"{section}.{tau_key}",
+        f"the sensors of {section}.{var_key} ({sorted(var)})",
+        sorted(tau),
+    )
     for k in (var_key, tau_key):
         object.__setattr__(cfg, k, MappingProxyType(dict(getattr(cfg, k))))
 
@@ -75,18 +89,24 @@ class SensorConfig:
     def __post_init__(self) -> None:
         _check(self.R_mm2 > 0, "R_mm2", "> 0 mm²", self.R_mm2)
         _check(self.depth_scale > 0, "depth_scale", "> 0", self.depth_scale)
-        _check(16 <= self.width <= 8192 and 16 <= self.height <= 8192, "width/height",
-               "16..8192 px", (self.width, self.height))
+        _check(
+            16 <= self.width <= 8192 and 16 <= self.height <= 8192,
+            "width/height",
+            "16..8192 px",
+            (self.width, self.height),
+        )
         _check(0 < self.fps <= 240, "fps", "0 < fps <= 240 Hz", self.fps)
 
 
 def _default_sensors() -> dict[str, SensorConfig]:
     return {
-        "xbox360": SensorConfig(R_mm2=70.0, width=640, height=480,
-                                face_cascade="haarcascade_frontalface_alt2.xml"),
+        "xbox360": SensorConfig(
+            R_mm2=70.0, width=640, height=480, face_cascade="haarcascade_frontalface_alt2.xml"
+        ),
         # v2 colour is 1920×1080; the tracker works on it downscaled to 960×540
-        "kinect_v2": SensorConfig(R_mm2=60.0, width=960, height=540,
-                                  face_cascade="haarcascade_frontalface_alt.xml"),
+        "kinect_v2": SensorConfig(
+            R_mm2=60.0, width=960, height=540, face_cascade="haarcascade_frontalface_alt.xml"
+        ),
     }
 
 
@@ -133,21 +153,38 @@ class TrackerConfig:
     def __post_init__(self) -> None:
         _check(self.sigma_a2 > 0, "tracker.sigma_a2", "> 0", self.sigma_a2)
         _check(1.0 <= self.downsample <= 8.0, "tracker.downsample", "1..8", self.downsample)
-        _check(1.0 < self.scale_factor <= 2.0, "tracker.scale_factor", "1 < s <= 2",
-               self.scale_factor)
+        _check(
+            1.0 < self.scale_factor <= 2.0, "tracker.scale_factor", "1 < s <= 2", self.scale_factor
+        )
         _check(0 <= self.min_neighbors <= 50, "tracker.min_neighbors", "0..50", self.min_neighbors)
         _check(self.depth_window_px >= 1, "tracker.depth_window_px", ">= 1", self.depth_window_px)
-        _check(0 <= self.depth_min_mm < self.depth_max_mm, "tracker.depth_min_mm/depth_max_mm",
-               "0 <= min < max", (self.depth_min_mm, self.depth_max_mm))
+        _check(
+            0 <= self.depth_min_mm < self.depth_max_mm,
+            "tracker.depth_min_mm/depth_max_mm",
+            "0 <= min < max",
+            (self.depth_min_mm, self.depth_max_mm),
+        )
         _check(self.warmup_s >= 0, "tracker.warmup_s", ">= 0 s", self.warmup_s)
         _check(self.lost_after_s > 0, "tracker.lost_after_s", "> 0 s", self.lost_after_s)
-        _check(1.0 < self.roi_scale_factor <= 2.0, "tracker.roi_scale_factor", "1 < s <= 2",
-               self.roi_scale_factor)
-        _check(0 <= self.roi_min_neighbors <= 50, "tracker.roi_min_neighbors", "0..50",
-               self.roi_min_neighbors)
+        _check(
+            1.0 < self.roi_scale_factor <= 2.0,
+            "tracker.roi_scale_factor",
+            "1 < s <= 2",
+            self.roi_scale_factor,
+        )
+        _check(
+            0 <= self.roi_min_neighbors <= 50,
+            "tracker.roi_min_neighbors",
+            "0..50",
+            self.roi_min_neighbors,
+        )
         _check(self.gate_nis >= 0, "tracker.gate_nis", ">= 0 (0: no gate)", self.gate_nis)
-        _check(self.detector in ("auto", "cpu", "opencl", "cuda"), "tracker.detector",
-               "'auto', 'cpu', 'opencl' or 'cuda'", self.detector)
+        _check(
+            self.detector in ("auto", "cpu", "opencl", "cuda"),
+            "tracker.detector",
+            "'auto', 'cpu', 'opencl' or 'cuda'",
+            self.detector,
+        )
         for name in self.sensors:
             _check(name in SENSORS, "tracker.sensors", f"names in {SENSORS}", name)
         object.__setattr__(self, "sensors", MappingProxyType(dict(self.sensors)))  # read-only
@@ -211,31 +248,64 @@ class CentralConfig:
     disagreement_level_mm: float = 4.0
 
     def __post_init__(self) -> None:
-        for k in ("fusion_q_quiet", "fusion_q_move", "fusion_tau_quiet_s", "fusion_tau_move_s",
-                  "noise_window_s", "disagreement_bias_mm", "disagreement_h"):
+        for k in (
+            "fusion_q_quiet",
+            "fusion_q_move",
+            "fusion_tau_quiet_s",
+            "fusion_tau_move_s",
+            "noise_window_s",
+            "disagreement_bias_mm",
+            "disagreement_h",
+        ):
             _check(getattr(self, k) > 0, f"central.{k}", "> 0", getattr(self, k))
-        _check(self.disagreement_h_fast >= 0, "central.disagreement_h_fast", ">= 0 (0: off)",
-               self.disagreement_h_fast)
-        _check(0 <= self.disagreement_window_s <= 600, "central.disagreement_window_s",
-               "0..600 s (0: the CUSUM tests)", self.disagreement_window_s)
-        _check(self.disagreement_level_mm > 0, "central.disagreement_level_mm", "> 0 mm",
-               self.disagreement_level_mm)
-        _check(self.fusion_q_quiet < self.fusion_q_move, "central.fusion_q_quiet",
-               f"< central.fusion_q_move ({self.fusion_q_move!r})", self.fusion_q_quiet)
-        _check(100 <= self.op_depth_mm <= 4000, "central.op_depth_mm", "100..4000 mm",
-               self.op_depth_mm)
-        _check(-1000 <= self.op_current_mA <= 1000, "central.op_current_mA", "-1000..1000 mA",
-               self.op_current_mA)
+        _check(
+            self.disagreement_h_fast >= 0,
+            "central.disagreement_h_fast",
+            ">= 0 (0: off)",
+            self.disagreement_h_fast,
+        )
+        _check(
+            0 <= self.disagreement_window_s <= 600,
+            "central.disagreement_window_s",
+            "0..600 s (0: the CUSUM tests)",
+            self.disagreement_window_s,
+        )
+        _check(
+            self.disagreement_level_mm > 0,
+            "central.disagreement_level_mm",
+            "> 0 mm",
+            self.disagreement_level_mm,
+        )
+        _check(
+            self.fusion_q_quiet < self.fusion_q_move,
+            "central.fusion_q_quiet",
+            f"< central.fusion_q_move ({self.fusion_q_move!r})",
+            self.fusion_q_quiet,
+        )
+        _check(
+            100 <= self.op_depth_mm <= 4000, "central.op_depth_mm", "100..4000 mm", self.op_depth_mm
+        )
+        _check(
+            -1000 <= self.op_current_mA <= 1000,
+            "central.op_current_mA",
+            "-1000..1000 mA",
+            self.op_current_mA,
+        )
         _check(0.001 <= self.ts_s <= 1.0, "central.ts_s", "0.001..1 s", self.ts_s)
-        _check(self.sensor_timeout_s > 0, "central.sensor_timeout_s", "> 0 s",
-               self.sensor_timeout_s)
+        _check(
+            self.sensor_timeout_s > 0, "central.sensor_timeout_s", "> 0 s", self.sensor_timeout_s
+        )
         for k in ("lqr_q", "lqr_r", "kf_q", "kf_r"):
             v = getattr(self, k)
             _check(v > 0, f"central.{k}", "> 0", v)
         _check(self.ref_mm >= 0, "central.ref_mm", ">= 0 mm", self.ref_mm)
         for k, v in self.fusion_slow_var_mm2.items():
-            _check(k in SENSORS and v > 0, f"central.fusion_slow_var_mm2.{k}",
-                   "a sensor and > 0 mm²", v)
+            _check(
+                k in SENSORS and v > 0,
+                f"central.fusion_slow_var_mm2.{k}",
+                "a sensor and > 0 mm²",
+                v,
+            )
         _slow_taus(self, "central", "fusion_slow_var_mm2", "fusion_slow_tau_s")
 
 
@@ -259,14 +329,19 @@ class ActuatorConfig:
     myrio_port: int = 5005
 
     def __post_init__(self) -> None:
-        _check(self.backend in ("sim", "myrio"), "actuator.backend", "'sim' or 'myrio'",
-               self.backend)
-        _check(0.01 <= self.watchdog_s <= 10, "actuator.watchdog_s", "0.01..10 s",
-               self.watchdog_s)
-        _check(0 < self.max_inlet_mA <= 1000, "actuator.max_inlet_mA", "0..1000 mA",
-               self.max_inlet_mA)
-        _check(0 < self.max_outlet_mA <= 1000, "actuator.max_outlet_mA", "0..1000 mA",
-               self.max_outlet_mA)
+        _check(
+            self.backend in ("sim", "myrio"), "actuator.backend", "'sim' or 'myrio'", self.backend
+        )
+        _check(0.01 <= self.watchdog_s <= 10, "actuator.watchdog_s", "0.01..10 s", self.watchdog_s)
+        _check(
+            0 < self.max_inlet_mA <= 1000, "actuator.max_inlet_mA", "0..1000 mA", self.max_inlet_mA
+        )
+        _check(
+            0 < self.max_outlet_mA <= 1000,
+            "actuator.max_outlet_mA",
+            "0..1000 mA",
+            self.max_outlet_mA,
+        )
         _check(0.001 <= self.ts_s <= 1.0, "actuator.ts_s", "0.001..1 s", self.ts_s)
 
 
@@ -295,7 +370,8 @@ class SimConfig:
     saturation_mA: float = 190.0
     travel_mm: float = 80.0
     noise_var_mm2: Mapping[str, float] = field(
-        default_factory=lambda: {"xbox360": 22.7, "kinect_v2": 11.5})
+        default_factory=lambda: {"xbox360": 22.7, "kinect_v2": 11.5}
+    )
     noise_slow_var_mm2: Mapping[str, float] = field(default_factory=dict)
     noise_slow_tau_s: Mapping[str, float] = field(default_factory=dict)
     dropout_prob: float = 0.01
@@ -305,19 +381,30 @@ class SimConfig:
 
     def __post_init__(self) -> None:
         _check(100 <= self.rest_mm <= 4000, "sim.rest_mm", "100..4000 mm", self.rest_mm)
-        _check(0 <= self.dead_band_mA < self.saturation_mA, "sim.dead_band_mA/saturation_mA",
-               "0 <= dead band < saturation", (self.dead_band_mA, self.saturation_mA))
-        _check(self.dead_band_mA <= self.rest_current_mA <= self.saturation_mA,
-               "sim.rest_current_mA", "between dead band and saturation", self.rest_current_mA)
+        _check(
+            0 <= self.dead_band_mA < self.saturation_mA,
+            "sim.dead_band_mA/saturation_mA",
+            "0 <= dead band < saturation",
+            (self.dead_band_mA, self.saturation_mA),
+        )
+        _check(
+            self.dead_band_mA <= self.rest_current_mA <= self.saturation_mA,
+            "sim.rest_current_mA",
+            "between dead band and saturation",
+            self.rest_current_mA,
+        )
         _check(self.travel_mm > 0, "sim.travel_mm", "> 0 mm", self.travel_mm)
         _check(0 <= self.dropout_prob < 1, "sim.dropout_prob", "0 <= p < 1", self.dropout_prob)
         for k, v in self.noise_var_mm2.items():
             _check(k in SENSORS and v >= 0, f"sim.noise_var_mm2.{k}", "a sensor and >= 0", v)
         object.__setattr__(self, "noise_var_mm2", MappingProxyType(dict(self.noise_var_mm2)))
         for k, v in self.noise_slow_var_mm2.items():
-            _check(k in SENSORS and 0 < v <= self.noise_var_mm2.get(k, 0.0),
-                   f"sim.noise_slow_var_mm2.{k}", f"a sensor and 0 < var <= sim.noise_var_mm2"
-                   f" ({self.noise_var_mm2.get(k)!r})", v)
+            _check(
+                k in SENSORS and 0 < v <= self.noise_var_mm2.get(k, 0.0),
+                f"sim.noise_slow_var_mm2.{k}",
+                f"a sensor and 0 < var <= sim.noise_var_mm2 ({self.noise_var_mm2.get(k)!r})",
+                v,
+            )
         _slow_taus(self, "sim", "noise_slow_var_mm2", "noise_slow_tau_s")
 
 
@@ -339,6 +426,7 @@ class Config:
 
 # ---------------------------------------------------------------- loading
 
+
 def _coerce(key: str, tp: Any, value: Any, default: Any) -> Any:
     origin = typing.get_origin(tp)
     if dataclasses.is_dataclass(tp):
@@ -351,8 +439,9 @@ def _coerce(key: str, tp: Any, value: Any, default: Any) -> Any:
             out[k] = _coerce(f"{key}.{k}", vtype, v, (default or {}).get(k))
         return out
     if tp is float:
-        _check(isinstance(value, (int, float)) and not isinstance(value, bool), key, "a number",
-               value)
+        _check(
+            isinstance(value, (int, float)) and not isinstance(value, bool), key, "a number", value
+        )
         _check(math.isfinite(value), key, "a finite number", value)
         return float(value)
     if tp is int:

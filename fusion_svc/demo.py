@@ -42,8 +42,13 @@ def reference_script(duration_s: float, *, raise_mm: float = 10.0) -> str:
 def add_arguments(p: argparse.ArgumentParser) -> None:
     add_common(p)
     p.set_defaults(fifo_dir=None)
-    p.add_argument("--duration", type=float, default=60.0, metavar="S",
-                   help="length of the run, s (default 60; at least 30)")
+    p.add_argument(
+        "--duration",
+        type=float,
+        default=60.0,
+        metavar="S",
+        help="length of the run, s (default 60; at least 30)",
+    )
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     p.add_argument("--raise-mm", type=float, default=10.0, help="size of the scripted raise")
 
@@ -104,14 +109,24 @@ def run(args: argparse.Namespace) -> int:
     rec_path = out / "run.msgpack"
     rec_path.unlink(missing_ok=True)
     recorder = Recorder(fifo, rec_path).start()
-    specs = default_specs(str(fifo), config=args.config, sim=True, central_args=(
-        "--ref-mm", f"{cfg.sim.rest_mm:g}",
-        "--ref-script", reference_script(args.duration, raise_mm=args.raise_mm)))
+    specs = default_specs(
+        str(fifo),
+        config=args.config,
+        sim=True,
+        central_args=(
+            "--ref-mm",
+            f"{cfg.sim.rest_mm:g}",
+            "--ref-script",
+            reference_script(args.duration, raise_mm=args.raise_mm),
+        ),
+    )
     sampler = _ProcessSampler()
-    sup = Supervisor(specs, fifo_dir=fifo, duration_s=args.duration, log_dir=out / "logs",
-                     on_tick=sampler)
-    log.info("demo: %.0f s on the simulated testbed; pipes in %s; writing %s", args.duration,
-             fifo, out)
+    sup = Supervisor(
+        specs, fifo_dir=fifo, duration_s=args.duration, log_dir=out / "logs", on_tick=sampler
+    )
+    log.info(
+        "demo: %.0f s on the simulated testbed; pipes in %s; writing %s", args.duration, fifo, out
+    )
     try:
         code = sup.run()
     finally:
@@ -130,8 +145,11 @@ def run(args: argparse.Namespace) -> int:
     report["records"] = recorder.records
     report["exit_code"] = code
     (out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
-    plot_report(series, str(out / "report.png"),
-                title=f"fusion-svc demo ({args.duration:.0f} s, simulated testbed)")
+    plot_report(
+        series,
+        str(out / "report.png"),
+        title=f"fusion-svc demo ({args.duration:.0f} s, simulated testbed)",
+    )
     if own_fifo:
         shutil.rmtree(fifo, ignore_errors=True)
     print(json.dumps(report, indent=2))

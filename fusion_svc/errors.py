@@ -1,7 +1,14 @@
 """The project's small exception family and its process exit codes."""
 
-__all__ = ["FrameError", "ConfigError", "DeviceError", "PipeError",
-           "EXIT_OK", "EXIT_FAILURE", "EXIT_CONFIG"]
+__all__ = [
+    "FrameError",
+    "ConfigError",
+    "DeviceError",
+    "PipeError",
+    "EXIT_OK",
+    "EXIT_FAILURE",
+    "EXIT_CONFIG",
+]
 
 #: clean stop
 EXIT_OK = 0

@@ -24,8 +24,16 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["RAW_A", "RAW_B", "RAW11_INVALID", "MAX_MM", "raw11_depth_mm", "mm_to_raw11",
-           "raw11_lut", "raw11_to_mm"]
+__all__ = [
+    "RAW_A",
+    "RAW_B",
+    "RAW11_INVALID",
+    "MAX_MM",
+    "raw11_depth_mm",
+    "mm_to_raw11",
+    "raw11_lut",
+    "raw11_to_mm",
+]
 
 #: model slope a (per raw unit, in 1/m)
 RAW_A = -0.0030711016

@@ -38,8 +38,14 @@ import numpy as np
 
 from .errors import ConfigError
 
-__all__ = ["LinearModel", "DeadBandSaturation", "PUBLISHED", "load_model", "save_model",
-           "MODEL_FORMAT"]
+__all__ = [
+    "LinearModel",
+    "DeadBandSaturation",
+    "PUBLISHED",
+    "load_model",
+    "save_model",
+    "MODEL_FORMAT",
+]
 
 #: the ``format`` key of a model file this module writes
 MODEL_FORMAT = "fusion-svc model 1"
@@ -66,19 +72,25 @@ class DeadBandSaturation:
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.dead_band_mA) and self.dead_band_mA >= 0.0):
-            raise ConfigError(f"dead_band_mA: expected a finite number >= 0, "
-                              f"found {self.dead_band_mA!r}")
+            raise ConfigError(
+                f"dead_band_mA: expected a finite number >= 0, found {self.dead_band_mA!r}"
+            )
         if not (math.isfinite(self.saturation_mA) and self.saturation_mA > self.dead_band_mA):
-            raise ConfigError(f"saturation_mA: expected a number > dead_band_mA "
-                              f"({self.dead_band_mA}), found {self.saturation_mA!r}")
+            raise ConfigError(
+                f"saturation_mA: expected a number > dead_band_mA "
+                f"({self.dead_band_mA}), found {self.saturation_mA!r}"
+            )
         if not 0.0 <= self.jump <= 1.0:
             raise ConfigError(f"jump: expected a number in [0, 1], found {self.jump!r}")
 
     def apply(self, u: np.ndarray | float) -> np.ndarray:
         """``v = f(u)`` elementwise, mA."""
         u = np.asarray(u, dtype=float)
-        inlet = np.where(u < self.dead_band_mA, 0.0,
-                         np.minimum(u, self.saturation_mA) - self.jump * self.dead_band_mA)
+        inlet = np.where(
+            u < self.dead_band_mA,
+            0.0,
+            np.minimum(u, self.saturation_mA) - self.jump * self.dead_band_mA,
+        )
         return np.where(u >= 0.0, inlet, np.maximum(u, -self.saturation_mA))
 
     def inverse(self, v: np.ndarray | float) -> np.ndarray:
@@ -167,10 +179,10 @@ def _matrix(data: dict, key: str, shape: tuple[int | None, int | None], path: Pa
     try:
         m = np.array(data[key], dtype=float, ndmin=2)
     except (TypeError, ValueError):
-        raise ConfigError(f"{path}: {key}: expected a matrix of numbers, "
-                          f"found {data[key]!r}") from None
-    if m.ndim != 2 or any(s is not None and s != f
-                          for s, f in zip(shape, m.shape, strict=True)):
+        raise ConfigError(
+            f"{path}: {key}: expected a matrix of numbers, found {data[key]!r}"
+        ) from None
+    if m.ndim != 2 or any(s is not None and s != f for s, f in zip(shape, m.shape, strict=True)):
         raise ConfigError(f"{path}: {key}: expected shape {shape}, found {m.shape}")
     if not np.all(np.isfinite(m)):
         raise ConfigError(f"{path}: {key}: expected finite numbers, found {m.tolist()}")
@@ -221,21 +233,31 @@ def load_model(path: str | os.PathLike) -> LinearModel:
     nonlinearity = None
     if nl is not None:
         if nl.get("kind") != "dead_band_saturation":
-            raise ConfigError(f"{p}: input_nonlinearity.kind: expected 'dead_band_saturation', "
-                              f"found {nl.get('kind')!r}")
+            raise ConfigError(
+                f"{p}: input_nonlinearity.kind: expected 'dead_band_saturation', "
+                f"found {nl.get('kind')!r}"
+            )
         try:
             nonlinearity = DeadBandSaturation(
                 dead_band_mA=_number(nl, "dead_band_mA", None, p),
                 saturation_mA=_number(nl, "saturation_mA", None, p),
-                jump=_number(nl, "jump", 0.0, p))
+                jump=_number(nl, "jump", 0.0, p),
+            )
         except (ConfigError, TypeError) as exc:
             raise ConfigError(f"{p}: input_nonlinearity: {exc}") from None
     return LinearModel(
-        A=A, B=B, C=C, ts=ts, K=K, D=_number(data, "D", 0.0, p) * s,
+        A=A,
+        B=B,
+        C=C,
+        ts=ts,
+        K=K,
+        D=_number(data, "D", 0.0, p) * s,
         noise_var=None if noise_var is None else noise_var * s * s,
         u_offset_mA=_number(data, "u_offset_mA", 0.0, p),
         y_offset_m=_number(data, "y_offset", 0.0, p) * s,
-        source=str(data.get("source", "")), input_nonlinearity=nonlinearity)
+        source=str(data.get("source", "")),
+        input_nonlinearity=nonlinearity,
+    )
 
 
 def _toml_value(v: Any) -> str:
@@ -246,8 +268,9 @@ def _toml_value(v: Any) -> str:
     return repr(float(v))
 
 
-def save_model(path: str | os.PathLike, model: LinearModel, *,
-               extra: dict[str, Any] | None = None) -> Path:
+def save_model(
+    path: str | os.PathLike, model: LinearModel, *, extra: dict[str, Any] | None = None
+) -> Path:
     """Write ``model`` to ``path`` as TOML (units: y in metres, u in mA); returns the path.
 
     ``extra`` adds top-level scalar keys (e.g. ``structure``, ``order``, ``fit_sim_test``).
@@ -258,30 +281,43 @@ def save_model(path: str | os.PathLike, model: LinearModel, *,
     lines = [f"format = {_toml_value(MODEL_FORMAT)}", f"source = {_toml_value(model.source)}"]
     for key, value in (extra or {}).items():
         lines.append(f"{key} = {_toml_value(value) if not isinstance(value, int) else value}")
-    lines += [f"ts = {_toml_value(model.ts)}",
-              f"A = {_toml_value(model.A.tolist())}",
-              f"B = {_toml_value(model.B.tolist())}",
-              f"C = {_toml_value(model.C.tolist())}",
-              f"D = {_toml_value(model.D)}"]
+    lines += [
+        f"ts = {_toml_value(model.ts)}",
+        f"A = {_toml_value(model.A.tolist())}",
+        f"B = {_toml_value(model.B.tolist())}",
+        f"C = {_toml_value(model.C.tolist())}",
+        f"D = {_toml_value(model.D)}",
+    ]
     if model.K is not None:
         lines.append(f"K = {_toml_value(model.K.tolist())}")
     if model.noise_var is not None:
         lines.append(f"noise_var = {_toml_value(model.noise_var)}  # m^2")
-    lines += [f"u_offset_mA = {_toml_value(model.u_offset_mA)}",
-              f"y_offset = {_toml_value(model.y_offset_m)}  # m",
-              "", "[units]", 'y = "m"', 'u = "mA"', 'ts = "s"']
+    lines += [
+        f"u_offset_mA = {_toml_value(model.u_offset_mA)}",
+        f"y_offset = {_toml_value(model.y_offset_m)}  # m",
+        "",
+        "[units]",
+        'y = "m"',
+        'u = "mA"',
+        'ts = "s"',
+    ]
     nl = model.input_nonlinearity
     if nl is not None:
         v_pts, u_pts = nl.inverse_breakpoints()
-        lines += ["", "# v = f(u): 0 below dead_band_mA, else min(u, saturation_mA) - "
-                      "jump*dead_band_mA", "[input_nonlinearity]",
-                  'kind = "dead_band_saturation"',
-                  f"dead_band_mA = {_toml_value(nl.dead_band_mA)}",
-                  f"saturation_mA = {_toml_value(nl.saturation_mA)}",
-                  f"jump = {_toml_value(nl.jump)}",
-                  "", "# u = f^-1(v) for v > 0: interpolate linearly; v <= 0 gives u = v",
-                  "[input_nonlinearity.inverse]",
-                  f"v_mA = {_toml_value(v_pts)}", f"u_mA = {_toml_value(u_pts)}"]
+        lines += [
+            "",
+            "# v = f(u): 0 below dead_band_mA, else min(u, saturation_mA) - jump*dead_band_mA",
+            "[input_nonlinearity]",
+            'kind = "dead_band_saturation"',
+            f"dead_band_mA = {_toml_value(nl.dead_band_mA)}",
+            f"saturation_mA = {_toml_value(nl.saturation_mA)}",
+            f"jump = {_toml_value(nl.jump)}",
+            "",
+            "# u = f^-1(v) for v > 0: interpolate linearly; v <= 0 gives u = v",
+            "[input_nonlinearity.inverse]",
+            f"v_mA = {_toml_value(v_pts)}",
+            f"u_mA = {_toml_value(u_pts)}",
+        ]
     p.parent.mkdir(parents=True, exist_ok=True)
     p.write_text("\n".join(lines) + "\n", encoding="utf-8")
     return p

@@ -34,8 +34,18 @@ from typing import Any
 from . import wire
 from .errors import PipeError
 
-__all__ = ["PIPE_CAPACITY", "pipe_path", "tap_path", "ensure_dir", "ensure_fifo", "check_path",
-           "FifoReader", "FifoWriter", "TapWriter", "TapReader"]
+__all__ = [
+    "PIPE_CAPACITY",
+    "pipe_path",
+    "tap_path",
+    "ensure_dir",
+    "ensure_fifo",
+    "check_path",
+    "FifoReader",
+    "FifoWriter",
+    "TapWriter",
+    "TapReader",
+]
 
 log = logging.getLogger(__name__)
 
@@ -80,21 +90,30 @@ def check_path(path: str | os.PathLike, *, kind: str) -> os.stat_result:
         raise PipeError(f"{p}: is a symlink; refusing it (expected a real {kind})")
     want = stat.S_ISFIFO if kind == "fifo" else stat.S_ISDIR
     if not want(st.st_mode):
-        raise PipeError(f"{p}: expected a {'FIFO' if kind == 'fifo' else 'directory'}, "
-                        f"found {_describe(st.st_mode)}")
+        raise PipeError(
+            f"{p}: expected a {'FIFO' if kind == 'fifo' else 'directory'}, "
+            f"found {_describe(st.st_mode)}"
+        )
     if st.st_uid != os.geteuid():
-        raise PipeError(f"{p}: owned by uid {st.st_uid}, expected uid {os.geteuid()} "
-                        f"(this process's user)")
+        raise PipeError(
+            f"{p}: owned by uid {st.st_uid}, expected uid {os.geteuid()} (this process's user)"
+        )
     if st.st_mode & stat.S_IWOTH:
-        raise PipeError(f"{p}: writable by others (mode {stat.S_IMODE(st.st_mode):04o}); "
-                        f"expected no 'o+w'")
+        raise PipeError(
+            f"{p}: writable by others (mode {stat.S_IMODE(st.st_mode):04o}); expected no 'o+w'"
+        )
     return st
 
 
 def _describe(mode: int) -> str:
-    for test, name in ((stat.S_ISREG, "a regular file"), (stat.S_ISDIR, "a directory"),
-                       (stat.S_ISFIFO, "a FIFO"), (stat.S_ISSOCK, "a socket"),
-                       (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device")):
+    for test, name in (
+        (stat.S_ISREG, "a regular file"),
+        (stat.S_ISDIR, "a directory"),
+        (stat.S_ISFIFO, "a FIFO"),
+        (stat.S_ISSOCK, "a socket"),
+        (stat.S_ISCHR, "a character device"),
+        (stat.S_ISBLK, "a block device"),
+    ):
         if test(mode):
             return name
     return f"mode {mode:o}"
@@ -190,7 +209,7 @@ class FifoReader:
         # between them): a pipe whose shrink failed can hold more than max_buffer bytes
         step = self.decoder.max_buffer - self.decoder.max_frame
         for i in range(0, max(len(data), 1), step):
-            self.decoder.feed(data[i:i + step])
+            self.decoder.feed(data[i : i + step])
             frames.extend(self.decoder.iter_frames())
         for f in frames:
             self._check_seq(f)
@@ -198,10 +217,14 @@ class FifoReader:
         if bad > self._last_bad:
             now = time.monotonic()
             if now - self._last_bad_log >= _BAD_LOG_EVERY_S:  # rate-limited: a broken writer
-                self._last_bad_log = now                      # must not flood the journal
-                log.warning("%s: %d bad frame(s) and %d garbage byte(s) so far; latest: %s",
-                            self.name, self.decoder.rejected, self.decoder.garbage_bytes,
-                            self.decoder.last_error)
+                self._last_bad_log = now  # must not flood the journal
+                log.warning(
+                    "%s: %d bad frame(s) and %d garbage byte(s) so far; latest: %s",
+                    self.name,
+                    self.decoder.rejected,
+                    self.decoder.garbage_bytes,
+                    self.decoder.last_error,
+                )
                 self._last_bad = bad
         return frames
 
@@ -215,10 +238,17 @@ class FifoReader:
             self.seq_gaps += seq - last - 1
             if not self._gap_logged:
                 self._gap_logged = True
-                log.warning("%s: frames %d..%d from %s never arrived. Is another process "
-                            "reading this pipe (e.g. `cat %s`)? Use `cat %s` instead: taps "
-                            "never take frames.", self.name, last + 1, seq - 1, src,
-                            self.path, self.path.parent / TAP_DIR / self.name)
+                log.warning(
+                    "%s: frames %d..%d from %s never arrived. Is another process "
+                    "reading this pipe (e.g. `cat %s`)? Use `cat %s` instead: taps "
+                    "never take frames.",
+                    self.name,
+                    last + 1,
+                    seq - 1,
+                    src,
+                    self.path,
+                    self.path.parent / TAP_DIR / self.name,
+                )
 
     def close(self) -> None:
         if self._fd >= 0:
@@ -276,8 +306,9 @@ class FifoWriter:
     sent, dropped (pipe full), unconnected (no reader yet / reader gone) : counters
     """
 
-    def __init__(self, path: str | os.PathLike, *, tap: bool = True,
-                 group: str | None = None) -> None:
+    def __init__(
+        self, path: str | os.PathLike, *, tap: bool = True, group: str | None = None
+    ) -> None:
         self.path = ensure_fifo(path, group=group)
         self.name = self.path.name
         self.tap = TapWriter(self.path.parent / TAP_DIR / self.name, group=group) if tap else None
@@ -349,8 +380,9 @@ class TapReader:
     dropped and counted in ``bad_lines``.
     """
 
-    def __init__(self, path: str | os.PathLike, *, max_line: int = 65536,
-                 group: str | None = None) -> None:
+    def __init__(
+        self, path: str | os.PathLike, *, max_line: int = 65536, group: str | None = None
+    ) -> None:
         self.path = ensure_fifo(path, group=group)
         self.name = self.path.name
         self._fd = os.open(self.path, os.O_RDWR | os.O_NONBLOCK | os.O_CLOEXEC)

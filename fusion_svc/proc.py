@@ -22,8 +22,10 @@ _PR_SET_PDEATHSIG = 1
 def setup_logging(name: str, *, verbose: bool = False) -> None:
     """Log to stderr (journald picks it up), one line per record, with the process name."""
     logging.basicConfig(
-        level=logging.DEBUG if verbose else logging.INFO, stream=sys.stderr,
-        format=f"%(asctime)s {name}[%(process)d] %(levelname)s %(name)s: %(message)s")
+        level=logging.DEBUG if verbose else logging.INFO,
+        stream=sys.stderr,
+        format=f"%(asctime)s {name}[%(process)d] %(levelname)s %(name)s: %(message)s",
+    )
 
 
 class Lifecycle:

@@ -53,8 +53,9 @@ class Recorder:
     group : pipe group (taps created ``0660``), as ``[pipes] group`` in the config
     """
 
-    def __init__(self, fifo_dir: str | Path, out: str | Path, *, world: bool = True,
-                 group: str | None = None) -> None:
+    def __init__(
+        self, fifo_dir: str | Path, out: str | Path, *, world: bool = True, group: str | None = None
+    ) -> None:
         self.taps = [TapReader(tap_path(fifo_dir, p), group=group) for p in PIPES]
         self.world = WorldReader(world_path(fifo_dir)) if world else None
         self._last_world_t: float | None = None
@@ -91,9 +92,11 @@ class Recorder:
 
     def start(self) -> Recorder:
         """Record in a background thread until :meth:`stop`."""
+
         def loop() -> None:
             while not self._stop.is_set():
                 self.poll(0.02)
+
         self._thread = threading.Thread(target=loop, name="recorder", daemon=True)
         self._thread.start()
         return self
@@ -117,6 +120,7 @@ class Recorder:
 
 # ---------------------------------------------------------------- commands
 
+
 def add_arguments(p: argparse.ArgumentParser, name: str) -> None:
     if name == "tap":
         add_common(p)
@@ -134,8 +138,13 @@ def add_arguments(p: argparse.ArgumentParser, name: str) -> None:
     elif name == "replay":
         add_common(p)
         p.add_argument("file", help="recording to replay")
-        p.add_argument("--pipe", action="append", default=[], choices=PIPES,
-                       help="replay only these pipes (default: the track pipes)")
+        p.add_argument(
+            "--pipe",
+            action="append",
+            default=[],
+            choices=PIPES,
+            help="replay only these pipes (default: the track pipes)",
+        )
         p.add_argument("--speed", type=float, default=1.0, help="time scale (2 = twice as fast)")
     elif name == "export":
         p.add_argument("file", help="recording to export")
@@ -145,15 +154,22 @@ def add_arguments(p: argparse.ArgumentParser, name: str) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    return {"tap": _tap, "decode": _decode, "record": _record, "replay": _replay,
-            "export": _export}[args._record_cmd](args)
+    return {
+        "tap": _tap,
+        "decode": _decode,
+        "record": _record,
+        "replay": _replay,
+        "export": _export,
+    }[args._record_cmd](args)
 
 
 def _tap(args: argparse.Namespace) -> int:
     from .proc import Lifecycle
+
     life = Lifecycle(watch_parent=False)
-    tap = TapReader(tap_path(args.fifo_dir, args.pipe),
-                    group=load_config(args.config).pipes.group or None)
+    tap = TapReader(
+        tap_path(args.fifo_dir, args.pipe), group=load_config(args.config).pipes.group or None
+    )
     end = time.monotonic() + args.duration if args.duration else math.inf
     n = 0
     try:
@@ -190,17 +206,27 @@ def _decode(args: argparse.Namespace) -> int:
     except BrokenPipeError:
         return 0
     if dec.garbage_bytes or dec.rejected or dec.pending:
-        log.warning("decode: %d map(s); skipped %d garbage byte(s), %d non-map object(s), "
-                    "%d trailing byte(s) of an incomplete frame", n, dec.garbage_bytes,
-                    dec.rejected, dec.pending)
+        log.warning(
+            "decode: %d map(s); skipped %d garbage byte(s), %d non-map object(s), "
+            "%d trailing byte(s) of an incomplete frame",
+            n,
+            dec.garbage_bytes,
+            dec.rejected,
+            dec.pending,
+        )
     return 0
 
 
 def _record(args: argparse.Namespace) -> int:
     from .proc import Lifecycle
+
     life = Lifecycle(watch_parent=False)
-    rec = Recorder(args.fifo_dir, args.out, world=not args.no_world,
-                   group=load_config(args.config).pipes.group or None)
+    rec = Recorder(
+        args.fifo_dir,
+        args.out,
+        world=not args.no_world,
+        group=load_config(args.config).pipes.group or None,
+    )
     end = time.monotonic() + args.duration if args.duration else math.inf
     next_note = time.monotonic() + 5.0
     try:
@@ -242,8 +268,9 @@ def _replay(args: argparse.Namespace) -> int:
         # replay is a new writer with its own seq
         w = writers[r["pipe"]]
         shift = time.monotonic() - r["t_rx"]
-        frame = replace(frame, seq=w.next_seq, t_send=frame.t_send + shift,
-                        t_capture=frame.t_capture + shift)
+        frame = replace(
+            frame, seq=w.next_seq, t_send=frame.t_send + shift, t_capture=frame.t_capture + shift
+        )
         sent += w.send(frame)
         if time.monotonic() >= next_note:
             log.info("replay: %d/%d frame(s) sent", sent, len(chosen))

@@ -58,7 +58,7 @@ def world_samples(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
     for r in records:
         w = r.get("frame") if r.get("pipe") == "world" else None
         try:
-            t, d = float(w["t"]), float(w["depth_mm"])          # type: ignore[index]
+            t, d = float(w["t"]), float(w["depth_mm"])  # type: ignore[index]
         except (TypeError, KeyError, ValueError):
             continue
         if math.isfinite(t) and math.isfinite(d):
@@ -109,8 +109,9 @@ def _r(v: float | None, nd: int = 3) -> float | None:
     return None if v is None or not math.isfinite(v) else round(float(v), nd)
 
 
-def _steps(t: np.ndarray, ref: np.ndarray,
-           min_step_mm: float = 0.5) -> list[tuple[float, float, float]]:
+def _steps(
+    t: np.ndarray, ref: np.ndarray, min_step_mm: float = 0.5
+) -> list[tuple[float, float, float]]:
     """Reference steps as (time, old ref, new ref)."""
     out = []
     for i in np.flatnonzero(np.abs(np.diff(ref)) >= min_step_mm):
@@ -130,8 +131,15 @@ def compute_metrics(s: Series, *, band_mm: float = 1.0) -> dict[str, Any]:
         sel = slice(first[0], None) if first.size else slice(0, 0)
         m["rmse_mm"][sensor] = _r(_rms(tr["d"][sel] - s.truth_at(t[sel])))
     c = s.cmd
-    m.update({"fused_std_static_mm": None, "settling_time_s": None, "overshoot_mm": None,
-              "steady_state_rms_mm": None, "beam_hold_fraction": None})
+    m.update(
+        {
+            "fused_std_static_mm": None,
+            "settling_time_s": None,
+            "overshoot_mm": None,
+            "steady_state_rms_mm": None,
+            "beam_hold_fraction": None,
+        }
+    )
     m["rmse_mm"]["fused"] = None
     if not c:
         return m
@@ -168,14 +176,17 @@ def compute_metrics(s: Series, *, band_mm: float = 1.0) -> dict[str, Any]:
 def plot_report(s: Series, path: str, *, title: str = "fusion-svc demo") -> None:
     """Truth, each local track, fused estimate and reference; valve current below."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    starts = ([float(s.truth_t[0])] if s.truth_t.size else []) + \
-        [float(tr["t"][0]) for tr in s.tracks.values()]
+    starts = ([float(s.truth_t[0])] if s.truth_t.size else []) + [
+        float(tr["t"][0]) for tr in s.tracks.values()
+    ]
     t0 = min(starts) if starts else 0.0
-    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(11, 7), sharex=True,
-                                   gridspec_kw={"height_ratios": [3, 1]})
+    fig, (ax1, ax2) = plt.subplots(
+        2, 1, figsize=(11, 7), sharex=True, gridspec_kw={"height_ratios": [3, 1]}
+    )
     for sensor, tr in s.tracks.items():
         ax1.plot(tr["t"] - t0, tr["d"], lw=0.7, alpha=0.8, label=f"track {sensor}")
     if s.cmd:  # hold commands before the first estimate carry no estimate or reference
@@ -183,11 +194,13 @@ def plot_report(s: Series, path: str, *, title: str = "fusion-svc demo") -> None
         est = np.where(tr, s.cmd["est"], np.nan)
         ref = np.where(tr, s.cmd["ref"], np.nan)
         ax1.plot(s.cmd["t"] - t0, est, lw=1.2, color="k", label="fused (central)")
-        ax1.step(s.cmd["t"] - t0, ref, where="post", lw=1.2, ls="--", color="tab:red",
-                 label="reference")
+        ax1.step(
+            s.cmd["t"] - t0, ref, where="post", lw=1.2, ls="--", color="tab:red", label="reference"
+        )
     if s.truth_t.size:
-        ax1.plot(s.truth_t - t0, s.truth_mm, lw=1.5, color="tab:green", alpha=0.7,
-                 label="truth (sim)")
+        ax1.plot(
+            s.truth_t - t0, s.truth_mm, lw=1.5, color="tab:green", alpha=0.7, label="truth (sim)"
+        )
         ax2.plot(s.current_t - t0, s.current_mA, lw=1.0, label="valve current (inlet − outlet)")
     if s.cmd:
         ax2.plot(s.cmd["t"] - t0, s.cmd["u"], lw=0.8, alpha=0.7, label="commanded u")

@@ -68,8 +68,13 @@ class StatusWriter:
         if not force and not self.due(now):
             return False
         self._last = now
-        doc = {"name": self.name, "pid": os.getpid(), "started_wall": self.started_wall,
-               "t_mono": now, "wall": time.time()} | fields
+        doc = {
+            "name": self.name,
+            "pid": os.getpid(),
+            "started_wall": self.started_wall,
+            "t_mono": now,
+            "wall": time.time(),
+        } | fields
         tmp = self.path.with_suffix(".json.tmp")
         try:
             with open(tmp, "w") as f:
@@ -79,8 +84,12 @@ class StatusWriter:
             self.errors += 1
             if now - self._last_error_log >= 10.0:
                 self._last_error_log = now
-                log.warning("status file %s: cannot write (%s); %d failure(s) so far",
-                            self.path, exc.strerror or exc, self.errors)
+                log.warning(
+                    "status file %s: cannot write (%s); %d failure(s) so far",
+                    self.path,
+                    exc.strerror or exc,
+                    self.errors,
+                )
             return False
         return True
 
@@ -115,9 +124,14 @@ def collect(fifo_dir: str | os.PathLike, *, cpu_interval_s: float = 0.2) -> dict
     handles: dict[str, psutil.Process] = {}
     for name in PROCESS_NAMES:
         st = files.get(name)
-        row: dict[str, Any] = {"pid": None, "state": "absent", "cpu_percent": None,
-                               "rss_mb": None, "uptime_s": None,
-                               "restarts": int(restarts.get(name, 0))}
+        row: dict[str, Any] = {
+            "pid": None,
+            "state": "absent",
+            "cpu_percent": None,
+            "rss_mb": None,
+            "uptime_s": None,
+            "restarts": int(restarts.get(name, 0)),
+        }
         if st is not None:
             row["pid"] = st.get("pid")
             row["state"] = st.get("state", "unknown")

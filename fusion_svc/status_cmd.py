@@ -20,11 +20,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def format_table(doc: dict) -> str:
     rows = [("process", "pid", "state", "cpu%", "rss MB", "uptime s", "restarts")]
     for name, r in doc["processes"].items():
-        rows.append((name, *("-" if r[k] is None else str(r[k]) for k in
-                             ("pid", "state", "cpu_percent", "rss_mb", "uptime_s", "restarts"))))
+        rows.append(
+            (
+                name,
+                *(
+                    "-" if r[k] is None else str(r[k])
+                    for k in ("pid", "state", "cpu_percent", "rss_mb", "uptime_s", "restarts")
+                ),
+            )
+        )
     widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
-    return "\n".join("  ".join(c.ljust(w) for c, w in zip(row, widths, strict=True))
-                     for row in rows)
+    return "\n".join(
+        "  ".join(c.ljust(w) for c, w in zip(row, widths, strict=True)) for row in rows
+    )
 
 
 def run(args: argparse.Namespace) -> int:

@@ -75,20 +75,34 @@ class _Child:
     log_file: TextIO | None = field(default=None, repr=False)
 
 
-def default_specs(fifo_dir: str, *, config: str | None, sim: bool, central: bool = True,
-                  sources: dict[str, str] | None = None, backend: str | None = None,
-                  central_args: tuple[str, ...] = ()) -> list[ChildSpec]:
+def default_specs(
+    fifo_dir: str,
+    *,
+    config: str | None,
+    sim: bool,
+    central: bool = True,
+    sources: dict[str, str] | None = None,
+    backend: str | None = None,
+    central_args: tuple[str, ...] = (),
+) -> list[ChildSpec]:
     """The standard set, in start order: actuator, central, one tracker per sensor."""
     common = ("--fifo-dir", str(fifo_dir)) + (("--config", config) if config else ())
-    srcs = {"xbox360": "sim" if sim else "freenect",
-            "kinect_v2": "sim" if sim else "freenect2"} | (sources or {})
-    specs = [ChildSpec("actuator", ("actuator", "--backend",
-                                    backend or ("sim" if sim else "myrio")) + common, True)]
+    srcs = {"xbox360": "sim" if sim else "freenect", "kinect_v2": "sim" if sim else "freenect2"} | (
+        sources or {}
+    )
+    specs = [
+        ChildSpec(
+            "actuator",
+            ("actuator", "--backend", backend or ("sim" if sim else "myrio")) + common,
+            True,
+        )
+    ]
     if central:
         specs.append(ChildSpec("central", ("central",) + common + tuple(central_args), True))
     for s in SENSORS:
-        specs.append(ChildSpec(f"tracker.{s}", ("tracker", "--sensor", s, "--source", srcs[s])
-                               + common))
+        specs.append(
+            ChildSpec(f"tracker.{s}", ("tracker", "--sensor", s, "--source", srcs[s]) + common)
+        )
     return specs
 
 
@@ -109,11 +123,20 @@ class Supervisor:
     status_line : print a live one-line status to stderr
     """
 
-    def __init__(self, specs: list[ChildSpec], *, fifo_dir: str | os.PathLike,
-                 duration_s: float | None = None, startsecs: float = 3.0, max_fails: int = 5,
-                 grace_s: float = 3.0, log_dir: str | os.PathLike | None = None,
-                 on_tick: Callable[[Supervisor], None] | None = None,
-                 status_line: bool = True, hang_s: float = 5.0) -> None:
+    def __init__(
+        self,
+        specs: list[ChildSpec],
+        *,
+        fifo_dir: str | os.PathLike,
+        duration_s: float | None = None,
+        startsecs: float = 3.0,
+        max_fails: int = 5,
+        grace_s: float = 3.0,
+        log_dir: str | os.PathLike | None = None,
+        on_tick: Callable[[Supervisor], None] | None = None,
+        status_line: bool = True,
+        hang_s: float = 5.0,
+    ) -> None:
         self.children = {s.name: _Child(s) for s in specs}
         self.fifo_dir = Path(fifo_dir)
         self.duration_s = duration_s
@@ -160,8 +183,9 @@ class Supervisor:
             if c.log_file is None:
                 c.log_file = open(self.log_dir / f"{c.spec.name}.log", "a", buffering=1)
             out = c.log_file
-        c.proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=out, stderr=out,
-                                  close_fds=True)
+        c.proc = subprocess.Popen(
+            argv, stdin=subprocess.DEVNULL, stdout=out, stderr=out, close_fds=True
+        )
         c.state = "starting"
         c.started_at = now
         log.info("started %s (pid %d)", c.spec.name, c.proc.pid)
@@ -199,14 +223,24 @@ class Supervisor:
             c.fails = c.fails + 1 if lived < self.startsecs else 0
             if c.fails >= self.max_fails:
                 c.state = "fatal"
-                log.error("%s died %d times in a row within %.0f s of starting (%s); giving up",
-                          c.spec.name, c.fails, self.startsecs, how)
+                log.error(
+                    "%s died %d times in a row within %.0f s of starting (%s); giving up",
+                    c.spec.name,
+                    c.fails,
+                    self.startsecs,
+                    how,
+                )
             else:
                 delay = min(0.25 * 2 ** (c.fails - 1), 8.0) if c.fails else 0.0
                 c.state = "backoff"
                 c.next_start = now + delay
-                log.warning("%s died (%s) after %.1f s; restarting in %.2f s", c.spec.name, how,
-                            lived, delay)
+                log.warning(
+                    "%s died (%s) after %.1f s; restarting in %.2f s",
+                    c.spec.name,
+                    how,
+                    lived,
+                    delay,
+                )
         if c.state == "fatal" and c.spec.essential:
             log.error("%s is essential: stopping the set", c.spec.name)
             self.exit_code = EXIT_CONFIG if code == EXIT_CONFIG else 1
@@ -225,8 +259,12 @@ class Supervisor:
                 continue
             age = now - float(st.get("t_mono", now))
             if age > self.hang_s:
-                log.error("%s (pid %d) wrote no heartbeat for %.1f s: killing it", c.spec.name,
-                          c.proc.pid, age)
+                log.error(
+                    "%s (pid %d) wrote no heartbeat for %.1f s: killing it",
+                    c.spec.name,
+                    c.proc.pid,
+                    age,
+                )
                 try:
                     c.proc.kill()
                 except ProcessLookupError:
@@ -234,8 +272,11 @@ class Supervisor:
 
     def _reconcile(self, now: float) -> None:
         for c in self.children.values():
-            if (c.state == "starting" and c.proc is not None
-                    and now - c.started_at >= self.startsecs):
+            if (
+                c.state == "starting"
+                and c.proc is not None
+                and now - c.started_at >= self.startsecs
+            ):
                 c.state = "up"
             elif c.state == "backoff" and now >= c.next_start:
                 c.restarts += 1
@@ -244,8 +285,11 @@ class Supervisor:
     # ------------------------------------------------------------ stop
     def _stop_all(self) -> None:
         for prefix in _STOP_ORDER:
-            group = [c for c in self.children.values() if c.proc is not None
-                     and c.spec.name.startswith(prefix)]
+            group = [
+                c
+                for c in self.children.values()
+                if c.proc is not None and c.spec.name.startswith(prefix)
+            ]
             for c in group:
                 try:
                     c.proc.send_signal(signal.SIGTERM)
@@ -256,8 +300,7 @@ class Supervisor:
                 try:
                     c.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
                 except subprocess.TimeoutExpired:
-                    log.warning("%s ignored SIGTERM for %.1f s: SIGKILL", c.spec.name,
-                                self.grace_s)
+                    log.warning("%s ignored SIGTERM for %.1f s: SIGKILL", c.spec.name, self.grace_s)
                     c.proc.kill()
                     c.proc.wait()
                 c.last_exit = c.proc.returncode
@@ -271,16 +314,26 @@ class Supervisor:
 
     # ------------------------------------------------------------ loop
     def table(self) -> dict[str, dict]:
-        return {n: {"pid": c.proc.pid if c.proc else None, "state": c.state,
-                    "restarts": c.restarts, "last_exit": c.last_exit}
-                for n, c in self.children.items()}
+        return {
+            n: {
+                "pid": c.proc.pid if c.proc else None,
+                "state": c.state,
+                "restarts": c.restarts,
+                "last_exit": c.last_exit,
+            }
+            for n, c in self.children.items()
+        }
 
     def _write_status(self, now: float, *, force: bool = False) -> None:
         if not (force or self.status.due(now)):  # the loop turns at 10 Hz, the file is 1 Hz
             return
-        self.status.update(now, force=force, state="stopping" if self._stopping else "running",
-                           restarts={n: c.restarts for n, c in self.children.items()},
-                           children=self.table())
+        self.status.update(
+            now,
+            force=force,
+            state="stopping" if self._stopping else "running",
+            restarts={n: c.restarts for n, c in self.children.items()},
+            children=self.table(),
+        )
 
     def _print_line(self, now: float) -> None:
         st = read_status(self.fifo_dir)
@@ -356,26 +409,52 @@ def _parse_sources(items: list[str]) -> dict[str, str]:
     for it in items:
         sensor, sep, spec = it.partition("=")
         if not sep or sensor not in SENSORS or not spec:
-            raise ConfigError(f"--source: expected SENSOR=SPEC with SENSOR in {SENSORS}, "
-                              f"found {it!r}")
+            raise ConfigError(
+                f"--source: expected SENSOR=SPEC with SENSOR in {SENSORS}, found {it!r}"
+            )
         out[sensor] = spec
     return out
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     add_common(p)
-    p.add_argument("--sim", action="store_true",
-                   help="simulated testbed: sim cameras and sim plant (default: real devices)")
-    p.add_argument("--duration", type=float, default=None, metavar="S",
-                   help="stop after S seconds (default: until Ctrl-C/SIGTERM)")
-    p.add_argument("--source", action="append", default=[], metavar="SENSOR=SPEC",
-                   help="capture source of one tracker, e.g. xbox360=freenect (repeatable)")
-    p.add_argument("--backend", choices=("sim", "myrio"), default=None,
-                   help="actuator backend (default: sim with --sim, else myrio)")
-    p.add_argument("--no-central", action="store_true",
-                   help="do not start central (for open-loop experiments: sysid run)")
-    p.add_argument("--central-arg", action="append", default=[], metavar="ARG",
-                   help="extra argument for central (repeatable), e.g. --central-arg=--ref-mm=700")
+    p.add_argument(
+        "--sim",
+        action="store_true",
+        help="simulated testbed: sim cameras and sim plant (default: real devices)",
+    )
+    p.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        metavar="S",
+        help="stop after S seconds (default: until Ctrl-C/SIGTERM)",
+    )
+    p.add_argument(
+        "--source",
+        action="append",
+        default=[],
+        metavar="SENSOR=SPEC",
+        help="capture source of one tracker, e.g. xbox360=freenect (repeatable)",
+    )
+    p.add_argument(
+        "--backend",
+        choices=("sim", "myrio"),
+        default=None,
+        help="actuator backend (default: sim with --sim, else myrio)",
+    )
+    p.add_argument(
+        "--no-central",
+        action="store_true",
+        help="do not start central (for open-loop experiments: sysid run)",
+    )
+    p.add_argument(
+        "--central-arg",
+        action="append",
+        default=[],
+        metavar="ARG",
+        help="extra argument for central (repeatable), e.g. --central-arg=--ref-mm=700",
+    )
     p.add_argument("--log-dir", default=None, help="write each child's log to DIR/NAME.log")
     p.add_argument("--quiet", action="store_true", help="no live status line")
 
@@ -383,9 +462,20 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     cfg = load_config(args.config)  # validate before starting anything
     fifo = prepare_fifo_dir(args.fifo_dir, group=cfg.pipes.group or None)
-    specs = default_specs(str(fifo), config=args.config, sim=args.sim,
-                          central=not args.no_central, sources=_parse_sources(args.source),
-                          backend=args.backend, central_args=tuple(args.central_arg))
-    sup = Supervisor(specs, fifo_dir=fifo, duration_s=args.duration, log_dir=args.log_dir,
-                     status_line=not args.quiet)
+    specs = default_specs(
+        str(fifo),
+        config=args.config,
+        sim=args.sim,
+        central=not args.no_central,
+        sources=_parse_sources(args.source),
+        backend=args.backend,
+        central_args=tuple(args.central_arg),
+    )
+    sup = Supervisor(
+        specs,
+        fifo_dir=fifo,
+        duration_s=args.duration,
+        log_dir=args.log_dir,
+        status_line=not args.quiet,
+    )
     return sup.run()

@@ -25,9 +25,19 @@ import msgpack
 from .errors import FrameError
 
 __all__ = [
-    "SCHEMA_VERSION", "MAX_FRAME", "TRACK_STATES", "DETECTORS", "MODES",
-    "TrackFrame", "CommandFrame", "Frame",
-    "encode", "pack_map", "from_map", "to_json_dict", "FrameDecoder",
+    "SCHEMA_VERSION",
+    "MAX_FRAME",
+    "TRACK_STATES",
+    "DETECTORS",
+    "MODES",
+    "TrackFrame",
+    "CommandFrame",
+    "Frame",
+    "encode",
+    "pack_map",
+    "from_map",
+    "to_json_dict",
+    "FrameDecoder",
 ]
 
 log = logging.getLogger(__name__)
@@ -114,20 +124,35 @@ Frame = TrackFrame | CommandFrame
 
 def to_json_dict(frame: Frame) -> dict[str, Any]:
     """The frame as the plain map that goes on the wire (and, as JSON, on the taps)."""
-    common = {"v": SCHEMA_VERSION, "type": frame.type, "src": frame.src, "seq": frame.seq,
-              "t_send": frame.t_send}
+    common = {
+        "v": SCHEMA_VERSION,
+        "type": frame.type,
+        "src": frame.src,
+        "seq": frame.seq,
+        "t_send": frame.t_send,
+    }
     if isinstance(frame, TrackFrame):
         body = {
-            "sensor": frame.sensor, "t_capture": frame.t_capture,
-            "x": list(frame.x), "P": [list(r) for r in frame.P], "z": frame.z, "R": frame.R,
-            "K": None if frame.K is None else list(frame.K), "state": frame.state,
-            "face": None if frame.face is None else list(frame.face), "fps": frame.fps,
+            "sensor": frame.sensor,
+            "t_capture": frame.t_capture,
+            "x": list(frame.x),
+            "P": [list(r) for r in frame.P],
+            "z": frame.z,
+            "R": frame.R,
+            "K": None if frame.K is None else list(frame.K),
+            "state": frame.state,
+            "face": None if frame.face is None else list(frame.face),
+            "fps": frame.fps,
             "detector": frame.detector,
         }
     else:
         body = {
-            "t_capture": frame.t_capture, "u_mA": frame.u_mA, "mode": frame.mode,
-            "beam_hold": frame.beam_hold, "ref_mm": frame.ref_mm, "est_mm": frame.est_mm,
+            "t_capture": frame.t_capture,
+            "u_mA": frame.u_mA,
+            "mode": frame.mode,
+            "beam_hold": frame.beam_hold,
+            "ref_mm": frame.ref_mm,
+            "est_mm": frame.est_mm,
         }
     return common | body
 
@@ -146,6 +171,7 @@ def encode(frame: Frame) -> bytes:
 
 
 # ---------------------------------------------------------------- validation
+
 
 def _get(m: dict, key: str) -> Any:
     if key not in m:
@@ -168,7 +194,9 @@ def _num(m: dict, key: str, lo: float, hi: float, value: Any = None) -> float:
 def _int(m: dict, key: str, lo: int, hi: int) -> int:
     v = _get(m, key)
     if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
-        raise FrameError(f"{m.get('type')} frame: {key} expected an int in [{lo}, {hi}], found {v!r}")
+        raise FrameError(
+            f"{m.get('type')} frame: {key} expected an int in [{lo}, {hi}], found {v!r}"
+        )
     return v
 
 
@@ -186,11 +214,14 @@ def _text(m: dict, key: str) -> str:
     return v
 
 
-def _vec(m: dict, key: str, n: int, bounds: list[tuple[float, float]],
-         value: Any = None) -> tuple[float, ...]:
+def _vec(
+    m: dict, key: str, n: int, bounds: list[tuple[float, float]], value: Any = None
+) -> tuple[float, ...]:
     v = _get(m, key) if value is None else value
     if not isinstance(v, (list, tuple)) or len(v) != n:
-        raise FrameError(f"{m.get('type')} frame: {key} expected a list of {n} numbers, found {v!r}")
+        raise FrameError(
+            f"{m.get('type')} frame: {key} expected a list of {n} numbers, found {v!r}"
+        )
     return tuple(_num(m, f"{key}[{i}]", *bounds[i], value=e) for i, e in enumerate(v))
 
 
@@ -198,12 +229,15 @@ def _cov2(m: dict, key: str) -> tuple[tuple[float, float], tuple[float, float]]:
     v = _get(m, key)
     if not isinstance(v, (list, tuple)) or len(v) != 2:
         raise FrameError(f"{m.get('type')} frame: {key} expected 2x2, found {v!r}")
-    rows = tuple(_vec(m, f"{key}[{i}]", 2, [(-_VAR_MAX, _VAR_MAX)] * 2, value=v[i])
-                 for i in range(2))
+    rows = tuple(
+        _vec(m, f"{key}[{i}]", 2, [(-_VAR_MAX, _VAR_MAX)] * 2, value=v[i]) for i in range(2)
+    )
     (a, b), (c, d) = rows
     if a < 0 or d < 0 or abs(b - c) > 1e-6 * max(1.0, abs(b)) or b * b > a * d * (1 + 1e-6) + 1e-12:
-        raise FrameError(f"{m.get('type')} frame: {key} expected a symmetric positive "
-                         f"semi-definite 2x2, found {[list(r) for r in rows]}")
+        raise FrameError(
+            f"{m.get('type')} frame: {key} expected a symmetric positive "
+            f"semi-definite 2x2, found {[list(r) for r in rows]}"
+        )
     return rows  # type: ignore[return-value]
 
 
@@ -217,8 +251,11 @@ def _common(m: dict) -> dict[str, Any]:
     v = _get(m, "v")
     if v != SCHEMA_VERSION:
         raise FrameError(f"frame: v expected {SCHEMA_VERSION}, found {v!r}")
-    return {"src": _text(m, "src"), "seq": _int(m, "seq", 0, 2**63 - 1),
-            "t_send": _num(m, "t_send", *_TIME_S)}
+    return {
+        "src": _text(m, "src"),
+        "seq": _int(m, "seq", 0, 2**63 - 1),
+        "t_send": _num(m, "t_send", *_TIME_S),
+    }
 
 
 def from_map(m: Any) -> Frame:
@@ -241,8 +278,9 @@ def from_map(m: Any) -> Frame:
             R=_num(m, "R", 1e-9, _VAR_MAX),
             K=_optional(m, "K", lambda: _vec(m, "K", 2, [(-1e6, 1e6)] * 2)),
             state=_choice(m, "state", TRACK_STATES),
-            face=_optional(m, "face", lambda: tuple(
-                int(e) for e in _vec(m, "face", 4, [(0, 100_000)] * 4))),
+            face=_optional(
+                m, "face", lambda: tuple(int(e) for e in _vec(m, "face", 4, [(0, 100_000)] * 4))
+            ),
             fps=_num(m, "fps", 0.0, 10_000.0),
             detector=_choice(m, "detector", DETECTORS),
         )
@@ -304,19 +342,21 @@ class FrameDecoder:
 
     def __init__(self, *, max_buffer: int = 4 * MAX_FRAME, max_frame: int = MAX_FRAME) -> None:
         if not 0 < max_frame < max_buffer:
-            raise ValueError(f"FrameDecoder: expected 0 < max_frame < max_buffer, found "
-                             f"max_frame={max_frame}, max_buffer={max_buffer}")
+            raise ValueError(
+                f"FrameDecoder: expected 0 < max_frame < max_buffer, found "
+                f"max_frame={max_frame}, max_buffer={max_buffer}"
+            )
         self.max_buffer = max_buffer
         self.max_frame = max_frame
         self._buf = bytearray()  # the stream from the head on
-        self._base = 0           # stream offset of the head, _buf[0]
+        self._base = 0  # stream offset of the head, _buf[0]
         self._unpacker = self._new_unpacker()
-        self._origin = 0         # stream offset at which the unpacker started
-        self._fed_to = 0         # stream offset up to which it has been fed
-        self._clean = True       # it is between objects, at the head (else: mid-object/failed)
+        self._origin = 0  # stream offset at which the unpacker started
+        self._fed_to = 0  # stream offset up to which it has been fed
+        self._clean = True  # it is between objects, at the head (else: mid-object/failed)
         self._probes: list[int] = []  # later map starts whose map was incomplete, ascending
-        self._probed_to = 0      # later map starts before this offset have been tried
-        self._probed_end = -1    # stream end at the last scan that found no frame
+        self._probed_to = 0  # later map starts before this offset have been tried
+        self._probed_end = -1  # stream end at the last scan that found no frame
         self.frames = 0
         self.rejected = 0
         self.garbage_bytes = 0
@@ -324,8 +364,14 @@ class FrameDecoder:
 
     def _new_unpacker(self) -> msgpack.Unpacker:
         return msgpack.Unpacker(
-            raw=False, max_buffer_size=self.max_buffer, max_str_len=self.max_frame,
-            max_bin_len=self.max_frame, max_array_len=64, max_map_len=64, max_ext_len=0)
+            raw=False,
+            max_buffer_size=self.max_buffer,
+            max_str_len=self.max_frame,
+            max_bin_len=self.max_frame,
+            max_array_len=64,
+            max_map_len=64,
+            max_ext_len=0,
+        )
 
     def feed(self, data: bytes) -> None:
         """Append bytes read from the stream.
@@ -338,10 +384,11 @@ class FrameDecoder:
             kept = len(self._buf)
             self._drop(over)
             if over > kept:  # the oldest part of ``data`` too
-                data = memoryview(data)[over - kept:]
+                data = memoryview(data)[over - kept :]
             self.garbage_bytes += over
-            self.last_error = (f"frame: more than {self.max_buffer} bytes waiting; skipped the "
-                               f"oldest {over}")
+            self.last_error = (
+                f"frame: more than {self.max_buffer} bytes waiting; skipped the oldest {over}"
+            )
         self._buf += data
 
     @property
@@ -389,7 +436,7 @@ class FrameDecoder:
             # the unpacker sees at most max_frame + 1 bytes from the head
             want = self._base + min(len(buf), self.max_frame + 1)
             if self._fed_to < want:
-                self._unpacker.feed(buf[self._fed_to - self._base: want - self._base])
+                self._unpacker.feed(buf[self._fed_to - self._base : want - self._base])
                 self._fed_to = want
             self._clean = False
             try:
@@ -438,11 +485,17 @@ class FrameDecoder:
         """Whether a complete, acceptable frame starts at stream offset ``at``; None while its
         map is incomplete (more bytes may complete it)."""
         i = at - self._base
-        window = self._buf[i: i + self.max_frame + 1]
+        window = self._buf[i : i + self.max_frame + 1]
         try:
-            obj = msgpack.unpackb(window, raw=False, max_str_len=self.max_buffer,
-                                  max_bin_len=self.max_buffer, max_array_len=64, max_map_len=64,
-                                  max_ext_len=0)
+            obj = msgpack.unpackb(
+                window,
+                raw=False,
+                max_str_len=self.max_buffer,
+                max_bin_len=self.max_buffer,
+                max_array_len=64,
+                max_map_len=64,
+                max_ext_len=0,
+            )
         except msgpack.ExtraData as exc:  # a complete object, and bytes after it
             obj = exc.unpacked
         except (msgpack.FormatError, msgpack.StackError, UnicodeDecodeError):
@@ -468,7 +521,7 @@ class FrameDecoder:
         for k, at in enumerate(retry):
             found = self._probe(at)
             if found:
-                self._probes += retry[k + 1:]
+                self._probes += retry[k + 1 :]
                 return at - self._base
             if found is None:
                 self._probes.append(at)

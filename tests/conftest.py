@@ -48,8 +48,10 @@ def shared_data(*parts: str) -> Path:
     """Path into ../shared/data/srs2015, or skip the test saying why."""
     p = SHARED_DATA.joinpath(*parts)
     if not p.exists():
-        pytest.skip(f"real testbed data not present at {p} (it lives in ../shared, beside a "
-                    f"checkout; a fresh clone does not have it)")
+        pytest.skip(
+            f"real testbed data not present at {p} (it lives in ../shared, beside a "
+            f"checkout; a fresh clone does not have it)"
+        )
     return p
 
 

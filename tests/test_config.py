@@ -12,8 +12,12 @@ def test_defaults_are_the_published_settings():
     assert c.tracker.sigma_a2 == 2000.0
     assert c.tracker.sensors["xbox360"].R_mm2 == 70.0
     assert c.tracker.sensors["kinect_v2"].R_mm2 == 60.0
-    assert (c.central.lqr_q, c.central.lqr_r, c.central.kf_q, c.central.kf_r) == \
-        (1.0566, 0.058006, 0.4511, 0.01)
+    assert (c.central.lqr_q, c.central.lqr_r, c.central.kf_q, c.central.kf_r) == (
+        1.0566,
+        0.058006,
+        0.4511,
+        0.01,
+    )
     assert c.actuator.watchdog_s == 0.25
 
 
@@ -27,15 +31,19 @@ def test_file_overrides_keep_other_defaults(tmp_path):
     assert c.tracker.sensors["kinect_v2"].R_mm2 == 60.0
 
 
-@pytest.mark.parametrize("data,match", [
-    ({"central": {"ts": 0.05}}, "unknown key 'central.ts'"),
-    ({"central": {"ts_s": "fast"}}, "central.ts_s expected a number"),
-    ({"central": {"ts_s": 5.0}}, "central.ts_s expected 0.001..1 s"),
-    ({"actuator": {"backend": "plc"}}, "actuator.backend expected"),
-    ({"tracker": {"sensors": {"webcam": {}}}}, "tracker.sensors expected names"),
-    ({"tracker": {"min_neighbors": True}}, "tracker.min_neighbors expected an integer"),
-    ({"sim": "x"}, "sim expected a table"),
-], ids=["unknown", "type", "range", "choice", "sensor-name", "bool-as-int", "not-table"])
+@pytest.mark.parametrize(
+    "data,match",
+    [
+        ({"central": {"ts": 0.05}}, "unknown key 'central.ts'"),
+        ({"central": {"ts_s": "fast"}}, "central.ts_s expected a number"),
+        ({"central": {"ts_s": 5.0}}, "central.ts_s expected 0.001..1 s"),
+        ({"actuator": {"backend": "plc"}}, "actuator.backend expected"),
+        ({"tracker": {"sensors": {"webcam": {}}}}, "tracker.sensors expected names"),
+        ({"tracker": {"min_neighbors": True}}, "tracker.min_neighbors expected an integer"),
+        ({"sim": "x"}, "sim expected a table"),
+    ],
+    ids=["unknown", "type", "range", "choice", "sensor-name", "bool-as-int", "not-table"],
+)
 def test_bad_config_names_the_key(data, match):
     with pytest.raises(ConfigError, match=match):
         config_from_dict(data)
@@ -52,6 +60,7 @@ def test_bad_toml_and_missing_file(tmp_path):
 
 def test_config_cannot_be_mutated_after_start():
     import dataclasses
+
     c = load_config(None)
     with pytest.raises(TypeError):
         c.sim.noise_var_mm2["kinect_v2"] = -1.0
@@ -61,15 +70,28 @@ def test_config_cannot_be_mutated_after_start():
         c.central.ts_s = 1.0
 
 
-@pytest.mark.parametrize("central,match", [
-    ({"fusion_slow_var_mm2": {"xbox360": 5.0}}, "central.fusion_slow_tau_s expected the sensors"),
-    ({"fusion_slow_var_mm2": {"xbox360": -1.0}, "fusion_slow_tau_s": {"xbox360": 1.0}},
-     "central.fusion_slow_var_mm2.xbox360 expected a sensor and > 0"),
-    ({"fusion_slow_var_mm2": {"webcam": 1.0}, "fusion_slow_tau_s": {"webcam": 1.0}},
-     "central.fusion_slow_var_mm2.webcam expected a sensor"),
-    ({"fusion_slow_var_mm2": {"xbox360": 1.0}, "fusion_slow_tau_s": {"xbox360": "slow"}},
-     "central.fusion_slow_tau_s.xbox360 expected a number"),
-], ids=["no-tau", "negative", "not-a-sensor", "not-a-number"])
+@pytest.mark.parametrize(
+    "central,match",
+    [
+        (
+            {"fusion_slow_var_mm2": {"xbox360": 5.0}},
+            "central.fusion_slow_tau_s expected the sensors",
+        ),
+        (
+            {"fusion_slow_var_mm2": {"xbox360": -1.0}, "fusion_slow_tau_s": {"xbox360": 1.0}},
+            "central.fusion_slow_var_mm2.xbox360 expected a sensor and > 0",
+        ),
+        (
+            {"fusion_slow_var_mm2": {"webcam": 1.0}, "fusion_slow_tau_s": {"webcam": 1.0}},
+            "central.fusion_slow_var_mm2.webcam expected a sensor",
+        ),
+        (
+            {"fusion_slow_var_mm2": {"xbox360": 1.0}, "fusion_slow_tau_s": {"xbox360": "slow"}},
+            "central.fusion_slow_tau_s.xbox360 expected a number",
+        ),
+    ],
+    ids=["no-tau", "negative", "not-a-sensor", "not-a-number"],
+)
 def test_bad_slow_error_settings_name_the_key(central, match):
     with pytest.raises(ConfigError, match=match):
         config_from_dict({"central": central})
@@ -77,12 +99,14 @@ def test_bad_slow_error_settings_name_the_key(central, match):
 
 def test_testbed_config_loads_and_models_the_cameras_slow_errors():
     from fusion_svc.central.loop import build_core
+
     c = load_config(Path(__file__).resolve().parents[1] / "config" / "testbed.toml")
     assert c.actuator.backend == "myrio"
     assert set(c.central.fusion_slow_var_mm2) == {"xbox360", "kinect_v2"}
     assert c.central.fusion == "adaptive"
     from fusion_svc.central.fusion.slow import SlowErrorFuser
     from fusion_svc.central.gate.window import WindowDisagreement
+
     core = build_core(c)
     assert isinstance(core.fuser, SlowErrorFuser)
     assert isinstance(core.disagreement, WindowDisagreement)

@@ -37,8 +37,9 @@ def test_lut_is_the_rounded_model() -> None:
         k3.raw11_lut()[0] = 1  # read-only
 
 
-@pytest.mark.parametrize("depth_mm", [450.0, 700.0, 1200.0, 3000.0],
-                         ids=["near", "head", "couch", "far"])
+@pytest.mark.parametrize(
+    "depth_mm", [450.0, 700.0, 1200.0, 3000.0], ids=["near", "head", "couch", "far"]
+)
 def test_raw_round_trip_is_within_half_a_quantisation_step(depth_mm: float) -> None:
     raw = k3.mm_to_raw11(np.array([depth_mm]))
     step = float(k3.raw11_depth_mm(raw + 1)[0] - k3.raw11_depth_mm(raw - 1)[0]) / 2

@@ -111,49 +111,61 @@ def _one_cycle(edges: Edges, component: list[str]) -> list[str]:
     raise AssertionError(f"no cycle through {first} in {component}")  # not a component
 
 
-def _where(graph: grimp.ImportGraph, importer: str, imported: str,
-           node: Callable[[str], str]) -> str:
+def _where(
+    graph: grimp.ImportGraph, importer: str, imported: str, node: Callable[[str], str]
+) -> str:
     """``module (l.N) -> module``: the first import that makes the edge ``importer -> imported``
     of the graph whose nodes are ``node(module)``."""
-    a, b = next((a, b) for a, b in _module_imports(graph)
-                if node(a) == importer and node(b) == imported)
+    a, b = next(
+        (a, b) for a, b in _module_imports(graph) if node(a) == importer and node(b) == imported
+    )
     line = min(d["line_number"] for d in graph.get_import_details(importer=a, imported=b))
     return f"{a} (l.{line}) -> {b}"
 
 
-def _report(graph: grimp.ImportGraph, edges: Edges, components: list[list[str]],
-            node: Callable[[str], str]) -> str:
+def _report(
+    graph: grimp.ImportGraph, edges: Edges, components: list[list[str]], node: Callable[[str], str]
+) -> str:
     lines = []
     for component in components:
         cycle = _one_cycle(edges, component)
         lines.append(f"{len(component)} in a cycle: {', '.join(component)}; e.g.")
-        lines += [f"    {_where(graph, a, b, node)}"
-                  for a, b in zip(cycle, cycle[1:], strict=False)]
+        lines += [
+            f"    {_where(graph, a, b, node)}" for a, b in zip(cycle, cycle[1:], strict=False)
+        ]
     return "\n".join(lines)
 
 
 def test_no_import_cycle_between_modules(graph: grimp.ImportGraph) -> None:
     edges = _module_edges(graph)
     components = _components(edges)
-    assert not components, ("import cycles between modules:\n"
-                            + _report(graph, edges, components, lambda m: m))
+    assert not components, "import cycles between modules:\n" + _report(
+        graph, edges, components, lambda m: m
+    )
 
 
 def test_no_import_cycle_between_top_level_parts(graph: grimp.ImportGraph) -> None:
     edges = _part_edges(graph)
     components = _components(edges)
-    assert not components, ("import cycles between the top-level parts of fusion_svc:\n"
-                            + _report(graph, edges, components, _part))
+    assert not components, "import cycles between the top-level parts of fusion_svc:\n" + _report(
+        graph, edges, components, _part
+    )
 
 
-@pytest.mark.parametrize("edges, expected", [
-    ({"a": {"b"}, "b": {"c"}, "c": set()}, []),
-    ({"a": {"b"}, "b": {"a"}, "c": {"a"}}, [["a", "b"]]),
-    ({"a": {"b"}, "b": {"c"}, "c": {"a", "d"}, "d": {"e"}, "e": {"d"}}, [["a", "b", "c"],
-                                                                         ["d", "e"]]),
-    ({"a": {"a"}}, []),
-    ({"a": {"a", "b"}, "b": {"a"}}, [["a", "b"]]),
-], ids=["chain", "two", "two-components", "self-import", "self-import-in-a-cycle"])
+@pytest.mark.parametrize(
+    "edges, expected",
+    [
+        ({"a": {"b"}, "b": {"c"}, "c": set()}, []),
+        ({"a": {"b"}, "b": {"a"}, "c": {"a"}}, [["a", "b"]]),
+        (
+            {"a": {"b"}, "b": {"c"}, "c": {"a", "d"}, "d": {"e"}, "e": {"d"}},
+            [["a", "b", "c"], ["d", "e"]],
+        ),
+        ({"a": {"a"}}, []),
+        ({"a": {"a", "b"}, "b": {"a"}}, [["a", "b"]]),
+    ],
+    ids=["chain", "two", "two-components", "self-import", "self-import-in-a-cycle"],
+)
 def test_components_finds_the_cycles(edges: Edges, expected: list[list[str]]) -> None:
     assert _components(edges) == expected
     for component in expected:

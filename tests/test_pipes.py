@@ -19,11 +19,15 @@ def test_created_0600_and_checked(fifo_dir):
     assert stat.S_ISFIFO(st.st_mode) and stat.S_IMODE(st.st_mode) == 0o600
 
 
-@pytest.mark.parametrize("make,match", [
-    (lambda p: p.write_text("x"), "expected a FIFO, found a regular file"),
-    (lambda p: os.symlink("/tmp", p), "is a symlink"),
-    (lambda p: (os.mkfifo(p), os.chmod(p, 0o622)), "writable by others"),
-], ids=["regular-file", "symlink", "other-writable"])
+@pytest.mark.parametrize(
+    "make,match",
+    [
+        (lambda p: p.write_text("x"), "expected a FIFO, found a regular file"),
+        (lambda p: os.symlink("/tmp", p), "is a symlink"),
+        (lambda p: (os.mkfifo(p), os.chmod(p, 0o622)), "writable by others"),
+    ],
+    ids=["regular-file", "symlink", "other-writable"],
+)
 def test_unsafe_paths_refused(fifo_dir, make, match):
     p = fifo_dir / "command"
     make(p)
@@ -65,10 +69,17 @@ def test_full_pipe_drops_and_counts_reader_keeps_fresh(fifo_dir):
 def test_reader_never_sees_eof_when_writer_dies(fifo_dir):
     path = fifo_dir / "track.kinect_v2"
     r = FifoReader(path)
-    code = ("import sys; from fusion_svc.pipes import FifoWriter; from tests.test_wire import "
-            "track; w = FifoWriter(sys.argv[1]); print(w.send(track(seq=0)))")
-    out = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True,
-                         text=True, timeout=30, cwd=os.getcwd())
+    code = (
+        "import sys; from fusion_svc.pipes import FifoWriter; from tests.test_wire import "
+        "track; w = FifoWriter(sys.argv[1]); print(w.send(track(seq=0)))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code, str(path)],
+        capture_output=True,
+        text=True,
+        timeout=30,
+        cwd=os.getcwd(),
+    )
     assert out.stdout.strip() == "True"
     assert [f.seq for f in r.read()] == [0]
     # the writer is gone: reading again is "nothing yet", not EOF, and does not spin
@@ -107,8 +118,9 @@ def test_cat_on_tap_sees_json_lines(fifo_dir):
     path = fifo_dir / "track.kinect_v2"
     r = FifoReader(path)
     w = FifoWriter(path)
-    cat = subprocess.Popen(["cat", str(fifo_dir / "tap" / "track.kinect_v2")],
-                           stdout=subprocess.PIPE)
+    cat = subprocess.Popen(
+        ["cat", str(fifo_dir / "tap" / "track.kinect_v2")], stdout=subprocess.PIPE
+    )
     try:
         deadline = time.monotonic() + 5
         while w.tap.lines == 0 and time.monotonic() < deadline:
@@ -151,6 +163,7 @@ def test_garbage_on_pipe_counted_frames_survive(fifo_dir):
 
 def test_group_pipes_are_0660(fifo_dir):
     import grp
+
     group = grp.getgrgid(os.getegid()).gr_name
     p = pipes.ensure_fifo(fifo_dir / "g" / "command", group=group)
     assert stat.S_IMODE(os.lstat(p).st_mode) == 0o660
@@ -174,6 +187,7 @@ def test_bad_frames_logged_rate_limited(fifo_dir, caplog):
 
 def test_a_drain_larger_than_the_decoder_buffer_loses_nothing(fifo_dir):
     import fcntl
+
     path = fifo_dir / "track.xbox360"
     r = FifoReader(path)
     frames = b"".join(pipes.wire.encode(track(seq=i)) for i in range(200))
@@ -182,7 +196,7 @@ def test_a_drain_larger_than_the_decoder_buffer_loses_nothing(fifo_dir):
     try:  # a pipe whose shrink failed: it holds 64 KiB
         fcntl.fcntl(fd, getattr(fcntl, "F_SETPIPE_SZ", 1031), 65536)
         for i in range(0, len(frames), 4096):
-            os.write(fd, frames[i:i + 4096])
+            os.write(fd, frames[i : i + 4096])
     finally:
         os.close(fd)
     assert [f.seq for f in r.read()] == list(range(200))

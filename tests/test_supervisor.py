@@ -10,9 +10,11 @@ from tests.conftest import pid_alive
 
 
 def test_killed_child_restarts_alone_and_flapping_child_goes_fatal(fifo_dir):
-    specs = [ChildSpec("actuator", ("actuator", "--fifo-dir", str(fifo_dir)), essential=True),
-             # a usage error (exit 2) at once, every time: a child that cannot start
-             ChildSpec("tracker.flappy", ("tap", "no-such-pipe"))]
+    specs = [
+        ChildSpec("actuator", ("actuator", "--fifo-dir", str(fifo_dir)), essential=True),
+        # a usage error (exit 2) at once, every time: a child that cannot start
+        ChildSpec("tracker.flappy", ("tap", "no-such-pipe")),
+    ]
     events = {}
 
     def tick(sup):
@@ -22,12 +24,22 @@ def test_killed_child_restarts_alone_and_flapping_child_goes_fatal(fifo_dir):
             events["killed"] = tab["actuator"]["pid"]
             events["t_kill"] = time.monotonic()
             os.kill(tab["actuator"]["pid"], signal.SIGKILL)
-        if "killed" in events and "back" not in events and tab["actuator"]["pid"] not in \
-                (None, events["killed"]):
+        if (
+            "killed" in events
+            and "back" not in events
+            and tab["actuator"]["pid"] not in (None, events["killed"])
+        ):
             events["back"] = time.monotonic() - events["t_kill"]
 
-    sup = Supervisor(specs, fifo_dir=fifo_dir, duration_s=7.0, startsecs=1.0, max_fails=3,
-                     on_tick=tick, status_line=False)
+    sup = Supervisor(
+        specs,
+        fifo_dir=fifo_dir,
+        duration_s=7.0,
+        startsecs=1.0,
+        max_fails=3,
+        on_tick=tick,
+        status_line=False,
+    )
     assert sup.run() == 0
     tab = sup.table()
     assert tab["actuator"]["restarts"] == 1 and events["back"] < 2.0
@@ -50,14 +62,25 @@ def test_bad_config_is_fatal_at_once_and_stops_the_set(fifo_dir, tmp_path):
 
 def test_default_specs_start_order_and_args(fifo_dir):
     specs = default_specs(str(fifo_dir), config=None, sim=True, central_args=("--ref-mm", "700"))
-    assert [s.name for s in specs] == ["actuator", "central", "tracker.xbox360",
-                                       "tracker.kinect_v2"]
+    assert [s.name for s in specs] == [
+        "actuator",
+        "central",
+        "tracker.xbox360",
+        "tracker.kinect_v2",
+    ]
     assert specs[0].argv[:3] == ("actuator", "--backend", "sim")
     assert "--ref-mm" in specs[1].argv and specs[2].argv[:5] == (
-        "tracker", "--sensor", "xbox360", "--source", "sim")
-    assert [s.name for s in default_specs(str(fifo_dir), config=None, sim=True,
-                                          central=False)] == \
-        ["actuator", "tracker.xbox360", "tracker.kinect_v2"]
+        "tracker",
+        "--sensor",
+        "xbox360",
+        "--source",
+        "sim",
+    )
+    assert [s.name for s in default_specs(str(fifo_dir), config=None, sim=True, central=False)] == [
+        "actuator",
+        "tracker.xbox360",
+        "tracker.kinect_v2",
+    ]
 
 
 def test_clean_exit_is_not_restarted(fifo_dir):
@@ -80,8 +103,15 @@ def test_hung_child_is_killed_and_restarted(fifo_dir):
         if "stopped" in events and row["pid"] not in (None, events["stopped"]):
             events["new"] = row["pid"]
 
-    sup = Supervisor(specs, fifo_dir=fifo_dir, duration_s=12.0, startsecs=1.5, hang_s=2.0,
-                     on_tick=tick, status_line=False)
+    sup = Supervisor(
+        specs,
+        fifo_dir=fifo_dir,
+        duration_s=12.0,
+        startsecs=1.5,
+        hang_s=2.0,
+        on_tick=tick,
+        status_line=False,
+    )
     sup.run()
     assert "new" in events and sup.table()["actuator"]["restarts"] == 1
     assert not pid_alive(events["stopped"])
@@ -91,12 +121,14 @@ def test_status_fields_are_built_only_when_the_file_is_due(fifo_dir, monkeypatch
     # the loop turns every 0.1 s; the status file is written at 1 Hz, and its fields (the
     # child table) are built for those writes only
     turns, built, writes = [], [], []
-    sup = Supervisor([], fifo_dir=fifo_dir, duration_s=1.5, status_line=False,
-                     on_tick=lambda s: turns.append(1))
+    sup = Supervisor(
+        [], fifo_dir=fifo_dir, duration_s=1.5, status_line=False, on_tick=lambda s: turns.append(1)
+    )
     table, update = sup.table, sup.status.update
     monkeypatch.setattr(sup, "table", lambda: built.append(1) or table())
-    monkeypatch.setattr(sup.status, "update",
-                        lambda now, **kw: update(now, **kw) and not writes.append(now))
+    monkeypatch.setattr(
+        sup.status, "update", lambda now, **kw: update(now, **kw) and not writes.append(now)
+    )
     assert sup.run() == 0
     assert 2 <= len(writes) <= 3 < len(turns)  # the first turn, maybe t + 1 s, the final one
     assert len(built) == len(writes)

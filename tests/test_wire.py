@@ -11,21 +11,50 @@ from fusion_svc.wire import CommandFrame, FrameDecoder, TrackFrame
 
 
 def track(**kw) -> TrackFrame:
-    base = dict(src="tracker.xbox360", seq=7, t_send=100.5, sensor="xbox360", t_capture=100.48,
-                x=(700.0, -1.5), P=((4.0, 0.5), (0.5, 9.0)), z=701.2, R=70.0, K=(0.3, 0.8),
-                state="tracking", face=(100, 120, 80, 80), fps=30.0, detector="cpu")
+    base = dict(
+        src="tracker.xbox360",
+        seq=7,
+        t_send=100.5,
+        sensor="xbox360",
+        t_capture=100.48,
+        x=(700.0, -1.5),
+        P=((4.0, 0.5), (0.5, 9.0)),
+        z=701.2,
+        R=70.0,
+        K=(0.3, 0.8),
+        state="tracking",
+        face=(100, 120, 80, 80),
+        fps=30.0,
+        detector="cpu",
+    )
     return TrackFrame(**(base | kw))
 
 
 def command(**kw) -> CommandFrame:
-    base = dict(src="central", seq=3, t_send=100.6, t_capture=100.48, u_mA=120.0, mode="track",
-                beam_hold=False, ref_mm=690.0, est_mm=699.0)
+    base = dict(
+        src="central",
+        seq=3,
+        t_send=100.6,
+        t_capture=100.48,
+        u_mA=120.0,
+        mode="track",
+        beam_hold=False,
+        ref_mm=690.0,
+        est_mm=699.0,
+    )
     return CommandFrame(**(base | kw))
 
 
-@pytest.mark.parametrize("frame", [track(), track(z=None, K=None, face=None, state="lost"),
-                                   command(), command(mode="hold", beam_hold=True)],
-                         ids=["track", "track-lost", "command", "command-hold"])
+@pytest.mark.parametrize(
+    "frame",
+    [
+        track(),
+        track(z=None, K=None, face=None, state="lost"),
+        command(),
+        command(mode="hold", beam_hold=True),
+    ],
+    ids=["track", "track-lost", "command", "command-hold"],
+)
 def test_round_trip(frame):
     data = wire.encode(frame)
     assert len(data) <= wire.MAX_FRAME
@@ -61,17 +90,29 @@ def test_garbage_between_frames_is_skipped_and_counted():
     assert dec.garbage_bytes == 9
 
 
-@pytest.mark.parametrize("key,value,match", [
-    ("x", [float("nan"), 0.0], "x\\[0\\] expected finite"),
-    ("x", [700.0], "x expected a list of 2"),
-    ("R", -1.0, "R expected in"),
-    ("state", "dancing", "state expected one of"),
-    ("P", [[1.0, 5.0], [5.0, 1.0]], "positive semi-definite"),
-    ("seq", True, "seq expected an int"),
-    ("v", 2, "v expected 1"),
-    ("detector", "tpu", "detector expected one of"),
-], ids=["nan", "short-x", "negative-R", "bad-state", "non-psd-P", "bool-seq", "version",
-        "detector"])
+@pytest.mark.parametrize(
+    "key,value,match",
+    [
+        ("x", [float("nan"), 0.0], "x\\[0\\] expected finite"),
+        ("x", [700.0], "x expected a list of 2"),
+        ("R", -1.0, "R expected in"),
+        ("state", "dancing", "state expected one of"),
+        ("P", [[1.0, 5.0], [5.0, 1.0]], "positive semi-definite"),
+        ("seq", True, "seq expected an int"),
+        ("v", 2, "v expected 1"),
+        ("detector", "tpu", "detector expected one of"),
+    ],
+    ids=[
+        "nan",
+        "short-x",
+        "negative-R",
+        "bad-state",
+        "non-psd-P",
+        "bool-seq",
+        "version",
+        "detector",
+    ],
+)
 def test_bad_values_rejected_with_message(key, value, match):
     m = wire.to_json_dict(track()) | {key: value}
     with pytest.raises(FrameError, match=match):
@@ -117,7 +158,7 @@ def test_any_garbage_never_raises_and_resyncs(junk, cut):
     dec = FrameDecoder()
     stream = junk + good + good
     for i in range(0, len(stream), max(cut, 1)):
-        dec.feed(stream[i:i + max(cut, 1)])
+        dec.feed(stream[i : i + max(cut, 1)])
         list(dec)
     # garbage can swallow at most the first good frame (a map header in it may eat it)
     dec2 = FrameDecoder()
@@ -136,13 +177,15 @@ def test_map_looking_garbage_does_not_stall_on_later_frames():
 
 def test_raw_records_split_anywhere_come_out_whole():
     # recordings are raw maps; a half-received record must never be mistaken for garbage
-    recs = [{"pipe": "track.xbox360", "t_rx": 1.0 + i / 3, "frame": {"x": [700.0 + i / 7, 0.1]}}
-            for i in range(200)]
+    recs = [
+        {"pipe": "track.xbox360", "t_rx": 1.0 + i / 3, "frame": {"x": [700.0 + i / 7, 0.1]}}
+        for i in range(200)
+    ]
     data = b"".join(wire.pack_map(r) for r in recs)
     dec = FrameDecoder()
     out = []
     for i in range(0, len(data), 100):
-        dec.feed(data[i:i + 100])
+        dec.feed(data[i : i + 100])
         out.extend(dec.iter_maps())
     assert out == recs and dec.garbage_bytes == 0
 
@@ -150,9 +193,13 @@ def test_raw_records_split_anywhere_come_out_whole():
 def _streams():
     a, b, c = wire.encode(track(seq=1)), wire.encode(command(seq=2)), wire.encode(track(seq=3))
     bad = msgpack.packb(wire.to_json_dict(track()) | {"x": [math.inf, 0.0]})
-    return {"clean": a + b + c, "garbage-between": b"\x00\x01hello" + a + b"\xc1\xc1" + b + c,
-            "map-looking-garbage": b"\x81\x93" + a + b + c, "invalid-frame": a + bad + c,
-            "huge-map-header": b"\xdf\x7f\xff\xff\xff" + b"\x00" * (wire.MAX_FRAME + 10) + a}
+    return {
+        "clean": a + b + c,
+        "garbage-between": b"\x00\x01hello" + a + b"\xc1\xc1" + b + c,
+        "map-looking-garbage": b"\x81\x93" + a + b + c,
+        "invalid-frame": a + bad + c,
+        "huge-map-header": b"\xdf\x7f\xff\xff\xff" + b"\x00" * (wire.MAX_FRAME + 10) + a,
+    }
 
 
 @pytest.mark.parametrize("name", list(_streams()), ids=list(_streams()))
@@ -168,7 +215,11 @@ def test_one_byte_at_a_time_equals_one_big_feed(name):
         out.extend(dec)
     assert out == expected and expected
     assert (dec.frames, dec.rejected, dec.garbage_bytes, dec.pending) == (
-        whole.frames, whole.rejected, whole.garbage_bytes, whole.pending)
+        whole.frames,
+        whole.rejected,
+        whole.garbage_bytes,
+        whole.pending,
+    )
 
 
 def test_stalled_half_frame_then_its_rest(monkeypatch):
@@ -197,7 +248,7 @@ def test_later_map_starts_behind_a_stalled_head_are_tried_once(monkeypatch):
     dec = FrameDecoder()
     data = head + tail
     for i in range(0, len(data), 100):
-        dec.feed(data[i:i + 100])
+        dec.feed(data[i : i + 100])
         assert list(dec) == []
     assert len(probes) == len(tail) and dec.pending == len(data)
     dec.feed(b"\x00" * (4000 - len(tail)) + wire.encode(track(seq=5)))
@@ -241,9 +292,11 @@ def test_a_head_that_never_completes_stays_bounded():
     assert [f.seq for f in dec] == [8]
 
 
-@pytest.mark.parametrize("pieces", ["4KiB", "frame", "byte"], ids=["4KiB-chunks",
-                                                                   "one-frame-per-feed",
-                                                                   "one-byte-per-feed"])
+@pytest.mark.parametrize(
+    "pieces",
+    ["4KiB", "frame", "byte"],
+    ids=["4KiB-chunks", "one-frame-per-feed", "one-byte-per-feed"],
+)
 @pytest.mark.parametrize("validated", [True, False], ids=["iter_frames", "iter_maps"])
 def test_one_unpacker_per_stream_not_per_frame(monkeypatch, pieces, validated):
     made = []
@@ -251,8 +304,11 @@ def test_one_unpacker_per_stream_not_per_frame(monkeypatch, pieces, validated):
     monkeypatch.setattr(wire.msgpack, "Unpacker", lambda *a, **k: made.append(1) or real(*a, **k))
     frames = [wire.encode(track(seq=i)) for i in range(20 if pieces == "byte" else 300)]
     data = b"".join(frames)
-    chunks = {"4KiB": [data[i:i + 4096] for i in range(0, len(data), 4096)], "frame": frames,
-              "byte": [data[i:i + 1] for i in range(len(data))]}[pieces]
+    chunks = {
+        "4KiB": [data[i : i + 4096] for i in range(0, len(data), 4096)],
+        "frame": frames,
+        "byte": [data[i : i + 1] for i in range(len(data))],
+    }[pieces]
     dec = FrameDecoder()
     n = 0
     for c in chunks:

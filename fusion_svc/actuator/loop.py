@@ -36,10 +36,19 @@ log = logging.getLogger(__name__)
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     add_common(p)
-    p.add_argument("--backend", choices=("sim", "myrio"), default=None,
-                   help="valve backend (default: actuator.backend in the config, 'sim')")
-    p.add_argument("--duration", type=float, default=None, metavar="S",
-                   help="stop after S seconds (default: run until SIGTERM/Ctrl-C)")
+    p.add_argument(
+        "--backend",
+        choices=("sim", "myrio"),
+        default=None,
+        help="valve backend (default: actuator.backend in the config, 'sim')",
+    )
+    p.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        metavar="S",
+        help="stop after S seconds (default: run until SIGTERM/Ctrl-C)",
+    )
 
 
 def make_backend(name: str, cfg: Config, fifo_dir: str | os.PathLike, *, t0: float):
@@ -53,16 +62,20 @@ def make_backend(name: str, cfg: Config, fifo_dir: str | os.PathLike, *, t0: flo
         sim_backend = importlib.import_module("fusion_svc.sim.backend")
         backend = sim_backend.SimBackend(fifo_dir, cfg.sim, t0=t0)
         if not math.isclose(backend.ts, cfg.actuator.ts_s, rel_tol=1e-6):
-            raise ConfigError(f"actuator.ts_s = {cfg.actuator.ts_s:g} s: expected the sim "
-                              f"plant's period {backend.ts:g} s")
+            raise ConfigError(
+                f"actuator.ts_s = {cfg.actuator.ts_s:g} s: expected the sim "
+                f"plant's period {backend.ts:g} s"
+            )
         return backend
     from .myrio import MyRioClient
+
     return MyRioClient(cfg.actuator.myrio_host, cfg.actuator.myrio_port)
 
 
 def _percentile_ms(values: deque, q: float) -> float | None:
-    return round(float(np.percentile(np.fromiter(values, float), q)) * 1000.0, 2) \
-        if values else None
+    return (
+        round(float(np.percentile(np.fromiter(values, float), q)) * 1000.0, 2) if values else None
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -78,8 +91,9 @@ def run(args: argparse.Namespace) -> int:
     watchdog = Watchdog(cfg.actuator.watchdog_s)
     t_start = time.monotonic()
     backend = make_backend(args.backend or cfg.actuator.backend, cfg, fifo, t0=t_start)
-    log.info("actuator up: backend %s, watchdog %.0f ms", backend.name,
-             cfg.actuator.watchdog_s * 1000)
+    log.info(
+        "actuator up: backend %s, watchdog %.0f ms", backend.name, cfg.actuator.watchdog_s * 1000
+    )
     end = t_start + args.duration if args.duration else math.inf
     latency: deque[float] = deque(maxlen=50_000)
     applied = CLOSED
@@ -88,13 +102,23 @@ def run(args: argparse.Namespace) -> int:
     state = "waiting"
 
     def counters(state: str, valves) -> dict:
-        return dict(state=state, backend=backend.name, inlet_mA=valves.inlet_mA,
-                    outlet_mA=valves.outlet_mA, commands_applied=n_applied,
-                    commands_stale=stale, rejected=reader.decoder.rejected,
-                    garbage_bytes=reader.decoder.garbage_bytes, seq_gaps=reader.seq_gaps,
-                    watchdog_trips=watchdog.trips,
-                    latency_ms={"p50": _percentile_ms(latency, 50),
-                                "p99": _percentile_ms(latency, 99), "n": len(latency)})
+        return dict(
+            state=state,
+            backend=backend.name,
+            inlet_mA=valves.inlet_mA,
+            outlet_mA=valves.outlet_mA,
+            commands_applied=n_applied,
+            commands_stale=stale,
+            rejected=reader.decoder.rejected,
+            garbage_bytes=reader.decoder.garbage_bytes,
+            seq_gaps=reader.seq_gaps,
+            watchdog_trips=watchdog.trips,
+            latency_ms={
+                "p50": _percentile_ms(latency, 50),
+                "p99": _percentile_ms(latency, 99),
+                "n": len(latency),
+            },
+        )
 
     try:
         now = t_start
@@ -105,8 +129,12 @@ def run(args: argparse.Namespace) -> int:
             cmds = [f for f in reader.read() if isinstance(f, CommandFrame)]
             if cmds:
                 cmd = cmds[-1]  # the newest: older ones are already out of date
-                if last is not None and cmd.src == last.src and cmd.seq < last.seq \
-                        and cmd.t_send < last.t_send:
+                if (
+                    last is not None
+                    and cmd.src == last.src
+                    and cmd.seq < last.seq
+                    and cmd.t_send < last.t_send
+                ):
                     stale += 1
                 else:
                     watchdog.feed(now)
@@ -120,8 +148,10 @@ def run(args: argparse.Namespace) -> int:
                     last = cmd
                     state = cmd.mode
             if watchdog.expired(now) and last is not None and state != "watchdog":
-                log.warning("no valid command for %.0f ms: valves closed (hold)",
-                            cfg.actuator.watchdog_s * 1000)
+                log.warning(
+                    "no valid command for %.0f ms: valves closed (hold)",
+                    cfg.actuator.watchdog_s * 1000,
+                )
                 applied = CLOSED
                 backend.set_valves(CLOSED, now)
                 state = "watchdog"

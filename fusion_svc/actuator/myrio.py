@@ -43,18 +43,27 @@ class NiFpgaOutputs:
     volts_per_mA, max_volts : the valve drivers' input scale
     """
 
-    def __init__(self, session: object, *, ao0: str = "C.AO0", ao1: str = "C.AO1",
-                 volts_per_mA: float = 5.0 / 200.0, max_volts: float = 5.0) -> None:
+    def __init__(
+        self,
+        session: object,
+        *,
+        ao0: str = "C.AO0",
+        ao1: str = "C.AO1",
+        volts_per_mA: float = 5.0 / 200.0,
+        max_volts: float = 5.0,
+    ) -> None:
         self.session = session
         self.ao0, self.ao1 = ao0, ao1
         self.volts_per_mA, self.max_volts = volts_per_mA, max_volts
 
     def write(self, c: ValveCurrents) -> None:
         regs = self.session.registers  # type: ignore[attr-defined]
-        regs[self.ao0].write(ma_to_volts(c.inlet_mA, volts_per_mA=self.volts_per_mA,
-                                         max_volts=self.max_volts))
-        regs[self.ao1].write(ma_to_volts(c.outlet_mA, volts_per_mA=self.volts_per_mA,
-                                         max_volts=self.max_volts))
+        regs[self.ao0].write(
+            ma_to_volts(c.inlet_mA, volts_per_mA=self.volts_per_mA, max_volts=self.max_volts)
+        )
+        regs[self.ao1].write(
+            ma_to_volts(c.outlet_mA, volts_per_mA=self.volts_per_mA, max_volts=self.max_volts)
+        )
 
 
 class MyRioClient:
@@ -86,8 +95,9 @@ class MyRioClient:
             self._sock = None
             self._retry_at = now + 1.0
             if first:
-                raise DeviceError(f"myRIO agent at {self.addr[0]}:{self.addr[1]}: cannot "
-                                  f"connect ({exc})") from None
+                raise DeviceError(
+                    f"myRIO agent at {self.addr[0]}:{self.addr[1]}: cannot connect ({exc})"
+                ) from None
             return False
 
     def set_valves(self, currents: ValveCurrents, t: float) -> None:

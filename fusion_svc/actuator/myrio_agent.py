@@ -35,16 +35,27 @@ def _parse(line: bytes, max_mA: float) -> tuple[int, ValveCurrents]:
     seq = msg.get("seq")
     vals = [msg.get("ao0_mA"), msg.get("ao1_mA")]
     for name, v in zip(("ao0_mA", "ao1_mA"), vals, strict=True):
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
-                or not 0 <= v <= max_mA:
+        if (
+            isinstance(v, bool)
+            or not isinstance(v, (int, float))
+            or not math.isfinite(v)
+            or not 0 <= v <= max_mA
+        ):
             raise ValueError(f"{name}: expected a number in [0, {max_mA}] mA, found {v!r}")
     if vals[0] > 0 and vals[1] > 0:
         raise ValueError("inlet and outlet both open: refused")
     return int(seq) if isinstance(seq, int) else -1, ValveCurrents(float(vals[0]), float(vals[1]))
 
 
-def serve(outputs, sock: socket.socket, *, watchdog_s: float = 0.25, max_mA: float = 190.0,
-          max_line: int = 4096, should_stop=lambda: False) -> None:
+def serve(
+    outputs,
+    sock: socket.socket,
+    *,
+    watchdog_s: float = 0.25,
+    max_mA: float = 190.0,
+    max_line: int = 4096,
+    should_stop=lambda: False,
+) -> None:
     """Serve one controller at a time on the listening ``sock`` until ``should_stop()``.
 
     A new connection replaces a client that has been silent past the watchdog (a host that
@@ -75,8 +86,7 @@ def serve(outputs, sock: socket.socket, *, watchdog_s: float = 0.25, max_mA: flo
                         conn.close()  # one live controller at a time
                         continue
                     if client is not None:
-                        log.warning("replacing a client silent for %.1f s",
-                                    time.monotonic() - last)
+                        log.warning("replacing a client silent for %.1f s", time.monotonic() - last)
                         drop()
                     client, buf, last = conn, b"", time.monotonic()
                     sel.register(client, selectors.EVENT_READ)
@@ -90,8 +100,7 @@ def serve(outputs, sock: socket.socket, *, watchdog_s: float = 0.25, max_mA: flo
                         continue
                     buf += data
                     if len(buf) > max_line and b"\n" not in buf:
-                        log.warning("client sent %d bytes without a newline: dropping it",
-                                    len(buf))
+                        log.warning("client sent %d bytes without a newline: dropping it", len(buf))
                         drop()
                         continue
                     while b"\n" in buf:
@@ -100,8 +109,9 @@ def serve(outputs, sock: socket.socket, *, watchdog_s: float = 0.25, max_mA: flo
                             seq, currents = _parse(line, max_mA)
                         except ValueError as exc:
                             outputs.write(CLOSED)
-                            client.sendall((json.dumps({"ok": False, "error": str(exc)}) + "\n")
-                                           .encode())
+                            client.sendall(
+                                (json.dumps({"ok": False, "error": str(exc)}) + "\n").encode()
+                            )
                             continue
                         outputs.write(currents)
                         last = time.monotonic()
@@ -123,8 +133,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--resource", default="RIO0", help="NI-RIO resource name")
     ap.add_argument("--port", type=int, default=5005)
     ap.add_argument("--bind", default="0.0.0.0")
-    ap.add_argument("--watchdog", type=float, default=0.25, help="seconds without a command "
-                    "before both valves close")
+    ap.add_argument(
+        "--watchdog",
+        type=float,
+        default=0.25,
+        help="seconds without a command before both valves close",
+    )
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO)
     try:
@@ -133,6 +147,7 @@ def main(argv: list[str] | None = None) -> int:
         log.error("nifpga is not installed: pip install 'fusion-svc[myrio]' on the myRIO")
         return 1
     from .myrio import NiFpgaOutputs
+
     with nifpga.Session(args.bitfile, args.resource) as session:
         srv = socket.create_server((args.bind, args.port))
         serve(NiFpgaOutputs(session), srv, watchdog_s=args.watchdog)

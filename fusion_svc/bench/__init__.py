@@ -12,8 +12,10 @@ __all__ = ["BENCHES", "add_arguments", "run"]
 
 #: benchmark → (module, one-line help)
 BENCHES: dict[str, tuple[str, str]] = {
-    "tracker": ("fusion_svc.bench.tracker",
-                "detection speed and rate: naive vs downsampled vs ROI"),
+    "tracker": (
+        "fusion_svc.bench.tracker",
+        "detection speed and rate: naive vs downsampled vs ROI",
+    ),
     "fusion": ("fusion_svc.bench.fusion", "fusion methods: RMSE, NEES on simulated scenarios"),
     "tick": ("fusion_svc.bench.tick", "central's per-tick CPU on a recording"),
 }
@@ -37,5 +39,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     if getattr(args, "_bench_missing", None):
         from ..errors import ConfigError
+
         raise ConfigError(f"bench {args.bench}: not available ({args._bench_missing})")
     return importlib.import_module(args._bench_module).run(args)

@@ -54,8 +54,17 @@ from .scenarios import NOISE_VAR, SCENARIOS, Scenario, simulate_frames, static_t
 from .scoring import WARMUP_S, arrivals, bench_core, central_ticks
 from .track_chi2 import TrackChi2
 
-__all__ = ["TESTS", "cameras_hold_beam", "flag_times", "flag_episodes", "score_test",
-           "bias_outcome", "disagreement_stats", "oracle_bound", "gauss_markov"]
+__all__ = [
+    "TESTS",
+    "cameras_hold_beam",
+    "flag_times",
+    "flag_episodes",
+    "score_test",
+    "bias_outcome",
+    "disagreement_stats",
+    "oracle_bound",
+    "gauss_markov",
+]
 
 BIAS_MM = 5.0
 BIAS_AT_S = 10.0
@@ -68,12 +77,14 @@ APPROACH_TAU_S = (1.5, 3.0, 5.0)
 def _approach(tau: float) -> Callable[[float], tuple[float, float]]:
     """A 10 mm raise from 10 s as the controller makes it: critically damped, time constant
     ``tau`` (peak rate 10/(e·tau) mm/s) — slow and long, unlike the bench's 2 s raise."""
+
     def truth(t: float) -> tuple[float, float]:
         if t < 10.0:
             return 700.0, 0.0
         u = (t - 10.0) / tau
         e = math.exp(-u)
         return 700.0 - 10.0 * (1.0 - (1.0 + u) * e), -10.0 * u * e / tau
+
     return truth
 
 
@@ -109,8 +120,9 @@ def flag_times(sc: Scenario, frames: list[TrackFrame], test: DisagreementTest) -
         if r is None:
             continue
         who = r.suspect
-        rows.append((t, r.flagged, SENSORS.index(who) if who in SENSORS else -1,
-                     cameras_hold_beam(gate, r)))
+        rows.append(
+            (t, r.flagged, SENSORS.index(who) if who in SENSORS else -1, cameras_hold_beam(gate, r))
+        )
     return np.array(rows, dtype=float).reshape(-1, 4)
 
 
@@ -134,17 +146,27 @@ def _delays(d: list[float]) -> dict[str, Any]:
         return {"delay_median_s": None, "delay_p90_s": None, "within_0_5_s": None}
     a = np.array(d)
 
-    def q(p: float) -> float:   # linear interpolation; between two ∞ it is ∞, not nan
+    def q(p: float) -> float:  # linear interpolation; between two ∞ it is ∞, not nan
         with np.errstate(invalid="ignore"):
             v = float(np.quantile(a, p))
         return math.inf if math.isnan(v) else round(v, 3)
 
-    return {"delay_median_s": q(0.5), "delay_p90_s": q(0.9),
-            "within_0_5_s": round(float(np.mean(a <= 0.5)), 3)}
+    return {
+        "delay_median_s": q(0.5),
+        "delay_p90_s": q(0.9),
+        "within_0_5_s": round(float(np.mean(a <= 0.5)), 3),
+    }
 
 
-def score_test(make: Callable[[], DisagreementTest], bias_runs, quiet, motion_runs, *,
-           at_s: float = BIAS_AT_S, settle_s: float = 0.0) -> dict[str, Any]:
+def score_test(
+    make: Callable[[], DisagreementTest],
+    bias_runs,
+    quiet,
+    motion_runs,
+    *,
+    at_s: float = BIAS_AT_S,
+    settle_s: float = 0.0,
+) -> dict[str, Any]:
     """Delays (bias from ``at_s``), false episodes at rest and in the motion runs (counted
     from ``settle_s``: a test that holds the beam until it has seen enough, by design)."""
     out: dict[str, Any] = {}
@@ -153,16 +175,22 @@ def score_test(make: Callable[[], DisagreementTest], bias_runs, quiet, motion_ru
         for sc, fr in bias_runs[sensor]:
             rows = flag_times(sc, fr, make())
             before = rows[rows[:, 0] < at_s]
-            if len(before) and before[-1, 1] > 0:   # a false alarm still up at the onset
+            if len(before) and before[-1, 1] > 0:  # a false alarm still up at the onset
                 up += 1
                 continue
             hit = rows[(rows[:, 0] >= at_s) & (rows[:, 1] > 0)]
             delays.append(float(hit[0, 0] - at_s) if len(hit) else math.inf)
             if len(hit) and hit[0, 2] >= 0:
                 named.append(SENSORS[int(hit[0, 2])] == sensor)
-        out[sensor] = _delays(delays) | {"flag_up_at_onset": up} | (
-            {"named_right": round(float(np.mean(named)), 3), "named": len(named)}
-            if named else {})
+        out[sensor] = (
+            _delays(delays)
+            | {"flag_up_at_onset": up}
+            | (
+                {"named_right": round(float(np.mean(named)), 3), "named": len(named)}
+                if named
+                else {}
+            )
+        )
     ep = minutes = held = ticks = 0.0
     for sc, fr in quiet:
         rows = flag_times(sc, fr, make())
@@ -181,10 +209,13 @@ def score_test(make: Callable[[], DisagreementTest], bias_runs, quiet, motion_ru
     return out
 
 
-def bias_outcome(bias_runs: dict[str, list[tuple[Scenario, list[TrackFrame]]]], *,
-                 make: Callable[[], DisagreementTest] = CusumDisagreement,
-                 method: str = DEFAULT_METHOD,
-                 at_s: float = BIAS_AT_S) -> dict[str, Any]:
+def bias_outcome(
+    bias_runs: dict[str, list[tuple[Scenario, list[TrackFrame]]]],
+    *,
+    make: Callable[[], DisagreementTest] = CusumDisagreement,
+    method: str = DEFAULT_METHOD,
+    at_s: float = BIAS_AT_S,
+) -> dict[str, Any]:
     """Central's tick on each bias run (``bias_runs[sensor]``: that camera biased from
     ``at_s``), ticked by :class:`~fusion_svc.central.core.CentralCore` with the fusion
     ``method`` and the test ``make()``: the beam held while the test flags or a camera is
@@ -215,14 +246,24 @@ def bias_outcome(bias_runs: dict[str, list[tuple[Scenario, list[TrackFrame]]]], 
                     continue
                 errs.append((t, math.nan if est is None else float(est.x[0] - sc.truth(t)[0])))
                 held.append(tick.beam_hold)
-            ts, e, h = (np.array([r[0] for r in errs]), np.array([r[1] for r in errs]),
-                        np.array(held))
+            ts, e, h = (
+                np.array([r[0] for r in errs]),
+                np.array([r[1] for r in errs]),
+                np.array(held),
+            )
             pre = ts < at_s
             if h[pre][-1:].any():
                 up += 1
                 continue
-            ended["other" if fused == {other} else "shifted" if fused == {sensor}
-                  else "both" if len(fused) == 2 else "none"] += 1
+            ended[
+                "other"
+                if fused == {other}
+                else "shifted"
+                if fused == {sensor}
+                else "both"
+                if len(fused) == 2
+                else "none"
+            ] += 1
             after = np.nonzero(~pre & h)[0]
             first = after[0] if len(after) else len(ts)
             never += int(not len(after))
@@ -230,11 +271,16 @@ def bias_outcome(bias_runs: dict[str, list[tuple[Scenario, list[TrackFrame]]]], 
             start = int(np.argmax(~pre))
             n = first - start
             on.append(float(np.max(np.abs(e[start:first]))) if n else 0.0)
-            if n and np.isfinite(e[max(0, start - n):start]).any():
-                rest.append(float(np.nanmax(np.abs(e[max(0, start - n):start]))))
-        out[sensor] = {"beam_on_err_mm": _spread(on), "rest_err_mm": _spread(rest),
-                       "ended_with": ended, "not_held": never, "released": released,
-                       "up_at_onset": up}
+            if n and np.isfinite(e[max(0, start - n) : start]).any():
+                rest.append(float(np.nanmax(np.abs(e[max(0, start - n) : start]))))
+        out[sensor] = {
+            "beam_on_err_mm": _spread(on),
+            "rest_err_mm": _spread(rest),
+            "ended_with": ended,
+            "not_held": never,
+            "released": released,
+            "up_at_onset": up,
+        }
     return out
 
 
@@ -243,47 +289,70 @@ def _spread(v: list[float]) -> dict[str, float | None]:
     if not v:
         return {"median": None, "p90": None, "max": None}
     a = np.array(v)
-    return {"median": round(float(np.median(a)), 3),
-            "p90": round(float(np.quantile(a, 0.9)), 3), "max": round(float(a.max()), 3)}
+    return {
+        "median": round(float(np.median(a)), 3),
+        "p90": round(float(np.quantile(a, 0.9)), 3),
+        "max": round(float(a.max()), 3),
+    }
 
 
-def _bias_runs(runs: int, *, duration_s: float, seed: int
-               ) -> dict[str, list[tuple[Scenario, list[TrackFrame]]]]:
+def _bias_runs(
+    runs: int, *, duration_s: float, seed: int
+) -> dict[str, list[tuple[Scenario, list[TrackFrame]]]]:
     """``runs`` runs per camera of a ±5 mm bias (sign alternating) from :data:`BIAS_AT_S`,
     each its own noise: seed ``seed + 500·i + k`` for run ``k`` of camera ``i``."""
     out: dict[str, list[tuple[Scenario, list[TrackFrame]]]] = {}
     for i, sensor in enumerate(SENSORS):
         out[sensor] = []
         for k in range(runs):
-            sc = Scenario("bias", static_truth, duration_s=duration_s,
-                          bias=(sensor, BIAS_AT_S, BIAS_MM if k % 2 == 0 else -BIAS_MM))
+            sc = Scenario(
+                "bias",
+                static_truth,
+                duration_s=duration_s,
+                bias=(sensor, BIAS_AT_S, BIAS_MM if k % 2 == 0 else -BIAS_MM),
+            )
             out[sensor].append((sc, simulate_frames(sc, seed=seed + 500 * i + k)))
     return out
 
 
-def disagreement_stats(*, seed: int, runs: int = 10, quiet_s: float = 600.0, quiet_runs: int = 4,
-                       mc_runs: int = 4,
-                       h_fast_tradeoff: tuple[float, ...] = (6.0, 8.0, 12.0),
-                       h_tradeoff: tuple[float, ...] = (5.0, 7.0, 9.0)) -> dict[str, Any]:
+def disagreement_stats(
+    *,
+    seed: int,
+    runs: int = 10,
+    quiet_s: float = 600.0,
+    quiet_runs: int = 4,
+    mc_runs: int = 4,
+    h_fast_tradeoff: tuple[float, ...] = (6.0, 8.0, 12.0),
+    h_tradeoff: tuple[float, ...] = (5.0, 7.0, 9.0),
+) -> dict[str, Any]:
     """Every test of :data:`TESTS` over the same runs (module docstring), the trade-offs and
     the oracle bound. Raises ValueError for more runs than the seed layout keeps apart
     (``runs`` ≤ 500 per camera, ``quiet_runs`` ≤ 1000)."""
     if not (1 <= runs <= 500 and 1 <= quiet_runs <= 1000):
-        raise ValueError(f"disagreement_stats: expected 1..500 bias runs and 1..1000 quiet "
-                         f"runs (each run its own seed), found {runs} and {quiet_runs}")
+        raise ValueError(
+            f"disagreement_stats: expected 1..500 bias runs and 1..1000 quiet "
+            f"runs (each run its own seed), found {runs} and {quiet_runs}"
+        )
     bias_runs = _bias_runs(runs, duration_s=14.0, seed=seed + 1000)
     quiet_sc = Scenario("static", static_truth, duration_s=quiet_s)
-    quiet = [(quiet_sc, simulate_frames(quiet_sc, seed=seed + 2000 + k))
-             for k in range(quiet_runs)]
+    quiet = [(quiet_sc, simulate_frames(quiet_sc, seed=seed + 2000 + k)) for k in range(quiet_runs)]
     moves = [sc for sc in SCENARIOS if sc.name in ("raise", "step", "drift", "dropout")] + [
-        Scenario(f"approach{tau:g}", _approach(tau), duration_s=30.0) for tau in APPROACH_TAU_S]
+        Scenario(f"approach{tau:g}", _approach(tau), duration_s=30.0) for tau in APPROACH_TAU_S
+    ]
     # each run its own noise: with one seed per r for every scenario, a false alarm at rest
     # before the move repeated itself in every scenario
-    motion_runs = [(sc, simulate_frames(sc, seed=seed + 3000 + 101 * k + 7919 * r))
-                   for k, sc in enumerate(moves) for r in range(mc_runs)]
-    doc: dict[str, Any] = {"bias_mm": BIAS_MM, "runs_per_camera": runs,
-                           "quiet_s": quiet_s * quiet_runs,
-                           "motion_runs": len(motion_runs), "tests": {}}
+    motion_runs = [
+        (sc, simulate_frames(sc, seed=seed + 3000 + 101 * k + 7919 * r))
+        for k, sc in enumerate(moves)
+        for r in range(mc_runs)
+    ]
+    doc: dict[str, Any] = {
+        "bias_mm": BIAS_MM,
+        "runs_per_camera": runs,
+        "quiet_s": quiet_s * quiet_runs,
+        "motion_runs": len(motion_runs),
+        "tests": {},
+    }
     for name, make in TESTS.items():
         doc["tests"][name] = score_test(make, bias_runs, quiet, motion_runs)
     trade = []
@@ -302,13 +371,20 @@ def disagreement_stats(*, seed: int, runs: int = 10, quiet_s: float = 600.0, qui
     return doc
 
 
-def oracle_bound(R: float, *, seed: int, rate_hz: float = 30.0, bias_mm: float = BIAS_MM,
-                 hs: tuple[float, ...] = (6.0, 8.0, 10.0, 12.0),
-                 window_s: float | tuple[float, ...] | list[float] = 0.5,
-                 levels_mm: tuple[float, ...] = (4.0, 4.5, 5.0),
-                 runs: int = 300, quiet_s: float = 3600.0,
-                 slow: tuple[float, float] | None = None, after_s: float = 4.0
-                 ) -> dict[str, Any]:
+def oracle_bound(
+    R: float,
+    *,
+    seed: int,
+    rate_hz: float = 30.0,
+    bias_mm: float = BIAS_MM,
+    hs: tuple[float, ...] = (6.0, 8.0, 10.0, 12.0),
+    window_s: float | tuple[float, ...] | list[float] = 0.5,
+    levels_mm: tuple[float, ...] = (4.0, 4.5, 5.0),
+    runs: int = 300,
+    quiet_s: float = 3600.0,
+    slow: tuple[float, float] | None = None,
+    after_s: float = 4.0,
+) -> dict[str, Any]:
     """The best a test can do on one camera's depths (noise variance ``R`` mm², white, at
     ``rate_hz``) when it knows the true head depth: the shift ``±bias_mm`` from sample 0.
 
@@ -325,8 +401,9 @@ def oracle_bound(R: float, *, seed: int, rate_hz: float = 30.0, bias_mm: float =
     longer windows can average the slow part down.
     """
     if slow is not None and not (0 < slow[0] < R and slow[1] > 0):
-        raise ValueError(f"oracle_bound: expected slow = (0 < var < R = {R!r}, tau > 0), "
-                         f"found {slow!r}")
+        raise ValueError(
+            f"oracle_bound: expected slow = (0 < var < R = {R!r}, tau > 0), found {slow!r}"
+        )
     rng = np.random.default_rng(seed)
     sd = math.sqrt(R if slow is None else R - slow[0])
     half = 0.5 * bias_mm * bias_mm
@@ -338,7 +415,7 @@ def oracle_bound(R: float, *, seed: int, rate_hz: float = 30.0, bias_mm: float =
     gm_pre = np.zeros((runs, n_max))
     if slow is not None:
         gm = gauss_markov(rng, slow[0], math.exp(-1.0 / (rate_hz * slow[1])))
-        g = gm((runs, n_max + n_after))          # one slow path through the change
+        g = gm((runs, n_max + n_after))  # one slow path through the change
         gm_pre, shifted = g[:, :n_max], shifted + g[:, n_max:]
         quiet = quiet + gm((1, quiet.size))[0]
     out: dict[str, Any] = {"R_mm2": R, "rate_hz": rate_hz, "cusum": [], "window": []}
@@ -360,16 +437,19 @@ def oracle_bound(R: float, *, seed: int, rate_hz: float = 30.0, bias_mm: float =
         return hits
 
     for h in hs:
-        d = [hit[0] / rate_hz if (hit := cusum_first(row, h, restart=False)) else math.inf
-             for row in shifted]
+        d = [
+            hit[0] / rate_hz if (hit := cusum_first(row, h, restart=False)) else math.inf
+            for row in shifted
+        ]
         fa = len(cusum_first(quiet, h, restart=True))
-        out["cusum"].append({"h": h} | _delays(d) | {
-            "false_per_min": round(fa / (quiet_s / 60.0), 4)})
+        out["cusum"].append(
+            {"h": h} | _delays(d) | {"false_per_min": round(fa / (quiet_s / 60.0), 4)}
+        )
     for w_s in windows:
         n = int(round(w_s * rate_hz))
         kernel = np.ones(n) / n
         for level in levels_mm:
-            before = sd * rng.standard_normal((runs, n)) + gm_pre[:, n_max - n:]
+            before = sd * rng.standard_normal((runs, n)) + gm_pre[:, n_max - n :]
             d = []
             for pre, post in zip(before, shifted, strict=True):
                 m = np.convolve(np.r_[pre, post], kernel, "valid")[1:]  # windows ending after 0
@@ -377,8 +457,11 @@ def oracle_bound(R: float, *, seed: int, rate_hz: float = 30.0, bias_mm: float =
                 d.append(hit[0] / rate_hz if len(hit) else math.inf)
             over = np.abs(np.convolve(quiet, kernel, "valid")) >= level
             fa = int(np.sum(np.diff(over.astype(np.int8)) > 0))
-            out["window"].append({"window_s": w_s, "level_mm": level} | _delays(d) | {
-                "false_per_min": round(fa / (quiet_s / 60.0), 4)})
+            out["window"].append(
+                {"window_s": w_s, "level_mm": level}
+                | _delays(d)
+                | {"false_per_min": round(fa / (quiet_s / 60.0), 4)}
+            )
     return out
 
 
@@ -388,7 +471,7 @@ def gauss_markov(rng: np.random.Generator, var: float, phi: float):
 
     def draw(shape: tuple[int, int]) -> np.ndarray:
         w = math.sqrt(var * (1.0 - phi * phi)) * rng.standard_normal(shape)
-        b0 = math.sqrt(var) * rng.standard_normal((shape[0], 1))   # b before the first sample
+        b0 = math.sqrt(var) * rng.standard_normal((shape[0], 1))  # b before the first sample
         return lfilter([1.0], [1.0, -phi], w, axis=1, zi=phi * b0)[0]
 
     return draw

@@ -61,27 +61,54 @@ from .scenarios import (
 )
 from .scoring import NEES_BOUNDS, WARMUP_S, score_runs
 
-__all__ = ["static_truth_nees", "run_bench",
-           "replay_real_tracks", "command_model_check", "add_arguments", "run"]
+__all__ = [
+    "static_truth_nees",
+    "run_bench",
+    "replay_real_tracks",
+    "command_model_check",
+    "add_arguments",
+    "run",
+]
 
 log = logging.getLogger(__name__)
 
-DEFAULT_TRACKS = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "srs2015" \
-    / "sensor_logs" / "tracks"
+DEFAULT_TRACKS = (
+    Path(__file__).resolve().parents[2]
+    / ".."
+    / "shared"
+    / "data"
+    / "srs2015"
+    / "sensor_logs"
+    / "tracks"
+)
 
 
-def run_bench(*, seed: int = 2015, scenarios: tuple[Scenario, ...] = SCENARIOS,
-              matched: bool = True, disagreement_runs: int = 20,
-              quiet_s: float = 600.0, quiet_runs: int = 4, mc_runs: int = 24
-              ) -> dict[str, Any]:
+def run_bench(
+    *,
+    seed: int = 2015,
+    scenarios: tuple[Scenario, ...] = SCENARIOS,
+    matched: bool = True,
+    disagreement_runs: int = 20,
+    quiet_s: float = 600.0,
+    quiet_runs: int = 4,
+    mc_runs: int = 24,
+) -> dict[str, Any]:
     """All methods × ``scenarios`` (+ ``matched``), each over ``mc_runs`` seeds; the JSON
     document of the issue (plus the extras of the module docstring)."""
-    doc: dict[str, Any] = {"scenarios": {}, "default": DEFAULT_METHOD,
-                           "settings": {"sigma_a2": Q, "R_filter_mm2": R_FILTER,
-                                        "noise_var_mm2": NOISE_VAR, "ts_s": TS,
-                                        "warmup_s": WARMUP_S, "seed": seed,
-                                        "mc_runs": mc_runs,
-                                        "nees_bounds": list(NEES_BOUNDS)}}
+    doc: dict[str, Any] = {
+        "scenarios": {},
+        "default": DEFAULT_METHOD,
+        "settings": {
+            "sigma_a2": Q,
+            "R_filter_mm2": R_FILTER,
+            "noise_var_mm2": NOISE_VAR,
+            "ts_s": TS,
+            "warmup_s": WARMUP_S,
+            "seed": seed,
+            "mc_runs": mc_runs,
+            "nees_bounds": list(NEES_BOUNDS),
+        },
+    }
     runs = scenarios + ((matched_scenario(seed + 99),) if matched else ())
     for k, sc in enumerate(runs):
         batch = []
@@ -91,18 +118,23 @@ def run_bench(*, seed: int = 2015, scenarios: tuple[Scenario, ...] = SCENARIOS,
         res = {m: score_runs(m, batch) for m in METHODS}
         ref = res["centralized"]["rmse_mm"]
         doc["scenarios"][sc.name] = {
-            m: {key: round(v, 5) for key, v in (r | {"rmse_ratio_vs_centralized":
-                                                      r["rmse_mm"] / ref}).items()}
-            for m, r in res.items()}
+            m: {
+                key: round(v, 5)
+                for key, v in (r | {"rmse_ratio_vs_centralized": r["rmse_mm"] / ref}).items()
+            }
+            for m, r in res.items()
+        }
         log.info("bench fusion: %s done", sc.name)
     doc["static_truth_nees"] = [static_truth_nees(q) for q in (0.02, 1.0, 30.0)]
-    doc["disagreement"] = disagreement_stats(seed=seed, runs=disagreement_runs, quiet_s=quiet_s,
-                                             quiet_runs=quiet_runs, mc_runs=mc_runs)
+    doc["disagreement"] = disagreement_stats(
+        seed=seed, runs=disagreement_runs, quiet_s=quiet_s, quiet_runs=quiet_runs, mc_runs=mc_runs
+    )
     return doc
 
 
-def static_truth_nees(q: float, *, R: float = 7.6, dt: float = 1 / 60,
-                      seed: int = 0) -> dict[str, float]:
+def static_truth_nees(
+    q: float, *, R: float = 7.6, dt: float = 1 / 60, seed: int = 0
+) -> dict[str, float]:
     """What a constant-velocity Kalman filter (CWNA density ``q`` mm²/s³, measurement variance
     ``R`` mm² every ``dt`` s: the two cameras' real noise together) claims and achieves at
     steady state on a head that does not move at all.
@@ -113,6 +145,7 @@ def static_truth_nees(q: float, *, R: float = 7.6, dt: float = 1 / 60,
     ticks whose NEES falls inside the 95 % bounds (Monte Carlo over e ~ 𝒩(0, Π)).
     """
     from ..central.fusion.noise import cwna_noise
+
     F, Q = motion.transition(dt), cwna_noise(dt, q)
     H = np.array([[1.0, 0.0]])
     P = np.diag([R, 100.0])
@@ -125,11 +158,16 @@ def static_truth_nees(q: float, *, R: float = 7.6, dt: float = 1 / 60,
         Pi = A @ F @ Pi @ F.T @ A.T + R * (K @ K.T)
     e = np.random.default_rng(seed).multivariate_normal(np.zeros(2), Pi, size=200_000)
     nees = np.einsum("ij,ij->i", e @ np.linalg.inv(P), e)
-    return {"q": q, "P_dd": float(P[0, 0]), "actual_dd": float(Pi[0, 0]),
-            "P_vv": float(P[1, 1]), "actual_vv": float(Pi[1, 1]),
-            "nees_mean": float(np.trace(np.linalg.solve(P, Pi))),
-            "nees_in_bounds": float(np.mean((nees >= NEES_BOUNDS[0]) & (nees <= NEES_BOUNDS[1]))),
-            "nees_below": float(np.mean(nees < NEES_BOUNDS[0]))}
+    return {
+        "q": q,
+        "P_dd": float(P[0, 0]),
+        "actual_dd": float(Pi[0, 0]),
+        "P_vv": float(P[1, 1]),
+        "actual_vv": float(Pi[1, 1]),
+        "nees_mean": float(np.trace(np.linalg.solve(P, Pi))),
+        "nees_in_bounds": float(np.mean((nees >= NEES_BOUNDS[0]) & (nees <= NEES_BOUNDS[1]))),
+        "nees_below": float(np.mean(nees < NEES_BOUNDS[0])),
+    }
 
 
 def _steady_state(R: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -154,6 +192,7 @@ def replay_real_tracks(path: Path, *, dt: float = 1 / 30) -> dict[str, Any] | No
     from ..central.fusion.bar_shalom_campo import bsc_fuse
     from ..central.fusion.ci import ci_fuse
     from ..central.fusion.crosscov import propagate, update_left, update_right
+
     if not path.is_dir():
         return None
     P1, K1 = _steady_state(R_FILTER["xbox360"], dt)
@@ -161,9 +200,12 @@ def replay_real_tracks(path: Path, *, dt: float = 1 / 30) -> dict[str, Any] | No
     P12 = np.zeros((2, 2))
     for _ in range(2000):
         P12 = update_right(update_left(propagate(P12, dt, Q), K1), K2)
-    out: dict[str, Any] = {"assumed_dt_s": dt, "local_var_mm2": {
-        "xbox360": float(P1[0, 0]), "kinect_v2": float(P2[0, 0])},
-        "cross_cov_mm2": float(P12[0, 0]), "runs": {}}
+    out: dict[str, Any] = {
+        "assumed_dt_s": dt,
+        "local_var_mm2": {"xbox360": float(P1[0, 0]), "kinect_v2": float(P2[0, 0])},
+        "cross_cov_mm2": float(P12[0, 0]),
+        "runs": {},
+    }
     for run_name in ("runA", "runB", "runC"):
         files = [path / f"{run_name}_{k}_mm.csv" for k in ("xbox_kf", "v2_kf", "fused")]
         if not all(f.is_file() for f in files):
@@ -174,21 +216,30 @@ def replay_real_tracks(path: Path, *, dt: float = 1 / 30) -> dict[str, Any] | No
         # the original system's weight on v2: least squares of fused − xbox on v2 − xbox
         dv = v2 - xb
         w_logged = float(np.dot(dv, fu - xb) / np.dot(dv, dv))
-        row: dict[str, Any] = {"rows": n, "logged_fused_weight_on_v2": round(w_logged, 4),
-                               "std_mm": {"xbox360": float(np.std(xb)),
-                                          "kinect_v2": float(np.std(v2)),
-                                          "logged_fused": float(np.std(fu))}}
+        row: dict[str, Any] = {
+            "rows": n,
+            "logged_fused_weight_on_v2": round(w_logged, 4),
+            "std_mm": {
+                "xbox360": float(np.std(xb)),
+                "kinect_v2": float(np.std(v2)),
+                "logged_fused": float(np.std(fu)),
+            },
+        }
         zero = np.zeros(2)
         for method, fuse in (
-                ("naive", lambda a, b: bsc_fuse(a, P1, b, P2, np.zeros((2, 2)))),
-                ("bar-shalom-campo", lambda a, b: bsc_fuse(a, P1, b, P2, P12)),
-                ("ci", lambda a, b: ci_fuse(a, P1, b, P2)[:2])):
-            fused = np.array([fuse(zero + [a, 0], zero + [b, 0])[0][0] for a, b in zip(xb, v2, strict=True)])
+            ("naive", lambda a, b: bsc_fuse(a, P1, b, P2, np.zeros((2, 2)))),
+            ("bar-shalom-campo", lambda a, b: bsc_fuse(a, P1, b, P2, P12)),
+            ("ci", lambda a, b: ci_fuse(a, P1, b, P2)[:2]),
+        ):
+            fused = np.array(
+                [fuse(zero + [a, 0], zero + [b, 0])[0][0] for a, b in zip(xb, v2, strict=True)]
+            )
             var = float(fuse(np.array([0.0, 0]), np.array([0.0, 0]))[1][0, 0])
-            row[method] = {"fused_var_mm2": var,
-                           "rms_diff_vs_logged_fused_mm": float(np.sqrt(np.mean((fused - fu)
-                                                                                ** 2))),
-                           "mean_mm": float(np.mean(fused))}
+            row[method] = {
+                "fused_var_mm2": var,
+                "rms_diff_vs_logged_fused_mm": float(np.sqrt(np.mean((fused - fu) ** 2))),
+                "mean_mm": float(np.mean(fused)),
+            }
         row["centralized"] = row["adaptive"] = "n/a: no raw measurements were logged"
         out["runs"][run_name] = row
     return out
@@ -196,10 +247,11 @@ def replay_real_tracks(path: Path, *, dt: float = 1 / 30) -> dict[str, Any] | No
 
 #: real identification runs: (input file, output file, first sample judged); fgwn is judged on
 #: its last 40 % (the 60:40 split of the data README), the sawtooth runs whole
-IDENT_RUNS = {"fgwn": ("fgwn_input_mA.csv", "fgwn_output_fused_mm.csv", 0.6),
-              "sawtooth": ("sawtooth_input_mA.csv", "sawtooth_output_mm.csv", 0.0),
-              "sawtooth_val": ("sawtooth_val_input_mA.csv", "sawtooth_val_output_fused_mm.csv",
-                               0.0)}
+IDENT_RUNS = {
+    "fgwn": ("fgwn_input_mA.csv", "fgwn_output_fused_mm.csv", 0.6),
+    "sawtooth": ("sawtooth_input_mA.csv", "sawtooth_output_mm.csv", 0.0),
+    "sawtooth_val": ("sawtooth_val_input_mA.csv", "sawtooth_val_output_fused_mm.csv", 0.0),
+}
 
 
 def command_model_check(ident: Path) -> dict[str, Any] | None:
@@ -210,6 +262,7 @@ def command_model_check(ident: Path) -> dict[str, Any] | None:
     from ..model import PUBLISHED
     from ..sysid.data import read_column
     from ..sysid.metrics import motion_agreement
+
     if not ident.is_dir():
         return None
     out: dict[str, Any] = {"model": "published", "runs": {}}
@@ -224,33 +277,70 @@ def command_model_check(ident: Path) -> dict[str, Any] | None:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--json", metavar="OUT", help="write the results here (required unless "
-                   "--from-json)")
-    p.add_argument("--markdown", type=Path, metavar="PAGE",
-                   help="also write the results page (Markdown tables generated from the JSON, "
-                        "e.g. docs/results/fusion.md)")
-    p.add_argument("--from-json", type=Path, metavar="IN",
-                   help="run nothing: write --markdown from this earlier --json file")
+    p.add_argument(
+        "--json", metavar="OUT", help="write the results here (required unless --from-json)"
+    )
+    p.add_argument(
+        "--markdown",
+        type=Path,
+        metavar="PAGE",
+        help="also write the results page (Markdown tables generated from the JSON, "
+        "e.g. docs/results/fusion.md)",
+    )
+    p.add_argument(
+        "--from-json",
+        type=Path,
+        metavar="IN",
+        help="run nothing: write --markdown from this earlier --json file",
+    )
     p.add_argument("--seed", type=int, default=2015, help="random seed (default 2015)")
-    p.add_argument("--mc-runs", type=_positive_int, default=24, metavar="N",
-                   help="Monte-Carlo runs per scenario (default 24; the whole bench takes several "
-                        "minutes; fewer runs leave the NEES fractions of the slow adaptive "
-                        "filter visibly noisy)")
-    p.add_argument("--bias-runs", type=_bias_runs_arg, default=20, metavar="N",
-                   help="runs of a 5 mm bias per camera in the disagreement section (default "
-                        "20, ≤ 500; each one is run by every test and trade-off setting)")
-    p.add_argument("--recording", type=Path, action="append", default=[], metavar="FILE",
-                   help="also score every method on this recording of a simulated run (e.g. "
-                        "a demo's run.msgpack: the real trackers in the loop); repeatable")
-    p.add_argument("--ident", type=Path, default=DEFAULT_TRACKS.parents[1] / "ident",
-                   help="folder of the real identification runs (default: ../shared/data/"
-                        "srs2015/ident; skipped when absent)")
-    p.add_argument("--static", type=Path, default=DEFAULT_TRACKS.parent / "static",
-                   help="folder of the real cameras' static-target logs (default: ../shared/"
-                        "data/srs2015/sensor_logs/static; skipped when absent)")
-    p.add_argument("--tracks", type=Path, default=DEFAULT_TRACKS,
-                   help="folder of the real runs' tracks (default: ../shared/data/srs2015/"
-                        "sensor_logs/tracks; skipped when absent)")
+    p.add_argument(
+        "--mc-runs",
+        type=_positive_int,
+        default=24,
+        metavar="N",
+        help="Monte-Carlo runs per scenario (default 24; the whole bench takes several "
+        "minutes; fewer runs leave the NEES fractions of the slow adaptive "
+        "filter visibly noisy)",
+    )
+    p.add_argument(
+        "--bias-runs",
+        type=_bias_runs_arg,
+        default=20,
+        metavar="N",
+        help="runs of a 5 mm bias per camera in the disagreement section (default "
+        "20, ≤ 500; each one is run by every test and trade-off setting)",
+    )
+    p.add_argument(
+        "--recording",
+        type=Path,
+        action="append",
+        default=[],
+        metavar="FILE",
+        help="also score every method on this recording of a simulated run (e.g. "
+        "a demo's run.msgpack: the real trackers in the loop); repeatable",
+    )
+    p.add_argument(
+        "--ident",
+        type=Path,
+        default=DEFAULT_TRACKS.parents[1] / "ident",
+        help="folder of the real identification runs (default: ../shared/data/"
+        "srs2015/ident; skipped when absent)",
+    )
+    p.add_argument(
+        "--static",
+        type=Path,
+        default=DEFAULT_TRACKS.parent / "static",
+        help="folder of the real cameras' static-target logs (default: ../shared/"
+        "data/srs2015/sensor_logs/static; skipped when absent)",
+    )
+    p.add_argument(
+        "--tracks",
+        type=Path,
+        default=DEFAULT_TRACKS,
+        help="folder of the real runs' tracks (default: ../shared/data/srs2015/"
+        "sensor_logs/tracks; skipped when absent)",
+    )
 
 
 def _positive_int(text: str) -> int:
@@ -265,13 +355,14 @@ def _positive_int(text: str) -> int:
 
 def _bias_runs_arg(text: str) -> int:
     n = _positive_int(text)
-    if n > 500:     # the seed layout keeps 500 runs per camera apart
+    if n > 500:  # the seed layout keeps 500 runs per camera apart
         raise argparse.ArgumentTypeError(f"expected at most 500 runs per camera, found {n}")
     return n
 
 
 def _write_page(doc: dict[str, Any], page: Path, source: Path) -> None:
     from .results import fusion_markdown
+
     page.parent.mkdir(parents=True, exist_ok=True)
     page.write_text(fusion_markdown(doc, source=str(source)))
     log.info("wrote %s", page)
@@ -279,6 +370,7 @@ def _write_page(doc: dict[str, Any], page: Path, source: Path) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ..errors import ConfigError
+
     if args.from_json is not None:
         if args.markdown is None:
             raise ConfigError("--from-json: expected --markdown PAGE to write, found none")
@@ -286,26 +378,41 @@ def run(args: argparse.Namespace) -> int:
             doc = json.loads(Path(args.from_json).read_text())
             _write_page(doc, args.markdown, args.from_json)
         except (OSError, ValueError, KeyError, TypeError) as exc:
-            raise ConfigError(f"--from-json {args.from_json}: expected a bench fusion JSON "
-                              f"document, found {type(exc).__name__}: {exc}") from None
+            raise ConfigError(
+                f"--from-json {args.from_json}: expected a bench fusion JSON "
+                f"document, found {type(exc).__name__}: {exc}"
+            ) from None
         return 0
     if args.json is None:
-        raise ConfigError("bench fusion: expected --json OUT (or --from-json IN --markdown "
-                          "PAGE), found neither")
-    for path in args.recording:        # a bad file fails now, not after minutes of bench
+        raise ConfigError(
+            "bench fusion: expected --json OUT (or --from-json IN --markdown PAGE), found neither"
+        )
+    for path in args.recording:  # a bad file fails now, not after minutes of bench
         recorded_run(path)
     doc = run_bench(seed=args.seed, mc_runs=args.mc_runs, disagreement_runs=args.bias_runs)
     noise = recorded_noise_bench(Path(args.static), seed=args.seed)
     doc["recorded_noise"] = noise if noise is not None else f"skipped: {args.static} not found"
     if args.recording:
         # with the real logs: also adaptive with their fitted slow errors as states
-        plus = {} if noise is None else {"adaptive+": ("adaptive", ImmParams(
-            slow=tuple(tuple(row) for row in noise["adaptive+_slow"])))}
+        plus = (
+            {}
+            if noise is None
+            else {
+                "adaptive+": (
+                    "adaptive",
+                    ImmParams(slow=tuple(tuple(row) for row in noise["adaptive+_slow"])),
+                )
+            }
+        )
         # from 30 s: three time constants of the sim cameras' common warm-up drift
         # (sim.warmup_tau_s = 10 s), which no fusion can see
-        doc["recorded"] = [{"all": score_recording(p, variants=plus),
-                            "from_30_s": score_recording(p, skip_s=30.0, variants=plus)}
-                           for p in args.recording]
+        doc["recorded"] = [
+            {
+                "all": score_recording(p, variants=plus),
+                "from_30_s": score_recording(p, skip_s=30.0, variants=plus),
+            }
+            for p in args.recording
+        ]
     real = replay_real_tracks(Path(args.tracks))
     doc["real_data"] = real if real is not None else f"skipped: {args.tracks} not found"
     cmd = command_model_check(Path(args.ident))
@@ -314,8 +421,14 @@ def run(args: argparse.Namespace) -> int:
     if args.markdown is not None:
         _write_page(doc, args.markdown, Path(args.json))
     for name, row in doc["scenarios"].items():
-        log.info("%-8s %s", name, "  ".join(
-            f"{m} {r['rmse_mm']:.3f} mm ×{r['rmse_ratio_vs_centralized']:.3f} "
-            f"NEES {r['nees_mean']:.2f}/{r['nees_in_bounds']:.2f}" for m, r in row.items()))
+        log.info(
+            "%-8s %s",
+            name,
+            "  ".join(
+                f"{m} {r['rmse_mm']:.3f} mm ×{r['rmse_ratio_vs_centralized']:.3f} "
+                f"NEES {r['nees_mean']:.2f}/{r['nees_in_bounds']:.2f}"
+                for m, r in row.items()
+            ),
+        )
     log.info("wrote %s", args.json)
     return 0

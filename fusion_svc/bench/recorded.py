@@ -60,8 +60,10 @@ def recorded_run(path: str | Path) -> tuple[Scenario, list[TrackFrame], int]:
     records, _ = read_recording(path)
     world = world_samples(records)
     if len(world) < 2:
-        raise ConfigError(f"recording {path}: no 'world' records (the true depth): only a run "
-                          "on the simulated testbed can be scored")
+        raise ConfigError(
+            f"recording {path}: no 'world' records (the true depth): only a run "
+            "on the simulated testbed can be scored"
+        )
     frames: list[TrackFrame] = []
     bad = 0
     for r in records:
@@ -79,8 +81,10 @@ def recorded_run(path: str | Path) -> tuple[Scenario, list[TrackFrame], int]:
     if not frames:
         raise ConfigError(f"recording {path}: no track frames")
     t0 = min(f.t_capture for f in frames)
-    frames = sorted((replace(f, t_send=f.t_send - t0, t_capture=f.t_capture - t0)
-                     for f in frames), key=lambda f: f.t_send)
+    frames = sorted(
+        (replace(f, t_send=f.t_send - t0, t_capture=f.t_capture - t0) for f in frames),
+        key=lambda f: f.t_send,
+    )
     wt = np.array([float(w["t"]) for w in world]) - t0
     wd = np.array([float(w["depth_mm"]) for w in world])
 
@@ -94,9 +98,13 @@ def recorded_run(path: str | Path) -> tuple[Scenario, list[TrackFrame], int]:
     return Scenario(Path(path).name, truth, duration_s=end), frames, bad
 
 
-def score_recording(path: str | Path, *, methods: tuple[str, ...] = METHODS,
-                    skip_s: float = 0.0,
-                    variants: Mapping[str, tuple[str, Any]] | None = None) -> dict[str, Any]:
+def score_recording(
+    path: str | Path,
+    *,
+    methods: tuple[str, ...] = METHODS,
+    skip_s: float = 0.0,
+    variants: Mapping[str, tuple[str, Any]] | None = None,
+) -> dict[str, Any]:
     """Every method of ``methods`` on a recording (see the module docstring).
 
     Parameters
@@ -118,12 +126,19 @@ def score_recording(path: str | Path, *, methods: tuple[str, ...] = METHODS,
     """
     sc, frames, bad = recorded_run(path)
     score_from = max(WARMUP_S, skip_s)
-    out: dict[str, Any] = {"path": str(path), "duration_s": round(sc.duration_s, 2),
-                           "track_frames": len(frames), "bad_frames_skipped": bad,
-                           "scored_from_s": score_from, "methods": {}}
+    out: dict[str, Any] = {
+        "path": str(path),
+        "duration_s": round(sc.duration_s, 2),
+        "track_frames": len(frames),
+        "bad_frames_skipped": bad,
+        "scored_from_s": score_from,
+        "methods": {},
+    }
     if sc.duration_s - score_from < _MIN_SCORED_S:
-        out["methods"] = (f"not scored: {sc.duration_s:.1f} s recorded, less than "
-                          f"{score_from + _MIN_SCORED_S:g} s")
+        out["methods"] = (
+            f"not scored: {sc.duration_s:.1f} s recorded, less than "
+            f"{score_from + _MIN_SCORED_S:g} s"
+        )
         return out
     try:
         res = {m: score_runs(m, [(sc, frames)], score_from=score_from) for m in methods}
@@ -138,7 +153,13 @@ def score_recording(path: str | Path, *, methods: tuple[str, ...] = METHODS,
         if ref:
             row["rmse_ratio_vs_centralized"] = round(r["rmse_mm"] / ref, 5)
         out["methods"][m] = row
-    log.info("bench fusion: recording %s from %g s: %s", path, score_from, "  ".join(
-        f"{m} {r['rmse_mm']:.3f} mm NEES {r['nees_mean']:.2f}/{r['nees_in_bounds']:.2f}"
-        for m, r in res.items()))
+    log.info(
+        "bench fusion: recording %s from %g s: %s",
+        path,
+        score_from,
+        "  ".join(
+            f"{m} {r['rmse_mm']:.3f} mm NEES {r['nees_mean']:.2f}/{r['nees_in_bounds']:.2f}"
+            for m, r in res.items()
+        ),
+    )
     return out

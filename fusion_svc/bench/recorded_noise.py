@@ -64,16 +64,30 @@ __all__ = ["DEFAULT_STATIC", "PAIRINGS", "recorded_noise_runs", "recorded_noise_
 
 log = logging.getLogger(__name__)
 
-DEFAULT_STATIC = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "srs2015" \
-    / "sensor_logs" / "static"
-PAIRINGS = {"xbox_recorded": ("xbox360",), "v2_recorded": ("kinect_v2",),
-            "both_recorded": ("xbox360", "kinect_v2")}
-_STRETCH = 1000          # samples per run: 33 s at 30 Hz, more than a 30 s run uses
+DEFAULT_STATIC = (
+    Path(__file__).resolve().parents[2]
+    / ".."
+    / "shared"
+    / "data"
+    / "srs2015"
+    / "sensor_logs"
+    / "static"
+)
+PAIRINGS = {
+    "xbox_recorded": ("xbox360",),
+    "v2_recorded": ("kinect_v2",),
+    "both_recorded": ("xbox360", "kinect_v2"),
+}
+_STRETCH = 1000  # samples per run: 33 s at 30 Hz, more than a 30 s run uses
 _STATIC = next(sc for sc in SCENARIOS if sc.name == "static")
 #: the settings of the oracle bound on each log's fitted error model: the slow part takes
 #: thresholds and windows well beyond the white-noise ones to reach a false alarm an hour
-ORACLE = {"hs": (10.0, 14.0, 20.0, 30.0), "window_s": (0.5, 1.0, 2.0, 5.0, 10.0),
-          "levels_mm": (3.5, 4.0, 4.5), "after_s": 30.0}
+ORACLE = {
+    "hs": (10.0, 14.0, 20.0, 30.0),
+    "window_s": (0.5, 1.0, 2.0, 5.0, 10.0),
+    "levels_mm": (3.5, 4.0, 4.5),
+    "after_s": 30.0,
+}
 
 
 def slow_state(sensor: str, fit: WhiteGM) -> tuple[str, float, float] | None:
@@ -84,8 +98,7 @@ def slow_state(sensor: str, fit: WhiteGM) -> tuple[str, float, float] | None:
     return sensor, round(fit.slow_var, 2), round(fit.tau_s, 2)
 
 
-def recorded_noise_runs(folder: Path, pairing: str, *, seed: int
-                        ) -> list[tuple[Any, list]]:
+def recorded_noise_runs(folder: Path, pairing: str, *, seed: int) -> list[tuple[Any, list]]:
     """The ``(scenario, frames)`` runs of one pairing (see the module docstring)."""
     logs = {s: load_static_noise(folder, s) for s in PAIRINGS[pairing]}
     # as many runs as the Xbox log has stretches, in every pairing
@@ -93,8 +106,10 @@ def recorded_noise_runs(folder: Path, pairing: str, *, seed: int
     n_runs = len(xbox) // _STRETCH
     runs = []
     for r in range(n_runs):
-        seqs = {s: (x[r * _STRETCH:(r + 1) * _STRETCH] if s == "xbox360" else x)
-                for s, x in logs.items()}
+        seqs = {
+            s: (x[r * _STRETCH : (r + 1) * _STRETCH] if s == "xbox360" else x)
+            for s, x in logs.items()
+        }
         runs.append((_STATIC, simulate_frames(_STATIC, seed=seed + 7919 * r, noise_seq=seqs)))
     return runs
 
@@ -109,30 +124,42 @@ def _flags_per_min(runs: list[tuple[Any, list]]) -> tuple[float, int]:
     return flags / minutes, flags
 
 
-def recorded_noise_bench(folder: Path = DEFAULT_STATIC, *, seed: int = 2015,
-                         methods: tuple[str, ...] = METHODS, white_runs: int = 24,
-                         fitted_runs: int = 20) -> dict[str, Any] | None:
+def recorded_noise_bench(
+    folder: Path = DEFAULT_STATIC,
+    *,
+    seed: int = 2015,
+    methods: tuple[str, ...] = METHODS,
+    white_runs: int = 24,
+    fitted_runs: int = 20,
+) -> dict[str, Any] | None:
     """The section's JSON (module docstring); None when ``folder`` or a log is absent."""
     if not all((Path(folder) / f).is_file() for f in STATIC_LOGS.values()):
         return None
-    out: dict[str, Any] = {"logs": {}, "pairings": {}, "white_var_mm2": NOISE_VAR,
-                           "oracle": {}}
+    out: dict[str, Any] = {"logs": {}, "pairings": {}, "white_var_mm2": NOISE_VAR, "oracle": {}}
     fits: dict[str, WhiteGM] = {}
     for s in STATIC_LOGS:
         x = load_static_noise(folder, s)
-        fit = fits[s] = fit_white_gm(tracker_accepted(x, R_FILTER[s]))   # what trackers pass
+        fit = fits[s] = fit_white_gm(tracker_accepted(x, R_FILTER[s]))  # what trackers pass
         if slow_state(s, fit):
-            out["oracle"][s] = oracle_bound(fit.white_var + fit.slow_var, seed=seed,
-                                            slow=(fit.slow_var, fit.tau_s), **ORACLE)
+            out["oracle"][s] = oracle_bound(
+                fit.white_var + fit.slow_var, seed=seed, slow=(fit.slow_var, fit.tau_s), **ORACLE
+            )
         out["logs"][s] = {
-            "samples": int(x.size), "var_mm2": round(float(x.var()), 3),
-            "block_var_mm2": {n: {"measured": round(v, 3),
-                                  "if_white": round(float(x.var()) / n, 3)}
-                              for n, _, v in block_variance(x)},
-            "fit": {"white_var_mm2": round(fit.white_var, 3),
-                    "slow_var_mm2": round(fit.slow_var, 3), "tau_s": round(fit.tau_s, 3),
-                    "tau_resolved": fit.tau_resolved, "rel_rms": round(fit.rel_rms, 4),
-                    "dt_s_assumed": round(fit.dt_s, 5)}}
+            "samples": int(x.size),
+            "var_mm2": round(float(x.var()), 3),
+            "block_var_mm2": {
+                n: {"measured": round(v, 3), "if_white": round(float(x.var()) / n, 3)}
+                for n, _, v in block_variance(x)
+            },
+            "fit": {
+                "white_var_mm2": round(fit.white_var, 3),
+                "slow_var_mm2": round(fit.slow_var, 3),
+                "tau_s": round(fit.tau_s, 3),
+                "tau_resolved": fit.tau_resolved,
+                "rel_rms": round(fit.rel_rms, 4),
+                "dt_s_assumed": round(fit.dt_s, 5),
+            },
+        }
     slow = [row for s, f in fits.items() if (row := slow_state(s, f))]
     plus = ImmParams(slow=tuple(slow))
     out["adaptive+_slow"] = [list(row) for row in slow]
@@ -141,8 +168,9 @@ def recorded_noise_bench(folder: Path = DEFAULT_STATIC, *, seed: int = 2015,
         row: dict[str, Any] = {"runs": len(runs)}
         for m in ms:
             row[m] = {k: round(v, 4) for k, v in score_runs(m, runs).items()}
-        row["adaptive+"] = {k: round(v, 4)
-                            for k, v in score_runs("adaptive", runs, params=plus).items()}
+        row["adaptive+"] = {
+            k: round(v, 4) for k, v in score_runs("adaptive", runs, params=plus).items()
+        }
         rate, n = _flags_per_min(runs)
         row["disagreement_flags"] = n
         row["disagreement_flags_per_min"] = round(rate, 3)
@@ -154,8 +182,7 @@ def recorded_noise_bench(folder: Path = DEFAULT_STATIC, *, seed: int = 2015,
     white = [(_STATIC, simulate_frames(_STATIC, seed=seed + 7919 * r)) for r in range(white_runs)]
     out["white"] = scored(white, ("adaptive",))
     if fitted_runs:
-        out["disagreement_fitted"] = disagreement_on_fitted_noise(fits, seed=seed,
-                                                                  runs=fitted_runs)
+        out["disagreement_fitted"] = disagreement_on_fitted_noise(fits, seed=seed, runs=fitted_runs)
         out["fusion_fitted"] = fusion_on_fitted_noise(fits, seed=seed)
     return out
 
@@ -181,13 +208,13 @@ def _fitted_noise(fit: WhiteGM, n: int, rng: np.random.Generator) -> np.ndarray:
 def _fitted_frames(sc: Scenario, fits: dict[str, WhiteGM], *, seed: int, k: int) -> list:
     """Run ``k`` of ``sc`` with both cameras' errors drawn from their fitted models."""
     rng = np.random.default_rng([seed, 77, k])
-    n = int(sc.duration_s * 33) + 100            # frames at up to 33 Hz, and a margin
-    return simulate_frames(sc, seed=seed + 9000 + k,
-                           noise_seq={s: _fitted_noise(f, n, rng) for s, f in fits.items()})
+    n = int(sc.duration_s * 33) + 100  # frames at up to 33 Hz, and a margin
+    return simulate_frames(
+        sc, seed=seed + 9000 + k, noise_seq={s: _fitted_noise(f, n, rng) for s, f in fits.items()}
+    )
 
 
-def fusion_on_fitted_noise(fits: dict[str, WhiteGM], *, seed: int, runs: int = 8
-                           ) -> dict[str, Any]:
+def fusion_on_fitted_noise(fits: dict[str, WhiteGM], *, seed: int, runs: int = 8) -> dict[str, Any]:
     """The bench's scenarios (but ``drift``) with both cameras' errors drawn from their fitted
     models, ``runs`` each: ``centralized`` and ``adaptive`` as central runs by default (the
     CUSUM tests gating the cameras), and ``testbed``: ``adaptive`` with the slow errors as
@@ -197,8 +224,9 @@ def fusion_on_fitted_noise(fits: dict[str, WhiteGM], *, seed: int, runs: int = 8
     plus = ImmParams(slow=tuple(row for s, f in fits.items() if (row := slow_state(s, f))))
     out: dict[str, Any] = {"runs": runs}
     for i, sc in enumerate(x for x in SCENARIOS if x.name != "drift"):
-        batch = [(sc, _fitted_frames(sc, fits, seed=seed, k=20000 + 100 * i + r))
-                 for r in range(runs)]
+        batch = [
+            (sc, _fitted_frames(sc, fits, seed=seed, k=20000 + 100 * i + r)) for r in range(runs)
+        ]
         row = {m: score_runs(m, batch) for m in ("centralized", "adaptive")}
         row["testbed"] = score_runs("adaptive", batch, params=plus, test=WindowDisagreement)
         out[sc.name] = {m: {k: round(v, 4) for k, v in r.items()} for m, r in row.items()}
@@ -206,15 +234,21 @@ def fusion_on_fitted_noise(fits: dict[str, WhiteGM], *, seed: int, runs: int = 8
     return out
 
 
-def disagreement_on_fitted_noise(fits: dict[str, WhiteGM], *, seed: int, runs: int = 20,
-                                 quiet_s: float = 300.0, quiet_runs: int = 24
-                                 ) -> dict[str, Any]:
+def disagreement_on_fitted_noise(
+    fits: dict[str, WhiteGM],
+    *,
+    seed: int,
+    runs: int = 20,
+    quiet_s: float = 300.0,
+    quiet_runs: int = 24,
+) -> dict[str, Any]:
     """The tests of :data:`FITTED_TESTS` with both cameras' errors drawn from their fitted
     models: ``runs`` 5 mm bias runs per camera (the bias from 20 s of 45, so that a 10 s window
     is full before it), ``quiet_runs`` head-at-rest runs of ``quiet_s`` (2 h by default: a
     rate of false holds an hour needs hours), and 4 runs each of the commanded raise and the
     2 s step. Per test: the delays and false episodes of
     :func:`~fusion_svc.bench.disagreement.score_test`."""
+
     def frames(sc, k: int) -> list:
         return _fitted_frames(sc, fits, seed=seed, k=k)
 
@@ -223,21 +257,25 @@ def disagreement_on_fitted_noise(fits: dict[str, WhiteGM], *, seed: int, runs: i
         bias_runs[sensor] = []
         for r in range(runs):
             b = BIAS_MM if r % 2 == 0 else -BIAS_MM
-            sc = Scenario("bias", static_truth, duration_s=_FIT_BIAS_RUN_S,
-                          bias=(sensor, _FIT_BIAS_AT_S, b))
+            sc = Scenario(
+                "bias", static_truth, duration_s=_FIT_BIAS_RUN_S, bias=(sensor, _FIT_BIAS_AT_S, b)
+            )
             bias_runs[sensor].append((sc, frames(sc, k)))
             k += 1
     quiet_sc = Scenario("static", static_truth, duration_s=quiet_s)
     quiet = [(quiet_sc, frames(quiet_sc, 5000 + r)) for r in range(quiet_runs)]
     moves = [sc for sc in SCENARIOS if sc.name in ("raise", "step")]
-    motion = [(sc, frames(sc, 6000 + 10 * i + r)) for i, sc in enumerate(moves)
-              for r in range(4)]
-    out: dict[str, Any] = {"bias_mm": BIAS_MM, "bias_at_s": _FIT_BIAS_AT_S,
-                           "runs_per_camera": runs, "quiet_s": quiet_s * quiet_runs,
-                           "tests": {}}
+    motion = [(sc, frames(sc, 6000 + 10 * i + r)) for i, sc in enumerate(moves) for r in range(4)]
+    out: dict[str, Any] = {
+        "bias_mm": BIAS_MM,
+        "bias_at_s": _FIT_BIAS_AT_S,
+        "runs_per_camera": runs,
+        "quiet_s": quiet_s * quiet_runs,
+        "tests": {},
+    }
     for name, (make, settle) in FITTED_TESTS.items():
-        out["tests"][name] = score_test(make, bias_runs, quiet, motion, at_s=_FIT_BIAS_AT_S,
-                                    settle_s=settle)
+        out["tests"][name] = score_test(
+            make, bias_runs, quiet, motion, at_s=_FIT_BIAS_AT_S, settle_s=settle
+        )
         log.info("bench fusion: disagreement on the fitted noise, %s done", name)
     return out
-

@@ -14,10 +14,16 @@ from typing import Any, Iterable, Mapping
 __all__ = ["table", "fusion_markdown"]
 
 #: the scenario metrics, in the order of the tables, with their column heads
-_METRICS = (("rmse_mm", "RMSE mm"), ("rmse_ratio_vs_centralized", "× centralized"),
-            ("nees_mean", "NEES mean"), ("nees_in_bounds", "in bounds"),
-            ("nees_below", "too cautious"), ("nees_above", "too sure"),
-            ("fused_std_mm", "std mm"), ("max_step_mm", "largest step mm"))
+_METRICS = (
+    ("rmse_mm", "RMSE mm"),
+    ("rmse_ratio_vs_centralized", "× centralized"),
+    ("nees_mean", "NEES mean"),
+    ("nees_in_bounds", "in bounds"),
+    ("nees_below", "too cautious"),
+    ("nees_above", "too sure"),
+    ("fused_std_mm", "std mm"),
+    ("max_step_mm", "largest step mm"),
+)
 
 
 def _cell(v: Any) -> str:
@@ -38,8 +44,12 @@ def _cell(v: Any) -> str:
     return str(v).replace("|", "\\|")
 
 
-def table(rows: Mapping[str, Mapping[str, Any]] | Iterable[Mapping[str, Any]], *,
-          first: str = "", columns: Iterable[tuple[str, str]] | None = None) -> str:
+def table(
+    rows: Mapping[str, Mapping[str, Any]] | Iterable[Mapping[str, Any]],
+    *,
+    first: str = "",
+    columns: Iterable[tuple[str, str]] | None = None,
+) -> str:
     """A Markdown table of ``rows``: a mapping name → row (the name in a first column headed
     ``first``) or a list of rows; ``columns``: ``(key, head)`` pairs (default: every key, in
     first-seen order). A missing cell is '–'."""
@@ -64,42 +74,65 @@ def _skipped(v: Any) -> str | None:
 
 
 def _scenarios(doc: Mapping[str, Any]) -> list[str]:
-    out = ["## Fusion methods per scenario", "",
-           "Pooled ticks of every Monte-Carlo run after the start-up; `in bounds`: fraction of "
-           "ticks whose 2-dof NEES is inside the two-sided 95 % χ² bounds (`too cautious` "
-           "below, `too sure` above); `std`: of the fused-depth error, per run, rms over runs; "
-           f"default method: `{doc.get('default')}`.", ""]
+    out = [
+        "## Fusion methods per scenario",
+        "",
+        "Pooled ticks of every Monte-Carlo run after the start-up; `in bounds`: fraction of "
+        "ticks whose 2-dof NEES is inside the two-sided 95 % χ² bounds (`too cautious` "
+        "below, `too sure` above); `std`: of the fused-depth error, per run, rms over runs; "
+        f"default method: `{doc.get('default')}`.",
+        "",
+    ]
     for name, rows in doc["scenarios"].items():
         out += [f"### {name}", "", table(rows, first="method", columns=_METRICS), ""]
     return out
 
 
-def _disagreement(d: Mapping[str, Any], title: str = "## Camera disagreement tests",
-                  sub: str = "###") -> list[str]:
-    out = [title, "",
-           f"A {d['bias_mm']:g} mm bias in one camera, {d['runs_per_camera']} runs per camera; "
-           f"false alarms over {d['quiet_s']:g} s of a static head and {d['motion_runs']} "
-           "motion runs.", ""]
+def _disagreement(
+    d: Mapping[str, Any], title: str = "## Camera disagreement tests", sub: str = "###"
+) -> list[str]:
+    out = [
+        title,
+        "",
+        f"A {d['bias_mm']:g} mm bias in one camera, {d['runs_per_camera']} runs per camera; "
+        f"false alarms over {d['quiet_s']:g} s of a static head and {d['motion_runs']} "
+        "motion runs.",
+        "",
+    ]
     rows = {}
     for name, r in d["tests"].items():
-        row = {"false/min": r["false_episodes_per_min"], "held": r["false_hold_fraction"],
-               "in motion": r["false_episodes_in_motion_runs"]}
+        row = {
+            "false/min": r["false_episodes_per_min"],
+            "held": r["false_hold_fraction"],
+            "in motion": r["false_episodes_in_motion_runs"],
+        }
         for s, v in r.items():
             if isinstance(v, Mapping) and "delay_median_s" in v:
-                row |= {f"{s} median s": v["delay_median_s"], f"{s} p90 s": v["delay_p90_s"],
-                        f"{s} ≤ 0.5 s": v["within_0_5_s"], f"{s} named right":
-                        v.get("named_right"), f"{s} up at onset": v["flag_up_at_onset"]}
+                row |= {
+                    f"{s} median s": v["delay_median_s"],
+                    f"{s} p90 s": v["delay_p90_s"],
+                    f"{s} ≤ 0.5 s": v["within_0_5_s"],
+                    f"{s} named right": v.get("named_right"),
+                    f"{s} up at onset": v["flag_up_at_onset"],
+                }
         rows[name] = row
     out += [table(rows, first="test"), ""]
     if d.get("tradeoff"):
         out += [f"{sub} Trade-off", "", table(_flat_rows(d["tradeoff"])), ""]
     if d.get("bias_outcome"):
         bo = d["bias_outcome"]
-        out += [f"{sub} What central does with a lasting bias", "",
-                f"The bias lasts {_cell(bo.get('lasts_s'))} s; central's default fusion "
-                f"`{bo.get('method')}` and test, through its own core.", "",
-                table({s: _flat(v) for s, v in bo.items() if isinstance(v, Mapping)},
-                      first="biased camera"), ""]
+        out += [
+            f"{sub} What central does with a lasting bias",
+            "",
+            f"The bias lasts {_cell(bo.get('lasts_s'))} s; central's default fusion "
+            f"`{bo.get('method')}` and test, through its own core.",
+            "",
+            table(
+                {s: _flat(v) for s, v in bo.items() if isinstance(v, Mapping)},
+                first="biased camera",
+            ),
+            "",
+        ]
     if d.get("oracle"):
         out += _oracle(d["oracle"], f"{sub} The information limit (a test that knows the truth)")
     return out
@@ -125,7 +158,8 @@ def _oracle(oracle: Mapping[str, Any], title: str) -> list[str]:
     for s, o in oracle.items():
         slow = o.get("slow")
         noise = f"R {_cell(o.get('R_mm2'))} mm²" + (
-            f", slow {_cell(slow['var_mm2'])} mm² τ {_cell(slow['tau_s'])} s" if slow else "")
+            f", slow {_cell(slow['var_mm2'])} mm² τ {_cell(slow['tau_s'])} s" if slow else ""
+        )
         out += [f"{s} ({noise}):", ""]
         if o.get("cusum"):
             out += [table(o["cusum"]), ""]
@@ -138,34 +172,57 @@ def _recorded_noise(rn: Any) -> list[str]:
     out = ["## The real cameras' recorded noise", ""]
     if _skipped(rn):
         return out + [rn, ""]
-    out += ["### The static-target logs and their fitted error models", "",
-            table({s: {"samples": v["samples"], "var mm²": v["var_mm2"]} | v["fit"]
-                   for s, v in rn["logs"].items()}, first="camera"), "",
-            "The variance of the mean of n consecutive samples, measured and as white noise of "
-            "the same variance would give it (mm²):", ""]
+    out += [
+        "### The static-target logs and their fitted error models",
+        "",
+        table(
+            {
+                s: {"samples": v["samples"], "var mm²": v["var_mm2"]} | v["fit"]
+                for s, v in rn["logs"].items()
+            },
+            first="camera",
+        ),
+        "",
+        "The variance of the mean of n consecutive samples, measured and as white noise of "
+        "the same variance would give it (mm²):",
+        "",
+    ]
     for s, v in rn["logs"].items():
         blocks = v.get("block_var_mm2", {})
-        out += [f"{s}:", "", table({f"n = {n}": r for n, r in blocks.items()},
-                                    first="block"), ""]
+        out += [f"{s}:", "", table({f"n = {n}": r for n, r in blocks.items()}, first="block"), ""]
     pairings = dict(rn["pairings"])
     if isinstance(rn.get("white"), Mapping):
         pairings["the simulator's white noise"] = rn["white"]
     for name, rows in pairings.items():
-        out += [f"### Head at rest, {name}", "",
-                f"{rows.get('runs')} runs; central's disagreement test flagged "
-                f"{_cell(rows.get('disagreement_flags'))} times "
-                f"({_cell(rows.get('disagreement_flags_per_min'))} a minute).", "",
-                table({m: r for m, r in rows.items() if isinstance(r, Mapping)},
-                      first="method", columns=_METRICS), ""]
+        out += [
+            f"### Head at rest, {name}",
+            "",
+            f"{rows.get('runs')} runs; central's disagreement test flagged "
+            f"{_cell(rows.get('disagreement_flags'))} times "
+            f"({_cell(rows.get('disagreement_flags_per_min'))} a minute).",
+            "",
+            table(
+                {m: r for m, r in rows.items() if isinstance(r, Mapping)},
+                first="method",
+                columns=_METRICS,
+            ),
+            "",
+        ]
     df = rn.get("disagreement_fitted")
     if isinstance(df, Mapping):
-        out += _disagreement(df | {"motion_runs": df.get("motion_runs", "the")},
-                             "### Disagreement tests on errors drawn from the fitted models",
-                             "####")
+        out += _disagreement(
+            df | {"motion_runs": df.get("motion_runs", "the")},
+            "### Disagreement tests on errors drawn from the fitted models",
+            "####",
+        )
     ff = rn.get("fusion_fitted")
     if isinstance(ff, Mapping):
-        out += ["### Fusion on errors drawn from the fitted models", "",
-                f"{ff.get('runs')} runs per scenario.", ""]
+        out += [
+            "### Fusion on errors drawn from the fitted models",
+            "",
+            f"{ff.get('runs')} runs per scenario.",
+            "",
+        ]
         for sc, rows in ff.items():
             if isinstance(rows, Mapping):
                 out += [f"{sc}:", "", table(rows, first="method", columns=_METRICS), ""]
@@ -178,26 +235,37 @@ def fusion_markdown(doc: Mapping[str, Any], *, source: str) -> str:
     """The results page of one ``bench fusion`` JSON document (``source``: its path, named in
     the page)."""
     st = doc.get("settings", {})
-    out = ["# Results: `fusion-svc bench fusion`", "",
-           f"Generated from `{source}` by `fusion-svc bench fusion --from-json {source} "
-           "--markdown …`; do not edit by hand. Seed "
-           f"{st.get('seed')}, {st.get('mc_runs')} Monte-Carlo runs per scenario, control "
-           f"period {st.get('ts_s')} s, trackers' σ_a² {st.get('sigma_a2')} mm²/s⁴, declared R "
-           f"{_cell(st.get('R_filter_mm2'))} mm², simulated camera noise "
-           f"{_cell(st.get('noise_var_mm2'))} mm².", ""]
+    out = [
+        "# Results: `fusion-svc bench fusion`",
+        "",
+        f"Generated from `{source}` by `fusion-svc bench fusion --from-json {source} "
+        "--markdown …`; do not edit by hand. Seed "
+        f"{st.get('seed')}, {st.get('mc_runs')} Monte-Carlo runs per scenario, control "
+        f"period {st.get('ts_s')} s, trackers' σ_a² {st.get('sigma_a2')} mm²/s⁴, declared R "
+        f"{_cell(st.get('R_filter_mm2'))} mm², simulated camera noise "
+        f"{_cell(st.get('noise_var_mm2'))} mm².",
+        "",
+    ]
     out += _scenarios(doc)
     if doc.get("static_truth_nees"):
-        out += ["## What a constant-velocity filter can claim on a head that does not move", "",
-                table(doc["static_truth_nees"]), ""]
+        out += [
+            "## What a constant-velocity filter can claim on a head that does not move",
+            "",
+            table(doc["static_truth_nees"]),
+            "",
+        ]
     if isinstance(doc.get("disagreement"), Mapping):
         out += _disagreement(doc["disagreement"])
     if "recorded_noise" in doc:
         out += _recorded_noise(doc["recorded_noise"])
     for i, rec in enumerate(doc.get("recorded", [])):
         for part, rows in rec.items():
-            out += [f"## Recording {i + 1}, {part}", "",
-                    table({m: r for m, r in rows.items() if isinstance(r, Mapping)},
-                          first="method"), ""]
+            out += [
+                f"## Recording {i + 1}, {part}",
+                "",
+                table({m: r for m, r in rows.items() if isinstance(r, Mapping)}, first="method"),
+                "",
+            ]
     real = doc.get("real_data")
     out += ["## The real runs' logged tracks", ""]
     if _skipped(real) or real is None:

@@ -29,14 +29,24 @@ import numpy as np
 from .. import motion
 from ..wire import TrackFrame
 
-__all__ = ["Q", "R_FILTER", "NOISE_VAR", "TS", "Scenario", "ClosedLoopRaise", "SCENARIOS",
-           "static_truth", "matched_scenario", "simulate_frames"]
+__all__ = [
+    "Q",
+    "R_FILTER",
+    "NOISE_VAR",
+    "TS",
+    "Scenario",
+    "ClosedLoopRaise",
+    "SCENARIOS",
+    "static_truth",
+    "matched_scenario",
+    "simulate_frames",
+]
 
 Q = 2000.0
 R_FILTER = {"xbox360": 70.0, "kinect_v2": 60.0}
 NOISE_VAR = {"xbox360": 22.7, "kinect_v2": 11.5}
 TS = 0.048
-_GATE_NIS = 25.0   # the trackers' innovation gate (TrackerConfig.gate_nis)
+_GATE_NIS = 25.0  # the trackers' innovation gate (TrackerConfig.gate_nis)
 
 
 def _min_jerk(t: float, t0: float, T: float, amp: float) -> tuple[float, float]:
@@ -54,9 +64,9 @@ class Scenario:
     name: str
     truth: Callable[[float], tuple[float, float]]
     duration_s: float = 30.0
-    dropout: tuple[str, float, float] | None = None   # sensor, from s, to s
-    bias: tuple[str, float, float] | None = None      # sensor, from s, mm
-    noise: str = "camera"   # camera: the real cameras' noise; filter: the filters' R
+    dropout: tuple[str, float, float] | None = None  # sensor, from s, to s
+    bias: tuple[str, float, float] | None = None  # sensor, from s, mm
+    noise: str = "camera"  # camera: the real cameras' noise; filter: the filters' R
 
 
 def static_truth(t: float) -> tuple[float, float]:
@@ -73,8 +83,9 @@ def _drift(t: float) -> tuple[float, float]:
     return 700.0 + 0.3 * t, 0.3
 
 
-def matched_scenario(seed: int, *, duration_s: float = 20.0, block_s: float = 1 / 30,
-                     dt: float = 1 / 3000) -> Scenario:
+def matched_scenario(
+    seed: int, *, duration_s: float = 20.0, block_s: float = 1 / 30, dt: float = 1 / 3000
+) -> Scenario:
     """Truth drawn from the filters' own model and, in :func:`simulate_frames`, noise at the
     filters' R: the case where the models are (nearly) right and ``centralized`` optimal, a
     consistency check of NEES. The model is the discrete white-noise acceleration one: an
@@ -111,14 +122,16 @@ class ClosedLoopRaise:
     duration_s : float, s, how long the plant is run (held at rest beyond it)
     """
 
-    def __init__(self, *, at_s: float = 10.0, offset_mm: float = -10.0,
-                 duration_s: float = 30.0) -> None:
+    def __init__(
+        self, *, at_s: float = 10.0, offset_mm: float = -10.0, duration_s: float = 30.0
+    ) -> None:
         self.at_s, self.offset_mm, self.duration_s = at_s, offset_mm, duration_s
 
     @cached_property
     def depths(self) -> np.ndarray:
         from ..central.control.lqg import LQGController
         from ..sim.plant import BladderPlant
+
         plant, lqg = BladderPlant(), LQGController()
         s, st = plant.rest_state(), lqg.initial_state()
         ref0 = s.depth_mm
@@ -134,7 +147,7 @@ class ClosedLoopRaise:
     def __call__(self, t: float) -> tuple[float, float]:
         d = self.depths
         x = t / TS
-        if not 0.0 <= x <= len(d) - 1:          # held at rest beyond the ends
+        if not 0.0 <= x <= len(d) - 1:  # held at rest beyond the ends
             return float(d[0] if x < 0 else d[-1]), 0.0
         k = min(int(x), len(d) - 2)
         return float(d[k] + (d[k + 1] - d[k]) * (x - k)), float((d[k + 1] - d[k]) / TS)
@@ -150,8 +163,9 @@ SCENARIOS = (
 )
 
 
-def simulate_frames(sc: Scenario, *, seed: int,
-                    noise_seq: Mapping[str, np.ndarray] | None = None) -> list[TrackFrame]:
+def simulate_frames(
+    sc: Scenario, *, seed: int, noise_seq: Mapping[str, np.ndarray] | None = None
+) -> list[TrackFrame]:
     """The two simulated trackers' frames, in arrival (``t_send``) order.
 
     ``noise_seq`` gives a sensor's measurement errors (mm, one per frame, in order) instead of
@@ -194,12 +208,24 @@ def simulate_frames(sc: Scenario, *, seed: int,
                     x = x + K * (z - x[0])
                     P = P - np.outer(K, P[0, :])
                     P = 0.5 * (P + P.T)
-            frames.append(TrackFrame(
-                src=f"tracker.{sensor}", seq=seq, t_send=t + rng.uniform(0.010, 0.030),
-                sensor=sensor, t_capture=t, x=(float(x[0]), float(x[1])),
-                P=((float(P[0, 0]), float(P[0, 1])), (float(P[1, 0]), float(P[1, 1]))),
-                z=float(z), R=R, K=None if K is None else (float(K[0]), float(K[1])),
-                state="tracking", face=None, fps=30.0, detector="cpu"))
+            frames.append(
+                TrackFrame(
+                    src=f"tracker.{sensor}",
+                    seq=seq,
+                    t_send=t + rng.uniform(0.010, 0.030),
+                    sensor=sensor,
+                    t_capture=t,
+                    x=(float(x[0]), float(x[1])),
+                    P=((float(P[0, 0]), float(P[0, 1])), (float(P[1, 0]), float(P[1, 1]))),
+                    z=float(z),
+                    R=R,
+                    K=None if K is None else (float(K[0]), float(K[1])),
+                    state="tracking",
+                    face=None,
+                    fps=30.0,
+                    detector="cpu",
+                )
+            )
             seq += 1
             t_prev = t
             t += max(0.02, 1 / 30 + 0.003 * rng.standard_normal())

@@ -29,8 +29,15 @@ from ..central.gate.health import SafetyMonitor
 from ..wire import TrackFrame
 from .scenarios import TS, Q, Scenario
 
-__all__ = ["WARMUP_S", "NEES_BOUNDS", "arrivals", "bench_core", "central_ticks",
-           "score_method", "score_runs"]
+__all__ = [
+    "WARMUP_S",
+    "NEES_BOUNDS",
+    "arrivals",
+    "bench_core",
+    "central_ticks",
+    "score_method",
+    "score_runs",
+]
 
 WARMUP_S = 3.0
 NEES_BOUNDS = (0.05063561596857975, 7.377758908227871)  # chi2.ppf([0.025, 0.975], 2)
@@ -55,15 +62,19 @@ def _controller() -> LQGController:
     return LQGController()
 
 
-def bench_core(method: str, *, params: ImmParams | None = None,
-               test: DisagreementTest | None = None) -> CentralCore:
+def bench_core(
+    method: str, *, params: ImmParams | None = None, test: DisagreementTest | None = None
+) -> CentralCore:
     """Central's core as the bench runs it: fusion ``method`` (with ``params``) at the
     trackers' σ_a², sensor health with a 0.5 s timeout, the disagreement test ``test``
     (central's default CUSUM when None), the published LQG steering to the first fused depth."""
-    return CentralCore(fuser=make_fuser(method, sigma_a2=Q, params=params),
-                       safety=SafetyMonitor(timeout_s=0.5), lqg=_controller(),
-                       reference=Reference(),
-                       disagreement=CusumDisagreement() if test is None else test)
+    return CentralCore(
+        fuser=make_fuser(method, sigma_a2=Q, params=params),
+        safety=SafetyMonitor(timeout_s=0.5),
+        lqg=_controller(),
+        reference=Reference(),
+        disagreement=CusumDisagreement() if test is None else test,
+    )
 
 
 def central_ticks(sc: Scenario, frames: list[TrackFrame], core: CentralCore) -> Iterator[Tick]:
@@ -74,16 +85,23 @@ def central_ticks(sc: Scenario, frames: list[TrackFrame], core: CentralCore) -> 
         yield core.tick(t)
 
 
-def score_method(method: str, sc: Scenario, frames: list[TrackFrame], *,
-                 params: Any = None) -> dict[str, float]:
+def score_method(
+    method: str, sc: Scenario, frames: list[TrackFrame], *, params: Any = None
+) -> dict[str, float]:
     """Run one method over one scenario's frames; the metrics of the module docstring."""
     err, nees = _errors(method, sc, frames, params)
     return _metrics(err, nees)
 
 
-def _errors(method: str, sc: Scenario, frames: list[TrackFrame], params: Any, *,
-            score_from: float = WARMUP_S, test: Any = CusumDisagreement
-            ) -> tuple[np.ndarray, np.ndarray]:
+def _errors(
+    method: str,
+    sc: Scenario,
+    frames: list[TrackFrame],
+    params: Any,
+    *,
+    score_from: float = WARMUP_S,
+    test: Any = CusumDisagreement,
+) -> tuple[np.ndarray, np.ndarray]:
     """Fused-state errors and NEES at the ticks from ``score_from`` (s) on; every frame is
     fed from the start. ``test``: the disagreement test's factory (central's default)."""
     err, nees = [], []
@@ -111,20 +129,26 @@ def _metrics(err_a: np.ndarray, nees_a: np.ndarray, *, runs: int = 1) -> dict[st
     }
 
 
-def score_runs(method: str, runs: list[tuple[Scenario, list[TrackFrame]]], *,
-               params: Any = None, score_from: float = WARMUP_S,
-               test: Any = CusumDisagreement) -> dict[str, float]:
+def score_runs(
+    method: str,
+    runs: list[tuple[Scenario, list[TrackFrame]]],
+    *,
+    params: Any = None,
+    score_from: float = WARMUP_S,
+    test: Any = CusumDisagreement,
+) -> dict[str, float]:
     """One method over several runs (Monte Carlo) of a scenario, ticks pooled: a single
     30 s run holds only ~15 independent NEES values of the slow ``adaptive`` filter, too few
     to tell a 90 % from a 95 % in-bounds fraction. Ticks before ``score_from`` (s) are not
     scored; ``test`` makes the disagreement test the ticks run through (central's default).
     Raises ValueError when a run has fewer than two ticks with a fused estimate."""
-    parts = [_errors(method, sc, fr, params, score_from=score_from, test=test)
-             for sc, fr in runs]
+    parts = [_errors(method, sc, fr, params, score_from=score_from, test=test) for sc, fr in runs]
     n = min(len(e) for e, _ in parts)
     if n < 2:
-        raise ValueError(f"{method}: a run has {n} tick(s) with a fused estimate from "
-                         f"{score_from:g} s on, too few to score")
+        raise ValueError(
+            f"{method}: a run has {n} tick(s) with a fused estimate from "
+            f"{score_from:g} s on, too few to score"
+        )
     err = np.concatenate([e[:n] for e, _ in parts])
     nees = np.concatenate([v[:n] for _, v in parts])
     return _metrics(err, nees, runs=len(parts))

@@ -31,8 +31,9 @@ __all__ = ["tick_costs", "add_arguments", "run"]
 log = logging.getLogger(__name__)
 
 
-def tick_costs(path: Path, *, methods: tuple[str, ...], repeats: int = 3,
-               config: str | None = None) -> dict[str, Any]:
+def tick_costs(
+    path: Path, *, methods: tuple[str, ...], repeats: int = 3, config: str | None = None
+) -> dict[str, Any]:
     """Per-tick CPU of central's core on the recording ``path`` (module docstring)."""
     from fusion_svc.bench.recorded import recorded_run
     from fusion_svc.central.loop import build_core
@@ -41,9 +42,15 @@ def tick_costs(path: Path, *, methods: tuple[str, ...], repeats: int = 3,
     cfg = load_config(config)
     ts = cfg.central.ts_s
     sc, frames, bad = recorded_run(path)
-    out: dict[str, Any] = {"recording": str(path), "duration_s": round(sc.duration_s, 3),
-                           "frames": len(frames), "bad_records": bad, "ts_s": ts,
-                           "repeats": repeats, "methods": {}}
+    out: dict[str, Any] = {
+        "recording": str(path),
+        "duration_s": round(sc.duration_s, 3),
+        "frames": len(frames),
+        "bad_records": bad,
+        "ts_s": ts,
+        "repeats": repeats,
+        "methods": {},
+    }
     for method in methods:
         costs: list[float] = []
         for _ in range(repeats):
@@ -59,30 +66,51 @@ def tick_costs(path: Path, *, methods: tuple[str, ...], repeats: int = 3,
                 costs.append(time.thread_time() - c0)
         us = np.array(costs) * 1e6
         out["methods"][method] = {
-            "ticks": int(us.size), "us_median": round(float(np.median(us)), 1),
+            "ticks": int(us.size),
+            "us_median": round(float(np.median(us)), 1),
             "us_p90": round(float(np.quantile(us, 0.9)), 1),
             "us_p99": round(float(np.quantile(us, 0.99)), 1),
             "us_max": round(float(us.max()), 1),
-            "core_share": round(float(us.mean()) * 1e-6 / ts, 5)}
-        log.info("bench tick: %s median %.1f µs, p99 %.1f µs", method,
-                 out["methods"][method]["us_median"], out["methods"][method]["us_p99"])
+            "core_share": round(float(us.mean()) * 1e-6 / ts, 5),
+        }
+        log.info(
+            "bench tick: %s median %.1f µs, p99 %.1f µs",
+            method,
+            out["methods"][method]["us_median"],
+            out["methods"][method]["us_p99"],
+        )
     return out
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--recording", type=Path, required=True, metavar="FILE",
-                   help="a recording of a run (e.g. a demo's run.msgpack)")
+    p.add_argument(
+        "--recording",
+        type=Path,
+        required=True,
+        metavar="FILE",
+        help="a recording of a run (e.g. a demo's run.msgpack)",
+    )
     p.add_argument("--json", required=True, metavar="OUT", help="write the results here")
-    p.add_argument("--methods", default="adaptive",
-                   help="comma-separated fusion methods (default: adaptive, central's default)")
-    p.add_argument("--repeats", type=int, default=3, metavar="N",
-                   help="passes over the recording per method (default 3)")
-    p.add_argument("--config", default=None, help="TOML configuration file (default: built-in "
-                                                   "defaults)")
+    p.add_argument(
+        "--methods",
+        default="adaptive",
+        help="comma-separated fusion methods (default: adaptive, central's default)",
+    )
+    p.add_argument(
+        "--repeats",
+        type=int,
+        default=3,
+        metavar="N",
+        help="passes over the recording per method (default 3)",
+    )
+    p.add_argument(
+        "--config", default=None, help="TOML configuration file (default: built-in defaults)"
+    )
 
 
 def run(args: argparse.Namespace) -> int:
     from fusion_svc.errors import ConfigError
+
     if args.repeats < 1:
         raise ConfigError(f"--repeats: expected >= 1, found {args.repeats}")
     methods = tuple(m.strip() for m in args.methods.split(",") if m.strip())
@@ -92,7 +120,7 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-if __name__ == "__main__":      # run against another checkout: see the module docstring
+if __name__ == "__main__":  # run against another checkout: see the module docstring
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     add_arguments(parser)

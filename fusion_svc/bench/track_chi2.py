@@ -70,17 +70,29 @@ class Chi2TrackTest:
     dof : int, the dimension of the track state (2: depth and rate)
     """
 
-    def __init__(self, *, window: int = 1, alpha: float = 1e-4, history: int = 2000,
-                 min_history: int = 100, guard: int = 40, c_min: float = 0.05,
-                 release: int = 10, dof: int = 2) -> None:
+    def __init__(
+        self,
+        *,
+        window: int = 1,
+        alpha: float = 1e-4,
+        history: int = 2000,
+        min_history: int = 100,
+        guard: int = 40,
+        c_min: float = 0.05,
+        release: int = 10,
+        dof: int = 2,
+    ) -> None:
         from scipy.stats import chi2
+
         if window < 1:
             raise ValueError(f"window: expected >= 1 tick, found {window!r}")
         if not 0 < alpha < 1:
             raise ValueError(f"alpha: expected 0 < alpha < 1, found {alpha!r}")
         if not 1 <= min_history <= history:
-            raise ValueError(f"min_history: expected 1 <= min_history <= history, found "
-                             f"{min_history!r} (history {history!r})")
+            raise ValueError(
+                f"min_history: expected 1 <= min_history <= history, found "
+                f"{min_history!r} (history {history!r})"
+            )
         self.window = int(window)
         self.dof = int(dof)
         self.threshold = float(chi2.ppf(1.0 - alpha, dof))
@@ -114,10 +126,12 @@ class Chi2TrackTest:
         d = np.asarray(x1, dtype=float) - np.asarray(x2, dtype=float)
         T = np.asarray(T, dtype=float)
         if d.shape != (self.dof,) or T.shape != (self.dof, self.dof):
-            raise ValueError(f"x1 − x2, T: expected shapes ({self.dof},), ({self.dof}, "
-                             f"{self.dof}), found {d.shape}, {T.shape}")
+            raise ValueError(
+                f"x1 − x2, T: expected shapes ({self.dof},), ({self.dof}, "
+                f"{self.dof}), found {d.shape}, {T.shape}"
+            )
         self._d.append(d)
-        del self._d[:-self.window]
+        del self._d[: -self.window]
         mean = np.mean(self._d, axis=0)
         q = float(mean @ np.linalg.solve(T + 1e-9 * np.eye(self.dof), mean))
         stat = q / self.scale
@@ -133,7 +147,7 @@ class Chi2TrackTest:
             self._pending.append(q)
             if len(self._pending) > self.guard:
                 self._q.append(self._pending.pop(0))
-                del self._q[:-self.history]
+                del self._q[: -self.history]
         return Disagreement(stat, self.threshold, self.flagged, math.nan)
 
 

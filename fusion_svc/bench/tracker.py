@@ -50,19 +50,40 @@ MODES = ("naive", "downsampled", "roi")
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", required=True, metavar="OUT", help="write the results here")
-    p.add_argument("--config", default=os.environ.get("FUSION_SVC_CONFIG"),
-                   help="TOML configuration file (default: built-in defaults)")
+    p.add_argument(
+        "--config",
+        default=os.environ.get("FUSION_SVC_CONFIG"),
+        help="TOML configuration file (default: built-in defaults)",
+    )
     p.add_argument("--sensors", default=",".join(SENSORS), help="comma-separated sensors")
-    p.add_argument("--sequences", default="static," + ",".join(HARD_SEQUENCES),
-                   help="comma-separated sim sequences (default: all)")
-    p.add_argument("--frames", type=int, default=150,
-                   help="frames per sequence for downsampled/roi (default 150)")
-    p.add_argument("--naive-frames", type=int, default=20,
-                   help="frames per sequence for the slow naive mode (default 20)")
-    p.add_argument("--backends", default="cpu",
-                   help="comma-separated backends to run (cpu, opencl, cuda, or 'available')")
-    p.add_argument("--threads", type=int, default=1,
-                   help="OpenCV threads (default 1, as in the tracker process)")
+    p.add_argument(
+        "--sequences",
+        default="static," + ",".join(HARD_SEQUENCES),
+        help="comma-separated sim sequences (default: all)",
+    )
+    p.add_argument(
+        "--frames",
+        type=int,
+        default=150,
+        help="frames per sequence for downsampled/roi (default 150)",
+    )
+    p.add_argument(
+        "--naive-frames",
+        type=int,
+        default=20,
+        help="frames per sequence for the slow naive mode (default 20)",
+    )
+    p.add_argument(
+        "--backends",
+        default="cpu",
+        help="comma-separated backends to run (cpu, opencl, cuda, or 'available')",
+    )
+    p.add_argument(
+        "--threads",
+        type=int,
+        default=1,
+        help="OpenCV threads (default 1, as in the tracker process)",
+    )
     p.add_argument("--seed", type=int, default=2015, help="noise seed of the sequences")
 
 
@@ -78,8 +99,9 @@ def mode_config(mode: str, config: Config) -> tuple[Config, bool]:
     """(configuration, ROI on) of a benchmark mode."""
     t = config.tracker
     if mode == "naive":
-        t = dataclasses.replace(t, downsample=1.0, scale_factor=1.1, min_neighbors=2,
-                                min_face_px=30)
+        t = dataclasses.replace(
+            t, downsample=1.0, scale_factor=1.1, min_neighbors=2, min_face_px=30
+        )
         return dataclasses.replace(config, tracker=t), False
     if mode == "downsampled":
         return config, False
@@ -90,14 +112,25 @@ def mode_config(mode: str, config: Config) -> tuple[Config, bool]:
 
 def _summary(ms: list[float], hits: list[bool]) -> dict[str, float]:
     a = np.asarray(ms)
-    return {"ms_median": round(float(np.median(a)), 3),
-            "ms_p95": round(float(np.percentile(a, 95)), 3),
-            "fps": round(1000.0 / float(a.mean()), 1),
-            "detect_rate": round(float(np.mean(hits)), 4), "frames": int(a.size)}
+    return {
+        "ms_median": round(float(np.median(a)), 3),
+        "ms_p95": round(float(np.percentile(a, 95)), 3),
+        "fps": round(1000.0 / float(a.mean()), 1),
+        "detect_rate": round(float(np.mean(hits)), 4),
+        "frames": int(a.size),
+    }
 
 
-def bench_sensor(sensor: str, config: Config, backend: str, sequences: list[str], *,
-                 frames: int, naive_frames: int, seed: int) -> dict[str, Any]:
+def bench_sensor(
+    sensor: str,
+    config: Config,
+    backend: str,
+    sequences: list[str],
+    *,
+    frames: int,
+    naive_frames: int,
+    seed: int,
+) -> dict[str, Any]:
     """The three modes on ``sequences`` for one sensor and backend."""
     cam = SimCamera(sensor, config.tracker.sensors[sensor], config.sim)
     out: dict[str, Any] = {}
@@ -108,8 +141,9 @@ def bench_sensor(sensor: str, config: Config, backend: str, sequences: list[str]
         hits: list[bool] = []
         by_seq: dict[str, float] = {}
         for name in sequences:
-            det = FaceDetector(cfg.tracker, cfg.tracker.sensors[sensor],
-                               backend=make_backend(backend), roi=roi)
+            det = FaceDetector(
+                cfg.tracker, cfg.tracker.sensors[sensor], backend=make_backend(backend), roi=roi
+            )
             seq_hits = []
             for f in render_sequence(cam, name, n, np.random.default_rng([seed, len(name)])):
                 t0 = time.perf_counter()
@@ -118,8 +152,11 @@ def bench_sensor(sensor: str, config: Config, backend: str, sequences: list[str]
                 seq_hits.append(d.face is not None and iou(d.face, f.face_box) >= 0.5)
             hits += seq_hits
             by_seq[name] = round(float(np.mean(seq_hits)), 4)
-            print(f"  {sensor} {backend} {mode:11s} {name:9s} detect {by_seq[name]:.3f}",
-                  file=sys.stderr, flush=True)
+            print(
+                f"  {sensor} {backend} {mode:11s} {name:9s} detect {by_seq[name]:.3f}",
+                file=sys.stderr,
+                flush=True,
+            )
         out[mode] = _summary(ms, hits) | {"detect_rate_by_sequence": by_seq}
     out["roi_speedup"] = round(out["naive"]["ms_median"] / out["roi"]["ms_median"], 1)
     hard = [out["roi"]["detect_rate_by_sequence"][s] for s in sequences if s in HARD_SEQUENCES]
@@ -142,6 +179,7 @@ def cpu_name() -> str:
 
 def run(args: argparse.Namespace) -> int:
     from ..errors import ConfigError
+
     config = load_config(args.config)
     sensors = [s for s in args.sensors.split(",") if s]
     sequences = [s for s in args.sequences.split(",") if s]
@@ -151,32 +189,55 @@ def run(args: argparse.Namespace) -> int:
     for s in sequences:
         if s not in SEQUENCES:
             raise ConfigError(f"--sequences: expected names in {tuple(SEQUENCES)}, found {s!r}")
-    backends = (list(available_backends()) if args.backends == "available"
-                else [b for b in args.backends.split(",") if b])
+    backends = (
+        list(available_backends())
+        if args.backends == "available"
+        else [b for b in args.backends.split(",") if b]
+    )
     for b in backends:
         if b not in BACKENDS or b == "auto":
-            raise ConfigError(f"--backends: expected cpu, opencl, cuda or 'available', "
-                              f"found {b!r}")
+            raise ConfigError(f"--backends: expected cpu, opencl, cuda or 'available', found {b!r}")
         make_backend(b)  # refuse an unusable one before the long run
     if args.frames < 10 or args.naive_frames < 2:
         raise ConfigError("--frames must be >= 10 and --naive-frames >= 2")
     cv2.setNumThreads(max(1, args.threads))
     by_backend = {}
     for b in backends:
-        by_backend[b] = {s: bench_sensor(s, config, b, sequences, frames=args.frames,
-                                         naive_frames=args.naive_frames, seed=args.seed)
-                         for s in sensors}
+        by_backend[b] = {
+            s: bench_sensor(
+                s,
+                config,
+                b,
+                sequences,
+                frames=args.frames,
+                naive_frames=args.naive_frames,
+                seed=args.seed,
+            )
+            for s in sensors
+        }
     ocl = opencl_info()
-    doc = {"sensors": by_backend[backends[0]], "backend": backends[0], "cpu": cpu_name(),
-           "by_backend": by_backend, "threads": max(1, args.threads),
-           "sequences": sequences, "opencv": cv2.__version__,
-           "opencl": dataclasses.asdict(ocl), "iou_threshold": 0.5}
+    doc = {
+        "sensors": by_backend[backends[0]],
+        "backend": backends[0],
+        "cpu": cpu_name(),
+        "by_backend": by_backend,
+        "threads": max(1, args.threads),
+        "sequences": sequences,
+        "opencv": cv2.__version__,
+        "opencl": dataclasses.asdict(ocl),
+        "iou_threshold": 0.5,
+    }
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
     Path(args.json).write_text(json.dumps(doc, indent=2) + "\n")
     for b, res in by_backend.items():
         for s, r in res.items():
-            print(f"{b} {s}: " + "  ".join(
-                f"{m} {r[m]['ms_median']:.2f} ms (p95 {r[m]['ms_p95']:.2f}) "
-                f"detect {r[m]['detect_rate']:.3f}" for m in MODES)
-                + f"  speedup {r['roi_speedup']}x  hard {r['hard_detect_rate']}")
+            print(
+                f"{b} {s}: "
+                + "  ".join(
+                    f"{m} {r[m]['ms_median']:.2f} ms (p95 {r[m]['ms_p95']:.2f}) "
+                    f"detect {r[m]['detect_rate']:.3f}"
+                    for m in MODES
+                )
+                + f"  speedup {r['roi_speedup']}x  hard {r['hard_detect_rate']}"
+            )
     return 0

@@ -62,8 +62,15 @@ class Tick:
 class CentralCore:
     """Central's pure per-tick logic. Call :meth:`add` for every frame, :meth:`tick` per period."""
 
-    def __init__(self, *, fuser: Fuser, safety: SafetyMonitor, lqg: LQGController,
-                 reference: Reference, disagreement: DisagreementTest | None = None) -> None:
+    def __init__(
+        self,
+        *,
+        fuser: Fuser,
+        safety: SafetyMonitor,
+        lqg: LQGController,
+        reference: Reference,
+        disagreement: DisagreementTest | None = None,
+    ) -> None:
         self.fuser = fuser
         self.safety = safety
         self.lqg = lqg
@@ -71,8 +78,8 @@ class CentralCore:
         self.disagreement = disagreement
         self.lqg_state = lqg.initial_state()
         self.last_est_mm = 0.0
-        self.last_disagreement: float | None = None       # difference test statistic
-        self.last_cross: float | None = None              # cross test statistic
+        self.last_disagreement: float | None = None  # difference test statistic
+        self.last_cross: float | None = None  # cross test statistic
         self.gate = CameraGate(disagreement)
         self.shifted = self.gate.shifted
 
@@ -83,31 +90,40 @@ class CentralCore:
         if self.disagreement is not None:
             self.disagreement.add(frame)
 
-    def _gate(self, t: float, healthy: tuple[str, ...]) -> tuple[Disagreement | None,
-                                                                   tuple[str, ...]]:
+    def _gate(
+        self, t: float, healthy: tuple[str, ...]
+    ) -> tuple[Disagreement | None, tuple[str, ...]]:
         """The disagreement test's tick and the trusted sensors (:class:`CameraGate`)."""
         res, trusted = self.gate.update(t, healthy)
         # None: the test did not run, or could not compare the cameras yet (its window is
         # filling), or has no cross test
-        self.last_disagreement = (None if res is None or math.isnan(res.statistic)
-                                  else res.statistic)
+        self.last_disagreement = None if res is None or math.isnan(res.statistic) else res.statistic
         self.last_cross = None if res is None else res.fast_statistic
         return res, trusted
 
     def _beam_reason(self, res: Disagreement | None) -> str:
         """Why the cameras keep the beam held while tracking ('' when they do not)."""
         if res is not None and res.flagged and math.isnan(res.diff_mm):
-            return ("cameras not compared yet: the disagreement test's window is filling "
-                    "(after a start, or an outage longer than the window)")
+            return (
+                "cameras not compared yet: the disagreement test's window is filling "
+                "(after a start, or an outage longer than the window)"
+            )
         test = self.disagreement
         if res is not None and res.flagged and test is not None:
-            who = (f"{res.suspect} shifted (cross test {res.fast_statistic:.1f}); "
-                   if res.suspect else "")
-            return (f"cameras disagree: {who}{test.a} − {test.b} ≈ {res.diff_mm:+.1f} mm, "
-                    f"{test.label} {res.statistic:.1f} (limit {res.threshold:.1f})")
+            who = (
+                f"{res.suspect} shifted (cross test {res.fast_statistic:.1f}); "
+                if res.suspect
+                else ""
+            )
+            return (
+                f"cameras disagree: {who}{test.a} − {test.b} ≈ {res.diff_mm:+.1f} mm, "
+                f"{test.label} {res.statistic:.1f} (limit {res.threshold:.1f})"
+            )
         if self.shifted.name:
-            return (f"{self.shifted.name} was found shifted: out of the fusion until the "
-                    f"cameras agree for {self.shifted.clear_s:g} s")
+            return (
+                f"{self.shifted.name} was found shifted: out of the fusion until the "
+                f"cameras agree for {self.shifted.clear_s:g} s"
+            )
         return ""
 
     def tick(self, t: float) -> Tick:
@@ -118,36 +134,55 @@ class CentralCore:
             dis, trusted = self._gate(t, decision.healthy)
             if not trusted:
                 decision = SafetyDecision(
-                    "hold", True, (), f"no trusted sensor: {self.shifted.name} was found "
+                    "hold",
+                    True,
+                    (),
+                    f"no trusted sensor: {self.shifted.name} was found "
                     "shifted by the disagreement test and no other camera is healthy",
-                    decision.sensors)
+                    decision.sensors,
+                )
             else:
                 reason = self._beam_reason(dis)
                 if reason:
                     decision = self.safety.assess(t, disagreement=reason)
                 est = self.fuser.estimate(t, trusted)
                 if est is None:
-                    decision = SafetyDecision("hold", True, (), "fusion produced no estimate",
-                                              decision.sensors)
+                    decision = SafetyDecision(
+                        "hold", True, (), "fusion produced no estimate", decision.sensors
+                    )
         else:
-            self._gate(t, ())       # no camera: the test starts afresh
+            self._gate(t, ())  # no camera: the test starts afresh
         if est is not None:
             d_mm = float(est.x[0])
             self.last_est_mm = d_mm
             ref = self.reference.at(t, d_mm)
             out = self.lqg.step(self.lqg_state, d_mm, ref)
             self.lqg_state = out.state
-            return Tick(t, "track", decision.beam_hold, decision.reason, out.u_mA, ref, d_mm,
-                        est.t_capture_oldest, est, decision)
+            return Tick(
+                t,
+                "track",
+                decision.beam_hold,
+                decision.reason,
+                out.u_mA,
+                ref,
+                d_mm,
+                est.t_capture_oldest,
+                est,
+                decision,
+            )
         self.lqg_state = self.lqg.hold(self.lqg_state)
         ref = self.reference.at(t, self.last_est_mm) if self.reference.t0 is not None else 0.0
-        return Tick(t, "hold", True, decision.reason, HOLD_U_MA, ref, self.last_est_mm, t,
-                    None, decision)
+        return Tick(
+            t, "hold", True, decision.reason, HOLD_U_MA, ref, self.last_est_mm, t, None, decision
+        )
 
     @staticmethod
     def fused_summary(est: FusedEstimate | None) -> dict[str, object] | None:
         """The fused state as plain numbers (status files)."""
         if est is None:
             return None
-        return {"x": [round(float(v), 4) for v in est.x],
-                "P": np.round(est.P, 4).tolist(), "sensors": list(est.sensors)}
+        return {
+            "x": [round(float(v), 4) for v in est.x],
+            "P": np.round(est.P, 4).tolist(),
+            "sensors": list(est.sensors),
+        }

@@ -49,51 +49,102 @@ NAME = "central"
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     add_common(p)
-    p.add_argument("--fusion", metavar="METHOD", default=None,
-                   help=f"fusion method: {', '.join(METHODS)} (default: central.fusion of the "
-                        f"config)")
-    p.add_argument("--ref-mm", type=float, default=None, metavar="MM",
-                   help="absolute reference depth, mm (default: central.ref_mm, else hold the "
-                        "first fused depth)")
-    p.add_argument("--ref-script", default="", metavar="SPEC",
-                   help="reference offsets 'T:OFF,T:OFF,...' (s since the first fused estimate"
-                        " : mm relative to the initial reference; negative = raise)")
-    p.add_argument("--model", default=None, metavar="MODEL.toml",
-                   help="design the LQG from this model file (from `sysid fit`; default: "
-                        "central.model of the config, else the published model)")
-    p.add_argument("--duration", type=float, default=None, metavar="S",
-                   help="stop after S seconds (default: run until stopped)")
+    p.add_argument(
+        "--fusion",
+        metavar="METHOD",
+        default=None,
+        help=f"fusion method: {', '.join(METHODS)} (default: central.fusion of the config)",
+    )
+    p.add_argument(
+        "--ref-mm",
+        type=float,
+        default=None,
+        metavar="MM",
+        help="absolute reference depth, mm (default: central.ref_mm, else hold the "
+        "first fused depth)",
+    )
+    p.add_argument(
+        "--ref-script",
+        default="",
+        metavar="SPEC",
+        help="reference offsets 'T:OFF,T:OFF,...' (s since the first fused estimate"
+        " : mm relative to the initial reference; negative = raise)",
+    )
+    p.add_argument(
+        "--model",
+        default=None,
+        metavar="MODEL.toml",
+        help="design the LQG from this model file (from `sysid fit`; default: "
+        "central.model of the config, else the published model)",
+    )
+    p.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        metavar="S",
+        help="stop after S seconds (default: run until stopped)",
+    )
 
 
-def build_core(cfg: Config, *, fusion: str | None = None, ref_mm: float | None = None,
-               ref_script: str = "", model_path: str | None = None) -> CentralCore:
+def build_core(
+    cfg: Config,
+    *,
+    fusion: str | None = None,
+    ref_mm: float | None = None,
+    ref_script: str = "",
+    model_path: str | None = None,
+) -> CentralCore:
     """Central's components from the configuration and the command line (validated)."""
     c = cfg.central
     model = load_controller_model(model_path or c.model)
     if not math.isclose(model.ts, c.ts_s, rel_tol=1e-6):
-        raise ConfigError(f"central: the model's period {model.ts:g} s differs from "
-                          f"central.ts_s = {c.ts_s:g} s")
-    lqg = LQGController(model, lqr_q=c.lqr_q, lqr_r=c.lqr_r, kf_q=c.kf_q, kf_r=c.kf_r,
-                        op_depth_mm=c.op_depth_mm, op_current_mA=c.op_current_mA,
-                        u_min_mA=-cfg.actuator.max_outlet_mA, u_max_mA=cfg.actuator.max_inlet_mA)
+        raise ConfigError(
+            f"central: the model's period {model.ts:g} s differs from central.ts_s = {c.ts_s:g} s"
+        )
+    lqg = LQGController(
+        model,
+        lqr_q=c.lqr_q,
+        lqr_r=c.lqr_r,
+        kf_q=c.kf_q,
+        kf_r=c.kf_r,
+        op_depth_mm=c.op_depth_mm,
+        op_current_mA=c.op_current_mA,
+        u_min_mA=-cfg.actuator.max_outlet_mA,
+        u_max_mA=cfg.actuator.max_inlet_mA,
+    )
     if ref_mm is None and c.ref_mm > 0:
         ref_mm = c.ref_mm
-    params = ImmParams(q_quiet=c.fusion_q_quiet, q_move=c.fusion_q_move,
-                       tau_quiet=c.fusion_tau_quiet_s, tau_move=c.fusion_tau_move_s,
-                       noise_window_s=c.noise_window_s,
-                       slow=tuple((s, c.fusion_slow_var_mm2[s], c.fusion_slow_tau_s[s])
-                                  for s in sorted(c.fusion_slow_var_mm2)))
+    params = ImmParams(
+        q_quiet=c.fusion_q_quiet,
+        q_move=c.fusion_q_move,
+        tau_quiet=c.fusion_tau_quiet_s,
+        tau_move=c.fusion_tau_move_s,
+        noise_window_s=c.noise_window_s,
+        slow=tuple(
+            (s, c.fusion_slow_var_mm2[s], c.fusion_slow_tau_s[s])
+            for s in sorted(c.fusion_slow_var_mm2)
+        ),
+    )
     return CentralCore(
         fuser=make_fuser(fusion or c.fusion, sigma_a2=cfg.tracker.sigma_a2, params=params),
         safety=SafetyMonitor(SENSORS, timeout_s=c.sensor_timeout_s),
-        lqg=lqg, reference=Reference(ref_mm, parse_ref_script(ref_script)),
-        disagreement=(WindowDisagreement(SENSORS, window_s=c.disagreement_window_s,
-                                         level_mm=c.disagreement_level_mm)
-                      if c.disagreement_window_s > 0 else
-                      CusumDisagreement(SENSORS, bias_mm=c.disagreement_bias_mm,
-                                        h=c.disagreement_h, h_fast=c.disagreement_h_fast,
-                                        noise_q=c.fusion_q_quiet,
-                                        noise_window_s=c.noise_window_s)))
+        lqg=lqg,
+        reference=Reference(ref_mm, parse_ref_script(ref_script)),
+        disagreement=(
+            WindowDisagreement(
+                SENSORS, window_s=c.disagreement_window_s, level_mm=c.disagreement_level_mm
+            )
+            if c.disagreement_window_s > 0
+            else CusumDisagreement(
+                SENSORS,
+                bias_mm=c.disagreement_bias_mm,
+                h=c.disagreement_h,
+                h_fast=c.disagreement_h_fast,
+                noise_q=c.fusion_q_quiet,
+                noise_window_s=c.noise_window_s,
+            )
+        ),
+    )
 
 
 class _Loop:
@@ -104,8 +155,9 @@ class _Loop:
         ensure_dir(fifo_dir, group=group)
         self.core = core
         self.ts = cfg.central.ts_s
-        self.readers = {s: FifoReader(pipe_path(fifo_dir, f"track.{s}"), group=group)
-                        for s in SENSORS}
+        self.readers = {
+            s: FifoReader(pipe_path(fifo_dir, f"track.{s}"), group=group) for s in SENSORS
+        }
         self.writer = FifoWriter(pipe_path(fifo_dir, "command"), group=group)
         self.status = StatusWriter(fifo_dir, NAME)
         self.frames = {s: 0 for s in SENSORS}
@@ -124,15 +176,24 @@ class _Loop:
             self.core.add(f)
 
     def send(self, tick: Tick) -> None:
-        frame = CommandFrame(src=NAME, seq=self.writer.next_seq, t_send=time.monotonic(),
-                             t_capture=tick.t_capture, u_mA=tick.u_mA, mode=tick.mode,
-                             beam_hold=tick.beam_hold, ref_mm=tick.ref_mm, est_mm=tick.est_mm)
+        frame = CommandFrame(
+            src=NAME,
+            seq=self.writer.next_seq,
+            t_send=time.monotonic(),
+            t_capture=tick.t_capture,
+            u_mA=tick.u_mA,
+            mode=tick.mode,
+            beam_hold=tick.beam_hold,
+            ref_mm=tick.ref_mm,
+            est_mm=tick.est_mm,
+        )
         self.writer.send(frame)
         # log when the situation changes, not when its numbers do ("silent for 1.20 s" → 1.25)
         key = (tick.mode, tick.beam_hold, _NUMBER.sub("#", tick.reason))
         if key != self._last_reason:
             (log.warning if tick.reason else log.info)(
-                "%s", tick.reason or f"mode {tick.mode}: all clear")
+                "%s", tick.reason or f"mode {tick.mode}: all clear"
+            )
             self._last_reason = key
 
     def write_status(self, now: float, *, force: bool = False, state: str | None = None) -> None:
@@ -141,26 +202,33 @@ class _Loop:
             return
         t = self.last
         self.status.update(
-            now, force=force,
+            now,
+            force=force,
             state=state or ("starting" if t is None else t.mode),
             healthy=[] if t is None or t.decision is None else list(t.decision.healthy),
             beam_hold=None if t is None else t.beam_hold,
             reason="" if t is None else t.reason,
             fused=None if t is None else CentralCore.fused_summary(t.estimate),
-            u_mA=None if t is None else t.u_mA, ref_mm=None if t is None else t.ref_mm,
-            frames=dict(self.frames), late_frames=dict(self.core.fuser.late),
+            u_mA=None if t is None else t.u_mA,
+            ref_mm=None if t is None else t.ref_mm,
+            frames=dict(self.frames),
+            late_frames=dict(self.core.fuser.late),
             foreign_frames=dict(self.foreign),
             rejected={r.name: r.decoder.rejected for r in self.readers.values()},
             garbage_bytes={r.name: r.decoder.garbage_bytes for r in self.readers.values()},
             seq_gaps={r.name: r.seq_gaps for r in self.readers.values()},
-            commands_sent=self.writer.sent, commands_dropped=self.writer.dropped,
+            commands_sent=self.writer.sent,
+            commands_dropped=self.writer.dropped,
             commands_unconnected=self.writer.unconnected,
-            ticks=self.ticks, tick_overruns=self.overruns,
-            disagreement_test=None if self.core.disagreement is None
+            ticks=self.ticks,
+            tick_overruns=self.overruns,
+            disagreement_test=None
+            if self.core.disagreement is None
             else self.core.disagreement.name,
             disagreement_cusum=self.core.last_disagreement,
             disagreement_cross=self.core.last_cross,
-            **self.core.fuser.diagnostics())
+            **self.core.fuser.diagnostics(),
+        )
 
     def run(self, life: Lifecycle, duration: float | None) -> int:
         t0 = time.monotonic()
@@ -197,13 +265,27 @@ class _Loop:
 
     def stop(self) -> None:
         now = time.monotonic()
-        hold = Tick(now, "hold", True, "central stopping", 0.0,
-                    0.0 if self.last is None else self.last.ref_mm,
-                    self.core.last_est_mm, now, None, None)
+        hold = Tick(
+            now,
+            "hold",
+            True,
+            "central stopping",
+            0.0,
+            0.0 if self.last is None else self.last.ref_mm,
+            self.core.last_est_mm,
+            now,
+            None,
+            None,
+        )
         self.send(hold)
         self.write_status(now, force=True, state="stopped")
-        log.info("stopped: %d ticks, %d overruns, %d commands sent, %d dropped", self.ticks,
-                 self.overruns, self.writer.sent, self.writer.dropped)
+        log.info(
+            "stopped: %d ticks, %d overruns, %d commands sent, %d dropped",
+            self.ticks,
+            self.overruns,
+            self.writer.sent,
+            self.writer.dropped,
+        )
         self.writer.close()
         for r in self.readers.values():
             r.close()
@@ -213,13 +295,23 @@ def run(args: argparse.Namespace) -> int:
     cfg = load_config(args.config)
     if args.duration is not None and not args.duration > 0:
         raise ConfigError(f"--duration: expected > 0 s, found {args.duration!r}")
-    core = build_core(cfg, fusion=args.fusion, ref_mm=args.ref_mm, ref_script=args.ref_script,
-                      model_path=args.model)
+    core = build_core(
+        cfg,
+        fusion=args.fusion,
+        ref_mm=args.ref_mm,
+        ref_script=args.ref_script,
+        model_path=args.model,
+    )
     life = Lifecycle()
     loop = _Loop(core, cfg, args.fifo_dir)
     info: dict[str, Any] = core.lqg.describe()
-    log.info("central: fusion %s, Ts %g s, sensor timeout %g s, LQG K %s, M %s, "
-             "closed-loop |z| %s", args.fusion or cfg.central.fusion, cfg.central.ts_s,
-             cfg.central.sensor_timeout_s, info["K_mA_per_m"], info["M"],
-             [round(math.hypot(*z), 5) for z in info["closed_loop_poles"]])
+    log.info(
+        "central: fusion %s, Ts %g s, sensor timeout %g s, LQG K %s, M %s, closed-loop |z| %s",
+        args.fusion or cfg.central.fusion,
+        cfg.central.ts_s,
+        cfg.central.sensor_timeout_s,
+        info["K_mA_per_m"],
+        info["M"],
+        [round(math.hypot(*z), 5) for z in info["closed_loop_poles"]],
+    )
     return loop.run(life, args.duration)

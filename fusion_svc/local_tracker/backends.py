@@ -26,8 +26,19 @@ import numpy as np
 
 from ..errors import ConfigError
 
-__all__ = ["BACKENDS", "Box", "CascadeBackend", "CpuBackend", "OpenCLBackend", "CudaBackend",
-           "OpenCLInfo", "opencl_info", "cuda_available", "make_backend", "available_backends"]
+__all__ = [
+    "BACKENDS",
+    "Box",
+    "CascadeBackend",
+    "CpuBackend",
+    "OpenCLBackend",
+    "CudaBackend",
+    "OpenCLInfo",
+    "opencl_info",
+    "cuda_available",
+    "make_backend",
+    "available_backends",
+]
 
 BACKENDS = ("auto", "cpu", "opencl", "cuda")
 #: (x, y, w, h), px
@@ -43,12 +54,24 @@ class CascadeBackend:
         """The image in the backend's own container (identity on the CPU)."""
         return grey
 
-    def detect(self, cascade: cv2.CascadeClassifier, img, *, scale_factor: float,
-               min_neighbors: int, min_size: int, max_size: int = 0) -> list[Box]:
+    def detect(
+        self,
+        cascade: cv2.CascadeClassifier,
+        img,
+        *,
+        scale_factor: float,
+        min_neighbors: int,
+        min_size: int,
+        max_size: int = 0,
+    ) -> list[Box]:
         """``detectMultiScale`` with square min/max sizes (``max_size`` 0: no limit)."""
         found = cascade.detectMultiScale(
-            img, scaleFactor=scale_factor, minNeighbors=min_neighbors,
-            minSize=(min_size, min_size), maxSize=(max_size, max_size))
+            img,
+            scaleFactor=scale_factor,
+            minNeighbors=min_neighbors,
+            minSize=(min_size, min_size),
+            maxSize=(max_size, max_size),
+        )
         return [tuple(int(v) for v in r) for r in found]  # type: ignore[misc]
 
 
@@ -78,8 +101,12 @@ def opencl_info() -> OpenCLInfo:
     d = cv2.ocl.Device.getDefault()
     if not d.available():
         return OpenCLInfo(False)
-    return OpenCLInfo(True, d.name(), bool(d.type() & cv2.ocl.Device_TYPE_GPU),
-                      bool(d.isAMD() or d.isIntel() or d.isNVidia()))
+    return OpenCLInfo(
+        True,
+        d.name(),
+        bool(d.type() & cv2.ocl.Device_TYPE_GPU),
+        bool(d.isAMD() or d.isIntel() or d.isNVidia()),
+    )
 
 
 class OpenCLBackend(CascadeBackend):
@@ -90,10 +117,12 @@ class OpenCLBackend(CascadeBackend):
     def __init__(self) -> None:
         info = opencl_info()
         if not info.available:
-            raise ConfigError("--detector opencl: no OpenCL device is available to OpenCV "
-                              "(install an OpenCL ICD, e.g. Debian pocl-opencl-icd, and set "
-                              "OPENCV_OPENCL_DEVICE=:CPU: for the CPU device; or use "
-                              "--detector cpu)")
+            raise ConfigError(
+                "--detector opencl: no OpenCL device is available to OpenCV "
+                "(install an OpenCL ICD, e.g. Debian pocl-opencl-icd, and set "
+                "OPENCV_OPENCL_DEVICE=:CPU: for the CPU device; or use "
+                "--detector cpu)"
+            )
         self.info = info
 
     def upload(self, grey: np.ndarray):
@@ -125,10 +154,13 @@ class CudaBackend(CascadeBackend):
                 f"--detector cuda: this OpenCV ({cv2.__version__}) has no CUDA cascade "
                 "(cv2.cuda_CascadeClassifier); the opencv-python wheels are built without "
                 "CUDA. Build OpenCV with CUDA and opencv_contrib, or use --detector "
-                "cpu|opencl")
+                "cpu|opencl"
+            )
         if not cuda_available():
-            raise ConfigError("--detector cuda: OpenCV has the CUDA cascade but sees no CUDA "
-                              "device (cv2.cuda.getCudaEnabledDeviceCount() == 0)")
+            raise ConfigError(
+                "--detector cuda: OpenCV has the CUDA cascade but sees no CUDA "
+                "device (cv2.cuda.getCudaEnabledDeviceCount() == 0)"
+            )
         self._gpu: dict[int, object] = {}
         self._paths: dict[int, str] = {}
 
@@ -141,8 +173,16 @@ class CudaBackend(CascadeBackend):
         g.upload(grey)
         return g
 
-    def detect(self, cascade: cv2.CascadeClassifier, img, *, scale_factor: float,
-               min_neighbors: int, min_size: int, max_size: int = 0) -> list[Box]:
+    def detect(
+        self,
+        cascade: cv2.CascadeClassifier,
+        img,
+        *,
+        scale_factor: float,
+        min_neighbors: int,
+        min_size: int,
+        max_size: int = 0,
+    ) -> list[Box]:
         gc = self._gpu.get(id(cascade))
         if gc is None:
             gc = cv2.cuda_CascadeClassifier.create(self._paths[id(cascade)])

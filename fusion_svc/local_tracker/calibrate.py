@@ -53,9 +53,19 @@ import numpy as np
 from ..config import load_config
 from ..errors import ConfigError
 
-__all__ = ["Track", "Calibration", "track_from_frames", "tracks_from_recording",
-           "track_from_csv", "pair_tracks", "fit_calibration", "compose", "write_calibration",
-           "add_arguments", "run"]
+__all__ = [
+    "Track",
+    "Calibration",
+    "track_from_frames",
+    "tracks_from_recording",
+    "track_from_csv",
+    "pair_tracks",
+    "fit_calibration",
+    "compose",
+    "write_calibration",
+    "add_arguments",
+    "run",
+]
 
 log = logging.getLogger(__name__)
 
@@ -98,6 +108,7 @@ class Calibration:
 
 # ---------------------------------------------------------------- tracks
 
+
 def track_from_frames(frames: Iterable[dict[str, Any]], *, signal: str = "filtered") -> Track:
     """A :class:`Track` from track-frame maps (``tracking`` frames only).
 
@@ -127,8 +138,9 @@ def track_from_frames(frames: Iterable[dict[str, Any]], *, signal: str = "filter
     return Track(a[:, 0].copy(), a[:, 1].copy(), a[:, 2].copy())
 
 
-def tracks_from_recording(path: str | os.PathLike, *,
-                          signal: str = "filtered") -> tuple[Track, Track]:
+def tracks_from_recording(
+    path: str | os.PathLike, *, signal: str = "filtered"
+) -> tuple[Track, Track]:
     """``(xbox360, kinect_v2)`` tracks of a recording (records ``{"pipe", "t_rx", "frame"}``)."""
     from ..recording import read_recording
 
@@ -140,19 +152,27 @@ def tracks_from_recording(path: str | os.PathLike, *,
         f = r.get("frame")
         if isinstance(f, dict) and f.get("type") == "track" and f.get("sensor") in by_sensor:
             by_sensor[f["sensor"]].append(f)
-    return (track_from_frames(by_sensor["xbox360"], signal=signal),
-            track_from_frames(by_sensor["kinect_v2"], signal=signal))
+    return (
+        track_from_frames(by_sensor["xbox360"], signal=signal),
+        track_from_frames(by_sensor["kinect_v2"], signal=signal),
+    )
 
 
 def _nested(row: dict[str, str]) -> dict[str, Any]:
     """A flattened export row (``x[0]``, ``P[0][0]``) back into a frame-like map."""
+
     def num(key: str) -> float | None:
         v = row.get(key)
         return None if v in (None, "") else float(v)
 
-    return {"t_capture": num("t_capture"), "x": [num("x[0]"), num("x[1]")],
-            "P": [[num("P[0][0]"), None], [None, None]], "z": num("z"), "R": num("R"),
-            "state": row.get("state") or "tracking"}
+    return {
+        "t_capture": num("t_capture"),
+        "x": [num("x[0]"), num("x[1]")],
+        "P": [[num("P[0][0]"), None], [None, None]],
+        "z": num("z"),
+        "R": num("R"),
+        "state": row.get("state") or "tracking",
+    }
 
 
 def track_from_csv(path: str | os.PathLike, *, signal: str = "filtered") -> Track:
@@ -171,15 +191,18 @@ def track_from_csv(path: str | os.PathLike, *, signal: str = "filtered") -> Trac
             reader = csv.DictReader(fh)
             missing = need - set(reader.fieldnames or ())
             if missing:
-                raise ConfigError(f"calibrate: {p}: expected columns {sorted(need)}, missing "
-                                  f"{sorted(missing)}")
+                raise ConfigError(
+                    f"calibrate: {p}: expected columns {sorted(need)}, missing {sorted(missing)}"
+                )
             frames = []
             for n, row in enumerate(reader, start=2):
                 try:
                     frames.append(_nested(row))
                 except ValueError:
-                    raise ConfigError(f"calibrate: {p}: line {n}: malformed number in "
-                                      f"{ {k: row.get(k) for k in sorted(need)} }") from None
+                    raise ConfigError(
+                        f"calibrate: {p}: line {n}: malformed number in "
+                        f"{ {k: row.get(k) for k in sorted(need)} }"
+                    ) from None
     except OSError as exc:
         raise ConfigError(f"calibrate: cannot read {p}: {exc.strerror}") from None
     return track_from_frames(frames, signal=signal)
@@ -187,8 +210,10 @@ def track_from_csv(path: str | os.PathLike, *, signal: str = "filtered") -> Trac
 
 # ---------------------------------------------------------------- pure fit
 
-def pair_tracks(xbox: Track, v2: Track, *,
-                max_gap_s: float = 0.1) -> tuple[np.ndarray, np.ndarray, float, float]:
+
+def pair_tracks(
+    xbox: Track, v2: Track, *, max_gap_s: float = 0.1
+) -> tuple[np.ndarray, np.ndarray, float, float]:
     """Time-aligned pairs ``(x_xbox, y_v2, mean var_xbox, mean var_v2)`` (see module notes)."""
     if len(xbox) < 2 or len(v2) < 2:
         return np.empty(0), np.empty(0), math.nan, math.nan
@@ -214,16 +239,24 @@ def _deming(x: np.ndarray, y: np.ndarray, delta: float) -> tuple[float, float]:
     syy = float(np.mean((y - my) ** 2))
     sxy = float(np.mean((x - mx) * (y - my)))
     if abs(sxy) < 1e-12:
-        raise ConfigError("calibrate: the two depths do not co-vary (no common motion); "
-                          "record a moving head")
+        raise ConfigError(
+            "calibrate: the two depths do not co-vary (no common motion); record a moving head"
+        )
     u = syy - delta * sxx
     a = (u + math.sqrt(u * u + 4.0 * delta * sxy * sxy)) / (2.0 * sxy)
     return a, my - a * mx
 
 
-def fit_calibration(x: np.ndarray, y: np.ndarray, *, variance_ratio: float = 1.0,
-                    k: float = 3.0, min_span_mm: float = 5.0, min_pairs: int = 30,
-                    max_iter: int = 20) -> Calibration:
+def fit_calibration(
+    x: np.ndarray,
+    y: np.ndarray,
+    *,
+    variance_ratio: float = 1.0,
+    k: float = 3.0,
+    min_span_mm: float = 5.0,
+    min_pairs: int = 30,
+    max_iter: int = 20,
+) -> Calibration:
     """Robust Deming fit of ``y = a x + b`` (see the module notes).
 
     Parameters
@@ -242,11 +275,12 @@ def fit_calibration(x: np.ndarray, y: np.ndarray, *, variance_ratio: float = 1.0
     x = np.asarray(x, dtype=np.float64)
     y = np.asarray(y, dtype=np.float64)
     if x.shape != y.shape or x.ndim != 1:
-        raise ValueError(f"x, y: expected two 1-D arrays of one length, found {x.shape}, "
-                         f"{y.shape}")
+        raise ValueError(f"x, y: expected two 1-D arrays of one length, found {x.shape}, {y.shape}")
     if x.size < min_pairs:
-        raise ConfigError(f"calibrate: expected at least {min_pairs} time-aligned pairs of "
-                          f"tracking frames, found {x.size}")
+        raise ConfigError(
+            f"calibrate: expected at least {min_pairs} time-aligned pairs of "
+            f"tracking frames, found {x.size}"
+        )
     if not (math.isfinite(variance_ratio) and variance_ratio > 0):
         variance_ratio = 1.0
     lo, hi = np.percentile(x, [5.0, 95.0])
@@ -259,8 +293,10 @@ def fit_calibration(x: np.ndarray, y: np.ndarray, *, variance_ratio: float = 1.0
         sigma = 1.4826 * float(np.median(np.abs(r - np.median(r))))
         new = np.abs(r - np.median(r)) <= k * max(sigma, 1e-6)
         if new.sum() < min_pairs:
-            raise ConfigError(f"calibrate: only {int(new.sum())} pairs survive outlier "
-                              f"rejection (need {min_pairs})")
+            raise ConfigError(
+                f"calibrate: only {int(new.sum())} pairs survive outlier "
+                f"rejection (need {min_pairs})"
+            )
         if fit_scale:
             a, b = _deming(x[new], y[new], variance_ratio)
         else:
@@ -270,8 +306,16 @@ def fit_calibration(x: np.ndarray, y: np.ndarray, *, variance_ratio: float = 1.0
         keep = new
     res = y[keep] - (a * x[keep] + b)
     dof = max(int(keep.sum()) - (2 if fit_scale else 1), 1)
-    return Calibration(float(a), float(b), float(math.sqrt(float(np.sum(res ** 2)) / dof)),
-                       int(x.size), int(keep.sum()), span, fit_scale, float(variance_ratio))
+    return Calibration(
+        float(a),
+        float(b),
+        float(math.sqrt(float(np.sum(res**2)) / dof)),
+        int(x.size),
+        int(keep.sum()),
+        span,
+        fit_scale,
+        float(variance_ratio),
+    )
 
 
 def compose(fit: Calibration, a0: float, b0: float) -> tuple[float, float]:
@@ -288,15 +332,23 @@ _HEADER = re.compile(r"^\s*\[\s*([^\[\]]+?)\s*\]\s*(#.*)?$")
 def _set_keys(text: str, table: str, values: dict[str, float]) -> str:
     """``text`` (TOML) with ``key = value`` set in ``[table]`` (added if absent)."""
     lines = text.splitlines()
-    start = next((i for i, ln in enumerate(lines)
-                  if (m := _HEADER.match(ln)) and re.sub(r"\s+", "", m.group(1)) == table), None)
+    start = next(
+        (
+            i
+            for i, ln in enumerate(lines)
+            if (m := _HEADER.match(ln)) and re.sub(r"\s+", "", m.group(1)) == table
+        ),
+        None,
+    )
     rendered = {k: f"{k} = {v!r}" for k, v in values.items()}
     if start is None:
-        block = ([""] if lines and lines[-1].strip() else []) + [f"[{table}]"] + \
-            list(rendered.values())
+        block = (
+            ([""] if lines and lines[-1].strip() else []) + [f"[{table}]"] + list(rendered.values())
+        )
         return "\n".join(lines + block) + "\n"
-    end = next((i for i in range(start + 1, len(lines))
-                if lines[i].lstrip().startswith("[")), len(lines))
+    end = next(
+        (i for i in range(start + 1, len(lines)) if lines[i].lstrip().startswith("[")), len(lines)
+    )
     done = set()
     for i in range(start + 1, end):
         m = re.match(r"^\s*([A-Za-z0-9_]+)\s*=", lines[i])
@@ -335,34 +387,58 @@ def write_calibration(path: str | os.PathLike, a: float, b: float) -> None:
         cfg = load_config(tmp)
         got = cfg.tracker.sensors["xbox360"]
         if not (math.isclose(got.depth_scale, a) and math.isclose(got.depth_offset_mm, b)):
-            raise ConfigError(f"calibrate: could not set [{_SENSOR_TABLE}] in {p} (the keys "
-                              "are defined another way there); set depth_scale = "
-                              f"{a!r} and depth_offset_mm = {b!r} by hand")
+            raise ConfigError(
+                f"calibrate: could not set [{_SENSOR_TABLE}] in {p} (the keys "
+                "are defined another way there); set depth_scale = "
+                f"{a!r} and depth_offset_mm = {b!r} by hand"
+            )
         os.replace(tmp, p)
     except ConfigError as exc:
         tmp.unlink(missing_ok=True)
-        raise ConfigError(f"calibrate: editing {p} would break it ({exc}); set "
-                          f"[{_SENSOR_TABLE}] depth_scale = {a!r}, depth_offset_mm = {b!r} "
-                          "by hand") from None
+        raise ConfigError(
+            f"calibrate: editing {p} would break it ({exc}); set "
+            f"[{_SENSOR_TABLE}] depth_scale = {a!r}, depth_offset_mm = {b!r} "
+            "by hand"
+        ) from None
 
 
 # ---------------------------------------------------------------- command
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``fusion-svc calibrate``."""
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--recording", metavar="FILE", help="run.msgpack with both trackers")
-    src.add_argument("--csv", nargs=2, metavar=("XBOX_CSV", "V2_CSV"),
-                     help="track.xbox360.csv and track.kinect_v2.csv from `fusion-svc export`")
-    p.add_argument("--out", required=True, metavar="CONFIG.toml",
-                   help="config file to write depth_scale/depth_offset_mm into")
-    p.add_argument("--config", default=None, metavar="FILE",
-                   help="config the trackers ran with while recording (default: --out if it "
-                        "exists)")
-    p.add_argument("--signal", choices=("filtered", "raw"), default="filtered",
-                   help="pair the filtered depths x[0] (default) or the measurements z")
-    p.add_argument("--max-gap-s", type=float, default=0.1,
-                   help="longest gap bridged when aligning the tracks in time, s")
+    src.add_argument(
+        "--csv",
+        nargs=2,
+        metavar=("XBOX_CSV", "V2_CSV"),
+        help="track.xbox360.csv and track.kinect_v2.csv from `fusion-svc export`",
+    )
+    p.add_argument(
+        "--out",
+        required=True,
+        metavar="CONFIG.toml",
+        help="config file to write depth_scale/depth_offset_mm into",
+    )
+    p.add_argument(
+        "--config",
+        default=None,
+        metavar="FILE",
+        help="config the trackers ran with while recording (default: --out if it exists)",
+    )
+    p.add_argument(
+        "--signal",
+        choices=("filtered", "raw"),
+        default="filtered",
+        help="pair the filtered depths x[0] (default) or the measurements z",
+    )
+    p.add_argument(
+        "--max-gap-s",
+        type=float,
+        default=0.1,
+        help="longest gap bridged when aligning the tracks in time, s",
+    )
     p.add_argument("--dry-run", action="store_true", help="report only, write nothing")
     p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
 
@@ -381,20 +457,32 @@ def run(args: argparse.Namespace) -> int:
     x, y, vx, vy = pair_tracks(xbox, v2, max_gap_s=args.max_gap_s)
     fit = fit_calibration(x, y, variance_ratio=vy / vx if vx > 0 else 1.0)
     a, b = compose(fit, base.depth_scale, base.depth_offset_mm)
-    report = {"depth_scale": a, "depth_offset_mm": b, "fit": asdict(fit),
-              "recorded_with": {"depth_scale": base.depth_scale,
-                                "depth_offset_mm": base.depth_offset_mm},
-              "frames": {"xbox360": len(xbox), "kinect_v2": len(v2)}, "signal": args.signal,
-              "out": None if args.dry_run else str(args.out)}
+    report = {
+        "depth_scale": a,
+        "depth_offset_mm": b,
+        "fit": asdict(fit),
+        "recorded_with": {"depth_scale": base.depth_scale, "depth_offset_mm": base.depth_offset_mm},
+        "frames": {"xbox360": len(xbox), "kinect_v2": len(v2)},
+        "signal": args.signal,
+        "out": None if args.dry_run else str(args.out),
+    }
     if not fit.scale_fitted:
-        log.warning("calibrate: the Xbox depth spans only %.1f mm: scale not identifiable, "
-                    "only the offset was fitted (record a moving head for the scale)",
-                    fit.span_mm)
+        log.warning(
+            "calibrate: the Xbox depth spans only %.1f mm: scale not identifiable, "
+            "only the offset was fitted (record a moving head for the scale)",
+            fit.span_mm,
+        )
     if not args.dry_run:
         write_calibration(args.out, a, b)
-    log.info("calibrate: d_v2 = %.5f·d_xbox %+.2f mm (residual std %.2f mm, %d/%d pairs)%s",
-             a, b, fit.residual_std_mm, fit.inliers, fit.pairs,
-             "" if args.dry_run else f"; written to {args.out}")
+    log.info(
+        "calibrate: d_v2 = %.5f·d_xbox %+.2f mm (residual std %.2f mm, %d/%d pairs)%s",
+        a,
+        b,
+        fit.residual_std_mm,
+        fit.inliers,
+        fit.pairs,
+        "" if args.dry_run else f"; written to {args.out}",
+    )
     json.dump(report, sys.stdout)
     sys.stdout.write("\n")
     return 0

@@ -32,8 +32,14 @@ import numpy as np
 from ..config import Config
 from ..errors import ConfigError
 
-__all__ = ["RGBDFrame", "Source", "SOURCES", "IDENTITY_MAPPING", "open_source",
-           "map_colour_to_depth"]
+__all__ = [
+    "RGBDFrame",
+    "Source",
+    "SOURCES",
+    "IDENTITY_MAPPING",
+    "open_source",
+    "map_colour_to_depth",
+]
 
 #: ``colour_to_depth`` of a depth image registered to (and the same size as) the colour image
 IDENTITY_MAPPING = (1.0, 1.0, 0.0, 0.0)
@@ -85,8 +91,9 @@ class Source(Protocol):
     def close(self) -> None: ...
 
 
-def map_colour_to_depth(x: float, y: float,
-                        mapping: tuple[float, float, float, float]) -> tuple[float, float]:
+def map_colour_to_depth(
+    x: float, y: float, mapping: tuple[float, float, float, float]
+) -> tuple[float, float]:
     """Depth-image pixel of colour pixel ``(x, y)``: ``(s_x·x + o_x, s_y·y + o_y)``."""
     sx, sy, ox, oy = mapping
     return sx * x + ox, sy * y + oy
@@ -95,8 +102,10 @@ def map_colour_to_depth(x: float, y: float,
 def _parse(spec: str) -> tuple[str, str | None]:
     name, sep, arg = spec.partition(":")
     if name not in SOURCES:
-        raise ConfigError(f"--source: unknown source {spec!r} (valid: sim, sim:SEQUENCE, "
-                          "freenect, freenect2, replay:PATH, depth-log:PATH)")
+        raise ConfigError(
+            f"--source: unknown source {spec!r} (valid: sim, sim:SEQUENCE, "
+            "freenect, freenect2, replay:PATH, depth-log:PATH)"
+        )
     takes = SOURCES[name][1]
     if takes == "required" and not (sep and arg):
         raise ConfigError(f"--source: {name} needs a path, e.g. {name}:PATH; found {spec!r}")
@@ -107,8 +116,14 @@ def _parse(spec: str) -> tuple[str, str | None]:
     return name, (arg or None)
 
 
-def open_source(spec: str, *, sensor: str, config: Config, fifo_dir: str | os.PathLike,
-                rate_hz: float | None = None) -> Source:
+def open_source(
+    spec: str,
+    *,
+    sensor: str,
+    config: Config,
+    fifo_dir: str | os.PathLike,
+    rate_hz: float | None = None,
+) -> Source:
     """Open the source named by ``spec`` for ``sensor``.
 
     Parameters
@@ -127,8 +142,9 @@ def open_source(spec: str, *, sensor: str, config: Config, fifo_dir: str | os.Pa
     """
     name, arg = _parse(spec)
     if sensor not in config.tracker.sensors:
-        raise ConfigError(f"--sensor: expected one of {tuple(config.tracker.sensors)}, "
-                          f"found {sensor!r}")
+        raise ConfigError(
+            f"--sensor: expected one of {tuple(config.tracker.sensors)}, found {sensor!r}"
+        )
     if rate_hz is not None and not (0 < rate_hz <= 1000):
         raise ConfigError(f"--rate: expected 0 < rate <= 1000 Hz, found {rate_hz!r}")
     module = SOURCES[name][0]
@@ -137,7 +153,8 @@ def open_source(spec: str, *, sensor: str, config: Config, fifo_dir: str | os.Pa
     except ModuleNotFoundError as exc:
         if exc.name != module:
             raise
-        raise ConfigError(f"--source {spec}: the {name!r} source is not available in this "
-                          f"build (module {module} is missing)") from None
-    return mod.open_source(arg, sensor=sensor, config=config, fifo_dir=fifo_dir,
-                           rate_hz=rate_hz)
+        raise ConfigError(
+            f"--source {spec}: the {name!r} source is not available in this "
+            f"build (module {module} is missing)"
+        ) from None
+    return mod.open_source(arg, sensor=sensor, config=config, fifo_dir=fifo_dir, rate_hz=rate_hz)

@@ -27,8 +27,7 @@ from ..errors import ConfigError
 from .capture import RGBDFrame
 from .pacing import Pacer
 
-__all__ = ["DEFAULT_RATE_HZ", "read_depth_log", "parse_depth_log", "DepthLogSource",
-           "open_source"]
+__all__ = ["DEFAULT_RATE_HZ", "read_depth_log", "parse_depth_log", "DepthLogSource", "open_source"]
 
 #: play-back rate when ``--rate`` is not given, Hz (the cameras' frame rate)
 DEFAULT_RATE_HZ = 30.0
@@ -62,11 +61,14 @@ def parse_depth_log(lines: list[str], *, name: str = "<depth log>") -> np.ndarra
         try:
             v = float(text)
         except ValueError:
-            raise ConfigError(f"depth log {name}: line {n}: expected one depth in mm, "
-                              f"found {text[:40]!r}") from None
+            raise ConfigError(
+                f"depth log {name}: line {n}: expected one depth in mm, found {text[:40]!r}"
+            ) from None
         if not (math.isfinite(v) and 0.0 <= v <= _MAX_MM):
-            raise ConfigError(f"depth log {name}: line {n}: expected a depth in 0..{_MAX_MM:g} "
-                              f"mm, found {text[:40]!r}")
+            raise ConfigError(
+                f"depth log {name}: line {n}: expected a depth in 0..{_MAX_MM:g} "
+                f"mm, found {text[:40]!r}"
+            )
         values.append(v)
     if not values:
         raise ConfigError(f"depth log {name}: expected at least one depth, found none")
@@ -101,9 +103,15 @@ class DepthLogSource:
     clock, sleep : time source and sleep, injectable for tests
     """
 
-    def __init__(self, values: np.ndarray, *, sensor: str, rate_hz: float = DEFAULT_RATE_HZ,
-                 clock: Callable[[], float] = time.monotonic,
-                 sleep: Callable[[float], None] = time.sleep) -> None:
+    def __init__(
+        self,
+        values: np.ndarray,
+        *,
+        sensor: str,
+        rate_hz: float = DEFAULT_RATE_HZ,
+        clock: Callable[[], float] = time.monotonic,
+        sleep: Callable[[float], None] = time.sleep,
+    ) -> None:
         if not (math.isfinite(rate_hz) and rate_hz > 0):
             raise ConfigError(f"depth log: rate expected > 0 Hz, found {rate_hz!r}")
         self.sensor = sensor
@@ -130,10 +138,19 @@ class DepthLogSource:
         self._closed = True
 
 
-def open_source(arg: str | None, *, sensor: str, config: Config,
-                fifo_dir: str | os.PathLike, rate_hz: float | None) -> DepthLogSource:
+def open_source(
+    arg: str | None,
+    *,
+    sensor: str,
+    config: Config,
+    fifo_dir: str | os.PathLike,
+    rate_hz: float | None,
+) -> DepthLogSource:
     """Factory used by :func:`~.capture.open_source` for ``depth-log:PATH``."""
     if not arg:
         raise ConfigError("--source depth-log: expected depth-log:PATH, found no path")
-    return DepthLogSource(read_depth_log(arg), sensor=sensor,
-                          rate_hz=rate_hz if rate_hz is not None else DEFAULT_RATE_HZ)
+    return DepthLogSource(
+        read_depth_log(arg),
+        sensor=sensor,
+        rate_hz=rate_hz if rate_hz is not None else DEFAULT_RATE_HZ,
+    )

@@ -59,8 +59,17 @@ from ..errors import ConfigError, DeviceError
 from ..kinect360 import raw11_to_mm
 from .capture import IDENTITY_MAPPING, RGBDFrame
 
-__all__ = ["FRAME_TIMEOUT_S", "DEPTH_MODES", "INSTALL_HINT", "TimedCaller", "load_binding",
-           "select_depth_mode", "read_truth", "FreenectSource", "open_source"]
+__all__ = [
+    "FRAME_TIMEOUT_S",
+    "DEPTH_MODES",
+    "INSTALL_HINT",
+    "TimedCaller",
+    "load_binding",
+    "select_depth_mode",
+    "read_truth",
+    "FreenectSource",
+    "open_source",
+]
 
 log = logging.getLogger(__name__)
 
@@ -69,9 +78,11 @@ FRAME_TIMEOUT_S = 2.0
 #: depth modes, best first
 DEPTH_MODES = ("registered", "mm", "raw11")
 #: what to install when the binding is missing
-INSTALL_HINT = ("install Debian's libfreenect-dev (and libfreenect-bin for fakenect), then the "
-                "'kinect' extra: pip install 'fusion-svc[kinect]' (builds the 'freenect' "
-                "binding with Cython and numpy)")
+INSTALL_HINT = (
+    "install Debian's libfreenect-dev (and libfreenect-bin for fakenect), then the "
+    "'kinect' extra: pip install 'fusion-svc[kinect]' (builds the 'freenect' "
+    "binding with Cython and numpy)"
+)
 
 _BINDING_FORMAT = {"registered": "DEPTH_REGISTERED", "mm": "DEPTH_MM", "raw11": "DEPTH_11BIT"}
 
@@ -89,8 +100,10 @@ def load_binding() -> ModuleType:
         sys.setdlopenflags((flags & ~os.RTLD_NOW) | os.RTLD_LAZY)
         import freenect  # type: ignore[import-not-found]
     except ImportError as exc:
-        raise DeviceError(f"--source freenect: cannot import the libfreenect binding "
-                          f"'freenect' ({exc}); {INSTALL_HINT}") from None
+        raise DeviceError(
+            f"--source freenect: cannot import the libfreenect binding "
+            f"'freenect' ({exc}); {INSTALL_HINT}"
+        ) from None
     finally:
         sys.setdlopenflags(flags)
     return freenect
@@ -108,8 +121,10 @@ def select_depth_mode(binding: Any, *, fakenect: bool) -> str:
     for mode in wanted:
         if hasattr(binding, _BINDING_FORMAT[mode]):
             return mode
-    raise DeviceError(f"--source freenect: the binding offers none of the depth formats "
-                      f"{[_BINDING_FORMAT[m] for m in wanted]}")
+    raise DeviceError(
+        f"--source freenect: the binding offers none of the depth formats "
+        f"{[_BINDING_FORMAT[m] for m in wanted]}"
+    )
 
 
 def read_truth(path: str | os.PathLike) -> dict[int, float]:
@@ -131,8 +146,10 @@ def read_truth(path: str | os.PathLike) -> dict[int, float]:
             try:
                 out[int(row["timestamp"])] = float(row["truth_mm"])
             except (KeyError, TypeError, ValueError):
-                raise ConfigError(f"{p}: line {n}: expected integer 'timestamp' and number "
-                                  f"'truth_mm', found {row!r}") from None
+                raise ConfigError(
+                    f"{p}: line {n}: expected integer 'timestamp' and number "
+                    f"'truth_mm', found {row!r}"
+                ) from None
     return out
 
 
@@ -163,8 +180,13 @@ class TimedCaller:
         """True while a call that timed out is still blocked in the binding."""
         return self._stuck is not None and self._stuck.is_alive()
 
-    def __call__(self, fn: Callable[[], Any], timeout_s: float, *,
-                 on_late: Callable[[Any], None] | None = None) -> Any:
+    def __call__(
+        self,
+        fn: Callable[[], Any],
+        timeout_s: float,
+        *,
+        on_late: Callable[[Any], None] | None = None,
+    ) -> Any:
         """``fn()``, or :class:`TimeoutError` after ``timeout_s`` seconds.
 
         Raises
@@ -175,9 +197,11 @@ class TimedCaller:
             ``fn`` did not return within ``timeout_s``.
         """
         if self.busy:
-            raise DeviceError(f"{self.name}: an earlier call into the binding timed out and "
-                              "is still blocked; refusing a concurrent call (the binding is not "
-                              "thread-safe; restart the process)")
+            raise DeviceError(
+                f"{self.name}: an earlier call into the binding timed out and "
+                "is still blocked; refusing a concurrent call (the binding is not "
+                "thread-safe; restart the process)"
+            )
         box: list[tuple[bool, Any]] = []
         abandoned = False
 
@@ -213,8 +237,10 @@ class TimedCaller:
 
 def _check_sensor(sensor: str) -> None:
     if sensor != "xbox360":
-        raise ConfigError(f"--source freenect drives a Kinect Xbox 360 (--sensor xbox360), "
-                          f"found --sensor {sensor!r}; a Kinect v2 uses --source freenect2")
+        raise ConfigError(
+            f"--source freenect drives a Kinect Xbox 360 (--sensor xbox360), "
+            f"found --sensor {sensor!r}; a Kinect v2 uses --source freenect2"
+        )
 
 
 class FreenectSource:
@@ -232,10 +258,17 @@ class FreenectSource:
     clock : monotonic time source (``t_capture``)
     """
 
-    def __init__(self, binding: Any, *, sensor: str = "xbox360", index: int = 0,
-                 depth_mode: str | None = None, fakenect_path: str | os.PathLike | None = None,
-                 frame_timeout_s: float = FRAME_TIMEOUT_S,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(
+        self,
+        binding: Any,
+        *,
+        sensor: str = "xbox360",
+        index: int = 0,
+        depth_mode: str | None = None,
+        fakenect_path: str | os.PathLike | None = None,
+        frame_timeout_s: float = FRAME_TIMEOUT_S,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
         _check_sensor(sensor)
         self.sensor = sensor
         self._b = binding
@@ -243,8 +276,7 @@ class FreenectSource:
         self.fakenect_path = Path(fakenect_path) if fakenect_path else None
         mode = depth_mode or select_depth_mode(binding, fakenect=self.fakenect_path is not None)
         if mode not in DEPTH_MODES:
-            raise ConfigError(f"freenect depth mode: expected one of {DEPTH_MODES}, "
-                              f"found {mode!r}")
+            raise ConfigError(f"freenect depth mode: expected one of {DEPTH_MODES}, found {mode!r}")
         self.depth_mode = mode
         self._depth_fmt = getattr(binding, _BINDING_FORMAT[mode])
         self._video_fmt = binding.VIDEO_RGB
@@ -255,8 +287,12 @@ class FreenectSource:
         self._ended = False
         self._closed = False
         self.frames = 0
-        log.info("freenect: device %d, depth mode %s%s", index, mode,
-                 f", fakenect dump {self.fakenect_path}" if self.fakenect_path else "")
+        log.info(
+            "freenect: device %d, depth mode %s%s",
+            index,
+            mode,
+            f", fakenect dump {self.fakenect_path}" if self.fakenect_path else "",
+        )
         # start both streams now: a missing device is reported at start-up, not mid-run
         self._first: RGBDFrame | None = self._grab()
 
@@ -278,24 +314,36 @@ class FreenectSource:
             d, colour, t = self._call(self._grab_raw, self.frame_timeout_s)
         except TimeoutError:
             if self.fakenect_path is not None:
-                log.info("freenect: no frame for %.1f s from fakenect: end of the dump %s",
-                         self.frame_timeout_s, self.fakenect_path)
+                log.info(
+                    "freenect: no frame for %.1f s from fakenect: end of the dump %s",
+                    self.frame_timeout_s,
+                    self.fakenect_path,
+                )
                 self._ended = True
                 return None
-            raise DeviceError(f"Kinect 360 (device {self.index}): no frame within "
-                              f"{self.frame_timeout_s} s (unplugged or stalled?)") from None
+            raise DeviceError(
+                f"Kinect 360 (device {self.index}): no frame within "
+                f"{self.frame_timeout_s} s (unplugged or stalled?)"
+            ) from None
         if d is None:
-            raise DeviceError(f"Kinect 360 (device {self.index}): libfreenect cannot open it "
-                              "(not connected, no permission on the USB device — see the udev "
-                              "rules of libfreenect — or already in use)")
+            raise DeviceError(
+                f"Kinect 360 (device {self.index}): libfreenect cannot open it "
+                "(not connected, no permission on the USB device — see the udev "
+                "rules of libfreenect — or already in use)"
+            )
         if colour is None:
             raise DeviceError(f"Kinect 360 (device {self.index}): no colour frame")
         depth, stamp = d
         if self.depth_mode == "raw11":
             depth = raw11_to_mm(depth)
         self.frames += 1
-        return RGBDFrame(colour=colour, depth_mm=depth, t_capture=t,
-                         colour_to_depth=IDENTITY_MAPPING, truth_mm=self._truth.get(stamp))
+        return RGBDFrame(
+            colour=colour,
+            depth_mm=depth,
+            t_capture=t,
+            colour_to_depth=IDENTITY_MAPPING,
+            truth_mm=self._truth.get(stamp),
+        )
 
     def read(self) -> RGBDFrame | None:
         """The next frame (blocks until the device delivers one); None at the end of a
@@ -322,22 +370,31 @@ class FreenectSource:
         self._closed = True
         stop = getattr(self._b, "sync_stop", None)
         if stop is not None and self._call.busy:
-            log.warning("freenect: sync_stop skipped: a frame request is still blocked in "
-                        "libfreenect")
+            log.warning(
+                "freenect: sync_stop skipped: a frame request is still blocked in libfreenect"
+            )
         elif stop is not None:
             try:
                 self._call(stop, self.frame_timeout_s)
             except TimeoutError:
-                log.warning("freenect: sync_stop did not return within %.1f s",
-                            self.frame_timeout_s)
+                log.warning(
+                    "freenect: sync_stop did not return within %.1f s", self.frame_timeout_s
+                )
 
 
-def open_source(arg: str | None, *, sensor: str, config: Config,
-                fifo_dir: str | os.PathLike, rate_hz: float | None) -> FreenectSource:
+def open_source(
+    arg: str | None,
+    *,
+    sensor: str,
+    config: Config,
+    fifo_dir: str | os.PathLike,
+    rate_hz: float | None,
+) -> FreenectSource:
     """Factory used by :func:`~.capture.open_source` for ``freenect`` (the device paces
     itself at 30 Hz; ``rate_hz`` is ignored)."""
     if rate_hz is not None:
         log.warning("freenect: --rate %.3g ignored: the Kinect delivers 30 frames/s", rate_hz)
     _check_sensor(sensor)  # before the binding: a bad --sensor is a config error (exit 78)
-    return FreenectSource(load_binding(), sensor=sensor,
-                          fakenect_path=os.environ.get("FAKENECT_PATH") or None)
+    return FreenectSource(
+        load_binding(), sensor=sensor, fakenect_path=os.environ.get("FAKENECT_PATH") or None
+    )

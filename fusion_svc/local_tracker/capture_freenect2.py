@@ -41,17 +41,30 @@ from ..errors import ConfigError, DeviceError
 from .capture import IDENTITY_MAPPING, RGBDFrame
 from .capture_freenect import FRAME_TIMEOUT_S, TimedCaller
 
-__all__ = ["GEOMETRIES", "PIPELINES", "INSTALL_HINT", "load_binding", "depth_to_uint16",
-           "Freenect2Source", "open_source"]
+__all__ = [
+    "GEOMETRIES",
+    "PIPELINES",
+    "INSTALL_HINT",
+    "load_binding",
+    "depth_to_uint16",
+    "Freenect2Source",
+    "open_source",
+]
 
 log = logging.getLogger(__name__)
 
 GEOMETRIES = ("colour", "depth")
 #: packet pipelines (depth decoding back ends), in the order ``auto`` tries them
-PIPELINES = {"cuda": "CudaPacketPipeline", "opengl": "OpenGLPacketPipeline",
-             "opencl": "OpenCLPacketPipeline", "cpu": "CpuPacketPipeline"}
-INSTALL_HINT = ("build and install libfreenect2 (github.com/OpenKinect/libfreenect2; set "
-                "LIBFREENECT2_INSTALL_PREFIX), then pip install pylibfreenect2")
+PIPELINES = {
+    "cuda": "CudaPacketPipeline",
+    "opengl": "OpenGLPacketPipeline",
+    "opencl": "OpenCLPacketPipeline",
+    "cpu": "CpuPacketPipeline",
+}
+INSTALL_HINT = (
+    "build and install libfreenect2 (github.com/OpenKinect/libfreenect2; set "
+    "LIBFREENECT2_INSTALL_PREFIX), then pip install pylibfreenect2"
+)
 _DEPTH_W, _DEPTH_H = 512, 424
 _COLOUR_W, _COLOUR_H = 1920, 1080
 
@@ -67,8 +80,10 @@ def load_binding() -> Any:
     try:
         import pylibfreenect2  # type: ignore[import-not-found]
     except ImportError as exc:
-        raise DeviceError(f"--source freenect2: cannot import the libfreenect2 binding "
-                          f"'pylibfreenect2' ({exc}); {INSTALL_HINT}") from None
+        raise DeviceError(
+            f"--source freenect2: cannot import the libfreenect2 binding "
+            f"'pylibfreenect2' ({exc}); {INSTALL_HINT}"
+        ) from None
     return pylibfreenect2
 
 
@@ -83,8 +98,9 @@ def _pipeline(binding: Any, name: str) -> Any:
     """The packet pipeline ``name`` (``auto``: the first the binding was built with)."""
     wanted = tuple(PIPELINES) if name == "auto" else (name,)
     if name != "auto" and name not in PIPELINES:
-        raise ConfigError(f"freenect2 pipeline: expected auto or one of {tuple(PIPELINES)}, "
-                          f"found {name!r}")
+        raise ConfigError(
+            f"freenect2 pipeline: expected auto or one of {tuple(PIPELINES)}, found {name!r}"
+        )
     for key in wanted:
         cls = getattr(binding, PIPELINES[key], None)
         if cls is None:
@@ -93,14 +109,18 @@ def _pipeline(binding: Any, name: str) -> Any:
             return cls()
         except Exception as exc:  # noqa: BLE001 — e.g. no GL context: try the next one
             log.info("freenect2: %s unavailable (%s)", PIPELINES[key], exc)
-    raise DeviceError(f"freenect2: no packet pipeline among {[PIPELINES[k] for k in wanted]} "
-                      "works with this pylibfreenect2 build")
+    raise DeviceError(
+        f"freenect2: no packet pipeline among {[PIPELINES[k] for k in wanted]} "
+        "works with this pylibfreenect2 build"
+    )
 
 
 def _check_sensor(sensor: str) -> None:
     if sensor != "kinect_v2":
-        raise ConfigError(f"--source freenect2 drives a Kinect v2 (--sensor kinect_v2), "
-                          f"found --sensor {sensor!r}; a Kinect 360 uses --source freenect")
+        raise ConfigError(
+            f"--source freenect2 drives a Kinect v2 (--sensor kinect_v2), "
+            f"found --sensor {sensor!r}; a Kinect 360 uses --source freenect"
+        )
 
 
 class Freenect2Source:
@@ -127,19 +147,29 @@ class Freenect2Source:
         A bad sensor, geometry or size.
     """
 
-    def __init__(self, binding: Any, *, sensor: str = "kinect_v2",
-                 colour_size: tuple[int, int] = (960, 540), geometry: str = "colour",
-                 serial: str | None = None, pipeline: str = "auto",
-                 frame_timeout_s: float = FRAME_TIMEOUT_S,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(
+        self,
+        binding: Any,
+        *,
+        sensor: str = "kinect_v2",
+        colour_size: tuple[int, int] = (960, 540),
+        geometry: str = "colour",
+        serial: str | None = None,
+        pipeline: str = "auto",
+        frame_timeout_s: float = FRAME_TIMEOUT_S,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
         _check_sensor(sensor)
         if geometry not in GEOMETRIES:
-            raise ConfigError(f"freenect2 geometry: expected one of {GEOMETRIES}, found "
-                              f"{geometry!r}")
+            raise ConfigError(
+                f"freenect2 geometry: expected one of {GEOMETRIES}, found {geometry!r}"
+            )
         w, h = colour_size
         if not (16 <= w <= _COLOUR_W and 16 <= h <= _COLOUR_H):
-            raise ConfigError(f"freenect2: colour size expected within 16..1920 × 16..1080 px, "
-                              f"found {colour_size!r}")
+            raise ConfigError(
+                f"freenect2: colour size expected within 16..1920 × 16..1080 px, "
+                f"found {colour_size!r}"
+            )
         self.sensor = sensor
         self.geometry = geometry
         self.colour_size = (int(w), int(h))
@@ -153,8 +183,10 @@ class Freenect2Source:
         self._fn = binding.Freenect2()
         n = self._fn.enumerateDevices()
         if n <= 0:
-            raise DeviceError("Kinect v2: libfreenect2 finds no device (USB 3 connected and "
-                              "powered? udev rules of libfreenect2 installed?)")
+            raise DeviceError(
+                "Kinect v2: libfreenect2 finds no device (USB 3 connected and "
+                "powered? udev rules of libfreenect2 installed?)"
+            )
         self.serial = serial or self._fn.getDeviceSerialNumber(0)
         self._device = self._fn.openDevice(self.serial, pipeline=_pipeline(binding, pipeline))
         if self._device is None:
@@ -164,14 +196,20 @@ class Freenect2Source:
         self._device.setColorFrameListener(self._listener)
         self._device.setIrAndDepthFrameListener(self._listener)
         self._device.start()
-        self._registration = binding.Registration(self._device.getIrCameraParams(),
-                                                  self._device.getColorCameraParams())
+        self._registration = binding.Registration(
+            self._device.getIrCameraParams(), self._device.getColorCameraParams()
+        )
         self._undistorted = binding.Frame(_DEPTH_W, _DEPTH_H, 4)
         self._registered = binding.Frame(_DEPTH_W, _DEPTH_H, 4)
-        self._bigdepth = (binding.Frame(_COLOUR_W, _COLOUR_H + 2, 4) if geometry == "colour"
-                          else None)
-        log.info("freenect2: device %s, geometry %s%s", self.serial, geometry,
-                 f" at {w}x{h}" if geometry == "colour" else "")
+        self._bigdepth = (
+            binding.Frame(_COLOUR_W, _COLOUR_H + 2, 4) if geometry == "colour" else None
+        )
+        log.info(
+            "freenect2: device %s, geometry %s%s",
+            self.serial,
+            geometry,
+            f" at {w}x{h}" if geometry == "colour" else "",
+        )
 
     # ------------------------------------------------------------ capture
 
@@ -181,8 +219,9 @@ class Freenect2Source:
     def _convert(self, frames: Any) -> tuple[np.ndarray, np.ndarray]:
         """Register, convert and copy one frame set (the listener's frames are then free)."""
         colour, depth = frames["color"], frames["depth"]
-        self._registration.apply(colour, depth, self._undistorted, self._registered,
-                                 bigdepth=self._bigdepth)
+        self._registration.apply(
+            colour, depth, self._undistorted, self._registered, bigdepth=self._bigdepth
+        )
         if self.geometry == "depth":
             bgr = np.ascontiguousarray(self._registered.asarray(np.uint8)[:, :, :3])
             d = depth_to_uint16(self._undistorted.asarray(np.float32))
@@ -192,7 +231,7 @@ class Freenect2Source:
         if (w, h) != (_COLOUR_W, _COLOUR_H):
             bgrx = cv2.resize(bgrx, (w, h), interpolation=cv2.INTER_AREA)
         bgr = cv2.cvtColor(bgrx, cv2.COLOR_BGRA2BGR)  # a new, contiguous array
-        big = self._bigdepth.asarray(np.float32)[1:_COLOUR_H + 1]
+        big = self._bigdepth.asarray(np.float32)[1 : _COLOUR_H + 1]
         if (w, h) != (_COLOUR_W, _COLOUR_H):
             big = cv2.resize(big, (w, h), interpolation=cv2.INTER_NEAREST)
         return bgr, depth_to_uint16(big)
@@ -209,19 +248,21 @@ class Freenect2Source:
         if self._closed:
             return None
         try:
-            frames = self._wait_call(self._wait, self.frame_timeout_s,
-                                     on_late=self._listener.release)
+            frames = self._wait_call(
+                self._wait, self.frame_timeout_s, on_late=self._listener.release
+            )
         except TimeoutError:
-            raise DeviceError(f"Kinect v2 {self.serial}: no frame within "
-                              f"{self.frame_timeout_s} s (unplugged or stalled?)") from None
+            raise DeviceError(
+                f"Kinect v2 {self.serial}: no frame within "
+                f"{self.frame_timeout_s} s (unplugged or stalled?)"
+            ) from None
         t = self._clock()
         try:
             bgr, depth = self._convert(frames)
         finally:
             self._listener.release(frames)
         self.frames += 1
-        return RGBDFrame(colour=bgr, depth_mm=depth, t_capture=t,
-                         colour_to_depth=IDENTITY_MAPPING)
+        return RGBDFrame(colour=bgr, depth_mm=depth, t_capture=t, colour_to_depth=IDENTITY_MAPPING)
 
     def close(self) -> None:
         """Stop and close the device (idempotent)."""
@@ -235,13 +276,18 @@ class Freenect2Source:
                 log.warning("freenect2: %s failed: %s", step.__name__, exc)
 
 
-def open_source(arg: str | None, *, sensor: str, config: Config,
-                fifo_dir: str | os.PathLike, rate_hz: float | None) -> Freenect2Source:
+def open_source(
+    arg: str | None,
+    *,
+    sensor: str,
+    config: Config,
+    fifo_dir: str | os.PathLike,
+    rate_hz: float | None,
+) -> Freenect2Source:
     """Factory used by :func:`~.capture.open_source` for ``freenect2`` (the device paces
     itself at 30 Hz; ``rate_hz`` is ignored)."""
     if rate_hz is not None:
-        log.warning("freenect2: --rate %.3g ignored: the Kinect v2 delivers 30 frames/s",
-                    rate_hz)
+        log.warning("freenect2: --rate %.3g ignored: the Kinect v2 delivers 30 frames/s", rate_hz)
     _check_sensor(sensor)  # before the binding: a bad --sensor is a config error (exit 78)
     sc = config.tracker.sensors[sensor]
     return Freenect2Source(load_binding(), sensor=sensor, colour_size=(sc.width, sc.height))

@@ -47,8 +47,18 @@ from ..errors import ConfigError
 from .capture import IDENTITY_MAPPING, RGBDFrame
 from .pacing import Pacer
 
-__all__ = ["FORMAT", "VERSION", "INDEX", "INDEX_EVERY_S", "LOG_EVERY_S", "ReplaySource",
-           "load_index", "load_frame", "npz_bytes", "open_source"]
+__all__ = [
+    "FORMAT",
+    "VERSION",
+    "INDEX",
+    "INDEX_EVERY_S",
+    "LOG_EVERY_S",
+    "ReplaySource",
+    "load_index",
+    "load_frame",
+    "npz_bytes",
+    "open_source",
+]
 
 log = logging.getLogger(__name__)
 
@@ -65,6 +75,7 @@ _DEFAULT_RATE_HZ = 30.0
 
 # ---------------------------------------------------------------- archives (pure-ish helpers)
 
+
 def npz_bytes(frame: RGBDFrame, *, compresslevel: int) -> bytes:
     """One frame as the bytes of a compressed ``.npz`` (readable by ``numpy.load``)."""
     arrays: dict[str, np.ndarray] = {"t_capture": np.float64(frame.t_capture)}
@@ -73,8 +84,9 @@ def npz_bytes(frame: RGBDFrame, *, compresslevel: int) -> bytes:
     if frame.depth_mm is not None:
         arrays["depth_mm"] = np.asarray(frame.depth_mm)
     buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED,
-                         compresslevel=compresslevel) as zf:
+    with zipfile.ZipFile(
+        buf, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=compresslevel
+    ) as zf:
         for name, arr in arrays.items():
             with zf.open(name + ".npy", "w", force_zip64=True) as fh:
                 np.lib.format.write_array(fh, np.asanyarray(arr), allow_pickle=False)
@@ -82,13 +94,16 @@ def npz_bytes(frame: RGBDFrame, *, compresslevel: int) -> bytes:
 
 
 def _check_images(name: str, colour: Any, depth: Any) -> None:
-    if colour is not None and not (colour.ndim == 3 and colour.shape[2] == 3
-                                   and colour.dtype == np.uint8):
-        raise ConfigError(f"replay: {name}: colour expected (H, W, 3) uint8, found "
-                          f"{colour.shape} {colour.dtype}")
+    if colour is not None and not (
+        colour.ndim == 3 and colour.shape[2] == 3 and colour.dtype == np.uint8
+    ):
+        raise ConfigError(
+            f"replay: {name}: colour expected (H, W, 3) uint8, found {colour.shape} {colour.dtype}"
+        )
     if depth is not None and not (depth.ndim == 2 and depth.dtype == np.uint16):
-        raise ConfigError(f"replay: {name}: depth_mm expected (h, w) uint16, found "
-                          f"{depth.shape} {depth.dtype}")
+        raise ConfigError(
+            f"replay: {name}: depth_mm expected (h, w) uint16, found {depth.shape} {depth.dtype}"
+        )
 
 
 def load_frame(path: str | os.PathLike) -> tuple[np.ndarray | None, np.ndarray | None, float]:
@@ -119,19 +134,25 @@ def _entry(n: int, e: Any, where: str) -> dict[str, Any]:
     if not isinstance(f, str) or "/" in f or f.startswith("."):
         raise ConfigError(f"replay: {where}: frames[{n}].file expected a file name, found {f!r}")
     if not (isinstance(t, (int, float)) and math.isfinite(t)):
-        raise ConfigError(f"replay: {where}: frames[{n}].t_capture expected a finite number "
-                          f"(s), found {t!r}")
+        raise ConfigError(
+            f"replay: {where}: frames[{n}].t_capture expected a finite number (s), found {t!r}"
+        )
     m = e.get("colour_to_depth", list(IDENTITY_MAPPING))
-    if not (isinstance(m, list) and len(m) == 4
-            and all(isinstance(v, (int, float)) and math.isfinite(v) for v in m)):
-        raise ConfigError(f"replay: {where}: frames[{n}].colour_to_depth expected 4 numbers, "
-                          f"found {m!r}")
+    if not (
+        isinstance(m, list)
+        and len(m) == 4
+        and all(isinstance(v, (int, float)) and math.isfinite(v) for v in m)
+    ):
+        raise ConfigError(
+            f"replay: {where}: frames[{n}].colour_to_depth expected 4 numbers, found {m!r}"
+        )
     out = {"file": f, "t_capture": float(t), "colour_to_depth": tuple(float(v) for v in m)}
     for k in ("z_mm", "truth_mm"):
         v = e.get(k)
         if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v)):
-            raise ConfigError(f"replay: {where}: frames[{n}].{k} expected a number or null, "
-                              f"found {v!r}")
+            raise ConfigError(
+                f"replay: {where}: frames[{n}].{k} expected a number or null, found {v!r}"
+            )
         out[k] = None if v is None else float(v)
     return out
 
@@ -159,11 +180,14 @@ def load_index(directory: str | os.PathLike) -> tuple[str | None, list[dict[str,
         except (OSError, ValueError) as exc:
             raise ConfigError(f"replay: {ip}: not valid JSON: {exc}") from None
         if not (isinstance(doc, dict) and doc.get("format") == FORMAT):
-            raise ConfigError(f"replay: {ip}: expected format {FORMAT!r}, found "
-                              f"{doc.get('format') if isinstance(doc, dict) else doc!r}")
+            raise ConfigError(
+                f"replay: {ip}: expected format {FORMAT!r}, found "
+                f"{doc.get('format') if isinstance(doc, dict) else doc!r}"
+            )
         if doc.get("version") != VERSION:
-            raise ConfigError(f"replay: {ip}: expected version {VERSION}, found "
-                              f"{doc.get('version')!r}")
+            raise ConfigError(
+                f"replay: {ip}: expected version {VERSION}, found {doc.get('version')!r}"
+            )
         frames = doc.get("frames")
         if not isinstance(frames, list):
             raise ConfigError(f"replay: {ip}: 'frames' expected a list, found {frames!r}")
@@ -173,11 +197,19 @@ def load_index(directory: str | os.PathLike) -> tuple[str | None, list[dict[str,
         files = sorted(p.name for p in d.glob("*.npz"))
         if not files:
             raise ConfigError(f"replay: {d} holds no {INDEX} and no *.npz frames")
-        log.warning("replay: %s has no %s; using the %d frame files in name order", d, INDEX,
-                    len(files))
-        entries = [{"file": f, "t_capture": load_frame(d / f)[2],
-                    "colour_to_depth": IDENTITY_MAPPING, "z_mm": None, "truth_mm": None}
-                   for f in files]
+        log.warning(
+            "replay: %s has no %s; using the %d frame files in name order", d, INDEX, len(files)
+        )
+        entries = [
+            {
+                "file": f,
+                "t_capture": load_frame(d / f)[2],
+                "colour_to_depth": IDENTITY_MAPPING,
+                "z_mm": None,
+                "truth_mm": None,
+            }
+            for f in files
+        ]
     if not entries:
         raise ConfigError(f"replay: {d}: the recording has no frames")
     last = -math.inf
@@ -185,13 +217,16 @@ def load_index(directory: str | os.PathLike) -> tuple[str | None, list[dict[str,
         if not (d / e["file"]).is_file():
             raise ConfigError(f"replay: {d}: frame file {e['file']!r} (frames[{n}]) is missing")
         if not e["t_capture"] >= last:
-            raise ConfigError(f"replay: {d}: frames[{n}].t_capture {e['t_capture']} s is "
-                              f"before the previous frame's {last} s")
+            raise ConfigError(
+                f"replay: {d}: frames[{n}].t_capture {e['t_capture']} s is "
+                f"before the previous frame's {last} s"
+            )
         last = e["t_capture"]
     return sensor, entries
 
 
 # ---------------------------------------------------------------- reader
+
 
 class ReplaySource:
     """A recording as a :class:`~.capture.Source`.
@@ -204,16 +239,23 @@ class ReplaySource:
     clock, sleep : time source and sleep, injectable for tests
     """
 
-    def __init__(self, directory: str | os.PathLike, *, sensor: str,
-                 rate_hz: float | None = None, clock: Callable[[], float] = time.monotonic,
-                 sleep: Callable[[float], None] = time.sleep) -> None:
+    def __init__(
+        self,
+        directory: str | os.PathLike,
+        *,
+        sensor: str,
+        rate_hz: float | None = None,
+        clock: Callable[[], float] = time.monotonic,
+        sleep: Callable[[float], None] = time.sleep,
+    ) -> None:
         if rate_hz is not None and not (math.isfinite(rate_hz) and rate_hz > 0):
             raise ConfigError(f"replay: rate expected > 0 Hz, found {rate_hz!r}")
         self.dir = Path(directory)
         recorded, self.entries = load_index(self.dir)
         if recorded is not None and recorded != sensor:
-            raise ConfigError(f"replay: {self.dir} was recorded by {recorded!r}, found "
-                              f"--sensor {sensor!r}")
+            raise ConfigError(
+                f"replay: {self.dir} was recorded by {recorded!r}, found --sensor {sensor!r}"
+            )
         self.sensor = sensor
         self.rate_hz = rate_hz
         self._clock = clock
@@ -247,9 +289,14 @@ class ReplaySource:
             dt = None if self._last is None else self._offset(k) - self._offset(self._last)
             self._last = k
             t = self.pacer.wait(dt)
-            return RGBDFrame(colour=colour, depth_mm=depth, t_capture=t,
-                             colour_to_depth=e["colour_to_depth"], z_mm=e["z_mm"],
-                             truth_mm=e["truth_mm"])
+            return RGBDFrame(
+                colour=colour,
+                depth_mm=depth,
+                t_capture=t,
+                colour_to_depth=e["colour_to_depth"],
+                z_mm=e["z_mm"],
+                truth_mm=e["truth_mm"],
+            )
         return None
 
     def _skip(self, exc: ConfigError) -> None:
@@ -272,8 +319,14 @@ def _nominal_rate(entries: list[dict[str, Any]]) -> float:
     return float(1.0 / np.median(dt)) if dt.size else _DEFAULT_RATE_HZ
 
 
-def open_source(arg: str | None, *, sensor: str, config: Config,
-                fifo_dir: str | os.PathLike, rate_hz: float | None) -> ReplaySource:
+def open_source(
+    arg: str | None,
+    *,
+    sensor: str,
+    config: Config,
+    fifo_dir: str | os.PathLike,
+    rate_hz: float | None,
+) -> ReplaySource:
     """Factory used by :func:`~.capture.open_source` for ``replay:PATH``."""
     if not arg:
         raise ConfigError("--source replay: expected replay:PATH, found no path")

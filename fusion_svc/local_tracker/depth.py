@@ -25,8 +25,14 @@ from .detect import Detection
 __all__ = ["window_median", "measurement_points", "measure_depth", "calibrate"]
 
 
-def window_median(depth_mm: np.ndarray, points: Iterable[tuple[float, float]], *,
-                  window_px: int, min_mm: float, max_mm: float) -> float | None:
+def window_median(
+    depth_mm: np.ndarray,
+    points: Iterable[tuple[float, float]],
+    *,
+    window_px: int,
+    min_mm: float,
+    max_mm: float,
+) -> float | None:
     """Median (mm) of the valid pixels of ``window_px``-square windows at ``points``.
 
     Parameters
@@ -74,9 +80,13 @@ def calibrate(d_mm: float, sensor_cfg: SensorConfig) -> float:
     return sensor_cfg.depth_scale * d_mm + sensor_cfg.depth_offset_mm
 
 
-def measure_depth(depth_mm: np.ndarray, det: Detection,
-                  colour_to_depth: tuple[float, float, float, float],
-                  tracker_cfg: TrackerConfig, sensor_cfg: SensorConfig) -> float | None:
+def measure_depth(
+    depth_mm: np.ndarray,
+    det: Detection,
+    colour_to_depth: tuple[float, float, float, float],
+    tracker_cfg: TrackerConfig,
+    sensor_cfg: SensorConfig,
+) -> float | None:
     """The calibrated depth measurement of one frame, mm, or None (no face / no valid depth).
 
     The window and range come from ``tracker_cfg`` (``depth_window_px``, ``depth_min_mm``,
@@ -85,7 +95,11 @@ def measure_depth(depth_mm: np.ndarray, det: Detection,
     pts = measurement_points(det)
     if not pts:
         return None
-    d = window_median(depth_mm, [map_colour_to_depth(x, y, colour_to_depth) for x, y in pts],
-                      window_px=tracker_cfg.depth_window_px, min_mm=tracker_cfg.depth_min_mm,
-                      max_mm=tracker_cfg.depth_max_mm)
+    d = window_median(
+        depth_mm,
+        [map_colour_to_depth(x, y, colour_to_depth) for x, y in pts],
+        window_px=tracker_cfg.depth_window_px,
+        min_mm=tracker_cfg.depth_min_mm,
+        max_mm=tracker_cfg.depth_max_mm,
+    )
     return None if d is None else calibrate(d, sensor_cfg)

@@ -39,9 +39,24 @@ from ..config import SensorConfig, TrackerConfig
 from ..errors import ConfigError
 from .backends import Box, CascadeBackend, CpuBackend
 
-__all__ = ["Detection", "FaceDetector", "CascadeBackend", "CpuBackend", "Box", "roi_window",
-           "size_range", "load_cascade", "cascade_path", "pick_eyes", "ROI_SCALE_RANGE",
-           "EYE_BAND", "EYE_SIZE", "EYE_SCALE_FACTOR", "EYE_MIN_NEIGHBORS", "EYE_ROI_MARGIN"]
+__all__ = [
+    "Detection",
+    "FaceDetector",
+    "CascadeBackend",
+    "CpuBackend",
+    "Box",
+    "roi_window",
+    "size_range",
+    "load_cascade",
+    "cascade_path",
+    "pick_eyes",
+    "ROI_SCALE_RANGE",
+    "EYE_BAND",
+    "EYE_SIZE",
+    "EYE_SCALE_FACTOR",
+    "EYE_MIN_NEIGHBORS",
+    "EYE_ROI_MARGIN",
+]
 
 #: the ROI search looks for faces within this factor of the last face size
 ROI_SCALE_RANGE = 1.2
@@ -108,8 +123,9 @@ def load_cascade(name: str) -> cv2.CascadeClassifier:
     try:
         c = cv2.CascadeClassifier(str(path))
     except (cv2.error, SystemError) as exc:
-        raise ConfigError(f"cascade {name!r}: {path} is not a valid OpenCV cascade ({exc})")\
-            from None
+        raise ConfigError(
+            f"cascade {name!r}: {path} is not a valid OpenCV cascade ({exc})"
+        ) from None
     if c.empty():
         raise ConfigError(f"cascade {name!r}: {path} is not a valid OpenCV cascade")
     return c
@@ -164,9 +180,15 @@ class FaceDetector:
     eyes : False skips the eye search
     """
 
-    def __init__(self, tracker_cfg: TrackerConfig, sensor_cfg: SensorConfig, *,
-                 backend: CascadeBackend | None = None, roi: bool = True,
-                 eyes: bool = True) -> None:
+    def __init__(
+        self,
+        tracker_cfg: TrackerConfig,
+        sensor_cfg: SensorConfig,
+        *,
+        backend: CascadeBackend | None = None,
+        roi: bool = True,
+        eyes: bool = True,
+    ) -> None:
         self.cfg = tracker_cfg
         self.backend = backend or CpuBackend()
         self.face_cascade = load_cascade(sensor_cfg.face_cascade)
@@ -190,9 +212,15 @@ class FaceDetector:
             grey = colour
         grey = cv2.equalizeHist(grey)
         k = self.cfg.downsample
-        small = grey if k == 1.0 else cv2.resize(
-            grey, (int(round(grey.shape[1] / k)), int(round(grey.shape[0] / k))),
-            interpolation=cv2.INTER_LINEAR)
+        small = (
+            grey
+            if k == 1.0
+            else cv2.resize(
+                grey,
+                (int(round(grey.shape[1] / k)), int(round(grey.shape[0] / k))),
+                interpolation=cv2.INTER_LINEAR,
+            )
+        )
         fx, fy = grey.shape[1] / small.shape[1], grey.shape[0] / small.shape[0]
         t1 = time.perf_counter()
         face_s, searched = self._find_face(small, grey, (fx, fy))
@@ -200,17 +228,24 @@ class FaceDetector:
         face = eyes = None
         if face_s is not None:
             x, y, w, h = face_s
-            face = (int(round(x * fx)), int(round(y * fy)), int(round(w * fx)),
-                    int(round(h * fy)))
+            face = (int(round(x * fx)), int(round(y * fy)), int(round(w * fx)), int(round(h * fy)))
             eyes = self._find_eyes(grey, face)
         t3 = time.perf_counter()
-        return Detection(face, eyes or (), searched, (t3 - t0) * 1e3, (t2 - t1) * 1e3,
-                         (t3 - t2) * 1e3, self.backend.name)
+        return Detection(
+            face,
+            eyes or (),
+            searched,
+            (t3 - t0) * 1e3,
+            (t2 - t1) * 1e3,
+            (t3 - t2) * 1e3,
+            self.backend.name,
+        )
 
     # ------------------------------------------------------------ steps
 
-    def _find_face(self, small: np.ndarray, grey: np.ndarray,
-                   scale: tuple[float, float]) -> tuple[Box | None, str]:
+    def _find_face(
+        self, small: np.ndarray, grey: np.ndarray, scale: tuple[float, float]
+    ) -> tuple[Box | None, str]:
         c = self.cfg
         if self.roi and self._last is not None and self._since_full < c.full_search_every:
             self._since_full += 1
@@ -220,19 +255,31 @@ class FaceDetector:
                 fx, fy = scale
                 lx, ly, lw, lh = self._last
                 big = (int(lx * fx), int(ly * fy), int(lw * fx), int(lh * fy))
-                found = [(x / fx, y / fy, w / fx, h / fy)
-                         for x, y, w, h in self._roi_search(grey, big)]
+                found = [
+                    (x / fx, y / fy, w / fx, h / fy) for x, y, w, h in self._roi_search(grey, big)
+                ]
             if found:
                 best = self._nearest(found)
                 self._last = tuple(int(round(v)) for v in best)  # type: ignore[assignment]
                 return self._last, "roi"
             # lost in the window: fall through to a full search in the same frame
         self._since_full = 0
-        found = self.backend.detect(self.face_cascade, self.backend.upload(small),
-                                    scale_factor=c.scale_factor,
-                                    min_neighbors=c.min_neighbors, min_size=c.min_face_px)
-        best = (self._nearest(found) if self._last is not None else
-                max(found, key=lambda b: b[2] * b[3])) if found else None
+        found = self.backend.detect(
+            self.face_cascade,
+            self.backend.upload(small),
+            scale_factor=c.scale_factor,
+            min_neighbors=c.min_neighbors,
+            min_size=c.min_face_px,
+        )
+        best = (
+            (
+                self._nearest(found)
+                if self._last is not None
+                else max(found, key=lambda b: b[2] * b[3])
+            )
+            if found
+            else None
+        )
         self._last = best
         return best, "full"
 
@@ -243,10 +290,15 @@ class FaceDetector:
         lo, hi = size_range(last[2], min_px=c.min_face_px)
         if ww < lo or wh < lo:
             return []
-        roi = self.backend.upload(np.ascontiguousarray(img[wy:wy + wh, wx:wx + ww]))
-        found = self.backend.detect(self.face_cascade, roi, scale_factor=c.roi_scale_factor,
-                                    min_neighbors=c.roi_min_neighbors, min_size=lo,
-                                    max_size=min(hi, ww, wh))
+        roi = self.backend.upload(np.ascontiguousarray(img[wy : wy + wh, wx : wx + ww]))
+        found = self.backend.detect(
+            self.face_cascade,
+            roi,
+            scale_factor=c.roi_scale_factor,
+            min_neighbors=c.roi_min_neighbors,
+            min_size=lo,
+            max_size=min(hi, ww, wh),
+        )
         return [(x + wx, y + wy, w, h) for x, y, w, h in found]
 
     def _nearest(self, boxes: list[Box]) -> Box:
@@ -265,9 +317,17 @@ class FaceDetector:
                 size = rs * w
                 cx, cy = x + rx * w, y + ry * h
                 m = EYE_ROI_MARGIN * size
-                box = self._eyes_in(grey, (int(cx - size / 2 - m), int(cy - size / 2 - m),
-                                           int(size + 2 * m), int(size + 2 * m)),
-                                    *size_range(int(round(size)), min_px=8), face)
+                box = self._eyes_in(
+                    grey,
+                    (
+                        int(cx - size / 2 - m),
+                        int(cy - size / 2 - m),
+                        int(size + 2 * m),
+                        int(size + 2 * m),
+                    ),
+                    *size_range(int(round(size)), min_px=8),
+                    face,
+                )
                 if len(box) != 1:
                     break
                 found.append(box[0])
@@ -277,12 +337,12 @@ class FaceDetector:
             band = (x, y + int(EYE_BAND[0] * h), w, int((EYE_BAND[1] - EYE_BAND[0]) * h))
             lo = max(8, int(EYE_SIZE[0] * w))
             eyes = self._eyes_in(grey, band, lo, max(lo + 1, int(EYE_SIZE[1] * w)), face)
-        self._last_eyes = tuple(((ex + ew / 2 - x) / w, (ey + eh / 2 - y) / h, ew / w)
-                                for ex, ey, ew, eh in eyes)
+        self._last_eyes = tuple(
+            ((ex + ew / 2 - x) / w, (ey + eh / 2 - y) / h, ew / w) for ex, ey, ew, eh in eyes
+        )
         return tuple(_centre(b) for b in eyes)
 
-    def _eyes_in(self, grey: np.ndarray, win: Box, lo: int, hi: int,
-                 face: Box) -> tuple[Box, ...]:
+    def _eyes_in(self, grey: np.ndarray, win: Box, lo: int, hi: int, face: Box) -> tuple[Box, ...]:
         """Eye boxes (at most one per side of the face) in window ``win`` of ``grey``."""
         wx, wy, ww, wh = win
         x0, y0 = max(0, wx), max(0, wy)
@@ -290,8 +350,14 @@ class FaceDetector:
         if x1 - x0 < lo or y1 - y0 < lo:
             return ()
         img = self.backend.upload(np.ascontiguousarray(grey[y0:y1, x0:x1]))
-        boxes = self.backend.detect(self.eye_cascade, img, scale_factor=EYE_SCALE_FACTOR,
-                                    min_neighbors=EYE_MIN_NEIGHBORS, min_size=lo,
-                                    max_size=min(hi, x1 - x0, y1 - y0))
-        return pick_eyes([(bx + x0, by + y0, bw, bh) for bx, by, bw, bh in boxes],
-                         face[0] + face[2] / 2)
+        boxes = self.backend.detect(
+            self.eye_cascade,
+            img,
+            scale_factor=EYE_SCALE_FACTOR,
+            min_neighbors=EYE_MIN_NEIGHBORS,
+            min_size=lo,
+            max_size=min(hi, x1 - x0, y1 - y0),
+        )
+        return pick_eyes(
+            [(bx + x0, by + y0, bw, bh) for bx, by, bw, bh in boxes], face[0] + face[2] / 2
+        )

@@ -46,21 +46,28 @@ class FrameSaver:
     error : the exception that stopped the writer thread, or None
     """
 
-    def __init__(self, directory: str | os.PathLike, *, sensor: str | None = None,
-                 max_queue: int = 8, compresslevel: int = 1,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(
+        self,
+        directory: str | os.PathLike,
+        *,
+        sensor: str | None = None,
+        max_queue: int = 8,
+        compresslevel: int = 1,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
         self.dir = Path(directory)
         if (self.dir / INDEX).exists() or any(self.dir.glob("*.npz")):
-            raise ConfigError(f"--save-frames: {self.dir} already holds a recording; choose "
-                              "an empty directory")
+            raise ConfigError(
+                f"--save-frames: {self.dir} already holds a recording; choose an empty directory"
+            )
         if not 1 <= compresslevel <= 9:
-            raise ConfigError(f"--save-frames: compresslevel expected 1..9, found "
-                              f"{compresslevel!r}")
+            raise ConfigError(
+                f"--save-frames: compresslevel expected 1..9, found {compresslevel!r}"
+            )
         try:
             self.dir.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
-            raise ConfigError(f"--save-frames: cannot create {self.dir}: {exc.strerror}") \
-                from None
+            raise ConfigError(f"--save-frames: cannot create {self.dir}: {exc.strerror}") from None
         self.sensor = sensor
         self.compresslevel = compresslevel
         self._clock = clock
@@ -100,8 +107,12 @@ class FrameSaver:
             except Exception as exc:  # noqa: BLE001 — OSError (ENOSPC) or a bad frame: stop
                 self.error = exc
                 self.dropped += 1  # the frame being written
-                log.error("--save-frames: writing to %s failed, recording stopped: %s: %s",
-                          self.dir, type(exc).__name__, exc)
+                log.error(
+                    "--save-frames: writing to %s failed, recording stopped: %s: %s",
+                    self.dir,
+                    type(exc).__name__,
+                    exc,
+                )
                 self._drain()
                 return
 
@@ -120,9 +131,13 @@ class FrameSaver:
         tmp = self.dir / (name + ".part")
         tmp.write_bytes(npz_bytes(frame, compresslevel=self.compresslevel))
         os.replace(tmp, self.dir / name)
-        entry = {"file": name, "t_capture": float(frame.t_capture),
-                 "colour_to_depth": [float(v) for v in frame.colour_to_depth],
-                 "z_mm": frame.z_mm, "truth_mm": frame.truth_mm}
+        entry = {
+            "file": name,
+            "t_capture": float(frame.t_capture),
+            "colour_to_depth": [float(v) for v in frame.colour_to_depth],
+            "z_mm": frame.z_mm,
+            "truth_mm": frame.truth_mm,
+        }
         with self._lock:
             self._entries.append(entry)
         self.saved += 1
@@ -133,8 +148,12 @@ class FrameSaver:
 
     def _write_index(self) -> None:
         with self._lock:
-            doc = {"format": FORMAT, "version": VERSION, "sensor": self.sensor,
-                   "frames": list(self._entries)}
+            doc = {
+                "format": FORMAT,
+                "version": VERSION,
+                "sensor": self.sensor,
+                "frames": list(self._entries),
+            }
         tmp = self.dir / (INDEX + ".part")
         tmp.write_text(json.dumps(doc, separators=(",", ":")))
         os.replace(tmp, self.dir / INDEX)
@@ -163,8 +182,9 @@ class FrameSaver:
                 self._write_index()
             except OSError as exc:
                 log.error("--save-frames: cannot write %s: %s", self.dir / INDEX, exc)
-        log.info("--save-frames: %d frames saved to %s, %d dropped", self.saved, self.dir,
-                 self.dropped)
+        log.info(
+            "--save-frames: %d frames saved to %s, %d dropped", self.saved, self.dir, self.dropped
+        )
 
     def __enter__(self) -> FrameSaver:
         return self

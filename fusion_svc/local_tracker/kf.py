@@ -106,10 +106,15 @@ class LocalKF:
     gate_nis : reject updates with ``y²/S`` above this (None: no gate)
     """
 
-    def __init__(self, *, sigma_a2: float, R_mm2: float, P0: Vec2 = P0_DIAG,
-                 gate_nis: float | None = None) -> None:
-        for name, v in (("sigma_a2", sigma_a2), ("R_mm2", R_mm2), ("P0[0]", P0[0]),
-                        ("P0[1]", P0[1])):
+    def __init__(
+        self, *, sigma_a2: float, R_mm2: float, P0: Vec2 = P0_DIAG, gate_nis: float | None = None
+    ) -> None:
+        for name, v in (
+            ("sigma_a2", sigma_a2),
+            ("R_mm2", R_mm2),
+            ("P0[0]", P0[0]),
+            ("P0[1]", P0[1]),
+        ):
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{name}: expected a finite number > 0, found {v!r}")
         if gate_nis is not None and not gate_nis > 0:
@@ -126,8 +131,11 @@ class LocalKF:
     def from_config(cls, tracker_cfg: TrackerConfig, sensor_cfg: SensorConfig) -> LocalKF:
         """The filter with ``σ_a² = tracker_cfg.sigma_a2``, ``R = sensor_cfg.R_mm2`` and the
         gate ``tracker_cfg.gate_nis`` (0: none)."""
-        return cls(sigma_a2=tracker_cfg.sigma_a2, R_mm2=sensor_cfg.R_mm2,
-                   gate_nis=tracker_cfg.gate_nis or None)
+        return cls(
+            sigma_a2=tracker_cfg.sigma_a2,
+            R_mm2=sensor_cfg.R_mm2,
+            gate_nis=tracker_cfg.gate_nis or None,
+        )
 
     def init(self, z_mm: float, t: float) -> TrackState:
         """The state at the first measurement: ``x = [z, 0]``, ``P = diag(P0)``."""
@@ -162,5 +170,6 @@ class LocalKF:
         if self.gate_nis is not None and y * y / S > self.gate_nis:
             return TrackState(s.x, s.P, s.t, None, float(y), float(S), True)
         kf.update(np.array([[z_mm]]))
-        return TrackState(_vec(kf.x), _mat(kf.P), s.t, _vec(kf.K), float(kf.y.item()),
-                          float(kf.S.item()))
+        return TrackState(
+            _vec(kf.x), _mat(kf.P), s.t, _vec(kf.K), float(kf.y.item()), float(kf.S.item())
+        )

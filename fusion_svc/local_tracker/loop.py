@@ -43,8 +43,15 @@ from .capture import open_source
 from .detect import FaceDetector
 from .pipeline import NO_TRACK_VAR, Step, TrackerPipeline
 
-__all__ = ["add_arguments", "run", "track_frame", "NO_TRACK_VAR", "FRAME_ERRORS", "LOG_EVERY_S",
-           "RateMeter"]
+__all__ = [
+    "add_arguments",
+    "run",
+    "track_frame",
+    "NO_TRACK_VAR",
+    "FRAME_ERRORS",
+    "LOG_EVERY_S",
+    "RateMeter",
+]
 
 log = logging.getLogger(__name__)
 
@@ -56,21 +63,47 @@ FRAME_ERRORS: tuple[type[Exception], ...] = (ValueError, cv2.error)
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sensor", required=True, choices=SENSORS, help="which camera")
-    p.add_argument("--source", default="sim",
-                   help="frame source: sim, sim:SEQUENCE (e.g. sim:hard), freenect, "
-                        "freenect2, replay:PATH, depth-log:PATH (default: sim)")
-    p.add_argument("--duration", type=float, default=None, metavar="S",
-                   help="stop after S seconds (default: run until stopped)")
-    p.add_argument("--rate", type=float, default=None, metavar="HZ",
-                   help="pace the source at HZ instead of its own rate")
-    p.add_argument("--detector", choices=BACKENDS, default=None,
-                   help="cascade backend (default: tracker.detector of the config, 'cpu'); "
-                        "'auto' picks cuda, a GPU's opencl or cpu")
-    p.add_argument("--save-frames", default=None, metavar="DIR",
-                   help="also record every captured frame to DIR (replay with "
-                        "--source replay:DIR); a slow disk drops frames, never the loop")
-    p.add_argument("--threads", type=int, default=1, metavar="N",
-                   help="OpenCV worker threads (default 1: four processes share the cores)")
+    p.add_argument(
+        "--source",
+        default="sim",
+        help="frame source: sim, sim:SEQUENCE (e.g. sim:hard), freenect, "
+        "freenect2, replay:PATH, depth-log:PATH (default: sim)",
+    )
+    p.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        metavar="S",
+        help="stop after S seconds (default: run until stopped)",
+    )
+    p.add_argument(
+        "--rate",
+        type=float,
+        default=None,
+        metavar="HZ",
+        help="pace the source at HZ instead of its own rate",
+    )
+    p.add_argument(
+        "--detector",
+        choices=BACKENDS,
+        default=None,
+        help="cascade backend (default: tracker.detector of the config, 'cpu'); "
+        "'auto' picks cuda, a GPU's opencl or cpu",
+    )
+    p.add_argument(
+        "--save-frames",
+        default=None,
+        metavar="DIR",
+        help="also record every captured frame to DIR (replay with "
+        "--source replay:DIR); a slow disk drops frames, never the loop",
+    )
+    p.add_argument(
+        "--threads",
+        type=int,
+        default=1,
+        metavar="N",
+        help="OpenCV worker threads (default 1: four processes share the cores)",
+    )
     add_common(p)
 
 
@@ -94,8 +127,17 @@ class RateMeter:
         return 0.0 if not self._dt else min(1.0 / self._dt, 10_000.0)
 
 
-def track_frame(step: Step, *, sensor: str, src: str, seq: int, t_send: float, R: float,
-                fps: float, detector: str) -> TrackFrame:
+def track_frame(
+    step: Step,
+    *,
+    sensor: str,
+    src: str,
+    seq: int,
+    t_send: float,
+    R: float,
+    fps: float,
+    detector: str,
+) -> TrackFrame:
     """The ``track`` frame of one pipeline step (``t_capture = step.t``).
 
     Raises
@@ -106,8 +148,10 @@ def track_frame(step: Step, *, sensor: str, src: str, seq: int, t_send: float, R
     """
     s = step.track
     if s is not None and s.t != step.t:
-        raise ValueError(f"track frame: the track is at t = {s.t!r} s, expected the frame's "
-                         f"t_capture {step.t!r} s")
+        raise ValueError(
+            f"track frame: the track is at t = {s.t!r} s, expected the frame's "
+            f"t_capture {step.t!r} s"
+        )
     if s is None:
         x, P, K = (0.0, 0.0), ((NO_TRACK_VAR, 0.0), (0.0, NO_TRACK_VAR)), None
     else:
@@ -117,9 +161,22 @@ def track_frame(step: Step, *, sensor: str, src: str, seq: int, t_send: float, R
     if det is not None and det.face is not None:
         face = tuple(max(0, int(v)) for v in det.face)
     z = step.z if step.z is not None and 0.0 <= step.z <= 10_000.0 else None
-    return TrackFrame(src=src, seq=seq, t_send=t_send, sensor=sensor, t_capture=step.t,
-                      x=x, P=P, z=z, R=R, K=K, state=step.phase.state, face=face,
-                      fps=fps, detector=detector)  # type: ignore[arg-type]
+    return TrackFrame(
+        src=src,
+        seq=seq,
+        t_send=t_send,
+        sensor=sensor,
+        t_capture=step.t,
+        x=x,
+        P=P,
+        z=z,
+        R=R,
+        K=K,
+        state=step.phase.state,
+        face=face,
+        fps=fps,
+        detector=detector,
+    )  # type: ignore[arg-type]
 
 
 class _Stats:
@@ -152,24 +209,35 @@ def run(args: argparse.Namespace) -> int:
     cv2.setNumThreads(max(1, int(args.threads)))
     ensure_dir(args.fifo_dir, group=config.pipes.group or None)
     life = Lifecycle()
-    source = open_source(args.source, sensor=sensor, config=config, fifo_dir=args.fifo_dir,
-                         rate_hz=args.rate)
+    source = open_source(
+        args.source, sensor=sensor, config=config, fifo_dir=args.fifo_dir, rate_hz=args.rate
+    )
     backend = make_backend(args.detector or config.tracker.detector)
-    pipeline = TrackerPipeline(sensor, config, detector=FaceDetector(
-        config.tracker, config.tracker.sensors[sensor], backend=backend))
-    writer = FifoWriter(pipe_path(args.fifo_dir, f"track.{sensor}"),
-                        group=config.pipes.group or None)
+    pipeline = TrackerPipeline(
+        sensor,
+        config,
+        detector=FaceDetector(config.tracker, config.tracker.sensors[sensor], backend=backend),
+    )
+    writer = FifoWriter(
+        pipe_path(args.fifo_dir, f"track.{sensor}"), group=config.pipes.group or None
+    )
     status = StatusWriter(args.fifo_dir, name)
     saver = None
     if getattr(args, "save_frames", None):
         from .frame_saver import FrameSaver
+
         saver = FrameSaver(args.save_frames, sensor=sensor)
     meter, stats = RateMeter(), _Stats()
     R = pipeline.sensor_cfg.R_mm2
     t_end = None if args.duration is None else time.monotonic() + args.duration
     last_log = -math.inf
-    log.info("%s: source %s, detector %s, writing %s", name, args.source,
-             pipeline.detector.backend.name, writer.path)
+    log.info(
+        "%s: source %s, detector %s, writing %s",
+        name,
+        args.source,
+        pipeline.detector.backend.name,
+        writer.path,
+    )
     try:
         while not life.should_stop():
             now = time.monotonic()
@@ -184,24 +252,40 @@ def run(args: argparse.Namespace) -> int:
                 if saver is not None:
                     saver.save(frame)
                 step = pipeline.process(frame)
-                frame_out = track_frame(step, sensor=sensor, src=name, seq=writer.next_seq,
-                                        t_send=time.monotonic(), R=R, fps=meter.add(step.t),
-                                        detector=pipeline.detector.backend.name)
+                frame_out = track_frame(
+                    step,
+                    sensor=sensor,
+                    src=name,
+                    seq=writer.next_seq,
+                    t_send=time.monotonic(),
+                    R=R,
+                    fps=meter.add(step.t),
+                    detector=pipeline.detector.backend.name,
+                )
             except (DeviceError, ConfigError):
                 raise  # the camera or the setup failed, not one frame: exit, get restarted
             except FRAME_ERRORS as exc:  # a bad frame must not stop the loop
                 stats.errors += 1
                 if now - last_log >= LOG_EVERY_S:
                     last_log = now
-                    log.warning("%s: skipped a bad frame (%d so far): %s: %s", name,
-                                stats.errors, type(exc).__name__, exc)
+                    log.warning(
+                        "%s: skipped a bad frame (%d so far): %s: %s",
+                        name,
+                        stats.errors,
+                        type(exc).__name__,
+                        exc,
+                    )
                 time.sleep(0.01)
                 continue
             fps, t_send = frame_out.fps, frame_out.t_send
             writer.send(frame_out)
-            _count(stats, step, capture=(t_read - step.t) * 1e3,
-                   send=(time.monotonic() - t_send) * 1e3,
-                   total=(time.monotonic() - step.t) * 1e3)
+            _count(
+                stats,
+                step,
+                capture=(t_read - step.t) * 1e3,
+                send=(time.monotonic() - t_send) * 1e3,
+                total=(time.monotonic() - step.t) * 1e3,
+            )
             now = time.monotonic()
             if status.due(now):  # the fields (and the stage medians) only for a file written
                 _write_status(status, now, step, stats, pipeline, writer, fps, args.source)
@@ -210,25 +294,53 @@ def run(args: argparse.Namespace) -> int:
         writer.close()
         if saver is not None:
             saver.close()
-            log.info("%s: recorded %d frames to %s (%d dropped)", name, saver.saved,
-                     args.save_frames, saver.dropped)
-        log.info("%s: stopped after %d frames (%d sent, %d dropped, %d bad)", name,
-                 stats.frames, writer.sent, writer.dropped, stats.errors)
+            log.info(
+                "%s: recorded %d frames to %s (%d dropped)",
+                name,
+                saver.saved,
+                args.save_frames,
+                saver.dropped,
+            )
+        log.info(
+            "%s: stopped after %d frames (%d sent, %d dropped, %d bad)",
+            name,
+            stats.frames,
+            writer.sent,
+            writer.dropped,
+            stats.errors,
+        )
     return EXIT_OK
 
 
-def _write_status(status: StatusWriter, now: float, step: Step, stats: _Stats,
-                  pipeline: TrackerPipeline, writer: FifoWriter, fps: float,
-                  source: str) -> None:
-    status.update(now, state=step.phase.state, sensor=pipeline.sensor,
-                  source=source, backend=pipeline.detector.backend.name, fps=round(fps, 2),
-                  frames=stats.frames,
-                  detect_rate=round(stats.faces / max(stats.searched, 1), 4),
-                  measure_rate=round(stats.measured / stats.frames, 4),
-                  searches={"full": stats.full, "roi": stats.roi}, gated=pipeline.rejected,
-                  frozen=pipeline.frozen,
-                  errors=stats.errors, sent=writer.sent, dropped=writer.dropped,
-                  unconnected=writer.unconnected, ms=stats.take_ms())
+def _write_status(
+    status: StatusWriter,
+    now: float,
+    step: Step,
+    stats: _Stats,
+    pipeline: TrackerPipeline,
+    writer: FifoWriter,
+    fps: float,
+    source: str,
+) -> None:
+    status.update(
+        now,
+        state=step.phase.state,
+        sensor=pipeline.sensor,
+        source=source,
+        backend=pipeline.detector.backend.name,
+        fps=round(fps, 2),
+        frames=stats.frames,
+        detect_rate=round(stats.faces / max(stats.searched, 1), 4),
+        measure_rate=round(stats.measured / stats.frames, 4),
+        searches={"full": stats.full, "roi": stats.roi},
+        gated=pipeline.rejected,
+        frozen=pipeline.frozen,
+        errors=stats.errors,
+        sent=writer.sent,
+        dropped=writer.dropped,
+        unconnected=writer.unconnected,
+        ms=stats.take_ms(),
+    )
 
 
 def _count(stats: _Stats, step: Step, **ms: float) -> None:

@@ -41,8 +41,13 @@ class Pacer:
     skipped : deadlines missed because the caller was late by more than one period
     """
 
-    def __init__(self, rate_hz: float, *, clock: Callable[[], float] = time.monotonic,
-                 sleep: Callable[[float], None] = time.sleep) -> None:
+    def __init__(
+        self,
+        rate_hz: float,
+        *,
+        clock: Callable[[], float] = time.monotonic,
+        sleep: Callable[[float], None] = time.sleep,
+    ) -> None:
         if not (isinstance(rate_hz, (int, float)) and math.isfinite(rate_hz) and rate_hz > 0):
             raise ValueError(f"rate_hz: expected a finite rate > 0 Hz, found {rate_hz!r}")
         self.rate_hz = float(rate_hz)
@@ -62,8 +67,7 @@ class Pacer:
         """
         dt = self.period if interval_s is None else interval_s
         if not (math.isfinite(dt) and dt >= 0):
-            raise ValueError(f"interval_s: expected a finite interval >= 0 s, found "
-                             f"{interval_s!r}")
+            raise ValueError(f"interval_s: expected a finite interval >= 0 s, found {interval_s!r}")
         now = self._clock()
         due = now if self._due is None else self._due + dt
         if now - due > self.period:

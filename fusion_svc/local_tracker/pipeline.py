@@ -51,8 +51,11 @@ _DEPTH_RANGE_MM = (0.0, 10_000.0)
 
 def frame_signature(frame: RGBDFrame) -> bytes | None:
     """Bytes of the colour and depth images on a ``SIGNATURE_STRIDE`` grid (None: no image)."""
-    parts = [np.ascontiguousarray(a[::SIGNATURE_STRIDE, ::SIGNATURE_STRIDE]).tobytes()
-             for a in (frame.colour, frame.depth_mm) if a is not None]
+    parts = [
+        np.ascontiguousarray(a[::SIGNATURE_STRIDE, ::SIGNATURE_STRIDE]).tobytes()
+        for a in (frame.colour, frame.depth_mm)
+        if a is not None
+    ]
     return b"".join(parts) if parts else None
 
 
@@ -91,8 +94,14 @@ class TrackerPipeline:
     kf : the local filter (None: :meth:`~.kf.LocalKF.from_config`)
     """
 
-    def __init__(self, sensor: str, config: Config, *, detector: FaceDetector | None = None,
-                 kf: LocalKF | None = None) -> None:
+    def __init__(
+        self,
+        sensor: str,
+        config: Config,
+        *,
+        detector: FaceDetector | None = None,
+        kf: LocalKF | None = None,
+    ) -> None:
         self.sensor = sensor
         self.cfg = config.tracker
         self.sensor_cfg = config.tracker.sensors[sensor]
@@ -108,8 +117,10 @@ class TrackerPipeline:
         """Run one frame through the chain and advance the track and the phase."""
         t = frame.t_capture
         if self.track is not None and t < self.track.t:
-            raise ValueError(f"{self.sensor}: frame t_capture {t:.6f} s is older than the "
-                             f"track ({self.track.t:.6f} s)")
+            raise ValueError(
+                f"{self.sensor}: frame t_capture {t:.6f} s is older than the "
+                f"track ({self.track.t:.6f} s)"
+            )
         t0 = time.perf_counter()
         det: Detection | None = None
         z: float | None = None
@@ -124,8 +135,7 @@ class TrackerPipeline:
             det = self.detector.detect(frame.colour)
         t1 = time.perf_counter()
         if det is not None and det.found and frame.depth_mm is not None:
-            z = measure_depth(frame.depth_mm, det, frame.colour_to_depth, self.cfg,
-                              self.sensor_cfg)
+            z = measure_depth(frame.depth_mm, det, frame.colour_to_depth, self.cfg, self.sensor_cfg)
         t2 = time.perf_counter()
         phase = self.phase or start(t)
         track = self.track
@@ -138,14 +148,16 @@ class TrackerPipeline:
                 track = self.kf.update(track, z)
                 updated = not track.rejected
                 self.rejected += track.rejected
-        phase = next_phase(phase, t, updated, warmup_s=self.cfg.warmup_s,
-                           lost_after_s=self.cfg.lost_after_s)
+        phase = next_phase(
+            phase, t, updated, warmup_s=self.cfg.warmup_s, lost_after_s=self.cfg.lost_after_s
+        )
         self.track, self.phase = track, phase
         if phase.state == "lost" and track is not None:
             track = self.coast(track, t)
         t3 = time.perf_counter()
-        return Step(t, det, z, track, phase, updated, (t1 - t0) * 1e3, (t2 - t1) * 1e3,
-                    (t3 - t2) * 1e3)
+        return Step(
+            t, det, z, track, phase, updated, (t1 - t0) * 1e3, (t2 - t1) * 1e3, (t3 - t2) * 1e3
+        )
 
     def coast(self, track: TrackState, t: float) -> TrackState | None:
         """The frozen ``track`` predicted to ``t`` (s) for reporting, or None when that

@@ -45,8 +45,9 @@ def start(t: float) -> Phase:
     return Phase("warming_up", float(t))
 
 
-def next_phase(p: Phase, t: float, measured: bool, *, warmup_s: float,
-               lost_after_s: float) -> Phase:
+def next_phase(
+    p: Phase, t: float, measured: bool, *, warmup_s: float, lost_after_s: float
+) -> Phase:
     """The phase after a frame at capture time ``t`` (s), measured or not (see the table)."""
     t_meas = t if measured else p.t_meas
     if t - p.t_start < warmup_s:

@@ -32,9 +32,12 @@ class SimBackend:
     name = "sim"
 
     def __init__(self, fifo_dir: str | os.PathLike, sim: SimConfig, *, t0: float) -> None:
-        self.plant = BladderPlant(valve=Valve(sim.dead_band_mA, sim.saturation_mA),
-                                  rest_mm=sim.rest_mm, rest_current_mA=sim.rest_current_mA,
-                                  travel_mm=sim.travel_mm)
+        self.plant = BladderPlant(
+            valve=Valve(sim.dead_band_mA, sim.saturation_mA),
+            rest_mm=sim.rest_mm,
+            rest_current_mA=sim.rest_current_mA,
+            travel_mm=sim.travel_mm,
+        )
         self.ts = self.plant.model.ts
         self.state = self.plant.rest_state()
         self.currents = CLOSED
@@ -75,9 +78,16 @@ class SimBackend:
 
     def _publish(self, t: float) -> None:
         c = self.currents
-        self.world.write(WorldState(t=t, depth_mm=self.state.depth_mm, u_cmd_mA=c.signed_mA,
-                                    u_eff_mA=self.plant.valve.effective(c.signed_mA),
-                                    inlet_mA=c.inlet_mA, outlet_mA=c.outlet_mA))
+        self.world.write(
+            WorldState(
+                t=t,
+                depth_mm=self.state.depth_mm,
+                u_cmd_mA=c.signed_mA,
+                u_eff_mA=self.plant.valve.effective(c.signed_mA),
+                inlet_mA=c.inlet_mA,
+                outlet_mA=c.outlet_mA,
+            )
+        )
 
     def close(self) -> None:
         """Leave the valves closed."""

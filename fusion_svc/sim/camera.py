@@ -49,8 +49,15 @@ from ..config import SENSORS, SensorConfig, SimConfig
 from ..errors import ConfigError
 from ..kinect360 import mm_to_raw11, raw11_depth_mm
 
-__all__ = ["FACE_WIDTH_MM", "SHAPE_DEPTH_MM", "CameraModel", "camera_model", "SimFrame",
-           "SimCamera", "load_face"]
+__all__ = [
+    "FACE_WIDTH_MM",
+    "SHAPE_DEPTH_MM",
+    "CameraModel",
+    "camera_model",
+    "SimFrame",
+    "SimCamera",
+    "load_face",
+]
 
 #: physical width of the face photograph (the whole 200-px crop), mm; its Haar face box is
 #: about half of it (≈ 140 mm), as on a real adult face
@@ -102,15 +109,33 @@ def camera_model(sensor: str, sensor_cfg: SensorConfig) -> CameraModel:
     w, h = sensor_cfg.width, sensor_cfg.height
     if sensor == "xbox360":
         s = w / 640.0
-        return CameraModel(sensor, (w, h), 525.0 * s, ((w - 1) / 2, (h - 1) / 2), (640, 480),
-                           525.0, (319.5, 239.5), (640.0 / w, 480.0 / h, 0.0, 0.0), True)
+        return CameraModel(
+            sensor,
+            (w, h),
+            525.0 * s,
+            ((w - 1) / 2, (h - 1) / 2),
+            (640, 480),
+            525.0,
+            (319.5, 239.5),
+            (640.0 / w, 480.0 / h, 0.0, 0.0),
+            True,
+        )
     if sensor == "kinect_v2":
         s = w / 1920.0
         fc, cc = 1081.37 * s, ((w - 1) / 2, (h - 1) / 2)
         fd, cd = 365.5, (255.5, 211.5)
         k = fd / fc
-        return CameraModel(sensor, (w, h), fc, cc, (512, 424), fd, cd,
-                           (k, k, cd[0] - k * cc[0], cd[1] - k * cc[1]), False)
+        return CameraModel(
+            sensor,
+            (w, h),
+            fc,
+            cc,
+            (512, 424),
+            fd,
+            cd,
+            (k, k, cd[0] - k * cc[0], cd[1] - k * cc[1]),
+            False,
+        )
     raise ValueError(f"sensor: expected one of {SENSORS}, found {sensor!r}")
 
 
@@ -162,19 +187,27 @@ class _SlowPath:
     its own generator ``(seed, k)`` and the end of chunk ``k − 1``; only each chunk's end and
     the chunk last used are kept, so a tracker that runs for hours holds a few kB."""
 
-    def __init__(self, var: float, tau: float, seed: tuple[int, ...], *,
-                 step: float = 1 / 120, chunk: int = 12000) -> None:
+    def __init__(
+        self,
+        var: float,
+        tau: float,
+        seed: tuple[int, ...],
+        *,
+        step: float = 1 / 120,
+        chunk: int = 12000,
+    ) -> None:
         self.var, self.phi, self.step, self.chunk = var, math.exp(-step / tau), step, chunk
         self.seed = tuple(seed)
         b0 = math.sqrt(var) * np.random.default_rng(self.seed + (0,)).standard_normal()
-        self._ends = [b0]                  # b just before chunk k starts, k = 0, 1, …
+        self._ends = [b0]  # b just before chunk k starts, k = 0, 1, …
         self._cached: tuple[int, np.ndarray] | None = None
 
     def _chunk(self, k: int) -> np.ndarray:
         from scipy.signal import lfilter
+
         if self._cached is not None and self._cached[0] == k:
             return self._cached[1]
-        while len(self._ends) <= k:        # the ends up to chunk k, each from the one before
+        while len(self._ends) <= k:  # the ends up to chunk k, each from the one before
             self._ends.append(float(self._draw(len(self._ends) - 1, lfilter)[-1]))
         path = self._draw(k, lfilter)
         self._cached = (k, path)
@@ -182,7 +215,7 @@ class _SlowPath:
 
     def _draw(self, k: int, lfilter) -> np.ndarray:
         rng = np.random.default_rng(self.seed + (k + 1,))
-        w = math.sqrt(self.var * (1 - self.phi ** 2)) * rng.standard_normal(self.chunk)
+        w = math.sqrt(self.var * (1 - self.phi**2)) * rng.standard_normal(self.chunk)
         return lfilter([1.0], [1.0, -self.phi], w, zi=[self.phi * self._ends[k]])[0]
 
     def __call__(self, t_s: float) -> float:
@@ -208,19 +241,28 @@ class SimCamera:
         self.pixel_sigma_mm = PIXEL_SIGMA_MM[sensor]
         seed = np.random.default_rng([sim_cfg.seed, 1000 + SENSORS.index(sensor)])
         self._bg_colour = _background_colour(self.model.colour_size, seed)
-        self._bg_depth = [_background_depth(self.model.depth_size, sim_cfg.rest_mm, seed,
-                                            self.model.quantise) for _ in range(4)]
+        self._bg_depth = [
+            _background_depth(self.model.depth_size, sim_cfg.rest_mm, seed, self.model.quantise)
+            for _ in range(4)
+        ]
         self._face_cache: dict[tuple[int, float], tuple[np.ndarray, np.ndarray]] = {}
         self._shape_cache: dict[tuple[int, float], tuple[np.ndarray, np.ndarray]] = {}
         self.slow_var_mm2 = float(sim_cfg.noise_slow_var_mm2.get(sensor, 0.0))
-        self._slow = (None if self.slow_var_mm2 <= 0 else _SlowPath(
-            self.slow_var_mm2, sim_cfg.noise_slow_tau_s[sensor],
-            (sim_cfg.seed, 2000 + SENSORS.index(sensor))))
+        self._slow = (
+            None
+            if self.slow_var_mm2 <= 0
+            else _SlowPath(
+                self.slow_var_mm2,
+                sim_cfg.noise_slow_tau_s[sensor],
+                (sim_cfg.seed, 2000 + SENSORS.index(sensor)),
+            )
+        )
         if self._slow is not None and self.common_var_mm2(sim_cfg.rest_mm) <= 0:
             raise ConfigError(
                 f"sim.noise_slow_var_mm2.{sensor}: expected less than the part of "
                 f"sim.noise_var_mm2.{sensor} ({self.noise_var_mm2:g} mm²) left after the "
-                f"per-pixel noise and quantisation, found {self.slow_var_mm2:g}")
+                f"per-pixel noise and quantisation, found {self.slow_var_mm2:g}"
+            )
 
     def rng(self) -> np.random.Generator:
         """The camera's noise generator, seeded by ``(SimConfig.seed, sensor index)``."""
@@ -229,8 +271,7 @@ class SimCamera:
     def common_var_mm2(self, depth_mm: float) -> float:
         """σ_c², mm², so that the window-median measurement has variance ``noise_var_mm2``."""
         n = _CAL_WINDOW_PX * _CAL_WINDOW_PX
-        v = (self.noise_var_mm2 - self.slow_var_mm2
-             - (math.pi / 2) * self.pixel_sigma_mm ** 2 / n)
+        v = self.noise_var_mm2 - self.slow_var_mm2 - (math.pi / 2) * self.pixel_sigma_mm**2 / n
         if self.model.quantise:
             r = mm_to_raw11(depth_mm)
             q = float(raw11_depth_mm(r - 1) - raw11_depth_mm(r))
@@ -239,8 +280,15 @@ class SimCamera:
 
     # ------------------------------------------------------------ rendering
 
-    def render(self, truth_mm: float, t_s: float, rng: np.random.Generator, *,
-               lateral_mm: float = 0.0, roll_deg: float = 0.0) -> SimFrame:
+    def render(
+        self,
+        truth_mm: float,
+        t_s: float,
+        rng: np.random.Generator,
+        *,
+        lateral_mm: float = 0.0,
+        roll_deg: float = 0.0,
+    ) -> SimFrame:
         """Render one frame.
 
         Parameters
@@ -268,8 +316,12 @@ class SimCamera:
         fb = _FACE_BOX
         fcx, fcy = rot(x0 + (fb[0] + fb[2] / 2) * wc, y0 + (fb[1] + fb[3] / 2) * wc)
         fw = fb[2] * wc
-        face_box = (int(round(fcx - fw / 2)), int(round(fcy - fw / 2)), int(round(fw)),
-                    int(round(fw)))
+        face_box = (
+            int(round(fcx - fw / 2)),
+            int(round(fcy - fw / 2)),
+            int(round(fw)),
+            int(round(fw)),
+        )
         # depth
         depth = self._bg_depth[int(rng.integers(len(self._bg_depth)))].copy()
         dropout = bool(rng.random() < self.sim.dropout_prob)
@@ -284,10 +336,19 @@ class SimCamera:
         z = truth_mm + drift + rng.normal(0.0, math.sqrt(self.common_var_mm2(truth_mm)))
         if self._slow is not None:
             z += self._slow(t_s)
-        _paste_depth(depth, shape, mask, xd0, yd0, z, self.pixel_sigma_mm, rng,
-                     quantise=m.quantise, dropout=dropout)
-        return SimFrame(colour, depth, m.colour_to_depth, float(truth_mm), face_box,
-                        eyes, dropout)  # type: ignore[arg-type]
+        _paste_depth(
+            depth,
+            shape,
+            mask,
+            xd0,
+            yd0,
+            z,
+            self.pixel_sigma_mm,
+            rng,
+            quantise=m.quantise,
+            dropout=dropout,
+        )
+        return SimFrame(colour, depth, m.colour_to_depth, float(truth_mm), face_box, eyes, dropout)  # type: ignore[arg-type]
 
     def _scaled_face(self, width: int, roll: float) -> tuple[np.ndarray, np.ndarray]:
         key = (width, roll)
@@ -299,8 +360,13 @@ class SimCamera:
             alpha = _feather(width, height)
             if roll:
                 rm = cv2.getRotationMatrix2D((width / 2, height / 2), -roll, 1.0)
-                face = cv2.warpAffine(face, rm, (width, height), flags=cv2.INTER_LINEAR,
-                                      borderMode=cv2.BORDER_REPLICATE)
+                face = cv2.warpAffine(
+                    face,
+                    rm,
+                    (width, height),
+                    flags=cv2.INTER_LINEAR,
+                    borderMode=cv2.BORDER_REPLICATE,
+                )
                 alpha = cv2.warpAffine(alpha, rm, (width, height), flags=cv2.INTER_LINEAR)
             hit = (face, alpha[..., None])
             if len(self._face_cache) > 256:
@@ -316,8 +382,9 @@ class SimCamera:
             height = int(round(width * src.shape[0] / src.shape[1]))
             u = (np.arange(width, dtype=np.float32) + 0.5) / width
             v = (np.arange(height, dtype=np.float32) + 0.5) / width
-            r2 = (((u[None, :] - _HEAD_C[0]) / _HEAD_AX[0]) ** 2
-                  + ((v[:, None] - _HEAD_C[1]) / _HEAD_AX[1]) ** 2)
+            r2 = ((u[None, :] - _HEAD_C[0]) / _HEAD_AX[0]) ** 2 + (
+                (v[:, None] - _HEAD_C[1]) / _HEAD_AX[1]
+            ) ** 2
             shape = SHAPE_DEPTH_MM * np.clip((r2 - _FLAT_R2) / (1.0 - _FLAT_R2), 0.0, None)
             mask = (r2 <= 1.0).astype(np.uint8)
             if roll:
@@ -333,6 +400,7 @@ class SimCamera:
 
 # ---------------------------------------------------------------- helpers (pure)
 
+
 def _feather(w: int, h: int, edge_frac: float = 0.06) -> np.ndarray:
     """Alpha (float32, 0..1) of a rectangle with linear ramps on its borders."""
     e = max(1.0, edge_frac * w)
@@ -346,8 +414,10 @@ def _clip_rect(x0: int, y0: int, w: int, h: int, W: int, H: int):
     dx0, dy0, dx1, dy1 = max(x0, 0), max(y0, 0), min(x0 + w, W), min(y0 + h, H)
     if dx0 >= dx1 or dy0 >= dy1:
         return None
-    return ((slice(dy0, dy1), slice(dx0, dx1)),
-            (slice(dy0 - y0, dy1 - y0), slice(dx0 - x0, dx1 - x0)))
+    return (
+        (slice(dy0, dy1), slice(dx0, dx1)),
+        (slice(dy0 - y0, dy1 - y0), slice(dx0 - x0, dx1 - x0)),
+    )
 
 
 def _blend(dst: np.ndarray, face: np.ndarray, alpha: np.ndarray, x0: int, y0: int) -> None:
@@ -360,9 +430,19 @@ def _blend(dst: np.ndarray, face: np.ndarray, alpha: np.ndarray, x0: int, y0: in
     dst[d] = (bg + a * (face[s].astype(np.float32) - bg) + 0.5).astype(np.uint8)
 
 
-def _paste_depth(depth: np.ndarray, shape: np.ndarray, mask: np.ndarray, x0: int, y0: int,
-                 z_mm: float, sigma_mm: float, rng: np.random.Generator, *, quantise: bool,
-                 dropout: bool) -> None:
+def _paste_depth(
+    depth: np.ndarray,
+    shape: np.ndarray,
+    mask: np.ndarray,
+    x0: int,
+    y0: int,
+    z_mm: float,
+    sigma_mm: float,
+    rng: np.random.Generator,
+    *,
+    quantise: bool,
+    dropout: bool,
+) -> None:
     r = _clip_rect(x0, y0, shape.shape[1], shape.shape[0], depth.shape[1], depth.shape[0])
     if r is None:
         return
@@ -396,8 +476,9 @@ def _background_colour(size: tuple[int, int], rng: np.random.Generator) -> np.nd
     return out
 
 
-def _background_depth(size: tuple[int, int], rest_mm: float, rng: np.random.Generator,
-                      quantise: bool) -> np.ndarray:
+def _background_depth(
+    size: tuple[int, int], rest_mm: float, rng: np.random.Generator, quantise: bool
+) -> np.ndarray:
     """Couch plane tilted from ``rest + 250`` (top) to ``rest + 150`` mm (bottom), per-pixel
     noise σ = 2 mm, ~0.5 % invalid pixels (IR shadows). uint16 mm, read-only."""
     w, h = size

@@ -36,11 +36,19 @@ log = logging.getLogger(__name__)
 class SimSource:
     """The simulated camera of ``sensor`` as a :class:`~fusion_svc.local_tracker.capture.Source`."""
 
-    def __init__(self, sensor: str, config: Config, fifo_dir: str | os.PathLike, *,
-                 rate_hz: float | None = None, sequence: str | None = None) -> None:
+    def __init__(
+        self,
+        sensor: str,
+        config: Config,
+        fifo_dir: str | os.PathLike,
+        *,
+        rate_hz: float | None = None,
+        sequence: str | None = None,
+    ) -> None:
         if sequence is not None and sequence not in SEQUENCES:
-            raise ConfigError(f"--source sim:{sequence}: unknown sequence (valid: "
-                              f"{', '.join(SEQUENCES)})")
+            raise ConfigError(
+                f"--source sim:{sequence}: unknown sequence (valid: {', '.join(SEQUENCES)})"
+            )
         self.sequence = sequence
         self._k = 0
         self._last: RGBDFrame | None = None
@@ -57,9 +65,13 @@ class SimSource:
         s = self.world.read()
         if s is None:
             if not self._warned:
-                log.warning("%s: no sim world state in %s yet; rendering the rest depth "
-                            "%.1f mm until the actuator's sim backend writes it",
-                            self.sensor, self.world.path, self.config.sim.rest_mm)
+                log.warning(
+                    "%s: no sim world state in %s yet; rendering the rest depth "
+                    "%.1f mm until the actuator's sim backend writes it",
+                    self.sensor,
+                    self.world.path,
+                    self.config.sim.rest_mm,
+                )
                 self._warned = True
             return WorldState(t=0.0, depth_mm=self.config.sim.rest_mm)
         return s
@@ -71,28 +83,48 @@ class SimSource:
             self._t0 = t
         s = self._truth()
         if self.sequence is None:
-            f = self.camera.render(s.depth_mm, t - self._t0, self.rng, lateral_mm=s.lateral_mm,
-                                   roll_deg=s.roll_deg)
-            return RGBDFrame(colour=f.colour, depth_mm=f.depth_mm, t_capture=t,
-                             colour_to_depth=f.colour_to_depth, truth_mm=f.truth_mm)
+            f = self.camera.render(
+                s.depth_mm, t - self._t0, self.rng, lateral_mm=s.lateral_mm, roll_deg=s.roll_deg
+            )
+            return RGBDFrame(
+                colour=f.colour,
+                depth_mm=f.depth_mm,
+                t_capture=t,
+                colour_to_depth=f.colour_to_depth,
+                truth_mm=f.truth_mm,
+            )
         pose, fx = sequence_step(self.sequence, self._k, self.pacer.rate_hz)
         self._k += 1
         if fx.frozen and self._last is not None:  # the camera repeats its last buffer
             return dataclasses.replace(self._last, t_capture=t, truth_mm=s.depth_mm)
-        f = self.camera.render(s.depth_mm, t - self._t0, self.rng,
-                               lateral_mm=s.lateral_mm + pose.lateral_mm,
-                               roll_deg=s.roll_deg + pose.roll_deg)
-        self._last = RGBDFrame(colour=apply_effects(f.colour, f.face_box, fx, self.rng),
-                               depth_mm=f.depth_mm, t_capture=t,
-                               colour_to_depth=f.colour_to_depth, truth_mm=f.truth_mm)
+        f = self.camera.render(
+            s.depth_mm,
+            t - self._t0,
+            self.rng,
+            lateral_mm=s.lateral_mm + pose.lateral_mm,
+            roll_deg=s.roll_deg + pose.roll_deg,
+        )
+        self._last = RGBDFrame(
+            colour=apply_effects(f.colour, f.face_box, fx, self.rng),
+            depth_mm=f.depth_mm,
+            t_capture=t,
+            colour_to_depth=f.colour_to_depth,
+            truth_mm=f.truth_mm,
+        )
         return self._last
 
     def close(self) -> None:
         self.world.close()
 
 
-def open_source(arg: str | None, *, sensor: str, config: Config, fifo_dir: str | os.PathLike,
-                rate_hz: float | None) -> SimSource:
+def open_source(
+    arg: str | None,
+    *,
+    sensor: str,
+    config: Config,
+    fifo_dir: str | os.PathLike,
+    rate_hz: float | None,
+) -> SimSource:
     """Factory used by :func:`fusion_svc.local_tracker.capture.open_source` for ``sim``
     (``arg``: a sequence name)."""
     return SimSource(sensor, config, fifo_dir, rate_hz=rate_hz, sequence=arg)

@@ -44,9 +44,20 @@ from ..errors import ConfigError
 from ..kinect360 import mm_to_raw11
 from .camera import SimCamera
 
-__all__ = ["WIDTH", "HEIGHT", "COUNTS_PER_G", "TIMESTAMP_STEP", "FrameAt", "DumpInfo",
-           "dump_name", "depth_pgm", "colour_ppm", "accel_dump", "write_fakenect_dump",
-           "sim_frame_source"]
+__all__ = [
+    "WIDTH",
+    "HEIGHT",
+    "COUNTS_PER_G",
+    "TIMESTAMP_STEP",
+    "FrameAt",
+    "DumpInfo",
+    "dump_name",
+    "depth_pgm",
+    "colour_ppm",
+    "accel_dump",
+    "write_fakenect_dump",
+    "sim_frame_source",
+]
 
 log = logging.getLogger(__name__)
 
@@ -75,7 +86,7 @@ def dump_name(kind: str, time_s: float, timestamp: int, ext: str) -> str:
     """File name of one dump entry, as ``fakenect-record`` writes it: ``%c-%f-%u.%s``."""
     if kind not in ("d", "r", "a"):
         raise ValueError(f"kind: expected 'd', 'r' or 'a', found {kind!r}")
-    if not 0 <= timestamp < 2 ** 32:
+    if not 0 <= timestamp < 2**32:
         raise ValueError(f"timestamp: expected a uint32, found {timestamp!r}")
     return f"{kind}-{time_s:f}-{int(timestamp)}.{ext}"
 
@@ -85,8 +96,9 @@ def depth_pgm(depth_mm: np.ndarray) -> bytes:
     ((480, 640) uint16 mm, 0 = invalid → 2047)."""
     d = np.asarray(depth_mm)
     if d.shape != (HEIGHT, WIDTH) or d.dtype != np.uint16:
-        raise ValueError(f"depth_mm: expected ({HEIGHT}, {WIDTH}) uint16, found {d.shape} "
-                         f"{d.dtype}")
+        raise ValueError(
+            f"depth_mm: expected ({HEIGHT}, {WIDTH}) uint16, found {d.shape} {d.dtype}"
+        )
     raw = mm_to_raw11(d)
     return b"P5 %d %d 65535\n" % (WIDTH, HEIGHT) + raw.astype("<u2").tobytes()
 
@@ -95,13 +107,18 @@ def colour_ppm(colour_bgr: np.ndarray) -> bytes:
     """A colour file: header + RGB bytes of ``colour_bgr`` ((480, 640, 3) uint8 BGR)."""
     c = np.asarray(colour_bgr)
     if c.shape != (HEIGHT, WIDTH, 3) or c.dtype != np.uint8:
-        raise ValueError(f"colour: expected ({HEIGHT}, {WIDTH}, 3) uint8, found {c.shape} "
-                         f"{c.dtype}")
+        raise ValueError(
+            f"colour: expected ({HEIGHT}, {WIDTH}, 3) uint8, found {c.shape} {c.dtype}"
+        )
     return b"P6 %d %d 255\n" % (WIDTH, HEIGHT) + np.ascontiguousarray(c[..., ::-1]).tobytes()
 
 
-def accel_dump(accel_counts: tuple[int, int, int] = (0, COUNTS_PER_G, 0), *,
-               tilt_angle: int = 0, tilt_status: int = 0) -> bytes:
+def accel_dump(
+    accel_counts: tuple[int, int, int] = (0, COUNTS_PER_G, 0),
+    *,
+    tilt_angle: int = 0,
+    tilt_status: int = 0,
+) -> bytes:
     """An accelerometer file: ``freenect_raw_tilt_state`` (``<hhhbxi``, 12 bytes).
 
     The default is a Kinect standing level and still (1 g along its y axis).
@@ -109,9 +126,15 @@ def accel_dump(accel_counts: tuple[int, int, int] = (0, COUNTS_PER_G, 0), *,
     return struct.pack("<hhhbxi", *accel_counts, tilt_angle, tilt_status)
 
 
-def write_fakenect_dump(out_dir: str | os.PathLike, frame_at: FrameAt, *, seconds: float,
-                        fps: float = 30.0, start_time: float = 1.0e9,
-                        progress: Callable[[int, int], None] | None = None) -> DumpInfo:
+def write_fakenect_dump(
+    out_dir: str | os.PathLike,
+    frame_at: FrameAt,
+    *,
+    seconds: float,
+    fps: float = 30.0,
+    start_time: float = 1.0e9,
+    progress: Callable[[int, int], None] | None = None,
+) -> DumpInfo:
     """Write a fakenect dump of ``seconds`` s at ``fps`` Hz into ``out_dir``.
 
     Frame ``k`` is rendered at ``t_s = k/fps`` and written as ``d``, ``r`` and ``a`` entries
@@ -139,8 +162,9 @@ def write_fakenect_dump(out_dir: str | os.PathLike, frame_at: FrameAt, *, second
         raise ConfigError(f"dump: start_time expected > 0 s, found {start_time!r}")
     out = Path(out_dir)
     if (out / "INDEX.txt").exists():
-        raise ConfigError(f"dump: {out} already holds a dump (INDEX.txt); choose an empty "
-                          "directory")
+        raise ConfigError(
+            f"dump: {out} already holds a dump (INDEX.txt); choose an empty directory"
+        )
     out.mkdir(parents=True, exist_ok=True)
     total = max(1, int(round(seconds * fps)))
     names: list[str] = []
@@ -151,15 +175,19 @@ def write_fakenect_dump(out_dir: str | os.PathLike, frame_at: FrameAt, *, second
         t_s = k / fps
         colour, depth, truth = frame_at(t_s)
         time_s = start_time + t_s
-        stamp = (k * TIMESTAMP_STEP) % 2 ** 32
-        for kind, ext, data in (("d", "pgm", depth_pgm(depth)), ("r", "ppm", colour_ppm(colour)),
-                                ("a", "dump", accel)):
+        stamp = (k * TIMESTAMP_STEP) % 2**32
+        for kind, ext, data in (
+            ("d", "pgm", depth_pgm(depth)),
+            ("r", "ppm", colour_ppm(colour)),
+            ("a", "dump", accel),
+        ):
             name = dump_name(kind, time_s, stamp, ext)
             (out / name).write_bytes(data)
             names.append(name)
             size += len(data)
-        truth_rows.append((t_s, f"{time_s:f}", stamp,
-                           "" if truth is None else f"{float(truth):.4f}"))
+        truth_rows.append(
+            (t_s, f"{time_s:f}", stamp, "" if truth is None else f"{float(truth):.4f}")
+        )
         if progress is not None:
             progress(k + 1, total)
     with (out / "truth.csv").open("w", newline="") as fh:
@@ -171,8 +199,14 @@ def write_fakenect_dump(out_dir: str | os.PathLike, frame_at: FrameAt, *, second
     return DumpInfo(out, total, float(fps), total / fps, size)
 
 
-def sim_frame_source(config: Config, *, amplitude_mm: float = 5.0, period_s: float = 6.0,
-                     warm_s: float = 60.0, base_mm: float | None = None) -> FrameAt:
+def sim_frame_source(
+    config: Config,
+    *,
+    amplitude_mm: float = 5.0,
+    period_s: float = 6.0,
+    warm_s: float = 60.0,
+    base_mm: float | None = None,
+) -> FrameAt:
     """Frames of the simulated Kinect 360 with the head on a sine.
 
     ``truth(t) = base + A·sin(2π t / T)`` mm; the camera renders at camera time

@@ -66,15 +66,22 @@ class BladderPlant:
     travel_mm : bladder travel below the zero-flow depth
     """
 
-    def __init__(self, *, model: LinearModel = PUBLISHED, valve: Valve = Valve(),
-                 rest_mm: float = 700.0, rest_current_mA: float = 100.0,
-                 travel_mm: float = 80.0) -> None:
+    def __init__(
+        self,
+        *,
+        model: LinearModel = PUBLISHED,
+        valve: Valve = Valve(),
+        rest_mm: float = 700.0,
+        rest_current_mA: float = 100.0,
+        travel_mm: float = 80.0,
+    ) -> None:
         self.model = model
         self.valve = valve
         self.rest_mm = rest_mm
         self.rest_current_mA = rest_current_mA
         self.zero_flow_mm = rest_mm - 1000.0 * model.dc_gain_m_per_mA * valve.effective(
-            rest_current_mA)
+            rest_current_mA
+        )
         self.travel_mm = travel_mm
 
     @property

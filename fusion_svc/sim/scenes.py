@@ -27,8 +27,15 @@ import numpy as np
 
 from .camera import SimCamera, SimFrame
 
-__all__ = ["Pose", "Effects", "SEQUENCES", "HARD_SEQUENCES", "sequence_step", "apply_effects",
-           "render_sequence"]
+__all__ = [
+    "Pose",
+    "Effects",
+    "SEQUENCES",
+    "HARD_SEQUENCES",
+    "sequence_step",
+    "apply_effects",
+    "render_sequence",
+]
 
 
 @dataclass(frozen=True, slots=True)
@@ -60,13 +67,18 @@ def _breathing(t: float) -> float:
 
 
 def _moving(t: float) -> Pose:
-    return Pose(700.0 + 40.0 * math.sin(2 * math.pi * t / 12.0),
-                20.0 * math.sin(2 * math.pi * t / 7.0), 4.0 * math.sin(2 * math.pi * t / 9.0))
+    return Pose(
+        700.0 + 40.0 * math.sin(2 * math.pi * t / 12.0),
+        20.0 * math.sin(2 * math.pi * t / 7.0),
+        4.0 * math.sin(2 * math.pi * t / 9.0),
+    )
 
 
 def _lighting(t: float) -> Effects:
-    return Effects(gain=0.95 + 0.3 * math.sin(2 * math.pi * t / 6.0),
-                   bias=10.0 * math.sin(2 * math.pi * t / 4.0))
+    return Effects(
+        gain=0.95 + 0.3 * math.sin(2 * math.pi * t / 6.0),
+        bias=10.0 * math.sin(2 * math.pi * t / 4.0),
+    )
 
 
 def _blur(t: float) -> Effects:
@@ -83,8 +95,9 @@ def _frozen(k: int) -> bool:
 
 def _hard(k: int, t: float) -> tuple[Pose, Effects]:
     light, blur, occ = _lighting(t), _blur(t), _occlusion(t)
-    return _moving(t), Effects(light.gain, light.bias, blur.blur_sigma_px, 5.0, occ.occlusion,
-                               _frozen(k))
+    return _moving(t), Effects(
+        light.gain, light.bias, blur.blur_sigma_px, 5.0, occ.occlusion, _frozen(k)
+    )
 
 
 #: name → step(k, t) → (Pose, Effects)
@@ -111,8 +124,9 @@ def sequence_step(name: str, k: int, fps: float = 30.0) -> tuple[Pose, Effects]:
     return step(k, k / fps)
 
 
-def apply_effects(colour: np.ndarray, face_box: tuple[int, int, int, int], fx: Effects,
-                  rng: np.random.Generator) -> np.ndarray:
+def apply_effects(
+    colour: np.ndarray, face_box: tuple[int, int, int, int], fx: Effects, rng: np.random.Generator
+) -> np.ndarray:
     """The colour image with lighting, occlusion, blur and noise applied (a new array)."""
     out = colour
     if fx.gain != 1.0 or fx.bias != 0.0:
@@ -121,8 +135,7 @@ def apply_effects(colour: np.ndarray, face_box: tuple[int, int, int, int], fx: E
         out = out.copy() if out is colour else out
         x, y, w, h = face_box
         x1 = int(x + w * fx.occlusion)
-        cv2.rectangle(out, (x - w // 3, y + int(0.55 * h)), (x1, y + h + h // 3), (40, 45, 60),
-                      -1)
+        cv2.rectangle(out, (x - w // 3, y + int(0.55 * h)), (x1, y + h + h // 3), (40, 45, 60), -1)
     if fx.blur_sigma_px > 0:
         out = cv2.GaussianBlur(out, (0, 0), fx.blur_sigma_px)
     if fx.noise_sigma > 0:
@@ -131,8 +144,15 @@ def apply_effects(colour: np.ndarray, face_box: tuple[int, int, int, int], fx: E
     return out
 
 
-def render_sequence(camera: SimCamera, name: str, n: int, rng: np.random.Generator, *,
-                    fps: float = 30.0, t0_s: float = 100.0) -> Iterator[SimFrame]:
+def render_sequence(
+    camera: SimCamera,
+    name: str,
+    n: int,
+    rng: np.random.Generator,
+    *,
+    fps: float = 30.0,
+    t0_s: float = 100.0,
+) -> Iterator[SimFrame]:
     """Yield ``n`` frames of sequence ``name`` (camera time starts at ``t0_s``: past warm-up
     drift by default). A frozen frame is the previous frame object again."""
     last: SimFrame | None = None
@@ -141,9 +161,11 @@ def render_sequence(camera: SimCamera, name: str, n: int, rng: np.random.Generat
         if fx.frozen and last is not None:
             yield last
             continue
-        f = camera.render(pose.depth_mm, t0_s + k / fps, rng, lateral_mm=pose.lateral_mm,
-                          roll_deg=pose.roll_deg)
+        f = camera.render(
+            pose.depth_mm, t0_s + k / fps, rng, lateral_mm=pose.lateral_mm, roll_deg=pose.roll_deg
+        )
         colour = apply_effects(f.colour, f.face_box, fx, rng)
-        last = SimFrame(colour, f.depth_mm, f.colour_to_depth, f.truth_mm, f.face_box, f.eyes,
-                        f.dropout)
+        last = SimFrame(
+            colour, f.depth_mm, f.colour_to_depth, f.truth_mm, f.face_box, f.eyes, f.dropout
+        )
         yield last

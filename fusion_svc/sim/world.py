@@ -16,8 +16,16 @@ from pathlib import Path
 
 __all__ = ["WorldState", "WorldWriter", "WorldReader", "world_path"]
 
-_FIELDS = ("t", "depth_mm", "u_cmd_mA", "u_eff_mA", "inlet_mA", "outlet_mA",
-           "lateral_mm", "roll_deg")
+_FIELDS = (
+    "t",
+    "depth_mm",
+    "u_cmd_mA",
+    "u_eff_mA",
+    "inlet_mA",
+    "outlet_mA",
+    "lateral_mm",
+    "roll_deg",
+)
 _FMT = "<Q" + "d" * len(_FIELDS)
 _SIZE = struct.calcsize(_FMT)
 _MAGIC = b"FSVCWLD1"
@@ -62,8 +70,9 @@ class WorldWriter:
         off = len(_MAGIC)
         self._seq += 1  # odd: write in progress
         struct.pack_into("<Q", self._mm, off, self._seq)
-        struct.pack_into("<" + "d" * len(_FIELDS), self._mm, off + 8,
-                         *(getattr(s, f) for f in _FIELDS))
+        struct.pack_into(
+            "<" + "d" * len(_FIELDS), self._mm, off + 8, *(getattr(s, f) for f in _FIELDS)
+        )
         self._seq += 1  # even: consistent
         struct.pack_into("<Q", self._mm, off, self._seq)
 

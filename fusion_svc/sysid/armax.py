@@ -48,8 +48,9 @@ def _stabilise(c: np.ndarray) -> np.ndarray:
     return np.real(np.poly(r))
 
 
-def hannan_rissanen(u: np.ndarray, y: np.ndarray, n: int, *, long_order: int | None = None
-                    ) -> np.ndarray:
+def hannan_rissanen(
+    u: np.ndarray, y: np.ndarray, n: int, *, long_order: int | None = None
+) -> np.ndarray:
     """Initial θ = [a₁…a_n, b₁…b_n, c₁…c_n] by the two-stage Hannan–Rissanen method."""
     m = long_order or max(4 * n, 20)
     long = arx(u, y, m)
@@ -58,12 +59,12 @@ def hannan_rissanen(u: np.ndarray, y: np.ndarray, n: int, *, long_order: int | N
     start = m + n
     phi = np.hstack([-lagged(y, n, start), lagged(u, n, start), lagged(e, n, start)])
     theta, *_ = np.linalg.lstsq(phi, y[start:], rcond=None)
-    c = _stabilise(np.r_[1.0, theta[2 * n:]])
-    return np.r_[theta[:2 * n], c[1:]]
+    c = _stabilise(np.r_[1.0, theta[2 * n :]])
+    return np.r_[theta[: 2 * n], c[1:]]
 
 
 def _split(theta: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    return np.r_[1.0, theta[:n]], np.r_[0.0, theta[n:2 * n]], np.r_[1.0, theta[2 * n:]]
+    return np.r_[1.0, theta[:n]], np.r_[0.0, theta[n : 2 * n]], np.r_[1.0, theta[2 * n :]]
 
 
 def _residual(theta: np.ndarray, u: np.ndarray, y: np.ndarray, n: int) -> np.ndarray:
@@ -92,8 +93,9 @@ def _jacobian(theta: np.ndarray, u: np.ndarray, y: np.ndarray, n: int) -> np.nda
     return J
 
 
-def armax(u: np.ndarray, y: np.ndarray, n: int, *, theta0: np.ndarray | None = None,
-          max_nfev: int = 200) -> PolyModel:
+def armax(
+    u: np.ndarray, y: np.ndarray, n: int, *, theta0: np.ndarray | None = None, max_nfev: int = 200
+) -> PolyModel:
     """Prediction-error ARMAX of order ``n`` (``3n`` parameters).
 
     Parameters
@@ -111,16 +113,32 @@ def armax(u: np.ndarray, y: np.ndarray, n: int, *, theta0: np.ndarray | None = N
     theta = hannan_rissanen(u, y, n) if theta0 is None else np.asarray(theta0, dtype=float)
     res = None
     for _ in range(3):  # re-run after reflecting an unstable C back inside the unit circle
-        res = least_squares(_residual, theta, jac=_jacobian, args=(u, y, n), method="lm",
-                            max_nfev=max_nfev, xtol=1e-12, ftol=1e-12, gtol=1e-12)
+        res = least_squares(
+            _residual,
+            theta,
+            jac=_jacobian,
+            args=(u, y, n),
+            method="lm",
+            max_nfev=max_nfev,
+            xtol=1e-12,
+            ftol=1e-12,
+            gtol=1e-12,
+        )
         a, b, c = _split(res.x, n)
         c_stable = _stabilise(c)
         if np.array_equal(c_stable, c):
             break
         log.debug("armax order %d: C had roots outside the unit circle; reflected", n)
-        theta = np.r_[res.x[:2 * n], c_stable[1:]]
+        theta = np.r_[res.x[: 2 * n], c_stable[1:]]
     a, b, c = _split(res.x, n)
     c = _stabilise(c)
     e = lfilter(a, c, y) - lfilter(b, c, u)
-    return PolyModel(a=a, b=b, c=c, structure="armax", noise_var=float(np.mean(e * e)),
-                     n_params=3 * n, info={"nfev": int(res.nfev), "status": int(res.status)})
+    return PolyModel(
+        a=a,
+        b=b,
+        c=c,
+        structure="armax",
+        noise_var=float(np.mean(e * e)),
+        n_params=3 * n,
+        info={"nfev": int(res.nfev), "status": int(res.status)},
+    )

@@ -25,21 +25,24 @@ __all__ = ["lagged", "arx"]
 def lagged(x: np.ndarray, n: int, start: int) -> np.ndarray:
     """Matrix whose row ``k − start`` is ``[x(k−1), …, x(k−n)]`` for k = start … N−1."""
     N = x.size
-    return np.column_stack([x[start - i:N - i] for i in range(1, n + 1)])
+    return np.column_stack([x[start - i : N - i] for i in range(1, n + 1)])
 
 
-def _check(u: np.ndarray, y: np.ndarray, n: int, *, min_ratio: int = 4) -> tuple[np.ndarray,
-                                                                                    np.ndarray]:
+def _check(
+    u: np.ndarray, y: np.ndarray, n: int, *, min_ratio: int = 4
+) -> tuple[np.ndarray, np.ndarray]:
     u = np.asarray(u, dtype=float).ravel()
     y = np.asarray(y, dtype=float).ravel()
     if u.shape != y.shape:
-        raise ConfigError(f"input and output: expected the same length, found {u.size} "
-                          f"and {y.size} samples")
+        raise ConfigError(
+            f"input and output: expected the same length, found {u.size} and {y.size} samples"
+        )
     if not isinstance(n, (int, np.integer)) or n < 1:
         raise ConfigError(f"order: expected an integer >= 1, found {n!r}")
     if y.size < min_ratio * (2 * n + 1) + n:
-        raise ConfigError(f"order {n}: {y.size} samples are too few "
-                          f"(need at least {min_ratio * (2 * n + 1) + n})")
+        raise ConfigError(
+            f"order {n}: {y.size} samples are too few (need at least {min_ratio * (2 * n + 1) + n})"
+        )
     return u, y
 
 
@@ -63,5 +66,6 @@ def arx(u: np.ndarray, y: np.ndarray, n: int) -> PolyModel:
     a = np.concatenate([[1.0], theta[:n]])
     b = np.concatenate([[0.0], theta[n:]])
     c = np.concatenate([[1.0], np.zeros(n)])
-    return PolyModel(a=a, b=b, c=c, structure="arx", noise_var=float(np.mean(e * e)),
-                     n_params=2 * n)
+    return PolyModel(
+        a=a, b=b, c=c, structure="arx", noise_var=float(np.mean(e * e)), n_params=2 * n
+    )

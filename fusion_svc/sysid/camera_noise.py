@@ -40,8 +40,16 @@ import numpy as np
 
 from .data import read_column
 
-__all__ = ["STATIC_LOGS", "LOG_DEPTH_MM", "block_variance", "gm_mean_factor", "WhiteGM",
-           "fit_white_gm", "tracker_accepted", "load_static_noise"]
+__all__ = [
+    "STATIC_LOGS",
+    "LOG_DEPTH_MM",
+    "block_variance",
+    "gm_mean_factor",
+    "WhiteGM",
+    "fit_white_gm",
+    "tracker_accepted",
+    "load_static_noise",
+]
 
 #: the raw face-depth logs of a static target, per sensor (data README, sensor_logs/static)
 STATIC_LOGS = {"xbox360": "xbox_raw_face_depth_mm.csv", "kinect_v2": "v2_raw_face_depth_mm.csv"}
@@ -51,20 +59,20 @@ LOG_DEPTH_MM = {"xbox360": 860.0, "kinect_v2": 651.0}
 WIDTHS = (1, 2, 3, 5, 10, 20, 30, 50, 100, 200, 300)
 
 
-def block_variance(x: np.ndarray, widths: tuple[int, ...] = WIDTHS, *,
-                   min_blocks: int = 8) -> list[tuple[int, int, float]]:
+def block_variance(
+    x: np.ndarray, widths: tuple[int, ...] = WIDTHS, *, min_blocks: int = 8
+) -> list[tuple[int, int, float]]:
     """``(n, N, s²)`` per width ``n``: the sample variance (ddof 1) of the ``N`` means of
     non-overlapping blocks of ``n`` samples (the tail that does not fill a block is left out).
     Widths with fewer than ``min_blocks`` blocks are left out."""
     x = np.asarray(x, dtype=float)
     if x.ndim != 1 or not np.all(np.isfinite(x)):
-        raise ValueError(f"block_variance: expected a 1-d finite series, found shape "
-                         f"{x.shape}")
+        raise ValueError(f"block_variance: expected a 1-d finite series, found shape {x.shape}")
     out = []
     for n in widths:
         N = x.size // n
         if N >= max(2, min_blocks):
-            out.append((n, N, float(np.var(x[:N * n].reshape(N, n).mean(axis=1), ddof=1))))
+            out.append((n, N, float(np.var(x[: N * n].reshape(N, n).mean(axis=1), ddof=1))))
     return out
 
 
@@ -74,7 +82,7 @@ def gm_mean_factor(m: float | np.ndarray, phi: float) -> np.ndarray:
     m = np.asarray(m, dtype=float)
     if phi == 0.0:
         return 1.0 / m
-    return (m * (1 + phi) / (1 - phi) - 2 * phi * (1 - phi ** m) / (1 - phi) ** 2) / m ** 2
+    return (m * (1 + phi) / (1 - phi) - 2 * phi * (1 - phi**m) / (1 - phi) ** 2) / m**2
 
 
 @dataclass(frozen=True, slots=True)
@@ -98,8 +106,9 @@ class WhiteGM:
         return self.white_var / np.asarray(m, dtype=float) + self.slow_var * gm_mean_factor(m, phi)
 
 
-def fit_white_gm(x: np.ndarray, *, dt_s: float = 1 / 30,
-                 taus_s: np.ndarray | None = None) -> WhiteGM:
+def fit_white_gm(
+    x: np.ndarray, *, dt_s: float = 1 / 30, taus_s: np.ndarray | None = None
+) -> WhiteGM:
     """Fit :class:`WhiteGM` to the block-variance curve of ``x`` (see the module docstring).
 
     Raises
@@ -110,16 +119,18 @@ def fit_white_gm(x: np.ndarray, *, dt_s: float = 1 / 30,
     x = np.asarray(x, dtype=float)
     curve = block_variance(x)
     if len(curve) < 4:
-        raise ValueError(f"fit_white_gm: {x.size} samples give {len(curve)} block widths; "
-                         f"expected at least 4 (about 100 samples)")
+        raise ValueError(
+            f"fit_white_gm: {x.size} samples give {len(curve)} block widths; "
+            f"expected at least 4 (about 100 samples)"
+        )
     n, N, s2 = (np.array(c, dtype=float) for c in zip(*curve, strict=True))
     if not np.all(s2 > 0):
         raise ValueError("fit_white_gm: the series does not vary (a block variance is 0)")
     top = x.size * dt_s
     taus = np.geomspace(0.05, top, 121) if taus_s is None else np.asarray(taus_s, float)
     k = N / (N - 1)
-    sw = np.sqrt((N - 1) / 2)                  # 1 / relative standard error of each s²
-    a = k * (1 / n - 1 / (n * N))              # the white part's column (τ-free)
+    sw = np.sqrt((N - 1) / 2)  # 1 / relative standard error of each s²
+    a = k * (1 / n - 1 / (n * N))  # the white part's column (τ-free)
     best = None
     for tau in taus:
         phi = math.exp(-dt_s / tau)
@@ -131,8 +142,14 @@ def fit_white_gm(x: np.ndarray, *, dt_s: float = 1 / 30,
             best = (r, tau, coef, c)
     _, tau, (w, b), c = best
     rel = float(np.sqrt(np.mean(((w * a + b * c) / s2 - 1.0) ** 2)))
-    return WhiteGM(white_var=float(w), slow_var=float(b), tau_s=float(tau), dt_s=dt_s,
-                   tau_resolved=bool(taus[0] < tau < taus[-1] and b > 0.01 * w), rel_rms=rel)
+    return WhiteGM(
+        white_var=float(w),
+        slow_var=float(b),
+        tau_s=float(tau),
+        dt_s=dt_s,
+        tau_resolved=bool(taus[0] < tau < taus[-1] and b > 0.01 * w),
+        rel_rms=rel,
+    )
 
 
 def _nnls2(A: np.ndarray, y: np.ndarray) -> np.ndarray:

@@ -46,17 +46,25 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     d.add_argument("--duration", type=float, help="length in seconds (instead of --n)")
     d.add_argument("--ts", type=float, default=0.048, help="sample period, s (default 0.048)")
     d.add_argument("--mean", type=float, default=127.5, help="operating point, mA")
-    d.add_argument("--amplitude", type=float, default=57.5,
-                   help="half range (uniform, prbs, sawtooth), mA")
-    d.add_argument("--std", type=float, help="gaussian: standard deviation, mA "
-                                              "(default amplitude/3)")
+    d.add_argument(
+        "--amplitude", type=float, default=57.5, help="half range (uniform, prbs, sawtooth), mA"
+    )
+    d.add_argument(
+        "--std", type=float, help="gaussian: standard deviation, mA (default amplitude/3)"
+    )
     d.add_argument("--seed", type=int, default=0, help=f"seed of the {RNG_NAME} generator")
     d.add_argument("--register", type=int, default=10, help="prbs: shift-register bits")
     d.add_argument("--hold", type=int, default=1, help="prbs: samples each bit is held")
     d.add_argument("--period", type=int, default=400, help="sawtooth: period in samples")
     d.add_argument("--band", type=float, help="low-pass band limit, Hz (default: none)")
-    d.add_argument("--clip", type=float, nargs=2, default=(0.0, 190.0),
-                   metavar=("LOW", "HIGH"), help="valve range, mA (default 0 190)")
+    d.add_argument(
+        "--clip",
+        type=float,
+        nargs=2,
+        default=(0.0, 190.0),
+        metavar=("LOW", "HIGH"),
+        help="valve range, mA (default 0 190)",
+    )
     d.add_argument("--out", required=True, help="signal CSV; the spectrum PNG goes beside it")
     add_common(d, fifo=False, config=False)
 
@@ -64,39 +72,68 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     r.add_argument("--signal", required=True, help="signal CSV (mA, one value a line)")
     r.add_argument("--ts", type=float, default=0.048, help="sample period, s")
     r.add_argument("--out", required=True, help="output directory")
-    r.add_argument("--plant-only", action="store_true",
-                   help="step the sim plant directly (true depth + Gaussian noise), no "
-                        "processes")
-    r.add_argument("--noise-mm", type=float, default=None,
-                   help="plant-only: output noise standard deviation, mm (default 2.75)")
+    r.add_argument(
+        "--plant-only",
+        action="store_true",
+        help="step the sim plant directly (true depth + Gaussian noise), no processes",
+    )
+    r.add_argument(
+        "--noise-mm",
+        type=float,
+        default=None,
+        help="plant-only: output noise standard deviation, mm (default 2.75)",
+    )
     r.add_argument("--seed", type=int, default=0, help="plant-only: noise seed")
-    r.add_argument("--dead-band", type=float, default=60.0,
-                   help="plant-only: valve dead band, mA (0 switches it off)")
-    r.add_argument("--hardware", action="store_true",
-                   help="run on the real testbed (the set without --sim)")
-    r.add_argument("--settle", type=float, default=None,
-                   help="seconds at the signal's mean (then a ramp to its first "
-                        "value) before recording (default 60: five time constants of the "
-                        "bladder and of the cameras' warm-up drift)")
-    r.add_argument("--allow-travel-limit", action="store_true",
-                   help="processes: play a signal even if the sim plant predicts that it "
-                        "drives the head to a travel stop")
+    r.add_argument(
+        "--dead-band",
+        type=float,
+        default=60.0,
+        help="plant-only: valve dead band, mA (0 switches it off)",
+    )
+    r.add_argument(
+        "--hardware", action="store_true", help="run on the real testbed (the set without --sim)"
+    )
+    r.add_argument(
+        "--settle",
+        type=float,
+        default=None,
+        help="seconds at the signal's mean (then a ramp to its first "
+        "value) before recording (default 60: five time constants of the "
+        "bladder and of the cameras' warm-up drift)",
+    )
+    r.add_argument(
+        "--allow-travel-limit",
+        action="store_true",
+        help="processes: play a signal even if the sim plant predicts that it "
+        "drives the head to a travel stop",
+    )
     add_common(r, fifo=False, config=False)
 
-    f = sub.add_parser("fit", help="estimate ARX/ARMAX/state-space/Hammerstein models, "
-                                   "score them, write table, JSON, plots and model.toml")
+    f = sub.add_parser(
+        "fit",
+        help="estimate ARX/ARMAX/state-space/Hammerstein models, "
+        "score them, write table, JSON, plots and model.toml",
+    )
     f.add_argument("--input", required=True, help="input CSV (mA)")
     f.add_argument("--output", required=True, help="output CSV")
     f.add_argument("--ts", type=float, required=True, help="sample period, s")
     f.add_argument("--orders", type=int, nargs="+", default=[2, 4, 6, 8])
     f.add_argument("--split", type=float, default=0.6, help="estimation fraction")
-    f.add_argument("--structure", nargs="+", choices=STRUCTURES,
-                   default=["ss", "armax", "arx"],
-                   help="structures (default: ss armax arx)")
+    f.add_argument(
+        "--structure",
+        nargs="+",
+        choices=STRUCTURES,
+        default=["ss", "armax", "arx"],
+        help="structures (default: ss armax arx)",
+    )
     f.add_argument("--detrend", choices=("constant", "linear"), default="constant")
     f.add_argument("--horizon", type=int, help="N4SID block rows (default max(15, 2·order))")
-    f.add_argument("--poly-degree", type=int, default=3,
-                   help="hammerstein-poly: degree of the input polynomial (default 3)")
+    f.add_argument(
+        "--poly-degree",
+        type=int,
+        default=3,
+        help="hammerstein-poly: degree of the input polynomial (default 3)",
+    )
     f.add_argument("--y-unit", choices=("mm", "m"), default="mm", help="output file unit")
     f.add_argument("--no-plots", action="store_true")
     f.add_argument("--out", required=True, help="output directory")
@@ -125,17 +162,29 @@ def _design(args: argparse.Namespace) -> int:
     if (args.n is None) == (args.duration is None):
         raise ConfigError("sysid design: give exactly one of --n SAMPLES or --duration S")
     n = args.n if args.n is not None else int(round(args.duration / args.ts))
-    spec = SignalSpec(kind=args.kind, n=n, ts=args.ts, mean=args.mean,
-                      amplitude=args.amplitude, std=args.std, seed=args.seed,
-                      register=args.register, hold=args.hold, period=args.period,
-                      band_hz=args.band, clip=tuple(args.clip))
+    spec = SignalSpec(
+        kind=args.kind,
+        n=n,
+        ts=args.ts,
+        mean=args.mean,
+        amplitude=args.amplitude,
+        std=args.std,
+        seed=args.seed,
+        register=args.register,
+        hold=args.hold,
+        period=args.period,
+        band_hz=args.band,
+        clip=tuple(args.clip),
+    )
     x = design(spec)
     out = write_column(args.out, x, fmt="%.4f")
     freq, psd = power_spectrum(x, spec.ts)
     png = out.with_name(out.stem + "_spectrum.png")
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     fig, ax = plt.subplots(figsize=(7, 4))
     ax.semilogy(freq[1:], psd[1:])
     ax.set_xlabel("frequency (Hz)")
@@ -145,12 +194,16 @@ def _design(args: argparse.Namespace) -> int:
     fig.savefig(png, dpi=110)
     plt.close(fig)
     clipped = int(np.sum((x <= spec.clip[0]) | (x >= spec.clip[1])))
-    print(f"{out}: {spec.kind}, {n} samples ({n * spec.ts:.1f} s), {x.min():.2f}..{x.max():.2f}"
-          f" mA, mean {x.mean():.2f} mA; crest factor {crest_factor(x):.3f}; "
-          f"{clipped} samples at the clip limits; generator {RNG_NAME}, seed {spec.seed}")
+    print(
+        f"{out}: {spec.kind}, {n} samples ({n * spec.ts:.1f} s), {x.min():.2f}..{x.max():.2f}"
+        f" mA, mean {x.mean():.2f} mA; crest factor {crest_factor(x):.3f}; "
+        f"{clipped} samples at the clip limits; generator {RNG_NAME}, seed {spec.seed}"
+    )
     if spec.kind == "prbs":
-        print(f"MLS: register {spec.register} bits, period {2 ** spec.register - 1} bits "
-              f"× hold {spec.hold} = {(2 ** spec.register - 1) * spec.hold} samples")
+        print(
+            f"MLS: register {spec.register} bits, period {2**spec.register - 1} bits "
+            f"× hold {spec.hold} = {(2**spec.register - 1) * spec.hold} samples"
+        )
     print(f"power spectrum: {png}")
     return 0
 
@@ -171,51 +224,76 @@ def _run(args: argparse.Namespace) -> int:
     if args.plant_only:
         from ..model import PUBLISHED
         from ..sim.plant import BladderPlant, Valve
+
         if abs(args.ts - PUBLISHED.ts) > 1e-12:
-            raise ConfigError(f"--ts {args.ts}: the plant-only rig steps the sim plant at its "
-                              f"own period {PUBLISHED.ts} s")
+            raise ConfigError(
+                f"--ts {args.ts}: the plant-only rig steps the sim plant at its "
+                f"own period {PUBLISHED.ts} s"
+            )
         plant = BladderPlant(valve=Valve(dead_band_mA=args.dead_band))
         settle = DEFAULT_SETTLE_S if args.settle is None else args.settle
-        rec = plant_only(u, plant=plant, seed=args.seed, settle_s=settle,
-                         noise_std_mm=FUSED_NOISE_MM if args.noise_mm is None else args.noise_mm)
+        rec = plant_only(
+            u,
+            plant=plant,
+            seed=args.seed,
+            settle_s=settle,
+            noise_std_mm=FUSED_NOISE_MM if args.noise_mm is None else args.noise_mm,
+        )
     else:
         if args.noise_mm is not None:
-            raise ConfigError("--noise-mm applies to --plant-only only (the sim cameras have "
-                              "their own noise)")
+            raise ConfigError(
+                "--noise-mm applies to --plant-only only (the sim cameras have their own noise)"
+            )
         from ..config import load_config
         from ..sim.plant import BladderPlant, Valve
+
         settle = DEFAULT_SETTLE_S if args.settle is None else args.settle
         if settle < 0.0:
             raise ConfigError(f"--settle: expected >= 0 s, found {settle}")
         sc = load_config(None).sim
-        plant = BladderPlant(valve=Valve(sc.dead_band_mA, sc.saturation_mA), rest_mm=sc.rest_mm,
-                             rest_current_mA=sc.rest_current_mA, travel_mm=sc.travel_mm)
+        plant = BladderPlant(
+            valve=Valve(sc.dead_band_mA, sc.saturation_mA),
+            rest_mm=sc.rest_mm,
+            rest_current_mA=sc.rest_current_mA,
+            travel_mm=sc.travel_mm,
+        )
         pred = predict_travel(u, plant=plant, ts=args.ts, settle_s=settle)
-        _say(f"predicted head depth (sim plant, noise-free) {pred['min_mm']:.1f}.."
-             f"{pred['max_mm']:.1f} mm within travel {pred['limits_mm'][0]:.1f}.."
-             f"{pred['limits_mm'][1]:.1f} mm; {pred['samples_at_limit']} samples at a stop")
+        _say(
+            f"predicted head depth (sim plant, noise-free) {pred['min_mm']:.1f}.."
+            f"{pred['max_mm']:.1f} mm within travel {pred['limits_mm'][0]:.1f}.."
+            f"{pred['limits_mm'][1]:.1f} mm; {pred['samples_at_limit']} samples at a stop"
+        )
         if pred["samples_at_limit"] and not args.allow_travel_limit:
-            raise ConfigError(f"--signal {args.signal}: the sim plant predicts "
-                              f"{pred['samples_at_limit']} of {u.size} samples at a travel stop "
-                              f"(not linear data): lower --amplitude or move --mean in sysid "
-                              f"design, or pass --allow-travel-limit")
-        rec = play_on_testbed(u, ts=args.ts, sim=not args.hardware, settle_s=settle,
-                              progress=_say)
+            raise ConfigError(
+                f"--signal {args.signal}: the sim plant predicts "
+                f"{pred['samples_at_limit']} of {u.size} samples at a travel stop "
+                f"(not linear data): lower --amplitude or move --mean in sysid "
+                f"design, or pass --allow-travel-limit"
+            )
+        rec = play_on_testbed(u, ts=args.ts, sim=not args.hardware, settle_s=settle, progress=_say)
         rec.meta["predicted_travel"] = pred
         m = rec.meta
         if "replay" in m:
-            _say(f"rig checks: late commands {m['late_commands']}, late turns {m['late_turns']}, "
-                 f"watchdog trips {m['watchdog_trips']}, samples at a travel stop "
-                 f"{m['samples_at_travel_limit']}, true depth vs plant replay rms "
-                 f"{m['replay']['rms_mm']:.3f} mm (best lag {m['replay']['best_lag']}), "
-                 f"fused − true std {m['y_minus_truth_std_mm']:.2f} mm")
-            if (m["late_commands"] > 0.005 * u.size or m["watchdog_trips"]
-                    or m["samples_at_travel_limit"]):
-                log.warning("the recording is not clean open-loop data of the linear plant: "
-                            "see meta.json")
+            _say(
+                f"rig checks: late commands {m['late_commands']}, late turns {m['late_turns']}, "
+                f"watchdog trips {m['watchdog_trips']}, samples at a travel stop "
+                f"{m['samples_at_travel_limit']}, true depth vs plant replay rms "
+                f"{m['replay']['rms_mm']:.3f} mm (best lag {m['replay']['best_lag']}), "
+                f"fused − true std {m['y_minus_truth_std_mm']:.2f} mm"
+            )
+            if (
+                m["late_commands"] > 0.005 * u.size
+                or m["watchdog_trips"]
+                or m["samples_at_travel_limit"]
+            ):
+                log.warning(
+                    "the recording is not clean open-loop data of the linear plant: see meta.json"
+                )
     out = save_recording(args.out, rec, signal_path=str(args.signal))
-    print(f"{out}: {rec.u.size} samples, input.csv + output.csv ({rec.meta['rig']}); output "
-          f"{np.nanmin(rec.y):.2f}..{np.nanmax(rec.y):.2f} mm")
+    print(
+        f"{out}: {rec.u.size} samples, input.csv + output.csv ({rec.meta['rig']}); output "
+        f"{np.nanmin(rec.y):.2f}..{np.nanmax(rec.y):.2f} mm"
+    )
     return 0
 
 
@@ -228,20 +306,32 @@ def _fit(args: argparse.Namespace) -> int:
     if u.size != y.size:
         n = min(u.size, y.size)
         if abs(u.size - y.size) > 3:
-            raise ConfigError(f"input {args.input} has {u.size} samples, output {args.output} "
-                              f"has {y.size}: expected the same number")
-        log.warning("input has %d samples and output %d: using the first %d of each",
-                    u.size, y.size, n)
+            raise ConfigError(
+                f"input {args.input} has {u.size} samples, output {args.output} "
+                f"has {y.size}: expected the same number"
+            )
+        log.warning(
+            "input has %d samples and output %d: using the first %d of each", u.size, y.size, n
+        )
         u, y = u[:n], y[:n]
     _say(f"fitting {', '.join(args.structure)} × orders {args.orders} on {u.size} samples")
-    result = fit_table(u, y, ts=args.ts, orders=args.orders, split=args.split,
-                       structures=args.structure, detrend_kind=args.detrend,
-                       horizon=args.horizon, poly_degree=args.poly_degree,
-                       progress=_say)
-    source = (f"{Path(args.input).name} + {Path(args.output).name}: estimated on rows "
-              f"0..{result.n_train - 1} of {u.size}, Ts {args.ts} s, {args.detrend} detrend")
-    paths = write_fit(args.out, result, y_unit=args.y_unit, source=source,
-                      plots=not args.no_plots)
+    result = fit_table(
+        u,
+        y,
+        ts=args.ts,
+        orders=args.orders,
+        split=args.split,
+        structures=args.structure,
+        detrend_kind=args.detrend,
+        horizon=args.horizon,
+        poly_degree=args.poly_degree,
+        progress=_say,
+    )
+    source = (
+        f"{Path(args.input).name} + {Path(args.output).name}: estimated on rows "
+        f"0..{result.n_train - 1} of {u.size}, Ts {args.ts} s, {args.detrend} detrend"
+    )
+    paths = write_fit(args.out, result, y_unit=args.y_unit, source=source, plots=not args.no_plots)
     print(Path(paths["table"]).read_text(encoding="utf-8"))
     print("wrote " + ", ".join(str(p) for p in paths.values()))
     return 0

@@ -43,11 +43,13 @@ def read_column(path: str | os.PathLike, *, what: str = "data") -> np.ndarray:
         try:
             v = float(s)
         except ValueError:
-            raise ConfigError(f"{what} file {p}, line {lineno}: expected one number, "
-                              f"found {line.strip()[:40]!r}") from None
+            raise ConfigError(
+                f"{what} file {p}, line {lineno}: expected one number, found {line.strip()[:40]!r}"
+            ) from None
         if not math.isfinite(v):
-            raise ConfigError(f"{what} file {p}, line {lineno}: expected a finite number, "
-                              f"found {line.strip()!r}")
+            raise ConfigError(
+                f"{what} file {p}, line {lineno}: expected a finite number, found {line.strip()!r}"
+            )
         values.append(v)
     if not values:
         raise ConfigError(f"{what} file {p}: no numbers in it")
@@ -88,8 +90,14 @@ def detrend(u: np.ndarray, y: np.ndarray, *, kind: str = "constant") -> Detrende
         k = np.arange(u.size, dtype=float)
         pu = np.polyfit(k, u, 1)
         py = np.polyfit(k, y, 1)
-        return Detrended(u - np.polyval(pu, k), y - np.polyval(py, k), float(pu[1]),
-                         float(py[1]), float(pu[0]), float(py[0]))
+        return Detrended(
+            u - np.polyval(pu, k),
+            y - np.polyval(py, k),
+            float(pu[1]),
+            float(py[1]),
+            float(pu[0]),
+            float(py[0]),
+        )
     raise ConfigError(f"detrend: expected 'constant' or 'linear', found {kind!r}")
 
 

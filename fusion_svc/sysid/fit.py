@@ -50,8 +50,12 @@ class FitRow:
     seconds: float
 
     def as_dict(self) -> dict:
-        return {"structure": self.structure, "order": self.order,
-                "train": self.train.as_dict(), "test": self.test.as_dict()}
+        return {
+            "structure": self.structure,
+            "order": self.order,
+            "train": self.train.as_dict(),
+            "test": self.test.as_dict(),
+        }
 
 
 @dataclass(frozen=True, slots=True)
@@ -69,10 +73,13 @@ class FitResult:
 
     def as_dict(self) -> dict:
         """The ``fit.json`` shape of issue #5."""
-        return {"ts": self.ts, "split": self.split,
-                "models": [r.as_dict() for r in self.rows],
-                "hankel_sv": [float(s) for s in self.hankel_sv],
-                "chosen": {"structure": self.chosen.structure, "order": self.chosen.order}}
+        return {
+            "ts": self.ts,
+            "split": self.split,
+            "models": [r.as_dict() for r in self.rows],
+            "hankel_sv": [float(s) for s in self.hankel_sv],
+            "chosen": {"structure": self.chosen.structure, "order": self.chosen.order},
+        }
 
 
 def _choose(rows: Sequence[FitRow]) -> FitRow:
@@ -81,10 +88,19 @@ def _choose(rows: Sequence[FitRow]) -> FitRow:
     return max(pool, key=lambda r: (round(r.test.fit_sim, 6), -r.order))
 
 
-def fit_table(u: np.ndarray, y: np.ndarray, *, ts: float, orders: Sequence[int],
-              split: float = 0.6, structures: Sequence[str] = STRUCTURES[:3],
-              detrend_kind: str = "constant", horizon: int | None = None,
-              poly_degree: int = 3, progress: Callable[[str], None] | None = None) -> FitResult:
+def fit_table(
+    u: np.ndarray,
+    y: np.ndarray,
+    *,
+    ts: float,
+    orders: Sequence[int],
+    split: float = 0.6,
+    structures: Sequence[str] = STRUCTURES[:3],
+    detrend_kind: str = "constant",
+    horizon: int | None = None,
+    poly_degree: int = 3,
+    progress: Callable[[str], None] | None = None,
+) -> FitResult:
     """Estimate and score every ``structure`` × ``order``.
 
     Parameters
@@ -102,8 +118,9 @@ def fit_table(u: np.ndarray, y: np.ndarray, *, ts: float, orders: Sequence[int],
     u = np.asarray(u, dtype=float).ravel()
     y = np.asarray(y, dtype=float).ravel()
     if u.size != y.size:
-        raise ConfigError(f"input and output: expected the same number of samples, found "
-                          f"{u.size} and {y.size}")
+        raise ConfigError(
+            f"input and output: expected the same number of samples, found {u.size} and {y.size}"
+        )
     bad = [s for s in structures if s not in STRUCTURES]
     if bad:
         raise ConfigError(f"--structure: expected some of {', '.join(STRUCTURES)}, found {bad}")
@@ -138,8 +155,17 @@ def fit_table(u: np.ndarray, y: np.ndarray, *, ts: float, orders: Sequence[int],
             test, *_ = score(model, uv, yv)
             row = FitRow(structure, n, model, train, test, time.perf_counter() - t0)
             rows.append(row)
-            say(f"[{len(rows)}/{total}] {structure:<11} n={n}: test fit 1-step "
-                f"{test.fit_1step:6.2f} %, sim {test.fit_sim:7.2f} % ({row.seconds:.2f} s)")
-    return FitResult(ts=float(ts), split=float(split), rows=tuple(rows),
-                     hankel_sv=hankel_singular_values(sub), chosen=_choose(rows), data=d,
-                     n_train=k, u_raw=u)
+            say(
+                f"[{len(rows)}/{total}] {structure:<11} n={n}: test fit 1-step "
+                f"{test.fit_1step:6.2f} %, sim {test.fit_sim:7.2f} % ({row.seconds:.2f} s)"
+            )
+    return FitResult(
+        ts=float(ts),
+        split=float(split),
+        rows=tuple(rows),
+        hankel_sv=hankel_singular_values(sub),
+        chosen=_choose(rows),
+        data=d,
+        n_train=k,
+        u_raw=u,
+    )

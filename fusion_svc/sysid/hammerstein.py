@@ -67,8 +67,9 @@ def _b_fit(v: np.ndarray, yf: np.ndarray, c: np.ndarray, n: int) -> tuple[float,
     return float(e @ e) / e.size, b
 
 
-def hammerstein(u: np.ndarray, y: np.ndarray, n: int, *, u_offset: float = 0.0,
-                grid: int = 41, sweeps: int = 3) -> PolyModel:
+def hammerstein(
+    u: np.ndarray, y: np.ndarray, n: int, *, u_offset: float = 0.0, grid: int = 41, sweeps: int = 3
+) -> PolyModel:
     """Fit a dead band + saturation map and an order-``n`` ARMAX linear part.
 
     Parameters
@@ -103,20 +104,35 @@ def hammerstein(u: np.ndarray, y: np.ndarray, n: int, *, u_offset: float = 0.0,
             # yf and lin are this sweep's: cost is called only within it (grid, then simplex)
             return _b_fit(DeadBandSaturation(d, s, j).apply(ua), yf, lin.c, n)[0]  # noqa: B023
 
-        candidates = [(cost(np.array([d, s, j])), d, s, j) for d in d_grid for s in s_grid
-                      for j in (0.0, 0.5, 1.0) if s > d]
+        candidates = [
+            (cost(np.array([d, s, j])), d, s, j)
+            for d in d_grid
+            for s in s_grid
+            for j in (0.0, 0.5, 1.0)
+            if s > d
+        ]
         v0, d0, s0, j0 = min(candidates)
         dd, ds = d_grid[1] - d_grid[0], s_grid[1] - s_grid[0]
         x0 = np.array([min(d0, mid - 0.5 * dd), max(s0, mid + 0.5 * ds), j0])
-        simplex = np.array([x0, x0 + [0.5 * dd, 0.0, 0.0], x0 - [0.0, 0.5 * ds, 0.0],
-                            x0 + [0.0, 0.0, 0.25 if j0 < 1.0 else -0.25]])
-        best = minimize(cost, x0, method="Nelder-Mead",
-                        bounds=[(lo, mid), (mid, top), (0.0, 1.0)],
-                        options={"initial_simplex": simplex, "xatol": 1e-3, "fatol": 1e-14,
-                                 "maxiter": 400})
+        simplex = np.array(
+            [
+                x0,
+                x0 + [0.5 * dd, 0.0, 0.0],
+                x0 - [0.0, 0.5 * ds, 0.0],
+                x0 + [0.0, 0.0, 0.25 if j0 < 1.0 else -0.25],
+            ]
+        )
+        best = minimize(
+            cost,
+            x0,
+            method="Nelder-Mead",
+            bounds=[(lo, mid), (mid, top), (0.0, 1.0)],
+            options={"initial_simplex": simplex, "xatol": 1e-3, "fatol": 1e-14, "maxiter": 400},
+        )
         p = best.x if best.fun <= v0 else np.array([d0, s0, j0])
-        f = DeadBandSaturation(dead_band_mA=float(p[0]), saturation_mA=float(p[1]),
-                               jump=float(p[2]))
+        f = DeadBandSaturation(
+            dead_band_mA=float(p[0]), saturation_mA=float(p[1]), jump=float(p[2])
+        )
         v = f.apply(ua)
         lin = armax(v - v.mean(), y, n)
         history.append(lin.noise_var)
@@ -125,9 +141,19 @@ def hammerstein(u: np.ndarray, y: np.ndarray, n: int, *, u_offset: float = 0.0,
     _, f, lin = best_fit if best_fit is not None else (None, f, lin)
     v = f.apply(ua)
     vmap = DeviationMap(f=f, u_offset=u_offset, v_offset=float(v.mean()))
-    return PolyModel(a=lin.a, b=lin.b, c=lin.c, structure="hammerstein",
-                     noise_var=lin.noise_var, n_params=3 * n + N_MAP_PARAMS,
-                     nonlinearity=vmap,
-                     info={"dead_band_mA": f.dead_band_mA, "saturation_mA": f.saturation_mA,
-                           "jump": f.jump, "saturation_seen": bool(f.saturation_mA < top - 1e-9),
-                           "cost_per_sweep": history})
+    return PolyModel(
+        a=lin.a,
+        b=lin.b,
+        c=lin.c,
+        structure="hammerstein",
+        noise_var=lin.noise_var,
+        n_params=3 * n + N_MAP_PARAMS,
+        nonlinearity=vmap,
+        info={
+            "dead_band_mA": f.dead_band_mA,
+            "saturation_mA": f.saturation_mA,
+            "jump": f.jump,
+            "saturation_seen": bool(f.saturation_mA < top - 1e-9),
+            "cost_per_sweep": history,
+        },
+    )

@@ -63,8 +63,9 @@ class Scores:
         return asdict(self)
 
 
-def score(model: PolyModel, u: np.ndarray, y: np.ndarray, *, skip: int | None = None
-          ) -> tuple[Scores, np.ndarray, np.ndarray]:
+def score(
+    model: PolyModel, u: np.ndarray, y: np.ndarray, *, skip: int | None = None
+) -> tuple[Scores, np.ndarray, np.ndarray]:
     """Score ``model`` on (u, y); returns (scores, one-step prediction, simulation).
 
     The first ``skip`` samples (default: the model order) are left out of every measure, so
@@ -77,13 +78,26 @@ def score(model: PolyModel, u: np.ndarray, y: np.ndarray, *, skip: int | None = 
     s = slice(skip, None)
     v = mse(y[s], yp[s])
     n = y.size - skip
-    return Scores(mse=v, fit_1step=fit_percent(y[s], yp[s]), fit_sim=fit_percent(y[s], ys[s]),
-                  fpe=fpe(v, model.n_params, n)), yp, ys
+    return (
+        Scores(
+            mse=v,
+            fit_1step=fit_percent(y[s], yp[s]),
+            fit_sim=fit_percent(y[s], ys[s]),
+            fpe=fpe(v, model.n_params, n),
+        ),
+        yp,
+        ys,
+    )
 
 
-def motion_agreement(model: LinearModel, u: np.ndarray, y_mm: np.ndarray, *,
-                     horizons: tuple[int, ...] = (5, 21, 42), start: int = 0
-                     ) -> list[dict[str, float]]:
+def motion_agreement(
+    model: LinearModel,
+    u: np.ndarray,
+    y_mm: np.ndarray,
+    *,
+    horizons: tuple[int, ...] = (5, 21, 42),
+    start: int = 0,
+) -> list[dict[str, float]]:
     """How well the model's response to the input predicts the *changes* of the output over
     short horizons: what a fusion that used the command would rely on.
 
@@ -112,16 +126,19 @@ def motion_agreement(model: LinearModel, u: np.ndarray, y_mm: np.ndarray, *,
     u = np.asarray(u, float)
     y = np.asarray(y_mm, float)
     if u.shape != y.shape or u.ndim != 1:
-        raise ValueError(f"motion_agreement: u and y must be 1-D of one length, found "
-                         f"{u.shape} and {y.shape}")
+        raise ValueError(
+            f"motion_agreement: u and y must be 1-D of one length, found {u.shape} and {y.shape}"
+        )
     if not 0 <= start < u.size:
         raise ValueError(f"motion_agreement: start must be in 0..{u.size - 1}, found {start}")
     if model.input_nonlinearity is not None:
-        raise ValueError("motion_agreement: the model has an input nonlinearity; only a "
-                         "linear model is supported")
+        raise ValueError(
+            "motion_agreement: the model has an input nonlinearity; only a "
+            "linear model is supported"
+        )
     A, B, C = model.A, model.B[:, 0], model.C[0]
     v = u - u.mean()
-    x = model.steady_state(float(v[0]))      # at rest with the first input: no start-up
+    x = model.steady_state(float(v[0]))  # at rest with the first input: no start-up
     yhat = np.empty(u.size)
     for k in range(u.size):
         yhat[k] = 1000.0 * float(C @ x + model.D * v[k])
@@ -129,13 +146,18 @@ def motion_agreement(model: LinearModel, u: np.ndarray, y_mm: np.ndarray, *,
     out = []
     for H in horizons:
         if not 0 < H < u.size - start - 2:
-            raise ValueError(f"motion_agreement: horizon {H} does not fit {u.size - start} "
-                             "samples")
-        dm, dy = yhat[start + H:] - yhat[start:-H], y[start + H:] - y[start:-H]
+            raise ValueError(f"motion_agreement: horizon {H} does not fit {u.size - start} samples")
+        dm, dy = yhat[start + H :] - yhat[start:-H], y[start + H :] - y[start:-H]
         if np.std(dm) == 0.0 or np.std(dy) == 0.0:
-            raise ValueError(f"motion_agreement: over {H} samples the "
-                             f"{'model' if np.std(dm) == 0.0 else 'output'} does not move")
-        out.append({"horizon_s": round(H * model.ts, 4),
-                    "correlation": float(np.corrcoef(dm, dy)[0, 1]),
-                    "std_ratio_model_vs_measured": float(np.std(dm) / np.std(dy))})
+            raise ValueError(
+                f"motion_agreement: over {H} samples the "
+                f"{'model' if np.std(dm) == 0.0 else 'output'} does not move"
+            )
+        out.append(
+            {
+                "horizon_s": round(H * model.ts, 4),
+                "correlation": float(np.corrcoef(dm, dy)[0, 1]),
+                "std_ratio_model_vs_measured": float(np.std(dm) / np.std(dy)),
+            }
+        )
     return out

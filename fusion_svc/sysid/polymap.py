@@ -65,8 +65,9 @@ class PolynomialMap:
     def apply(self, u: np.ndarray | float) -> np.ndarray:
         """``v = f(u)`` elementwise, mA."""
         z = (np.asarray(u, dtype=float) - self.center_mA) / self.scale_mA
-        return self.center_mA + self.scale_mA * sum(a * z ** (i + 1)
-                                                    for i, a in enumerate(self.alpha))
+        return self.center_mA + self.scale_mA * sum(
+            a * z ** (i + 1) for i, a in enumerate(self.alpha)
+        )
 
     def is_monotone(self, points: int = 2001) -> bool:
         """True if ``f`` is strictly increasing on ``range_mA`` (so it has an inverse there)."""
@@ -79,29 +80,32 @@ class PolynomialMap:
         Raises ValueError when ``f`` is not increasing on the range (no inverse).
         """
         if not self.is_monotone(points):
-            raise ValueError(f"polynomial map {self.alpha} is not increasing on "
-                             f"{self.range_mA} mA: no inverse")
+            raise ValueError(
+                f"polynomial map {self.alpha} is not increasing on {self.range_mA} mA: no inverse"
+            )
         u = np.linspace(*self.range_mA, points)
         return np.interp(np.asarray(v, dtype=float), self.apply(u), u)
 
 
-def _theta_fit(phi: list[np.ndarray], yf: np.ndarray, c: np.ndarray, n: int
-               ) -> tuple[np.ndarray, np.ndarray]:
+def _theta_fit(
+    phi: list[np.ndarray], yf: np.ndarray, c: np.ndarray, n: int
+) -> tuple[np.ndarray, np.ndarray]:
     """Least squares of ``yf`` on the lagged, ``1/C``-filtered basis; rank-one split of θ.
 
     Returns ``(b, alpha)`` with ``alpha[0] = 1``.
     """
     cols = [lagged(lfilter([1.0], c, p - p.mean()), n, n) for p in phi]
     theta, *_ = np.linalg.lstsq(np.hstack(cols), yf[n:], rcond=None)
-    t = theta.reshape(len(phi), n).T                     # t[j, i] = b_j α_i
+    t = theta.reshape(len(phi), n).T  # t[j, i] = b_j α_i
     U, S, Vt = np.linalg.svd(t, full_matrices=False)
     alpha = Vt[0] / Vt[0, 0]
     b = U[:, 0] * S[0] * Vt[0, 0]
     return b, alpha
 
 
-def hammerstein_poly(u: np.ndarray, y: np.ndarray, n: int, *, u_offset: float = 0.0,
-                     degree: int = 3, sweeps: int = 3) -> PolyModel:
+def hammerstein_poly(
+    u: np.ndarray, y: np.ndarray, n: int, *, u_offset: float = 0.0, degree: int = 3, sweeps: int = 3
+) -> PolyModel:
     """Fit a polynomial input map of ``degree`` and an order-``n`` ARMAX linear part.
 
     Parameters
@@ -125,20 +129,40 @@ def hammerstein_poly(u: np.ndarray, y: np.ndarray, n: int, *, u_offset: float = 
     center = float(u_offset)
     scale = float(np.max(np.abs(ua - center))) or 1.0
     phi = [scale * ((ua - center) / scale) ** i for i in range(1, degree + 1)]
-    f = PolynomialMap(alpha=(1.0,) + (0.0,) * (degree - 1), center_mA=center, scale_mA=scale,
-                      range_mA=(float(ua.min()), float(ua.max())))
+    f = PolynomialMap(
+        alpha=(1.0,) + (0.0,) * (degree - 1),
+        center_mA=center,
+        scale_mA=scale,
+        range_mA=(float(ua.min()), float(ua.max())),
+    )
     lin = armax(ua - ua.mean(), y, n)
     history = []
     for _ in range(sweeps if degree > 1 else 0):
         _, alpha = _theta_fit(phi, lfilter(lin.a, lin.c, y), lin.c, n)
-        f = PolynomialMap(alpha=(1.0,) + tuple(float(a) for a in alpha[1:]), center_mA=center,
-                          scale_mA=scale, range_mA=f.range_mA)
+        f = PolynomialMap(
+            alpha=(1.0,) + tuple(float(a) for a in alpha[1:]),
+            center_mA=center,
+            scale_mA=scale,
+            range_mA=f.range_mA,
+        )
         v = f.apply(ua)
         lin = armax(v - v.mean(), y, n)
         history.append(lin.noise_var)
     v = f.apply(ua)
     vmap = DeviationMap(f=f, u_offset=u_offset, v_offset=float(v.mean()))
-    return PolyModel(a=lin.a, b=lin.b, c=lin.c, structure="hammerstein-poly",
-                     noise_var=lin.noise_var, n_params=3 * n + degree - 1, nonlinearity=vmap,
-                     info={"alpha": list(f.alpha), "center_mA": center, "scale_mA": scale,
-                           "monotone": f.is_monotone(), "cost_per_sweep": history})
+    return PolyModel(
+        a=lin.a,
+        b=lin.b,
+        c=lin.c,
+        structure="hammerstein-poly",
+        noise_var=lin.noise_var,
+        n_params=3 * n + degree - 1,
+        nonlinearity=vmap,
+        info={
+            "alpha": list(f.alpha),
+            "center_mA": center,
+            "scale_mA": scale,
+            "monotone": f.is_monotone(),
+            "cost_per_sweep": history,
+        },
+    )

@@ -46,8 +46,16 @@ from ..errors import ConfigError, DeviceError
 from ..sim.plant import BladderPlant, Valve
 from .data import write_column
 
-__all__ = ["Recording", "plant_only", "play_on_testbed", "save_recording", "predict_travel",
-           "replay_check", "FUSED_NOISE_MM", "DEFAULT_SETTLE_S"]
+__all__ = [
+    "Recording",
+    "plant_only",
+    "play_on_testbed",
+    "save_recording",
+    "predict_travel",
+    "replay_check",
+    "FUSED_NOISE_MM",
+    "DEFAULT_SETTLE_S",
+]
 
 log = logging.getLogger(__name__)
 
@@ -73,9 +81,14 @@ class Recording:
     applied: np.ndarray | None = None
 
 
-def plant_only(u: np.ndarray, *, plant: BladderPlant | None = None,
-               noise_std_mm: float = FUSED_NOISE_MM, seed: int = 0,
-               settle_s: float = DEFAULT_SETTLE_S) -> Recording:
+def plant_only(
+    u: np.ndarray,
+    *,
+    plant: BladderPlant | None = None,
+    noise_std_mm: float = FUSED_NOISE_MM,
+    seed: int = 0,
+    settle_s: float = DEFAULT_SETTLE_S,
+) -> Recording:
     """Play ``u`` (mA, one value per period) on a :class:`BladderPlant`, as the process rig does.
 
     From rest (the operating point), the plant first gets the settle commands of
@@ -101,13 +114,26 @@ def plant_only(u: np.ndarray, *, plant: BladderPlant | None = None,
         s = plant.step(s, float(uk))
     rng = np.random.Generator(np.random.PCG64(seed))
     y = truth + noise_std_mm * rng.standard_normal(u.size)
-    meta = {"rig": "plant-only", "ts": plant.model.ts, "n": int(u.size), "settle_s": settle_s,
-            "noise_std_mm": noise_std_mm, "seed": seed, "samples_at_travel_limit": at_limit,
-            "valve": asdict(plant.valve), "rest_mm": plant.rest_mm,
-            "rest_current_mA": plant.rest_current_mA, "travel_mm": plant.travel_mm}
+    meta = {
+        "rig": "plant-only",
+        "ts": plant.model.ts,
+        "n": int(u.size),
+        "settle_s": settle_s,
+        "noise_std_mm": noise_std_mm,
+        "seed": seed,
+        "samples_at_travel_limit": at_limit,
+        "valve": asdict(plant.valve),
+        "rest_mm": plant.rest_mm,
+        "rest_current_mA": plant.rest_current_mA,
+        "travel_mm": plant.travel_mm,
+    }
     if at_limit:
-        log.warning("%d of %d samples at the bladder's travel limit: those are not linear "
-                    "data; lower the amplitude", at_limit, u.size)
+        log.warning(
+            "%d of %d samples at the bladder's travel limit: those are not linear "
+            "data; lower the amplitude",
+            at_limit,
+            u.size,
+        )
     return Recording(u=u, y=y, truth=truth, meta=meta)
 
 
@@ -132,8 +158,9 @@ def _steps(plant: BladderPlant, commands: np.ndarray) -> np.ndarray:
     return d
 
 
-def predict_travel(u: np.ndarray, *, plant: BladderPlant, ts: float,
-                   settle_s: float = DEFAULT_SETTLE_S) -> dict:
+def predict_travel(
+    u: np.ndarray, *, plant: BladderPlant, ts: float, settle_s: float = DEFAULT_SETTLE_S
+) -> dict:
     """Where the sim plant's head would go if the experiment played ``u`` (noise-free).
 
     The plant starts at its operating point, holds the signal mean while the cameras start
@@ -143,16 +170,23 @@ def predict_travel(u: np.ndarray, *, plant: BladderPlant, ts: float,
     amplitude, or move the mean).
     """
     u = np.asarray(u, dtype=float).ravel()
-    pre = np.r_[np.full(int(round(settle_s / ts)), float(np.mean(u))),
-                _settle_ramp(u, ts=ts, settle_s=settle_s)]
-    d = _steps(plant, np.r_[pre, u])[pre.size:pre.size + u.size]
+    pre = np.r_[
+        np.full(int(round(settle_s / ts)), float(np.mean(u))),
+        _settle_ramp(u, ts=ts, settle_s=settle_s),
+    ]
+    d = _steps(plant, np.r_[pre, u])[pre.size : pre.size + u.size]
     lo, hi = plant.limits_mm
-    return {"min_mm": float(d.min()), "max_mm": float(d.max()), "limits_mm": [lo, hi],
-            "samples_at_limit": int(np.sum((d <= lo + 1e-9) | (d >= hi - 1e-9)))}
+    return {
+        "min_mm": float(d.min()),
+        "max_mm": float(d.max()),
+        "limits_mm": [lo, hi],
+        "samples_at_limit": int(np.sum((d <= lo + 1e-9) | (d >= hi - 1e-9))),
+    }
 
 
-def replay_check(delivered: np.ndarray, first: int, truth: np.ndarray, *,
-                 plant: BladderPlant) -> dict:
+def replay_check(
+    delivered: np.ndarray, first: int, truth: np.ndarray, *, plant: BladderPlant
+) -> dict:
     """Compare the sim world's true depth with the plant stepped once per delivered command.
 
     The sim plant starts from rest at the first command the actuator receives and steps once
@@ -171,8 +205,11 @@ def replay_check(delivered: np.ndarray, first: int, truth: np.ndarray, *,
         if m.sum():
             out[lag] = float(np.sqrt(np.mean((t[m] - d[idx[m]]) ** 2)))
     best = min(out, key=out.get) if out else 0
-    return {"rms_mm": out.get(0, float("nan")), "best_lag": int(best),
-            "rms_best_mm": out.get(best, float("nan"))}
+    return {
+        "rms_mm": out.get(0, float("nan")),
+        "best_lag": int(best),
+        "rms_best_mm": out.get(best, float("nan")),
+    }
 
 
 def _stop(proc: subprocess.Popen, grace_s: float = 10.0) -> int | None:
@@ -193,11 +230,17 @@ def _stop(proc: subprocess.Popen, grace_s: float = 10.0) -> int | None:
     return proc.returncode
 
 
-def play_on_testbed(u: np.ndarray, *, ts: float, sim: bool = True,
-                    settle_s: float = DEFAULT_SETTLE_S,
-                    fifo_dir: str | None = None, startup_timeout_s: float = 60.0,
-                    extra_args: tuple[str, ...] = (),
-                    progress: Callable[[str], None] | None = None) -> Recording:
+def play_on_testbed(
+    u: np.ndarray,
+    *,
+    ts: float,
+    sim: bool = True,
+    settle_s: float = DEFAULT_SETTLE_S,
+    fifo_dir: str | None = None,
+    startup_timeout_s: float = 60.0,
+    extra_args: tuple[str, ...] = (),
+    progress: Callable[[str], None] | None = None,
+) -> Recording:
     """Play ``u`` open loop through the actuator of a freshly started process set.
 
     Every command is sent on one clock grid ``t₀ + j·Ts`` (a late turn is not made up by
@@ -236,9 +279,20 @@ def play_on_testbed(u: np.ndarray, *, ts: float, sim: bool = True,
     u = np.asarray(u, dtype=float).ravel()
     own_dir = fifo_dir is None
     tmp = Path(tempfile.mkdtemp(prefix="fusion-sysid-")) if own_dir else Path(fifo_dir)
-    cmd = [sys.executable, "-m", "fusion_svc", "up", "--no-central", "--quiet",
-           "--fifo-dir", str(tmp), "--log-dir", str(tmp / "logs"), *(("--sim",) if sim else ()),
-           *extra_args]
+    cmd = [
+        sys.executable,
+        "-m",
+        "fusion_svc",
+        "up",
+        "--no-central",
+        "--quiet",
+        "--fifo-dir",
+        str(tmp),
+        "--log-dir",
+        str(tmp / "logs"),
+        *(("--sim",) if sim else ()),
+        *extra_args,
+    ]
     readers = {s: FifoReader(pipe_path(tmp, f"track.{s}")) for s in SENSORS}
     writer = FifoWriter(pipe_path(tmp, "command"), tap=False)
     proc = subprocess.Popen(cmd, start_new_session=True, stdin=subprocess.DEVNULL)
@@ -250,6 +304,7 @@ def play_on_testbed(u: np.ndarray, *, ts: float, sim: bool = True,
     try:
         if sim:
             from ..sim.world import WorldReader, world_path
+
             world = WorldReader(world_path(tmp))
 
         def poll() -> None:
@@ -261,9 +316,19 @@ def play_on_testbed(u: np.ndarray, *, ts: float, sim: bool = True,
 
         def send(value: float, est: float) -> None:
             now = time.monotonic()
-            if writer.send(wire.CommandFrame(src="sysid", seq=writer.next_seq, t_send=now,
-                                             t_capture=now, u_mA=float(value), mode="track",
-                                             beam_hold=False, ref_mm=est, est_mm=est)):
+            if writer.send(
+                wire.CommandFrame(
+                    src="sysid",
+                    seq=writer.next_seq,
+                    t_send=now,
+                    t_capture=now,
+                    u_mA=float(value),
+                    mode="track",
+                    beam_hold=False,
+                    ref_mm=est,
+                    est_mm=est,
+                )
+            ):
                 delivered.append(map_command(float(value), "track", limits).signed_mA)
 
         late_turns = 0
@@ -288,20 +353,24 @@ def play_on_testbed(u: np.ndarray, *, ts: float, sim: bool = True,
             if w is None:
                 return
             now = time.monotonic()
-            n = math.floor((now - w.t) / ts - 0.5) + 1   # next half-period after now
-            t_next = w.t + (n + 0.5) * ts - ts           # wait_turn adds one ts
+            n = math.floor((now - w.t) / ts - 0.5) + 1  # next half-period after now
+            t_next = w.t + (n + 0.5) * ts - ts  # wait_turn adds one ts
 
         t_start = time.monotonic()
         say(f"started {' '.join(cmd)} (pid {proc.pid}); waiting for both cameras to track")
         u_mean = float(np.mean(u))
         while not all(states.get(s) == "tracking" for s in SENSORS):
             if proc.poll() is not None:
-                raise DeviceError(f"the process set exited with code {proc.returncode} during "
-                                  f"start-up; see {tmp / 'logs'}")
+                raise DeviceError(
+                    f"the process set exited with code {proc.returncode} during "
+                    f"start-up; see {tmp / 'logs'}"
+                )
             if time.monotonic() - t_start > startup_timeout_s:
-                raise DeviceError(f"no tracking from {', '.join(SENSORS)} within "
-                                  f"{startup_timeout_s:g} s (states: {states}); see "
-                                  f"{tmp / 'logs'}")
+                raise DeviceError(
+                    f"no tracking from {', '.join(SENSORS)} within "
+                    f"{startup_timeout_s:g} s (states: {states}); see "
+                    f"{tmp / 'logs'}"
+                )
             poll()
             send(u_mean, 0.0)
             wait_turn()
@@ -317,13 +386,14 @@ def play_on_testbed(u: np.ndarray, *, ts: float, sim: bool = True,
         truth = np.full(u.size, np.nan) if sim else None
         applied = np.full(u.size, np.nan) if sim else None
         stale = 0
-        phase: list[float] = []     # s from the plant's last step to each world read
+        phase: list[float] = []  # s from the plant's last step to each world read
         last_report = time.monotonic()
         for k, value in enumerate(u):
             poll()
             now = time.monotonic()
-            est = fuser.estimate(now, [s for s in SENSORS if states.get(s) == "tracking"]
-                                 or list(SENSORS))
+            est = fuser.estimate(
+                now, [s for s in SENSORS if states.get(s) == "tracking"] or list(SENSORS)
+            )
             if est is not None:
                 y[k] = float(est.x[0])
             elif k:
@@ -338,24 +408,37 @@ def play_on_testbed(u: np.ndarray, *, ts: float, sim: bool = True,
                 say(f"sample {k + 1}/{u.size} ({100.0 * (k + 1) / u.size:.0f} %)")
                 last_report = now
             if proc.poll() is not None:
-                raise DeviceError(f"the process set exited with code {proc.returncode} at "
-                                  f"sample {k}; see {tmp / 'logs'}")
+                raise DeviceError(
+                    f"the process set exited with code {proc.returncode} at "
+                    f"sample {k}; see {tmp / 'logs'}"
+                )
             wait_turn()
         actuator = read_status(tmp).get("actuator", {})
         if np.isnan(y[0]):
             y[0] = y[np.isfinite(y)][0]
-        meta = {"rig": "processes" + (" (sim)" if sim else ""), "ts": ts, "n": int(u.size),
-                "command": cmd, "settle_s": settle_s, "samples_without_track": stale,
-                "commands_sent": writer.sent, "commands_dropped": writer.dropped,
-                "commands_unconnected": writer.unconnected, "late_turns": late_turns,
-                "watchdog_trips": actuator.get("watchdog_trips"),
-                "fusion": "naive inverse-variance (fusion_svc.central.fusion), tracks "
-                          "predicted to each sample instant"}
+        meta = {
+            "rig": "processes" + (" (sim)" if sim else ""),
+            "ts": ts,
+            "n": int(u.size),
+            "command": cmd,
+            "settle_s": settle_s,
+            "samples_without_track": stale,
+            "commands_sent": writer.sent,
+            "commands_dropped": writer.dropped,
+            "commands_unconnected": writer.unconnected,
+            "late_turns": late_turns,
+            "watchdog_trips": actuator.get("watchdog_trips"),
+            "fusion": "naive inverse-variance (fusion_svc.central.fusion), tracks "
+            "predicted to each sample instant",
+        }
         if sim:
             cfg = load_config(None).sim
-            plant = BladderPlant(valve=Valve(cfg.dead_band_mA, cfg.saturation_mA),
-                                 rest_mm=cfg.rest_mm, rest_current_mA=cfg.rest_current_mA,
-                                 travel_mm=cfg.travel_mm)
+            plant = BladderPlant(
+                valve=Valve(cfg.dead_band_mA, cfg.saturation_mA),
+                rest_mm=cfg.rest_mm,
+                rest_current_mA=cfg.rest_current_mA,
+                travel_mm=cfg.travel_mm,
+            )
             mapped = np.array([map_command(float(v), "track", limits).signed_mA for v in u])
             want = np.r_[delivered[first - 1] if first else np.nan, mapped[:-1]]
             lo, hi = plant.limits_mm
@@ -363,9 +446,9 @@ def play_on_testbed(u: np.ndarray, *, ts: float, sim: bool = True,
                 late_commands=int(np.sum(~np.isclose(applied, want, atol=1e-9))),
                 samples_at_travel_limit=int(np.sum((truth <= lo + 1e-6) | (truth >= hi - 1e-6))),
                 replay=replay_check(np.asarray(delivered), first, truth, plant=plant),
-                read_after_step_s=[round(min(phase), 4), round(max(phase), 4)] if phase
-                else None,
-                y_minus_truth_std_mm=float(np.nanstd(y - truth)))
+                read_after_step_s=[round(min(phase), 4), round(max(phase), 4)] if phase else None,
+                y_minus_truth_std_mm=float(np.nanstd(y - truth)),
+            )
         return Recording(u=u, y=y, truth=truth, meta=meta, applied=applied)
     finally:
         code = _stop(proc)
@@ -377,11 +460,13 @@ def play_on_testbed(u: np.ndarray, *, ts: float, sim: bool = True,
             world.close()
         if own_dir:
             import shutil
+
             shutil.rmtree(tmp, ignore_errors=True)
 
 
-def save_recording(out: str | os.PathLike, rec: Recording, *, signal_path: str | None = None
-                   ) -> Path:
+def save_recording(
+    out: str | os.PathLike, rec: Recording, *, signal_path: str | None = None
+) -> Path:
     """Write ``input.csv``, ``output.csv`` (one number a line), ``meta.json`` and, from the sim,
     ``truth.csv`` (mm) and ``applied.csv`` (mA)."""
     d = Path(out)
@@ -392,7 +477,10 @@ def save_recording(out: str | os.PathLike, rec: Recording, *, signal_path: str |
         write_column(d / "truth.csv", rec.truth, fmt="%.6f")
     if rec.applied is not None:
         write_column(d / "applied.csv", rec.applied, fmt="%.4f")
-    meta = dict(rec.meta, signal=signal_path, files={"input": "input.csv (mA)",
-                                                     "output": "output.csv (mm, fused depth)"})
+    meta = dict(
+        rec.meta,
+        signal=signal_path,
+        files={"input": "input.csv (mA)", "output": "output.csv (mm, fused depth)"},
+    )
     (d / "meta.json").write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")
     return d

@@ -28,8 +28,15 @@ from scipy.signal import butter, max_len_seq, sosfiltfilt, welch
 
 from ..errors import ConfigError
 
-__all__ = ["KINDS", "SignalSpec", "design", "band_pad", "crest_factor", "power_spectrum",
-           "RNG_NAME"]
+__all__ = [
+    "KINDS",
+    "SignalSpec",
+    "design",
+    "band_pad",
+    "crest_factor",
+    "power_spectrum",
+    "RNG_NAME",
+]
 
 KINDS = ("uniform", "gaussian", "prbs", "sawtooth")
 #: the generator random signals use
@@ -72,8 +79,9 @@ class SignalSpec:
         if not lo < hi:
             raise ConfigError(f"--clip: expected LOW < HIGH, found {lo} {hi}")
         if self.band_hz is not None and not 0.0 < self.band_hz < 0.5 / self.ts:
-            raise ConfigError(f"--band: expected 0 < Hz < Nyquist {0.5 / self.ts:g}, "
-                              f"found {self.band_hz}")
+            raise ConfigError(
+                f"--band: expected 0 < Hz < Nyquist {0.5 / self.ts:g}, found {self.band_hz}"
+            )
 
 
 def _raw(spec: SignalSpec, pad: int = 0) -> np.ndarray:
@@ -91,7 +99,7 @@ def _raw(spec: SignalSpec, pad: int = 0) -> np.ndarray:
         return spec.mean + std * rng.standard_normal(m)
     k = np.arange(-pad, spec.n + pad)
     if spec.kind == "prbs":
-        period = 2 ** spec.register - 1
+        period = 2**spec.register - 1
         seq = max_len_seq(spec.register, length=period)[0].astype(float)
         bits = seq[(k // spec.hold) % period]
         return spec.mean + spec.amplitude * (2.0 * bits - 1.0)
@@ -123,7 +131,7 @@ def design(spec: SignalSpec) -> np.ndarray:
     pad = band_pad(spec.band_hz, spec.ts)
     x = _raw(spec, pad)
     sos = butter(4, spec.band_hz, fs=1.0 / spec.ts, output="sos")
-    f = sosfiltfilt(sos, x - x.mean(), padtype=None)[pad:pad + spec.n]
+    f = sosfiltfilt(sos, x - x.mean(), padtype=None)[pad : pad + spec.n]
     f = f - f.mean()
     peak = float(np.max(np.abs(f)))
     x = spec.mean + (spec.amplitude / peak) * f if peak > 0.0 else np.full(spec.n, spec.mean)

@@ -45,13 +45,19 @@ from .armax import _stabilise, armax
 from .arx import _check
 from .polymodel import PolyModel
 
-__all__ = ["SubspaceData", "subspace_data", "hankel_singular_values", "n4sid", "ss_to_poly",
-           "ss_pem"]
+__all__ = [
+    "SubspaceData",
+    "subspace_data",
+    "hankel_singular_values",
+    "n4sid",
+    "ss_to_poly",
+    "ss_pem",
+]
 
 
 def _hankel(x: np.ndarray, start: int, rows: int, cols: int) -> np.ndarray:
     """Rows ``x(start + r + c)`` for r < rows, c < cols."""
-    return np.stack([x[start + r:start + r + cols] for r in range(rows)])
+    return np.stack([x[start + r : start + r + cols] for r in range(rows)])
 
 
 @dataclass(frozen=True, slots=True)
@@ -72,14 +78,15 @@ def subspace_data(u: np.ndarray, y: np.ndarray, *, horizon: int = 15) -> Subspac
     i = int(horizon)
     j = y.size - 2 * i + 1
     if i < 2 or j < 4 * (2 * i + i):
-        raise ConfigError(f"n4sid horizon {i}: needs at least {12 * i + 2 * i} samples, "
-                          f"found {y.size}")
+        raise ConfigError(
+            f"n4sid horizon {i}: needs at least {12 * i + 2 * i} samples, found {y.size}"
+        )
     Wp = np.vstack([_hankel(u, 0, i, j), _hankel(y, 0, i, j)])
     Uf = _hankel(u, i, i, j)
     Yf = _hankel(y, i, i, j)
     Z = np.vstack([Wp, Uf])
-    L, *_ = np.linalg.lstsq(Z.T, Yf.T, rcond=None)   # Yf ≈ Lᵀ Z
-    Lw = L[:2 * i].T
+    L, *_ = np.linalg.lstsq(Z.T, Yf.T, rcond=None)  # Yf ≈ Lᵀ Z
+    Lw = L[: 2 * i].T
     # O: the oblique projection, named as in the docstring and the N4SID literature
     O = Lw @ Wp  # noqa: E741
     U, s, Vt = np.linalg.svd(O, full_matrices=False)
@@ -91,16 +98,17 @@ def hankel_singular_values(data: SubspaceData) -> np.ndarray:
     return data.s.copy()
 
 
-def ss_to_poly(A: np.ndarray, B: np.ndarray, C: np.ndarray, K: np.ndarray
-               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def ss_to_poly(
+    A: np.ndarray, B: np.ndarray, C: np.ndarray, K: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(a, b, c) of ``y = C(zI − A)⁻¹B u + (C(zI − A)⁻¹K + 1) e`` in powers of ``q⁻¹``.
 
     Uses ``det(zI − A + M) − det(zI − A) `` identities: for a rank-one ``M = v C``,
     ``C (zI − A)⁻¹ v = [det(zI − A + v C) − det(zI − A)] / det(zI − A)``.
     """
     a = np.real(np.poly(A))
-    b = np.real(np.poly(A - B @ C)) - a          # numerator of C(zI−A)⁻¹B: leading 0
-    c = np.real(np.poly(A - K @ C))              # det(zI − A + K C) = a + numerator of K part
+    b = np.real(np.poly(A - B @ C)) - a  # numerator of C(zI−A)⁻¹B: leading 0
+    c = np.real(np.poly(A - K @ C))  # det(zI − A + K C) = a + numerator of K part
     return a, np.r_[0.0, b[1:]], c
 
 
@@ -110,13 +118,14 @@ def n4sid(data: SubspaceData, n: int) -> PolyModel:
     Raises :class:`ConfigError` if ``n`` exceeds the horizon.
     """
     if not 1 <= n <= data.horizon:
-        raise ConfigError(f"n4sid order {n}: expected 1..{data.horizon} (the horizon); "
-                          f"raise --horizon")
+        raise ConfigError(
+            f"n4sid order {n}: expected 1..{data.horizon} (the horizon); raise --horizon"
+        )
     i = data.horizon
-    X = np.sqrt(data.s[:n])[:, None] * data.Vt[:n]       # states at k = i … i+j−1
+    X = np.sqrt(data.s[:n])[:, None] * data.Vt[:n]  # states at k = i … i+j−1
     j = X.shape[1]
-    uk = data.u[i:i + j]
-    yk = data.y[i:i + j]
+    uk = data.u[i : i + j]
+    yk = data.y[i : i + j]
     X0, X1 = X[:, :-1], X[:, 1:]
     reg = np.vstack([X0, uk[None, :-1]])
     AB, *_ = np.linalg.lstsq(reg.T, X1.T, rcond=None)
@@ -136,8 +145,16 @@ def n4sid(data: SubspaceData, n: int) -> PolyModel:
     except (np.linalg.LinAlgError, ValueError):
         K = np.zeros((n, 1))  # noise-free data (Q, R ≈ 0): the output-error predictor
     a, b, c = ss_to_poly(A, B, C, K)
-    return PolyModel(a=a, b=b, c=c, structure="n4sid", noise_var=R, n_params=3 * n,
-                     ss=(A, B, C, K), info={"horizon": i})
+    return PolyModel(
+        a=a,
+        b=b,
+        c=c,
+        structure="n4sid",
+        noise_var=R,
+        n_params=3 * n,
+        ss=(A, B, C, K),
+        info={"horizon": i},
+    )
 
 
 def ss_pem(data: SubspaceData, n: int) -> PolyModel:
@@ -152,12 +169,26 @@ def ss_pem(data: SubspaceData, n: int) -> PolyModel:
     c0 = _stabilise(start.c)
     from_n4sid = armax(data.u, data.y, n, theta0=np.r_[start.a[1:], start.b[1:], c0[1:]])
     from_hr = armax(data.u, data.y, n)
-    pem, which = ((from_n4sid, "n4sid") if from_n4sid.noise_var <= from_hr.noise_var
-                  else (from_hr, "hannan-rissanen"))
-    canon = PolyModel(a=pem.a, b=pem.b, c=pem.c, structure="ss", noise_var=pem.noise_var,
-                      n_params=3 * n)
-    return PolyModel(a=pem.a, b=pem.b, c=pem.c, structure="ss", noise_var=pem.noise_var,
-                     n_params=3 * n, ss=canon.to_ss(),
-                     info={"start": which, "horizon": data.horizon,
-                           "cost_from_n4sid": from_n4sid.noise_var,
-                           "cost_from_hannan_rissanen": from_hr.noise_var})
+    pem, which = (
+        (from_n4sid, "n4sid")
+        if from_n4sid.noise_var <= from_hr.noise_var
+        else (from_hr, "hannan-rissanen")
+    )
+    canon = PolyModel(
+        a=pem.a, b=pem.b, c=pem.c, structure="ss", noise_var=pem.noise_var, n_params=3 * n
+    )
+    return PolyModel(
+        a=pem.a,
+        b=pem.b,
+        c=pem.c,
+        structure="ss",
+        noise_var=pem.noise_var,
+        n_params=3 * n,
+        ss=canon.to_ss(),
+        info={
+            "start": which,
+            "horizon": data.horizon,
+            "cost_from_n4sid": from_n4sid.noise_var,
+            "cost_from_hannan_rissanen": from_hr.noise_var,
+        },
+    )

@@ -10,8 +10,17 @@ from fusion_svc.wire import CommandFrame
 
 def _cmd(w, u, mode="track"):
     t = time.monotonic()
-    return CommandFrame(src="central", seq=w.next_seq, t_send=t, t_capture=t - 0.03, u_mA=u,
-                        mode=mode, beam_hold=False, ref_mm=700.0, est_mm=700.0)
+    return CommandFrame(
+        src="central",
+        seq=w.next_seq,
+        t_send=t,
+        t_capture=t - 0.03,
+        u_mA=u,
+        mode=mode,
+        beam_hold=False,
+        ref_mm=700.0,
+        est_mm=700.0,
+    )
 
 
 def _wait(pred, timeout=10.0):
@@ -40,8 +49,9 @@ def test_applies_commands_watchdog_closes_valves(fifo_dir, spawn):
     assert _wait(lambda: world.read().outlet_mA == 190.0)
     # silence: the watchdog closes both valves within 250 ms (+ one loop period)
     t_last = time.monotonic()
-    closed = _wait(lambda: (lambda s: s.inlet_mA == 0.0 and s.outlet_mA == 0.0)(world.read()),
-                   timeout=2.0)
+    closed = _wait(
+        lambda: (lambda s: s.inlet_mA == 0.0 and s.outlet_mA == 0.0)(world.read()), timeout=2.0
+    )
     assert closed and time.monotonic() - t_last < 0.25 + 0.2
     proc.terminate()
     assert proc.wait(timeout=10) == 0
@@ -52,6 +62,7 @@ def test_applies_commands_watchdog_closes_valves(fifo_dir, spawn):
 
 def test_garbage_on_command_pipe_is_counted_not_fatal(fifo_dir, spawn):
     import os
+
     proc = spawn("actuator", "--fifo-dir", str(fifo_dir), "--duration", "20")
     w = FifoWriter(fifo_dir / "command")
     assert _wait(lambda: w.send(_cmd(w, 120.0)))
@@ -63,8 +74,12 @@ def test_garbage_on_command_pipe_is_counted_not_fatal(fifo_dir, spawn):
     world = WorldReader(world_path(fifo_dir))
     assert _wait(lambda: world.read().inlet_mA == 130.0)
     assert proc.poll() is None
-    st = _wait(lambda: (lambda d: d if d["garbage_bytes"] > 0 else None)(
-        json.loads((fifo_dir / "status" / "actuator.json").read_text())), timeout=3)
+    st = _wait(
+        lambda: (lambda d: d if d["garbage_bytes"] > 0 else None)(
+            json.loads((fifo_dir / "status" / "actuator.json").read_text())
+        ),
+        timeout=3,
+    )
     assert st is not None
 
 

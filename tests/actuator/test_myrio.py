@@ -30,8 +30,12 @@ def agent():
     session = FakeSession()
     srv = socket.create_server(("127.0.0.1", 0))
     stop = threading.Event()
-    th = threading.Thread(target=serve, args=(NiFpgaOutputs(session), srv),
-                          kwargs={"watchdog_s": 0.2, "should_stop": stop.is_set}, daemon=True)
+    th = threading.Thread(
+        target=serve,
+        args=(NiFpgaOutputs(session), srv),
+        kwargs={"watchdog_s": 0.2, "should_stop": stop.is_set},
+        daemon=True,
+    )
     th.start()
     yield session, srv.getsockname()[1]
     stop.set()
@@ -44,8 +48,10 @@ def test_client_drives_both_outputs_through_the_agent(agent):
     c = MyRioClient("127.0.0.1", port, timeout_s=1.0)
     c.set_valves(ValveCurrents(100.0, 0.0), 0.0)
     assert c.errors == 0
-    assert ("C.AO0", pytest.approx(ma_to_volts(100.0, volts_per_mA=5 / 200, max_volts=5)))\
-        in session.log
+    assert (
+        "C.AO0",
+        pytest.approx(ma_to_volts(100.0, volts_per_mA=5 / 200, max_volts=5)),
+    ) in session.log
     c.close()
     assert session.log[-2:] == [("C.AO0", 0.0), ("C.AO1", 0.0)]
 
@@ -72,6 +78,7 @@ def test_missing_host_and_unreachable_agent():
 
 def test_agent_survives_a_reset_client_and_takes_the_next(agent):
     import struct
+
     session, port = agent
     s = socket.create_connection(("127.0.0.1", port), timeout=1)
     s.sendall(b'{"seq": 1, "ao0_mA": 80, "ao1_mA": 0}\n')

@@ -8,16 +8,20 @@ from fusion_svc.actuator.watchdog import Watchdog
 LIM = ValveLimits(190.0, 150.0)
 
 
-@pytest.mark.parametrize("u,mode,expected", [
-    (120.0, "track", ValveCurrents(120.0, 0.0)),
-    (500.0, "track", ValveCurrents(190.0, 0.0)),
-    (-80.0, "track", ValveCurrents(0.0, 80.0)),
-    (-500.0, "track", ValveCurrents(0.0, 150.0)),
-    (120.0, "hold", CLOSED),
-    (120.0, "vent", ValveCurrents(0.0, 150.0)),
-    (math.nan, "track", CLOSED),
-    (120.0, "bogus", CLOSED),
-], ids=["inlet", "inlet-limit", "outlet", "outlet-limit", "hold", "vent", "nan", "bad-mode"])
+@pytest.mark.parametrize(
+    "u,mode,expected",
+    [
+        (120.0, "track", ValveCurrents(120.0, 0.0)),
+        (500.0, "track", ValveCurrents(190.0, 0.0)),
+        (-80.0, "track", ValveCurrents(0.0, 80.0)),
+        (-500.0, "track", ValveCurrents(0.0, 150.0)),
+        (120.0, "hold", CLOSED),
+        (120.0, "vent", ValveCurrents(0.0, 150.0)),
+        (math.nan, "track", CLOSED),
+        (120.0, "bogus", CLOSED),
+    ],
+    ids=["inlet", "inlet-limit", "outlet", "outlet-limit", "hold", "vent", "nan", "bad-mode"],
+)
 def test_map_command(u, mode, expected):
     assert map_command(u, mode, LIM) == expected
 

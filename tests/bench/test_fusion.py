@@ -21,8 +21,15 @@ TRACKS = bench.DEFAULT_TRACKS
 def test_score_method_metrics():
     frames = scenarios.simulate_frames(SHORT, seed=3)
     r = scoring.score_method("bar-shalom-campo", SHORT, frames)
-    assert set(r) == {"rmse_mm", "nees_mean", "nees_in_bounds", "nees_below", "nees_above",
-                      "fused_std_mm", "max_step_mm"}
+    assert set(r) == {
+        "rmse_mm",
+        "nees_mean",
+        "nees_in_bounds",
+        "nees_below",
+        "nees_above",
+        "fused_std_mm",
+        "max_step_mm",
+    }
     assert 0.2 < r["rmse_mm"] < 3.0 and 0.0 <= r["nees_in_bounds"] <= 1.0
     assert r["nees_in_bounds"] + r["nees_below"] + r["nees_above"] == pytest.approx(1.0)
 
@@ -35,17 +42,47 @@ def _parse(*argv: str) -> argparse.Namespace:
 
 def test_bench_json_shape(tmp_path, monkeypatch):
     quick = bench.run_bench
-    monkeypatch.setattr(bench, "run_bench", lambda seed, mc_runs, disagreement_runs: quick(
-        seed=seed, scenarios=(SHORT,), matched=False, disagreement_runs=disagreement_runs,
-        quiet_s=10.0, quiet_runs=1, mc_runs=mc_runs))
+    monkeypatch.setattr(
+        bench,
+        "run_bench",
+        lambda seed, mc_runs, disagreement_runs: quick(
+            seed=seed,
+            scenarios=(SHORT,),
+            matched=False,
+            disagreement_runs=disagreement_runs,
+            quiet_s=10.0,
+            quiet_runs=1,
+            mc_runs=mc_runs,
+        ),
+    )
     out = tmp_path / "fusion.json"
     absent = str(tmp_path / "absent")
     page = tmp_path / "results" / "fusion.md"
-    assert bench.run(_parse("--json", str(out), "--seed", "7", "--tracks", absent, "--mc-runs",
-                            "2", "--bias-runs", "1", "--ident", absent, "--static", absent,
-                            "--markdown", str(page))) == 0
+    assert (
+        bench.run(
+            _parse(
+                "--json",
+                str(out),
+                "--seed",
+                "7",
+                "--tracks",
+                absent,
+                "--mc-runs",
+                "2",
+                "--bias-runs",
+                "1",
+                "--ident",
+                absent,
+                "--static",
+                absent,
+                "--markdown",
+                str(page),
+            )
+        )
+        == 0
+    )
     doc = json.loads(out.read_text())
-    text = page.read_text()        # the results page, generated from the same document
+    text = page.read_text()  # the results page, generated from the same document
     assert "### short" in text and f"| {doc['default']} | " in text
     assert f"{doc['scenarios']['short']['adaptive']['rmse_mm']:.4g}" in text
     again = tmp_path / "again.md"  # and again from the JSON alone, without running anything
@@ -72,7 +109,7 @@ def test_bench_json_shape(tmp_path, monkeypatch):
             assert {"delay_median_s", "delay_p90_s", "within_0_5_s"} <= set(row[s])
         assert "false_episodes_per_min" in row and "false_episodes_in_motion_runs" in row
     assert {"cusum", "window"} <= set(dis["oracle"]["xbox360"])
-    for s in ("xbox360", "kinect_v2"):   # one bias run per camera: scored, or held at onset
+    for s in ("xbox360", "kinect_v2"):  # one bias run per camera: scored, or held at onset
         out = dis["bias_outcome"][s]
         assert sum(out["ended_with"].values()) + out["up_at_onset"] == 1
 
@@ -81,10 +118,14 @@ def test_monte_carlo_pools_the_runs():
     runs = [(SHORT, scenarios.simulate_frames(SHORT, seed=s)) for s in (3, 4)]
     one = [scoring.score_method("adaptive", sc, fr) for sc, fr in runs]
     both = scoring.score_runs("adaptive", runs)
-    assert both["rmse_mm"] == pytest.approx(np.sqrt(np.mean([r["rmse_mm"] ** 2 for r in one])),
-                                            rel=0.02)
-    assert min(r["nees_in_bounds"] for r in one) <= both["nees_in_bounds"] <= max(
-        r["nees_in_bounds"] for r in one)
+    assert both["rmse_mm"] == pytest.approx(
+        np.sqrt(np.mean([r["rmse_mm"] ** 2 for r in one])), rel=0.02
+    )
+    assert (
+        min(r["nees_in_bounds"] for r in one)
+        <= both["nees_in_bounds"]
+        <= max(r["nees_in_bounds"] for r in one)
+    )
 
 
 def test_real_tracks_replay():
@@ -105,7 +146,7 @@ def test_real_tracks_replay():
 def test_a_static_head_makes_any_steady_filter_cautious(q):
     r = bench.static_truth_nees(q)
     assert r["actual_dd"] < r["P_dd"] and r["actual_vv"] < 0.5 * r["P_vv"]
-    assert r["nees_mean"] == pytest.approx(1.0, abs=0.05)      # not 2, whatever q
+    assert r["nees_mean"] == pytest.approx(1.0, abs=0.05)  # not 2, whatever q
     assert 0.90 < r["nees_in_bounds"] < 0.95 and r["nees_below"] > 0.05
 
 
@@ -139,8 +180,9 @@ def test_the_published_model_does_not_predict_the_real_heads_motion():
     res = bench.command_model_check(ident)
     assert set(res["runs"]) == {"fgwn", "sawtooth", "sawtooth_val"}
     corr = {name: [r["correlation"] for r in rows] for name, rows in res["runs"].items()}
-    ratio = {name: [r["std_ratio_model_vs_measured"] for r in rows]
-             for name, rows in res["runs"].items()}
-    assert max(corr["fgwn"]) < 0.0 and min(ratio["fgwn"]) > 3.0     # the wrong way, 3× too big
-    assert max(map(abs, corr["sawtooth_val"])) < 0.1                # nothing
+    ratio = {
+        name: [r["std_ratio_model_vs_measured"] for r in rows] for name, rows in res["runs"].items()
+    }
+    assert max(corr["fgwn"]) < 0.0 and min(ratio["fgwn"]) > 3.0  # the wrong way, 3× too big
+    assert max(map(abs, corr["sawtooth_val"])) < 0.1  # nothing
     assert max(corr["sawtooth"]) < 0.6 and max(ratio["sawtooth"]) < 0.6

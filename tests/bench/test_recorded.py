@@ -15,7 +15,7 @@ from fusion_svc.bench.scenarios import TS, Scenario, simulate_frames, static_tru
 from fusion_svc.errors import ConfigError
 from fusion_svc.wire import pack_map, to_json_dict
 
-T0 = 5000.0      # monotonic seconds of the recording's first capture
+T0 = 5000.0  # monotonic seconds of the recording's first capture
 
 
 def _write(path, frames, *, world=True, garbage=False):
@@ -23,8 +23,15 @@ def _write(path, frames, *, world=True, garbage=False):
         if world:
             for k in range(int(16.0 / TS)):
                 t = k * TS
-                f.write(pack_map({"pipe": "world", "t_rx": T0 + t, "frame": {
-                    "t": T0 + t, "depth_mm": 700.0 + 0.3 * t, "u_cmd_mA": 0.0}}))
+                f.write(
+                    pack_map(
+                        {
+                            "pipe": "world",
+                            "t_rx": T0 + t,
+                            "frame": {"t": T0 + t, "depth_mm": 700.0 + 0.3 * t, "u_cmd_mA": 0.0},
+                        }
+                    )
+                )
         for fr in frames:
             m = to_json_dict(fr)
             m["t_send"] += T0
@@ -59,8 +66,9 @@ def test_a_recording_scores_like_the_same_run_in_the_bench(tmp_path):
     # scored from 5 s on, the filters having seen every frame from the start: not a cold start
     late = score_recording(path, methods=("adaptive",), skip_s=5.0)
     warm = scoring.score_runs("adaptive", [(rsc, rframes)], score_from=5.0)
-    cold = scoring.score_runs("adaptive", [(rsc, [f for f in rframes if f.t_send >= 5.0])],
-                            score_from=5.0)
+    cold = scoring.score_runs(
+        "adaptive", [(rsc, [f for f in rframes if f.t_send >= 5.0])], score_from=5.0
+    )
     assert late["scored_from_s"] == 5.0 and late["track_frames"] == res["track_frames"]
     assert late["methods"]["adaptive"]["rmse_mm"] == pytest.approx(warm["rmse_mm"], abs=1e-5)
     assert abs(warm["rmse_mm"] - cold["rmse_mm"]) > 1e-4
@@ -68,6 +76,7 @@ def test_a_recording_scores_like_the_same_run_in_the_bench(tmp_path):
 
 def test_a_variant_is_scored_beside_the_methods(tmp_path):
     from fusion_svc.central.fusion.adaptive import ImmParams
+
     sc = Scenario("s", _drift, duration_s=10.0)
     frames = simulate_frames(sc, seed=6)
     path = tmp_path / "run.msgpack"
@@ -83,6 +92,7 @@ def test_a_variant_is_scored_beside_the_methods(tmp_path):
 
 def test_a_recording_with_no_fused_estimate_is_not_scored(tmp_path):
     from dataclasses import replace
+
     frames = simulate_frames(Scenario("d", _drift, duration_s=10.0), seed=7)
     _write(tmp_path / "lost.msgpack", [replace(f, state="lost") for f in frames])
     res = score_recording(tmp_path / "lost.msgpack", methods=("adaptive",))
@@ -105,26 +115,44 @@ def test_the_bench_command_scores_a_recording(tmp_path, monkeypatch):
     frames = simulate_frames(Scenario("d", _drift, duration_s=10.0), seed=6)
     rec = tmp_path / "run.msgpack"
     _write(rec, frames)
-    monkeypatch.setattr(bench, "run_bench",
-                        lambda seed, mc_runs, disagreement_runs: {"scenarios": {}})
+    monkeypatch.setattr(
+        bench, "run_bench", lambda seed, mc_runs, disagreement_runs: {"scenarios": {}}
+    )
     out = tmp_path / "b.json"
     p = argparse.ArgumentParser()
     bench.add_arguments(p)
     absent = str(tmp_path / "absent")
-    args = p.parse_args(["--json", str(out), "--seed", "1", "--mc-runs", "1", "--bias-runs", "1",
-                         "--tracks", absent, "--ident", absent, "--static", absent,
-                         "--recording", str(rec)])
+    args = p.parse_args(
+        [
+            "--json",
+            str(out),
+            "--seed",
+            "1",
+            "--mc-runs",
+            "1",
+            "--bias-runs",
+            "1",
+            "--tracks",
+            absent,
+            "--ident",
+            absent,
+            "--static",
+            absent,
+            "--recording",
+            str(rec),
+        ]
+    )
     assert bench.run(args) == 0
     doc = json.loads(out.read_text())
     (row,) = doc["recorded"]
     assert set(row) == {"all", "from_30_s"}
     assert np.isfinite(row["all"]["methods"]["adaptive"]["nees_mean"])
     assert row["from_30_s"]["methods"] == "not scored: 10.0 s recorded, less than 35 s"
-    monkeypatch.setattr(bench, "run_bench", None)     # refused before the bench runs
+    monkeypatch.setattr(bench, "run_bench", None)  # refused before the bench runs
     args.recording = [tmp_path / "missing.msgpack"]
     with pytest.raises(ConfigError, match="cannot open"):
         bench.run(args)
-    _write(tmp_path / "real.msgpack", frames, world=False)   # a real testbed's: no truth
+    _write(tmp_path / "real.msgpack", frames, world=False)  # a real testbed's: no truth
     args.recording = [tmp_path / "real.msgpack"]
     with pytest.raises(ConfigError, match="no 'world' records"):
         bench.run(args)
@@ -133,14 +161,30 @@ def test_the_bench_command_scores_a_recording(tmp_path, monkeypatch):
 def test_the_tick_bench_times_central_on_a_recording(tmp_path):
     """``bench tick``: every tick of the recording timed, per method, through central's core."""
     from fusion_svc.bench import tick
+
     frames = simulate_frames(Scenario("d", _drift, duration_s=6.0), seed=8)
     rec = tmp_path / "run.msgpack"
     _write(rec, frames)
     out = tmp_path / "tick.json"
     p = argparse.ArgumentParser()
     tick.add_arguments(p)
-    assert tick.run(p.parse_args(["--recording", str(rec), "--json", str(out),
-                                  "--methods", "naive,adaptive", "--repeats", "2"])) == 0
+    assert (
+        tick.run(
+            p.parse_args(
+                [
+                    "--recording",
+                    str(rec),
+                    "--json",
+                    str(out),
+                    "--methods",
+                    "naive,adaptive",
+                    "--repeats",
+                    "2",
+                ]
+            )
+        )
+        == 0
+    )
     doc = json.loads(out.read_text())
     ticks = 2 * int(np.ceil(doc["duration_s"] / doc["ts_s"]))
     for m in ("naive", "adaptive"):

@@ -21,8 +21,9 @@ def test_frames_arrive_out_of_capture_order_across_cameras():
 
 
 def test_dropout_restarts_the_tracker():
-    sc = scenarios.Scenario("d", scenarios.static_truth, duration_s=8.0,
-                            dropout=("kinect_v2", 3.0, 5.0))
+    sc = scenarios.Scenario(
+        "d", scenarios.static_truth, duration_s=8.0, dropout=("kinect_v2", 3.0, 5.0)
+    )
     v2 = [f for f in scenarios.simulate_frames(sc, seed=2) if f.sensor == "kinect_v2"]
     assert not any(3.0 <= f.t_capture < 5.0 for f in v2)
     first_after = next(f for f in v2 if f.t_capture >= 5.0)
@@ -34,7 +35,7 @@ def test_closed_loop_raise_is_the_plant_under_the_published_lqg():
     d = r.depths
     assert d[0] == pytest.approx(700.0) and len(d) == int(30.0 / TS) + 2
     k10 = int(10.0 / TS)
-    assert np.all(d[:k10 + 1] == d[0])                   # at rest until the reference moves
+    assert np.all(d[: k10 + 1] == d[0])  # at rest until the reference moves
     t = np.arange(len(d)) * TS
     # the bladder's own speed: it reaches the new depth in ~6 s, overshoots ~3 mm, and the
     # rate stays well below the 2 s minimum-jerk step's 9.4 mm/s
@@ -60,12 +61,12 @@ def test_scenarios_have_unique_names():
 def test_recorded_errors_replace_the_white_noise_and_outliers_are_gated():
     sc = scenarios.Scenario("s", scenarios.static_truth, duration_s=3.0)
     errs = np.zeros(50)
-    errs[20] = 60.0   # far beyond 5σ of the tracker's prediction
+    errs[20] = 60.0  # far beyond 5σ of the tracker's prediction
     frames = scenarios.simulate_frames(sc, seed=3, noise_seq={"xbox360": errs})
     xb = [f for f in frames if f.sensor == "xbox360"]
-    assert len(xb) == 50                           # the series ran out: the sensor stops
+    assert len(xb) == 50  # the series ran out: the sensor stops
     assert [f.z - 700.0 for f in xb] == pytest.approx(list(errs))
-    assert xb[20].K is None and abs(xb[20].x[0] - 700.0) < 0.5   # left out, not applied
+    assert xb[20].K is None and abs(xb[20].x[0] - 700.0) < 0.5  # left out, not applied
     assert all(f.K is not None for f in xb[1:20] + xb[21:])
     v2 = [f for f in frames if f.sensor == "kinect_v2"]
-    assert len(v2) > 80 and np.std([f.z for f in v2]) > 1.0   # the other camera: white noise
+    assert len(v2) > 80 and np.std([f.z for f in v2]) > 1.0  # the other camera: white noise

@@ -27,8 +27,7 @@ def test_chi2_learns_the_scale_flags_a_bias_and_holds_it():
     rng = np.random.default_rng(1)
     t = Chi2TrackTest(alpha=1e-4, min_history=100, guard=40, release=10)
     T = np.diag([9.0, 36.0])  # declared; the real spread is 1 mm and 2 mm/s: 9× too large
-    quiet = [t.update(*_xy(rng.normal(0, 1.0), rng.normal(0, 2.0)), T).flagged
-             for _ in range(400)]
+    quiet = [t.update(*_xy(rng.normal(0, 1.0), rng.normal(0, 2.0)), T).flagged for _ in range(400)]
     episodes = sum(1 for a, b in zip([False] + quiet, quiet, strict=False) if b and not a)
     assert episodes <= 1  # alpha = 1e-4 per tick; each episode held by the hysteresis
     assert t.scale == pytest.approx(1 / 9, rel=0.25)

@@ -13,8 +13,16 @@ from fusion_svc.errors import ConfigError
 def _args(tmp_path, **kw):
     p = argparse.ArgumentParser()
     tracker.add_arguments(p)
-    argv = ["--json", str(tmp_path / "out.json"), "--frames", "10", "--naive-frames", "2",
-            "--sequences", "static"]
+    argv = [
+        "--json",
+        str(tmp_path / "out.json"),
+        "--frames",
+        "10",
+        "--naive-frames",
+        "2",
+        "--sequences",
+        "static",
+    ]
     for k, v in kw.items():
         argv += [f"--{k.replace('_', '-')}", str(v)]
     return p.parse_args(argv)
@@ -37,16 +45,27 @@ def test_json_has_the_issue_shape(tmp_path):
 def test_mode_configs():
     cfg = Config()
     naive, roi = tracker.mode_config("naive", cfg)
-    assert (naive.tracker.downsample, naive.tracker.scale_factor, naive.tracker.min_neighbors,
-            naive.tracker.min_face_px, roi) == (1.0, 1.1, 2, 30, False)
+    assert (
+        naive.tracker.downsample,
+        naive.tracker.scale_factor,
+        naive.tracker.min_neighbors,
+        naive.tracker.min_face_px,
+        roi,
+    ) == (1.0, 1.1, 2, 30, False)
     assert tracker.mode_config("roi", cfg) == (cfg, True)
     assert tracker.iou((0, 0, 10, 10), (5, 0, 10, 10)) == pytest.approx(1 / 3)
 
 
-@pytest.mark.parametrize("kw, match", [
-    ({"sensors": "kinect_v3"}, "--sensors"), ({"sequences": "dark"}, "--sequences"),
-    ({"backends": "tpu"}, "--backends"), ({"frames": 3}, "--frames")],
-    ids=["sensor", "sequence", "backend", "frames"])
+@pytest.mark.parametrize(
+    "kw, match",
+    [
+        ({"sensors": "kinect_v3"}, "--sensors"),
+        ({"sequences": "dark"}, "--sequences"),
+        ({"backends": "tpu"}, "--backends"),
+        ({"frames": 3}, "--frames"),
+    ],
+    ids=["sensor", "sequence", "backend", "frames"],
+)
 def test_bad_arguments(tmp_path, kw, match):
     with pytest.raises(ConfigError, match=match):
         tracker.run(_args(tmp_path, **kw))

@@ -9,13 +9,34 @@ import pytest
 from fusion_svc.wire import TrackFrame
 
 
-def _make(sensor: str = "kinect_v2", t: float = 100.0, x=(700.0, 0.0),
-          P=((4.0, 0.0), (0.0, 1.0)), *, z: float | None = 700.0, R: float = 60.0,
-          K=(0.1, 0.2), state: str = "tracking", seq: int = 0) -> TrackFrame:
-    return TrackFrame(src=f"tracker.{sensor}", seq=seq, t_send=t + 0.01, sensor=sensor,
-                      t_capture=t, x=tuple(x), P=tuple(tuple(r) for r in P), z=z, R=R,
-                      K=None if K is None else tuple(K), state=state, face=(10, 10, 50, 50),
-                      fps=30.0, detector="cpu")
+def _make(
+    sensor: str = "kinect_v2",
+    t: float = 100.0,
+    x=(700.0, 0.0),
+    P=((4.0, 0.0), (0.0, 1.0)),
+    *,
+    z: float | None = 700.0,
+    R: float = 60.0,
+    K=(0.1, 0.2),
+    state: str = "tracking",
+    seq: int = 0,
+) -> TrackFrame:
+    return TrackFrame(
+        src=f"tracker.{sensor}",
+        seq=seq,
+        t_send=t + 0.01,
+        sensor=sensor,
+        t_capture=t,
+        x=tuple(x),
+        P=tuple(tuple(r) for r in P),
+        z=z,
+        R=R,
+        K=None if K is None else tuple(K),
+        state=state,
+        face=(10, 10, 50, 50),
+        fps=30.0,
+        detector="cpu",
+    )
 
 
 @pytest.fixture

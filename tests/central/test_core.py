@@ -13,9 +13,13 @@ from fusion_svc.central.gate.health import SafetyMonitor
 
 
 def _core(ref=None, disagreement=None):
-    return CentralCore(fuser=NaiveFuser(sigma_a2=2000.0), safety=SafetyMonitor(timeout_s=0.5),
-                       lqg=LQGController(), reference=Reference(ref),
-                       disagreement=disagreement or CusumDisagreement())
+    return CentralCore(
+        fuser=NaiveFuser(sigma_a2=2000.0),
+        safety=SafetyMonitor(timeout_s=0.5),
+        lqg=LQGController(),
+        reference=Reference(ref),
+        disagreement=disagreement or CusumDisagreement(),
+    )
 
 
 def test_hold_before_any_frame():
@@ -61,11 +65,12 @@ def test_disagreeing_cameras_set_beam_hold(track):
 
 def test_the_window_test_holds_the_beam_without_naming_a_camera(track):
     from fusion_svc.central.gate.window import WindowDisagreement
+
     c = _core(disagreement=WindowDisagreement(window_s=1.0, level_mm=4.0))
     P = ((6.4, 10.9), (10.9, 38.1))
     c.add(track("xbox360", 9.99, (700.0, 0.0), P, z=700.0, R=70.0, seq=0))
     c.add(track("kinect_v2", 9.99, (700.0, 0.0), P, z=700.0, seq=0))
-    t = c.tick(10.0)         # the window is not full: not compared yet, so held
+    t = c.tick(10.0)  # the window is not full: not compared yet, so held
     assert t.beam_hold and "not compared yet" in t.reason
     assert c.last_disagreement is None and c.last_cross is None
     for k in range(1, 40):
@@ -74,9 +79,8 @@ def test_the_window_test_holds_the_beam_without_naming_a_camera(track):
         c.add(track("kinect_v2", t0 - 0.01, (706.0, 0.0), P, z=706.0, seq=k))
         t = c.tick(t0)
     assert t.mode == "track" and t.beam_hold
-    assert "kinect_v2 − xbox360 ≈ +6.0 mm, window mean difference, mm: 6.0 (limit 4.0)" \
-        in t.reason
-    assert c.shifted.name is None            # no camera named: both stay in the fusion
+    assert "kinect_v2 − xbox360 ≈ +6.0 mm, window mean difference, mm: 6.0 (limit 4.0)" in t.reason
+    assert c.shifted.name is None  # no camera named: both stay in the fusion
 
 
 class _Blames:
@@ -96,10 +100,10 @@ class _Blames:
 
     def update(self, t):
         from fusion_svc.central.gate.base import Disagreement
+
         self.n += 1
         on = self.after < self.n <= self.until
-        return Disagreement(3.0, 10.0, on, 5.0, 12.0 if on else 0.0,
-                            self.suspect if on else None)
+        return Disagreement(3.0, 10.0, on, 5.0, 12.0 if on else 0.0, self.suspect if on else None)
 
 
 def _ticks(c, track, n):
@@ -124,7 +128,7 @@ def test_a_named_camera_leaves_the_fusion_while_flagged(track):
 def test_the_shifted_camera_alone_is_not_trusted(track):
     c = _core(disagreement=_Blames("xbox360", after=0))
     assert _ticks(c, track, 1)[0].estimate.sensors == ("kinect_v2",)
-    c.add(track("xbox360", 10.59, (705.0, 0.0), seq=1))     # kinect_v2 falls silent
+    c.add(track("xbox360", 10.59, (705.0, 0.0), seq=1))  # kinect_v2 falls silent
     t = c.tick(10.6)
     assert (t.mode, t.beam_hold, t.u_mA) == ("hold", True, 0.0)
     assert "no trusted sensor: xbox360 was found shifted" in t.reason
@@ -141,10 +145,10 @@ def test_agreement_before_an_outage_of_both_cameras_does_not_count_after_it(trac
     """The named camera must be seen agreeing for ``clear_s`` after the cameras come back:
     the time they agreed before both fell silent does not count."""
     c = _core(disagreement=_Blames("xbox360", after=0, until=1))
-    ticks = _ticks(c, track, 80)            # named at once, then quiet for 3.8 s
+    ticks = _ticks(c, track, 80)  # named at once, then quiet for 3.8 s
     assert ticks[-1].estimate.sensors == ("kinect_v2",)
     t_last = 10.0 + 0.048 * 79
-    assert c.tick(t_last + 3.0).mode == "hold"       # both silent for 3 s
+    assert c.tick(t_last + 3.0).mode == "hold"  # both silent for 3 s
     back = []
     for k in range(3):
         t0 = t_last + 3.5 + 0.048 * k

@@ -23,9 +23,21 @@ def central(tmp_path):
     procs: list[subprocess.Popen] = []
 
     def start(*extra: str) -> subprocess.Popen:
-        p = subprocess.Popen([sys.executable, "-m", "fusion_svc", "central", "--fifo-dir",
-                              str(tmp_path), "--duration", str(DURATION_S), *extra],
-                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        p = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "fusion_svc",
+                "central",
+                "--fifo-dir",
+                str(tmp_path),
+                "--duration",
+                str(DURATION_S),
+                *extra,
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+        )
         procs.append(p)
         return p
 
@@ -41,16 +53,27 @@ def central(tmp_path):
 
 
 def _frame(w: FifoWriter, sensor: str, now: float, d: float) -> TrackFrame:
-    return TrackFrame(src=f"tracker.{sensor}", seq=w.next_seq, t_send=now, sensor=sensor,
-                      t_capture=now - 0.02, x=(d, 0.0), P=((6.4, 10.9), (10.9, 38.1)), z=d,
-                      R=60.0, K=(0.107, 0.182), state="tracking", face=(100, 100, 80, 80),
-                      fps=30.0, detector="cpu")
+    return TrackFrame(
+        src=f"tracker.{sensor}",
+        seq=w.next_seq,
+        t_send=now,
+        sensor=sensor,
+        t_capture=now - 0.02,
+        x=(d, 0.0),
+        P=((6.4, 10.9), (10.9, 38.1)),
+        z=d,
+        R=60.0,
+        K=(0.107, 0.182),
+        state="tracking",
+        face=(100, 100, 80, 80),
+        fps=30.0,
+        detector="cpu",
+    )
 
 
 def test_central_commands_at_ts_tracks_then_holds(tmp_path, central):
     cmd = FifoReader(tmp_path / "command")
-    writers = {s: FifoWriter(tmp_path / f"track.{s}", tap=False)
-               for s in ("xbox360", "kinect_v2")}
+    writers = {s: FifoWriter(tmp_path / f"track.{s}", tap=False) for s in ("xbox360", "kinect_v2")}
     proc = central()
     got: list[tuple[float, CommandFrame]] = []
     t_first = None
@@ -87,7 +110,7 @@ def test_central_commands_at_ts_tracks_then_holds(tmp_path, central):
     # the default (adaptive) filter starts at the first camera's track and converges to the
     # two cameras' mean; the reference is the first fused depth, then held
     assert all(700.0 - 1e-6 <= f.est_mm <= 701.0 + 1e-6 for f in fed)
-    assert all(f.est_mm == pytest.approx(700.5, abs=0.2) for f in fed[len(fed) // 2:])
+    assert all(f.est_mm == pytest.approx(700.5, abs=0.2) for f in fed[len(fed) // 2 :])
     assert all(f.ref_mm == pytest.approx(fed[0].ref_mm) for f in fed)
     assert fed[0].ref_mm == pytest.approx(700.5, abs=0.5)
     assert all(f.t_capture < f.t_send for f in fed)
@@ -111,6 +134,7 @@ def test_status_fields_are_built_only_when_the_file_is_due(tmp_path, monkeypatch
     status period, not on every wake-up of the loop."""
     from fusion_svc.central import loop
     from fusion_svc.config import load_config
+
     cfg = load_config(None)
     core = loop.build_core(cfg)
     lp = loop._Loop(core, cfg, str(tmp_path))
@@ -119,13 +143,13 @@ def test_status_fields_are_built_only_when_the_file_is_due(tmp_path, monkeypatch
     monkeypatch.setattr(core.fuser, "diagnostics", lambda: built.append(1) or diagnostics())
     try:
         t0 = time.monotonic()
-        lp.write_status(t0)                             # the first write is due
-        for k in range(1, 24):                          # 23 wake-ups within the period
+        lp.write_status(t0)  # the first write is due
+        for k in range(1, 24):  # 23 wake-ups within the period
             lp.write_status(t0 + 0.04 * k)
         assert len(built) == 1
-        lp.write_status(t0 + 1.01)                      # the next period
+        lp.write_status(t0 + 1.01)  # the next period
         assert len(built) == 2
-        lp.write_status(t0 + 1.02, force=True)          # forced (stop): always
+        lp.write_status(t0 + 1.02, force=True)  # forced (stop): always
         assert len(built) == 3
         assert read_status(tmp_path)["central"]["noise_R_mm2"] == {}
     finally:

@@ -27,10 +27,23 @@ def _pids(fifo_dir):
 
 
 def test_kill_9_tracker_restarts_alone_loop_keeps_commanding(fifo_dir, tmp_path):
-    up = subprocess.Popen([sys.executable, "-m", "fusion_svc", "up", "--sim", "--quiet",
-                           "--fifo-dir", str(fifo_dir), "--duration", "40",
-                           "--log-dir", str(tmp_path / "logs")],
-                          stdin=subprocess.DEVNULL)
+    up = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "fusion_svc",
+            "up",
+            "--sim",
+            "--quiet",
+            "--fifo-dir",
+            str(fifo_dir),
+            "--duration",
+            "40",
+            "--log-dir",
+            str(tmp_path / "logs"),
+        ],
+        stdin=subprocess.DEVNULL,
+    )
     try:
         deadline = time.monotonic() + 30
         while not (fifo_dir / "tap" / "command").exists() and time.monotonic() < deadline:
@@ -61,8 +74,9 @@ def test_kill_9_tracker_restarts_alone_loop_keeps_commanding(fifo_dir, tmp_path)
         assert killed is not None, "the set never got going (no commands / no v2 frames)"
         gap_ms = float(np.diff([c["t_send"] for _, c in commands]).max()) * 1000
         print(f"\nkill -9 -> back after {back_after} s; largest command gap {gap_ms:.0f} ms")
-        assert back_after is not None and back_after < 2.0, \
+        assert back_after is not None and back_after < 2.0, (
             f"tracker.xbox360 not back within 2 s (after {back_after})"
+        )
         after = _pids(fifo_dir)
         for name in ("actuator", "central", "tracker.kinect_v2"):
             assert after[name] == before[name], f"{name} was restarted too"

@@ -51,8 +51,10 @@ def test_opencl_refused_without_a_device(monkeypatch):
 @pytest.mark.parametrize("sensor", SENSORS)
 def test_opencl_finds_the_same_faces_as_cpu(sensor):
     if not opencl_info().available:
-        pytest.skip("no OpenCL device visible to OpenCV (install pocl-opencl-icd and set "
-                    "OPENCV_OPENCL_DEVICE=:CPU:)")
+        pytest.skip(
+            "no OpenCL device visible to OpenCV (install pocl-opencl-icd and set "
+            "OPENCV_OPENCL_DEVICE=:CPU:)"
+        )
     cam = SimCamera(sensor, CFG.tracker.sensors[sensor], CFG.sim)
     cpu = FaceDetector(CFG.tracker, CFG.tracker.sensors[sensor], backend=make_backend("cpu"))
     ocl = FaceDetector(CFG.tracker, CFG.tracker.sensors[sensor], backend=make_backend("opencl"))

@@ -12,20 +12,26 @@ from fusion_svc.local_tracker.capture import RGBDFrame, open_source
 CFG = Config()
 
 
-@pytest.mark.parametrize("spec, match", [
-    ("webcam", "unknown source .webcam.*valid: sim, sim:SEQUENCE, freenect"),
-    ("replay", "replay needs a path"),
-    ("depth-log:", "depth-log needs a path"),
-    ("sim:", "empty argument"), ("freenect:x", "freenect takes no argument"),
-], ids=["unknown", "replay-no-path", "log-no-path", "sim-empty", "freenect-arg"])
+@pytest.mark.parametrize(
+    "spec, match",
+    [
+        ("webcam", "unknown source .webcam.*valid: sim, sim:SEQUENCE, freenect"),
+        ("replay", "replay needs a path"),
+        ("depth-log:", "depth-log needs a path"),
+        ("sim:", "empty argument"),
+        ("freenect:x", "freenect takes no argument"),
+    ],
+    ids=["unknown", "replay-no-path", "log-no-path", "sim-empty", "freenect-arg"],
+)
 def test_bad_specs_are_config_errors(spec, match, tmp_path):
     with pytest.raises(ConfigError, match=match):
         open_source(spec, sensor="xbox360", config=CFG, fifo_dir=tmp_path)
 
 
 def test_missing_source_module_names_the_source(monkeypatch, tmp_path):
-    monkeypatch.setitem(capture.SOURCES, "replay",
-                        ("fusion_svc.local_tracker.capture_does_not_exist", "required"))
+    monkeypatch.setitem(
+        capture.SOURCES, "replay", ("fusion_svc.local_tracker.capture_does_not_exist", "required")
+    )
     with pytest.raises(ConfigError, match="'replay' source is not available"):
         open_source("replay:/x", sensor="xbox360", config=CFG, fifo_dir=tmp_path)
 

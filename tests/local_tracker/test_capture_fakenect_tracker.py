@@ -33,8 +33,10 @@ def _need_fakenect() -> str:
     exe = shutil.which("fakenect")
     if exe is None:
         pytest.skip("libfreenect's fakenect is not installed (Debian libfreenect-bin)")
-    if subprocess.run([sys.executable, "-c", "import freenect"],
-                      capture_output=True).returncode != 0:
+    if (
+        subprocess.run([sys.executable, "-c", "import freenect"], capture_output=True).returncode
+        != 0
+    ):
         pytest.skip("the 'freenect' binding is not installed (pip install 'fusion-svc[kinect]')")
     return exe
 
@@ -43,17 +45,34 @@ def test_tracker_under_fakenect_tracks_the_dump_truth(tmp_path: Path) -> None:
     exe = _need_fakenect()
     dump_dir = tmp_path / "dump"
     # a slow 2 mm sine: the head breathing on the bladder
-    write_fakenect_dump(dump_dir, sim_frame_source(Config(), amplitude_mm=2.0, period_s=6.0),
-                        seconds=DUMP_S)
+    write_fakenect_dump(
+        dump_dir, sim_frame_source(Config(), amplitude_mm=2.0, period_s=6.0), seconds=DUMP_S
+    )
     fifo = ensure_dir(tmp_path / "fifo")
     frames = []
     with FifoReader(pipe_path(fifo, "track.xbox360")) as reader:
         proc = subprocess.Popen(
-            [exe, str(dump_dir), sys.executable, "-m", "fusion_svc", "tracker", "--sensor",
-             "xbox360", "--source", "freenect", "--fifo-dir", str(fifo), "--duration",
-             str(RUN_S)],
-            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-            env=_ENV)
+            [
+                exe,
+                str(dump_dir),
+                sys.executable,
+                "-m",
+                "fusion_svc",
+                "tracker",
+                "--sensor",
+                "xbox360",
+                "--source",
+                "freenect",
+                "--fifo-dir",
+                str(fifo),
+                "--duration",
+                str(RUN_S),
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            env=_ENV,
+        )
         try:
             deadline = time.monotonic() + RUN_S + 20
             while proc.poll() is None and time.monotonic() < deadline:

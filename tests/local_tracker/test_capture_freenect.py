@@ -110,20 +110,25 @@ def test_registered_mode_passes_mm_through() -> None:
     src.close()
 
 
-@pytest.mark.parametrize("formats, fakenect, expected", [
-    (("DEPTH_11BIT", "DEPTH_REGISTERED", "DEPTH_MM"), False, "registered"),
-    (("DEPTH_11BIT", "DEPTH_MM"), False, "mm"),
-    (("DEPTH_11BIT",), False, "raw11"),
-    (("DEPTH_11BIT", "DEPTH_REGISTERED", "DEPTH_MM"), True, "raw11"),
-], ids=["registered", "mm", "raw-only", "fakenect"])
+@pytest.mark.parametrize(
+    "formats, fakenect, expected",
+    [
+        (("DEPTH_11BIT", "DEPTH_REGISTERED", "DEPTH_MM"), False, "registered"),
+        (("DEPTH_11BIT", "DEPTH_MM"), False, "mm"),
+        (("DEPTH_11BIT",), False, "raw11"),
+        (("DEPTH_11BIT", "DEPTH_REGISTERED", "DEPTH_MM"), True, "raw11"),
+    ],
+    ids=["registered", "mm", "raw-only", "fakenect"],
+)
 def test_depth_mode_selection(formats, fakenect: bool, expected: str) -> None:
     b = SimpleNamespace(**{f: i for i, f in enumerate(formats)})
     assert cf.select_depth_mode(b, fakenect=fakenect) == expected
 
 
 def test_end_of_a_fakenect_dump_ends_the_stream_with_truth(tmp_path: Path) -> None:
-    (tmp_path / "truth.csv").write_text("t_s,time,timestamp,truth_mm\n0,1.0,0,700.5\n"
-                                        "0.03,1.03,1000,701.25\n")
+    (tmp_path / "truth.csv").write_text(
+        "t_s,time,timestamp,truth_mm\n0,1.0,0,700.5\n0.03,1.03,1000,701.25\n"
+    )
     b = StandIn(_frames(2))
     src = cf.FreenectSource(b, fakenect_path=tmp_path, frame_timeout_s=0.2, clock=Clock())
     assert src.depth_mode == "raw11"
@@ -143,8 +148,13 @@ def test_a_stalled_device_is_a_device_error() -> None:
 
 
 def test_no_device_is_reported_at_open() -> None:
-    b = SimpleNamespace(DEPTH_11BIT=0, VIDEO_RGB=0, sync_get_depth=lambda i, f: None,
-                        sync_get_video=lambda i, f: None, sync_stop=lambda: None)
+    b = SimpleNamespace(
+        DEPTH_11BIT=0,
+        VIDEO_RGB=0,
+        sync_get_depth=lambda i, f: None,
+        sync_get_video=lambda i, f: None,
+        sync_stop=lambda: None,
+    )
     with pytest.raises(DeviceError, match="cannot open it"):
         cf.FreenectSource(b, clock=Clock())
 
@@ -167,6 +177,7 @@ def test_missing_binding_says_what_to_install(monkeypatch: pytest.MonkeyPatch) -
 
 
 # ---------------------------------------------------------------- under fakenect
+
 
 def _fakenect_or_skip() -> str:
     exe = shutil.which("fakenect")
@@ -210,9 +221,13 @@ def _frame_at(t_s: float):
 def test_binding_reads_a_generated_dump_under_fakenect(tmp_path: Path) -> None:
     exe = _fakenect_or_skip()
     write_fakenect_dump(tmp_path / "dump", _frame_at, seconds=0.2, fps=30.0)
-    proc = subprocess.run([exe, str(tmp_path / "dump"), sys.executable, "-c", _READER, "4"],
-                          capture_output=True, text=True, timeout=30,
-                          env=_ENV)
+    proc = subprocess.run(
+        [exe, str(tmp_path / "dump"), sys.executable, "-c", _READER, "4"],
+        capture_output=True,
+        text=True,
+        timeout=30,
+        env=_ENV,
+    )
     assert proc.returncode == 0, proc.stderr
     got = json.loads(proc.stdout.strip().splitlines()[-1])
     for k, g in enumerate(got):
@@ -227,24 +242,31 @@ def test_source_reads_a_sim_dump_under_fakenect(tmp_path: Path) -> None:
     # read 12 of its 15 frames and stop, as the tracker test stops before the dump ends
     exe = _fakenect_or_skip()
     from fusion_svc.sim.dump import sim_frame_source
+
     frame_at = sim_frame_source(Config(), amplitude_mm=5.0, period_s=1.0)
     write_fakenect_dump(tmp_path / "dump", frame_at, seconds=0.5, fps=30.0)
-    code = ("import json\nimport numpy as np\n"
-            "from fusion_svc.config import Config\n"
-            "from fusion_svc.local_tracker.capture_freenect import open_source\n"
-            "s = open_source(None, sensor='xbox360', config=Config(), fifo_dir='.', "
-            "rate_hz=None)\n"
-            "s.frame_timeout_s = 0.5\n"
-            "rows = []\n"
-            "while len(rows) < 12 and (f := s.read()) is not None:\n"
-            "    w = f.depth_mm[230:250, 310:330]\n"
-            "    rows.append([float(np.median(w[w > 0])) if (w > 0).any() else None, "
-            "f.truth_mm, f.colour.shape])\n"
-            "s.close()\n"
-            "print(json.dumps(rows))\n")
-    proc = subprocess.run([exe, str(tmp_path / "dump"), sys.executable, "-c", code],
-                          capture_output=True, text=True, timeout=30,
-                          env=_ENV)
+    code = (
+        "import json\nimport numpy as np\n"
+        "from fusion_svc.config import Config\n"
+        "from fusion_svc.local_tracker.capture_freenect import open_source\n"
+        "s = open_source(None, sensor='xbox360', config=Config(), fifo_dir='.', "
+        "rate_hz=None)\n"
+        "s.frame_timeout_s = 0.5\n"
+        "rows = []\n"
+        "while len(rows) < 12 and (f := s.read()) is not None:\n"
+        "    w = f.depth_mm[230:250, 310:330]\n"
+        "    rows.append([float(np.median(w[w > 0])) if (w > 0).any() else None, "
+        "f.truth_mm, f.colour.shape])\n"
+        "s.close()\n"
+        "print(json.dumps(rows))\n"
+    )
+    proc = subprocess.run(
+        [exe, str(tmp_path / "dump"), sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        timeout=30,
+        env=_ENV,
+    )
     assert proc.returncode == 0, proc.stderr
     rows = json.loads(proc.stdout.strip().splitlines()[-1])
     assert len(rows) == 12
@@ -256,6 +278,7 @@ def test_source_reads_a_sim_dump_under_fakenect(tmp_path: Path) -> None:
 
 
 # ---------------------------------------------------------------- one binding call at a time
+
 
 def test_a_stalled_device_leaves_one_blocked_call_and_refuses_more() -> None:
     b = StandIn(_frames(1))

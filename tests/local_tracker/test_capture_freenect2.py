@@ -138,9 +138,14 @@ def _binding(n: int = 3, *, devices: int = 1):
         def __init__(self) -> None:
             state.pipelines.append("cpu")
 
-    mod = SimpleNamespace(Freenect2=Freenect2, SyncMultiFrameListener=listener,
-                          FrameType=FrameType, Registration=Registration, Frame=Frame,
-                          CpuPacketPipeline=CpuPacketPipeline)
+    mod = SimpleNamespace(
+        Freenect2=Freenect2,
+        SyncMultiFrameListener=listener,
+        FrameType=FrameType,
+        Registration=Registration,
+        Frame=Frame,
+        CpuPacketPipeline=CpuPacketPipeline,
+    )
     return mod, state
 
 
@@ -174,10 +179,14 @@ def test_depth_geometry_gives_registered_colour_and_undistorted_depth() -> None:
     src.close()
 
 
-@pytest.mark.parametrize("values, expected", [
-    ([700.4, 700.6, 0.0, -3.0], [700, 701, 0, 0]),
-    ([np.inf, np.nan, 70000.0, 65535.0], [0, 0, 0, 65535]),
-], ids=["round-and-invalid", "non-finite-and-range"])
+@pytest.mark.parametrize(
+    "values, expected",
+    [
+        ([700.4, 700.6, 0.0, -3.0], [700, 701, 0, 0]),
+        ([np.inf, np.nan, 70000.0, 65535.0], [0, 0, 0, 65535]),
+    ],
+    ids=["round-and-invalid", "non-finite-and-range"],
+)
 def test_depth_to_uint16(values: list[float], expected: list[int]) -> None:
     out = cf2.depth_to_uint16(np.array(values, np.float32))
     assert out.dtype == np.uint16 and out.tolist() == expected
@@ -217,12 +226,16 @@ def test_a_late_frame_set_is_released_and_no_second_wait_starts() -> None:
     src.close()
 
 
-@pytest.mark.parametrize("kwargs, match", [
-    ({"sensor": "xbox360"}, "--source freenect"),
-    ({"geometry": "fisheye"}, "geometry"),
-    ({"colour_size": (4000, 540)}, "colour size"),
-    ({"pipeline": "vulkan"}, "pipeline"),
-], ids=["sensor", "geometry", "size", "pipeline"])
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"sensor": "xbox360"}, "--source freenect"),
+        ({"geometry": "fisheye"}, "geometry"),
+        ({"colour_size": (4000, 540)}, "colour size"),
+        ({"pipeline": "vulkan"}, "pipeline"),
+    ],
+    ids=["sensor", "geometry", "size", "pipeline"],
+)
 def test_bad_options_are_config_errors(kwargs: dict, match: str) -> None:
     b, _ = _binding()
     with pytest.raises(ConfigError, match=match):

@@ -57,8 +57,9 @@ def test_round_trip_keeps_images_mapping_and_truth(tmp_path: Path) -> None:
 def test_rate_overrides_the_recorded_intervals(tmp_path: Path) -> None:
     _record(tmp_path, _frames([0.0, 1.0, 5.0]))
     clock = FakeClock(500.0)
-    src = cr.ReplaySource(tmp_path, sensor="kinect_v2", rate_hz=10.0, clock=clock,
-                          sleep=clock.sleep)
+    src = cr.ReplaySource(
+        tmp_path, sensor="kinect_v2", rate_hz=10.0, clock=clock, sleep=clock.sleep
+    )
     np.testing.assert_allclose([src.read().t_capture for _ in range(3)], [500.0, 500.1, 500.2])
 
 
@@ -96,17 +97,27 @@ def _index(tmp_path: Path, frames: list, **doc) -> Path:
     return tmp_path
 
 
-@pytest.mark.parametrize("frames, doc, match", [
-    ([], {}, "no frames"),
-    ([{"file": "a.npz", "t_capture": 1.0}, {"file": "b.npz", "t_capture": 0.5}], {},
-     r"frames\[1\]\.t_capture 0\.5 s is before"),
-    ([{"file": "../x.npz", "t_capture": 1.0}], {}, r"frames\[0\]\.file"),
-    ([{"file": "a.npz", "t_capture": "soon"}], {}, r"frames\[0\]\.t_capture"),
-    ([{"file": "a.npz", "t_capture": 1.0, "colour_to_depth": [1, 1]}], {},
-     "colour_to_depth expected 4 numbers"),
-    ([{"file": "a.npz", "t_capture": 1.0}], {"version": 9}, "expected version 1"),
-    ([{"file": "a.npz", "t_capture": 1.0}], {"format": "other"}, "expected format"),
-], ids=["empty", "backwards", "path-escape", "bad-time", "bad-mapping", "version", "format"])
+@pytest.mark.parametrize(
+    "frames, doc, match",
+    [
+        ([], {}, "no frames"),
+        (
+            [{"file": "a.npz", "t_capture": 1.0}, {"file": "b.npz", "t_capture": 0.5}],
+            {},
+            r"frames\[1\]\.t_capture 0\.5 s is before",
+        ),
+        ([{"file": "../x.npz", "t_capture": 1.0}], {}, r"frames\[0\]\.file"),
+        ([{"file": "a.npz", "t_capture": "soon"}], {}, r"frames\[0\]\.t_capture"),
+        (
+            [{"file": "a.npz", "t_capture": 1.0, "colour_to_depth": [1, 1]}],
+            {},
+            "colour_to_depth expected 4 numbers",
+        ),
+        ([{"file": "a.npz", "t_capture": 1.0}], {"version": 9}, "expected version 1"),
+        ([{"file": "a.npz", "t_capture": 1.0}], {"format": "other"}, "expected format"),
+    ],
+    ids=["empty", "backwards", "path-escape", "bad-time", "bad-mapping", "version", "format"],
+)
 def test_bad_indexes_are_named(tmp_path: Path, frames: list, doc: dict, match: str) -> None:
     with pytest.raises(ConfigError, match=match):
         cr.load_index(_index(tmp_path, frames, **doc))
@@ -126,7 +137,8 @@ def test_corrupt_frame_is_named(tmp_path: Path) -> None:
 
 
 def test_an_unreadable_frame_is_skipped_counted_and_logged_once(
-        tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
     _record(tmp_path, _frames([1.0, 1.05, 1.1, 1.15]))
     (tmp_path / "000001.npz").write_bytes(b"garbage")
     (tmp_path / "000002.npz").write_bytes(b"garbage")
@@ -160,8 +172,13 @@ def test_wrong_sensor_is_refused(tmp_path: Path) -> None:
 
 def test_capture_factory_opens_a_replay(tmp_path: Path) -> None:
     _record(tmp_path / "r", _frames([0.0, 0.001]))
-    src = capture.open_source(f"replay:{tmp_path / 'r'}", sensor="kinect_v2", config=Config(),
-                              fifo_dir=tmp_path, rate_hz=None)
+    src = capture.open_source(
+        f"replay:{tmp_path / 'r'}",
+        sensor="kinect_v2",
+        config=Config(),
+        fifo_dir=tmp_path,
+        rate_hz=None,
+    )
     try:
         assert isinstance(src, capture.Source) and src.read() is not None
     finally:

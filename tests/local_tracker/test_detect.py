@@ -49,8 +49,9 @@ def test_roi_search_after_the_first_frame_and_full_every_n(cameras):
     tracker = dataclasses.replace(CFG.tracker, full_search_every=3)
     det = FaceDetector(tracker, CFG.tracker.sensors["xbox360"])
     rng = np.random.default_rng(0)
-    kinds = [det.detect(cameras["xbox360"].render(700.0 + i, 60, rng).colour).searched
-             for i in range(6)]
+    kinds = [
+        det.detect(cameras["xbox360"].render(700.0 + i, 60, rng).colour).searched for i in range(6)
+    ]
     assert kinds == ["full", "roi", "roi", "roi", "full", "roi"]
 
 

@@ -17,9 +17,14 @@ from fusion_svc.local_tracker.capture import RGBDFrame
 
 def _frames(n: int) -> list[RGBDFrame]:
     rng = np.random.default_rng(3)
-    return [RGBDFrame(rng.integers(0, 256, (16, 24, 3), dtype=np.uint8),
-                      rng.integers(0, 4000, (12, 20), dtype=np.uint16), 1.0 + k / 30)
-            for k in range(n)]
+    return [
+        RGBDFrame(
+            rng.integers(0, 256, (16, 24, 3), dtype=np.uint8),
+            rng.integers(0, 4000, (12, 20), dtype=np.uint16),
+            1.0 + k / 30,
+        )
+        for k in range(n)
+    ]
 
 
 def test_a_full_queue_drops_and_counts(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -40,10 +45,14 @@ def test_a_full_queue_drops_and_counts(tmp_path: Path, monkeypatch: pytest.Monke
     assert len(cr.load_index(tmp_path)[1]) == saver.saved
 
 
-@pytest.mark.parametrize("failure", [OSError(errno.ENOSPC, "No space left on device"),
-                                     TypeError("cannot encode")], ids=["enospc", "other"])
+@pytest.mark.parametrize(
+    "failure",
+    [OSError(errno.ENOSPC, "No space left on device"), TypeError("cannot encode")],
+    ids=["enospc", "other"],
+)
 def test_close_returns_when_the_writer_died_with_a_full_queue(
-        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, failure: Exception) -> None:
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, failure: Exception
+) -> None:
     gate = threading.Event()
 
     def failing(frame, *, compresslevel):

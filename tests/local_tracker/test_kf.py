@@ -12,9 +12,9 @@ def test_one_predict_and_update_against_hand_computation():
     assert s0.x == (700.0, 0.0) and s0.P == ((100.0, 0.0), (0.0, 1e4))
     dt, q = 1.0 / 30.0, 2000.0
     # predict: P' = F P Fᵀ + Q
-    p00 = 100.0 + dt * dt * 1e4 + q * dt ** 4 / 4
-    p01 = dt * 1e4 + q * dt ** 3 / 2
-    p11 = 1e4 + q * dt ** 2
+    p00 = 100.0 + dt * dt * 1e4 + q * dt**4 / 4
+    p01 = dt * 1e4 + q * dt**3 / 2
+    p11 = 1e4 + q * dt**2
     p = kf.predict(s0, 10.0 + dt)
     assert p.t == pytest.approx(10.0 + dt)
     assert p.x == pytest.approx((700.0, 0.0))
@@ -69,11 +69,15 @@ def test_gate_rejects_outliers_and_keeps_the_prediction():
     assert not near.rejected and near.K is not None
 
 
-@pytest.mark.parametrize("kwargs, match", [
-    ({"sigma_a2": 0.0, "R_mm2": 60.0}, "sigma_a2"),
-    ({"sigma_a2": 2000.0, "R_mm2": float("nan")}, "R_mm2"),
-    ({"sigma_a2": 2000.0, "R_mm2": 60.0, "gate_nis": -1.0}, "gate_nis"),
-], ids=["sigma", "R", "gate"])
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"sigma_a2": 0.0, "R_mm2": 60.0}, "sigma_a2"),
+        ({"sigma_a2": 2000.0, "R_mm2": float("nan")}, "R_mm2"),
+        ({"sigma_a2": 2000.0, "R_mm2": 60.0, "gate_nis": -1.0}, "gate_nis"),
+    ],
+    ids=["sigma", "R", "gate"],
+)
 def test_bad_parameters_are_refused(kwargs, match):
     with pytest.raises(ValueError, match=match):
         LocalKF(**kwargs)

@@ -29,35 +29,82 @@ def _step(track, *, z=None, updated=False, det=None, state="tracking"):
 
 
 def test_track_frame_before_the_first_measurement_is_unusable():
-    f = track_frame(_step(None, state="warming_up"), sensor="xbox360", src="tracker.xbox360",
-                    seq=0, t_send=2.0, R=70.0, fps=30.0, detector="cpu")
+    f = track_frame(
+        _step(None, state="warming_up"),
+        sensor="xbox360",
+        src="tracker.xbox360",
+        seq=0,
+        t_send=2.0,
+        R=70.0,
+        fps=30.0,
+        detector="cpu",
+    )
     assert f.x == (0.0, 0.0) and f.P[0][0] == NO_TRACK_VAR and f.K is None and f.z is None
     assert wire.from_map(__import__("msgpack").unpackb(wire.encode(f))) == f
 
 
 def test_track_frame_carries_update_gain_face_and_z():
-    s = TrackState((701.0, 2.0), ((50.0, 10.0), (10.0, 900.0)), 1.5, K=(0.5, 3.0), y=2.0,
-                   S=120.0)
+    s = TrackState((701.0, 2.0), ((50.0, 10.0), (10.0, 900.0)), 1.5, K=(0.5, 3.0), y=2.0, S=120.0)
     det = Detection((10, 20, 90, 90), ((30.0, 40.0),), "roi", 3.0)
-    f = track_frame(_step(s, z=703.0, updated=True, det=det), sensor="kinect_v2",
-                    src="tracker.kinect_v2", seq=7, t_send=2.0, R=60.0, fps=29.9,
-                    detector="cpu")
+    f = track_frame(
+        _step(s, z=703.0, updated=True, det=det),
+        sensor="kinect_v2",
+        src="tracker.kinect_v2",
+        seq=7,
+        t_send=2.0,
+        R=60.0,
+        fps=29.9,
+        detector="cpu",
+    )
     assert (f.x, f.K, f.z, f.face, f.state, f.t_capture) == (
-        (701.0, 2.0), (0.5, 3.0), 703.0, (10, 20, 90, 90), "tracking", 1.5)
+        (701.0, 2.0),
+        (0.5, 3.0),
+        703.0,
+        (10, 20, 90, 90),
+        "tracking",
+        1.5,
+    )
     # predict-only step of the same state: no gain
-    assert track_frame(_step(s), sensor="kinect_v2", src="t", seq=8, t_send=2.0, R=60.0,
-                       fps=29.9, detector="cpu").K is None
+    assert (
+        track_frame(
+            _step(s),
+            sensor="kinect_v2",
+            src="t",
+            seq=8,
+            t_send=2.0,
+            R=60.0,
+            fps=29.9,
+            detector="cpu",
+        ).K
+        is None
+    )
 
 
 def test_track_frame_of_a_lost_step_is_valid_at_its_capture_time():
     s = TrackState((700.0, 6.0), ((50.0, 10.0), (10.0, 900.0)), 1.5)
-    f = track_frame(_step(s, state="lost"), sensor="xbox360", src="t", seq=1, t_send=2.0,
-                    R=70.0, fps=30.0, detector="cpu")
+    f = track_frame(
+        _step(s, state="lost"),
+        sensor="xbox360",
+        src="t",
+        seq=1,
+        t_send=2.0,
+        R=70.0,
+        fps=30.0,
+        detector="cpu",
+    )
     assert f.t_capture == s.t and f.x == s.x and f.state == "lost"
     stale = dataclasses.replace(s, t=1.0)  # a stale state stamped with a newer time
     with pytest.raises(ValueError, match=r"the track is at t = 1\.0 s"):
-        track_frame(_step(stale, state="lost"), sensor="xbox360", src="t", seq=1,
-                    t_send=2.0, R=70.0, fps=30.0, detector="cpu")
+        track_frame(
+            _step(stale, state="lost"),
+            sensor="xbox360",
+            src="t",
+            seq=1,
+            t_send=2.0,
+            R=70.0,
+            fps=30.0,
+            detector="cpu",
+        )
 
 
 def test_rate_meter():
@@ -74,9 +121,13 @@ def tracker_child(tmp_path):
 
     def start(*args):
         env = dict(os.environ, PYTHONUNBUFFERED="1")
-        p = subprocess.Popen([sys.executable, "-m", "fusion_svc", "tracker", *args],
-                             cwd=ROOT, env=env, stdout=subprocess.PIPE,
-                             stderr=subprocess.STDOUT)
+        p = subprocess.Popen(
+            [sys.executable, "-m", "fusion_svc", "tracker", *args],
+            cwd=ROOT,
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+        )
         procs.append(p)
         return p
 
@@ -102,8 +153,9 @@ def test_tracker_process_sends_tracking_frames_at_30hz(tmp_path, tracker_child):
     reader = FifoReader(pipe_path(tmp_path, "track.xbox360"))
     frames = []
     try:
-        p = tracker_child("--sensor", "xbox360", "--source", "sim", "--fifo-dir",
-                          str(tmp_path), "--duration", "4")
+        p = tracker_child(
+            "--sensor", "xbox360", "--source", "sim", "--fifo-dir", str(tmp_path), "--duration", "4"
+        )
         deadline = time.monotonic() + 15
         while p.poll() is None and time.monotonic() < deadline:
             frames += reader.read()
@@ -128,8 +180,18 @@ def test_tracker_process_sends_tracking_frames_at_30hz(tmp_path, tracker_child):
 
 def test_tracker_records_frames_with_save_frames(tmp_path, tracker_child):
     rec = tmp_path / "rec"
-    p = tracker_child("--sensor", "kinect_v2", "--source", "sim", "--fifo-dir",
-                      str(tmp_path / "fifo"), "--duration", "1", "--save-frames", str(rec))
+    p = tracker_child(
+        "--sensor",
+        "kinect_v2",
+        "--source",
+        "sim",
+        "--fifo-dir",
+        str(tmp_path / "fifo"),
+        "--duration",
+        "1",
+        "--save-frames",
+        str(rec),
+    )
     out = p.communicate(timeout=20)[0].decode()
     assert p.returncode == 0, out
     index = json.loads((rec / "index.json").read_text())
@@ -168,9 +230,23 @@ sys.exit(cli.main(sys.argv[1:]))
 
 
 def test_a_stalled_camera_ends_the_process_with_exit_1(tmp_path):
-    p = subprocess.Popen([sys.executable, "-c", _STALLING, "tracker", "--sensor", "xbox360",
-                          "--fifo-dir", str(tmp_path), "--duration", "10"], cwd=ROOT,
-                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    p = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            _STALLING,
+            "tracker",
+            "--sensor",
+            "xbox360",
+            "--fifo-dir",
+            str(tmp_path),
+            "--duration",
+            "10",
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+    )
     try:
         out = p.communicate(timeout=20)[0].decode()
     finally:
@@ -209,10 +285,14 @@ def test_status_fields_are_built_only_when_the_file_is_due(tmp_path, monkeypatch
 
     built = []
     write_status = loop._write_status
-    monkeypatch.setattr(loop, "_write_status",
-                        lambda status, now, *a: built.append(now) or write_status(status, now, *a))
-    monkeypatch.setattr(loop, "time", types.SimpleNamespace(monotonic=lambda: clock.t,
-                                                            sleep=lambda s: None))
+    monkeypatch.setattr(
+        loop,
+        "_write_status",
+        lambda status, now, *a: built.append(now) or write_status(status, now, *a),
+    )
+    monkeypatch.setattr(
+        loop, "time", types.SimpleNamespace(monotonic=lambda: clock.t, sleep=lambda s: None)
+    )
     monkeypatch.setattr(loop, "open_source", lambda *a, **k: Source())
     monkeypatch.setattr(loop, "Lifecycle", lambda: types.SimpleNamespace(should_stop=bool))
     monkeypatch.setattr(loop.cv2, "setNumThreads", lambda n: None)

@@ -37,8 +37,9 @@ def test_intervals_follow_a_recorded_timeline() -> None:
     assert times == pytest.approx([100.0, 100.05, 100.25, 100.25, 100.3])
 
 
-@pytest.mark.parametrize("rate", [0.0, -1.0, float("nan"), float("inf")],
-                         ids=["zero", "negative", "nan", "inf"])
+@pytest.mark.parametrize(
+    "rate", [0.0, -1.0, float("nan"), float("inf")], ids=["zero", "negative", "nan", "inf"]
+)
 def test_bad_rates_are_refused(rate: float) -> None:
     with pytest.raises(ValueError, match="rate_hz"):
         Pacer(rate)

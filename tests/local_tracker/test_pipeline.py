@@ -13,8 +13,9 @@ from fusion_svc.sim.camera import SimCamera
 from tests.conftest import shared_data
 
 CFG = Config()
-CFG = dataclasses.replace(CFG, tracker=dataclasses.replace(CFG.tracker, warmup_s=0.2,
-                                                           lost_after_s=0.2))
+CFG = dataclasses.replace(
+    CFG, tracker=dataclasses.replace(CFG.tracker, warmup_s=0.2, lost_after_s=0.2)
+)
 
 
 def _frames(sensor, truth, n, t0=0.0, **render):
@@ -22,8 +23,7 @@ def _frames(sensor, truth, n, t0=0.0, **render):
     rng = np.random.default_rng(5)
     for i in range(n):
         f = cam.render(truth, 100.0, rng, **render)
-        yield RGBDFrame(f.colour, f.depth_mm, t0 + i / 30.0, f.colour_to_depth,
-                        truth_mm=f.truth_mm)
+        yield RGBDFrame(f.colour, f.depth_mm, t0 + i / 30.0, f.colour_to_depth, truth_mm=f.truth_mm)
 
 
 @pytest.mark.parametrize("sensor", ["xbox360", "kinect_v2"])
@@ -43,8 +43,12 @@ def test_lost_face_predicts_then_loses_then_reinitialises():
     for f in good:
         s = pipe.process(f)
     assert s.phase.state == "tracking"
-    blank = [RGBDFrame(np.full_like(f.colour, 120), f.depth_mm, f.t_capture + 12 / 30.0,
-                       f.colour_to_depth) for f in good[:9]]
+    blank = [
+        RGBDFrame(
+            np.full_like(f.colour, 120), f.depth_mm, f.t_capture + 12 / 30.0, f.colour_to_depth
+        )
+        for f in good[:9]
+    ]
     states = []
     for f in blank:
         s = pipe.process(f)
@@ -58,8 +62,15 @@ def test_lost_face_predicts_then_loses_then_reinitialises():
 
 
 def test_depth_log_frames_bypass_vision_and_are_calibrated():
-    cfg = dataclasses.replace(CFG, tracker=dataclasses.replace(CFG.tracker, sensors={
-        "xbox360": dataclasses.replace(CFG.tracker.sensors["xbox360"], depth_offset_mm=10.0)}))
+    cfg = dataclasses.replace(
+        CFG,
+        tracker=dataclasses.replace(
+            CFG.tracker,
+            sensors={
+                "xbox360": dataclasses.replace(CFG.tracker.sensors["xbox360"], depth_offset_mm=10.0)
+            },
+        ),
+    )
     pipe = TrackerPipeline("xbox360", cfg)
     s = pipe.process(RGBDFrame(None, None, 0.0, z_mm=690.0))
     assert s.detection is None and s.z == 700.0 and s.track.x == (700.0, 0.0)
@@ -89,18 +100,25 @@ def test_frozen_frames_are_not_measured_again():
     assert pipe.frozen == 1 and again.track.t == pytest.approx(f.t_capture + 1 / 30)
 
 
-
-
-@pytest.mark.parametrize("name, sensor, n, max_ratio", [
-    ("v2_raw_face_depth_mm.csv", "kinect_v2", 1063, 0.2),
-    ("xbox_raw_face_depth_mm.csv", "xbox360", 4489, 0.4)], ids=["v2", "xbox"])
+@pytest.mark.parametrize(
+    "name, sensor, n, max_ratio",
+    [
+        ("v2_raw_face_depth_mm.csv", "kinect_v2", 1063, 0.2),
+        ("xbox_raw_face_depth_mm.csv", "xbox360", 4489, 0.4),
+    ],
+    ids=["v2", "xbox"],
+)
 def test_filter_on_real_static_logs_reduces_variance(name, sensor, n, max_ratio):
     """Real camera noise (srs2015 static logs) through the local filter at 30 Hz."""
     path = shared_data("sensor_logs", "static", name)
     z = np.loadtxt(path)[:n]
     pipe = TrackerPipeline(sensor, Config())
-    x = np.array([pipe.process(RGBDFrame(None, None, k / 30.0, z_mm=float(v))).track.x[0]
-                  for k, v in enumerate(z)])
+    x = np.array(
+        [
+            pipe.process(RGBDFrame(None, None, k / 30.0, z_mm=float(v))).track.x[0]
+            for k, v in enumerate(z)
+        ]
+    )
     raw, filt = z[30:].var(), x[30:].var()
     assert filt < max_ratio * raw
     assert abs(x[30:].mean() - z[30:].mean()) < 1.0

@@ -19,28 +19,47 @@ def run(events, t0=100.0):
 
 def test_warming_up_lasts_warmup_s_then_tracking():
     assert run([(0.0, True), (0.5, True), (0.49, True), (0.02, True)]) == [
-        "warming_up", "warming_up", "warming_up", "tracking"]
+        "warming_up",
+        "warming_up",
+        "warming_up",
+        "tracking",
+    ]
 
 
 def test_tracking_to_searching_to_lost_and_back():
-    states = run([(0.0, True), (1.0, True),  # tracking at t0 + 1
-                  (0.1, False), (0.3, False),  # 0.4 s without: searching
-                  (0.2, False),  # 0.6 s without (>= L): lost
-                  (0.1, False),  # stays lost
-                  (0.1, True),  # a measurement: tracking
-                  (0.1, False)])  # searching again
-    assert states == ["warming_up", "tracking", "searching", "searching", "lost", "lost",
-                      "tracking", "searching"]
+    states = run(
+        [
+            (0.0, True),
+            (1.0, True),  # tracking at t0 + 1
+            (0.1, False),
+            (0.3, False),  # 0.4 s without: searching
+            (0.2, False),  # 0.6 s without (>= L): lost
+            (0.1, False),  # stays lost
+            (0.1, True),  # a measurement: tracking
+            (0.1, False),
+        ]
+    )  # searching again
+    assert states == [
+        "warming_up",
+        "tracking",
+        "searching",
+        "searching",
+        "lost",
+        "lost",
+        "tracking",
+        "searching",
+    ]
 
 
 def test_searching_returns_to_tracking():
     assert run([(0.0, True), (1.2, True), (0.1, False), (0.1, True)])[-2:] == [
-        "searching", "tracking"]
+        "searching",
+        "tracking",
+    ]
 
 
 def test_never_measured_after_warmup_is_lost():
-    assert run([(0.0, False), (0.5, False), (0.6, False)]) == [
-        "warming_up", "warming_up", "lost"]
+    assert run([(0.0, False), (0.5, False), (0.6, False)]) == ["warming_up", "warming_up", "lost"]
 
 
 def test_measurement_during_warmup_is_remembered():

@@ -23,9 +23,11 @@ def _eye_depth(frame):
     return window_median(frame.depth_mm, pts, window_px=5, min_mm=400, max_mm=4500)
 
 
-@pytest.mark.parametrize("sensor, colour, depth", [
-    ("xbox360", (480, 640, 3), (480, 640)), ("kinect_v2", (540, 960, 3), (424, 512))],
-    ids=SENSORS)
+@pytest.mark.parametrize(
+    "sensor, colour, depth",
+    [("xbox360", (480, 640, 3), (480, 640)), ("kinect_v2", (540, 960, 3), (424, 512))],
+    ids=SENSORS,
+)
 def test_sizes_types_and_mapping(sensor, colour, depth):
     f = _camera(sensor).render(700.0, 60.0, np.random.default_rng(0))
     assert f.colour.shape == colour and f.colour.dtype == np.uint8
@@ -53,8 +55,12 @@ def test_face_scales_with_depth_and_follows_lateral(sensor):
     rolled = cam.render(700.0, 60, rng, roll_deg=8.0)
     (lx, ly), (rx, ry) = rolled.eyes
     assert math.degrees(math.atan2(ry - ly, rx - lx)) == pytest.approx(
-        math.degrees(math.atan2(still.eyes[1][1] - still.eyes[0][1],
-                                still.eyes[1][0] - still.eyes[0][0])) + 8.0, abs=0.5)
+        math.degrees(
+            math.atan2(still.eyes[1][1] - still.eyes[0][1], still.eyes[1][0] - still.eyes[0][0])
+        )
+        + 8.0,
+        abs=0.5,
+    )
 
 
 @pytest.mark.parametrize("sensor", SENSORS)
@@ -70,8 +76,12 @@ def test_measured_depth_variance_matches_config(sensor):
 def test_slow_error_keeps_the_variance_and_is_not_white():
     """Part of the variance slow (the real Xbox's fit): the same total, but 1 s means vary
     several times what white noise would give; the slow path is a function of time."""
-    cam = _camera("xbox360", dropout_prob=0.0, noise_slow_var_mm2={"xbox360": 5.56},
-                  noise_slow_tau_s={"xbox360": 1.31})
+    cam = _camera(
+        "xbox360",
+        dropout_prob=0.0,
+        noise_slow_var_mm2={"xbox360": 5.56},
+        noise_slow_tau_s={"xbox360": 1.31},
+    )
     rng = np.random.default_rng(8)
     z = np.array([_eye_depth(cam.render(700.0, 60 + k / 30, rng)) for k in range(900)])
     assert z.var() == pytest.approx(CFG.sim.noise_var_mm2["xbox360"], rel=0.3)
@@ -82,47 +92,58 @@ def test_slow_error_keeps_the_variance_and_is_not_white():
 
 def test_slow_path_is_a_function_of_time_and_holds_little():
     from fusion_svc.sim.camera import _SlowPath
+
     ts = [0.0, 0.5, 99.99, 100.0, 250.0, 3600.0]
     fwd = _SlowPath(2.2, 35.0, (1, 2))
     a = [fwd(t) for t in ts]
     back = _SlowPath(2.2, 35.0, (1, 2))
     assert [back(t) for t in reversed(ts)][::-1] == a
-    assert len(fwd._ends) == 37          # one float per 100 s chunk, after an hour
-    assert abs(fwd(100.0) - fwd(99.99)) < 0.2   # continuous across a chunk's end
+    assert len(fwd._ends) == 37  # one float per 100 s chunk, after an hour
+    assert abs(fwd(100.0) - fwd(99.99)) < 0.2  # continuous across a chunk's end
 
 
 def test_slow_path_is_stationary_gauss_markov():
     """Over 40 seeds, 1 s apart (a 2.3 s τ): the variance and lag-one correlation of the
     model, also across the 100 s chunks' ends."""
     from fusion_svc.sim.camera import _SlowPath
+
     var, tau = 0.77, 2.3
     paths = [_SlowPath(var, tau, (s, 9)) for s in range(40)]
     b = np.array([[p(float(t)) for t in range(400)] for p in paths])
     assert np.var(b) == pytest.approx(var, rel=0.06)
     lag1 = np.mean(b[:, :-1] * b[:, 1:]) / np.mean(b * b)
     assert lag1 == pytest.approx(math.exp(-1 / tau), abs=0.03)
-    ends = b[:, 99::100][:, :3]                 # t = 99, 199, 299 s and the next second
+    ends = b[:, 99::100][:, :3]  # t = 99, 199, 299 s and the next second
     nxt = b[:, 100::100][:, :3]
     assert np.mean(ends * nxt) / np.mean(b * b) == pytest.approx(math.exp(-1 / tau), abs=0.12)
 
 
-@pytest.mark.parametrize("sim,match", [
-    ({"noise_slow_var_mm2": {"xbox360": 30.0}, "noise_slow_tau_s": {"xbox360": 1.0}},
-     "0 < var <= sim.noise_var_mm2"),
-    ({"noise_slow_var_mm2": {"xbox360": 3.0}}, "sim.noise_slow_tau_s expected the sensors"),
-], ids=["more-than-total", "no-tau"])
+@pytest.mark.parametrize(
+    "sim,match",
+    [
+        (
+            {"noise_slow_var_mm2": {"xbox360": 30.0}, "noise_slow_tau_s": {"xbox360": 1.0}},
+            "0 < var <= sim.noise_var_mm2",
+        ),
+        ({"noise_slow_var_mm2": {"xbox360": 3.0}}, "sim.noise_slow_tau_s expected the sensors"),
+    ],
+    ids=["more-than-total", "no-tau"],
+)
 def test_bad_slow_error_settings_are_refused(sim, match):
     from fusion_svc.config import config_from_dict
     from fusion_svc.errors import ConfigError
+
     with pytest.raises(ConfigError, match=match):
         config_from_dict({"sim": sim})
 
 
 def test_slow_error_needs_room_in_the_variance():
     from fusion_svc.errors import ConfigError
+
     with pytest.raises(ConfigError, match="sim.noise_slow_var_mm2.kinect_v2: expected less"):
-        _camera("kinect_v2", noise_slow_var_mm2={"kinect_v2": 11.5},
-                noise_slow_tau_s={"kinect_v2": 1.0})
+        _camera(
+            "kinect_v2", noise_slow_var_mm2={"kinect_v2": 11.5}, noise_slow_tau_s={"kinect_v2": 1.0}
+        )
 
 
 def test_seeded_frames_repeat():

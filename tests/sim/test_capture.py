@@ -35,8 +35,7 @@ def test_sim_source_renders_the_world_truth(tmp_path, caplog):
 def test_sim_source_with_a_sequence_applies_its_effects(tmp_path):
     with pytest.raises(ConfigError, match="unknown sequence.*hard"):
         open_source("sim:dark", sensor="xbox360", config=CFG, fifo_dir=tmp_path)
-    src = open_source("sim:frozen", sensor="xbox360", config=CFG, fifo_dir=tmp_path,
-                      rate_hz=1000)
+    src = open_source("sim:frozen", sensor="xbox360", config=CFG, fifo_dir=tmp_path, rate_hz=1000)
     try:
         frames = [src.read() for _ in range(42)]
     finally:

@@ -27,10 +27,19 @@ def test_step_response_matches_linear_model_inside_the_band():
     assert s.depth_mm == pytest.approx(700.0 - 0.42012 * 23.8, abs=0.01)
 
 
-@pytest.mark.parametrize("u,eff", [(0.0, 0.0), (59.9, 0.0), (60.0, 60.0), (150.0, 150.0),
-                                   (250.0, 190.0), (-50.0, -50.0), (-400.0, -190.0)],
-                         ids=["zero", "dead-band", "opens", "linear", "saturated", "outlet",
-                              "outlet-saturated"])
+@pytest.mark.parametrize(
+    "u,eff",
+    [
+        (0.0, 0.0),
+        (59.9, 0.0),
+        (60.0, 60.0),
+        (150.0, 150.0),
+        (250.0, 190.0),
+        (-50.0, -50.0),
+        (-400.0, -190.0),
+    ],
+    ids=["zero", "dead-band", "opens", "linear", "saturated", "outlet", "outlet-saturated"],
+)
 def test_valve_map(u, eff):
     assert Valve(60.0, 190.0).effective(u) == eff
 

@@ -21,8 +21,7 @@ def test_every_hard_sequence_exists_and_hard_has_every_effect():
     assert set(HARD_SEQUENCES) <= set(SEQUENCES)
     steps = [sequence_step("hard", k) for k in range(300)]
     assert any(fx.frozen for _, fx in steps) and not all(fx.frozen for _, fx in steps)
-    assert all(fx.blur_sigma_px > 0 and fx.noise_sigma > 0 and fx.occlusion > 0
-               for _, fx in steps)
+    assert all(fx.blur_sigma_px > 0 and fx.noise_sigma > 0 and fx.occlusion > 0 for _, fx in steps)
     assert max(abs(p.roll_deg) for p, _ in steps) > 3.0
     assert max(abs(p.lateral_mm) for p, _ in steps) > 15.0
     assert np.ptp([fx.gain for _, fx in steps]) > 0.4

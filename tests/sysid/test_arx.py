@@ -38,8 +38,9 @@ def test_higher_order_contains_the_true_system(noise_free):
     assert m.dc_gain() == pytest.approx(B_TRUE.sum() / A_TRUE.sum(), rel=1e-9)
 
 
-@pytest.mark.parametrize("n, match", [(0, "order: expected an integer >= 1"),
-                                      (400, "too few")], ids=["zero", "too-high"])
+@pytest.mark.parametrize(
+    "n, match", [(0, "order: expected an integer >= 1"), (400, "too few")], ids=["zero", "too-high"]
+)
 def test_bad_order(noise_free, n, match):
     u, y = noise_free
     with pytest.raises(ConfigError, match=match):

@@ -29,7 +29,7 @@ def _gm(n: int, var: float, tau_s: float, dt: float, seed: int) -> np.ndarray:
 
 def test_gm_mean_factor_against_the_sum_of_correlations():
     phi, m = 0.9, 7
-    direct = sum(phi ** abs(i - j) for i in range(m) for j in range(m)) / m ** 2
+    direct = sum(phi ** abs(i - j) for i in range(m) for j in range(m)) / m**2
     assert gm_mean_factor(m, phi) == pytest.approx(direct, rel=1e-12)
     assert gm_mean_factor(m, 0.0) == pytest.approx(1 / m)
 
@@ -37,15 +37,16 @@ def test_gm_mean_factor_against_the_sum_of_correlations():
 def test_block_variance_of_white_noise_falls_as_one_over_n():
     x = 3.0 * np.random.default_rng(0).standard_normal(60000)
     curve = {n: v for n, _, v in block_variance(x)}
-    for n in (1, 10, 100):   # 600 blocks at n = 100: a relative standard error of 6 %
+    for n in (1, 10, 100):  # 600 blocks at n = 100: a relative standard error of 6 %
         assert curve[n] == pytest.approx(9.0 / n, rel=0.2)
     assert max(curve) == 300 and all(N >= 8 for _, N, _ in block_variance(x))
 
 
 def test_fit_recovers_white_plus_gauss_markov():
     dt = 1 / 30
-    x = (_gm(30000, 10.0, 2.0, dt, 1)
-         + math.sqrt(30.0) * np.random.default_rng(2).standard_normal(30000))
+    x = _gm(30000, 10.0, 2.0, dt, 1) + math.sqrt(30.0) * np.random.default_rng(2).standard_normal(
+        30000
+    )
     fit = fit_white_gm(x, dt_s=dt)
     assert fit.white_var == pytest.approx(30.0, rel=0.1)
     assert fit.slow_var == pytest.approx(10.0, rel=0.3)
@@ -67,11 +68,15 @@ def test_a_drift_over_the_log_is_not_resolved():
     assert fit.slow_var > 0.3
 
 
-@pytest.mark.parametrize("x,match", [
-    (np.random.default_rng(6).standard_normal(30), "expected at least 4"),
-    (np.ones(500), "does not vary"),
-    (np.array([1.0, np.nan] * 100), "finite"),
-], ids=["short", "constant", "nan"])
+@pytest.mark.parametrize(
+    "x,match",
+    [
+        (np.random.default_rng(6).standard_normal(30), "expected at least 4"),
+        (np.ones(500), "does not vary"),
+        (np.array([1.0, np.nan] * 100), "finite"),
+    ],
+    ids=["short", "constant", "nan"],
+)
 def test_bad_series_is_refused(x, match):
     with pytest.raises(ValueError, match=match):
         fit_white_gm(x)
@@ -103,9 +108,10 @@ def test_testbed_config_holds_the_fitted_slow_errors():
     from pathlib import Path
 
     from fusion_svc.config import load_config
+
     folder = shared_data("sensor_logs", "static")
     c = load_config(Path(__file__).resolve().parents[2] / "config" / "testbed.toml").central
-    for s, R in (("xbox360", 70.0), ("kinect_v2", 60.0)):   # the trackers' declared R
+    for s, R in (("xbox360", 70.0), ("kinect_v2", 60.0)):  # the trackers' declared R
         fit = fit_white_gm(tracker_accepted(load_static_noise(folder, s), R))
         assert c.fusion_slow_var_mm2[s] == pytest.approx(fit.slow_var, abs=0.01)
         assert c.fusion_slow_tau_s[s] == pytest.approx(fit.tau_s, abs=0.01)

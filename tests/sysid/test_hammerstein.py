@@ -11,8 +11,11 @@ from fusion_svc.sysid.signals import SignalSpec, design
 def test_recovers_the_sim_valve_dead_band_and_saturation_within_10_percent():
     plant = BladderPlant()  # Valve: dead band 60 mA, saturation 190 mA
     # a signal that spans the valve's range: ~18 % below the dead band, ~20 % past saturation
-    u = design(SignalSpec(kind="uniform", n=5000, mean=125, amplitude=250, band_hz=1.0, seed=2,
-                          clip=(0.0, 250.0)))
+    u = design(
+        SignalSpec(
+            kind="uniform", n=5000, mean=125, amplitude=250, band_hz=1.0, seed=2, clip=(0.0, 250.0)
+        )
+    )
     assert np.mean(u < 60.0) > 0.1 and np.mean(u > 190.0) > 0.1
     rec = plant_only(u, plant=plant, seed=12)
     assert rec.meta["samples_at_travel_limit"] == 0

@@ -6,16 +6,18 @@ from fusion_svc.errors import ConfigError
 from fusion_svc.sysid.polymap import PolynomialMap, hammerstein_poly
 from tests.sysid.conftest import A_TRUE, B_TRUE, C_TRUE
 
-TRUE_MAP = PolynomialMap(alpha=(1.0, 0.3, -0.1), center_mA=100.0, scale_mA=50.0,
-                         range_mA=(50.0, 150.0))
+TRUE_MAP = PolynomialMap(
+    alpha=(1.0, 0.3, -0.1), center_mA=100.0, scale_mA=50.0, range_mA=(50.0, 150.0)
+)
 
 
 def _data(noise: float, seed: int = 5) -> tuple[np.ndarray, np.ndarray]:
     rng = np.random.Generator(np.random.PCG64(seed))
     u = rng.uniform(50.0, 150.0, 4000)
     v = TRUE_MAP.apply(u)
-    y = lfilter(B_TRUE, A_TRUE, v - v.mean()) + noise * lfilter(C_TRUE, A_TRUE,
-                                                                rng.standard_normal(u.size))
+    y = lfilter(B_TRUE, A_TRUE, v - v.mean()) + noise * lfilter(
+        C_TRUE, A_TRUE, rng.standard_normal(u.size)
+    )
     return u, y
 
 
@@ -44,8 +46,9 @@ def test_noise_free_recovery_of_map_and_linear_part():
     true = TRUE_MAP.apply(grid)
     slope_fit, slope_true = np.gradient(fit, grid), np.gradient(true, grid)
     np.testing.assert_allclose(slope_fit / slope_fit[3], slope_true / slope_true[3], rtol=1e-9)
-    np.testing.assert_allclose(np.sort_complex(m.poles()), np.sort_complex(np.roots(A_TRUE)),
-                               rtol=1e-12)
+    np.testing.assert_allclose(
+        np.sort_complex(m.poles()), np.sort_complex(np.roots(A_TRUE)), rtol=1e-12
+    )
     assert scale > 0 and m.n_params == 3 * 2 + 2
 
 
@@ -56,8 +59,9 @@ def test_noisy_recovery_within_bounds_and_degree_check():
     s_fit = np.gradient(m.nonlinearity.f.apply(grid), grid)
     s_true = np.gradient(TRUE_MAP.apply(grid), grid)
     np.testing.assert_allclose(s_fit / s_fit[3], s_true / s_true[3], rtol=0.05)
-    np.testing.assert_allclose(np.sort_complex(m.poles()), np.sort_complex(np.roots(A_TRUE)),
-                               rtol=0.01)
+    np.testing.assert_allclose(
+        np.sort_complex(m.poles()), np.sort_complex(np.roots(A_TRUE)), rtol=0.01
+    )
     with pytest.raises(ConfigError, match="--poly-degree"):
         hammerstein_poly(u, y, 2, degree=9)
 

@@ -28,8 +28,7 @@ def test_plant_only_records_truth_plus_noise(tmp_path):
 
 
 def test_design_run_fit_recovers_poles_1pc_and_dc_gain_5pc():
-    u = design(SignalSpec(kind="uniform", n=8000, mean=127.5, amplitude=57.5, band_hz=0.5,
-                          seed=1))
+    u = design(SignalSpec(kind="uniform", n=8000, mean=127.5, amplitude=57.5, band_hz=0.5, seed=1))
     rec = plant_only(u, plant=BladderPlant(valve=Valve(dead_band_mA=60.0)), seed=0)
     r = fit_table(rec.u, rec.y, ts=0.048, orders=[2], structures=["armax"])
     m = r.rows[0].model
@@ -44,9 +43,11 @@ def test_play_on_testbed_through_the_processes(tmp_path):
     set; every command acts for one period (the world's true depth is the plant stepped once
     per command), no watchdog trip, the fused output follows the true depth."""
     from fusion_svc.sysid.run import play_on_testbed
+
     u = design(SignalSpec(kind="uniform", n=250, mean=120, amplitude=40, band_hz=0.5, seed=2))
-    rec = play_on_testbed(u, ts=0.048, settle_s=1.0, fifo_dir=str(tmp_path / "fifo"),
-                          startup_timeout_s=45.0)
+    rec = play_on_testbed(
+        u, ts=0.048, settle_s=1.0, fifo_dir=str(tmp_path / "fifo"), startup_timeout_s=45.0
+    )
     m = rec.meta
     assert rec.y.shape == (250,) and np.all(np.isfinite(rec.y))
     assert 600.0 < np.mean(rec.y) < 760.0
@@ -71,13 +72,12 @@ def test_predict_travel_flags_a_signal_that_hits_the_stop():
 
 def test_replay_check_finds_exact_match_and_a_one_step_slip():
     plant = BladderPlant()
-    cmds = design(SignalSpec(kind="uniform", n=400, mean=120, amplitude=40, band_hz=0.5,
-                             seed=4))
+    cmds = design(SignalSpec(kind="uniform", n=400, mean=120, amplitude=40, band_hz=0.5, seed=4))
     s, depth = plant.rest_state(), [plant.rest_state().depth_mm]
     for c in cmds:
         s = plant.step(s, float(c))
         depth.append(s.depth_mm)
-    truth = np.array(depth[100:400])            # recording started after 100 commands
+    truth = np.array(depth[100:400])  # recording started after 100 commands
     ok = replay_check(cmds, 100, truth, plant=plant)
     assert ok["rms_mm"] == 0.0 and ok["best_lag"] == 0
     slipped = replay_check(cmds, 100, np.array(depth[101:401]), plant=plant)
@@ -86,5 +86,6 @@ def test_replay_check_finds_exact_match_and_a_one_step_slip():
 
 def test_settle_ramp_holds_the_mean_then_ramps_to_the_first_value():
     from fusion_svc.sysid.run import _settle_ramp
+
     r = _settle_ramp(np.array([150.0, 50.0]), ts=0.5, settle_s=4.0)
     np.testing.assert_allclose(r, [100, 100, 100, 100, 100, 350 / 3, 400 / 3, 150])

@@ -16,14 +16,13 @@ def test_uniform_is_reproducible_bounded_and_clipped():
 
 
 def test_prbs_is_an_mls_with_hold():
-    x = design(SignalSpec(kind="prbs", n=2 * 31 * 3, register=5, hold=3, mean=100,
-                          amplitude=40))
+    x = design(SignalSpec(kind="prbs", n=2 * 31 * 3, register=5, hold=3, mean=100, amplitude=40))
     assert set(np.unique(x)) == {60.0, 140.0}
     bits = x[::3]
-    np.testing.assert_array_equal(bits[:31], bits[31:62])   # period 2⁵ − 1
-    assert np.sum(bits[:31] == 140.0) == 16                 # an MLS has one more 1 than 0
+    np.testing.assert_array_equal(bits[:31], bits[31:62])  # period 2⁵ − 1
+    assert np.sum(bits[:31] == 140.0) == 16  # an MLS has one more 1 than 0
     assert np.all(x.reshape(-1, 3) == x.reshape(-1, 3)[:, :1])
-    assert crest_factor(x) == pytest.approx((1 + 1 / 31) / np.sqrt(1 - 1 / 31 ** 2), rel=1e-9)
+    assert crest_factor(x) == pytest.approx((1 + 1 / 31) / np.sqrt(1 - 1 / 31**2), rel=1e-9)
 
 
 def test_sawtooth_ramps_over_the_range():
@@ -43,12 +42,16 @@ def test_band_limit_removes_high_frequencies_keeps_amplitude():
     assert np.max(np.abs(x - 100)) == pytest.approx(30, rel=0.01)
 
 
-@pytest.mark.parametrize("kw, match", [
-    (dict(kind="chirp"), "--kind: expected one of"),
-    (dict(kind="prbs", register=40), "--register: expected 2..32"),
-    (dict(kind="uniform", band_hz=20.0), "Nyquist"),
-    (dict(kind="uniform", clip=(5.0, 1.0)), "--clip: expected LOW < HIGH"),
-], ids=["kind", "register", "band", "clip"])
+@pytest.mark.parametrize(
+    "kw, match",
+    [
+        (dict(kind="chirp"), "--kind: expected one of"),
+        (dict(kind="prbs", register=40), "--register: expected 2..32"),
+        (dict(kind="uniform", band_hz=20.0), "Nyquist"),
+        (dict(kind="uniform", clip=(5.0, 1.0)), "--clip: expected LOW < HIGH"),
+    ],
+    ids=["kind", "register", "band", "clip"],
+)
 def test_bad_specs(kw, match):
     with pytest.raises(ConfigError, match=match):
         SignalSpec(n=100, **kw)
@@ -57,11 +60,11 @@ def test_bad_specs(kw, match):
 def test_band_limited_signal_has_no_edge_transient():
     # a periodic PRBS, filtered: two periods must be identical (the filter saw the pattern's
     # continuation, not an edge); a random one must not start at an extreme
-    spec = SignalSpec(kind="prbs", n=2 * 127 * 4, register=7, hold=4, mean=100, amplitude=40,
-                      band_hz=0.5)
+    spec = SignalSpec(
+        kind="prbs", n=2 * 127 * 4, register=7, hold=4, mean=100, amplitude=40, band_hz=0.5
+    )
     x = design(spec)
     np.testing.assert_allclose(x[:508], x[508:], rtol=0, atol=1e-3)  # mA; was ~10 mA
-    u = design(SignalSpec(kind="uniform", n=3000, mean=127.5, amplitude=57.5, band_hz=0.5,
-                          seed=1))
+    u = design(SignalSpec(kind="uniform", n=3000, mean=127.5, amplitude=57.5, band_hz=0.5, seed=1))
     assert abs(u[0] - 127.5) < 0.5 * 57.5 and abs(u[-1] - 127.5) < 0.5 * 57.5
     assert np.max(np.abs(u - 127.5)) == pytest.approx(57.5, rel=0.05)

@@ -12,8 +12,9 @@ def test_n4sid_noise_free_poles_and_gain_exact(noise_free):
     u, y = noise_free
     data = subspace_data(u, y, horizon=8)
     m = n4sid(data, 2)
-    np.testing.assert_allclose(np.sort_complex(m.poles()), np.sort_complex(np.roots(A_TRUE)),
-                               atol=1e-10)
+    np.testing.assert_allclose(
+        np.sort_complex(m.poles()), np.sort_complex(np.roots(A_TRUE)), atol=1e-10
+    )
     np.testing.assert_allclose(m.b, B_TRUE, atol=1e-10)
 
 
@@ -30,8 +31,9 @@ def test_ss_pem_noisy_recovery_within_bounds(armax_data):
     np.testing.assert_allclose(m.b, B_TRUE, atol=0.03)
     np.testing.assert_allclose(m.c, C_TRUE, atol=0.06)
     A, B, C, K = m.ss
-    np.testing.assert_allclose(np.sort_complex(np.linalg.eigvals(A)),
-                               np.sort_complex(m.poles()), atol=1e-12)
+    np.testing.assert_allclose(
+        np.sort_complex(np.linalg.eigvals(A)), np.sort_complex(m.poles()), atol=1e-12
+    )
 
 
 def test_observer_form_round_trip():

@@ -102,10 +102,19 @@ class LQGController:
     closed_loop_poles : eig(A − B K);   estimator_poles : eig(A − L C)
     """
 
-    def __init__(self, model: LinearModel = PUBLISHED, *, lqr_q: float = 1.0566,
-                 lqr_r: float = 0.058006, kf_q: float = 0.4511, kf_r: float = 0.01,
-                 op_depth_mm: float = 700.0, op_current_mA: float = 100.0,
-                 u_min_mA: float = -1000.0, u_max_mA: float = 1000.0) -> None:
+    def __init__(
+        self,
+        model: LinearModel = PUBLISHED,
+        *,
+        lqr_q: float = 1.0566,
+        lqr_r: float = 0.058006,
+        kf_q: float = 0.4511,
+        kf_r: float = 0.01,
+        op_depth_mm: float = 700.0,
+        op_current_mA: float = 100.0,
+        u_min_mA: float = -1000.0,
+        u_max_mA: float = 1000.0,
+    ) -> None:
         import control  # python-control: imported here so fusion-only users need not load it
 
         A = np.array(model.A, ndmin=2, dtype=float)
@@ -118,8 +127,9 @@ class LQGController:
             if not (np.isfinite(v) and v > 0):
                 raise ConfigError(f"LQG: {name} expected a finite number > 0, found {v!r}")
         if not u_min_mA < u_max_mA:
-            raise ConfigError(f"LQG: u_min_mA < u_max_mA expected, found "
-                              f"{u_min_mA!r} >= {u_max_mA!r}")
+            raise ConfigError(
+                f"LQG: u_min_mA < u_max_mA expected, found {u_min_mA!r} >= {u_max_mA!r}"
+            )
         self.model = model
         self.ts = float(model.ts)
         self.u_min_mA = float(u_min_mA)
@@ -135,8 +145,10 @@ class LQGController:
         self.estimator_poles = np.asarray(Ee)
         self._ref_solve = np.block([[self.A - np.eye(n), self.B], [self.C, np.array([[self.D]])]])
         if abs(np.linalg.det(self._ref_solve)) < 1e-15:
-            raise ConfigError("LQG model: no steady state reaches a given output "
-                              "([[A − I, B], [C, D]] is singular)")
+            raise ConfigError(
+                "LQG model: no steady state reaches a given output "
+                "([[A − I, B], [C, D]] is singular)"
+            )
         if model.u_offset_mA or model.y_offset_m:
             self.y0_mm = 1000.0 * float(model.y_offset_m)
             self.u_offset_mA = float(model.u_offset_mA)
@@ -201,12 +213,19 @@ class LQGController:
 
     def describe(self) -> dict[str, Any]:
         """Gains and poles, as plain lists (for logs and status files)."""
+
         def cplx(v: np.ndarray) -> list[Any]:
             return [[float(z.real), float(z.imag)] for z in np.asarray(v, dtype=complex)]
-        return {"K_mA_per_m": self.K[0].tolist(), "M": self.M[:, 0].tolist(),
-                "L": self.L[:, 0].tolist(), "closed_loop_poles": cplx(self.closed_loop_poles),
-                "estimator_poles": cplx(self.estimator_poles), "y0_mm": self.y0_mm,
-                "ts_s": self.ts}
+
+        return {
+            "K_mA_per_m": self.K[0].tolist(),
+            "M": self.M[:, 0].tolist(),
+            "L": self.L[:, 0].tolist(),
+            "closed_loop_poles": cplx(self.closed_loop_poles),
+            "estimator_poles": cplx(self.estimator_poles),
+            "y0_mm": self.y0_mm,
+            "ts_s": self.ts,
+        }
 
 
 def load_controller_model(path: str) -> LinearModel:

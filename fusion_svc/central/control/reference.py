@@ -50,8 +50,9 @@ def parse_ref_script(spec: str) -> RefScript:
         except ValueError:
             raise ConfigError(f"--ref-script: item {item!r} expected 'SECONDS:OFFSET_MM'") from None
         if not (math.isfinite(t) and t >= 0 and math.isfinite(off) and abs(off) <= 200):
-            raise ConfigError(f"--ref-script: item {item!r} expected time >= 0 s and "
-                              f"|offset| <= 200 mm")
+            raise ConfigError(
+                f"--ref-script: item {item!r} expected time >= 0 s and |offset| <= 200 mm"
+            )
         steps.append((t, off))
     steps.sort()
     return RefScript(tuple(steps))

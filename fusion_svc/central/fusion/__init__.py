@@ -40,7 +40,7 @@ __all__ = ["METHODS", "DEFAULT_METHOD", "make_fuser", "Fuser", "FusedEstimate", 
 
 
 def _adaptive(sigma_a2: float, params: ImmParams | None) -> Fuser:
-    if params is not None and params.slow:      # the cameras' slow errors as states
+    if params is not None and params.slow:  # the cameras' slow errors as states
         return SlowErrorFuser(sigma_a2=sigma_a2, params=params)
     return AdaptiveFuser(sigma_a2=sigma_a2, params=params)
 
@@ -74,9 +74,9 @@ def make_fuser(method: str, *, sigma_a2: float, params: ImmParams | None = None)
         If ``method`` is unknown or ``sigma_a2`` is not positive.
     """
     if method not in METHODS:
-        raise ConfigError(f"fusion method: expected one of {', '.join(METHODS)}, "
-                          f"found {method!r}")
+        raise ConfigError(f"fusion method: expected one of {', '.join(METHODS)}, found {method!r}")
     if not (isinstance(sigma_a2, (int, float)) and math.isfinite(sigma_a2) and sigma_a2 > 0):
-        raise ConfigError(f"fusion sigma_a2: expected a finite number > 0 mm²/s⁴, "
-                          f"found {sigma_a2!r}")
+        raise ConfigError(
+            f"fusion sigma_a2: expected a finite number > 0 mm²/s⁴, found {sigma_a2!r}"
+        )
     return METHODS[method](float(sigma_a2), params)

@@ -48,8 +48,17 @@ from .base import FusedEstimate
 from .centralized import CentralizedFuser
 from .noise import NoiseEstimator, accepted_measurement
 
-__all__ = ["ImmParams", "ImmState", "Model", "AdaptiveFuser", "imm_predict", "imm_update",
-           "imm_combine", "mode_posterior", "switch_probabilities"]
+__all__ = [
+    "ImmParams",
+    "ImmState",
+    "Model",
+    "AdaptiveFuser",
+    "imm_predict",
+    "imm_update",
+    "imm_combine",
+    "mode_posterior",
+    "switch_probabilities",
+]
 
 _MU_FLOOR = 1e-6
 #: central's configuration defaults, the one place the IMM's default settings are written
@@ -82,16 +91,22 @@ class ImmParams:
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"{k}: expected a finite number > 0, found {v!r}")
         for row in self.slow:
-            ok = (isinstance(row, tuple) and len(row) == 3 and isinstance(row[0], str)
-                  and all(isinstance(v, (int, float)) and math.isfinite(v) for v in row[1:])
-                  and row[1] > 0 and row[2] > 0)
+            ok = (
+                isinstance(row, tuple)
+                and len(row) == 3
+                and isinstance(row[0], str)
+                and all(isinstance(v, (int, float)) and math.isfinite(v) for v in row[1:])
+                and row[1] > 0
+                and row[2] > 0
+            )
             if not ok:
                 raise ValueError(f"slow: expected (sensor, var mm² > 0, tau s > 0), found {row!r}")
         if len({row[0] for row in self.slow}) != len(self.slow):
             raise ValueError(f"slow: a sensor is listed twice in {self.slow!r}")
         if not self.q_quiet < self.q_move:
-            raise ValueError(f"q_quiet: expected < q_move = {self.q_move!r}, "
-                             f"found {self.q_quiet!r}")
+            raise ValueError(
+                f"q_quiet: expected < q_move = {self.q_move!r}, found {self.q_quiet!r}"
+            )
 
 
 #: one model's state: (d mm, ḋ mm/s, P_dd mm², P_dḋ mm²/s, P_ḋḋ mm²/s²)
@@ -109,8 +124,9 @@ class ImmState:
     mu: tuple[float, ...]
 
 
-def switch_probabilities(dt: float, p: ImmParams) -> tuple[tuple[float, float],
-                                                          tuple[float, float]]:
+def switch_probabilities(
+    dt: float, p: ImmParams
+) -> tuple[tuple[float, float], tuple[float, float]]:
     """The Markov switch over ``dt`` s: ``((p_qq, p_qm), (p_mq, p_mm))``,
     ``p_ij = 1 − e^{−Δt/τ_i}`` (i ≠ j)."""
     a, b = -math.expm1(-dt / p.tau_quiet), -math.expm1(-dt / p.tau_move)
@@ -120,8 +136,8 @@ def switch_probabilities(dt: float, p: ImmParams) -> tuple[tuple[float, float],
 def imm_predict(s: ImmState, t: float, p: ImmParams) -> ImmState:
     """Mixing and each model's prediction from ``s.t`` to ``t`` (``mu`` becomes ``c``)::
 
-        c_j = Σ_i p_ij μ_i,  x0_j = Σ_i μ_{i|j} x_i,  P0_j = Σ_i μ_{i|j} (P_i + δδᵀ)
-        x_j = F x0_j,  P_j = F P0_j Fᵀ + Q_j(Δt)   (CWNA, density q_j)
+    c_j = Σ_i p_ij μ_i,  x0_j = Σ_i μ_{i|j} x_i,  P0_j = Σ_i μ_{i|j} (P_i + δδᵀ)
+    x_j = F x0_j,  P_j = F P0_j Fᵀ + Q_j(Δt)   (CWNA, density q_j)
     """
     dt = max(0.0, t - s.t)
     sw = switch_probabilities(dt, p)
@@ -141,10 +157,15 @@ def imm_predict(s: ImmState, t: float, p: ImmParams) -> ImmState:
             b += w[i] * (bi + ed * ev)
             cc += w[i] * (ci + ev * ev)
         dt2 = dt * dt
-        out.append((d0 + dt * v0, v0,
-                    a + 2.0 * dt * b + dt2 * cc + q * dt2 * dt / 3.0,
-                    b + dt * cc + q * dt2 / 2.0,
-                    cc + q * dt))
+        out.append(
+            (
+                d0 + dt * v0,
+                v0,
+                a + 2.0 * dt * b + dt2 * cc + q * dt2 * dt / 3.0,
+                b + dt * cc + q * dt2 / 2.0,
+                cc + q * dt,
+            )
+        )
         cs.append(c)
     return ImmState(max(s.t, t), tuple(out), tuple(cs))
 
@@ -195,7 +216,7 @@ class _Diff:
     t0: float
     t: float
     mean: float
-    var_factor: float    # α/(2 − α) of the latest step
+    var_factor: float  # α/(2 − α) of the latest step
 
 
 class AdaptiveFuser(CentralizedFuser):
@@ -209,8 +230,9 @@ class AdaptiveFuser(CentralizedFuser):
     window_s : float, s, how long measurements stay re-orderable
     """
 
-    def __init__(self, *, sigma_a2: float, params: ImmParams | None = None,
-                 window_s: float = 0.3) -> None:
+    def __init__(
+        self, *, sigma_a2: float, params: ImmParams | None = None, window_s: float = 0.3
+    ) -> None:
         super().__init__(sigma_a2=sigma_a2, window_s=window_s)
         self.params = params or ImmParams()
         self.noise = NoiseEstimator(q=self.params.q_quiet, window_s=self.params.noise_window_s)
@@ -221,7 +243,7 @@ class AdaptiveFuser(CentralizedFuser):
         self.noise.add(frame)
         if self._measurement(frame) is None:
             return
-        z, t = float(frame.z), frame.t_capture     # type: ignore[arg-type]
+        z, t = float(frame.z), frame.t_capture  # type: ignore[arg-type]
         d = self._diff.get(frame.sensor)
         if d is None or d.src != frame.src or frame.seq == 0 or t - d.t > 0.5:
             self._diff[frame.sensor] = _Diff(frame.src, t, t, z, 1.0)
@@ -250,9 +272,10 @@ class AdaptiveFuser(CentralizedFuser):
         return state.t
 
     def diagnostics(self) -> dict[str, object]:
-        return {"noise_R_mm2": {s: round(self.noise.R(s), 3) for s in SENSORS
-                                if self.noise.samples(s)},
-                "cross_cov": None}
+        return {
+            "noise_R_mm2": {s: round(self.noise.R(s), 3) for s in SENSORS if self.noise.samples(s)},
+            "cross_cov": None,
+        }
 
     # --- the estimate, with the unresolved disagreement -----------------------------------
     def disagreement_var(self, sensors: tuple[str, ...]) -> float:

@@ -28,14 +28,15 @@ from .crosscov import CrossCovariance
 __all__ = ["BarShalomCampoFuser", "bsc_fuse"]
 
 
-def bsc_fuse(x1: np.ndarray, P1: np.ndarray, x2: np.ndarray, P2: np.ndarray,
-             P12: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def bsc_fuse(
+    x1: np.ndarray, P1: np.ndarray, x2: np.ndarray, P2: np.ndarray, P12: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """The fused ``(x_F, P_F)`` of the module docstring (a singular ``S``: track 1 as is)."""
     S = P1 + P2 - P12 - P12.T
     if np.linalg.cond(S) > 1e12:
         return x1.copy(), P1.copy()
     A = P1 - P12
-    W = np.linalg.solve(S.T, A.T).T          # A S⁻¹
+    W = np.linalg.solve(S.T, A.T).T  # A S⁻¹
     return x1 + W @ (x2 - x1), P1 - W @ A.T
 
 
@@ -61,9 +62,15 @@ class BarShalomCampoFuser(TwoTrackFuser):
         self.cross.add(frame)
 
     def diagnostics(self) -> dict[str, object]:
-        return {"noise_R_mm2": None, "cross_cov": {"tracker_restarts": self.cross.restarts,
-                                                   "gains_skipped": self.cross.skipped}}
+        return {
+            "noise_R_mm2": None,
+            "cross_cov": {
+                "tracker_restarts": self.cross.restarts,
+                "gains_skipped": self.cross.skipped,
+            },
+        }
 
-    def _fuse_pair(self, t: float, x1: np.ndarray, P1: np.ndarray, x2: np.ndarray,
-                   P2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _fuse_pair(
+        self, t: float, x1: np.ndarray, P1: np.ndarray, x2: np.ndarray, P2: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
         return bsc_fuse(x1, P1, x2, P2, self.cross.at(t))

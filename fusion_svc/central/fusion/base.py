@@ -28,8 +28,15 @@ import numpy as np
 from ... import motion
 from ...wire import TrackFrame
 
-__all__ = ["FusedEstimate", "Fuser", "NewestFrames", "TrackFuser", "TwoTrackFuser",
-           "frame_state", "predict_frame"]
+__all__ = [
+    "FusedEstimate",
+    "Fuser",
+    "NewestFrames",
+    "TrackFuser",
+    "TwoTrackFuser",
+    "frame_state",
+    "predict_frame",
+]
 
 
 @dataclass(frozen=True, slots=True)
@@ -148,8 +155,9 @@ class TrackFuser(ABC):
     def diagnostics(self) -> dict[str, object]:
         return {"noise_R_mm2": None, "cross_cov": None}
 
-    def tracks(self, t: float, sensors: Collection[str]) -> list[tuple[TrackFrame, np.ndarray,
-                                                                       np.ndarray]]:
+    def tracks(
+        self, t: float, sensors: Collection[str]
+    ) -> list[tuple[TrackFrame, np.ndarray, np.ndarray]]:
         """``(frame, x, P)`` of each of ``sensors`` that has a track, predicted to ``t``,
         sorted by sensor name."""
         return [(f, *predict_frame(f, t, self.sigma_a2)) for f in self._store.frames(sensors)]
@@ -159,11 +167,14 @@ class TrackFuser(ABC):
         """Fuse the tracks of ``sensors`` at time ``t`` (each method's rule)."""
 
     @staticmethod
-    def _result(t: float, frames: list[TrackFrame], x: np.ndarray,
-                P: np.ndarray) -> FusedEstimate:
-        return FusedEstimate(t=t, x=np.asarray(x, dtype=float), P=0.5 * (P + P.T),
-                             sensors=tuple(f.sensor for f in frames),
-                             t_capture_oldest=min(f.t_capture for f in frames))
+    def _result(t: float, frames: list[TrackFrame], x: np.ndarray, P: np.ndarray) -> FusedEstimate:
+        return FusedEstimate(
+            t=t,
+            x=np.asarray(x, dtype=float),
+            P=0.5 * (P + P.T),
+            sensors=tuple(f.sensor for f in frames),
+            t_capture_oldest=min(f.t_capture for f in frames),
+        )
 
 
 class TwoTrackFuser(TrackFuser):
@@ -182,6 +193,7 @@ class TwoTrackFuser(TrackFuser):
         return self._result(t, [f1, f2], x, P)
 
     @abstractmethod
-    def _fuse_pair(self, t: float, x1: np.ndarray, P1: np.ndarray, x2: np.ndarray,
-                   P2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _fuse_pair(
+        self, t: float, x1: np.ndarray, P1: np.ndarray, x2: np.ndarray, P2: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
         """The fused ``(x, P)`` of two tracks predicted to ``t``."""

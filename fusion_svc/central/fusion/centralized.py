@@ -53,7 +53,7 @@ class CentralizedFuser(TrackFuser):
         super().__init__(sigma_a2=sigma_a2)
         self.window_s = float(window_s)
         self.skipped = 0
-        self._ckpt: Any = None   # the filter state at the checkpoint (see _initial)
+        self._ckpt: Any = None  # the filter state at the checkpoint (see _initial)
         self._events: list[tuple[float, int, str, float, float]] = []  # (t, n, sensor, z, R)
         self._n = 0
         self._fold_sensors: frozenset[str] | None = None
@@ -68,16 +68,23 @@ class CentralizedFuser(TrackFuser):
         """``(z, R)`` of a frame for the filter (mm, mm²), or None to skip it."""
         return None if frame.z is None else (float(frame.z), float(frame.R))
 
-    def _step(self, state: tuple[float, np.ndarray, np.ndarray], te: float, sensor: str,
-              z: float, R: float) -> tuple[float, np.ndarray, np.ndarray]:
+    def _step(
+        self,
+        state: tuple[float, np.ndarray, np.ndarray],
+        te: float,
+        sensor: str,
+        z: float,
+        R: float,
+    ) -> tuple[float, np.ndarray, np.ndarray]:
         """Predict ``state`` to ``te`` and update it with ``z`` (variance ``R``)."""
         t, x, P = state
         x, P = motion.predict(x, P, max(0.0, te - t), self.sigma_a2)
         x, P = kf_update(x, P, z, R)
         return max(t, te), x, P
 
-    def _output(self, state: tuple[float, np.ndarray, np.ndarray],
-                t: float) -> tuple[np.ndarray, np.ndarray]:
+    def _output(
+        self, state: tuple[float, np.ndarray, np.ndarray], t: float
+    ) -> tuple[np.ndarray, np.ndarray]:
         """``(x, P)`` of ``state`` predicted to the control instant ``t``."""
         t_k, x, P = state
         return motion.predict(x, P, max(0.0, t - t_k), self.sigma_a2)
@@ -104,8 +111,12 @@ class CentralizedFuser(TrackFuser):
         bisect.insort(self._events, (frame.t_capture, self._n, frame.sensor, *m))
         self._fold(self._events[-1][0] - self.window_s)
 
-    def _run(self, state, events: list[tuple[float, int, str, float, float]],
-             sensors: frozenset[str] | None):
+    def _run(
+        self,
+        state,
+        events: list[tuple[float, int, str, float, float]],
+        sensors: frozenset[str] | None,
+    ):
         for te, _, s, z, R in events:
             if sensors is not None and s not in sensors:
                 continue

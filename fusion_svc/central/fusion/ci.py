@@ -33,15 +33,20 @@ def ci_omega(P1: np.ndarray, P2: np.ndarray, *, criterion: str = "det") -> float
         return float(max(cands, key=lambda w: c + b * w + a * w * w))
     if criterion == "trace":
         from scipy.optimize import minimize_scalar
-        res = minimize_scalar(lambda w: np.trace(np.linalg.inv(w * I1 + (1 - w) * I2)),
-                              bounds=(0.0, 1.0), method="bounded",
-                              options={"xatol": 1e-6})
+
+        res = minimize_scalar(
+            lambda w: np.trace(np.linalg.inv(w * I1 + (1 - w) * I2)),
+            bounds=(0.0, 1.0),
+            method="bounded",
+            options={"xatol": 1e-6},
+        )
         return float(res.x)
     raise ValueError(f"criterion: expected 'det' or 'trace', found {criterion!r}")
 
 
-def ci_fuse(x1: np.ndarray, P1: np.ndarray, x2: np.ndarray, P2: np.ndarray, *,
-            criterion: str = "det") -> tuple[np.ndarray, np.ndarray, float]:
+def ci_fuse(
+    x1: np.ndarray, P1: np.ndarray, x2: np.ndarray, P2: np.ndarray, *, criterion: str = "det"
+) -> tuple[np.ndarray, np.ndarray, float]:
     """``(x_F, P_F, ω)`` of the module docstring."""
     w = ci_omega(P1, P2, criterion=criterion)
     I1, I2 = np.linalg.inv(P1), np.linalg.inv(P2)
@@ -64,7 +69,8 @@ class CovarianceIntersectionFuser(TwoTrackFuser):
             raise ValueError(f"criterion: expected 'det' or 'trace', found {criterion!r}")
         self.criterion = criterion
 
-    def _fuse_pair(self, t: float, x1: np.ndarray, P1: np.ndarray, x2: np.ndarray,
-                   P2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _fuse_pair(
+        self, t: float, x1: np.ndarray, P1: np.ndarray, x2: np.ndarray, P2: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
         x, P, _ = ci_fuse(x1, P1, x2, P2, criterion=self.criterion)
         return x, P

@@ -53,8 +53,8 @@ def update_right(P_ab: np.ndarray, K: np.ndarray) -> np.ndarray:
 @dataclass(frozen=True, slots=True)
 class _Event:
     t: float
-    n: int          # arrival number: a stable tie-break
-    side: int       # 0: sensor a, 1: sensor b
+    n: int  # arrival number: a stable tie-break
+    side: int  # 0: sensor a, 1: sensor b
     K: np.ndarray | None
 
 
@@ -77,8 +77,8 @@ class CrossCovariance:
         self._n = 0
         self._events: list[_Event] = []
         self._keys: list[tuple[float, int]] = []
-        self._t_c: float | None = None   # checkpoint time; None: not both trackers yet
-        self._t_origin = -np.inf         # where the recursion started (P_ab = 0)
+        self._t_c: float | None = None  # checkpoint time; None: not both trackers yet
+        self._t_origin = -np.inf  # where the recursion started (P_ab = 0)
         self._P_c = np.zeros((2, 2))
         self._start: list[float | None] = [None, None]
         self._last: list[tuple[str, int] | None] = [None, None]
@@ -104,8 +104,12 @@ class CrossCovariance:
                 self.skipped += 1
             return  # else: before the later tracker's start, nothing to carry
         self._n += 1
-        ev = _Event(frame.t_capture, self._n, side,
-                    None if frame.K is None else np.array(frame.K, dtype=float))
+        ev = _Event(
+            frame.t_capture,
+            self._n,
+            side,
+            None if frame.K is None else np.array(frame.K, dtype=float),
+        )
         i = bisect.bisect(self._keys, (ev.t, ev.n))
         self._keys.insert(i, (ev.t, ev.n))
         self._events.insert(i, ev)

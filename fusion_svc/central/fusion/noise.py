@@ -56,7 +56,7 @@ def cwna_noise(dt: float, q: float) -> np.ndarray:
     (mm²/s³): ``Q = q [[Δt³/3, Δt²/2], [Δt²/2, Δt]]``. Unlike the trackers' piecewise-constant
     model its effect does not depend on how the interval is cut, which matters for one filter
     fed by two asynchronous cameras."""
-    return q * np.array([[dt ** 3 / 3.0, dt ** 2 / 2.0], [dt ** 2 / 2.0, dt]])
+    return q * np.array([[dt**3 / 3.0, dt**2 / 2.0], [dt**2 / 2.0, dt]])
 
 
 def accepted_measurement(frame: TrackFrame) -> float | None:
@@ -78,9 +78,9 @@ class _Local:
     x: np.ndarray = field(default_factory=lambda: np.zeros(2))
     Pi: np.ndarray = field(default_factory=lambda: np.zeros((2, 2)))
     chained: bool = False
-    k: int = 0           # innovations since the chain (re)started
-    sw: float = 0.0      # Σ w
-    sv: float = 0.0      # Σ w (ν² − H Π⁻ Hᵀ)
+    k: int = 0  # innovations since the chain (re)started
+    sw: float = 0.0  # Σ w
+    sv: float = 0.0  # Σ w (ν² − H Π⁻ Hᵀ)
     n: int = 0
 
 
@@ -100,11 +100,21 @@ class NoiseEstimator:
         nearer 0, so ``H Π⁻ Hᵀ`` would be overstated and ``R̂`` biased low
     """
 
-    def __init__(self, *, q: float, window_s: float = 30.0, prior_samples: float = 5.0,
-                 clip: float = 16.0, floor: float = 0.1, settle: int = 30) -> None:
+    def __init__(
+        self,
+        *,
+        q: float,
+        window_s: float = 30.0,
+        prior_samples: float = 5.0,
+        clip: float = 16.0,
+        floor: float = 0.1,
+        settle: int = 30,
+    ) -> None:
         if not (q >= 0 and window_s > 0 and prior_samples > 0 and clip > 1):
-            raise ValueError(f"noise estimator: expected q >= 0, window_s > 0, prior_samples > 0,"
-                             f" clip > 1; found {q!r}, {window_s!r}, {prior_samples!r}, {clip!r}")
+            raise ValueError(
+                f"noise estimator: expected q >= 0, window_s > 0, prior_samples > 0,"
+                f" clip > 1; found {q!r}, {window_s!r}, {prior_samples!r}, {clip!r}"
+            )
         self.q, self.window_s = float(q), float(window_s)
         self.prior, self.clip, self.floor = float(prior_samples), float(clip), float(floor)
         self.settle = int(settle)
@@ -133,8 +143,9 @@ class NoiseEstimator:
             s = self._s[frame.sensor] = _Local(sw=self.prior, sv=self.prior * float(frame.R))
         x = np.array(frame.x, dtype=float)
         R = self.R(frame.sensor)
-        consecutive = (s.chained and frame.src == s.src and frame.seq == s.seq + 1
-                       and frame.t_capture > s.t)
+        consecutive = (
+            s.chained and frame.src == s.src and frame.seq == s.seq + 1 and frame.t_capture > s.t
+        )
         if not consecutive:  # (re)start of the chain: the filter starts from its first z
             s.k = 0
             P = np.array(frame.P, dtype=float)

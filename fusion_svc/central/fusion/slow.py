@@ -64,7 +64,7 @@ class SlowErrorFuser(AdaptiveFuser):
         P[:2, :2] = frame.P
         for i, var, _ in self._slow.values():
             P[i, i] = var
-        if frame.sensor in self._slow:          # x[0] = z = d + b + v: its error holds b
+        if frame.sensor in self._slow:  # x[0] = z = d + b + v: its error holds b
             i, var, _ = self._slow[frame.sensor]
             P[0, i] = P[i, 0] = -min(var, 0.99 * P[0, 0])
         return ImmState(frame.t_capture, ((x, P), (x.copy(), P.copy())), (0.5, 0.5))
@@ -87,7 +87,9 @@ class SlowErrorFuser(AdaptiveFuser):
             c = sw[0][j] * s.mu[0] + sw[1][j] * s.mu[1]
             w = (sw[0][j] * s.mu[0] / c, sw[1][j] * s.mu[1] / c)
             x0 = w[0] * s.models[0][0] + w[1] * s.models[1][0]
-            P0 = sum(wi * (P + np.outer(x - x0, x - x0)) for wi, (x, P) in zip(w, s.models, strict=True))
+            P0 = sum(
+                wi * (P + np.outer(x - x0, x - x0)) for wi, (x, P) in zip(w, s.models, strict=True)
+            )
             F, Q = self._transition(dt, q)
             out.append((F @ x0, F @ P0 @ F.T + Q))
             cs.append(c)
@@ -113,5 +115,8 @@ class SlowErrorFuser(AdaptiveFuser):
     def _output(self, state: ImmState, t: float) -> tuple[np.ndarray, np.ndarray]:
         s = self._predict(state, t)
         x = s.mu[0] * s.models[0][0] + s.mu[1] * s.models[1][0]
-        P = sum(mu * (Pj + np.outer(xj - x, xj - x)) for mu, (xj, Pj) in zip(s.mu, s.models, strict=True))
+        P = sum(
+            mu * (Pj + np.outer(xj - x, xj - x))
+            for mu, (xj, Pj) in zip(s.mu, s.models, strict=True)
+        )
         return x[:2].copy(), P[:2, :2].copy()

@@ -70,8 +70,9 @@ class CameraGate:
         self.test = test
         self.shifted = ShiftedCamera(clear_s=clear_s)
 
-    def update(self, t: float, healthy: tuple[str, ...]
-               ) -> tuple[Disagreement | None, tuple[str, ...]]:
+    def update(
+        self, t: float, healthy: tuple[str, ...]
+    ) -> tuple[Disagreement | None, tuple[str, ...]]:
         """``(result, trusted)`` at time ``t`` (s): the test's result (None when it did not
         run) and the healthy sensors the fusion may use."""
         result = None

@@ -80,6 +80,7 @@ from .quiet_track import QuietTrack
 
 __all__ = ["CusumDisagreement"]
 
+
 class CusumDisagreement:
     """The difference and cross CUSUM tests of two cameras; see the module docstring.
 
@@ -109,24 +110,47 @@ class CusumDisagreement:
     label = "CUSUM"
     name = "cusum"
 
-    def __init__(self, sensors: tuple[str, str] = SENSORS, *, bias_mm: float = 5.0,
-                 h: float = 10.0, h_fast: float = 10.0, h_confirm: float = 4.0,
-                 q_ref: float = 0.005, settle_mm2: float = 0.6, guard: float = 0.5,
-                 h_restart: float = 6.0, jump_window_s: float = 2.0,
-                 name_window_s: float = 2.0, release: int = 10,
-                 max_age_s: float = 0.1, noise_q: float = 0.05,
-                 noise_window_s: float = 30.0) -> None:
+    def __init__(
+        self,
+        sensors: tuple[str, str] = SENSORS,
+        *,
+        bias_mm: float = 5.0,
+        h: float = 10.0,
+        h_fast: float = 10.0,
+        h_confirm: float = 4.0,
+        q_ref: float = 0.005,
+        settle_mm2: float = 0.6,
+        guard: float = 0.5,
+        h_restart: float = 6.0,
+        jump_window_s: float = 2.0,
+        name_window_s: float = 2.0,
+        release: int = 10,
+        max_age_s: float = 0.1,
+        noise_q: float = 0.05,
+        noise_window_s: float = 30.0,
+    ) -> None:
         if not (bias_mm > 0 and h > 0 and release >= 1 and max_age_s > 0):
-            raise ValueError(f"CUSUM: expected bias_mm > 0, h > 0, release >= 1, max_age_s > 0;"
-                             f" found {bias_mm!r}, {h!r}, {release!r}, {max_age_s!r}")
-        if not (h_fast >= 0 and h_confirm >= 0 and q_ref > 0 and settle_mm2 > 0
-                and 0 <= guard <= 1 and h_restart > 0 and jump_window_s > 0
-                and name_window_s >= 0):
-            raise ValueError(f"CUSUM cross test: expected h_fast >= 0, h_confirm >= 0, "
-                             f"q_ref > 0, settle_mm2 > 0, 0 <= guard <= 1, h_restart > 0, "
-                             f"jump_window_s > 0, name_window_s >= 0; found {h_fast!r}, "
-                             f"{h_confirm!r}, {q_ref!r}, {settle_mm2!r}, {guard!r}, "
-                             f"{h_restart!r}, {jump_window_s!r}, {name_window_s!r}")
+            raise ValueError(
+                f"CUSUM: expected bias_mm > 0, h > 0, release >= 1, max_age_s > 0;"
+                f" found {bias_mm!r}, {h!r}, {release!r}, {max_age_s!r}"
+            )
+        if not (
+            h_fast >= 0
+            and h_confirm >= 0
+            and q_ref > 0
+            and settle_mm2 > 0
+            and 0 <= guard <= 1
+            and h_restart > 0
+            and jump_window_s > 0
+            and name_window_s >= 0
+        ):
+            raise ValueError(
+                f"CUSUM cross test: expected h_fast >= 0, h_confirm >= 0, "
+                f"q_ref > 0, settle_mm2 > 0, 0 <= guard <= 1, h_restart > 0, "
+                f"jump_window_s > 0, name_window_s >= 0; found {h_fast!r}, "
+                f"{h_confirm!r}, {q_ref!r}, {settle_mm2!r}, {guard!r}, "
+                f"{h_restart!r}, {jump_window_s!r}, {name_window_s!r}"
+            )
         self.a, self.b = sorted(sensors)
         self.delta, self.threshold = float(bias_mm), float(h)
         self.h_fast, self.h_confirm = float(h_fast), float(h_confirm)
@@ -134,8 +158,10 @@ class CusumDisagreement:
         self.h_restart, self.jump_window_s = float(h_restart), float(jump_window_s)
         self.g_own: dict[str, list[float]] = {self.a: [0.0, 0.0], self.b: [0.0, 0.0]}
         #: when each camera's depths last jumped against its own reference, per sign
-        self.jumped: dict[str, list[float]] = {self.a: [-math.inf, -math.inf],
-                                               self.b: [-math.inf, -math.inf]}
+        self.jumped: dict[str, list[float]] = {
+            self.a: [-math.inf, -math.inf],
+            self.b: [-math.inf, -math.inf],
+        }
         self.t_last = -math.inf
         self.name_window_s = float(name_window_s)
         self.release, self.max_age_s = int(release), float(max_age_s)
@@ -172,7 +198,7 @@ class CusumDisagreement:
             return
         self.noise.add(frame)
         z = accepted_measurement(frame)
-        if z is not None and math.isfinite(z):   # the wire rejects NaN; a direct caller may not
+        if z is not None and math.isfinite(z):  # the wire rejects NaN; a direct caller may not
             self._new[s].append((frame.t_capture, z))
             if self.h_fast > 0:
                 self._cross_new.append((frame.t_capture, s, z))
@@ -194,8 +220,9 @@ class CusumDisagreement:
     def _other(self, s: str) -> str:
         return self.b if s == self.a else self.a
 
-    def _page(self, g: list[float], ref: QuietTrack, t: float, z: float, R: float,
-              cap: float) -> None:
+    def _page(
+        self, g: list[float], ref: QuietTrack, t: float, z: float, R: float, cap: float
+    ) -> None:
         """One depth ``z`` (variance ``R``) into the two-sided sums ``g`` of a test against
         ``ref``: ``e = z − d̂(t)``, ``v = P_dd(t) + R`` (module docstring)."""
         d, _, pdd, _, _ = ref.predict(t, self.q_ref)
@@ -233,13 +260,15 @@ class CusumDisagreement:
             return False, None
         named = set()
         for s, o in ((self.a, self.b), (self.b, self.a)):
-            for k in (0, 1):        # sign + (k = 0) and − (k = 1)
+            for k in (0, 1):  # sign + (k = 0) and − (k = 1)
                 # the difference a − b moves with a's shift, against b's
-                if (self.g_cross[s][k] >= self.h_fast
-                        and self.t_last - self.jumped[s][k] <= self.jump_window_s
-                        and self.t_last - self.jumped[o][k] > self.jump_window_s
-                        and self.g_cross[o][k] < self.guard * self.h_fast
-                        and self.a_diff[s][k] >= self.h_confirm):
+                if (
+                    self.g_cross[s][k] >= self.h_fast
+                    and self.t_last - self.jumped[s][k] <= self.jump_window_s
+                    and self.t_last - self.jumped[o][k] > self.jump_window_s
+                    and self.g_cross[o][k] < self.guard * self.h_fast
+                    and self.a_diff[s][k] >= self.h_confirm
+                ):
                     named.add(s)
         if not named:
             return False, None
@@ -263,8 +292,7 @@ class CusumDisagreement:
         up, down = (self.delta * d - half) / v, (-self.delta * d - half) / v
         self.g_pos = min(cap, max(0.0, self.g_pos + up))
         self.g_neg = min(cap, max(0.0, self.g_neg + down))
-        self.diff_mm = d if math.isnan(self.diff_mm) else self.diff_mm + 0.1 * (
-            d - self.diff_mm)
+        self.diff_mm = d if math.isnan(self.diff_mm) else self.diff_mm + 0.1 * (d - self.diff_mm)
         return up, down
 
     def _confirm(self, inc: tuple[float, float] | None) -> None:
@@ -300,6 +328,11 @@ class CusumDisagreement:
             self._below = self._below + 1 if stat < 0.5 * self.threshold else 0
             if self._below >= self.release:
                 self.flagged, self.suspect, self.t_up = False, None, None
-        return Disagreement(stat, self.threshold, self.flagged, self.diff_mm,
-                            self.fast_statistic if self.h_fast > 0 else None,
-                            self.suspect if self.flagged else None)
+        return Disagreement(
+            stat,
+            self.threshold,
+            self.flagged,
+            self.diff_mm,
+            self.fast_statistic if self.h_fast > 0 else None,
+            self.suspect if self.flagged else None,
+        )

@@ -96,16 +96,22 @@ class SafetyMonitor:
         age = now - f.t_capture
         state = f.state
         if age > self.timeout_s:
-            return SensorHealth(sensor, False, f"silent for {age:.2f} s "
-                                f"(timeout {self.timeout_s:g} s)", age, state)
+            return SensorHealth(
+                sensor, False, f"silent for {age:.2f} s (timeout {self.timeout_s:g} s)", age, state
+            )
         if state == "tracking":
             return SensorHealth(sensor, True, "", age, state)
         if state == "searching":
             t_m = self._t_measured.get(sensor)
             if t_m is not None and now - t_m <= self.timeout_s:
                 return SensorHealth(sensor, True, "", age, state)
-            return SensorHealth(sensor, False, "searching with no face for longer than "
-                                f"{self.timeout_s:g} s", age, state)
+            return SensorHealth(
+                sensor,
+                False,
+                f"searching with no face for longer than {self.timeout_s:g} s",
+                age,
+                state,
+            )
         return SensorHealth(sensor, False, f"state {state}", age, state)
 
     def assess(self, now: float, *, disagreement: str = "") -> SafetyDecision:
@@ -114,8 +120,7 @@ class SafetyMonitor:
         verdicts = tuple(self.health(s, now) for s in self.sensors)
         healthy = tuple(v.sensor for v in verdicts if v.healthy)
         if not healthy:
-            reason = "no healthy sensor: " + "; ".join(f"{v.sensor} {v.reason}"
-                                                       for v in verdicts)
+            reason = "no healthy sensor: " + "; ".join(f"{v.sensor} {v.reason}" for v in verdicts)
             return SafetyDecision("hold", True, (), reason, verdicts)
         if disagreement:
             return SafetyDecision("track", True, healthy, disagreement, verdicts)

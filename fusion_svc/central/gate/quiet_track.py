@@ -28,10 +28,13 @@ class QuietTrack:
         """``(d, ḋ, P_dd, P_dḋ, P_ḋḋ)`` at ``t`` (no earlier than the last update)."""
         dt = max(0.0, t - self.t)
         dt2 = dt * dt
-        return (self.d + dt * self.v, self.v,
-                self.pdd + 2.0 * dt * self.pdv + dt2 * self.pvv + q * dt2 * dt / 3.0,
-                self.pdv + dt * self.pvv + q * dt2 / 2.0,
-                self.pvv + q * dt)
+        return (
+            self.d + dt * self.v,
+            self.v,
+            self.pdd + 2.0 * dt * self.pdv + dt2 * self.pvv + q * dt2 * dt / 3.0,
+            self.pdv + dt * self.pvv + q * dt2 / 2.0,
+            self.pvv + q * dt,
+        )
 
     def update(self, t: float, z: float, R: float, q: float) -> None:
         """Fold in depth ``z`` (mm, variance ``R`` mm²) captured at ``t``."""

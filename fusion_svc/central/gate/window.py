@@ -63,19 +63,31 @@ class WindowDisagreement:
     #: the longest interval one sample stands for in the time-weighted mean, s
     max_weight_s = 0.2
 
-    def __init__(self, sensors: tuple[str, str] = SENSORS, *, window_s: float = 10.0,
-                 level_mm: float = 4.0, release: float = 0.5, fill: float = 0.8) -> None:
+    def __init__(
+        self,
+        sensors: tuple[str, str] = SENSORS,
+        *,
+        window_s: float = 10.0,
+        level_mm: float = 4.0,
+        release: float = 0.5,
+        fill: float = 0.8,
+    ) -> None:
         if not (window_s > 0 and level_mm > 0 and 0 < release <= 1 and 0 < fill <= 1):
-            raise ValueError(f"window test: expected window_s > 0, level_mm > 0, "
-                             f"0 < release <= 1, 0 < fill <= 1; found {window_s!r}, "
-                             f"{level_mm!r}, {release!r}, {fill!r}")
+            raise ValueError(
+                f"window test: expected window_s > 0, level_mm > 0, "
+                f"0 < release <= 1, 0 < fill <= 1; found {window_s!r}, "
+                f"{level_mm!r}, {release!r}, {fill!r}"
+            )
         self.a, self.b = sorted(sensors)
-        self.window_s, self.level, self.release, self.fill = (float(window_s), float(level_mm),
-                                                              float(release), float(fill))
+        self.window_s, self.level, self.release, self.fill = (
+            float(window_s),
+            float(level_mm),
+            float(release),
+            float(fill),
+        )
         self.threshold = self.level
         #: per camera: (t, z, weight) of the samples in the window, and their Σw, Σw·z
-        self._z: dict[str, deque[tuple[float, float, float]]] = {self.a: deque(),
-                                                                 self.b: deque()}
+        self._z: dict[str, deque[tuple[float, float, float]]] = {self.a: deque(), self.b: deque()}
         self._sw = {self.a: 0.0, self.b: 0.0}
         self._swz = {self.a: 0.0, self.b: 0.0}
         self._frames = NewestFrames()
@@ -125,15 +137,20 @@ class WindowDisagreement:
                 self._sw[s] -= w
                 self._swz[s] -= w * z
             if not q:
-                self._sw[s] = self._swz[s] = 0.0      # no rounding left over from old sums
+                self._sw[s] = self._swz[s] = 0.0  # no rounding left over from old sums
             if len(q) < 2 or t - q[0][0] < self.fill * self.window_s:
                 full = False
         if full:
-            self.diff_mm = self._swz[self.a] / self._sw[self.a] \
-                - self._swz[self.b] / self._sw[self.b]
+            self.diff_mm = (
+                self._swz[self.a] / self._sw[self.a] - self._swz[self.b] / self._sw[self.b]
+            )
             d = abs(self.diff_mm)
             self.flagged = d >= self.level or (self.flagged and d >= self.release * self.level)
         else:
             self.diff_mm, self.flagged = math.nan, True
-        return Disagreement(statistic=self.statistic, threshold=self.level,
-                            flagged=self.flagged, diff_mm=self.diff_mm)
+        return Disagreement(
+            statistic=self.statistic,
+            threshold=self.level,
+            flagged=self.flagged,
+            diff_mm=self.diff_mm,
+        )

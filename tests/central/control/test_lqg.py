@@ -25,8 +25,9 @@ def test_published_design_barely_moves_the_poles():
     # documents the published weights (y in metres): the LQR gain is tiny
     c = LQGController()
     assert np.max(np.abs(c.K)) < 1.0  # mA per metre
-    np.testing.assert_allclose(np.abs(c.closed_loop_poles), np.abs(np.linalg.eigvals(M_.A)),
-                               atol=1e-6)
+    np.testing.assert_allclose(
+        np.abs(c.closed_loop_poles), np.abs(np.linalg.eigvals(M_.A)), atol=1e-6
+    )
 
 
 def test_filter_gain_and_dlqe_predictor_gain():
@@ -36,8 +37,9 @@ def test_filter_gain_and_dlqe_predictor_gain():
     M_hand = P @ M_.C.T / ((M_.C @ P @ M_.C.T).item() + 0.01)
     np.testing.assert_allclose(c.M, M_hand)
     np.testing.assert_allclose(M_.A @ c.M, L, rtol=1e-10)  # dlqe's gain is the predictor A·M
-    np.testing.assert_allclose(np.sort_complex(np.linalg.eigvals(M_.A - L @ M_.C)),
-                               np.sort_complex(c.estimator_poles))
+    np.testing.assert_allclose(
+        np.sort_complex(np.linalg.eigvals(M_.A - L @ M_.C)), np.sort_complex(c.estimator_poles)
+    )
     # P is the a-priori covariance: it solves P = A (P − M C P) Aᵀ + Qe
     Pf = P - c.M @ M_.C @ P
     np.testing.assert_allclose(M_.A @ Pf @ M_.A.T + 0.4511 * np.eye(2), P, rtol=1e-9)
@@ -101,6 +103,7 @@ def test_command_is_clipped_to_the_limits():
 
 def test_model_from_a_file(tmp_path):
     from fusion_svc.model import save_model
+
     path = save_model(tmp_path / "model.toml", PUBLISHED)
     m = load_controller_model(str(path))
     np.testing.assert_allclose(LQGController(m).K, LQGController().K)

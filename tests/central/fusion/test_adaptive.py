@@ -27,10 +27,10 @@ P_ = ImmParams(q_quiet=0.1, q_move=10.0, tau_quiet=10.0, tau_move=1.0)
 def test_imm_predict_and_update_by_hand():
     s = ImmState(0.0, ((700.0, 1.0, 4.0, 0.0, 1.0), (702.0, 3.0, 4.0, 0.0, 1.0)), (0.8, 0.2))
     p = imm_predict(s, 0.5, P_)
-    a, b = -math.expm1(-0.05), -math.expm1(-0.5)            # switch probabilities
+    a, b = -math.expm1(-0.05), -math.expm1(-0.5)  # switch probabilities
     c = (0.8 * (1 - a) + 0.2 * b, 0.8 * a + 0.2 * (1 - b))
     assert p.mu == pytest.approx(c)
-    w = np.array([0.8 * (1 - a), 0.2 * b]) / c[0]            # μ_{i|quiet}
+    w = np.array([0.8 * (1 - a), 0.2 * b]) / c[0]  # μ_{i|quiet}
     x0 = w @ np.array([[700.0, 1.0], [702.0, 3.0]])
     dx = np.array([[700.0, 1.0], [702.0, 3.0]]) - x0
     P0 = sum(w[i] * (np.diag([4.0, 1.0]) + np.outer(dx[i], dx[i])) for i in range(2))
@@ -39,14 +39,16 @@ def test_imm_predict_and_update_by_hand():
     np.testing.assert_allclose([d, v], F @ x0)
     np.testing.assert_allclose([[pa, pb], [pb, pc]], F @ P0 @ F.T + cwna_noise(0.5, 0.1))
     u = imm_update(p, 701.0, 20.0)
-    for j in range(2):   # each model: a plain KF update
+    for j in range(2):  # each model: a plain KF update
         d, v, pa, pb, pc = p.models[j]
         x, P = kf_update(np.array([d, v]), np.array([[pa, pb], [pb, pc]]), 701.0, 20.0)
         np.testing.assert_allclose(u.models[j][:2], x)
-        np.testing.assert_allclose([u.models[j][2], u.models[j][3], u.models[j][4]],
-                                   [P[0, 0], P[0, 1], P[1, 1]])
-    L = [math.exp(-0.5 * (701.0 - m[0]) ** 2 / (m[2] + 20)) / math.sqrt(m[2] + 20)
-         for m in p.models]
+        np.testing.assert_allclose(
+            [u.models[j][2], u.models[j][3], u.models[j][4]], [P[0, 0], P[0, 1], P[1, 1]]
+        )
+    L = [
+        math.exp(-0.5 * (701.0 - m[0]) ** 2 / (m[2] + 20)) / math.sqrt(m[2] + 20) for m in p.models
+    ]
     mu = np.array(p.mu) * L
     assert u.mu == pytest.approx(tuple(mu / mu.sum()))
 
@@ -72,15 +74,27 @@ def _static_pair(track, n, *, bias=0.0, seed=1):
         t = 100.0 + k / 30
         for s, sd, R in (("xbox360", 4.76, 70.0), ("kinect_v2", 3.39, 60.0)):
             z = 700.0 + sd * rng.standard_normal() + (bias if s == "xbox360" else 0.0)
-            out.append(track(s, t + (0.01 if s == "kinect_v2" else 0.0), (z, 0.0),
-                             ((6.4, 10.9), (10.9, 38.1)), z=z, R=R, K=(0.107, 0.182), seq=k))
+            out.append(
+                track(
+                    s,
+                    t + (0.01 if s == "kinect_v2" else 0.0),
+                    (z, 0.0),
+                    ((6.4, 10.9), (10.9, 38.1)),
+                    z=z,
+                    R=R,
+                    K=(0.107, 0.182),
+                    seq=k,
+                )
+            )
     return out
 
 
 def test_adaptive_is_registered_and_late_frames_land_in_order(track):
     frames = _static_pair(track, 12)
-    f1, f2 = make_fuser("adaptive", sigma_a2=2000.0, params=P_), AdaptiveFuser(
-        sigma_a2=2000.0, params=P_)
+    f1, f2 = (
+        make_fuser("adaptive", sigma_a2=2000.0, params=P_),
+        AdaptiveFuser(sigma_a2=2000.0, params=P_),
+    )
     for fr in frames:
         f1.add(fr)
     swapped = frames[:-4] + [frames[-3], frames[-4], frames[-1], frames[-2]]
@@ -112,10 +126,14 @@ def test_the_default_is_not_over_confident_during_a_commanded_raise():
     ~27 % of its ticks too sure. Fixed seeds; the bench gives the figures."""
     from fusion_svc.bench.scenarios import SCENARIOS, simulate_frames
     from fusion_svc.bench.scoring import score_runs
+
     raise_ = next(sc for sc in SCENARIOS if sc.name == "raise")
     runs = [(raise_, simulate_frames(raise_, seed=s)) for s in (11, 12)]
     new = score_runs("adaptive", runs)
-    old = score_runs("adaptive", runs,
-                     params=ImmParams(q_quiet=0.02, q_move=30.0, tau_quiet=1000.0, tau_move=0.5))
+    old = score_runs(
+        "adaptive",
+        runs,
+        params=ImmParams(q_quiet=0.02, q_move=30.0, tau_quiet=1000.0, tau_move=0.5),
+    )
     assert old["nees_above"] > 0.15
     assert new["nees_above"] < 0.10 and new["nees_in_bounds"] > 0.85

@@ -53,10 +53,24 @@ def _monte_carlo(events, n_runs: int, t_end: float, seed: int):
             est[s] = xp + np.outer(z - xp[:, 0], K)
             Pf[s] = P - np.outer(K, P[0, :])
         t_last[s] = te
-        frames.append(TrackFrame(src=f"tracker.{s}", seq=seq[s], t_send=te, sensor=s,
-                                 t_capture=te, x=(700.0, 0.0), P=((1.0, 0.0), (0.0, 1.0)),
-                                 z=700.0, R=R[s], K=None if K is None else tuple(K),
-                                 state="tracking", face=None, fps=30.0, detector="cpu"))
+        frames.append(
+            TrackFrame(
+                src=f"tracker.{s}",
+                seq=seq[s],
+                t_send=te,
+                sensor=s,
+                t_capture=te,
+                x=(700.0, 0.0),
+                P=((1.0, 0.0), (0.0, 1.0)),
+                z=700.0,
+                R=R[s],
+                K=None if K is None else tuple(K),
+                state="tracking",
+                face=None,
+                fps=30.0,
+                detector="cpu",
+            )
+        )
         seq[s] += 1
     dt = t_end - t
     L = np.linalg.cholesky(motion.process_noise(dt, Q) + 1e-12 * np.eye(2))

@@ -9,8 +9,9 @@ from fusion_svc import motion
 from fusion_svc.central.fusion.noise import NoiseEstimator, accepted_measurement, cwna_noise
 
 
-def _tracker_frames(track, *, sensor="kinect_v2", R_true=11.5, R_decl=60.0, n=900, seed=4,
-                    t0=100.0):
+def _tracker_frames(
+    track, *, sensor="kinect_v2", R_true=11.5, R_decl=60.0, n=900, seed=4, t0=100.0
+):
     """A static head measured with noise R_true by the trackers' filter declaring R_decl."""
     rng = np.random.default_rng(seed)
     frames, x, P = [], None, None
@@ -23,8 +24,18 @@ def _tracker_frames(track, *, sensor="kinect_v2", R_true=11.5, R_decl=60.0, n=90
             x, P = motion.predict(x, P, 1 / 30, 2000.0)
             K = P[:, 0] / (P[0, 0] + R_decl)
             x, P = x + K * (z - x[0]), P - np.outer(K, P[0])
-        frames.append(track(sensor, t, tuple(x), tuple(map(tuple, P)), z=z, R=R_decl,
-                            K=None if K is None else tuple(K), seq=k))
+        frames.append(
+            track(
+                sensor,
+                t,
+                tuple(x),
+                tuple(map(tuple, P)),
+                z=z,
+                R=R_decl,
+                K=None if K is None else tuple(K),
+                seq=k,
+            )
+        )
     return frames
 
 

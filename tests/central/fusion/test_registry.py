@@ -50,7 +50,7 @@ def test_tracks_of_different_ages_meet_at_t(track):
 def test_late_and_out_of_order_frames_are_ignored_and_counted(track):
     f = NaiveFuser(sigma_a2=Q)
     f.add(track("xbox360", 10.0, (700.0, 0.0)))
-    f.add(track("xbox360", 9.9, (650.0, 0.0)))   # captured earlier, arrived later
+    f.add(track("xbox360", 9.9, (650.0, 0.0)))  # captured earlier, arrived later
     f.add(track("xbox360", 10.0, (660.0, 0.0)))  # same capture again
     est = f.estimate(10.0, ["xbox360"])
     assert est.x[0] == pytest.approx(700.0)

@@ -55,21 +55,25 @@ def test_both_signs_and_reset(track):
 def test_unpaired_samples_wait_then_age_out(track):
     c = CusumDisagreement(max_age_s=0.1)
     c.add(track("xbox360", 10.0, z=700.0, R=70.0, seq=0))
-    assert c.update(10.02).statistic == 0.0           # no kinect_v2 sample yet: waits
+    assert c.update(10.02).statistic == 0.0  # no kinect_v2 sample yet: waits
     c.add(track("kinect_v2", 10.03, z=706.0, R=60.0, seq=0))
-    assert c.update(10.05).statistic > 0.0            # paired with the waiting one
+    assert c.update(10.05).statistic > 0.0  # paired with the waiting one
     c.add(track("xbox360", 10.1, z=700.0, R=70.0, seq=1))
     c.update(10.11)
     c.add(track("kinect_v2", 10.3, z=800.0, R=60.0, seq=1))
     g = c.statistic
-    assert c.update(10.31).statistic == g             # the Xbox sample aged out: no pair
+    assert c.update(10.31).statistic == g  # the Xbox sample aged out: no pair
 
 
 def test_static_noise_gives_no_alarm(track):
     rng = np.random.default_rng(3)
     c = CusumDisagreement(h=10.0)
-    flags = [_feed(c, track, k, 700 + 3.4 * rng.standard_normal(),
-                   700 + 4.8 * rng.standard_normal()).flagged for k in range(400)]
+    flags = [
+        _feed(
+            c, track, k, 700 + 3.4 * rng.standard_normal(), 700 + 4.8 * rng.standard_normal()
+        ).flagged
+        for k in range(400)
+    ]
     assert not any(flags)
 
 
@@ -80,7 +84,7 @@ def test_bad_settings_are_refused():
 
 # --- the cross test ------------------------------------------------------------------------
 
-SD = {"xbox360": 22.7 ** 0.5, "kinect_v2": 11.5 ** 0.5}
+SD = {"xbox360": 22.7**0.5, "kinect_v2": 11.5**0.5}
 
 
 def _run(test, track, seconds, depth, *, seed=5, t0=10.0):
@@ -113,6 +117,7 @@ def test_quiet_track_is_the_kalman_filter():
     from fusion_svc import motion
     from fusion_svc.central.fusion.noise import cwna_noise
     from fusion_svc.central.gate.quiet_track import QuietTrack
+
     q, R = 0.05, 20.0
     qt = QuietTrack(1.0, 700.0, R)
     x, P = np.array([700.0, 0.0]), np.diag([R, 100.0])
@@ -133,7 +138,7 @@ def test_quiet_track_is_the_kalman_filter():
 
 def test_cross_increment_by_hand(track):
     c = CusumDisagreement(h_fast=100.0, h_restart=1e9)
-    _run(c, track, 6.0, lambda s, t: 700.0)             # both references settled
+    _run(c, track, 6.0, lambda s, t: 700.0)  # both references settled
     assert max(r.pdd for r in c.refs.values()) <= c.settle_mm2
     g0 = list(c.g_cross["kinect_v2"])
     t = 16.1
@@ -152,6 +157,7 @@ def _flags(sc, seed, **kw):
     from fusion_svc.bench.scenarios import simulate_frames
     from fusion_svc.bench.scoring import arrivals
     from fusion_svc.central.gate.health import SafetyMonitor
+
     test, safety = CusumDisagreement(**kw), SafetyMonitor(timeout_s=0.5)
     rows = []
     for t, new in arrivals(sc, simulate_frames(sc, seed=seed)):
@@ -166,12 +172,13 @@ def _flags(sc, seed, **kw):
 @pytest.mark.parametrize("sensor", ["kinect_v2", "xbox360"])
 def test_a_biased_camera_is_flagged_named_and_sooner(sensor):
     from fusion_svc.bench.scenarios import Scenario, static_truth
+
     sc = Scenario("bias", static_truth, duration_s=13.0, bias=(sensor, 10.0, 5.0))
     fast_t, slow_t = [], []
     for seed in range(5):
         fast, slow = _flags(sc, seed), _flags(sc, seed, h_fast=0.0)
         assert not any(r.flagged for t, r in fast if t < 10.0)
-        assert fast[-1][1].flagged and fast[-1][1].suspect == sensor   # named, held
+        assert fast[-1][1].flagged and fast[-1][1].suspect == sensor  # named, held
         assert slow[-1][1].flagged and slow[-1][1].suspect is None
         fast_t.append(_first_flag(fast)[0] - 10.0)
         slow_t.append(_first_flag(slow)[0] - 10.0)
@@ -180,7 +187,8 @@ def test_a_biased_camera_is_flagged_named_and_sooner(sensor):
 
 def test_a_head_motion_is_not_a_disagreement():
     from fusion_svc.bench.scenarios import SCENARIOS
-    step = next(sc for sc in SCENARIOS if sc.name == "step")    # the 10 mm raise at 10 s
+
+    step = next(sc for sc in SCENARIOS if sc.name == "step")  # the 10 mm raise at 10 s
     for seed in range(4):
         assert not any(r.flagged for _, r in _flags(step, seed)), seed
         # without restarting the references, their lag after the raise trips the test
@@ -189,8 +197,9 @@ def test_a_head_motion_is_not_a_disagreement():
 
 
 def test_an_offset_from_the_start_flags_but_names_nobody(track):
-    rows = _run(CusumDisagreement(), track, 6.0,
-                lambda s, t: 700.0 + (8.0 if s == "xbox360" else 0.0))
+    rows = _run(
+        CusumDisagreement(), track, 6.0, lambda s, t: 700.0 + (8.0 if s == "xbox360" else 0.0)
+    )
     t, r = _first_flag(rows)
     assert t is not None and r.suspect is None
 
@@ -201,7 +210,7 @@ def test_cross_test_settings_are_refused():
     with pytest.raises(ValueError, match="q_ref"):
         CusumDisagreement(q_ref=0.0)
     with pytest.raises(ValueError, match="h_restart"):
-        CusumDisagreement(h_restart=0.0)     # no jumps: no camera could ever be named
+        CusumDisagreement(h_restart=0.0)  # no jumps: no camera could ever be named
 
 
 def test_a_slow_controlled_approach_is_rarely_a_disagreement():
@@ -210,6 +219,7 @@ def test_a_slow_controlled_approach_is_rarely_a_disagreement():
     # the rate over more runs: `disagreement.tests["cusum+cross"]`)
     from fusion_svc.bench.disagreement import _approach
     from fusion_svc.bench.scenarios import Scenario
+
     sc = Scenario("approach", _approach(3.0), duration_s=25.0)
     episodes = 0
     for seed in range(8):
@@ -218,24 +228,25 @@ def test_a_slow_controlled_approach_is_rarely_a_disagreement():
     assert episodes <= 1
 
 
-@pytest.mark.parametrize("t_cross, named", [(2.5, "xbox360"), (3.5, None)],
-                         ids=["within-2-s", "too-late"])
+@pytest.mark.parametrize(
+    "t_cross, named", [(2.5, "xbox360"), (3.5, None)], ids=["within-2-s", "too-late"]
+)
 def test_a_camera_is_named_only_early_in_an_episode(t_cross, named):
     d = CusumDisagreement()
     d._cross_suspect = lambda: (False, None)
-    d.g_pos = 20.0                         # the difference test flags at 1 s, naming nobody
+    d.g_pos = 20.0  # the difference test flags at 1 s, naming nobody
     r = d.update(1.0)
     assert r.flagged and r.suspect is None and d.t_up == 1.0
-    d._cross_suspect = lambda: (True, "xbox360")    # the cross test would name the Xbox
+    d._cross_suspect = lambda: (True, "xbox360")  # the cross test would name the Xbox
     r = d.update(t_cross)
     assert r.flagged and r.suspect == named
     d.g_pos, d._cross_suspect = 0.0, lambda: (False, None)
-    for k in range(d.release):             # the flag drops, and the episode with it
+    for k in range(d.release):  # the flag drops, and the episode with it
         r = d.update(4.0 + 0.048 * k)
     assert not r.flagged and d.t_up is None
     d.g_pos = 20.0
     d.update(5.0)
-    d.reset()                              # a sensor left: the episode is forgotten too
+    d.reset()  # a sensor left: the episode is forgotten too
     assert d.t_up is None and not d.flagged
     with pytest.raises(ValueError, match="name_window_s"):
         CusumDisagreement(name_window_s=-1.0)
@@ -249,6 +260,7 @@ def test_a_lasting_bias_left_unnamed_stays_unnamed():
 
     from fusion_svc.bench.disagreement import bias_outcome
     from fusion_svc.bench.scenarios import Scenario, simulate_frames, static_truth
+
     sc = Scenario("bias", static_truth, duration_s=30.0, bias=("kinect_v2", 10.0, -5.0))
     runs = {"kinect_v2": [(sc, simulate_frames(sc, seed=777 + 1509))], "xbox360": []}
     old = bias_outcome(runs, make=lambda: CusumDisagreement(name_window_s=math.inf))

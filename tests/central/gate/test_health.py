@@ -21,7 +21,11 @@ def test_fresh_tracking_sensors_are_healthy(track):
     m.add(track("kinect_v2", 100.2))
     d = m.assess(100.3)
     assert (d.mode, d.beam_hold, d.healthy, d.reason) == (
-        "track", False, ("xbox360", "kinect_v2"), "")
+        "track",
+        False,
+        ("xbox360", "kinect_v2"),
+        "",
+    )
 
 
 def test_a_silent_sensor_leaves_and_the_other_carries_on(track):
