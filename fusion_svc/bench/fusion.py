@@ -48,7 +48,7 @@ from .. import motion
 from ..central.fusion import DEFAULT_METHOD, METHODS, ImmParams
 from .disagreement import disagreement_stats
 from .recorded import recorded_run, score_recording
-from .recorded_noise import recorded_noise_bench
+from .recorded_noise import SRS2015, recorded_noise_bench
 from .scenarios import (
     NOISE_VAR,
     R_FILTER,
@@ -72,15 +72,7 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-DEFAULT_TRACKS = (
-    Path(__file__).resolve().parents[2]
-    / ".."
-    / "shared"
-    / "data"
-    / "srs2015"
-    / "sensor_logs"
-    / "tracks"
-)
+DEFAULT_TRACKS = SRS2015 / "sensor_logs" / "tracks"
 
 
 def run_bench(

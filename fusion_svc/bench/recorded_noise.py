@@ -60,19 +60,13 @@ from .disagreement import BIAS_MM, flag_episodes, flag_times, gauss_markov, orac
 from .scenarios import NOISE_VAR, R_FILTER, SCENARIOS, Scenario, simulate_frames, static_truth
 from .scoring import score_runs
 
-__all__ = ["DEFAULT_STATIC", "PAIRINGS", "recorded_noise_runs", "recorded_noise_bench"]
+__all__ = ["SRS2015", "DEFAULT_STATIC", "PAIRINGS", "recorded_noise_runs", "recorded_noise_bench"]
 
 log = logging.getLogger(__name__)
 
-DEFAULT_STATIC = (
-    Path(__file__).resolve().parents[2]
-    / ".."
-    / "shared"
-    / "data"
-    / "srs2015"
-    / "sensor_logs"
-    / "static"
-)
+#: the real testbed's recordings, read in place beside a checkout (absent: skipped)
+SRS2015 = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "srs2015"
+DEFAULT_STATIC = SRS2015 / "sensor_logs" / "static"
 PAIRINGS = {
     "xbox_recorded": ("xbox360",),
     "v2_recorded": ("kinect_v2",),
