@@ -9,8 +9,8 @@ noise (22.7 mm² Xbox, 11.5 mm² v2). Each frame reaches central 10–30 ms afte
 
 Scenarios (30 s each, the event at 10 s): ``static`` head at 700 mm; ``raise`` the demo's
 commanded 10 mm raise as the closed loop makes it (:class:`ClosedLoopRaise`: the published LQG
-on the simulated bladder; the head moves at up to 2.3 mm/s, overshoots by 3 mm at ~20 s and is
-still settling at 30 s); ``step`` a 10 mm move in 2 s (minimum jerk: faster than the bladder
+on the simulated bladder: slow, with an overshoot, still settling at the end of the run);
+``step`` a 10 mm move in 2 s (minimum jerk: faster than the bladder
 can move the head, a patient's own move); ``drift`` 0.3 mm/s; ``dropout`` the v2 tracker dies
 for 5 s and restarts (new filter, ``seq`` from 0); ``bias`` the Xbox reads 5 mm long from 10 s
 on. Beside them, ``matched`` (20 s): truth drawn from the filters' own motion model and noise
