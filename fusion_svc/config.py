@@ -221,6 +221,21 @@ class CentralConfig:
     disagreement_window_s, disagreement_level_mm : > 0: instead of the CUSUM tests, the
         window test of ``central/gate/window.py`` (the cameras' mean depths over this
         window differ by this much), for cameras with slow errors; 0 (the default): off
+    controller : ``paper-lqg`` (the published LQG, tracking by feed-forward) or ``lqi`` (with
+        integral action: ``central/control/lqi.py``)
+    lqi_q_y_mm2, lqi_q_z_mm2s2, lqi_r_u_mA2 : ``lqi``'s LQR weights, per mm² of tracking
+        error, per (mm·s)² of its integral, per mA² of command
+    lqi_kf_q_mm2, lqi_kf_r_mm2 : ``lqi``'s estimator: process noise per period on each model
+        state and the fused depth's noise variance, mm²
+    lqi_du_max_mA_s : ``lqi``'s rate limit of the command, mA/s (0: none)
+    ref_rate_mm_s, ref_accel_mm_s2 : ``lqi`` tracks a set-point change along a trajectory of
+        at most this rate and acceleration (``central/control/trajectory.py``)
+    tolerance_mm : the clinical tolerance on |fused depth − set-point|, mm: outside it the
+        beam is held (reason ``position``)
+    position_z : the error must exceed the tolerance by this many standard deviations of the
+        fused depth before the beam is held for position (noise alone must not hold it)
+    settle_s : after a start, a set-point move or a position hold, the head must stay within
+        the tolerance this long before the beam is released, s
     """
 
     ts_s: float = 0.048
@@ -246,6 +261,18 @@ class CentralConfig:
     disagreement_h_fast: float = 10.0
     disagreement_window_s: float = 0.0
     disagreement_level_mm: float = 4.0
+    controller: str = "paper-lqg"
+    lqi_q_y_mm2: float = 100.0
+    lqi_q_z_mm2s2: float = 30.0
+    lqi_r_u_mA2: float = 1.0
+    lqi_kf_q_mm2: float = 1e-4
+    lqi_kf_r_mm2: float = 0.2
+    lqi_du_max_mA_s: float = 0.0
+    ref_rate_mm_s: float = 3.3
+    ref_accel_mm_s2: float = 3.3
+    tolerance_mm: float = 1.0
+    position_z: float = 1.0
+    settle_s: float = 1.0
 
     def __post_init__(self) -> None:
         for k in (
@@ -298,6 +325,27 @@ class CentralConfig:
         for k in ("lqr_q", "lqr_r", "kf_q", "kf_r"):
             v = getattr(self, k)
             _check(v > 0, f"central.{k}", "> 0", v)
+        _check(
+            self.controller in ("paper-lqg", "lqi"),
+            "central.controller",
+            "'paper-lqg' or 'lqi'",
+            self.controller,
+        )
+        for k in (
+            "lqi_q_y_mm2",
+            "lqi_q_z_mm2s2",
+            "lqi_r_u_mA2",
+            "lqi_kf_q_mm2",
+            "lqi_kf_r_mm2",
+            "ref_rate_mm_s",
+            "ref_accel_mm_s2",
+            "tolerance_mm",
+        ):
+            v = getattr(self, k)
+            _check(math.isfinite(v) and v > 0, f"central.{k}", "a finite number > 0", v)
+        for k in ("lqi_du_max_mA_s", "position_z", "settle_s"):
+            v = getattr(self, k)
+            _check(math.isfinite(v) and v >= 0, f"central.{k}", "a finite number >= 0", v)
         _check(self.ref_mm >= 0, "central.ref_mm", ">= 0 mm", self.ref_mm)
         for k, v in self.fusion_slow_var_mm2.items():
             _check(

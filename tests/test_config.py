@@ -41,8 +41,22 @@ def test_file_overrides_keep_other_defaults(tmp_path):
         ({"tracker": {"sensors": {"webcam": {}}}}, "tracker.sensors expected names"),
         ({"tracker": {"min_neighbors": True}}, "tracker.min_neighbors expected an integer"),
         ({"sim": "x"}, "sim expected a table"),
+        ({"central": {"controller": "pid"}}, "central.controller expected 'paper-lqg' or 'lqi'"),
+        ({"central": {"tolerance_mm": 0.0}}, "central.tolerance_mm expected a finite number > 0"),
+        ({"central": {"settle_s": -1.0}}, "central.settle_s expected a finite number >= 0"),
     ],
-    ids=["unknown", "type", "range", "choice", "sensor-name", "bool-as-int", "not-table"],
+    ids=[
+        "unknown",
+        "type",
+        "range",
+        "choice",
+        "sensor-name",
+        "bool-as-int",
+        "not-table",
+        "controller",
+        "tolerance",
+        "settle",
+    ],
 )
 def test_bad_config_names_the_key(data, match):
     with pytest.raises(ConfigError, match=match):

@@ -71,7 +71,7 @@ def bench_core(
     return CentralCore(
         fuser=make_fuser(method, sigma_a2=Q, params=params),
         safety=SafetyMonitor(timeout_s=0.5),
-        lqg=_controller(),
+        controller=_controller(),
         reference=Reference(),
         disagreement=CusumDisagreement() if test is None else test,
     )

@@ -1,9 +1,10 @@
 """One control tick of central, without I/O: frames in → gate → fuse → control → command values.
 
 :class:`CentralCore` is handed its components — a :class:`~.fusion.base.Fuser`, a
-:class:`~.gate.health.SafetyMonitor`, an :class:`~.control.lqg.LQGController`, a
+:class:`~.gate.health.SafetyMonitor`, a :class:`~.control.base.Controller`, a
 :class:`~.control.reference.Reference` and optionally a disagreement test (a
-:class:`~.gate.base.DisagreementTest`) — and is called once per control period with the
+:class:`~.gate.base.DisagreementTest`), a :class:`~.control.trajectory.Trajectory` and a
+:class:`~.gate.position.PositionGate` — and is called once per control period with the
 time; the process loop (:mod:`fusion_svc.central.loop`) owns the pipes and the clock, and the
 benchmarks drive the same core with a simulated clock. One tick::
 
@@ -11,7 +12,10 @@ benchmarks drive the same core with a simulated clock. One tick::
     gate        CameraGate.update(t, healthy): the disagreement test, the shifted camera left
                 out → the trusted cameras, and why the beam is held
     fuse        Fuser.estimate(t, trusted)
-    control     Reference.at(t) and LQGController.step → the command
+    control     Reference.at(t): the set-point; Trajectory.step: the reference moving to it;
+                Controller.step → the command
+    position    PositionGate.update: the beam held while the head is out of tolerance,
+                moving, or not yet settled
 """
 
 from __future__ import annotations
@@ -22,12 +26,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..wire import TrackFrame
-from .control.lqg import LQGController
+from .control.base import Controller
 from .control.reference import Reference
+from .control.trajectory import Trajectory, TrajectoryState
 from .fusion.base import FusedEstimate, Fuser
 from .gate.base import Disagreement, DisagreementTest
 from .gate.camera_gate import CameraGate
 from .gate.health import HOLD_U_MA, SafetyDecision, SafetyMonitor
+from .gate.position import PositionGate
 
 __all__ = ["Tick", "CentralCore"]
 
@@ -39,12 +45,14 @@ class Tick:
     t : float, s, the control instant
     mode : ``track`` | ``hold``;  beam_hold : bool;  reason : '' or why beam_hold / hold
     u_mA : float, mA, command (0 on hold)
-    ref_mm : float, mm, reference (0.0 while not yet known)
+    ref_mm : float, mm, the set-point (0.0 while not yet known)
     est_mm : float, mm, fused depth (the last known one on hold; 0.0 before any)
     t_capture : float, s, capture time of the oldest camera frame behind the command (``t``
         itself when no estimate is behind it)
     estimate : the fused estimate, or None on hold
     decision : the safety decision (None for the final hold sent on stop)
+    track_mm : float or None, mm, the reference the controller tracked: the trajectory
+        toward ``ref_mm`` (``ref_mm`` itself without a trajectory; None on hold)
     """
 
     t: float
@@ -57,6 +65,7 @@ class Tick:
     t_capture: float
     estimate: FusedEstimate | None
     decision: SafetyDecision | None
+    track_mm: float | None = None
 
 
 class CentralCore:
@@ -67,16 +76,22 @@ class CentralCore:
         *,
         fuser: Fuser,
         safety: SafetyMonitor,
-        lqg: LQGController,
+        controller: Controller,
         reference: Reference,
         disagreement: DisagreementTest | None = None,
+        trajectory: Trajectory | None = None,
+        position: PositionGate | None = None,
     ) -> None:
         self.fuser = fuser
         self.safety = safety
-        self.lqg = lqg
+        self.controller = controller
         self.reference = reference
         self.disagreement = disagreement
-        self.lqg_state = lqg.initial_state()
+        self.trajectory = trajectory
+        self.position = position
+        self.control_state = controller.initial_state()
+        self.traj: TrajectoryState | None = None  # the trajectory toward the set-point
+        self._t_last: float | None = None
         self.last_est_mm = 0.0
         self.last_disagreement: float | None = None  # difference test statistic
         self.last_cross: float | None = None  # cross test statistic
@@ -152,29 +167,50 @@ class CentralCore:
                     )
         else:
             self._gate(t, ())  # no camera: the test starts afresh
+        dt = 0.0 if self._t_last is None else max(0.0, t - self._t_last)
+        self._t_last = t
         if est is not None:
             d_mm = float(est.x[0])
             self.last_est_mm = d_mm
-            ref = self.reference.at(t, d_mm)
-            out = self.lqg.step(self.lqg_state, d_mm, ref)
-            self.lqg_state = out.state
+            setpoint = self.reference.at(t, d_mm)
+            ref, moving = self._track(setpoint, d_mm, dt)
+            out = self.controller.step(self.control_state, d_mm, ref)
+            self.control_state = out.state
+            beam_hold, reason = decision.beam_hold, decision.reason
+            if self.position is not None:
+                held = self.position.update(
+                    t, d_mm, math.sqrt(max(0.0, float(est.P[0, 0]))), setpoint, moving=moving
+                )
+                beam_hold, reason = beam_hold or bool(held), reason or held
             return Tick(
                 t,
                 "track",
-                decision.beam_hold,
-                decision.reason,
+                beam_hold,
+                reason,
                 out.u_mA,
-                ref,
+                setpoint,
                 d_mm,
                 est.t_capture_oldest,
                 est,
                 decision,
+                ref,
             )
-        self.lqg_state = self.lqg.hold(self.lqg_state)
+        self.control_state = self.controller.hold(self.control_state)
         ref = self.reference.at(t, self.last_est_mm) if self.reference.t0 is not None else 0.0
         return Tick(
             t, "hold", True, decision.reason, HOLD_U_MA, ref, self.last_est_mm, t, None, decision
         )
+
+    def _track(self, setpoint: float, d_mm: float, dt: float) -> tuple[float, bool]:
+        """The reference to track toward ``setpoint`` and whether it is still moving: the
+        trajectory (started at the first fused depth ``d_mm``) moved on by ``dt`` s, or the
+        set-point itself without a trajectory."""
+        if self.trajectory is None:
+            return setpoint, False
+        if self.traj is None:
+            self.traj = TrajectoryState(d_mm)
+        self.traj = self.trajectory.step(self.traj, setpoint, dt)
+        return self.traj.r_mm, not self.trajectory.settled(self.traj, setpoint)
 
     @staticmethod
     def fused_summary(est: FusedEstimate | None) -> dict[str, object] | None:

@@ -30,13 +30,10 @@ from ..pipes import FifoReader, FifoWriter, ensure_dir, pipe_path
 from ..proc import Lifecycle
 from ..status import StatusWriter
 from ..wire import CommandFrame, TrackFrame
-from .control.lqg import LQGController, load_controller_model
-from .control.reference import Reference, parse_ref_script
+from .build import build_core
+from .control.base import CONTROLLERS
 from .core import CentralCore, Tick
-from .fusion import METHODS, ImmParams, make_fuser
-from .gate.cusum import CusumDisagreement
-from .gate.health import SafetyMonitor
-from .gate.window import WindowDisagreement
+from .fusion import METHODS
 
 __all__ = ["add_arguments", "run", "build_core", "NAME"]
 
@@ -71,6 +68,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         " : mm relative to the initial reference; negative = raise)",
     )
     p.add_argument(
+        "--controller",
+        metavar="NAME",
+        default=None,
+        choices=CONTROLLERS,
+        help=f"controller: {', '.join(CONTROLLERS)} (default: central.controller of the config)",
+    )
+    p.add_argument(
         "--model",
         default=None,
         metavar="MODEL.toml",
@@ -83,67 +87,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=None,
         metavar="S",
         help="stop after S seconds (default: run until stopped)",
-    )
-
-
-def build_core(
-    cfg: Config,
-    *,
-    fusion: str | None = None,
-    ref_mm: float | None = None,
-    ref_script: str = "",
-    model_path: str | None = None,
-) -> CentralCore:
-    """Central's components from the configuration and the command line (validated)."""
-    c = cfg.central
-    model = load_controller_model(model_path or c.model)
-    if not math.isclose(model.ts, c.ts_s, rel_tol=1e-6):
-        raise ConfigError(
-            f"central: the model's period {model.ts:g} s differs from central.ts_s = {c.ts_s:g} s"
-        )
-    lqg = LQGController(
-        model,
-        lqr_q=c.lqr_q,
-        lqr_r=c.lqr_r,
-        kf_q=c.kf_q,
-        kf_r=c.kf_r,
-        op_depth_mm=c.op_depth_mm,
-        op_current_mA=c.op_current_mA,
-        u_min_mA=-cfg.actuator.max_outlet_mA,
-        u_max_mA=cfg.actuator.max_inlet_mA,
-    )
-    if ref_mm is None and c.ref_mm > 0:
-        ref_mm = c.ref_mm
-    params = ImmParams(
-        q_quiet=c.fusion_q_quiet,
-        q_move=c.fusion_q_move,
-        tau_quiet=c.fusion_tau_quiet_s,
-        tau_move=c.fusion_tau_move_s,
-        noise_window_s=c.noise_window_s,
-        slow=tuple(
-            (s, c.fusion_slow_var_mm2[s], c.fusion_slow_tau_s[s])
-            for s in sorted(c.fusion_slow_var_mm2)
-        ),
-    )
-    return CentralCore(
-        fuser=make_fuser(fusion or c.fusion, sigma_a2=cfg.tracker.sigma_a2, params=params),
-        safety=SafetyMonitor(SENSORS, timeout_s=c.sensor_timeout_s),
-        lqg=lqg,
-        reference=Reference(ref_mm, parse_ref_script(ref_script)),
-        disagreement=(
-            WindowDisagreement(
-                SENSORS, window_s=c.disagreement_window_s, level_mm=c.disagreement_level_mm
-            )
-            if c.disagreement_window_s > 0
-            else CusumDisagreement(
-                SENSORS,
-                bias_mm=c.disagreement_bias_mm,
-                h=c.disagreement_h,
-                h_fast=c.disagreement_h_fast,
-                noise_q=c.fusion_q_quiet,
-                noise_window_s=c.noise_window_s,
-            )
-        ),
     )
 
 
@@ -211,6 +154,7 @@ class _Loop:
             fused=None if t is None else CentralCore.fused_summary(t.estimate),
             u_mA=None if t is None else t.u_mA,
             ref_mm=None if t is None else t.ref_mm,
+            track_mm=None if t is None else t.track_mm,
             frames=dict(self.frames),
             late_frames=dict(self.core.fuser.late),
             foreign_frames=dict(self.foreign),
@@ -301,17 +245,18 @@ def run(args: argparse.Namespace) -> int:
         ref_mm=args.ref_mm,
         ref_script=args.ref_script,
         model_path=args.model,
+        controller=args.controller,
     )
     life = Lifecycle()
     loop = _Loop(core, cfg, args.fifo_dir)
-    info: dict[str, Any] = core.lqg.describe()
+    info: dict[str, Any] = core.controller.describe()
     log.info(
-        "central: fusion %s, Ts %g s, sensor timeout %g s, LQG K %s, M %s, closed-loop |z| %s",
+        "central: fusion %s, controller %s, Ts %g s, sensor timeout %g s, closed-loop |z| %s; %s",
         args.fusion or cfg.central.fusion,
+        args.controller or cfg.central.controller,
         cfg.central.ts_s,
         cfg.central.sensor_timeout_s,
-        info["K_mA_per_m"],
-        info["M"],
         [round(math.hypot(*z), 5) for z in info["closed_loop_poles"]],
+        {k: v for k, v in info.items() if k != "closed_loop_poles"},
     )
     return loop.run(life, args.duration)

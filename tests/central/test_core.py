@@ -16,7 +16,7 @@ def _core(ref=None, disagreement=None):
     return CentralCore(
         fuser=NaiveFuser(sigma_a2=2000.0),
         safety=SafetyMonitor(timeout_s=0.5),
-        lqg=LQGController(),
+        controller=LQGController(),
         reference=Reference(ref),
         disagreement=disagreement or CusumDisagreement(),
     )
@@ -157,3 +157,34 @@ def test_agreement_before_an_outage_of_both_cameras_does_not_count_after_it(trac
         back.append(c.tick(t0))
     assert all(t.estimate.sensors == ("kinect_v2",) for t in back)
     assert all(t.beam_hold for t in back)
+
+
+def test_lqi_tracks_the_trajectory_and_the_position_gate_holds_the_beam(track):
+    """Through build_core: ``lqi`` moves along the trajectory toward a set-point step while
+    the beam is held for settling; a head off the set-point holds it for position."""
+    from fusion_svc.central.build import build_core
+    from fusion_svc.config import Config
+
+    c = build_core(Config(), controller="lqi", ref_script="1:-10")
+    P = ((1.0, 0.0), (0.0, 1.0))
+    ticks = []
+    for k in range(60):
+        t0 = 10.0 + 0.048 * k
+        for s in ("xbox360", "kinect_v2"):
+            c.add(track(s, t0 - 0.01, (700.0, 0.0), P, z=700.0, seq=k))
+        ticks.append(c.tick(t0))
+    assert all(t.mode == "track" for t in ticks)
+    moving = [t for t in ticks if t.t >= 11.0]
+    assert moving[0].ref_mm == pytest.approx(690.0)  # the set-point steps...
+    assert moving[0].track_mm > 689.0 and moving[-1].track_mm < moving[0].track_mm  # ...tracked
+    assert all(t.beam_hold and t.reason.startswith("settling") for t in moving)
+    assert ticks[0].beam_hold and ticks[0].reason.startswith("startup")
+
+
+def test_an_unknown_controller_is_refused():
+    from fusion_svc.central.build import build_core
+    from fusion_svc.config import Config
+    from fusion_svc.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="controller: expected one of paper-lqg, lqi"):
+        build_core(Config(), controller="pid")

@@ -106,7 +106,9 @@ def test_central_commands_at_ts_tracks_then_holds(tmp_path, central):
     assert np.median(dt) == pytest.approx(0.048, abs=0.004)
     assert len(frames) >= 0.8 * DURATION_S / 0.048
     fed = [f for t, f in got if t_first <= t < t_first + FEED_S - 0.1]
-    assert fed and all(f.mode == "track" and not f.beam_hold for f in fed)
+    assert fed and all(f.mode == "track" for f in fed)
+    # the beam is held at the start until the head has stayed in tolerance for settle_s (1 s)
+    assert fed[0].beam_hold and not fed[-1].beam_hold
     # the default (adaptive) filter starts at the first camera's track and converges to the
     # two cameras' mean; the reference is the first fused depth, then held
     assert all(700.0 - 1e-6 <= f.est_mm <= 701.0 + 1e-6 for f in fed)

@@ -1,4 +1,7 @@
-"""Control: the controller of the bladder and the reference it steers to.
+"""Control: the controller of the bladder, the reference it steers to, and the trajectory.
 
-:mod:`.lqg` is the published LQG design; :mod:`.reference` the reference depth and its script.
+:mod:`.base` declares the controller interface; :mod:`.lqg` is the published LQG design
+(``paper-lqg``), :mod:`.lqi` the LQG with integral action and anti-windup (``lqi``);
+:mod:`.reference` the set-point and its script; :mod:`.trajectory` the rate- and
+acceleration-limited move from one set-point to the next.
 """

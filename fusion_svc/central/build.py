@@ -1,0 +1,109 @@
+"""One function maps central's configuration and command line to its components.
+
+:func:`build_core` validates and builds the fuser, the sensor health, the disagreement test,
+the controller (``central.controller``: ``paper-lqg`` or ``lqi``), the reference, the
+trajectory (``lqi`` only: ``paper-lqg`` is the published design, unchanged) and the position
+gate, and hands them to :class:`~.core.CentralCore`. The process loop (:mod:`.loop`) and the
+benchmarks build their core here, so they run what ``fusion-svc central`` runs.
+"""
+
+from __future__ import annotations
+
+import math
+
+from ..config import SENSORS, Config
+from ..errors import ConfigError
+from .control.base import CONTROLLERS, Controller
+from .control.lqg import LQGController, load_controller_model
+from .control.lqi import LQIController
+from .control.reference import Reference, parse_ref_script
+from .control.trajectory import Trajectory
+from .core import CentralCore
+from .fusion import ImmParams, make_fuser
+from .gate.cusum import CusumDisagreement
+from .gate.health import SafetyMonitor
+from .gate.position import PositionGate
+from .gate.window import WindowDisagreement
+
+__all__ = ["build_core"]
+
+
+def build_core(
+    cfg: Config,
+    *,
+    fusion: str | None = None,
+    ref_mm: float | None = None,
+    ref_script: str = "",
+    model_path: str | None = None,
+    controller: str | None = None,
+) -> CentralCore:
+    """Central's components from the configuration and the command line (validated).
+
+    ``fusion``, ``ref_mm``, ``ref_script``, ``model_path`` and ``controller`` override the
+    configuration's ``central.fusion``, ``ref_mm``, (none), ``model`` and ``controller``.
+    """
+    c = cfg.central
+    name = controller or c.controller
+    if name not in CONTROLLERS:
+        raise ConfigError(f"controller: expected one of {', '.join(CONTROLLERS)}, found {name!r}")
+    model = load_controller_model(model_path or c.model)
+    if not math.isclose(model.ts, c.ts_s, rel_tol=1e-6):
+        raise ConfigError(
+            f"central: the model's period {model.ts:g} s differs from central.ts_s = {c.ts_s:g} s"
+        )
+    limits = {"u_min_mA": -cfg.actuator.max_outlet_mA, "u_max_mA": cfg.actuator.max_inlet_mA}
+    op = {"op_depth_mm": c.op_depth_mm, "op_current_mA": c.op_current_mA}
+    ctrl: Controller
+    if name == "paper-lqg":
+        ctrl = LQGController(
+            model, lqr_q=c.lqr_q, lqr_r=c.lqr_r, kf_q=c.kf_q, kf_r=c.kf_r, **op, **limits
+        )
+        trajectory = None
+    else:
+        ctrl = LQIController(
+            model,
+            q_y_mm2=c.lqi_q_y_mm2,
+            q_z_mm2s2=c.lqi_q_z_mm2s2,
+            r_u_mA2=c.lqi_r_u_mA2,
+            kf_q=c.lqi_kf_q_mm2 * 1e-6,  # the model's units: m²
+            kf_r=c.lqi_kf_r_mm2 * 1e-6,
+            du_max_mA_s=c.lqi_du_max_mA_s or None,
+            **op,
+            **limits,
+        )
+        trajectory = Trajectory(v_max_mm_s=c.ref_rate_mm_s, a_max_mm_s2=c.ref_accel_mm_s2)
+    if ref_mm is None and c.ref_mm > 0:
+        ref_mm = c.ref_mm
+    params = ImmParams(
+        q_quiet=c.fusion_q_quiet,
+        q_move=c.fusion_q_move,
+        tau_quiet=c.fusion_tau_quiet_s,
+        tau_move=c.fusion_tau_move_s,
+        noise_window_s=c.noise_window_s,
+        slow=tuple(
+            (s, c.fusion_slow_var_mm2[s], c.fusion_slow_tau_s[s])
+            for s in sorted(c.fusion_slow_var_mm2)
+        ),
+    )
+    return CentralCore(
+        fuser=make_fuser(fusion or c.fusion, sigma_a2=cfg.tracker.sigma_a2, params=params),
+        safety=SafetyMonitor(SENSORS, timeout_s=c.sensor_timeout_s),
+        controller=ctrl,
+        reference=Reference(ref_mm, parse_ref_script(ref_script)),
+        trajectory=trajectory,
+        position=PositionGate(tolerance_mm=c.tolerance_mm, z=c.position_z, settle_s=c.settle_s),
+        disagreement=(
+            WindowDisagreement(
+                SENSORS, window_s=c.disagreement_window_s, level_mm=c.disagreement_level_mm
+            )
+            if c.disagreement_window_s > 0
+            else CusumDisagreement(
+                SENSORS,
+                bias_mm=c.disagreement_bias_mm,
+                h=c.disagreement_h,
+                h_fast=c.disagreement_h_fast,
+                noise_q=c.fusion_q_quiet,
+                noise_window_s=c.noise_window_s,
+            )
+        ),
+    )

@@ -1,0 +1,241 @@
+"""LQI: the LQG of :mod:`.lqg` with integral action on the tracking error, and anti-windup.
+
+The published LQG tracks through its feed-forward ``u_ss(r)`` alone, so any error in the
+model's DC gain, the inlet dead band, a leak or a patient's weight leaves a steady-state
+offset. This controller adds the integral of the tracking error as a state and designs the
+feedback on the augmented model (the same model, period and estimator as :mod:`.lqg`)::
+
+    z(k+1) = z(k) + Ts (C x(k) − r(k))                        (m·s)
+    [x; z](k+1) = [[A, 0], [Ts C, 1]] [x; z](k) + [B; 0] u(k)
+
+    J = Σ q_y (y − r)² + q_z z² + r_u u²      (weights in mm⁻², (mm·s)⁻², mA⁻²)
+    [K_x, K_z] = dlqr(A_a, B_a, diag(Cᵀ q_y C, q_z), r_u)     (python-control)
+
+    u(k) = u_ss(r) − K_x (x̂(k|k) − x_ss(r)) − K_z z(k),   clipped to the valve limits
+           and, with ``du_max_mA_s``, to a rate limit
+
+``x̂(k|k)`` is the steady-state Kalman filter in filter form of :class:`~.lqg.LQGController`
+(its ``M``, the same estimator noise) run on the fused depth with the command actually
+sent; ``(x_ss, u_ss)`` its steady state for ``r``. At a steady state ``y = r`` whatever the
+plant's gain: the integrator supplies what the feed-forward gets wrong.
+
+**Anti-windup** (conditional integration): when the command was clipped (a valve limit, the
+rate limit) and the tracking error would drive the integrator further into the clip, the
+integrator holds. A dead band is not seen by the controller: there the integrator keeps
+working, which is what carries the command across it.
+
+**Weights**, in physical units: ``q_y`` = 1 per mm² of tracking error; ``q_z`` per (mm·s)²,
+setting how fast an offset is integrated away; ``r_u`` per mA², the price of valve current.
+They set the closed-loop speed against the amplification of the fused depth's noise into the
+command and the head; the values (``central.lqi_*``) were chosen on ``fusion-svc bench
+control`` (``docs/results/control.md``; the choice in ``docs/decisions.md``).
+
+**Bumpless start**: the first measurement starts the estimate at the steady state of that
+depth, and the integrator where the command equals ``u0_mA`` (the current the valves already
+apply, when known; else the model's steady-state current for that depth).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ...errors import ConfigError
+from ...model import PUBLISHED, LinearModel
+from .lqg import LQGController
+
+__all__ = ["LQIState", "LQIOutput", "LQIController"]
+
+
+@dataclass(frozen=True, slots=True)
+class LQIState:
+    """What the controller carries from one tick to the next.
+
+    x_pred : (n,) array or None, x̂(k|k−1), m; None before the first measurement
+    z_ms : float, the integral of the tracking error, m·s
+    u_prev_mA : float, the model input (deviation) sent during the last period, mA
+    u0_mA : float or None, the command to start from (bumpless), mA
+    x_ref : (n,) array or None, the reference model's state (m): the state whose output
+        follows the reference exactly
+    """
+
+    x_pred: np.ndarray | None = None
+    z_ms: float = 0.0
+    u_prev_mA: float = 0.0
+    u0_mA: float | None = None
+    x_ref: np.ndarray | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class LQIOutput:
+    """u_mA : the command, mA, after the limits; y_hat_mm : the filtered depth, mm;
+    clipped : whether a limit cut the command; state : the next :class:`LQIState`."""
+
+    u_mA: float
+    y_hat_mm: float
+    clipped: bool
+    state: LQIState
+
+
+class LQIController:
+    """The LQI law of the module docstring. Pure: :meth:`step` returns a new state.
+
+    Parameters
+    ----------
+    model : the plant model (default the published one)
+    q_y_mm2, q_z_mm2s2, r_u_mA2 : LQR weights per mm², per (mm·s)², per mA² (> 0)
+    kf_q, kf_r : estimator noise, as :class:`~.lqg.LQGController`
+    op_depth_mm, op_current_mA : the model's operating point
+    u_min_mA, u_max_mA : command limits, mA
+    du_max_mA_s : float or None, rate limit of the command, mA/s (None: none)
+
+    Attributes
+    ----------
+    K_x : (n,) feedback gain on the state, mA/m;  K_z : gain on the integral, mA/(m·s)
+    closed_loop_poles : eig(A_a − B_a K)
+    """
+
+    def __init__(
+        self,
+        model: LinearModel = PUBLISHED,
+        *,
+        q_y_mm2: float = 1.0,
+        q_z_mm2s2: float = 1.0,
+        r_u_mA2: float = 0.01,
+        kf_q: float = 0.4511,
+        kf_r: float = 0.01,
+        op_depth_mm: float = 700.0,
+        op_current_mA: float = 100.0,
+        u_min_mA: float = -1000.0,
+        u_max_mA: float = 1000.0,
+        du_max_mA_s: float | None = None,
+    ) -> None:
+        import control  # python-control
+
+        for name, v in (("q_y_mm2", q_y_mm2), ("q_z_mm2s2", q_z_mm2s2), ("r_u_mA2", r_u_mA2)):
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ConfigError(f"LQI: {name} expected a finite number > 0, found {v!r}")
+        if du_max_mA_s is not None and not (math.isfinite(du_max_mA_s) and du_max_mA_s > 0):
+            raise ConfigError(f"LQI: du_max_mA_s expected > 0 mA/s or None, found {du_max_mA_s!r}")
+        # the published LQG gives the model in normal form, its steady states and its
+        # estimator (filter form); only its feedback gain is not used
+        self.base = LQGController(
+            model,
+            kf_q=kf_q,
+            kf_r=kf_r,
+            op_depth_mm=op_depth_mm,
+            op_current_mA=op_current_mA,
+            u_min_mA=u_min_mA,
+            u_max_mA=u_max_mA,
+        )
+        b = self.base
+        n = b.A.shape[0]
+        self.ts = b.ts
+        self.u_min_mA, self.u_max_mA = b.u_min_mA, b.u_max_mA
+        self.du_max_mA_s = None if du_max_mA_s is None else float(du_max_mA_s)
+        A_a = np.block([[b.A, np.zeros((n, 1))], [self.ts * b.C, np.ones((1, 1))]])
+        B_a = np.vstack([b.B, np.zeros((1, 1))])
+        Q_a = np.zeros((n + 1, n + 1))
+        Q_a[:n, :n] = b.C.T @ b.C * (q_y_mm2 * 1e6)  # per m² of output
+        Q_a[n, n] = q_z_mm2s2 * 1e6  # per (m·s)²
+        K, _, E = control.dlqr(A_a, B_a, Q_a, float(r_u_mA2))
+        K = np.asarray(K, dtype=float).reshape(1, n + 1)
+        self.K_x, self.K_z = K[0, :n].copy(), float(K[0, n])
+        self.closed_loop_poles = np.asarray(E)
+        self.weights = {"q_y_mm2": q_y_mm2, "q_z_mm2s2": q_z_mm2s2, "r_u_mA2": r_u_mA2}
+        self._cb = float((b.C @ b.B).item())
+        if b.D != 0.0 or abs(self._cb) < 1e-15:
+            raise ConfigError(
+                "LQI: the reference model needs a plant of relative degree 1 "
+                f"(D = 0, C B ≠ 0); found D = {b.D!r}, C B = {self._cb!r}"
+            )
+        zeros = np.roots(np.poly(b.A - b.B @ b.C @ b.A / self._cb))
+        if np.any(np.abs(zeros) >= 1.0):
+            raise ConfigError(
+                f"LQI: the model's inverse is unstable (zeros {zeros.tolist()}): "
+                "its reference model cannot follow a reference"
+            )
+
+    def initial_state(self, *, u0_mA: float | None = None) -> LQIState:
+        """The state before any measurement; ``u0_mA``: the command to start from."""
+        return LQIState(u0_mA=u0_mA)
+
+    def _limit(self, u: float, u_prev: float) -> float:
+        lo, hi = self.u_min_mA, self.u_max_mA
+        if self.du_max_mA_s is not None:
+            du = self.du_max_mA_s * self.ts
+            lo, hi = max(lo, u_prev - du), min(hi, u_prev + du)
+        return min(max(u, lo), hi)
+
+    def step(self, state: LQIState, y_mm: float | None, ref_mm: float) -> LQIOutput:
+        """One control period: measurement update with ``y_mm`` (mm, None: no measurement),
+        control law for the reference ``ref_mm`` (mm), integrator, time update. The first
+        step needs a measurement (ValueError otherwise)."""
+        b = self.base
+        z = state.z_ms
+        if state.x_pred is None:
+            if y_mm is None:
+                raise ValueError("y_mm: the first LQI step needs a measurement, found None")
+            x_prior, u_here = b.target(y_mm)
+            x_ref, _ = b.target(ref_mm)
+            u_prev = u_here if state.u0_mA is None else state.u0_mA - b.u_offset_mA
+        else:
+            x_prior, u_prev, x_ref = state.x_pred, state.u_prev_mA, state.x_ref
+        if y_mm is not None:
+            y = (float(y_mm) - b.y0_mm) / 1000.0
+            innov = y - float((b.C @ x_prior).item()) - b.D * u_prev
+            x_hat = x_prior + b.M[:, 0] * innov
+        else:
+            x_hat = x_prior
+        # the reference model: the input that brings its output to ref_mm in one period
+        r = (float(ref_mm) - b.y0_mm) / 1000.0
+        u_ff = (r - float((b.C @ b.A @ x_ref).item())) / self._cb
+        if state.x_pred is None:  # bumpless: the integrator where the law gives u_prev now
+            z = float((u_ff - self.K_x @ (x_hat - x_ref) - u_prev) / self.K_z)
+        u_raw = u_ff - float(self.K_x @ (x_hat - x_ref)) - self.K_z * z
+        v = self._limit(b.u_offset_mA + u_raw, b.u_offset_mA + u_prev) - b.u_offset_mA
+        clipped = v != u_raw
+        dz = self.ts * float((b.C @ (x_hat - x_ref)).item())
+        # conditional integration: hold the integrator if it would push further into the clip
+        # (u falls as z grows: du/dz = −K_z)
+        if not (clipped and (u_raw - v) * (-self.K_z * dz) > 0):
+            z += dz
+        y_hat_mm = b.y0_mm + 1000.0 * float((b.C @ x_hat).item())
+        nxt = LQIState(
+            x_pred=b.A @ x_hat + b.B[:, 0] * v,
+            z_ms=z,
+            u_prev_mA=v,
+            x_ref=b.A @ x_ref + b.B[:, 0] * u_ff,
+        )
+        return LQIOutput(u_mA=b.u_offset_mA + v, y_hat_mm=y_hat_mm, clipped=clipped, state=nxt)
+
+    def hold(self, state: LQIState) -> LQIState:
+        """One period with the valves closed (command 0 mA) and no measurement: the time
+        update with the model input ``−u_offset_mA``; the integrator holds."""
+        if state.x_pred is None:
+            return state
+        b = self.base
+        v = -b.u_offset_mA
+        return LQIState(
+            x_pred=b.A @ state.x_pred + b.B[:, 0] * v,
+            z_ms=state.z_ms,
+            u_prev_mA=v,
+            x_ref=state.x_ref,
+        )
+
+    def describe(self) -> dict[str, Any]:
+        """Gains and poles, as plain lists (for logs and status files)."""
+        return {
+            "controller": "lqi",
+            "K_x_mA_per_m": self.K_x.tolist(),
+            "K_z_mA_per_m_s": self.K_z,
+            "closed_loop_poles": [
+                [float(z.real), float(z.imag)] for z in np.asarray(self.closed_loop_poles)
+            ],
+            "weights": self.weights,
+            "du_max_mA_s": self.du_max_mA_s,
+            "ts_s": self.ts,
+        }

@@ -1,0 +1,86 @@
+"""LQI: integral action removes what the feed-forward gets wrong; anti-windup; bumpless start."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fusion_svc.central.control.lqg import LQGController
+from fusion_svc.central.control.lqi import LQIController
+from fusion_svc.errors import ConfigError
+from fusion_svc.model import PUBLISHED, LinearModel
+from fusion_svc.sim.plant import BladderPlant, Valve
+
+LINEAR = Valve(dead_band_mA=0.0, saturation_mA=1000.0)
+
+
+def _close(ctrl, *, gain=1.0, leak_mA=0.0, ref=695.0, n=1500, valve=LINEAR):
+    """The controller on the simulated bladder (plant gain × ``gain``, a constant flow
+    ``leak_mA`` added to the valve's), noise-free, one period of delay; (depth, u, state)."""
+    m = (
+        PUBLISHED
+        if gain == 1.0
+        else LinearModel(
+            A=PUBLISHED.A,
+            B=np.asarray(PUBLISHED.B) * gain,
+            C=PUBLISHED.C,
+            D=PUBLISHED.D,
+            ts=PUBLISHED.ts,
+        )
+    )
+    plant = BladderPlant(model=m, valve=valve, travel_mm=200.0)
+    s, st, u_prev = plant.rest_state(), ctrl.initial_state(), 100.0
+    depth, us = [], []
+    for _ in range(n):
+        out = ctrl.step(st, s.depth_mm, ref)
+        st = out.state
+        x = plant.model.A @ s.x + plant.model.B[:, 0] * (plant.valve.effective(u_prev) + leak_mA)
+        s = type(s)(x=x, depth_mm=plant.depth(x), u_eff_mA=u_prev)
+        depth.append(s.depth_mm)
+        us.append(out.u_mA)
+        u_prev = out.u_mA
+    return np.array(depth), np.array(us), st
+
+
+@pytest.mark.parametrize(
+    ("gain", "leak"), [(1.0, -20.0), (0.3, 0.0), (3.0, 0.0)], ids=["leak", "gain_x0.3", "gain_x3"]
+)
+def test_integral_action_removes_a_wrong_gain_or_a_leak(gain, leak):
+    d, _, _ = _close(LQIController(), gain=gain, leak_mA=leak)
+    assert abs(d[-200:].mean() - 695.0) < 0.01
+    # the published LQG, tracking by feed-forward, keeps an offset on the same plant
+    d_lqg, _, _ = _close(LQGController(), gain=gain, leak_mA=leak)
+    assert abs(d_lqg[-200:].mean() - 695.0) > 1.0
+
+
+def test_anti_windup_bounds_the_integrator_while_the_command_is_clipped():
+    # a reference the valves cannot reach with at most 110 mA: the command sits at the limit
+    ctrl = LQIController(u_max_mA=110.0, u_min_mA=-110.0)
+    _, u, st = _close(ctrl, ref=680.0, n=400)
+    assert np.all(u[-100:] == 110.0)
+    z_300 = st.z_ms
+    _, _, st2 = _close(ctrl, ref=680.0, n=1200)
+    # the integrator held: 800 more clipped ticks did not move it (without the condition it
+    # grows by Ts·error each tick: ~0.8 ms·m more)
+    assert st2.z_ms == pytest.approx(z_300, abs=1e-9)
+
+
+def test_the_first_step_is_bumpless():
+    ctrl = LQIController()
+    st = ctrl.initial_state(u0_mA=123.0)
+    assert ctrl.step(st, 700.0, 700.0).u_mA == pytest.approx(123.0)
+    # no known current: the model's steady state of that depth
+    out = ctrl.step(ctrl.initial_state(), 700.0, 700.0)
+    assert out.u_mA == pytest.approx(100.0, abs=0.5)
+    with pytest.raises(ValueError, match="needs a measurement"):
+        ctrl.step(ctrl.initial_state(), None, 700.0)
+
+
+def test_the_rate_limit_holds_and_bad_weights_are_refused():
+    ctrl = LQIController(du_max_mA_s=100.0)
+    _, u, _ = _close(ctrl, ref=690.0, n=300)
+    assert np.max(np.abs(np.diff(u))) <= 100.0 * 0.048 + 1e-9
+    with pytest.raises(ConfigError, match="q_z_mm2s2"):
+        LQIController(q_z_mm2s2=0.0)
+    with pytest.raises(ConfigError, match="du_max_mA_s"):
+        LQIController(du_max_mA_s=-1.0)
