@@ -228,6 +228,8 @@ class CentralConfig:
     lqi_kf_q_mm2, lqi_kf_r_mm2 : ``lqi``'s estimator: process noise per period on each model
         state and the fused depth's noise variance, mm²
     lqi_du_max_mA_s : ``lqi``'s rate limit of the command, mA/s (0: none)
+    lqi_delay_s : how long the fused depth lags the head, s: ``lqi``'s estimator compares it
+        with its own output that long ago (0: no lag modelled)
     ref_rate_mm_s, ref_accel_mm_s2 : ``lqi`` tracks a set-point change along a trajectory of
         at most this rate and acceleration (``central/control/trajectory.py``)
     tolerance_mm : the clinical tolerance on |fused depth − set-point|, mm: outside it the
@@ -262,12 +264,13 @@ class CentralConfig:
     disagreement_window_s: float = 0.0
     disagreement_level_mm: float = 4.0
     controller: str = "paper-lqg"
-    lqi_q_y_mm2: float = 100.0
-    lqi_q_z_mm2s2: float = 30.0
+    lqi_q_y_mm2: float = 1.0
+    lqi_q_z_mm2s2: float = 0.1
     lqi_r_u_mA2: float = 1.0
     lqi_kf_q_mm2: float = 1e-4
     lqi_kf_r_mm2: float = 0.2
     lqi_du_max_mA_s: float = 0.0
+    lqi_delay_s: float = 0.0
     ref_rate_mm_s: float = 3.3
     ref_accel_mm_s2: float = 3.3
     tolerance_mm: float = 1.0
@@ -343,7 +346,7 @@ class CentralConfig:
         ):
             v = getattr(self, k)
             _check(math.isfinite(v) and v > 0, f"central.{k}", "a finite number > 0", v)
-        for k in ("lqi_du_max_mA_s", "position_z", "settle_s"):
+        for k in ("lqi_du_max_mA_s", "lqi_delay_s", "position_z", "settle_s"):
             v = getattr(self, k)
             _check(math.isfinite(v) and v >= 0, f"central.{k}", "a finite number >= 0", v)
         _check(self.ref_mm >= 0, "central.ref_mm", ">= 0 mm", self.ref_mm)

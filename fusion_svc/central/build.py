@@ -68,6 +68,7 @@ def build_core(
             kf_q=c.lqi_kf_q_mm2 * 1e-6,  # the model's units: m²
             kf_r=c.lqi_kf_r_mm2 * 1e-6,
             du_max_mA_s=c.lqi_du_max_mA_s or None,
+            delay=round(c.lqi_delay_s / c.ts_s),
             **op,
             **limits,
         )

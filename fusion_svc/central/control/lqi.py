@@ -60,6 +60,7 @@ class LQIState:
     u0_mA : float or None, the command to start from (bumpless), mA
     x_ref : (n,) array or None, the reference model's state (m): the state whose output
         follows the reference exactly
+    y_past : the estimator's predicted outputs of the last ``delay`` periods, m (oldest first)
     """
 
     x_pred: np.ndarray | None = None
@@ -67,6 +68,7 @@ class LQIState:
     u_prev_mA: float = 0.0
     u0_mA: float | None = None
     x_ref: np.ndarray | None = None
+    y_past: tuple[float, ...] = ()
 
 
 @dataclass(frozen=True, slots=True)
@@ -91,6 +93,9 @@ class LQIController:
     op_depth_mm, op_current_mA : the model's operating point
     u_min_mA, u_max_mA : command limits, mA
     du_max_mA_s : float or None, rate limit of the command, mA/s (None: none)
+    delay : int, periods by which the fused depth lags the head (≥ 0): the measurement is
+        compared with the estimator's output of that many periods ago (a Smith-predictor
+        form of the filter), so the feedback acts on the model's present state
 
     Attributes
     ----------
@@ -112,6 +117,7 @@ class LQIController:
         u_min_mA: float = -1000.0,
         u_max_mA: float = 1000.0,
         du_max_mA_s: float | None = None,
+        delay: int = 0,
     ) -> None:
         import control  # python-control
 
@@ -136,6 +142,9 @@ class LQIController:
         self.ts = b.ts
         self.u_min_mA, self.u_max_mA = b.u_min_mA, b.u_max_mA
         self.du_max_mA_s = None if du_max_mA_s is None else float(du_max_mA_s)
+        if not (isinstance(delay, int) and 0 <= delay <= 100):
+            raise ConfigError(f"LQI: delay expected 0..100 periods, found {delay!r}")
+        self.delay = delay
         A_a = np.block([[b.A, np.zeros((n, 1))], [self.ts * b.C, np.ones((1, 1))]])
         B_a = np.vstack([b.B, np.zeros((1, 1))])
         Q_a = np.zeros((n + 1, n + 1))
@@ -186,10 +195,16 @@ class LQIController:
             x_prior, u_prev, x_ref = state.x_pred, state.u_prev_mA, state.x_ref
         if y_mm is not None:
             y = (float(y_mm) - b.y0_mm) / 1000.0
-            innov = y - float((b.C @ x_prior).item()) - b.D * u_prev
-            x_hat = x_prior + b.M[:, 0] * innov
+            y_pred = float((b.C @ x_prior).item())
+            past = state.y_past if len(state.y_past) == self.delay else (y_pred,) * self.delay
+            innov = y - (past[0] if self.delay else y_pred) - b.D * u_prev
+            dx = b.M[:, 0] * innov
+            x_hat = x_prior + dx
+            # the correction moves the remembered outputs too (they are the same model's)
+            past = tuple(p + float((b.C @ dx).item()) for p in past)
         else:
             x_hat = x_prior
+            past = state.y_past if len(state.y_past) == self.delay else ()
         # the reference model: the input that brings its output to ref_mm in one period
         r = (float(ref_mm) - b.y0_mm) / 1000.0
         u_ff = (r - float((b.C @ b.A @ x_ref).item())) / self._cb
@@ -204,7 +219,10 @@ class LQIController:
         if not (clipped and (u_raw - v) * (-self.K_z * dz) > 0):
             z += dz
         y_hat_mm = b.y0_mm + 1000.0 * float((b.C @ x_hat).item())
+        y_now = float((b.C @ x_hat).item())
+        past = past if len(past) == self.delay else (y_now,) * self.delay
         nxt = LQIState(
+            y_past=(past + (y_now,))[1:] if self.delay else (),
             x_pred=b.A @ x_hat + b.B[:, 0] * v,
             z_ms=z,
             u_prev_mA=v,
