@@ -18,6 +18,10 @@ BENCHES: dict[str, tuple[str, str]] = {
     ),
     "fusion": ("fusion_svc.bench.fusion", "fusion methods: RMSE, NEES on simulated scenarios"),
     "tick": ("fusion_svc.bench.tick", "central's per-tick CPU on a recording"),
+    "control": (
+        "fusion_svc.bench.control",
+        "controllers side by side in the closed loop on simulated plants",
+    ),
 }
 
 

@@ -352,28 +352,15 @@ def _bias_runs_arg(text: str) -> int:
     return n
 
 
-def _write_page(doc: dict[str, Any], page: Path, source: Path) -> None:
-    from .results import fusion_markdown
-
-    page.parent.mkdir(parents=True, exist_ok=True)
-    page.write_text(fusion_markdown(doc, source=str(source)))
-    log.info("wrote %s", page)
-
-
 def run(args: argparse.Namespace) -> int:
     from ..errors import ConfigError
+    from .results import fusion_markdown, page_from_json, write_page
 
     if args.from_json is not None:
         if args.markdown is None:
             raise ConfigError("--from-json: expected --markdown PAGE to write, found none")
-        try:
-            doc = json.loads(Path(args.from_json).read_text())
-            _write_page(doc, args.markdown, args.from_json)
-        except (OSError, ValueError, KeyError, TypeError) as exc:
-            raise ConfigError(
-                f"--from-json {args.from_json}: expected a bench fusion JSON "
-                f"document, found {type(exc).__name__}: {exc}"
-            ) from None
+        page_from_json(args.from_json, args.markdown, fusion_markdown, bench="fusion")
+        log.info("wrote %s", args.markdown)
         return 0
     if args.json is None:
         raise ConfigError(
@@ -411,7 +398,8 @@ def run(args: argparse.Namespace) -> int:
     doc["command_model"] = cmd if cmd is not None else f"skipped: {args.ident} not found"
     Path(args.json).write_text(json.dumps(doc, indent=2) + "\n")
     if args.markdown is not None:
-        _write_page(doc, args.markdown, Path(args.json))
+        write_page(fusion_markdown(doc, source=str(args.json)), args.markdown)
+        log.info("wrote %s", args.markdown)
     for name, row in doc["scenarios"].items():
         log.info(
             "%-8s %s",

@@ -8,10 +8,14 @@ kept earlier (``docs/results/fusion.json`` → ``docs/results/fusion.md``). Code
 
 from __future__ import annotations
 
+import json
 import math
-from typing import Any, Iterable, Mapping
+from pathlib import Path
+from typing import Any, Callable, Iterable, Mapping
 
-__all__ = ["table", "fusion_markdown"]
+from ..errors import ConfigError
+
+__all__ = ["table", "fusion_markdown", "control_markdown", "write_page", "page_from_json"]
 
 #: the scenario metrics, in the order of the tables, with their column heads
 _METRICS = (
@@ -280,3 +284,75 @@ def fusion_markdown(doc: Mapping[str, Any], *, source: str) -> str:
         for run, rows in cmd["runs"].items():
             out += [f"{run}:", "", table(rows), ""]
     return "\n".join(out).rstrip() + "\n"
+
+
+#: the control bench's metrics, in the order of the tables, with their column heads
+_CONTROL = (
+    ("settling_s", "settling s"),
+    ("overshoot_mm", "overshoot mm"),
+    ("ss_rms_true_mm", "ss rms mm"),
+    ("ss_offset_mm", "ss offset mm"),
+    ("peak_mA", "peak mA"),
+    ("max_du_mA_per_s", "max du mA/s"),
+    ("beam_hold_fraction", "beam held"),
+    ("stable", "stable"),
+    ("hold_latency_ms", "hold latency ms"),
+    ("false_holds_per_hour", "false holds/h"),
+)
+
+
+def control_markdown(doc: Mapping[str, Any], *, source: str) -> str:
+    """The results page of one ``bench control`` JSON document (``source``: its path)."""
+    st = doc.get("settings", {})
+    out = [
+        "# Results: `fusion-svc bench control`",
+        "",
+        f"Generated from `{source}` by `fusion-svc bench control --from-json {source} "
+        "--markdown …`; do not edit by hand. Controllers "
+        f"{_cell(st.get('controllers'))}, seeds {_cell(st.get('seeds'))} (medians over the "
+        f"seeds; `settling`: into ±{_cell(st.get('settle_band_mm'))} mm of the final "
+        f"set-point and staying, – when not within the run), fusion `{st.get('fusion')}`, "
+        f"tolerance {_cell(st.get('tolerance_mm'))} mm, last {_cell(st.get('last_s'))} s for "
+        f"the steady state; default controller `{doc.get('default')}`.",
+        "",
+    ]
+    for name, rows in doc.get("cases", {}).items():
+        case = st.get("cases", {}).get(name, {})
+        out += [f"## {name}", ""]
+        if isinstance(rows, str):
+            out += [rows, ""]
+            continue
+        if case:
+            out += [
+                f"Plant `{case.get('plant')}`, reference script "
+                f"`{case.get('ref_script') or '—'}`, {_cell(case.get('duration_s'))} s.",
+                "",
+            ]
+        present = [(k, h) for k, h in _CONTROL if any(k in r for r in rows.values())]
+        out += [table(rows, first="controller", columns=present), ""]
+    plants = st.get("plants")
+    if plants:
+        out += ["## The plants", "", table(plants, first="plant"), ""]
+    return "\n".join(out).rstrip() + "\n"
+
+
+def write_page(text: str, page: Path) -> None:
+    """Write a results page (its folder made if needed)."""
+    page.parent.mkdir(parents=True, exist_ok=True)
+    page.write_text(text)
+
+
+def page_from_json(source: Path, page: Path, render: Callable[..., str], *, bench: str) -> None:
+    """``--from-json SOURCE --markdown PAGE``: the page of a JSON document kept earlier.
+
+    Raises ConfigError naming the file when it cannot be read or is not a ``bench`` document.
+    """
+    try:
+        doc = json.loads(Path(source).read_text())
+        text = render(doc, source=str(source))
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
+        raise ConfigError(
+            f"--from-json {source}: expected a bench {bench} JSON document, found "
+            f"{type(exc).__name__}: {exc}"
+        ) from None
+    write_page(text, page)

@@ -5,7 +5,10 @@ No processes: the two local trackers are simulated with the trackers' own filter
 ``xbox360`` and 60 mm² for ``kinect_v2``), each camera at 30 Hz with capture jitter
 (N(0, 3 ms)) and a random phase, measuring the true depth plus the real cameras' static-target
 noise (22.7 mm² Xbox, 11.5 mm² v2). Each frame reaches central 10–30 ms after capture
-(detection time), so frames arrive out of capture order across cameras.
+(detection time), so frames arrive out of capture order across cameras. One camera and its
+tracker is a :class:`SimTracker`, run capture by capture (the control bench runs it in the
+closed loop, on the depth the simulated plant makes); :func:`simulate_frames` runs two over a
+scenario.
 
 Scenarios (30 s each, the event at 10 s): ``static`` head at 700 mm; ``raise`` the demo's
 commanded 10 mm raise as the closed loop makes it (:class:`ClosedLoopRaise`: the published LQG
@@ -39,6 +42,7 @@ __all__ = [
     "SCENARIOS",
     "static_truth",
     "matched_scenario",
+    "SimTracker",
     "simulate_frames",
 ]
 
@@ -163,71 +167,144 @@ SCENARIOS = (
 )
 
 
+class SimTracker:
+    """One simulated camera and its local tracker, run online: capture after capture.
+
+    The camera captures at 30 Hz from a random phase in ``[0, 1/30)`` s, each period jittered
+    by N(0, 3 ms) (at least 20 ms), and measures ``z = d + n`` (``d`` the true depth at the
+    capture time, mm; ``n`` white noise of standard deviation ``noise_sd`` mm, or the next
+    value of ``noise_seq``). The tracker's filter is the trackers' own (:mod:`fusion_svc.motion`
+    constant velocity, σ_a² = ``Q``, measurement variance ``R_FILTER[sensor]``), started at the
+    first measurement with ``P = diag(R, 1000)``; like the real trackers (``tracker.gate_nis``
+    25) it leaves out a measurement more than 5σ from its prediction (the frame's ``K`` is then
+    None). Each frame is sent 10–30 ms after its capture (detection time).
+
+    Random draws, in this order, all from ``rng``: the phase at construction; per capture the
+    noise (drawn even when ``noise_seq`` replaces it), the send delay, the next period's jitter.
+
+    Parameters
+    ----------
+    sensor : camera name (``xbox360`` | ``kinect_v2``)
+    rng : the generator the draws come from (shared or not: the caller decides)
+    noise_sd : float, mm, standard deviation of the white measurement noise
+    noise_seq : (n,) array or None, mm, measurement errors to use instead, one per capture; the
+        tracker stops sending when it runs out
+    bias : (from_s, mm) or None, the camera reads ``mm`` long from ``from_s`` s on
+    dropout : (from_s, to_s) or None, the tracker is dead over ``[from_s, to_s)`` and restarts
+        after it with a new filter, ``seq`` from 0
+    """
+
+    def __init__(
+        self,
+        sensor: str,
+        rng: np.random.Generator,
+        *,
+        noise_sd: float,
+        noise_seq: np.ndarray | None = None,
+        bias: tuple[float, float] | None = None,
+        dropout: tuple[float, float] | None = None,
+    ) -> None:
+        self.sensor = sensor
+        self.R = R_FILTER[sensor]
+        self.rng = rng
+        self.noise_sd = noise_sd
+        self.noise_seq = noise_seq
+        self.bias = bias
+        self.dropout = dropout
+        self.t_next = float(rng.uniform(0.0, 1 / 30))  # s, the next capture
+        self.done = False  # the noise series ran out
+        self._x: np.ndarray | None = None
+        self._P: np.ndarray | None = None
+        self._t_prev = 0.0
+        self._seq = 0
+        self._k_noise = 0
+
+    def frames_until(self, t_end: float, truth: Callable[[float], float]) -> list[TrackFrame]:
+        """The frames of every capture before ``t_end`` (s) not yet made, in capture order.
+
+        ``truth(t)`` is the true depth (mm) at capture time ``t`` (s); it is called once per
+        capture, in time order."""
+        out = []
+        while not self.done and self.t_next < t_end:
+            frame = self.capture(truth)
+            if frame is not None:
+                out.append(frame)
+        return out
+
+    def capture(self, truth: Callable[[float], float]) -> TrackFrame | None:
+        """Capture at :attr:`t_next`, update the filter and advance :attr:`t_next`; the frame,
+        or None (the tracker is dead, or its noise series ran out: then :attr:`done`)."""
+        t = self.t_next
+        if self.dropout and self.dropout[0] <= t < self.dropout[1]:
+            self._x = None  # the tracker is dead; it restarts with a new filter
+            self._seq = 0
+            self.t_next = t + 1 / 30
+            return None
+        d = truth(t)
+        if self.bias and t >= self.bias[0]:
+            d += self.bias[1]
+        n = self.noise_sd * self.rng.standard_normal()
+        if self.noise_seq is not None:
+            if self._k_noise >= len(self.noise_seq):
+                self.done = True
+                return None
+            n, self._k_noise = float(self.noise_seq[self._k_noise]), self._k_noise + 1
+        z = d + n
+        R = self.R
+        if self._x is None:
+            x, P, K = np.array([z, 0.0]), np.diag([R, 1000.0]), None
+        else:
+            x, P = motion.predict(self._x, self._P, t - self._t_prev, Q)
+            S = P[0, 0] + R
+            K = None
+            if (z - x[0]) ** 2 <= _GATE_NIS * S:
+                K = P[:, 0] / S
+                x = x + K * (z - x[0])
+                P = P - np.outer(K, P[0, :])
+                P = 0.5 * (P + P.T)
+        self._x, self._P = x, P
+        frame = TrackFrame(
+            src=f"tracker.{self.sensor}",
+            seq=self._seq,
+            t_send=t + self.rng.uniform(0.010, 0.030),
+            sensor=self.sensor,
+            t_capture=t,
+            x=(float(x[0]), float(x[1])),
+            P=((float(P[0, 0]), float(P[0, 1])), (float(P[1, 0]), float(P[1, 1]))),
+            z=float(z),
+            R=R,
+            K=None if K is None else (float(K[0]), float(K[1])),
+            state="tracking",
+            face=None,
+            fps=30.0,
+            detector="cpu",
+        )
+        self._seq += 1
+        self._t_prev = t
+        self.t_next = t + max(0.02, 1 / 30 + 0.003 * self.rng.standard_normal())
+        return frame
+
+
 def simulate_frames(
     sc: Scenario, *, seed: int, noise_seq: Mapping[str, np.ndarray] | None = None
 ) -> list[TrackFrame]:
-    """The two simulated trackers' frames, in arrival (``t_send``) order.
+    """The two simulated trackers' frames (:class:`SimTracker`), in arrival (``t_send``) order.
 
     ``noise_seq`` gives a sensor's measurement errors (mm, one per frame, in order) instead of
     white noise: a recorded error series (:mod:`fusion_svc.bench.recorded_noise`); a sensor
-    whose series runs out stops sending. Like the real trackers (``tracker.gate_nis`` 25),
-    each tracker leaves out a measurement more than 5σ from its prediction (``K`` None)."""
+    whose series runs out stops sending. One generator seeded with ``seed`` serves both
+    trackers, the Xbox's whole run first."""
     rng = np.random.default_rng(seed)
     frames: list[TrackFrame] = []
     for sensor in ("xbox360", "kinect_v2"):
-        R = R_FILTER[sensor]
-        sd = math.sqrt(NOISE_VAR[sensor] if sc.noise == "camera" else R)
-        t = rng.uniform(0.0, 1 / 30)
-        x = P = None
-        t_prev, seq = 0.0, 0
-        seq_noise = None if noise_seq is None else noise_seq.get(sensor)
-        k_noise = 0
-        while t < sc.duration_s:
-            if sc.dropout and sc.dropout[0] == sensor and sc.dropout[1] <= t < sc.dropout[2]:
-                x = None  # the tracker is dead; it restarts with a new filter
-                seq = 0
-                t += 1 / 30
-                continue
-            d, _ = sc.truth(t)
-            if sc.bias and sc.bias[0] == sensor and t >= sc.bias[1]:
-                d += sc.bias[2]
-            n = sd * rng.standard_normal()
-            if seq_noise is not None:
-                if k_noise >= len(seq_noise):
-                    break
-                n, k_noise = float(seq_noise[k_noise]), k_noise + 1
-            z = d + n
-            if x is None:
-                x, P, K = np.array([z, 0.0]), np.diag([R, 1000.0]), None
-            else:
-                x, P = motion.predict(x, P, t - t_prev, Q)
-                S = P[0, 0] + R
-                K = None
-                if (z - x[0]) ** 2 <= _GATE_NIS * S:
-                    K = P[:, 0] / S
-                    x = x + K * (z - x[0])
-                    P = P - np.outer(K, P[0, :])
-                    P = 0.5 * (P + P.T)
-            frames.append(
-                TrackFrame(
-                    src=f"tracker.{sensor}",
-                    seq=seq,
-                    t_send=t + rng.uniform(0.010, 0.030),
-                    sensor=sensor,
-                    t_capture=t,
-                    x=(float(x[0]), float(x[1])),
-                    P=((float(P[0, 0]), float(P[0, 1])), (float(P[1, 0]), float(P[1, 1]))),
-                    z=float(z),
-                    R=R,
-                    K=None if K is None else (float(K[0]), float(K[1])),
-                    state="tracking",
-                    face=None,
-                    fps=30.0,
-                    detector="cpu",
-                )
-            )
-            seq += 1
-            t_prev = t
-            t += max(0.02, 1 / 30 + 0.003 * rng.standard_normal())
+        tracker = SimTracker(
+            sensor,
+            rng,
+            noise_sd=math.sqrt(NOISE_VAR[sensor] if sc.noise == "camera" else R_FILTER[sensor]),
+            noise_seq=None if noise_seq is None else noise_seq.get(sensor),
+            bias=sc.bias[1:] if sc.bias and sc.bias[0] == sensor else None,
+            dropout=sc.dropout[1:] if sc.dropout and sc.dropout[0] == sensor else None,
+        )
+        frames += tracker.frames_until(sc.duration_s, lambda t: sc.truth(t)[0])
     frames.sort(key=lambda f: f.t_send)
     return frames

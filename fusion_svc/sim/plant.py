@@ -15,7 +15,10 @@ What the linear model lacks, and the real testbed showed:
 - inlet valve dead band: below ``dead_band_mA`` the valve does not open (no flow);
 - inlet saturation: above ``saturation_mA`` the flow grows no more;
 - the outlet (vacuum side, negative commands) saturates at ``saturation_mA`` too;
-- limited travel: the head stays within ``[d₀ − travel, d₀]`` (bladder empty at ``d₀``).
+- limited travel: the head stays within ``[d₀ − travel, d₀]`` (bladder empty at ``d₀``);
+- optionally a leak: a constant deflating flow ``ℓ`` (flow-equivalent mA) whatever the valves
+  do, ``u_eff = valve(u) − ℓ``; the operating point is the leak-free plant's, so a leaking
+  plant started at :meth:`BladderPlant.rest_state` sinks by ``|dc gain|·ℓ``.
 
 Inside the valve's working band the linear model is exact, so the controller's model is right
 there and wrong near the edges: the steady-state offset the real testbed showed.
@@ -64,6 +67,8 @@ class BladderPlant:
     valve : the inlet/outlet nonlinearity
     rest_mm, rest_current_mA : the operating point (head at ``rest_mm`` with that inlet current)
     travel_mm : bladder travel below the zero-flow depth
+    leak_mA : float, mA (>= 0), a constant deflating flow, flow-equivalent current, subtracted
+        from the valves' flow at every step (0: no leak)
     """
 
     def __init__(
@@ -74,7 +79,10 @@ class BladderPlant:
         rest_mm: float = 700.0,
         rest_current_mA: float = 100.0,
         travel_mm: float = 80.0,
+        leak_mA: float = 0.0,
     ) -> None:
+        if not (np.isfinite(leak_mA) and leak_mA >= 0.0):
+            raise ValueError(f"leak_mA: expected a finite number >= 0 mA, found {leak_mA!r}")
         self.model = model
         self.valve = valve
         self.rest_mm = rest_mm
@@ -83,6 +91,7 @@ class BladderPlant:
             rest_current_mA
         )
         self.travel_mm = travel_mm
+        self.leak_mA = float(leak_mA)
 
     @property
     def limits_mm(self) -> tuple[float, float]:
@@ -93,14 +102,14 @@ class BladderPlant:
         return self.zero_flow_mm + 1000.0 * float((self.model.C @ x).item())
 
     def rest_state(self) -> PlantState:
-        """Steady state at the operating point."""
+        """Steady state at the operating point (of the leak-free plant)."""
         u = self.valve.effective(self.rest_current_mA)
         x = self.model.steady_state(u)
         return PlantState(x=x, depth_mm=self.depth(x), u_eff_mA=u)
 
     def step(self, state: PlantState, u_mA: float) -> PlantState:
         """Advance one period ``model.ts`` with commanded signed current ``u_mA``."""
-        u = self.valve.effective(u_mA)
+        u = self.valve.effective(u_mA) - self.leak_mA
         x = self.model.A @ state.x + self.model.B[:, 0] * u
         d = self.depth(x)
         lo, hi = self.limits_mm

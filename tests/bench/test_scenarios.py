@@ -70,3 +70,114 @@ def test_recorded_errors_replace_the_white_noise_and_outliers_are_gated():
     assert all(f.K is not None for f in xb[1:20] + xb[21:])
     v2 = [f for f in frames if f.sensor == "kinect_v2"]
     assert len(v2) > 80 and np.std([f.z for f in v2]) > 1.0  # the other camera: white noise
+
+
+def _simulate_frames_before_sim_tracker(sc, *, seed, noise_seq=None):
+    """``simulate_frames`` as it was before :class:`SimTracker` (frozen copy, for the test
+    below)."""
+    import math
+
+    from fusion_svc import motion
+    from fusion_svc.bench.scenarios import NOISE_VAR, R_FILTER, Q
+    from fusion_svc.wire import TrackFrame
+
+    rng = np.random.default_rng(seed)
+    frames = []
+    for sensor in ("xbox360", "kinect_v2"):
+        R = R_FILTER[sensor]
+        sd = math.sqrt(NOISE_VAR[sensor] if sc.noise == "camera" else R)
+        t = rng.uniform(0.0, 1 / 30)
+        x = P = None
+        t_prev, seq = 0.0, 0
+        seq_noise = None if noise_seq is None else noise_seq.get(sensor)
+        k_noise = 0
+        while t < sc.duration_s:
+            if sc.dropout and sc.dropout[0] == sensor and sc.dropout[1] <= t < sc.dropout[2]:
+                x = None
+                seq = 0
+                t += 1 / 30
+                continue
+            d, _ = sc.truth(t)
+            if sc.bias and sc.bias[0] == sensor and t >= sc.bias[1]:
+                d += sc.bias[2]
+            n = sd * rng.standard_normal()
+            if seq_noise is not None:
+                if k_noise >= len(seq_noise):
+                    break
+                n, k_noise = float(seq_noise[k_noise]), k_noise + 1
+            z = d + n
+            if x is None:
+                x, P, K = np.array([z, 0.0]), np.diag([R, 1000.0]), None
+            else:
+                x, P = motion.predict(x, P, t - t_prev, Q)
+                S = P[0, 0] + R
+                K = None
+                if (z - x[0]) ** 2 <= 25.0 * S:
+                    K = P[:, 0] / S
+                    x = x + K * (z - x[0])
+                    P = P - np.outer(K, P[0, :])
+                    P = 0.5 * (P + P.T)
+            frames.append(
+                TrackFrame(
+                    src=f"tracker.{sensor}",
+                    seq=seq,
+                    t_send=t + rng.uniform(0.010, 0.030),
+                    sensor=sensor,
+                    t_capture=t,
+                    x=(float(x[0]), float(x[1])),
+                    P=((float(P[0, 0]), float(P[0, 1])), (float(P[1, 0]), float(P[1, 1]))),
+                    z=float(z),
+                    R=R,
+                    K=None if K is None else (float(K[0]), float(K[1])),
+                    state="tracking",
+                    face=None,
+                    fps=30.0,
+                    detector="cpu",
+                )
+            )
+            seq += 1
+            t_prev = t
+            t += max(0.02, 1 / 30 + 0.003 * rng.standard_normal())
+    frames.sort(key=lambda f: f.t_send)
+    return frames
+
+
+_OUTLIERS = np.where(np.arange(120) % 37 == 20, 60.0, 0.3 * np.sin(np.arange(120)))
+
+
+@pytest.mark.parametrize(
+    "sc,noise_seq",
+    [(s, None) for s in scenarios.SCENARIOS]
+    + [
+        (scenarios.matched_scenario(7, duration_s=4.0), None),
+        (
+            scenarios.Scenario("rec", scenarios.static_truth, duration_s=6.0),
+            {"kinect_v2": _OUTLIERS},
+        ),
+    ],
+    ids=[s.name for s in scenarios.SCENARIOS] + ["matched", "noise_seq"],
+)
+def test_sim_tracker_keeps_simulate_frames_bit_identical(sc, noise_seq):
+    for seed in (0, 2015):
+        new = scenarios.simulate_frames(sc, seed=seed, noise_seq=noise_seq)
+        old = _simulate_frames_before_sim_tracker(sc, seed=seed, noise_seq=noise_seq)
+        assert len(new) == len(old) > 0
+        assert new == old  # frozen dataclasses: every field, floats to the last bit
+
+
+def test_sim_tracker_runs_online_in_steps():
+    """Stepping a tracker in pieces gives the frames of one pass, and asks the truth at each
+    capture time, in order."""
+    asked = []
+
+    def truth(t):
+        asked.append(t)
+        return 700.0 + 0.5 * t
+
+    one = scenarios.SimTracker("xbox360", np.random.default_rng(4), noise_sd=3.0)
+    whole = one.frames_until(5.0, lambda t: 700.0 + 0.5 * t)
+    two = scenarios.SimTracker("xbox360", np.random.default_rng(4), noise_sd=3.0)
+    pieces = [f for k in range(1, 105) for f in two.frames_until(k * TS, truth)]
+    assert pieces == [f for f in whole if f.t_capture < 104 * TS]
+    assert asked == sorted(asked) and asked == [f.t_capture for f in pieces]
+    assert all(f.t_capture < f.t_send <= f.t_capture + 0.030 for f in pieces)

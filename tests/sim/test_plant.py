@@ -82,3 +82,16 @@ def test_leaves_the_stop_as_soon_as_the_input_allows(push):
     for _ in range(3000):
         s = p.step(s, 100.0)
     assert s.depth_mm == pytest.approx(700.0, abs=0.01)
+
+
+def test_leak_is_a_constant_deflating_flow_and_off_by_default():
+    plain, leaky = BladderPlant(), BladderPlant(leak_mA=5.0)
+    assert plain.leak_mA == 0.0
+    assert leaky.rest_state().depth_mm == pytest.approx(700.0)  # the leak-free operating point
+    s = leaky.rest_state()
+    for _ in range(3000):
+        s = leaky.step(s, 100.0)
+        assert s.u_eff_mA == pytest.approx(95.0)
+    assert s.depth_mm == pytest.approx(700.0 + 0.42012 * 5.0, abs=0.01)  # sinks, then settles
+    with pytest.raises(ValueError, match="leak_mA"):
+        BladderPlant(leak_mA=-1.0)

@@ -1,0 +1,413 @@
+"""``fusion-svc bench control --json OUT``: the controllers side by side, in the closed loop.
+
+Every case is a closed-loop run of :func:`~fusion_svc.bench.closed_loop.run_closed_loop`:
+central's own core with each controller, the two simulated trackers (the real cameras' noise),
+the actuator's valve mapping and a simulated plant with its own parameters
+(:mod:`~fusion_svc.bench.plants`), repeated over ``--seeds`` seeds (the same camera noise for
+every controller at one seed). Times are from the reference's start (central's first fused
+estimate); the set-point starts at the plant's rest depth.
+
+Cases (40 s each: 10 s at rest, then a 10 mm raise, reference script ``10:-10``):
+``step10`` (nominal plant: linear valve), ``step10_deadband`` (the default valve's 60 mA
+inlet dead band), ``gain_x0.3``, ``gain_x3``, ``slow_x2``, ``leak``; ``patient_shift``
+(nominal plant, no set-point change: the head moves 3 mm away from the camera by itself in
+0.3 s at 15 s and stays there); ``testbed_replay`` and ``testbed_replay_gain_x0.3`` (the
+set-points of the real closed-loop runs, ``closed_loop/expt*_run*_setpoint_mm.csv`` of the
+SRS2015 data, each relative to the run's first fused depth, samples 1/6 s apart, for the
+run's length; skipped, saying why, when the folder is absent); ``quiet`` (the head at rest
+at a fixed set-point for ``--quiet-minutes``).
+
+Per case and controller: the metrics of :mod:`~fusion_svc.bench.control_scoring` (settling,
+overshoot, steady-state error, current, beam holds, ``stable``), the median over the seeds and
+the per-seed lists (``per_seed``); ``patient_shift`` also ``hold_latency_ms``, from the true
+error first exceeding ``central.tolerance_mm`` to the first beam hold for ``position``;
+``quiet``: ``false_holds_per_hour``, the rising edges of a ``position`` beam hold per hour of
+one run at the first seed. ``testbed_replay*``: the medians over every run and seed, and per
+run (``runs``) the per-seed lists.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..config import Config, load_config
+from ..errors import ConfigError
+from .closed_loop import CAMERA_LEAD_S, OutputShift, check_controller, run_closed_loop
+from .control_scoring import (
+    LAST_S,
+    SETTLE_BAND_MM,
+    STABLE_ERROR_MM,
+    hold_latency_ms,
+    position_holds,
+    rising_edges,
+    score_trace,
+    summarise,
+)
+from .plants import LEAK_SINK_MM_S, describe_plant, make_plant
+from .recorded_noise import SRS2015
+from .scenarios import NOISE_VAR
+
+__all__ = [
+    "REPLAY_DT_S",
+    "DEFAULT_REPLAY",
+    "DEFAULT_CONTROLLERS",
+    "Case",
+    "CASES",
+    "replay_cases",
+    "run_bench",
+    "add_arguments",
+    "run",
+]
+
+log = logging.getLogger(__name__)
+
+#: the real closed-loop runs: set-points 1/6 s apart
+REPLAY_DT_S = 1 / 6
+DEFAULT_REPLAY = SRS2015 / "closed_loop"
+DEFAULT_CONTROLLERS = ("paper-lqg", "lqi")
+
+
+@dataclass(frozen=True, slots=True)
+class Case:
+    """One closed-loop case.
+
+    name : the JSON key;  plant : a :data:`~fusion_svc.bench.plants.PLANTS` name
+    ref_script : reference offsets ``'T:OFF,...'`` (s from the reference's start : mm)
+    duration_s : s;  move_at_s : s from the reference's start, the set-point change (or shift)
+    shift_mm : mm, the head's own move at ``move_at_s`` (:class:`OutputShift`), 0: none
+    """
+
+    name: str
+    plant: str
+    ref_script: str = "10:-10"
+    duration_s: float = 40.0
+    move_at_s: float = 10.0
+    shift_mm: float = 0.0
+
+    def disturbance(self) -> OutputShift | None:
+        """The head's own move, in the run's clock (the first tick is at ``CAMERA_LEAD_S``)."""
+        if not self.shift_mm:
+            return None
+        return OutputShift(at_s=CAMERA_LEAD_S + self.move_at_s, amp_mm=self.shift_mm)
+
+
+CASES = (
+    Case("step10", "nominal"),
+    Case("step10_deadband", "deadband"),
+    Case("gain_x0.3", "gain_x0.3"),
+    Case("gain_x3", "gain_x3"),
+    Case("slow_x2", "slow_x2"),
+    Case("leak", "leak"),
+    Case("patient_shift", "nominal", ref_script="", move_at_s=15.0, shift_mm=3.0),
+)
+
+
+def _case_runs(cfg: Config, case: Case, controller: str, seeds: list[int]) -> list[dict[str, Any]]:
+    """One case's metrics, one dict per seed."""
+    plant = make_plant(case.plant)
+    runs = []
+    for seed in seeds:
+        tr = run_closed_loop(
+            cfg,
+            plant,
+            controller=controller,
+            ref_script=case.ref_script,
+            seed=seed,
+            duration_s=case.duration_s,
+            disturbance=case.disturbance(),
+        )
+        t_move = (CAMERA_LEAD_S if tr.t_ref0 is None else tr.t_ref0) + case.move_at_s
+        if case.shift_mm:
+            direction = -math.copysign(1.0, case.shift_mm)
+        else:
+            direction = float(np.sign(tr.ref_mm[-1] - tr.rest_mm))
+        m = score_trace(tr, t_move=t_move, direction=direction)
+        if case.shift_mm:
+            m["hold_latency_ms"] = hold_latency_ms(tr, t_move, cfg.central.tolerance_mm)
+        runs.append(m)
+    return runs
+
+
+def _quiet(cfg: Config, controller: str, seed: int, minutes: float) -> dict[str, Any]:
+    tr = run_closed_loop(
+        cfg, make_plant("nominal"), controller=controller, seed=seed, duration_s=60.0 * minutes
+    )
+    held = position_holds(tr)
+    edges = rising_edges(held)
+    hours = float(tr.t[-1] - tr.t[0] + (tr.t[1] - tr.t[0])) / 3600.0
+    return {
+        "false_holds_per_hour": round(edges / hours, 4),
+        "position_holds": edges,
+        "position_hold_fraction": round(float(np.mean(held)), 6),
+        "beam_hold_fraction": round(float(np.mean(tr.beam_hold)), 6),
+        "minutes": minutes,
+        "seed": seed,
+    }
+
+
+def replay_cases(folder: Path) -> dict[str, tuple[str, float, float]] | None:
+    """The real closed-loop runs as reference scripts: run → (script, duration s, first
+    offset mm). Each set-point sample ``i`` (at ``i/6`` s) minus the run's first fused depth
+    is an offset; consecutive equal offsets are one script item. None when ``folder`` is
+    absent; a run without both files is left out."""
+    if not folder.is_dir():
+        return None
+    out = {}
+    for sp in sorted(folder.glob("expt*_run*_setpoint_mm.csv")):
+        run_name = sp.name.removesuffix("_setpoint_mm.csv")
+        fused = folder / f"{run_name}_fused_mm.csv"
+        if not fused.is_file():
+            continue
+        setpoint = np.atleast_1d(np.loadtxt(sp))
+        first = float(np.atleast_1d(np.loadtxt(fused))[0])
+        items, prev = [], None
+        for i, s in enumerate(setpoint):
+            off = round(float(s) - first, 4)
+            if off != prev:
+                items.append(f"{i * REPLAY_DT_S:.4f}:{off:g}")
+                prev = off
+        out[run_name] = (",".join(items), setpoint.size * REPLAY_DT_S, float(setpoint[0]) - first)
+    return out
+
+
+def _run_replay(
+    cfg: Config,
+    runs: dict[str, tuple[str, float, float]],
+    plant: str,
+    controller: str,
+    seeds: list[int],
+) -> dict[str, Any]:
+    """Every real run's set-points on ``plant``: medians over all runs and seeds, and per run
+    the per-seed lists."""
+    every, per_run = [], {}
+    for name, (script, duration, _) in runs.items():
+        case = Case(name, plant, ref_script=script, duration_s=duration, move_at_s=0.0)
+        res = _case_runs(cfg, case, controller, seeds)
+        every += res
+        per_run[name] = summarise(res)["per_seed"]
+    out = summarise(every)
+    del out["per_seed"]
+    out["runs"] = per_run
+    return out
+
+
+def run_bench(
+    cfg: Config,
+    *,
+    controllers: tuple[str, ...] = DEFAULT_CONTROLLERS,
+    seeds: int = 4,
+    seed: int = 2015,
+    quiet_minutes: float = 30.0,
+    cases: tuple[Case, ...] = CASES,
+    replay: Path | None = DEFAULT_REPLAY,
+) -> dict[str, Any]:
+    """Every case × controller over ``seeds`` seeds (``seed``, ``seed + 1``, ...); the JSON
+    document (``replay`` None: no ``testbed_replay`` cases)."""
+    for c in controllers:
+        check_controller(cfg, c)
+    seed_list = [seed + i for i in range(seeds)]
+    doc: dict[str, Any] = {
+        "cases": {},
+        "default": cfg.central.controller,
+        "settings": {
+            "controllers": list(controllers),
+            "seeds": seed_list,
+            "ts_s": cfg.central.ts_s,
+            "fusion": cfg.central.fusion,
+            "noise_var_mm2": NOISE_VAR,
+            "camera_lead_s": CAMERA_LEAD_S,
+            "settle_band_mm": SETTLE_BAND_MM,
+            "last_s": LAST_S,
+            "stable_error_mm": STABLE_ERROR_MM,
+            "tolerance_mm": cfg.central.tolerance_mm,
+            "leak_peak_sink_mm_s": LEAK_SINK_MM_S,
+            "quiet_minutes": quiet_minutes,
+            "cases": {
+                c.name: {
+                    "plant": c.plant,
+                    "ref_script": c.ref_script,
+                    "duration_s": c.duration_s,
+                    "move_at_s": c.move_at_s,
+                    "shift_mm": c.shift_mm,
+                }
+                for c in cases
+            },
+            "plants": {},
+        },
+    }
+    for case in cases:
+        t0 = time.monotonic()
+        doc["settings"]["plants"].setdefault(case.plant, describe_plant(make_plant(case.plant)))
+        doc["cases"][case.name] = {
+            c: summarise(_case_runs(cfg, case, c, seed_list)) for c in controllers
+        }
+        _log_case(case.name, doc["cases"][case.name], time.monotonic() - t0)
+    if replay is not None:
+        _replay_into(doc, cfg, replay, controllers, seed_list)
+    if quiet_minutes > 0:
+        t0 = time.monotonic()
+        doc["cases"]["quiet"] = {
+            c: _quiet(cfg, c, seed_list[0], quiet_minutes) for c in controllers
+        }
+        log.info(
+            "bench control: quiet (%g min) %s (%.0f s)",
+            quiet_minutes,
+            "  ".join(
+                f"{c} {r['false_holds_per_hour']:g} false holds/h"
+                for c, r in doc["cases"]["quiet"].items()
+            ),
+            time.monotonic() - t0,
+        )
+    return doc
+
+
+def _replay_into(
+    doc: dict[str, Any], cfg: Config, folder: Path, controllers: tuple[str, ...], seeds: list[int]
+) -> None:
+    """The ``testbed_replay`` cases (nominal plant, ``gain_x0.3``) into ``doc``, or why not."""
+    runs = replay_cases(folder)
+    names = (("testbed_replay", "nominal"), ("testbed_replay_gain_x0.3", "gain_x0.3"))
+    if runs is None:
+        why = f"{folder} not found"
+    elif not runs:
+        why = f"no run in {folder} with both *_setpoint_mm.csv and *_fused_mm.csv"
+    if not runs:
+        for name, _ in names:
+            doc["cases"][name] = f"skipped: {why}"
+        log.info("bench control: testbed_replay skipped: %s", why)
+        return
+    doc["settings"]["replay"] = {
+        "folder": str(folder),
+        "runs": {
+            n: {"ref_script": s, "duration_s": round(d, 4), "offset_mm": round(o, 4)}
+            for n, (s, d, o) in runs.items()
+        },
+    }
+    for name, plant in names:
+        t0 = time.monotonic()
+        doc["settings"]["plants"].setdefault(plant, describe_plant(make_plant(plant)))
+        doc["cases"][name] = {c: _run_replay(cfg, runs, plant, c, seeds) for c in controllers}
+        _log_case(name, doc["cases"][name], time.monotonic() - t0)
+
+
+def _log_case(name: str, row: dict[str, Any], wall_s: float) -> None:
+    def fmt(v: Any) -> str:
+        return "—" if v is None else f"{v:.2f}"
+
+    log.info(
+        "bench control: %s %s (%.0f s)",
+        name,
+        "  ".join(
+            f"{c}: settle {fmt(r['settling_s'])} s, offset {fmt(r['ss_offset_mm'])} mm, "
+            f"{'stable' if r['stable'] else 'UNSTABLE'}"
+            for c, r in row.items()
+        ),
+        wall_s,
+    )
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--json", metavar="OUT", help="write the results here (required unless --from-json)"
+    )
+    p.add_argument(
+        "--markdown",
+        type=Path,
+        metavar="PAGE",
+        help="also write the results page (Markdown tables generated from the JSON, "
+        "e.g. docs/results/control.md)",
+    )
+    p.add_argument(
+        "--from-json",
+        type=Path,
+        metavar="IN",
+        help="run nothing: write --markdown from this earlier --json file",
+    )
+    p.add_argument(
+        "--controllers",
+        default=",".join(DEFAULT_CONTROLLERS),
+        metavar="A,B",
+        help=f"comma-separated controllers (default {','.join(DEFAULT_CONTROLLERS)})",
+    )
+    p.add_argument(
+        "--seeds",
+        type=_positive_int,
+        default=4,
+        metavar="N",
+        help="runs per case and controller, each with its own camera noise (default 4: the "
+        "whole bench takes a few minutes)",
+    )
+    p.add_argument("--seed", type=int, default=2015, help="the first seed (default 2015)")
+    p.add_argument(
+        "--quiet-minutes",
+        type=float,
+        default=30.0,
+        metavar="M",
+        help="simulated minutes at rest for false_holds_per_hour (default 30; 0: skip)",
+    )
+    p.add_argument(
+        "--replay",
+        type=Path,
+        default=DEFAULT_REPLAY,
+        help="folder of the real closed-loop runs (default: ../shared/data/srs2015/"
+        "closed_loop; testbed_replay is skipped when absent)",
+    )
+    p.add_argument(
+        "--config", default=None, help="TOML configuration file (default: built-in defaults)"
+    )
+
+
+def _positive_int(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, found {text!r}")
+    return n
+
+
+def run(args: argparse.Namespace) -> int:
+    from .results import control_markdown, page_from_json, write_page
+
+    if args.from_json is not None:
+        if args.markdown is None:
+            raise ConfigError("--from-json: expected --markdown PAGE to write, found none")
+        page_from_json(args.from_json, args.markdown, control_markdown, bench="control")
+        log.info("wrote %s", args.markdown)
+        return 0
+    if args.json is None:
+        raise ConfigError(
+            "bench control: expected --json OUT (or --from-json IN --markdown PAGE), found neither"
+        )
+    controllers = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
+    if not controllers:
+        raise ConfigError(f"--controllers: expected one name or more, found {args.controllers!r}")
+    if not (math.isfinite(args.quiet_minutes) and args.quiet_minutes >= 0):
+        raise ConfigError(f"--quiet-minutes: expected >= 0, found {args.quiet_minutes!r}")
+    t0 = time.monotonic()
+    doc = run_bench(
+        load_config(args.config),
+        controllers=controllers,
+        seeds=args.seeds,
+        seed=args.seed,
+        quiet_minutes=args.quiet_minutes,
+        cases=CASES,
+        replay=args.replay,
+    )
+    doc["settings"]["wall_s"] = round(time.monotonic() - t0, 1)
+    Path(args.json).write_text(json.dumps(doc, indent=2) + "\n")
+    log.info("wrote %s (%.0f s)", args.json, time.monotonic() - t0)
+    if args.markdown is not None:
+        write_page(control_markdown(doc, source=str(args.json)), args.markdown)
+        log.info("wrote %s", args.markdown)
+    return 0

@@ -1,0 +1,202 @@
+"""The simulated plants the control bench closes its loop on: the nominal one and its variants.
+
+Each variant is a :class:`~fusion_svc.sim.plant.BladderPlant` built with its own parameters;
+the controller keeps its own model (the published one), so a variant is a plant the controller
+does not know. All hold the head at ``rest_mm`` = 700 mm with ``rest_current_mA`` = 100 mA, the
+controller's operating point, so a variant is wrong about the *incremental* behaviour only.
+
+``nominal``
+    the published model with a linear valve (no dead band; saturation at 190 mA, the drivers'
+    limit too). :class:`BladderPlant`'s default valve has the 60 mA inlet dead band, so the
+    nominal plant is not the default one.
+``deadband``
+    the default valve: no inlet flow below 60 mA.
+``gain_x0.3``, ``gain_x3``
+    ``B`` scaled (same poles). The zero-flow depth ``d₀ = rest_mm + |g|·100 mA`` moves with
+    the gain ``g``; the travel is ``max(80 mm, 80·g mm)``: the nominal 80 mm is the saturated
+    inlet's reach (0.42 mm/mA · 190 mA ≈ 80 mm), kept as long as the larger gain's reach.
+``slow_x2``
+    twice the time constant, same DC gain: the published model is converted to continuous
+    time under a zero-order hold (:func:`to_continuous`: ``[[A_c, B_c], [0, 0]] =
+    log([[A, B], [0, 1]]) / Ts``), ``A_c`` and ``B_c`` are halved, and the result is sampled
+    again at ``Ts`` (:func:`to_discrete`, :func:`scipy.signal.cont2discrete`).
+``leak``
+    a constant deflating flow ``ℓ`` (``BladderPlant(leak_mA=ℓ)``) from the start. The
+    published model has no integrator (with both valves closed the head sinks to ``d₀`` by
+    itself, at the plant's own speed), so a constant flow gives no constant sink rate: ``ℓ``
+    is sized (:func:`leak_for_sink_rate`) so that the sinking it causes on its own — the
+    response of the linear model to a step of ``−ℓ``, whatever the valves do, by
+    superposition — peaks at ``LEAK_SINK_MM_S`` = 0.2 mm/s. It settles ``|dc gain|·ℓ`` deeper.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..model import PUBLISHED, LinearModel
+from ..sim.plant import BladderPlant, Valve
+
+__all__ = [
+    "PLANTS",
+    "LEAK_SINK_MM_S",
+    "NOMINAL_TRAVEL_MM",
+    "LINEAR_VALVE",
+    "to_continuous",
+    "to_discrete",
+    "slowed",
+    "gain_scaled",
+    "step_response_mm",
+    "time_constant_s",
+    "peak_sink_rate_mm_s",
+    "leak_for_sink_rate",
+    "make_plant",
+    "describe_plant",
+]
+
+#: the plant variants :func:`make_plant` builds
+PLANTS = ("nominal", "deadband", "gain_x0.3", "gain_x3", "slow_x2", "leak")
+#: the leak's peak open-loop sink rate, mm/s
+LEAK_SINK_MM_S = 0.2
+#: the default plant's bladder travel, mm
+NOMINAL_TRAVEL_MM = 80.0
+#: the inlet valve without its dead band (saturation as the default valve's)
+LINEAR_VALVE = Valve(dead_band_mA=0.0)
+
+
+def to_continuous(model: LinearModel) -> tuple[np.ndarray, np.ndarray]:
+    """``(A_c, B_c)``, s⁻¹ and m/(mA·s): the continuous-time system whose zero-order-hold
+    sampling at ``model.ts`` is ``(A, B)``.
+
+    .. math::
+
+        \\exp\\left(\\begin{bmatrix} A_c & B_c \\\\ 0 & 0 \\end{bmatrix} T_s\\right)
+        = \\begin{bmatrix} A & B \\\\ 0 & 1 \\end{bmatrix}
+
+    (the principal matrix logarithm). Raises ValueError when it is not real (a pole of ``A``
+    on the negative real axis, or at 0: no continuous system samples to it)."""
+    from scipy.linalg import logm
+
+    n, m = model.A.shape[0], model.B.shape[1]
+    big = np.block([[model.A, model.B], [np.zeros((m, n)), np.eye(m)]])
+    log = np.asarray(logm(big)) / model.ts
+    if np.max(np.abs(np.imag(log))) > 1e-9 * max(1.0, np.max(np.abs(log))):
+        raise ValueError(
+            f"model: expected a discrete model with a real logarithm, found poles "
+            f"{np.linalg.eigvals(model.A).tolist()}"
+        )
+    log = np.real(log)
+    return log[:n, :n], log[:n, n:]
+
+
+def to_discrete(A_c: np.ndarray, B_c: np.ndarray, like: LinearModel) -> LinearModel:
+    """``(A_c, B_c)`` sampled under a zero-order hold at ``like.ts``, with ``like``'s ``C``,
+    ``D`` and operating point (no noise model)."""
+    from scipy.signal import cont2discrete
+
+    A, B, _, _, _ = cont2discrete((A_c, B_c, like.C, np.array([[like.D]])), like.ts, method="zoh")
+    return LinearModel(
+        A=np.asarray(A, dtype=float),
+        B=np.asarray(B, dtype=float),
+        C=like.C,
+        ts=like.ts,
+        D=like.D,
+        u_offset_mA=like.u_offset_mA,
+        y_offset_m=like.y_offset_m,
+        source=f"resampled from: {like.source}",
+    )
+
+
+def slowed(model: LinearModel, factor: float) -> LinearModel:
+    """``model`` with every time constant ``factor`` times longer and the same DC gain: its
+    continuous-time ``A_c``, ``B_c`` divided by ``factor``, sampled again at ``model.ts``."""
+    if not (math.isfinite(factor) and factor > 0):
+        raise ValueError(f"factor: expected a finite number > 0, found {factor!r}")
+    A_c, B_c = to_continuous(model)
+    return to_discrete(A_c / factor, B_c / factor, model)
+
+
+def gain_scaled(model: LinearModel, gain: float) -> LinearModel:
+    """``model`` with ``B`` times ``gain``: the same poles, ``gain`` times the DC gain."""
+    return LinearModel(
+        A=model.A,
+        B=gain * model.B,
+        C=model.C,
+        ts=model.ts,
+        D=gain * model.D,
+        source=f"B x {gain:g}: {model.source}",
+    )
+
+
+def step_response_mm(model: LinearModel, n: int, *, u_mA: float = 1.0) -> np.ndarray:
+    """``y`` (mm) of ``model`` from the zero state under a constant input ``u_mA`` applied from
+    sample 0: ``n + 1`` samples, ``y[0] = 0``."""
+    x = np.zeros(model.A.shape[0])
+    y = [0.0]
+    for _ in range(n):
+        x = model.A @ x + model.B[:, 0] * u_mA
+        y.append(1000.0 * float((model.C @ x).item()) + 1000.0 * model.D * u_mA)
+    return np.array(y)
+
+
+def time_constant_s(model: LinearModel) -> float:
+    """The slowest pole's time constant, s: ``−Ts / ln max|z|``."""
+    return -model.ts / math.log(float(np.max(np.abs(model.poles()))))
+
+
+def peak_sink_rate_mm_s(model: LinearModel, leak_mA: float) -> float:
+    """The fastest the head sinks (mm/s, > 0) under a constant deflating flow ``leak_mA`` on its
+    own: the largest rise per period of :func:`step_response_mm` to ``−leak_mA``, over twenty
+    time constants."""
+    n = int(20 * time_constant_s(model) / model.ts) + 2
+    y = step_response_mm(model, n, u_mA=-leak_mA)
+    return float(np.max(np.diff(y)) / model.ts)
+
+
+def leak_for_sink_rate(model: LinearModel, sink_mm_s: float = LEAK_SINK_MM_S) -> float:
+    """The leak (flow-equivalent mA) whose :func:`peak_sink_rate_mm_s` is ``sink_mm_s``
+    (linear in the leak)."""
+    return sink_mm_s / peak_sink_rate_mm_s(model, 1.0)
+
+
+def _gain_plant(g: float) -> BladderPlant:
+    return BladderPlant(
+        model=gain_scaled(PUBLISHED, g),
+        valve=LINEAR_VALVE,
+        travel_mm=max(NOMINAL_TRAVEL_MM, g * NOMINAL_TRAVEL_MM),
+    )
+
+
+def make_plant(name: str) -> BladderPlant:
+    """The plant variant ``name`` (one of :data:`PLANTS`; module docstring). Raises
+    ValueError for another name."""
+    if name == "nominal":
+        return BladderPlant(valve=LINEAR_VALVE)
+    if name == "deadband":
+        return BladderPlant()
+    if name == "gain_x0.3":
+        return _gain_plant(0.3)
+    if name == "gain_x3":
+        return _gain_plant(3.0)
+    if name == "slow_x2":
+        return BladderPlant(model=slowed(PUBLISHED, 2.0), valve=LINEAR_VALVE)
+    if name == "leak":
+        return BladderPlant(valve=LINEAR_VALVE, leak_mA=leak_for_sink_rate(PUBLISHED))
+    raise ValueError(f"plant: expected one of {', '.join(PLANTS)}, found {name!r}")
+
+
+def describe_plant(plant: BladderPlant) -> dict[str, float]:
+    """A plant's parameters as plain numbers (for the bench's JSON)."""
+    lo, hi = plant.limits_mm
+    return {
+        "dc_gain_mm_per_mA": 1000.0 * plant.model.dc_gain_m_per_mA,
+        "time_constant_s": time_constant_s(plant.model),
+        "dead_band_mA": plant.valve.dead_band_mA,
+        "saturation_mA": plant.valve.saturation_mA,
+        "leak_mA": plant.leak_mA,
+        "rest_mm": plant.rest_mm,
+        "rest_current_mA": plant.rest_current_mA,
+        "zero_flow_mm": plant.zero_flow_mm,
+        "travel_mm": [lo, hi],
+    }

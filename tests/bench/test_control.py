@@ -1,0 +1,126 @@
+"""`fusion-svc bench control`: the metrics, the replay scripts, the JSON shape."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import pytest
+
+from fusion_svc.bench import control
+from fusion_svc.bench.control_scoring import METRICS
+from fusion_svc.config import load_config
+from fusion_svc.errors import ConfigError
+
+CFG = load_config(None)
+METRICS = set(METRICS)
+
+
+def test_replay_cases_are_offsets_from_the_first_fused_depth(tmp_path):
+    (tmp_path / "expt1_run0_setpoint_mm.csv").write_text("700.000\n" * 5 + "702.500\n" * 7)
+    (tmp_path / "expt1_run0_fused_mm.csv").write_text("694.000\n690.0\n")
+    (tmp_path / "expt1_run2_fused_mm.csv").write_text("693.0\n")  # no setpoint file: left out
+    runs = control.replay_cases(tmp_path)
+    assert list(runs) == ["expt1_run0"]
+    script, duration, first = runs["expt1_run0"]
+    assert script == "0.0000:6,0.8333:8.5" and duration == pytest.approx(2.0)
+    assert first == pytest.approx(6.0)
+    assert control.replay_cases(tmp_path / "absent") is None
+
+
+def _tiny(**kw):
+    cases = (
+        control.Case("step10", "nominal", ref_script="2:-10", duration_s=5.0, move_at_s=2.0),
+        control.Case(
+            "patient_shift", "nominal", ref_script="", duration_s=5.0, move_at_s=2.0, shift_mm=3.0
+        ),
+    )
+    return control.run_bench(
+        CFG, controllers=("paper-lqg",), seeds=1, quiet_minutes=0.05, cases=cases, **kw
+    )
+
+
+def test_json_shape_of_a_tiny_run(tmp_path):
+    (tmp_path / "expt2_run1_setpoint_mm.csv").write_text("691.0\n" * 18)
+    (tmp_path / "expt2_run1_fused_mm.csv").write_text("690.0\n")
+    doc = json.loads(json.dumps(_tiny(replay=tmp_path)))  # plain JSON all through
+    assert set(doc) == {"cases", "default", "settings"}
+    assert doc["default"] == CFG.central.controller
+    assert set(doc["cases"]) == {
+        "step10",
+        "patient_shift",
+        "testbed_replay",
+        "testbed_replay_gain_x0.3",
+        "quiet",
+    }
+    step = doc["cases"]["step10"]["paper-lqg"]
+    assert set(step) == METRICS | {"per_seed"} and set(step["per_seed"]) == METRICS
+    assert len(step["per_seed"]["settling_s"]) == 1
+    shift = doc["cases"]["patient_shift"]["paper-lqg"]
+    assert "hold_latency_ms" in shift and len(shift["per_seed"]["hold_latency_ms"]) == 1
+    replay = doc["cases"]["testbed_replay"]["paper-lqg"]
+    assert METRICS <= set(replay) and set(replay["runs"]) == {"expt2_run1"}
+    assert doc["settings"]["replay"]["runs"]["expt2_run1"]["offset_mm"] == pytest.approx(1.0)
+    quiet = doc["cases"]["quiet"]["paper-lqg"]
+    assert quiet["minutes"] == 0.05 and quiet["false_holds_per_hour"] >= 0.0
+    s = doc["settings"]
+    assert s["seeds"] == [2015] and s["tolerance_mm"] == CFG.central.tolerance_mm
+    assert set(s["plants"]) == {"nominal", "gain_x0.3"} and s["plants"]["nominal"]["leak_mA"] == 0
+
+
+def test_testbed_replay_is_skipped_when_the_data_is_absent(tmp_path):
+    doc = _tiny(replay=tmp_path / "absent")
+    for name in ("testbed_replay", "testbed_replay_gain_x0.3"):
+        assert doc["cases"][name].startswith("skipped: ") and "not found" in doc["cases"][name]
+    assert "replay" not in doc["settings"]
+    empty = _tiny(replay=tmp_path)  # the folder, but no run in it
+    assert empty["cases"]["testbed_replay"].startswith("skipped: no run in ")
+
+
+def _parse(*argv):
+    p = argparse.ArgumentParser()
+    control.add_arguments(p)
+    return p.parse_args(argv)
+
+
+def test_cli_defaults_and_refusals(tmp_path):
+    args = _parse("--json", str(tmp_path / "o.json"))
+    assert args.controllers == "paper-lqg,lqi" and args.seeds == 4 and args.quiet_minutes == 30
+    with pytest.raises(SystemExit):
+        _parse("--json", "o.json", "--seeds", "0")
+    with pytest.raises(ConfigError, match="controller"):
+        control.run(_parse("--json", str(tmp_path / "o.json"), "--controllers", "paper-lqg,pid"))
+    with pytest.raises(ConfigError, match="--quiet-minutes"):
+        control.run(_parse("--json", str(tmp_path / "o.json"), "--quiet-minutes", "-1"))
+    assert not (tmp_path / "o.json").exists()
+
+
+def test_cli_writes_the_json(tmp_path, monkeypatch):
+    monkeypatch.setattr(
+        control,
+        "CASES",
+        (control.Case("step10", "nominal", "1:-5", duration_s=3.0, move_at_s=1.0),),
+    )
+    out = tmp_path / "o.json"
+    args = _parse(
+        "--json",
+        str(out),
+        "--controllers",
+        "paper-lqg",
+        "--seeds",
+        "1",
+        "--quiet-minutes",
+        "0",
+        "--replay",
+        str(tmp_path / "absent"),
+    )
+    assert control.run(args) == 0
+    doc = json.loads(out.read_text())
+    assert list(doc["cases"]) == ["step10", "testbed_replay", "testbed_replay_gain_x0.3"]
+    assert doc["settings"]["wall_s"] >= 0  # rounded to 0.1 s: a fast run may read 0.0
+    page = tmp_path / "control.md"  # the results page, again from the JSON alone
+    assert control.run(_parse("--from-json", str(out), "--markdown", str(page))) == 0
+    text = page.read_text()
+    assert "## step10" in text and "| paper-lqg | " in text
+    with pytest.raises(ConfigError, match="expected --json"):
+        control.run(_parse("--seeds", "1"))
