@@ -17,6 +17,7 @@ The data flow, and where each step lives::
     actuator  fusion_svc/actuator/loop.py        command pipe → watchdog → valves (sim | myRIO)
     up        fusion_svc/supervisor.py           starts and restarts the four processes
     demo      fusion_svc/demo.py                 up --sim + scripted reference + report
+    setpoint  fusion_svc/setpoint_cmd.py         an operator's set-point → setpoint pipe → central
 """
 
 from __future__ import annotations
@@ -55,6 +56,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "sim": ("fusion_svc.sim.cli", "simulated-testbed tools (dump-fakenect)"),
     "sysid": ("fusion_svc.sysid.cli", "system identification: design, run, fit"),
     "bench": ("fusion_svc.bench", "benchmarks that write JSON"),
+    "setpoint": (
+        "fusion_svc.setpoint_cmd",
+        "ask central for a new set-point (absolute MM, or --by ±MM), through the setpoint pipe",
+    ),
 }
 
 

@@ -238,6 +238,19 @@ class CentralConfig:
         fused depth before the beam is held for position (noise alone must not hold it)
     settle_s : after a start, a set-point move or a position hold, the head must stay within
         the tolerance this long before the beam is released, s
+    setpoint_min_mm, setpoint_max_mm : the allowed set-points, mm (the initial one, the
+        script's and those on the ``setpoint`` pipe; outside them one is refused, never
+        clipped). 0 (the default) derives the bound from the simulated plant's bladder
+        travel ``[d₀ − sim.travel_mm, d₀]``, with the zero-flow depth
+        ``d₀ = sim.rest_mm − g·sim.rest_current_mA`` and ``g`` the published model's DC gain
+        (≈ −0.42 mm/mA: the defaults give [662.0, 742.0] mm). On the real testbed set both
+    setpoint_max_step_mm : the largest change of the set-point one request or one script item
+        may make, mm. 20 mm: a quarter of the 80 mm travel and twice the demo's 10 mm raise,
+        a repositioning an operator makes in one go, while a typo (70 for 700 mm) or a sign
+        slip of ``--by`` is refused. A larger move is several requests, each one deliberate.
+        How fast the head moves is not this limit's business but the controller's (``lqi``:
+        the trajectory's ``ref_rate_mm_s``, ``ref_accel_mm_s2``; 20 mm take ≈ 7 s at the
+        defaults)
     """
 
     ts_s: float = 0.048
@@ -276,6 +289,9 @@ class CentralConfig:
     tolerance_mm: float = 1.0
     position_z: float = 1.0
     settle_s: float = 1.0
+    setpoint_min_mm: float = 0.0
+    setpoint_max_mm: float = 0.0
+    setpoint_max_step_mm: float = 20.0
 
     def __post_init__(self) -> None:
         for k in (
@@ -350,6 +366,27 @@ class CentralConfig:
             v = getattr(self, k)
             _check(math.isfinite(v) and v >= 0, f"central.{k}", "a finite number >= 0", v)
         _check(self.ref_mm >= 0, "central.ref_mm", ">= 0 mm", self.ref_mm)
+        for k in ("setpoint_min_mm", "setpoint_max_mm"):
+            v = getattr(self, k)
+            _check(
+                math.isfinite(v) and 0 <= v <= 10_000,
+                f"central.{k}",
+                "0..10000 mm (0: the simulated plant's travel)",
+                v,
+            )
+        if self.setpoint_min_mm > 0 and self.setpoint_max_mm > 0:
+            _check(
+                self.setpoint_min_mm < self.setpoint_max_mm,
+                "central.setpoint_min_mm",
+                f"< central.setpoint_max_mm ({self.setpoint_max_mm!r})",
+                self.setpoint_min_mm,
+            )
+        _check(
+            math.isfinite(self.setpoint_max_step_mm) and self.setpoint_max_step_mm > 0,
+            "central.setpoint_max_step_mm",
+            "a finite number > 0 mm",
+            self.setpoint_max_step_mm,
+        )
         for k, v in self.fusion_slow_var_mm2.items():
             _check(
                 k in SENSORS and v > 0,

@@ -5,6 +5,7 @@ __all__ = [
     "ConfigError",
     "DeviceError",
     "PipeError",
+    "SetpointRefused",
     "EXIT_OK",
     "EXIT_FAILURE",
     "EXIT_CONFIG",
@@ -32,3 +33,17 @@ class DeviceError(RuntimeError):
 
 class PipeError(RuntimeError):
     """A pipe path is unsafe or unusable (symlink, not a FIFO, foreign owner, other-writable)."""
+
+
+class SetpointRefused(ValueError):
+    """A set-point is outside the allowed range or moves more than the largest step.
+
+    The message names the limit and the found value; ``limit`` says which one (``range``,
+    ``step``, ``finite``, or ``unknown``: no current set-point to move from yet) and
+    ``value_mm`` is the refused set-point, mm (NaN where there is none).
+    """
+
+    def __init__(self, message: str, *, limit: str, value_mm: float) -> None:
+        super().__init__(message)
+        self.limit = limit
+        self.value_mm = value_mm

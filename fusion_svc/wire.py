@@ -1,4 +1,5 @@
-"""Frames on the pipes: the ``track`` and ``command`` frames of DESIGN.md, and their framing.
+"""Frames on the pipes: the ``track``, ``command`` and ``setpoint`` frames of DESIGN.md, and their
+framing.
 
 This module is the only one that turns frames into bytes and bytes into frames.
 
@@ -32,6 +33,7 @@ __all__ = [
     "MODES",
     "TrackFrame",
     "CommandFrame",
+    "SetpointFrame",
     "Frame",
     "encode",
     "pack_map",
@@ -54,6 +56,7 @@ _DEPTH_MM = (0.0, 10_000.0)
 _RATE_MM_S = (-100_000.0, 100_000.0)
 _VAR_MAX = 1e12
 _CURRENT_MA = (-1000.0, 1000.0)
+_MOVE_MM = (-_DEPTH_MM[1], _DEPTH_MM[1])
 _TIME_S = (0.0, 1e12)
 
 
@@ -119,7 +122,37 @@ class CommandFrame:
     type: str = field(default="command", init=False)
 
 
-Frame = TrackFrame | CommandFrame
+@dataclass(frozen=True, slots=True)
+class SetpointFrame:
+    """A set-point request, an operator tool (``fusion-svc setpoint``) → central.
+
+    Exactly one of the two is given (the other is None; on the wire, absent). These bounds are
+    only plausibility; whether the set-point is allowed (the bladder's travel, the largest
+    step) is central's decision (:mod:`fusion_svc.central.control.reference`).
+
+    Attributes
+    ----------
+    ref_mm : float or None, mm, the absolute set-point: depth along the v2 optical axis
+    by_mm : float or None, mm, a move relative to central's current set-point (negative =
+        closer to the camera = the head raised)
+    """
+
+    src: str
+    seq: int
+    t_send: float
+    ref_mm: float | None = None
+    by_mm: float | None = None
+    type: str = field(default="setpoint", init=False)
+
+    def __post_init__(self) -> None:
+        if (self.ref_mm is None) == (self.by_mm is None):
+            raise FrameError(
+                "setpoint frame: expected exactly one of ref_mm (absolute) or by_mm "
+                f"(relative), found ref_mm={self.ref_mm!r}, by_mm={self.by_mm!r}"
+            )
+
+
+Frame = TrackFrame | CommandFrame | SetpointFrame
 
 
 def to_json_dict(frame: Frame) -> dict[str, Any]:
@@ -145,7 +178,7 @@ def to_json_dict(frame: Frame) -> dict[str, Any]:
             "fps": frame.fps,
             "detector": frame.detector,
         }
-    else:
+    elif isinstance(frame, CommandFrame):
         body = {
             "t_capture": frame.t_capture,
             "u_mA": frame.u_mA,
@@ -154,6 +187,8 @@ def to_json_dict(frame: Frame) -> dict[str, Any]:
             "ref_mm": frame.ref_mm,
             "est_mm": frame.est_mm,
         }
+    else:  # only the form given goes on the wire
+        body = {"ref_mm": frame.ref_mm} if frame.by_mm is None else {"by_mm": frame.by_mm}
     return common | body
 
 
@@ -297,7 +332,17 @@ def from_map(m: Any) -> Frame:
             ref_mm=_num(m, "ref_mm", *_DEPTH_MM),
             est_mm=_num(m, "est_mm", *_DEPTH_MM),
         )
-    raise FrameError(f"frame: type expected 'track' or 'command', found {kind!r}")
+    if kind == "setpoint":
+        given = [k for k in ("ref_mm", "by_mm") if k in m]
+        if len(given) != 1:
+            raise FrameError(
+                "setpoint frame: expected exactly one of 'ref_mm' (absolute) or 'by_mm' "
+                f"(relative), found {' and '.join(given) if given else 'neither'}"
+            )
+        if given == ["ref_mm"]:
+            return SetpointFrame(**_common(m), ref_mm=_num(m, "ref_mm", *_DEPTH_MM))
+        return SetpointFrame(**_common(m), by_mm=_num(m, "by_mm", *_MOVE_MM))
+    raise FrameError(f"frame: type expected 'track', 'command' or 'setpoint', found {kind!r}")
 
 
 # ---------------------------------------------------------------- streaming decoder

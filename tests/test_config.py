@@ -44,6 +44,15 @@ def test_file_overrides_keep_other_defaults(tmp_path):
         ({"central": {"controller": "pid"}}, "central.controller expected 'paper-lqg' or 'lqi'"),
         ({"central": {"tolerance_mm": 0.0}}, "central.tolerance_mm expected a finite number > 0"),
         ({"central": {"settle_s": -1.0}}, "central.settle_s expected a finite number >= 0"),
+        ({"central": {"setpoint_min_mm": -1.0}}, "central.setpoint_min_mm expected 0..10000 mm"),
+        (
+            {"central": {"setpoint_min_mm": 740.0, "setpoint_max_mm": 700.0}},
+            r"central.setpoint_min_mm expected < central.setpoint_max_mm \(700.0\)",
+        ),
+        (
+            {"central": {"setpoint_max_step_mm": 0.0}},
+            "central.setpoint_max_step_mm expected a finite number > 0 mm",
+        ),
     ],
     ids=[
         "unknown",
@@ -56,6 +65,9 @@ def test_file_overrides_keep_other_defaults(tmp_path):
         "controller",
         "tolerance",
         "settle",
+        "setpoint-min",
+        "setpoint-inverted",
+        "setpoint-step",
     ],
 )
 def test_bad_config_names_the_key(data, match):

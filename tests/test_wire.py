@@ -321,3 +321,80 @@ def test_one_unpacker_per_stream_not_per_frame(monkeypatch, pieces, validated):
 def test_buffer_must_hold_a_frame():
     with pytest.raises(ValueError, match="expected 0 < max_frame < max_buffer"):
         FrameDecoder(max_frame=4096, max_buffer=4096)
+
+
+# ---------------------------------------------------------------- setpoint frames
+
+
+def setpoint(**kw) -> wire.SetpointFrame:
+    """An absolute set-point frame (695 mm), or a relative one when ``by_mm`` is given."""
+    base = dict(src="setpoint", seq=0, t_send=100.7) | ({} if "by_mm" in kw else {"ref_mm": 695.0})
+    return wire.SetpointFrame(**(base | kw))
+
+
+@pytest.mark.parametrize(
+    "frame",
+    [setpoint(), setpoint(by_mm=-5.0), setpoint(by_mm=0.0)],
+    ids=["absolute", "relative", "zero-move"],
+)
+def test_setpoint_round_trip_puts_only_the_given_form_on_the_wire(frame):
+    data = wire.encode(frame)
+    m = msgpack.unpackb(data)
+    assert m["type"] == "setpoint" and ("ref_mm" in m) != ("by_mm" in m)
+    assert wire.from_map(m) == frame
+
+
+def test_setpoint_frames_one_byte_at_a_time_among_others():
+    frames = [track(seq=1), setpoint(seq=0), setpoint(seq=1, by_mm=2.5), command(seq=2)]
+    data = b"".join(wire.encode(f) for f in frames)
+    dec = FrameDecoder()
+    out = []
+    for b in data:
+        dec.feed(bytes([b]))
+        out.extend(dec)
+    assert out == frames
+    assert dec.rejected == 0 and dec.garbage_bytes == 0 and dec.pending == 0
+
+
+def _setpoint_map(**kw) -> dict:
+    return {"v": 1, "type": "setpoint", "src": "setpoint", "seq": 0, "t_send": 100.7} | kw
+
+
+@pytest.mark.parametrize(
+    "m,match",
+    [
+        (
+            _setpoint_map(ref_mm=695.0, by_mm=-5.0),
+            "exactly one of 'ref_mm'.*found ref_mm and by_mm",
+        ),
+        (_setpoint_map(), "exactly one of 'ref_mm'.*found neither"),
+        (_setpoint_map(ref_mm=float("nan")), "ref_mm expected finite"),
+        (_setpoint_map(by_mm=float("-inf")), "by_mm expected finite"),
+        (_setpoint_map(ref_mm=None), "ref_mm expected a number, found None"),
+        (_setpoint_map(by_mm=True), "by_mm expected a number, found True"),
+        (_setpoint_map(ref_mm=-700.0), "ref_mm expected in \\[0, 10000\\]"),
+        (_setpoint_map(by_mm=1e6), "by_mm expected in \\[-10000, 10000\\]"),
+        ({k: v for k, v in _setpoint_map(ref_mm=695.0).items() if k != "src"}, "missing key 'src'"),
+    ],
+    ids=["both", "neither", "nan", "inf", "nil", "bool", "negative-depth", "huge-move", "no-src"],
+)
+def test_bad_setpoint_frames_rejected_with_message(m, match):
+    with pytest.raises(FrameError, match=match):
+        wire.from_map(m)
+
+
+def test_a_bad_setpoint_frame_is_counted_by_the_decoder_not_raised():
+    dec = FrameDecoder()
+    dec.feed(msgpack.packb(_setpoint_map(ref_mm=695.0, by_mm=1.0)) + wire.encode(setpoint(seq=4)))
+    assert [f.seq for f in dec] == [4]
+    assert dec.rejected == 1 and "exactly one" in dec.last_error
+
+
+def test_setpoint_unknown_keys_ignored():
+    assert wire.from_map(_setpoint_map(by_mm=-5.0, note="raise a little")) == setpoint(by_mm=-5.0)
+
+
+@pytest.mark.parametrize("kw", [{"ref_mm": 695.0, "by_mm": 1.0}, {}], ids=["both", "neither"])
+def test_a_setpoint_frame_cannot_be_built_with_both_or_neither(kw):
+    with pytest.raises(FrameError, match="exactly one of ref_mm"):
+        wire.SetpointFrame(src="setpoint", seq=0, t_send=1.0, **kw)

@@ -1,7 +1,8 @@
 """One function maps central's configuration and command line to its components.
 
 :func:`build_core` validates and builds the fuser, the sensor health, the disagreement test,
-the controller (``central.controller``: ``paper-lqg`` or ``lqi``), the reference, the
+the controller (``central.controller``: ``paper-lqg`` or ``lqi``), the reference and its
+set-point limits (the initial set-point and the script checked against them here), the
 trajectory (``lqi`` only: ``paper-lqg`` is the published design, unchanged) and the position
 gate, and hands them to :class:`~.core.CentralCore`. The process loop (:mod:`.loop`) and the
 benchmarks build their core here, so they run what ``fusion-svc central`` runs.
@@ -12,11 +13,18 @@ from __future__ import annotations
 import math
 
 from ..config import SENSORS, Config
-from ..errors import ConfigError
+from ..errors import ConfigError, SetpointRefused
+from ..model import PUBLISHED
 from .control.base import CONTROLLERS, Controller
 from .control.lqg import LQGController, load_controller_model
 from .control.lqi import LQIController
-from .control.reference import Reference, parse_ref_script
+from .control.reference import (
+    Reference,
+    SetpointLimits,
+    check_script,
+    parse_ref_script,
+    travel_range_mm,
+)
 from .control.trajectory import Trajectory
 from .core import CentralCore
 from .fusion import ImmParams, make_fuser
@@ -73,8 +81,10 @@ def build_core(
             **limits,
         )
         trajectory = Trajectory(v_max_mm_s=c.ref_rate_mm_s, a_max_mm_s2=c.ref_accel_mm_s2)
+    ref_name = "--ref-mm"
     if ref_mm is None and c.ref_mm > 0:
-        ref_mm = c.ref_mm
+        ref_mm, ref_name = c.ref_mm, "central.ref_mm"
+    reference = _reference(cfg, ref_mm, ref_name, ref_script)
     params = ImmParams(
         q_quiet=c.fusion_q_quiet,
         q_move=c.fusion_q_move,
@@ -90,7 +100,7 @@ def build_core(
         fuser=make_fuser(fusion or c.fusion, sigma_a2=cfg.tracker.sigma_a2, params=params),
         safety=SafetyMonitor(SENSORS, timeout_s=c.sensor_timeout_s),
         controller=ctrl,
-        reference=Reference(ref_mm, parse_ref_script(ref_script)),
+        reference=reference,
         trajectory=trajectory,
         position=PositionGate(tolerance_mm=c.tolerance_mm, z=c.position_z, settle_s=c.settle_s),
         disagreement=(
@@ -108,3 +118,42 @@ def build_core(
             )
         ),
     )
+
+
+def _setpoint_limits(cfg: Config) -> SetpointLimits:
+    """``central.setpoint_*``; a bound of 0 is the simulated plant's travel.
+
+    The plant (``sim/plant.py``, not imported: product code reaches the sim only by name) is the
+    published model around the ``sim`` operating point; ``sim.rest_current_mA`` lies between the
+    valve's dead band and saturation (``SimConfig`` checks it), where the valve passes it
+    unchanged, so it is the flow at rest.
+    """
+    c = cfg.central
+    lo, hi = travel_range_mm(
+        rest_mm=cfg.sim.rest_mm,
+        rest_flow_mA=cfg.sim.rest_current_mA,
+        dc_gain_mm_per_mA=1000.0 * PUBLISHED.dc_gain_m_per_mA,
+        travel_mm=cfg.sim.travel_mm,
+    )
+    return SetpointLimits(
+        min_mm=c.setpoint_min_mm or lo,
+        max_mm=c.setpoint_max_mm or hi,
+        max_step_mm=c.setpoint_max_step_mm,
+    )
+
+
+def _reference(cfg: Config, ref_mm: float | None, ref_name: str, ref_script: str) -> Reference:
+    """The reference, its initial set-point (named ``ref_name``) and ``--ref-script`` checked
+    against the set-point limits: a ConfigError naming the option, at start-up."""
+    limits = _setpoint_limits(cfg)
+    script = parse_ref_script(ref_script)
+    try:
+        if ref_mm is not None:
+            limits.check(ref_mm, what="initial set-point")
+    except SetpointRefused as exc:
+        raise ConfigError(f"{ref_name}: {exc}") from None
+    try:
+        check_script(script, limits, base_mm=ref_mm)
+    except SetpointRefused as exc:
+        raise ConfigError(f"--ref-script: {exc}") from None
+    return Reference(ref_mm, script, limits=limits)

@@ -12,7 +12,8 @@ benchmarks drive the same core with a simulated clock. One tick::
     gate        CameraGate.update(t, healthy): the disagreement test, the shifted camera left
                 out → the trusted cameras, and why the beam is held
     fuse        Fuser.estimate(t, trusted)
-    control     Reference.at(t): the set-point; Trajectory.step: the reference moving to it;
+    control     Reference.at(t): the set-point (the script's, or the last one accepted by
+                set_setpoint, between ticks); Trajectory.step: the reference moving to it;
                 Controller.step → the command
     position    PositionGate.update: the beam held while the head is out of tolerance,
                 moving, or not yet settled
@@ -104,6 +105,15 @@ class CentralCore:
         self.fuser.add(frame)
         if self.disagreement is not None:
             self.disagreement.add(frame)
+
+    def set_setpoint(
+        self, t: float, *, ref_mm: float | None = None, by_mm: float | None = None
+    ) -> float:
+        """Move the set-point at time ``t`` (s): to ``ref_mm``, or by ``by_mm`` (mm; exactly
+        one). Returns the new set-point, mm; from the next tick the reference (the trajectory,
+        with one) moves to it. Raises :class:`~fusion_svc.errors.SetpointRefused`, the
+        set-point unchanged, when it breaks a limit (:meth:`Reference.change`)."""
+        return self.reference.change(t, ref_mm=ref_mm, by_mm=by_mm)
 
     def _gate(
         self, t: float, healthy: tuple[str, ...]

@@ -2,8 +2,10 @@
 
 The loop is thin; the per-tick logic is :class:`~fusion_svc.central.core.CentralCore`::
 
-    wait (select on the track pipes, timeout = time to the next tick)
-      → drain every readable pipe into the fuser and the safety gate
+    wait (select on the track pipes and ``setpoint``, timeout = time to the next tick)
+      → drain every readable track pipe into the fuser and the safety gate
+      → apply each frame on ``setpoint`` (CentralCore.set_setpoint): accepted, or refused
+        (outside the travel, too big a step, stale) — logged and counted, never clipped
     at each tick of a fixed Ts timer (monotonic deadlines t0 + k·Ts: no drift; a tick found
     already past is an overrun, counted, and the missed deadlines are skipped)
       → CentralCore.tick(now) → one command frame on ``command``
@@ -25,11 +27,11 @@ from typing import Any
 
 from ..cliargs import add_common
 from ..config import SENSORS, Config, load_config
-from ..errors import ConfigError
+from ..errors import ConfigError, SetpointRefused
 from ..pipes import FifoReader, FifoWriter, ensure_dir, pipe_path
 from ..proc import Lifecycle
 from ..status import StatusWriter
-from ..wire import CommandFrame, TrackFrame
+from ..wire import CommandFrame, SetpointFrame, TrackFrame
 from .build import build_core
 from .control.base import CONTROLLERS
 from .core import CentralCore, Tick
@@ -42,6 +44,14 @@ _NUMBER = re.compile(r"[-+]?\d+(?:\.\d+)?")
 
 #: process name (status file, frame ``src``)
 NAME = "central"
+#: the operators' set-point pipe
+SETPOINT_PIPE = "setpoint"
+#: a set-point frame sent longer ago than this (or stamped ahead of now by more than the skew)
+#: is refused as stale: an operator's request is meant for now, not for whenever it arrives
+_SETPOINT_MAX_AGE_S = 1.0
+_SETPOINT_SKEW_S = 0.05
+#: refused set-points are logged at most this often (each one is counted)
+_REFUSAL_LOG_EVERY_S = 5.0
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -102,9 +112,16 @@ class _Loop:
             s: FifoReader(pipe_path(fifo_dir, f"track.{s}"), group=group) for s in SENSORS
         }
         self.writer = FifoWriter(pipe_path(fifo_dir, "command"), group=group)
+        self.setpoint_reader = FifoReader(pipe_path(fifo_dir, SETPOINT_PIPE), group=group)
+        self.setpoints_accepted = 0
+        self.setpoints_refused = 0
+        self.setpoint_last_refusal = ""  # the latest refusal's reason
+        self.setpoint_last_mm: float | None = None  # the latest accepted set-point
+        self._refusal_logged = -math.inf
+        self._script_checked = False
         self.status = StatusWriter(fifo_dir, NAME)
         self.frames = {s: 0 for s in SENSORS}
-        self.foreign = {s: 0 for s in SENSORS}
+        self.foreign = {s: 0 for s in SENSORS} | {SETPOINT_PIPE: 0}
         self.ticks = 0
         self.overruns = 0
         self.last: Tick | None = None
@@ -117,6 +134,50 @@ class _Loop:
                 continue
             self.frames[sensor] += 1
             self.core.add(f)
+
+    def drain_setpoints(self, now: float) -> None:
+        """Apply each set-point frame now on the pipe, oldest first (relative ones compose)."""
+        for f in self.setpoint_reader.read():
+            if not isinstance(f, SetpointFrame):
+                self.foreign[SETPOINT_PIPE] += 1
+                continue
+            asked = f"{f.ref_mm:g} mm" if f.by_mm is None else f"{f.by_mm:+g} mm"
+            age = now - f.t_send
+            if not -_SETPOINT_SKEW_S <= age <= _SETPOINT_MAX_AGE_S:
+                self.refuse(
+                    now,
+                    f"set-point {asked} from {f.src}: stale, sent {age:+.2f} s ago (expected "
+                    f"0..{_SETPOINT_MAX_AGE_S:g} s)",
+                )
+                continue
+            try:
+                mm = self.core.set_setpoint(now, ref_mm=f.ref_mm, by_mm=f.by_mm)
+            except SetpointRefused as exc:
+                self.refuse(now, f"set-point {asked} from {f.src} refused: {exc}")
+                continue
+            self.setpoints_accepted += 1
+            self.setpoint_last_mm = mm
+            log.info("set-point %s from %s accepted: the set-point is now %g mm", asked, f.src, mm)
+
+    def refuse(self, now: float, reason: str) -> None:
+        """Count a refused set-point and log it (rate-limited: a flood must not flood the log)."""
+        self.setpoints_refused += 1
+        self.setpoint_last_refusal = reason
+        if now - self._refusal_logged >= _REFUSAL_LOG_EVERY_S:
+            self._refusal_logged = now
+            log.warning("%s (%d refused so far)", reason, self.setpoints_refused)
+
+    def check_script(self, now: float) -> None:
+        """Once the reference has started: report a script dropped for breaking a limit."""
+        if self._script_checked or self.core.reference.t0 is None:
+            return
+        self._script_checked = True
+        if self.core.reference.script_refusal is not None:
+            self.refuse(
+                now,
+                f"--ref-script dropped, the set-point stays the first fused depth: "
+                f"{self.core.reference.script_refusal}",
+            )
 
     def send(self, tick: Tick) -> None:
         frame = CommandFrame(
@@ -158,9 +219,13 @@ class _Loop:
             frames=dict(self.frames),
             late_frames=dict(self.core.fuser.late),
             foreign_frames=dict(self.foreign),
-            rejected={r.name: r.decoder.rejected for r in self.readers.values()},
-            garbage_bytes={r.name: r.decoder.garbage_bytes for r in self.readers.values()},
-            seq_gaps={r.name: r.seq_gaps for r in self.readers.values()},
+            rejected={r.name: r.decoder.rejected for r in self._all_readers()},
+            garbage_bytes={r.name: r.decoder.garbage_bytes for r in self._all_readers()},
+            seq_gaps={r.name: r.seq_gaps for r in self._all_readers()},
+            setpoints_accepted=self.setpoints_accepted,
+            setpoints_refused=self.setpoints_refused,
+            setpoint_last_refusal=self.setpoint_last_refusal,
+            setpoint_last_mm=self.setpoint_last_mm,
             commands_sent=self.writer.sent,
             commands_dropped=self.writer.dropped,
             commands_unconnected=self.writer.unconnected,
@@ -174,10 +239,14 @@ class _Loop:
             **self.core.fuser.diagnostics(),
         )
 
+    def _all_readers(self) -> tuple[FifoReader, ...]:
+        return (*self.readers.values(), self.setpoint_reader)
+
     def run(self, life: Lifecycle, duration: float | None) -> int:
         t0 = time.monotonic()
         end = math.inf if duration is None else t0 + duration
         fds = {r.fileno(): s for s, r in self.readers.items()}
+        fds[self.setpoint_reader.fileno()] = SETPOINT_PIPE
         try:
             self._loop(life, t0, end, fds)
         finally:  # whatever happened, the actuator gets a final hold and the pipes are closed
@@ -194,7 +263,10 @@ class _Loop:
             if now < deadline:
                 readable, _, _ = select.select(list(fds), [], [], min(deadline, end) - now)
                 for fd in readable:
-                    self.drain(fds[fd])
+                    if fds[fd] == SETPOINT_PIPE:
+                        self.drain_setpoints(time.monotonic())
+                    else:
+                        self.drain(fds[fd])
                 continue
             for s in SENSORS:
                 self.drain(s)
@@ -202,6 +274,7 @@ class _Loop:
             self.send(tick)
             self.last = tick
             self.ticks += 1
+            self.check_script(now)
             missed = int((now - deadline) // self.ts)  # whole periods already lost
             self.overruns += missed
             k += missed + 1
@@ -231,7 +304,7 @@ class _Loop:
             self.writer.dropped,
         )
         self.writer.close()
-        for r in self.readers.values():
+        for r in self._all_readers():
             r.close()
 
 

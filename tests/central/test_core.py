@@ -188,3 +188,41 @@ def test_an_unknown_controller_is_refused():
 
     with pytest.raises(ConfigError, match="controller: expected one of paper-lqg, lqi"):
         build_core(Config(), controller="pid")
+
+
+def test_set_setpoint_moves_the_reference_along_the_trajectory_and_a_refusal_changes_nothing(
+    track,
+):
+    """Through build_core (the limits of the defaults: the sim's travel, 20 mm steps): an
+    accepted set-point is the ticks' ``ref_mm`` at once and ``lqi``'s trajectory moves to it;
+    a refused one leaves both as they were."""
+    from fusion_svc.central.build import build_core
+    from fusion_svc.config import Config
+    from fusion_svc.errors import SetpointRefused
+
+    c = build_core(Config(), controller="lqi")
+    P = ((1.0, 0.0), (0.0, 1.0))
+
+    def tick(k):
+        t0 = 10.0 + 0.048 * k
+        for s in ("xbox360", "kinect_v2"):
+            c.add(track(s, t0 - 0.01, (700.0, 0.0), P, z=700.0, seq=k))
+        return c.tick(t0)
+
+    with pytest.raises(SetpointRefused, match="no set-point yet"):
+        c.set_setpoint(9.0, by_mm=-5.0)  # no fused depth yet, no --ref-mm
+    first = [tick(k) for k in range(5)]
+    assert all(t.ref_mm == pytest.approx(700.0) for t in first)
+    assert c.set_setpoint(10.3, ref_mm=695.0) == 695.0
+    moving = [tick(k) for k in range(7, 30)]
+    assert all(t.ref_mm == 695.0 for t in moving)
+    assert 695.0 < moving[0].track_mm < 700.0 and moving[-1].track_mm < moving[0].track_mm
+    assert moving[0].beam_hold and moving[0].reason.startswith("settling")
+    with pytest.raises(
+        SetpointRefused, match="645 mm is outside .*, and moves -50.0 mm .*largest step, 20 mm"
+    ):
+        c.set_setpoint(11.5, by_mm=-50.0)
+    with pytest.raises(SetpointRefused, match="outside the bladder's travel"):
+        c.set_setpoint(11.5, ref_mm=70.0)
+    after = tick(30)
+    assert after.ref_mm == 695.0 and after.track_mm <= moving[-1].track_mm

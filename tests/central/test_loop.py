@@ -1,7 +1,9 @@
-"""The central process on real pipes: command rate, track while fed, hold after a timeout."""
+"""The central process on real pipes: command rate, track while fed, hold after a timeout;
+set-points from `fusion-svc setpoint` accepted and refused."""
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 import time
@@ -121,7 +123,8 @@ def test_central_commands_at_ts_tracks_then_holds(tmp_path, central):
     assert frames[-1].mode == "hold"  # the final hold on stop
     st = read_status(tmp_path)["central"]
     assert st["state"] == "stopped" and st["frames"]["kinect_v2"] > 0
-    assert st["rejected"] == {"track.xbox360": 0, "track.kinect_v2": 0}
+    assert st["rejected"] == {"track.xbox360": 0, "track.kinect_v2": 0, "setpoint": 0}
+    assert (st["setpoints_accepted"], st["setpoints_refused"]) == (0, 0)
     assert st["tick_overruns"] >= 0 and st["commands_sent"] == len(frames)
 
 
@@ -156,5 +159,150 @@ def test_status_fields_are_built_only_when_the_file_is_due(tmp_path, monkeypatch
         assert read_status(tmp_path)["central"]["noise_R_mm2"] == {}
     finally:
         lp.writer.close()
-        for r in lp.readers.values():
+        for r in (*lp.readers.values(), lp.setpoint_reader):
+            r.close()
+
+
+def test_setpoint_command_moves_centrals_set_point_and_a_too_big_step_is_refused(tmp_path, central):
+    """`fusion-svc setpoint 695` → the commands' ref_mm is 695; `--by -50` (645 mm: beyond
+    the 20 mm step and the travel) → refused, the set-point stays, central counts it."""
+    cmd = FifoReader(tmp_path / "command")
+    writers = {s: FifoWriter(tmp_path / f"track.{s}", tap=False) for s in ("xbox360", "kinect_v2")}
+    proc = central("--duration", "30")
+    clis: list[subprocess.Popen] = []
+
+    def setpoint(*args: str) -> subprocess.Popen:
+        p = subprocess.Popen(
+            [sys.executable, "-m", "fusion_svc", "setpoint", *args]
+            + ["--fifo-dir", str(tmp_path), "--wait", "5"],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        clis.append(p)
+        return p
+
+    got: list[tuple[str, CommandFrame]] = []  # (phase, frame)
+    phase, done = "start", {}
+    deadline = time.monotonic() + 40.0
+    next_feed = 0.0
+    try:
+        while proc.poll() is None and time.monotonic() < deadline and phase != "end":
+            now = time.monotonic()
+            if now >= next_feed:  # keep the cameras alive throughout: central stays in track
+                for s, w in writers.items():
+                    w.send(_frame(w, s, now, 700.0 if s == "xbox360" else 701.0))
+                next_feed = now + 1 / 30
+            got += [(phase, f) for f in cmd.read()]
+            if phase == "start" and any(f.mode == "track" for _, f in got):
+                absolute, phase = setpoint("695"), "absolute"
+            elif phase == "absolute" and absolute.poll() is not None:
+                done["absolute"] = (absolute.returncode, *absolute.communicate())
+                relative, phase = setpoint("--by", "-50"), "relative"
+            elif phase == "relative" and relative.poll() is not None:
+                done["relative"] = (relative.returncode, *relative.communicate())
+                phase, t_end = "after", now + 0.5
+            elif phase == "after" and now >= t_end:
+                phase = "end"
+            time.sleep(0.005)
+        assert phase == "end", f"stuck in phase {phase}; central: {proc.poll()}"
+        proc.terminate()
+        assert proc.wait(timeout=10) == 0, proc.stderr.read().decode()[-2000:]
+    finally:
+        cmd.close()
+        for w in writers.values():
+            w.close()
+        for p in clis:
+            if p.poll() is None:
+                p.kill()
+            p.communicate(timeout=10)
+    rc, out, err = done["absolute"]
+    assert rc == 0 and "accepted: central's set-point is now 695.0 mm" in out, (out, err)
+    rc, out, err = done["relative"]
+    assert rc == 1 and out.startswith("refused: set-point -50 mm from setpoint refused"), (out, err)
+    assert "645 mm is outside the bladder's travel" in out and "largest step, 20 mm" in out
+    tracked = [f for ph, f in got if f.mode == "track"]
+    first = [f for ph, f in got if ph in ("start", "absolute") and f.mode == "track"]
+    assert first[0].ref_mm == pytest.approx(700.5, abs=0.5)
+    assert tracked[-1].ref_mm == 695.0  # held after the refusal, not clipped toward 645
+    assert all(f.ref_mm == 695.0 for ph, f in got if ph in ("relative", "after"))
+    st = read_status(tmp_path)["central"]
+    assert (st["setpoints_accepted"], st["setpoints_refused"]) == (1, 1)
+    assert st["setpoint_last_mm"] == 695.0 and "largest step" in st["setpoint_last_refusal"]
+    assert st["rejected"]["setpoint"] == 0
+
+
+def test_setpoint_frames_are_applied_in_order_and_stale_or_foreign_ones_refused(
+    tmp_path, track, caplog
+):
+    """The loop's side, in process: each frame on ``setpoint`` is applied oldest first
+    (relative ones compose), a stale or future-stamped one is refused, another frame type is
+    counted as foreign, and refusals are logged rate-limited but all counted."""
+    from fusion_svc.central import loop
+    from fusion_svc.config import load_config
+    from fusion_svc.wire import SetpointFrame
+
+    cfg = load_config(None)
+    lp = loop._Loop(loop.build_core(cfg), cfg, str(tmp_path))
+    w = FifoWriter(tmp_path / "setpoint", tap=False)
+
+    def send(now: float, age: float = 0.0, **kw) -> None:
+        assert w.send(SetpointFrame(src="test", seq=w.next_seq, t_send=now - age, **kw))
+
+    try:
+        now = time.monotonic()
+        for s in ("xbox360", "kinect_v2"):
+            lp.core.add(track(s, now - 0.02, (700.0, 0.0), seq=0))
+        assert lp.core.tick(now).ref_mm == pytest.approx(700.0)
+        send(now, ref_mm=695.0)
+        send(now, by_mm=-10.0)
+        send(now, by_mm=+25.0)  # 710 mm: 25 mm from 685
+        send(now, age=1.5, by_mm=+1.0)  # sent 1.5 s ago: stale
+        send(now, age=-0.5, by_mm=+1.0)  # stamped 0.5 s ahead
+        with caplog.at_level("INFO", logger="fusion_svc.central.loop"):
+            lp.drain_setpoints(now)
+        assert (lp.setpoints_accepted, lp.setpoints_refused) == (2, 3)
+        assert lp.setpoint_last_mm == 685.0 and lp.core.tick(now + 0.05).ref_mm == 685.0
+        assert "stale, sent -0.50 s ago" in lp.setpoint_last_refusal
+        warnings = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
+        assert len(warnings) == 1 and "largest step, 20 mm" in warnings[0]  # rate-limited
+        accepted = [r.getMessage() for r in caplog.records if r.levelname == "INFO"]
+        assert len(accepted) == 2 and "the set-point is now 685 mm" in accepted[1]
+        w.send(CommandFrame("x", w.next_seq, now, now, 0.0, "hold", True, 700.0, 700.0))
+        lp.drain_setpoints(now)
+        assert lp.foreign["setpoint"] == 1 and lp.setpoints_refused == 3
+        lp.write_status(now)
+        st = read_status(tmp_path)["central"]
+        assert (st["setpoints_accepted"], st["setpoints_refused"]) == (2, 3)
+        assert st["foreign_frames"]["setpoint"] == 1
+    finally:
+        w.close()
+        lp.writer.close()
+        for r in (*lp.readers.values(), lp.setpoint_reader):
+            r.close()
+
+
+def test_a_script_dropped_at_the_first_fused_depth_is_reported(tmp_path, track, caplog):
+    """With the base unknown at start-up, a script that leaves the travel from the actual first
+    fused depth is dropped there, logged and counted as a refused set-point."""
+    from fusion_svc.central import loop
+    from fusion_svc.config import load_config
+
+    cfg = load_config(None)
+    lp = loop._Loop(loop.build_core(cfg, ref_script="5:+10"), cfg, str(tmp_path))
+    try:
+        now = time.monotonic()
+        for s in ("xbox360", "kinect_v2"):
+            lp.core.add(track(s, now - 0.02, (738.0, 0.0), seq=0))
+        lp.core.tick(now)
+        with caplog.at_level("WARNING", logger="fusion_svc.central.loop"):
+            lp.check_script(now)
+            lp.check_script(now + 0.05)  # reported once
+        assert lp.setpoints_refused == 1 and "--ref-script dropped" in lp.setpoint_last_refusal
+        assert len(caplog.records) == 1
+        assert re.search(r"'5:10': set-point 74\d.* mm is outside", caplog.records[0].getMessage())
+        assert lp.core.tick(now + 6.0).ref_mm == lp.core.reference.base_mm  # held, not moved
+    finally:
+        lp.writer.close()
+        for r in (*lp.readers.values(), lp.setpoint_reader):
             r.close()

@@ -134,7 +134,7 @@ def test_central_designs_from_a_model_file(tmp_path):
     from fusion_svc.model import PUBLISHED, save_model
 
     p = save_model(tmp_path / "model.toml", PUBLISHED)
-    from_file = build_core(Config(), model_path=str(p)).controller
-    default = build_core(Config()).controller
+    from_file = build_core(Config(), model_path=str(p), controller="paper-lqg").controller
+    default = build_core(Config(), controller="paper-lqg").controller
     np.testing.assert_allclose(from_file.K, default.K, rtol=1e-12)
     np.testing.assert_allclose(from_file.M, default.M, rtol=1e-12)
