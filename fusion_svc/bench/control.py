@@ -29,6 +29,7 @@ run (``runs``) the per-seed lists.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import logging
 import math
@@ -49,6 +50,7 @@ from .control_scoring import (
     hold_latency_ms,
     position_holds,
     rising_edges,
+    rounded,
     score_trace,
     summarise,
 )
@@ -154,6 +156,54 @@ def _quiet(cfg: Config, controller: str, seed: int, minutes: float) -> dict[str,
     }
 
 
+#: the trade-offs swept: lqi's integral weight (per (mm·s)²) on these cases, and the position
+#: hold's confidence factor z (hold latency on patient_shift against false holds at rest)
+TRADEOFF_Q_Z = (0.03, 0.1, 0.3, 1.0)
+TRADEOFF_Q_Z_CASES = ("step10", "gain_x0.3", "gain_x3", "patient_shift")
+TRADEOFF_Z = (0.5, 1.0, 2.0, 3.0)
+
+
+def tradeoff(cfg: Config, seeds: list[int], quiet_minutes: float) -> dict[str, Any]:
+    """``lqi`` under other settings than the configuration's: its integral weight
+    (``q_z``: :data:`TRADEOFF_Q_Z` on :data:`TRADEOFF_Q_Z_CASES`) and the position hold's ``z``
+    (:data:`TRADEOFF_Z`: ``patient_shift``'s hold latency, p90 over the seeds, and the false
+    holds per hour at rest over ``quiet_minutes``)."""
+
+    def with_central(**kw: Any) -> Config:
+        return dataclasses.replace(cfg, central=dataclasses.replace(cfg.central, **kw))
+
+    cases = {c.name: c for c in CASES}
+    q_z = []
+    for q in TRADEOFF_Q_Z:
+        c = with_central(lqi_q_z_mm2s2=q)
+        row: dict[str, Any] = {"q_z_mm2s2": q}
+        for name in TRADEOFF_Q_Z_CASES:
+            r = summarise(_case_runs(c, cases[name], "lqi", seeds))
+            row |= {f"{name}.{k}": r[k] for k in ("settling_s", "overshoot_mm", "ss_offset_mm")}
+        row["step10.ss_rms_true_mm"] = summarise(_case_runs(c, cases["step10"], "lqi", seeds))[
+            "ss_rms_true_mm"
+        ]
+        q_z.append(row)
+        log.info("bench control: trade-off q_z %g done", q)
+    z = []
+    for zz in TRADEOFF_Z:
+        c = with_central(position_z=zz)
+        lat = [r["hold_latency_ms"] for r in _case_runs(c, cases["patient_shift"], "lqi", seeds)]
+        finite = [math.inf if v is None else v for v in lat]
+        q = _quiet(c, "lqi", seeds[0], quiet_minutes)
+        z.append(
+            {
+                "position_z": zz,
+                "hold_latency_ms_p90": rounded(float(np.percentile(finite, 90))),
+                "hold_latency_ms": [rounded(v) for v in lat],
+                "false_holds_per_hour": q["false_holds_per_hour"],
+                "quiet_minutes": quiet_minutes,
+            }
+        )
+        log.info("bench control: trade-off z %g done", zz)
+    return {"q_z": q_z, "position_z": z}
+
+
 def replay_cases(folder: Path) -> dict[str, tuple[str, float, float]] | None:
     """The real closed-loop runs as reference scripts: run → (script, duration s, first
     offset mm). Each set-point sample ``i`` (at ``i/6`` s) minus the run's first fused depth
@@ -209,9 +259,11 @@ def run_bench(
     quiet_minutes: float = 30.0,
     cases: tuple[Case, ...] = CASES,
     replay: Path | None = DEFAULT_REPLAY,
+    tradeoff_minutes: float = 0.0,
 ) -> dict[str, Any]:
     """Every case × controller over ``seeds`` seeds (``seed``, ``seed + 1``, ...); the JSON
-    document (``replay`` None: no ``testbed_replay`` cases)."""
+    document (``replay`` None: no ``testbed_replay`` cases; ``tradeoff_minutes`` > 0: also
+    :func:`tradeoff`, its quiet runs that long)."""
     for c in controllers:
         check_controller(cfg, c)
     seed_list = [seed + i for i in range(seeds)]
@@ -253,6 +305,8 @@ def run_bench(
         _log_case(case.name, doc["cases"][case.name], time.monotonic() - t0)
     if replay is not None:
         _replay_into(doc, cfg, replay, controllers, seed_list)
+    if tradeoff_minutes > 0 and "lqi" in controllers:
+        doc["tradeoff"] = tradeoff(cfg, seed_list[:2], tradeoff_minutes)
     if quiet_minutes > 0:
         t0 = time.monotonic()
         doc["cases"]["quiet"] = {
@@ -355,6 +409,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="simulated minutes at rest for false_holds_per_hour (default 30; 0: skip)",
     )
     p.add_argument(
+        "--tradeoff-minutes",
+        type=float,
+        default=10.0,
+        metavar="M",
+        help="also sweep lqi's integral weight and the position hold's z (two seeds, quiet "
+        "runs of M simulated minutes; default 10; 0: skip)",
+    )
+    p.add_argument(
         "--replay",
         type=Path,
         default=DEFAULT_REPLAY,
@@ -392,8 +454,10 @@ def run(args: argparse.Namespace) -> int:
     controllers = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
     if not controllers:
         raise ConfigError(f"--controllers: expected one name or more, found {args.controllers!r}")
-    if not (math.isfinite(args.quiet_minutes) and args.quiet_minutes >= 0):
-        raise ConfigError(f"--quiet-minutes: expected >= 0, found {args.quiet_minutes!r}")
+    for name in ("quiet_minutes", "tradeoff_minutes"):
+        v = getattr(args, name)
+        if not (math.isfinite(v) and v >= 0):
+            raise ConfigError(f"--{name.replace('_', '-')}: expected >= 0, found {v!r}")
     t0 = time.monotonic()
     doc = run_bench(
         load_config(args.config),
@@ -403,6 +467,7 @@ def run(args: argparse.Namespace) -> int:
         quiet_minutes=args.quiet_minutes,
         cases=CASES,
         replay=args.replay,
+        tradeoff_minutes=args.tradeoff_minutes,
     )
     doc["settings"]["wall_s"] = round(time.monotonic() - t0, 1)
     Path(args.json).write_text(json.dumps(doc, indent=2) + "\n")

@@ -33,6 +33,7 @@ import numpy as np
 from .closed_loop import Trace
 
 __all__ = [
+    "rounded",
     "SETTLE_BAND_MM",
     "LAST_S",
     "STABLE_ERROR_MM",
@@ -127,7 +128,7 @@ def _median(values: list[Any]) -> Any:
     return None if math.isinf(m) else m
 
 
-def _rounded(v: Any) -> Any:
+def rounded(v: Any) -> Any:
     return round(v, 4) if isinstance(v, float) else v
 
 
@@ -135,6 +136,6 @@ def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
     """``{metric: median, ..., "per_seed": {metric: [per run]}}`` of runs with the same keys
     (medians: module docstring; floats rounded to 4 decimals)."""
     keys = list(runs[0])
-    out: dict[str, Any] = {k: _rounded(_median([r[k] for r in runs])) for k in keys}
-    out["per_seed"] = {k: [_rounded(r[k]) for r in runs] for k in keys}
+    out: dict[str, Any] = {k: rounded(_median([r[k] for r in runs])) for k in keys}
+    out["per_seed"] = {k: [rounded(r[k]) for r in runs] for k in keys}
     return out

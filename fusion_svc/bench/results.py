@@ -330,6 +330,25 @@ def control_markdown(doc: Mapping[str, Any], *, source: str) -> str:
             ]
         present = [(k, h) for k, h in _CONTROL if any(k in r for r in rows.values())]
         out += [table(rows, first="controller", columns=present), ""]
+    trade = doc.get("tradeoff")
+    if isinstance(trade, Mapping):
+        out += [
+            "## Trade-off: `lqi`'s integral weight",
+            "",
+            "Medians over two seeds; each row is `lqi` with `central.lqi_q_z_mm2s2` set to "
+            "`q_z_mm2s2`, everything else as configured.",
+            "",
+            table(trade.get("q_z", [])),
+            "",
+            "## Trade-off: the position hold's confidence factor",
+            "",
+            "`position_z`: the fused error must exceed the tolerance by that many of its "
+            "standard deviations; latency on `patient_shift` (p90 over two seeds, and each), "
+            "false holds per hour with the head at rest.",
+            "",
+            table(trade.get("position_z", [])),
+            "",
+        ]
     plants = st.get("plants")
     if plants:
         out += ["## The plants", "", table(plants, first="plant"), ""]
