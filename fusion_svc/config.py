@@ -238,6 +238,8 @@ class CentralConfig:
         fused depth before the beam is held for position (noise alone must not hold it)
     settle_s : after a start, a set-point move or a position hold, the head must stay within
         the tolerance this long before the beam is released, s
+    state_max_age_s : a restarted central resumes from its saved state (set-point, last
+        command) if it was written less than this long ago, s; else it starts afresh
     setpoint_min_mm, setpoint_max_mm : the allowed set-points, mm (the initial one, the
         script's and those on the ``setpoint`` pipe; outside them one is refused, never
         clipped). 0 (the default) derives the bound from the simulated plant's bladder
@@ -289,6 +291,7 @@ class CentralConfig:
     tolerance_mm: float = 1.0
     position_z: float = 1.0
     settle_s: float = 1.0
+    state_max_age_s: float = 10.0
     setpoint_min_mm: float = 0.0
     setpoint_max_mm: float = 0.0
     setpoint_max_step_mm: float = 20.0
@@ -359,6 +362,7 @@ class CentralConfig:
             "ref_rate_mm_s",
             "ref_accel_mm_s2",
             "tolerance_mm",
+            "state_max_age_s",
         ):
             v = getattr(self, k)
             _check(math.isfinite(v) and v > 0, f"central.{k}", "a finite number > 0", v)

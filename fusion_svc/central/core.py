@@ -115,6 +115,15 @@ class CentralCore:
         set-point unchanged, when it breaks a limit (:meth:`Reference.change`)."""
         return self.reference.change(t, ref_mm=ref_mm, by_mm=by_mm)
 
+    def resume(self, setpoint_mm: float, *, u0_mA: float | None) -> float:
+        """Resume after a restart: the saved set-point (:meth:`Reference.resume`, which may
+        raise :class:`~fusion_svc.errors.SetpointRefused`) and the controller starting from
+        ``u0_mA``, the current the valves apply now (None: unknown), so the first command
+        does not jump. The trajectory starts from the first fused depth, as on any start."""
+        v = self.reference.resume(setpoint_mm)
+        self.control_state = self.controller.initial_state(u0_mA=u0_mA)
+        return v
+
     def _gate(
         self, t: float, healthy: tuple[str, ...]
     ) -> tuple[Disagreement | None, tuple[str, ...]]:

@@ -306,3 +306,72 @@ def test_a_script_dropped_at_the_first_fused_depth_is_reported(tmp_path, track, 
         lp.writer.close()
         for r in (*lp.readers.values(), lp.setpoint_reader):
             r.close()
+
+
+def test_a_killed_central_resumes_its_set_point_without_a_current_jump(tmp_path, central):
+    """`kill -9` of central while it holds a set-point from the pipe; the next central finds
+    the saved state fresh: the same set-point (not the first fused depth, not a replayed
+    script), and its first command within 5 mA of the current the actuator reports applying.
+    A clean stop removes the state: the one after that starts afresh."""
+    import json
+    import os
+    import signal
+
+    from fusion_svc.wire import SetpointFrame
+
+    writers = {s: FifoWriter(tmp_path / f"track.{s}", tap=False) for s in ("xbox360", "kinect_v2")}
+    cmd = FifoReader(tmp_path / "command")
+    sp = FifoWriter(tmp_path / "setpoint", tap=False)
+    state = tmp_path / "central.state.json"
+
+    def feed_until(proc, stop, depth=700.0, limit=20.0):
+        got, deadline, next_feed = [], time.monotonic() + limit, 0.0
+        while proc.poll() is None and time.monotonic() < deadline:
+            now = time.monotonic()
+            if now >= next_feed:
+                for s, w in writers.items():
+                    w.send(_frame(w, s, now, depth))
+                next_feed = now + 1 / 30
+            got += cmd.read()
+            if stop(got):
+                break
+            time.sleep(0.005)
+        return got
+
+    try:
+        first = central("--duration", "60", "--ref-script", "0:-5")
+        got = feed_until(first, lambda g: any(f.mode == "track" for f in g))
+        assert sp.send(SetpointFrame(src="test", seq=0, t_send=time.monotonic(), ref_mm=697.0))
+        got = feed_until(first, lambda g: sum(f.ref_mm == 697.0 for f in g) > 25)
+        assert state.exists()
+        last = [f for f in got if f.mode == "track"][-1]
+        os.kill(first.pid, signal.SIGKILL)
+        first.wait(timeout=10)
+        assert state.exists()  # a killed central leaves its state
+        # the actuator, still running, reports what it applies (its status file)
+        applied = last.u_mA + 3.0
+        (tmp_path / "status").mkdir(exist_ok=True)
+        (tmp_path / "status" / "actuator.json").write_text(
+            json.dumps(
+                {
+                    "name": "actuator",
+                    "t_mono": time.monotonic(),
+                    "inlet_mA": applied,
+                    "outlet_mA": 0.0,
+                }
+            )
+        )
+        cmd.read()
+        second = central("--duration", "3", "--ref-script", "0:-5")
+        got = feed_until(second, lambda g: any(f.mode == "track" for f in g), depth=704.0)
+        track = [f for f in got if f.mode == "track"]
+        assert track[0].ref_mm == pytest.approx(697.0)  # resumed: not 704, nor 704 − 5
+        assert abs(track[0].u_mA - applied) <= 5.0
+        assert second.wait(timeout=15) == 0
+        assert read_status(tmp_path)["central"]["resumed"].startswith("resumed a state saved")
+        assert not state.exists()  # a clean stop: the next central starts afresh
+    finally:
+        cmd.close()
+        sp.close()
+        for w in writers.values():
+            w.close()

@@ -28,8 +28,9 @@ class ControlOutput(Protocol):
 class Controller(Protocol):
     """A control law of the bladder. Pure: no I/O, time is the step count."""
 
-    def initial_state(self) -> Any:
-        """The state before any measurement."""
+    def initial_state(self, *, u0_mA: float | None = None) -> Any:
+        """The state before any measurement; ``u0_mA``: the current the valves apply now, to
+        start from without a jump (None: unknown)."""
 
     def step(self, state: Any, y_mm: float | None, ref_mm: float) -> ControlOutput:
         """One control period with the fused depth ``y_mm`` (mm) and the reference ``ref_mm``."""

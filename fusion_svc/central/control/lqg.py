@@ -167,8 +167,9 @@ class LQGController:
         sol = np.linalg.solve(self._ref_solve, np.r_[np.zeros(n), r])
         return sol[:n], float(sol[n])
 
-    def initial_state(self) -> LQGState:
-        """The state before any measurement."""
+    def initial_state(self, *, u0_mA: float | None = None) -> LQGState:
+        """The state before any measurement. ``u0_mA`` (the current applied now) is not used:
+        the published design starts at the steady state of the first measured depth."""
         return LQGState()
 
     def step(self, state: LQGState, y_mm: float | None, ref_mm: float) -> LQGOutput:

@@ -305,6 +305,24 @@ class Reference:
         self._override = target
         return target
 
+    def resume(self, setpoint_mm: float) -> float:
+        """Resume a saved set-point (a restarted central): it is the set-point from now on,
+        the script is not replayed, nothing is latched to the first fused depth. Raises
+        :class:`SetpointRefused` when it is outside the range (the step limit does not apply:
+        the move was allowed when it was made)."""
+        v = float(setpoint_mm)
+        if self.limits is not None:
+            self.limits.check(v, what="saved set-point")
+        elif not (math.isfinite(v) and 0 < v < 10_000):
+            raise SetpointRefused(
+                f"saved set-point: expected 0 < ref < 10000 mm, found {v!r}",
+                limit="range",
+                value_mm=v,
+            )
+        self.base_mm = self._override = v
+        self.script = RefScript()
+        return v
+
     def _current(self, t: float) -> float | None:
         """The set-point in force at ``t`` without starting the reference (None: unknown)."""
         if self._override is not None:

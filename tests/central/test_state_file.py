@@ -1,0 +1,118 @@
+"""Central's saved state: the file's round trip, staleness, unsafe files; resuming in the core."""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+
+from fusion_svc.central.state_file import SavedState, load_state, save_state, state_path
+
+S = SavedState(t_mono=100.0, setpoint_mm=695.0, track_mm=695.5, u_mA=123.4, controller="lqi")
+
+
+def test_a_fresh_state_round_trips_and_a_stale_one_is_refused(tmp_path):
+    p = state_path(tmp_path)
+    save_state(p, S)
+    assert os.stat(p).st_mode & 0o777 == 0o600
+    assert load_state(p, now=105.0, max_age_s=10.0) == (S, "")
+    stale, why = load_state(p, now=111.0, max_age_s=10.0)
+    assert stale is None and "written 11.0 s ago, not within 10 s: stale" in why
+    ahead, why = load_state(p, now=99.0, max_age_s=10.0)  # stamped in the future
+    assert ahead is None and "stale" in why
+
+
+@pytest.mark.parametrize(
+    "spoil,match",
+    [
+        (lambda p: p.unlink(), "no saved state"),
+        (lambda p: p.write_text("{not json"), "not a valid state"),
+        (
+            lambda p: p.write_text(
+                '{"t_mono": 100, "setpoint_mm": "NaN", "u_mA": 1, "controller": "lqi"}'
+            ),
+            "not finite",
+        ),
+        (lambda p: os.chmod(p, 0o666), "writable by others"),
+    ],
+    ids=["missing", "garbage", "nan", "world-writable"],
+)
+def test_an_unusable_state_file_is_not_resumed_from(tmp_path, spoil, match):
+    p = state_path(tmp_path)
+    save_state(p, S)
+    spoil(p)
+    state, why = load_state(p, now=101.0, max_age_s=10.0)
+    assert state is None and match in why
+
+
+def test_a_symlink_or_a_foreign_owner_is_refused(tmp_path):
+    real = tmp_path / "elsewhere.json"
+    save_state(real, S)
+    p = state_path(tmp_path)
+    p.symlink_to(real)
+    state, why = load_state(p, now=101.0, max_age_s=10.0)
+    assert state is None and "not a regular file" in why
+    if os.geteuid() != 0:
+        pytest.skip("chown to another user needs root (the check itself ran above)")
+    p.unlink()
+    save_state(p, S)
+    os.chown(p, 65534, 65534)
+    state, why = load_state(p, now=101.0, max_age_s=10.0)
+    assert state is None and "owned by uid 65534" in why
+
+
+def test_the_core_resumes_the_set_point_and_starts_from_the_applied_current(track):
+    from fusion_svc.central.build import build_core
+    from fusion_svc.config import Config
+    from fusion_svc.errors import SetpointRefused
+
+    core = build_core(Config(), ref_script="0:-10")  # a script that must not replay
+    core.resume(695.0, u0_mA=120.0)
+    for s in ("xbox360", "kinect_v2"):
+        core.add(track(s, 9.99, (702.0, 0.0), seq=0))  # the head sank to 702 meanwhile
+    tick = core.tick(10.0)
+    assert tick.ref_mm == pytest.approx(695.0)  # not 702 (re-latched), not 692 (the script)
+    assert tick.u_mA == pytest.approx(120.0, abs=5.0)  # no jump from the applied current
+    with pytest.raises(SetpointRefused, match="saved set-point 600 mm is outside"):
+        build_core(Config()).resume(600.0, u0_mA=None)
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="dropping to another user needs root")
+def test_the_ownership_check_holds_for_an_unprivileged_user():
+    """Run as an unprivileged user (a forked child drops to uid 65534, as CI runs as root):
+    root's state file is someone else's, refused; the user's own file is accepted."""
+    import json
+    import shutil
+    import tempfile
+    from pathlib import Path
+
+    d = Path(tempfile.mkdtemp(prefix="fusion-svc-state-"))  # under /tmp: reachable by all
+    try:
+        os.chmod(d, 0o777)
+        theirs = d / "root.json"
+        save_state(theirs, S)
+        os.chmod(theirs, 0o644)  # readable, so only the owner check can refuse it
+        r, w = os.pipe()
+        pid = os.fork()
+        if pid == 0:  # the child: unprivileged from here on
+            try:
+                os.setgid(65534)
+                os.setuid(65534)
+                mine = d / "mine.json"
+                save_state(mine, S)
+                out = [os.geteuid()] + [
+                    load_state(p, now=101.0, max_age_s=10.0)[1] for p in (theirs, mine)
+                ]
+            except BaseException as exc:  # report it: the parent fails with it
+                out = [-1, repr(exc), ""]
+            os.write(w, json.dumps(out).encode())
+            os._exit(0)
+        os.close(w)
+        os.waitpid(pid, 0)
+        uid, why_theirs, why_mine = json.loads(os.read(r, 65536).decode())
+        os.close(r)
+    finally:
+        shutil.rmtree(d, ignore_errors=True)
+    assert uid == 65534, why_theirs
+    assert "owned by uid 0, not this user (65534): refused" in why_theirs
+    assert why_mine == ""
