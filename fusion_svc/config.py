@@ -278,7 +278,7 @@ class CentralConfig:
     disagreement_h_fast: float = 10.0
     disagreement_window_s: float = 0.0
     disagreement_level_mm: float = 4.0
-    controller: str = "paper-lqg"
+    controller: str = "lqi"
     lqi_q_y_mm2: float = 1.0
     lqi_q_z_mm2s2: float = 0.1
     lqi_r_u_mA2: float = 1.0
@@ -289,7 +289,7 @@ class CentralConfig:
     ref_rate_mm_s: float = 3.3
     ref_accel_mm_s2: float = 3.3
     tolerance_mm: float = 1.0
-    position_z: float = 1.0
+    position_z: float = 2.0
     settle_s: float = 1.0
     state_max_age_s: float = 10.0
     setpoint_min_mm: float = 0.0
