@@ -18,10 +18,8 @@ Bad frames never stop the loop: the decoder rejects and counts them.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import logging
 import math
-import os
 import re
 import select
 import time
@@ -32,13 +30,13 @@ from ..config import SENSORS, Config, load_config
 from ..errors import ConfigError, SetpointRefused
 from ..pipes import FifoReader, FifoWriter, ensure_dir, pipe_path
 from ..proc import Lifecycle
-from ..status import StatusWriter, read_status
+from ..status import StatusWriter
 from ..wire import CommandFrame, SetpointFrame, TrackFrame
 from .build import build_core
 from .control.base import CONTROLLERS
 from .core import CentralCore, Tick
 from .fusion import METHODS
-from .state_file import SavedState, load_state, save_state, state_path
+from .state_file import StateKeeper
 
 __all__ = ["add_arguments", "run", "build_core", "NAME"]
 
@@ -123,13 +121,9 @@ class _Loop:
         self._refusal_logged = -math.inf
         self._script_checked = False
         self.status = StatusWriter(fifo_dir, NAME)
-        self.fifo_dir = fifo_dir
-        self.state_path = state_path(fifo_dir)
-        self.state_max_age_s = cfg.central.state_max_age_s
-        self.controller_name = cfg.central.controller
-        self._state_due = -math.inf
-        self.state_errors = 0
-        self.resumed = ""  # how this central started: from a saved state, or why not
+        self.state = StateKeeper(
+            fifo_dir, max_age_s=cfg.central.state_max_age_s, controller=cfg.central.controller
+        )
         self.frames = {s: 0 for s in SENSORS}
         self.foreign = {s: 0 for s in SENSORS} | {SETPOINT_PIPE: 0}
         self.ticks = 0
@@ -239,8 +233,8 @@ class _Loop:
             commands_sent=self.writer.sent,
             commands_dropped=self.writer.dropped,
             commands_unconnected=self.writer.unconnected,
-            resumed=self.resumed,
-            state_file_errors=self.state_errors,
+            resumed=self.state.resumed,
+            state_file_errors=self.state.errors,
             ticks=self.ticks,
             tick_overruns=self.overruns,
             disagreement_test=None
@@ -259,7 +253,7 @@ class _Loop:
         end = math.inf if duration is None else t0 + duration
         fds = {r.fileno(): s for s, r in self.readers.items()}
         fds[self.setpoint_reader.fileno()] = SETPOINT_PIPE
-        self.resume(t0)
+        self.state.resume(self.core, t0)
         try:
             self._loop(life, t0, end, fds)
         finally:  # whatever happened, the actuator gets a final hold and the pipes are closed
@@ -286,68 +280,13 @@ class _Loop:
             tick = self.core.tick(now)
             self.send(tick)
             self.last = tick
-            self.save_state(now, tick)
+            self.state.save(now, tick)
             self.ticks += 1
             self.check_script(now)
             missed = int((now - deadline) // self.ts)  # whole periods already lost
             self.overruns += missed
             k += missed + 1
             self.write_status(now)
-
-    def resume(self, now: float) -> None:
-        """Resume from the saved state if it is fresh (module :mod:`.state_file`): the saved
-        set-point, the controller starting from the current the actuator applies now."""
-        saved, why = load_state(self.state_path, now=now, max_age_s=self.state_max_age_s)
-        if saved is None:
-            self.resumed = f"started afresh: {why}"
-            log.info("%s", self.resumed)
-            return
-        u0, source = self._applied_mA(now), "the actuator's applied current"
-        if u0 is None:
-            u0, source = saved.u_mA, "the last command saved (no fresh actuator status)"
-        try:
-            v = self.core.resume(saved.setpoint_mm, u0_mA=u0)
-        except SetpointRefused as exc:
-            self.resumed = f"started afresh: the saved state's {exc}"
-            log.warning("%s", self.resumed)
-            return
-        self.resumed = (
-            f"resumed a state saved {now - saved.t_mono:.1f} s ago: set-point "
-            f"{v:g} mm, starting from {u0:.1f} mA ({source})"
-        )
-        log.warning("%s", self.resumed)
-
-    def _applied_mA(self, now: float) -> float | None:
-        """The signed current the actuator's status says it applies, if written in the last
-        2 s (None otherwise)."""
-        act = read_status(self.fifo_dir).get("actuator") or {}
-        try:
-            if now - float(act["t_mono"]) > 2.0:
-                return None
-            u = float(act["inlet_mA"]) - float(act["outlet_mA"])
-        except (KeyError, TypeError, ValueError):
-            return None
-        return u if math.isfinite(u) else None
-
-    def save_state(self, now: float, tick: Tick) -> None:
-        """The state a restarted central resumes from, five times a second while tracking."""
-        if tick.mode != "track" or now < self._state_due:
-            return
-        self._state_due = now + 0.2
-        try:
-            save_state(
-                self.state_path,
-                SavedState(now, tick.ref_mm, tick.track_mm, tick.u_mA, self.controller_name),
-            )
-        except OSError as exc:  # a state that cannot be saved must not stop the control loop
-            self.state_errors += 1
-            if self.state_errors == 1 or self.state_errors % 100 == 0:
-                log.warning(
-                    "state file %s: cannot write (%s); %d failure(s)",
-                    self.state_path,
-                    exc.strerror or exc,
-                    self.state_errors,
-                )
 
     def stop(self) -> None:
         now = time.monotonic()
@@ -364,9 +303,7 @@ class _Loop:
             None,
         )
         self.send(hold)
-        # a deliberate stop: the next central starts afresh (a killed one leaves the file)
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(self.state_path)
+        self.state.forget()  # a deliberate stop: the next central starts afresh
         self.write_status(now, force=True, state="stopped")
         log.info(
             "stopped: %d ticks, %d overruns, %d commands sent, %d dropped",

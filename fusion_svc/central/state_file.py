@@ -14,14 +14,22 @@ user, not writable by others) and created ``0600``.
 
 from __future__ import annotations
 
+import contextlib
 import json
+import logging
 import math
 import os
 import stat
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-__all__ = ["SavedState", "state_path", "save_state", "load_state"]
+from ..errors import SetpointRefused
+from ..status import read_status
+from .core import CentralCore, Tick
+
+__all__ = ["SavedState", "StateKeeper", "state_path", "save_state", "load_state"]
+
+log = logging.getLogger(__name__)
 
 #: the file's name in the pipe directory
 NAME = "central.state.json"
@@ -87,3 +95,88 @@ def load_state(path: Path, *, now: float, max_age_s: float) -> tuple[SavedState 
     if not 0.0 <= age <= max_age_s:
         return None, f"{path}: written {age:.1f} s ago, not within {max_age_s:g} s: stale"
     return s, ""
+
+
+class StateKeeper:
+    """The central process's side of the file: resume at start, save while tracking, forget on
+    a clean stop. Nothing here stops the control loop: a write that fails is counted and logged.
+
+    Parameters
+    ----------
+    fifo_dir : the pipe directory (the file; the actuator's status file)
+    max_age_s : float, s, how old a saved state may be and still be resumed from
+    controller : the controller's name, saved with the state
+
+    Attributes
+    ----------
+    resumed : how this central started: from a saved state, or why not (for the status file)
+    errors : writes that failed
+    """
+
+    def __init__(self, fifo_dir: str | os.PathLike, *, max_age_s: float, controller: str) -> None:
+        self.fifo_dir = fifo_dir
+        self.path = state_path(fifo_dir)
+        self.max_age_s = float(max_age_s)
+        self.controller = controller
+        self.resumed = ""
+        self.errors = 0
+        self._due = -math.inf
+
+    def resume(self, core: CentralCore, now: float) -> None:
+        """Resume ``core`` from the saved state if it is fresh: the saved set-point, the
+        controller starting from the current the actuator applies now."""
+        saved, why = load_state(self.path, now=now, max_age_s=self.max_age_s)
+        if saved is None:
+            self.resumed = f"started afresh: {why}"
+            log.info("%s", self.resumed)
+            return
+        u0, source = self._applied_mA(now), "the actuator's applied current"
+        if u0 is None:
+            u0, source = saved.u_mA, "the last command saved (no fresh actuator status)"
+        try:
+            v = core.resume(saved.setpoint_mm, u0_mA=u0)
+        except SetpointRefused as exc:
+            self.resumed = f"started afresh: the saved state's {exc}"
+            log.warning("%s", self.resumed)
+            return
+        self.resumed = (
+            f"resumed a state saved {now - saved.t_mono:.1f} s ago: set-point "
+            f"{v:g} mm, starting from {u0:.1f} mA ({source})"
+        )
+        log.warning("%s", self.resumed)
+
+    def _applied_mA(self, now: float) -> float | None:
+        """The signed current the actuator's status says it applies, if written in the last
+        2 s (None otherwise)."""
+        act = read_status(self.fifo_dir).get("actuator") or {}
+        try:
+            if now - float(act["t_mono"]) > 2.0:
+                return None
+            u = float(act["inlet_mA"]) - float(act["outlet_mA"])
+        except (KeyError, TypeError, ValueError):
+            return None
+        return u if math.isfinite(u) else None
+
+    def save(self, now: float, tick: Tick) -> None:
+        """The state a restarted central resumes from, five times a second while tracking."""
+        if tick.mode != "track" or now < self._due:
+            return
+        self._due = now + 0.2
+        try:
+            save_state(
+                self.path, SavedState(now, tick.ref_mm, tick.track_mm, tick.u_mA, self.controller)
+            )
+        except OSError as exc:  # a state that cannot be saved must not stop the control loop
+            self.errors += 1
+            if self.errors == 1 or self.errors % 100 == 0:
+                log.warning(
+                    "state file %s: cannot write (%s); %d failure(s)",
+                    self.path,
+                    exc.strerror or exc,
+                    self.errors,
+                )
+
+    def forget(self) -> None:
+        """A clean stop: remove the file, so the next central starts afresh."""
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(self.path)
