@@ -410,6 +410,9 @@ class ActuatorConfig:
     max_inlet_mA, max_outlet_mA : current limits of the valve drivers, mA
     ts_s : the actuator's loop period, s (the sim plant is stepped at this period)
     myrio_host, myrio_port : the myRIO agent (backend ``myrio``)
+    model : path of a ``model.toml`` with an identified input map (a Hammerstein model from
+        ``sysid fit``): the actuator applies its inverse, so the controller sees a linear
+        valve; empty (the default): commands go to the valves as they are
     """
 
     backend: str = "sim"
@@ -419,6 +422,7 @@ class ActuatorConfig:
     ts_s: float = 0.048
     myrio_host: str = ""
     myrio_port: int = 5005
+    model: str = ""
 
     def __post_init__(self) -> None:
         _check(

@@ -16,12 +16,14 @@ import os
 import select
 import time
 from collections import deque
+from typing import Callable
 
 import numpy as np
 
 from ..cliargs import add_common
 from ..config import Config, load_config
 from ..errors import ConfigError
+from ..model import load_model
 from ..pipes import FifoReader, ensure_dir, pipe_path
 from ..proc import Lifecycle
 from ..status import StatusWriter
@@ -41,6 +43,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         choices=("sim", "myrio"),
         default=None,
         help="valve backend (default: actuator.backend in the config, 'sim')",
+    )
+    p.add_argument(
+        "--model",
+        default=None,
+        metavar="MODEL.toml",
+        help="linearise the valve with this model's identified input map (from `sysid fit`, "
+        "a Hammerstein model; default: actuator.model of the config, else none)",
     )
     p.add_argument(
         "--duration",
@@ -72,6 +81,24 @@ def make_backend(name: str, cfg: Config, fifo_dir: str | os.PathLike, *, t0: flo
     return MyRioClient(cfg.actuator.myrio_host, cfg.actuator.myrio_port)
 
 
+def valve_inverse(path: str) -> Callable[[float], float] | None:
+    """The inverse of the valve map of the model at ``path`` ('' → None: no model), or None
+    when the model has no input nonlinearity (it is linear: nothing to invert)."""
+    if not path:
+        return None
+    nl = load_model(path).input_nonlinearity
+    if nl is None:
+        log.info("actuator: model %s has no input map: the valve is not linearised", path)
+        return None
+    log.info(
+        "actuator: linearising the valve with %s's input map (dead band %g mA, saturation %g mA)",
+        path,
+        nl.dead_band_mA,
+        nl.saturation_mA,
+    )
+    return lambda u: float(nl.inverse(u))
+
+
 def _percentile_ms(values: deque, q: float) -> float | None:
     return (
         round(float(np.percentile(np.fromiter(values, float), q)) * 1000.0, 2) if values else None
@@ -88,6 +115,7 @@ def run(args: argparse.Namespace) -> int:
     life = Lifecycle()
     status = StatusWriter(fifo, "actuator")
     limits = ValveLimits(cfg.actuator.max_inlet_mA, cfg.actuator.max_outlet_mA)
+    linearise = valve_inverse(args.model or cfg.actuator.model)
     watchdog = Watchdog(cfg.actuator.watchdog_s)
     t_start = time.monotonic()
     backend = make_backend(args.backend or cfg.actuator.backend, cfg, fifo, t0=t_start)
@@ -140,7 +168,7 @@ def run(args: argparse.Namespace) -> int:
                     watchdog.feed(now)
                     if cmd.mode == "track":  # the controller has taken over
                         backend.start(now)
-                    applied = map_command(cmd.u_mA, cmd.mode, limits)
+                    applied = map_command(cmd.u_mA, cmd.mode, limits, linearise=linearise)
                     backend.set_valves(applied, now)
                     if cmd.mode == "track":  # capture → applied; a hold has no camera frame
                         latency.append(now - cmd.t_capture)

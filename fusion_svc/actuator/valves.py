@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Callable
 
 __all__ = ["ValveCurrents", "ValveLimits", "CLOSED", "map_command"]
 
@@ -36,7 +37,13 @@ class ValveLimits:
     max_outlet_mA: float = 190.0
 
 
-def map_command(u_mA: float, mode: str, limits: ValveLimits) -> ValveCurrents:
+def map_command(
+    u_mA: float,
+    mode: str,
+    limits: ValveLimits,
+    *,
+    linearise: Callable[[float], float] | None = None,
+) -> ValveCurrents:
     """Valve currents for a command.
 
     Parameters
@@ -44,6 +51,10 @@ def map_command(u_mA: float, mode: str, limits: ValveLimits) -> ValveCurrents:
     u_mA : float, mA, signed command (ignored unless ``mode == 'track'``)
     mode : ``track`` | ``hold`` | ``vent``
     limits : driver current limits
+    linearise : the inverse of an identified valve map ``v = f(u)`` (a Hammerstein model's
+        input nonlinearity, :meth:`~fusion_svc.model.DeadBandSaturation.inverse`), or None.
+        With it, ``u_mA`` is the flow-equivalent current the controller wants and the valve
+        gets ``f⁻¹(u_mA)``: the controller sees a linear valve, dead band and all
 
     A non-finite ``u_mA`` or an unknown mode closes both valves (never trust a bad number).
     """
@@ -53,6 +64,10 @@ def map_command(u_mA: float, mode: str, limits: ValveLimits) -> ValveCurrents:
         return ValveCurrents(0.0, limits.max_outlet_mA)
     if mode != "track" or not math.isfinite(u_mA):
         return CLOSED
+    if linearise is not None:
+        u_mA = float(linearise(u_mA))
+        if not math.isfinite(u_mA):
+            return CLOSED
     if u_mA >= 0.0:
         return ValveCurrents(min(u_mA, limits.max_inlet_mA), 0.0)
     return ValveCurrents(0.0, min(-u_mA, limits.max_outlet_mA))

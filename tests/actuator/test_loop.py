@@ -145,7 +145,9 @@ def test_status_fields_are_built_only_when_the_file_is_due(tmp_path, monkeypatch
     monkeypatch.setattr(loop, "make_backend", lambda name, cfg, fifo, *, t0: _Backend(t0))
     monkeypatch.setattr(loop, "Lifecycle", lambda: types.SimpleNamespace(should_stop=bool))
     monkeypatch.setattr(loop, "StatusWriter", Status)
-    args = argparse.Namespace(config=None, fifo_dir=str(tmp_path), backend=None, duration=3.0)
+    args = argparse.Namespace(
+        config=None, fifo_dir=str(tmp_path), backend=None, duration=3.0, model=None
+    )
     assert loop.run(args) == 0
     assert writes == [100.0, 101.0, 102.0, 103.0, 103.0]  # 1 Hz, then the final forced one
     assert clock.wakeups == 13  # at 100.0 (timeout 0), then every 0.25 s to 103.0

@@ -43,3 +43,27 @@ def test_watchdog():
     assert not w.expired(1.5)
     with pytest.raises(ValueError, match="timeout_s"):
         Watchdog(0.0)
+
+
+def test_an_identified_valve_map_is_inverted_so_the_controller_sees_a_linear_valve(tmp_path):
+    """With a Hammerstein model's input map (a continuous dead zone of 60 mA here), the
+    actuator sends f⁻¹(u): the flow the controller asks for is the flow the valve gives."""
+    import dataclasses
+
+    from fusion_svc.actuator.loop import valve_inverse
+    from fusion_svc.model import PUBLISHED, DeadBandSaturation, save_model
+
+    f = DeadBandSaturation(dead_band_mA=60.0, saturation_mA=190.0, jump=1.0)
+    p = save_model(tmp_path / "m.toml", dataclasses.replace(PUBLISHED, input_nonlinearity=f))
+    inv = valve_inverse(str(p))
+    for want in (10.0, 50.0, 100.0):  # flow-equivalent mA, inside and above the dead band
+        c = map_command(want, "track", ValveLimits(), linearise=inv)
+        assert c.inlet_mA == pytest.approx(want + 60.0)
+        assert float(f.apply(c.inlet_mA)) == pytest.approx(want)  # the flow asked for
+    # the outlet passes through; the drivers' limits still hold after the inverse
+    assert map_command(-20.0, "track", ValveLimits(), linearise=inv).outlet_mA == 20.0
+    assert map_command(500.0, "track", ValveLimits(), linearise=inv).inlet_mA == 190.0
+    # hold and vent ignore the map; a linear model or none leaves commands as they are
+    assert map_command(50.0, "hold", ValveLimits(), linearise=inv) == CLOSED
+    assert valve_inverse("") is None
+    assert valve_inverse(str(save_model(tmp_path / "lin.toml", PUBLISHED))) is None
