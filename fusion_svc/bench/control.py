@@ -56,6 +56,7 @@ from .control_scoring import (
 )
 from .plants import LEAK_SINK_MM_S, describe_plant, make_plant
 from .recorded_noise import SRS2015
+from .results import add_page_arguments, control_markdown, page_only, positive_int, write_page
 from .scenarios import NOISE_VAR
 
 __all__ = [
@@ -370,22 +371,7 @@ def _log_case(name: str, row: dict[str, Any], wall_s: float) -> None:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument(
-        "--json", metavar="OUT", help="write the results here (required unless --from-json)"
-    )
-    p.add_argument(
-        "--markdown",
-        type=Path,
-        metavar="PAGE",
-        help="also write the results page (Markdown tables generated from the JSON, "
-        "e.g. docs/results/control.md)",
-    )
-    p.add_argument(
-        "--from-json",
-        type=Path,
-        metavar="IN",
-        help="run nothing: write --markdown from this earlier --json file",
-    )
+    add_page_arguments(p, "docs/results/control.md")
     p.add_argument(
         "--controllers",
         default=",".join(DEFAULT_CONTROLLERS),
@@ -394,7 +380,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--seeds",
-        type=_positive_int,
+        type=positive_int,
         default=4,
         metavar="N",
         help="runs per case and controller, each with its own camera noise (default 4: the "
@@ -428,29 +414,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
 
 
-def _positive_int(text: str) -> int:
-    try:
-        n = int(text)
-    except ValueError:
-        n = 0
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, found {text!r}")
-    return n
-
-
 def run(args: argparse.Namespace) -> int:
-    from .results import control_markdown, page_from_json, write_page
 
-    if args.from_json is not None:
-        if args.markdown is None:
-            raise ConfigError("--from-json: expected --markdown PAGE to write, found none")
-        page_from_json(args.from_json, args.markdown, control_markdown, bench="control")
+    if page_only(args, control_markdown, bench="control"):
         log.info("wrote %s", args.markdown)
         return 0
-    if args.json is None:
-        raise ConfigError(
-            "bench control: expected --json OUT (or --from-json IN --markdown PAGE), found neither"
-        )
     controllers = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
     if not controllers:
         raise ConfigError(f"--controllers: expected one name or more, found {args.controllers!r}")

@@ -49,6 +49,7 @@ from ..central.fusion import DEFAULT_METHOD, METHODS, ImmParams
 from .disagreement import disagreement_stats
 from .recorded import recorded_run, score_recording
 from .recorded_noise import SRS2015, recorded_noise_bench
+from .results import add_page_arguments, fusion_markdown, page_only, positive_int, write_page
 from .scenarios import (
     NOISE_VAR,
     R_FILTER,
@@ -269,26 +270,11 @@ def command_model_check(ident: Path) -> dict[str, Any] | None:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument(
-        "--json", metavar="OUT", help="write the results here (required unless --from-json)"
-    )
-    p.add_argument(
-        "--markdown",
-        type=Path,
-        metavar="PAGE",
-        help="also write the results page (Markdown tables generated from the JSON, "
-        "e.g. docs/results/fusion.md)",
-    )
-    p.add_argument(
-        "--from-json",
-        type=Path,
-        metavar="IN",
-        help="run nothing: write --markdown from this earlier --json file",
-    )
+    add_page_arguments(p, "docs/results/fusion.md")
     p.add_argument("--seed", type=int, default=2015, help="random seed (default 2015)")
     p.add_argument(
         "--mc-runs",
-        type=_positive_int,
+        type=positive_int,
         default=24,
         metavar="N",
         help="Monte-Carlo runs per scenario (default 24; the whole bench takes several "
@@ -335,37 +321,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
 
 
-def _positive_int(text: str) -> int:
-    try:
-        n = int(text)
-    except ValueError:
-        n = 0
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, found {text!r}")
-    return n
-
-
 def _bias_runs_arg(text: str) -> int:
-    n = _positive_int(text)
+    n = positive_int(text)
     if n > 500:  # the seed layout keeps 500 runs per camera apart
         raise argparse.ArgumentTypeError(f"expected at most 500 runs per camera, found {n}")
     return n
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..errors import ConfigError
-    from .results import fusion_markdown, page_from_json, write_page
-
-    if args.from_json is not None:
-        if args.markdown is None:
-            raise ConfigError("--from-json: expected --markdown PAGE to write, found none")
-        page_from_json(args.from_json, args.markdown, fusion_markdown, bench="fusion")
+    if page_only(args, fusion_markdown, bench="fusion"):
         log.info("wrote %s", args.markdown)
         return 0
-    if args.json is None:
-        raise ConfigError(
-            "bench fusion: expected --json OUT (or --from-json IN --markdown PAGE), found neither"
-        )
     for path in args.recording:  # a bad file fails now, not after minutes of bench
         recorded_run(path)
     doc = run_bench(seed=args.seed, mc_runs=args.mc_runs, disagreement_runs=args.bias_runs)

@@ -8,6 +8,7 @@ kept earlier (``docs/results/fusion.json`` → ``docs/results/fusion.md``). Code
 
 from __future__ import annotations
 
+import argparse
 import json
 import math
 from pathlib import Path
@@ -15,7 +16,16 @@ from typing import Any, Callable, Iterable, Mapping
 
 from ..errors import ConfigError
 
-__all__ = ["table", "fusion_markdown", "control_markdown", "write_page", "page_from_json"]
+__all__ = [
+    "table",
+    "fusion_markdown",
+    "control_markdown",
+    "write_page",
+    "page_from_json",
+    "add_page_arguments",
+    "page_only",
+    "positive_int",
+]
 
 #: the scenario metrics, in the order of the tables, with their column heads
 _METRICS = (
@@ -375,3 +385,49 @@ def page_from_json(source: Path, page: Path, render: Callable[..., str], *, benc
             f"{type(exc).__name__}: {exc}"
         ) from None
     write_page(text, page)
+
+
+def add_page_arguments(p: Any, page: str) -> None:
+    """``--json OUT``, ``--markdown PAGE`` and ``--from-json IN`` of a bench that writes a
+    results page (``page``: its usual path, for the help)."""
+    p.add_argument(
+        "--json", metavar="OUT", help="write the results here (required unless --from-json)"
+    )
+    p.add_argument(
+        "--markdown",
+        type=Path,
+        metavar="PAGE",
+        help=f"also write the results page (Markdown tables generated from the JSON, e.g. {page})",
+    )
+    p.add_argument(
+        "--from-json",
+        type=Path,
+        metavar="IN",
+        help="run nothing: write --markdown from this earlier --json file",
+    )
+
+
+def page_only(args: Any, render: Callable[..., str], *, bench: str) -> bool:
+    """Handle ``--from-json`` (write the page, return True: nothing to run) or check that
+    ``--json`` is given (False: run the bench). Raises ConfigError naming what is missing."""
+    if args.from_json is not None:
+        if args.markdown is None:
+            raise ConfigError("--from-json: expected --markdown PAGE to write, found none")
+        page_from_json(args.from_json, args.markdown, render, bench=bench)
+        return True
+    if args.json is None:
+        raise ConfigError(
+            f"bench {bench}: expected --json OUT (or --from-json IN --markdown PAGE), found neither"
+        )
+    return False
+
+
+def positive_int(text: str) -> int:
+    """An argparse type: a whole number ≥ 1."""
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, found {text!r}")
+    return n
