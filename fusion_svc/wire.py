@@ -55,6 +55,9 @@ MODES = ("track", "hold", "vent")
 _DEPTH_MM = (0.0, 10_000.0)
 _RATE_MM_S = (-100_000.0, 100_000.0)
 _VAR_MAX = 1e12
+#: the smallest variance a covariance may claim (mm², mm²/s²): 0.001 mm of depth standard
+#: deviation is far below any camera's; a smaller one is a broken filter, not a good track
+_VAR_MIN = 1e-6
 _CURRENT_MA = (-1000.0, 1000.0)
 _MOVE_MM = (-_DEPTH_MM[1], _DEPTH_MM[1])
 _TIME_S = (0.0, 1e12)
@@ -268,10 +271,16 @@ def _cov2(m: dict, key: str) -> tuple[tuple[float, float], tuple[float, float]]:
         _vec(m, f"{key}[{i}]", 2, [(-_VAR_MAX, _VAR_MAX)] * 2, value=v[i]) for i in range(2)
     )
     (a, b), (c, d) = rows
-    if a < 0 or d < 0 or abs(b - c) > 1e-6 * max(1.0, abs(b)) or b * b > a * d * (1 + 1e-6) + 1e-12:
+    # positive definite, each variance at least _VAR_MIN, the correlation short of ±1: a
+    # singular P (P = 0 passed before) makes a fusion trust the track infinitely
+    if (
+        not (a >= _VAR_MIN and d >= _VAR_MIN)
+        or abs(b - c) > 1e-6 * max(1.0, abs(b))
+        or b * b >= a * d * (1.0 - 1e-9)
+    ):
         raise FrameError(
-            f"{m.get('type')} frame: {key} expected a symmetric positive "
-            f"semi-definite 2x2, found {[list(r) for r in rows]}"
+            f"{m.get('type')} frame: {key} expected a symmetric positive definite 2x2 "
+            f"(variances >= {_VAR_MIN:g}), found {[list(r) for r in rows]}"
         )
     return rows  # type: ignore[return-value]
 

@@ -97,7 +97,10 @@ def test_garbage_between_frames_is_skipped_and_counted():
         ("x", [700.0], "x expected a list of 2"),
         ("R", -1.0, "R expected in"),
         ("state", "dancing", "state expected one of"),
-        ("P", [[1.0, 5.0], [5.0, 1.0]], "positive semi-definite"),
+        ("P", [[1.0, 5.0], [5.0, 1.0]], "positive definite"),
+        ("P", [[0.0, 0.0], [0.0, 0.0]], "positive definite"),  # singular: trusted infinitely
+        ("P", [[4.0, 2.0], [2.0, 1.0]], "positive definite"),  # correlation 1: singular too
+        ("P", [[1e-9, 0.0], [0.0, 1.0]], "variances >= 1e-06"),
         ("seq", True, "seq expected an int"),
         ("v", 2, "v expected 1"),
         ("detector", "tpu", "detector expected one of"),
@@ -108,6 +111,9 @@ def test_garbage_between_frames_is_skipped_and_counted():
         "negative-R",
         "bad-state",
         "non-psd-P",
+        "zero-P",
+        "singular-P",
+        "tiny-variance-P",
         "bool-seq",
         "version",
         "detector",

@@ -179,11 +179,9 @@ class CentralCore:
                 reason = self._beam_reason(dis)
                 if reason:
                     decision = self.safety.assess(t, disagreement=reason)
-                est = self.fuser.estimate(t, trusted)
+                est, why = self._estimate(t, trusted)
                 if est is None:
-                    decision = SafetyDecision(
-                        "hold", True, (), "fusion produced no estimate", decision.sensors
-                    )
+                    decision = SafetyDecision("hold", True, (), why, decision.sensors)
         else:
             self._gate(t, ())  # no camera: the test starts afresh
         dt = 0.0 if self._t_last is None else max(0.0, t - self._t_last)
@@ -194,6 +192,17 @@ class CentralCore:
             setpoint = self.reference.at(t, d_mm)
             ref, moving = self._track(setpoint, d_mm, dt)
             out = self.controller.step(self.control_state, d_mm, ref)
+            if not math.isfinite(out.u_mA):  # never command a number that is not one
+                return self._hold(
+                    t,
+                    SafetyDecision(
+                        "hold",
+                        True,
+                        (),
+                        f"the controller's command is not finite ({out.u_mA!r})",
+                        decision.sensors,
+                    ),
+                )
             self.control_state = out.state
             beam_hold, reason = decision.beam_hold, decision.reason
             if self.position is not None:
@@ -214,11 +223,43 @@ class CentralCore:
                 decision,
                 ref,
             )
+        return self._hold(t, decision)
+
+    def _hold(self, t: float, decision: SafetyDecision) -> Tick:
+        """The tick with the valves closed (mode ``hold``) for ``decision``'s reason."""
         self.control_state = self.controller.hold(self.control_state)
         ref = self.reference.at(t, self.last_est_mm) if self.reference.t0 is not None else 0.0
         return Tick(
             t, "hold", True, decision.reason, HOLD_U_MA, ref, self.last_est_mm, t, None, decision
         )
+
+    #: how far the fused depth may lie outside the fused cameras' own depths, mm, beyond
+    #: three of their standard deviations: a fusion that lands further off is broken
+    SPAN_MARGIN_MM = 10.0
+
+    def _estimate(self, t: float, trusted: tuple[str, ...]) -> tuple[FusedEstimate | None, str]:
+        """The fused estimate, or None with the reason when there is none or it is not
+        plausible: not finite, not a covariance, or outside the cameras' span (a numerical
+        failure of a fusion method holds the loop instead of ending it)."""
+        try:
+            est = self.fuser.estimate(t, trusted)
+        except (ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
+            return None, f"fusion failed: {type(exc).__name__}: {exc}"
+        if est is None:
+            return None, "fusion produced no estimate"
+        if not (np.all(np.isfinite(est.x)) and np.all(np.isfinite(est.P)) and est.P[0, 0] > 0):
+            return None, f"fusion produced an implausible estimate: x {est.x.tolist()}"
+        frames = [f for f in (self.safety.newest(s) for s in est.sensors) if f is not None]
+        if frames:
+            depths = [f.x[0] for f in frames]
+            margin = self.SPAN_MARGIN_MM + 3.0 * math.sqrt(max(f.P[0][0] for f in frames))
+            lo, hi = min(depths) - margin, max(depths) + margin
+            if not lo <= est.x[0] <= hi:
+                return None, (
+                    f"fusion produced an implausible depth {est.x[0]:.1f} mm: outside "
+                    f"the cameras' span [{lo:.1f}, {hi:.1f}] mm"
+                )
+        return est, ""
 
     def _track(self, setpoint: float, d_mm: float, dt: float) -> tuple[float, bool]:
         """The reference to track toward ``setpoint`` and whether it is still moving: the

@@ -36,6 +36,7 @@ from .build import build_core
 from .control.base import CONTROLLERS
 from .core import CentralCore, Tick
 from .fusion import METHODS
+from .gate.health import frame_time_problem
 from .state_file import StateKeeper
 
 __all__ = ["add_arguments", "run", "build_core", "NAME"]
@@ -53,6 +54,9 @@ _SETPOINT_MAX_AGE_S = 1.0
 _SETPOINT_SKEW_S = 0.05
 #: refused set-points are logged at most this often (each one is counted)
 _REFUSAL_LOG_EVERY_S = 5.0
+#: how far ahead of central's clock a track frame may be stamped (one clock on one host: only
+#: the read-out order of two clock reads separates them), s
+_FRAME_SKEW_S = 0.05
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -126,15 +130,31 @@ class _Loop:
         )
         self.frames = {s: 0 for s in SENSORS}
         self.foreign = {s: 0 for s in SENSORS} | {SETPOINT_PIPE: 0}
+        self.timeout_s = cfg.central.sensor_timeout_s
+        self.time_refused = {s: 0 for s in SENSORS}  # frames from the future, or too old
+        self._time_refusal_logged = -math.inf
         self.ticks = 0
         self.overruns = 0
         self.last: Tick | None = None
         self._last_reason: tuple = ("", False, "")
 
-    def drain(self, sensor: str) -> None:
+    def drain(self, sensor: str, now: float) -> None:
         for f in self.readers[sensor].read():
             if not isinstance(f, TrackFrame) or f.sensor != sensor:
                 self.foreign[sensor] += 1  # a command frame, or another camera's, on this pipe
+                continue
+            why = frame_time_problem(f, now, skew_s=_FRAME_SKEW_S, max_age_s=self.timeout_s)
+            if why:  # refused: it never becomes the sensor's "newest"
+                self.time_refused[sensor] += 1
+                if now - self._time_refusal_logged >= _REFUSAL_LOG_EVERY_S:
+                    self._time_refusal_logged = now
+                    log.warning(
+                        "%s frame from %s refused: %s (%d refused so far)",
+                        sensor,
+                        f.src,
+                        why,
+                        self.time_refused[sensor],
+                    )
                 continue
             self.frames[sensor] += 1
             self.core.add(f)
@@ -223,6 +243,7 @@ class _Loop:
             frames=dict(self.frames),
             late_frames=dict(self.core.fuser.late),
             foreign_frames=dict(self.foreign),
+            time_refused_frames=dict(self.time_refused),
             rejected={r.name: r.decoder.rejected for r in self._all_readers()},
             garbage_bytes={r.name: r.decoder.garbage_bytes for r in self._all_readers()},
             seq_gaps={r.name: r.seq_gaps for r in self._all_readers()},
@@ -273,10 +294,10 @@ class _Loop:
                     if fds[fd] == SETPOINT_PIPE:
                         self.drain_setpoints(time.monotonic())
                     else:
-                        self.drain(fds[fd])
+                        self.drain(fds[fd], time.monotonic())
                 continue
             for s in SENSORS:
-                self.drain(s)
+                self.drain(s, now)
             tick = self.core.tick(now)
             self.send(tick)
             self.last = tick

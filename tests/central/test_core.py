@@ -226,3 +226,24 @@ def test_set_setpoint_moves_the_reference_along_the_trajectory_and_a_refusal_cha
         c.set_setpoint(11.5, ref_mm=70.0)
     after = tick(30)
     assert after.ref_mm == 695.0 and after.track_mm <= moving[-1].track_mm
+
+
+def test_an_implausible_fused_estimate_holds_instead_of_commanding(track):
+    """Two cameras at 700 mm with P = 0 (the wire now refuses such tracks; a direct caller
+    may not): covariance intersection fused them to ~502 mm and central commanded it. The
+    core holds, naming why, and sends no command for such a depth."""
+    from fusion_svc.central.fusion.ci import CovarianceIntersectionFuser
+
+    c = CentralCore(
+        fuser=CovarianceIntersectionFuser(sigma_a2=2000.0),
+        safety=SafetyMonitor(timeout_s=0.5),
+        controller=LQGController(),
+        reference=Reference(700.0),
+        disagreement=None,
+    )
+    zero = ((0.0, 0.0), (0.0, 0.0))
+    c.add(track("xbox360", 9.99, (700.0, 0.0), zero))
+    c.add(track("kinect_v2", 9.99, (700.0, 0.0), zero))
+    t = c.tick(10.0)
+    assert (t.mode, t.beam_hold, t.u_mA) == ("hold", True, 0.0)
+    assert "implausible" in t.reason or "fusion failed" in t.reason

@@ -375,3 +375,31 @@ def test_a_killed_central_resumes_its_set_point_without_a_current_jump(tmp_path,
         sp.close()
         for w in writers.values():
             w.close()
+
+
+def test_a_future_dated_frame_cannot_keep_a_silent_camera_healthy(tmp_path):
+    """One frame stamped an hour ahead used to become the camera's "newest": every genuine
+    frame after it looked late, and the camera stayed healthy long after it fell silent. Now
+    such a frame (and one older than the sensor timeout) is refused and counted."""
+    from fusion_svc.central import loop
+    from fusion_svc.config import load_config
+
+    cfg = load_config(None)
+    lp = loop._Loop(loop.build_core(cfg), cfg, str(tmp_path))
+    w = {s: FifoWriter(tmp_path / f"track.{s}", tap=False) for s in ("xbox360", "kinect_v2")}
+    try:
+        now = time.monotonic()
+        future = _frame(w["xbox360"], "xbox360", now + 3600.0, 700.0)
+        old = _frame(w["xbox360"], "xbox360", now - 5.0, 700.0)
+        assert w["xbox360"].send(future) and w["xbox360"].send(old)
+        for s in ("xbox360", "kinect_v2"):  # then genuine frames of both cameras
+            assert w[s].send(_frame(w[s], s, now, 700.0))
+            lp.drain(s, now)
+        assert lp.time_refused == {"xbox360": 2, "kinect_v2": 0}
+        assert lp.core.tick(now).mode == "track"
+        # both cameras fall silent: past the timeout the loop holds, naming both
+        t = lp.core.tick(now + 0.6)
+        assert t.mode == "hold" and "xbox360 silent" in t.reason and "kinect_v2 silent" in t.reason
+    finally:
+        for x in (*w.values(), lp.writer, *lp.readers.values(), lp.setpoint_reader):
+            x.close()

@@ -24,7 +24,7 @@ from ...config import SENSORS
 from ...wire import TrackFrame
 from ..fusion.base import NewestFrames
 
-__all__ = ["HOLD_U_MA", "SensorHealth", "SafetyDecision", "SafetyMonitor"]
+__all__ = ["HOLD_U_MA", "SensorHealth", "SafetyDecision", "SafetyMonitor", "frame_time_problem"]
 
 #: the command sent with mode ``hold``: no current, both valves closed
 HOLD_U_MA = 0.0
@@ -64,6 +64,23 @@ class SafetyDecision:
     sensors: tuple[SensorHealth, ...]
 
 
+def frame_time_problem(frame: TrackFrame, now: float, *, skew_s: float, max_age_s: float) -> str:
+    """Why a track frame must not be used at the receiver's time ``now`` (s), or ''.
+
+    A frame stamped ahead of the receiver's clock by more than ``skew_s`` (its ``t_capture``
+    or ``t_send``; one clock on one host) would become the "newest" of its sensor and make
+    every genuine frame after it look late, and keep a silent camera healthy; a frame captured
+    more than ``max_age_s`` ago (the sensor timeout) is too old to say anything about now.
+    """
+    ahead = max(frame.t_capture, frame.t_send) - now
+    if ahead > skew_s:
+        return f"stamped {ahead:.3f} s ahead of the receiver's clock (more than {skew_s:g} s)"
+    age = now - frame.t_capture
+    if age > max_age_s:
+        return f"captured {age:.2f} s ago (older than the {max_age_s:g} s sensor timeout)"
+    return ""
+
+
 class SafetyMonitor:
     """Keeps each sensor's newest frame time, state and last measurement time.
 
@@ -87,6 +104,10 @@ class SafetyMonitor:
             return
         if frame.z is not None:
             self._t_measured[frame.sensor] = frame.t_capture
+
+    def newest(self, sensor: str) -> TrackFrame | None:
+        """The newest frame held for ``sensor`` (None: none yet)."""
+        return self._frames.newest.get(sensor)
 
     def health(self, sensor: str, now: float) -> SensorHealth:
         """The verdict for one sensor at time ``now`` (s)."""
