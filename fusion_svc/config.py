@@ -406,7 +406,13 @@ class ActuatorConfig:
     """Actuator (valves) settings.
 
     backend : ``sim`` | ``myrio``
-    watchdog_s : no valid command for this long → hold (both valves closed)
+    watchdog_s : no valid command for this long → hold (both valves closed), 0.01..1 s
+    max_command_age_s : a command older than this (``now − t_send``) is refused, not applied,
+        0 < v ≤ 1 s: one queued in a pipe while the actuator was down must not move a valve
+    max_slew_mA_s : how fast a valve current may rise, mA/s (0: no limit); closing is always
+        immediate. The default, 2000 mA/s, is well above what the controllers command (their
+        largest steps are below ~50 mA per 48 ms tick ≈ 1000 mA/s), so tracking is untouched,
+        yet a wild command takes ≥ 95 ms to open a valve fully (190 mA)
     max_inlet_mA, max_outlet_mA : current limits of the valve drivers, mA
     ts_s : the actuator's loop period, s (the sim plant is stepped at this period)
     myrio_host, myrio_port : the myRIO agent (backend ``myrio``)
@@ -417,6 +423,8 @@ class ActuatorConfig:
 
     backend: str = "sim"
     watchdog_s: float = 0.25
+    max_command_age_s: float = 0.1
+    max_slew_mA_s: float = 2000.0
     max_inlet_mA: float = 190.0
     max_outlet_mA: float = 190.0
     ts_s: float = 0.048
@@ -428,7 +436,19 @@ class ActuatorConfig:
         _check(
             self.backend in ("sim", "myrio"), "actuator.backend", "'sim' or 'myrio'", self.backend
         )
-        _check(0.01 <= self.watchdog_s <= 10, "actuator.watchdog_s", "0.01..10 s", self.watchdog_s)
+        _check(0.01 <= self.watchdog_s <= 1, "actuator.watchdog_s", "0.01..1 s", self.watchdog_s)
+        _check(
+            0 < self.max_command_age_s <= 1,
+            "actuator.max_command_age_s",
+            "0 < v <= 1 s",
+            self.max_command_age_s,
+        )
+        _check(
+            0 <= self.max_slew_mA_s <= 1e6,
+            "actuator.max_slew_mA_s",
+            "0..1e6 mA/s (0: off)",
+            self.max_slew_mA_s,
+        )
         _check(
             0 < self.max_inlet_mA <= 1000, "actuator.max_inlet_mA", "0..1000 mA", self.max_inlet_mA
         )

@@ -3,7 +3,7 @@
 ``u_mA > 0`` inflates through the inlet valve (C/AO0 on the myRIO), ``u_mA < 0`` deflates
 through the outlet valve (C/AO1, vacuum side); the other valve is closed. Currents are clamped
 to the drivers' limits. ``hold`` closes both valves (the bladder keeps its air); ``vent`` opens the
-outlet fully to let the head down to rest.
+outlet fully to let the head down to rest. :func:`slew_limit` bounds how fast a valve opens.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import math
 from dataclasses import dataclass
 from typing import Callable
 
-__all__ = ["ValveCurrents", "ValveLimits", "CLOSED", "map_command"]
+__all__ = ["ValveCurrents", "ValveLimits", "CLOSED", "map_command", "slew_limit"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -71,3 +71,20 @@ def map_command(
     if u_mA >= 0.0:
         return ValveCurrents(min(u_mA, limits.max_inlet_mA), 0.0)
     return ValveCurrents(0.0, min(-u_mA, limits.max_outlet_mA))
+
+
+def slew_limit(target: ValveCurrents, previous: ValveCurrents, max_rise_mA: float) -> ValveCurrents:
+    """``target``, with each valve's current rising at most ``max_rise_mA`` above ``previous``.
+
+    Only opening is limited: a current that falls (a valve closing, hold, the watchdog) gets
+    its target at once, closing being the safe direction. As both valves are never open
+    together in a target, the one closing drops to 0 while the other ramps. ``max_rise_mA``
+    is the slew rate times the time since ``previous`` was applied (``math.inf``: no limit).
+    """
+
+    def one(t: float, p: float) -> float:
+        return min(t, p + max_rise_mA) if t > p else t
+
+    return ValveCurrents(
+        one(target.inlet_mA, previous.inlet_mA), one(target.outlet_mA, previous.outlet_mA)
+    )

@@ -9,7 +9,8 @@ class Watchdog:
     """Pure: time is passed in (monotonic seconds).
 
     Starts expired: nothing moves before the first valid command. ``trips`` counts the times it
-    went from fed to expired.
+    went from fed to expired. It expires at :attr:`deadline` exactly (``t >= deadline``), so a
+    loop that waits until the deadline finds it expired when it wakes.
     """
 
     def __init__(self, timeout_s: float) -> None:
@@ -24,8 +25,16 @@ class Watchdog:
         self._last = t
         self._was_expired = False
 
+    @property
+    def deadline(self) -> float | None:
+        """When it expires, monotonic seconds; None while never fed or already expired (nothing
+        to wait for)."""
+        if self._last is None or self._was_expired:
+            return None
+        return self._last + self.timeout_s
+
     def expired(self, t: float) -> bool:
-        exp = self._last is None or t - self._last > self.timeout_s
+        exp = self._last is None or t >= self._last + self.timeout_s
         if exp and not self._was_expired:
             self.trips += 1
         self._was_expired = exp

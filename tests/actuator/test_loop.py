@@ -154,3 +154,92 @@ def test_status_fields_are_built_only_when_the_file_is_due(tmp_path, monkeypatch
     assert len(built) == 2 * len(writes)  # p50 and p99, for each file written only
     st = json.loads((tmp_path / "status" / "actuator.json").read_text())
     assert st["state"] == "stopped" and st["latency_ms"] == {"p50": None, "p99": None, "n": 0}
+
+
+def _status(fifo_dir):
+    try:
+        return json.loads((fifo_dir / "status" / "actuator.json").read_text())
+    except (FileNotFoundError, json.JSONDecodeError):
+        return None
+
+
+def test_an_old_command_left_in_the_pipe_is_not_applied_by_a_restarted_actuator(fifo_dir, spawn):
+    import os
+
+    # the pipe outlives its reader (systemd's ListenFIFO= holds it open): a command written
+    # 30 s before the actuator starts waits in it
+    path = fifo_dir / "command"
+    os.mkfifo(path, 0o600)
+    holder = os.open(path, os.O_RDWR | os.O_NONBLOCK)
+    try:
+        w = FifoWriter(path)
+        old = _cmd(w, 150.0)
+        assert w.send(
+            CommandFrame(**{**_fields(old), "t_send": old.t_send - 30.0, "t_capture": 0.0})
+        )
+        w.close()
+        spawn("actuator", "--backend", "sim", "--fifo-dir", str(fifo_dir), "--duration", "20")
+        st = _wait(lambda: (lambda d: d if d and d["commands_stale"] else None)(_status(fifo_dir)))
+    finally:
+        os.close(holder)
+    assert st is not None, "the old command was never refused"
+    world = WorldReader(world_path(fifo_dir))
+    s = world.read()
+    assert s.inlet_mA == 0.0 and s.outlet_mA == 0.0
+    assert st["commands_applied"] == 0 and st["commands_stale"] == 1
+    w = FifoWriter(path)  # a fresh one is applied
+    assert _wait(lambda: w.send(_cmd(w, 120.0)))
+    assert _wait(lambda: world.read().inlet_mA == 120.0)
+
+
+def _fields(f):
+    import dataclasses
+
+    return {k.name: getattr(f, k.name) for k in dataclasses.fields(f) if k.init}
+
+
+def test_a_future_dated_huge_seq_command_does_not_block_the_next_genuine_one(fifo_dir, spawn):
+    spawn("actuator", "--backend", "sim", "--fifo-dir", str(fifo_dir), "--duration", "20")
+    world = WorldReader(world_path(fifo_dir))
+    assert _wait(world.read)
+    w = FifoWriter(fifo_dir / "command")
+    assert _wait(lambda: w.send(_cmd(w, 100.0)))
+    assert _wait(lambda: world.read().inlet_mA == 100.0)
+    bad = CommandFrame(**{**_fields(_cmd(w, 190.0)), "t_send": 1e11, "seq": 2**62})
+    assert w.send(bad)
+    time.sleep(0.05)
+    assert world.read().inlet_mA == 100.0  # refused: not applied
+    w2 = FifoWriter(fifo_dir / "command")  # and a restarted central, seq from 0 again
+    for u in (110.0, 120.0):
+        w2.send(_cmd(w2, u))
+        assert _wait(lambda u=u: world.read().inlet_mA == u, timeout=2.0), f"{u} not applied"
+    st = _wait(lambda: (lambda d: d if d and d["commands_future"] else None)(_status(fifo_dir)))
+    assert st is not None and st["commands_future"] == 1
+
+
+def test_watchdog_closes_the_valves_on_its_deadline_measured_on_the_process(fifo_dir, spawn):
+    """Several silences after a stream of commands: each time the sim world shows both valves
+    closed within watchdog_s + one period (0.048 s) of the last command's t_send, and the
+    median within 15 ms of the deadline (the loop waits for the deadline itself, not for the
+    next plant tick, which would make it up to a period late)."""
+    spawn("actuator", "--backend", "sim", "--fifo-dir", str(fifo_dir), "--duration", "30")
+    world = WorldReader(world_path(fifo_dir))
+    assert _wait(world.read)
+    w = FifoWriter(fifo_dir / "command")
+    assert _wait(lambda: w.send(_cmd(w, 100.0)))
+    late = []
+    for k in range(8):
+        for _ in range(4):
+            last = _cmd(w, 100.0 + k)
+            assert w.send(last)
+            time.sleep(0.048 + 0.007 * k)  # a different phase against the plant's ticks
+        end = time.monotonic() + 2.0
+        while (s := world.read()).inlet_mA != 0.0 and time.monotonic() < end:
+            time.sleep(0.001)  # the first state that shows them closed is the one closing them
+        closed = s if s.inlet_mA == 0.0 and s.t > last.t_send else None
+        assert closed is not None
+        late.append(closed.t - last.t_send - 0.25)
+    late.sort()
+    print(f"watchdog close after the deadline, ms: {[round(x * 1000, 1) for x in late]}")
+    assert late[-1] < 0.048, late
+    assert late[len(late) // 2] < 0.015, late
