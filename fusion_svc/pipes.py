@@ -105,6 +105,31 @@ def check_path(path: str | os.PathLike, *, kind: str) -> os.stat_result:
     return st
 
 
+def _open_fifo(path: Path, flags: int) -> int:
+    """``os.open`` of a pipe that cannot be swapped under us: ``O_NOFOLLOW`` (a symlink put
+    in its place is refused), then ``fstat`` of the descriptor actually opened (a FIFO, ours,
+    not writable by others), on every open and re-open. Raises :class:`PipeError` naming the
+    rule, OSError as ``os.open`` does."""
+    try:
+        fd = os.open(path, flags | os.O_NOFOLLOW | os.O_CLOEXEC)
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            raise PipeError(f"{path}: is a symlink; refusing it (expected a real FIFO)") from None
+        raise
+    st = os.fstat(fd)
+    problem = ""
+    if not stat.S_ISFIFO(st.st_mode):
+        problem = f"expected a FIFO, found {_describe(st.st_mode)} (swapped after its check?)"
+    elif st.st_uid != os.geteuid():
+        problem = f"owned by uid {st.st_uid}, expected uid {os.geteuid()} (this process's user)"
+    elif st.st_mode & stat.S_IWOTH:
+        problem = f"writable by others (mode {stat.S_IMODE(st.st_mode):04o}); expected no 'o+w'"
+    if problem:
+        os.close(fd)
+        raise PipeError(f"{path}: {problem}")
+    return fd
+
+
 def _describe(mode: int) -> str:
     for test, name in (
         (stat.S_ISREG, "a regular file"),
@@ -189,7 +214,7 @@ class FifoReader:
     def __init__(self, path: str | os.PathLike, *, group: str | None = None) -> None:
         self.path = ensure_fifo(path, group=group)
         self.name = self.path.name
-        self._fd = os.open(self.path, os.O_RDWR | os.O_NONBLOCK | os.O_CLOEXEC)
+        self._fd = _open_fifo(self.path, os.O_RDWR | os.O_NONBLOCK)
         _shrink(self._fd)
         self.decoder = wire.FrameDecoder()
         self.seq_gaps = 0
@@ -270,16 +295,31 @@ class TapWriter:
         self._fd = -1
         self.dropped = 0
         self.lines = 0
+        self.refused = 0  # opens refused: the tap is not a safe FIFO, or cannot be opened
+        self._refused_logged = -1e9
+
+    def _refused(self, exc: Exception) -> None:
+        """A tap that cannot be opened safely is skipped (the real pipe carries on), counted,
+        and logged at most every 10 s: a debugging view must never stop a control loop."""
+        self.refused += 1
+        now = time.monotonic()
+        if now - self._refused_logged >= 10.0:
+            self._refused_logged = now
+            log.warning("tap %s: not written (%s); %d refusal(s)", self.path, exc, self.refused)
 
     def write(self, obj: dict[str, Any]) -> None:
         """Write one JSON line; silently skip when no reader; drop when the tap is full."""
         if self._fd < 0:
             try:
-                self._fd = os.open(self.path, os.O_WRONLY | os.O_NONBLOCK | os.O_CLOEXEC)
+                self._fd = _open_fifo(self.path, os.O_WRONLY | os.O_NONBLOCK)
             except OSError as exc:
                 if exc.errno in (errno.ENXIO, errno.ENOENT):
                     return
-                raise
+                self._refused(exc)
+                return
+            except PipeError as exc:  # a tap swapped for a file or a link: never write into it
+                self._refused(exc)
+                return
         line = (json.dumps(obj, separators=(",", ":")) + "\n").encode()
         try:
             os.write(self._fd, line)
@@ -347,7 +387,7 @@ class FifoWriter:
 
     def _open(self) -> bool:
         try:
-            self._fd = os.open(self.path, os.O_WRONLY | os.O_NONBLOCK | os.O_CLOEXEC)
+            self._fd = _open_fifo(self.path, os.O_WRONLY | os.O_NONBLOCK)
         except OSError as exc:
             if exc.errno in (errno.ENXIO, errno.ENOENT):
                 return False
@@ -385,7 +425,7 @@ class TapReader:
     ) -> None:
         self.path = ensure_fifo(path, group=group)
         self.name = self.path.name
-        self._fd = os.open(self.path, os.O_RDWR | os.O_NONBLOCK | os.O_CLOEXEC)
+        self._fd = _open_fifo(self.path, os.O_RDWR | os.O_NONBLOCK)
         self._buf = b""
         self.max_line = max_line
         self.bad_lines = 0

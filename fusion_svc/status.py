@@ -7,6 +7,7 @@ psutil's view of each pid (CPU %, RSS, uptime) and with the supervisor's restart
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import os
@@ -16,7 +17,7 @@ from typing import Any
 
 import psutil
 
-__all__ = ["PROCESS_NAMES", "StatusWriter", "read_status", "collect", "status_dir"]
+__all__ = ["PROCESS_NAMES", "StatusWriter", "read_status", "collect", "status_dir", "write_atomic"]
 
 log = logging.getLogger(__name__)
 
@@ -75,11 +76,10 @@ class StatusWriter:
             "t_mono": now,
             "wall": time.time(),
         } | fields
-        tmp = self.path.with_suffix(".json.tmp")
         try:
-            with open(tmp, "w") as f:
-                json.dump(doc, f, separators=(",", ":"), default=_jsonable)
-            os.replace(tmp, self.path)
+            write_atomic(
+                self.path, json.dumps(doc, separators=(",", ":"), default=_jsonable), mode=0o644
+            )
         except OSError as exc:  # a heartbeat must never stop a control loop
             self.errors += 1
             if now - self._last_error_log >= 10.0:
@@ -92,6 +92,19 @@ class StatusWriter:
                 )
             return False
         return True
+
+
+def write_atomic(path: Path, text: str, *, mode: int = 0o600) -> None:
+    """Write ``text`` to ``path`` atomically: a new temporary file beside it, created
+    ``O_EXCL | O_NOFOLLOW`` (a symlink or a hard link planted there is never written
+    through: a stale one is unlinked first), then renamed over ``path``. Raises OSError."""
+    tmp = path.with_name(path.name + ".tmp")
+    with contextlib.suppress(FileNotFoundError):
+        os.unlink(tmp)
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC, mode)
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+    os.replace(tmp, path)
 
 
 def _jsonable(o: Any) -> Any:

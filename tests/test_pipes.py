@@ -202,3 +202,62 @@ def test_a_drain_larger_than_the_decoder_buffer_loses_nothing(fifo_dir):
     assert [f.seq for f in r.read()] == list(range(200))
     assert r.decoder.garbage_bytes == 0 and r.decoder.pending == 0 and r.seq_gaps == 0
     r.close()
+
+
+def test_a_tap_swapped_for_a_symlink_is_never_written_through(fifo_dir):
+    """A tap replaced by a symlink to a regular file had that file overwritten with JSON
+    lines; now the open is O_NOFOLLOW and checked by fstat: the tap is skipped, counted, and
+    the real pipe carries on."""
+    r = FifoReader(fifo_dir / "track.kinect_v2")
+    w = FifoWriter(fifo_dir / "track.kinect_v2")
+    victim = fifo_dir / "victim.txt"
+    victim.write_text("keep me\n")
+    tap = fifo_dir / "tap" / "track.kinect_v2"
+    tap.unlink()
+    tap.symlink_to(victim)
+    try:
+        assert w.send(track())
+        assert victim.read_text() == "keep me\n"
+        assert w.tap.refused == 1
+        assert len(r.read()) == 1  # the real pipe still works
+    finally:
+        w.close()
+        r.close()
+
+
+@pytest.mark.parametrize("swap", ["regular-file", "symlink"])
+def test_a_pipe_swapped_after_its_check_is_refused_on_reopen(fifo_dir, swap):
+    """A writer (re)opens its pipe later than its first check: a FIFO swapped for a regular
+    file, or for a symlink to one, is refused then (fstat of the opened descriptor /
+    O_NOFOLLOW) instead of being written into."""
+    w = FifoWriter(fifo_dir / "command", tap=False)  # no reader yet: opened on first send
+    p = fifo_dir / "command"
+    victim = fifo_dir / "victim.txt"
+    victim.write_text("keep me\n")
+    p.unlink()
+    if swap == "regular-file":
+        p.write_text("keep me too\n")
+    else:
+        p.symlink_to(victim)
+    try:
+        with pytest.raises(PipeError, match="symlink|expected a FIFO"):
+            w.send(track())
+        assert victim.read_text() == "keep me\n"
+        if swap == "regular-file":
+            assert p.read_text() == "keep me too\n"
+    finally:
+        w.close()
+
+
+def test_a_status_file_is_never_written_through_a_planted_link(tmp_path):
+    """The status file's temporary was opened with open(tmp, "w"), following a symlink
+    planted at its name; now it is created O_EXCL | O_NOFOLLOW (a stale one unlinked)."""
+    from fusion_svc.status import StatusWriter, read_status
+
+    s = StatusWriter(tmp_path, "central")
+    victim = tmp_path / "victim.txt"
+    victim.write_text("keep me\n")
+    (s.dir / "central.json.tmp").symlink_to(victim)
+    assert s.update(100.0, state="track")
+    assert victim.read_text() == "keep me\n"
+    assert read_status(tmp_path)["central"]["state"] == "track"

@@ -24,7 +24,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from ..errors import SetpointRefused
-from ..status import read_status
+from ..status import read_status, write_atomic
 from .core import CentralCore, Tick
 
 __all__ = ["SavedState", "StateKeeper", "state_path", "save_state", "load_state"]
@@ -55,11 +55,7 @@ def state_path(fifo_dir: str | os.PathLike) -> Path:
 
 def save_state(path: Path, state: SavedState) -> None:
     """Write ``state`` atomically (``0600``). Raises OSError; the caller counts and logs."""
-    tmp = path.with_suffix(".json.tmp")
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_NOFOLLOW, 0o600)
-    with os.fdopen(fd, "w") as f:
-        json.dump(asdict(state), f)
-    os.replace(tmp, path)
+    write_atomic(path, json.dumps(asdict(state)), mode=0o600)
 
 
 def load_state(path: Path, *, now: float, max_age_s: float) -> tuple[SavedState | None, str]:
