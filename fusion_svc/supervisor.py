@@ -9,9 +9,12 @@ The loop reads like its policy (gunicorn's arbiter, with Supervisor's backoff)::
   never a bare fork of this interpreter.
 - A child counts as "up" once it has lived ``startsecs``; one that dies sooner has failed to
   start, and its restart delay grows (0.25 s, 0.5 s, 1 s … 8 s); after ``max_fails`` failed
-  starts in a row it is FATAL. A child that was up restarts at once.
+  starts in a row it is FATAL. A child that was up restarts at once, but one that dies
+  ``max_crashes`` times within ``crash_window_s`` (5 in 60 s), however long each life, is a
+  crash loop: FATAL too.
 - Liveness: every child rewrites its status file each second; one that has not for
-  ``hang_s`` (5 s) is hung, and is killed and restarted like a crashed one.
+  ``hang_s`` (5 s) is hung, and is killed and restarted like a crashed one; so is one that
+  has written no status file ``start_timeout_s`` (10 s) after it was started.
 - Exit code 0 means the child finished (a finite source ran out): it is not restarted.
 - Exit code 78 (:data:`~fusion_svc.errors.EXIT_CONFIG`) means "bad config": FATAL at once.
   A FATAL central or actuator stops the whole set; a FATAL tracker leaves the rest running.
@@ -25,6 +28,7 @@ Under systemd, the units restart processes and this supervisor is not used (neve
 from __future__ import annotations
 
 import argparse
+import contextlib
 import errno
 import logging
 import math
@@ -73,6 +77,7 @@ class _Child:
     restarts: int = 0
     last_exit: int | None = None
     log_file: TextIO | None = field(default=None, repr=False)
+    deaths: list[float] = field(default_factory=list)  # when it died, within the crash window
 
 
 def default_specs(
@@ -118,6 +123,10 @@ class Supervisor:
     max_fails : failed starts in a row before FATAL
     grace_s : SIGTERM → SIGKILL delay when stopping
     hang_s : a running child whose status file is older than this is killed (and restarted)
+    start_timeout_s : a child that has written no status file this long after its start is
+        killed (and restarted)
+    crash_window_s, max_crashes : a child that dies ``max_crashes`` times within
+        ``crash_window_s`` is FATAL (a crash loop)
     log_dir : each child's stderr/stdout goes to ``log_dir/NAME.log`` (None: inherited)
     on_tick : called once per loop turn with the supervisor (the demo's hook)
     status_line : print a live one-line status to stderr
@@ -136,6 +145,9 @@ class Supervisor:
         on_tick: Callable[[Supervisor], None] | None = None,
         status_line: bool = True,
         hang_s: float = 5.0,
+        start_timeout_s: float = 10.0,
+        crash_window_s: float = 60.0,
+        max_crashes: int = 5,
     ) -> None:
         self.children = {s.name: _Child(s) for s in specs}
         self.fifo_dir = Path(fifo_dir)
@@ -147,6 +159,9 @@ class Supervisor:
         self.on_tick = on_tick
         self.status_line = status_line
         self.hang_s = hang_s
+        self.start_timeout_s = start_timeout_s
+        self.crash_window_s = crash_window_s
+        self.max_crashes = max_crashes
         self._next_heartbeat_check = 0.0
         self._signals: list[int] = []
         self._stopping = False
@@ -221,7 +236,17 @@ class Supervisor:
         else:
             lived = now - c.started_at
             c.fails = c.fails + 1 if lived < self.startsecs else 0
-            if c.fails >= self.max_fails:
+            c.deaths = [t for t in c.deaths if now - t < self.crash_window_s] + [now]
+            if len(c.deaths) >= self.max_crashes:
+                c.state = "fatal"
+                log.error(
+                    "%s died %d times within %.0f s (%s): a crash loop; giving up",
+                    c.spec.name,
+                    len(c.deaths),
+                    self.crash_window_s,
+                    how,
+                )
+            elif c.fails >= self.max_fails:
                 c.state = "fatal"
                 log.error(
                     "%s died %d times in a row within %.0f s of starting (%s); giving up",
@@ -255,7 +280,20 @@ class Supervisor:
         files = read_status(self.fifo_dir)
         for c in self.children.values():
             st = files.get(c.spec.name)
-            if c.proc is None or c.state != "up" or st is None or st.get("pid") != c.proc.pid:
+            if c.proc is None or c.state not in ("starting", "up"):
+                continue
+            if st is None or st.get("pid") != c.proc.pid:  # no status of its own yet
+                if now - c.started_at > self.start_timeout_s:
+                    log.error(
+                        "%s (pid %d) wrote no status file within %.0f s of its start: killing it",
+                        c.spec.name,
+                        c.proc.pid,
+                        self.start_timeout_s,
+                    )
+                    with contextlib.suppress(ProcessLookupError):
+                        c.proc.kill()
+                continue
+            if c.state != "up":
                 continue
             age = now - float(st.get("t_mono", now))
             if age > self.hang_s:

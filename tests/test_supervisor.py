@@ -132,3 +132,57 @@ def test_status_fields_are_built_only_when_the_file_is_due(fifo_dir, monkeypatch
     assert sup.run() == 0
     assert 2 <= len(writes) <= 3 < len(turns)  # the first turn, maybe t + 1 s, the final one
     assert len(built) == len(writes)
+
+
+def test_a_child_that_crashes_after_starting_is_a_crash_loop_and_goes_fatal(fifo_dir, tmp_path):
+    """A child that lives past startsecs and then dies, again and again, reset its failure
+    count each time and restarted forever; now 5 deaths within the crash window are FATAL."""
+    other = tmp_path / "other"  # its own pipe directory: a second actuator beside the first
+    specs = [
+        ChildSpec("actuator", ("actuator", "--fifo-dir", str(fifo_dir)), essential=True),
+        ChildSpec("tracker.crashy", ("actuator", "--fifo-dir", str(other))),
+    ]
+    deaths = []
+
+    def tick(sup):
+        c = sup.children["tracker.crashy"]
+        if c.proc is not None and c.state == "up" and time.monotonic() - c.started_at > 0.4:
+            deaths.append(c.proc.pid)
+            os.kill(c.proc.pid, signal.SIGKILL)  # it "crashes" each time after starting
+
+    sup = Supervisor(
+        specs,
+        fifo_dir=fifo_dir,
+        duration_s=12.0,
+        startsecs=0.2,
+        on_tick=tick,
+        status_line=False,
+        crash_window_s=60.0,
+        max_crashes=5,
+    )
+    sup.run()
+    tab = sup.table()
+    assert tab["tracker.crashy"]["state"] == "fatal"
+    assert len(deaths) == 5
+    assert tab["actuator"]["state"] in ("up", "stopped")  # the rest of the set kept running
+
+
+def test_a_child_that_never_writes_its_status_is_killed(fifo_dir):
+    """A child hung before its first status file was never killed (the heartbeat check
+    looked only at children already up with a status file); now it is, after
+    start_timeout_s, and restarted."""
+    from fusion_svc.pipes import ensure_fifo
+
+    ensure_fifo(fifo_dir / "command")
+    # `tap` runs until stopped and writes no status file: a child stuck before its first one
+    specs = [ChildSpec("tracker.silent", ("tap", "command", "--fifo-dir", str(fifo_dir)))]
+    sup = Supervisor(
+        specs,
+        fifo_dir=fifo_dir,
+        duration_s=6.0,
+        startsecs=0.5,
+        status_line=False,
+        start_timeout_s=2.0,
+    )
+    sup.run()
+    assert sup.table()["tracker.silent"]["restarts"] >= 1
