@@ -39,6 +39,7 @@ import numpy as np
 from .errors import ConfigError
 
 __all__ = [
+    "travel_range_mm",
     "LinearModel",
     "DeadBandSaturation",
     "PUBLISHED",
@@ -171,6 +172,28 @@ PUBLISHED = LinearModel(
 )
 
 _Y_SCALE = {"m": 1.0, "mm": 1e-3}
+
+
+def travel_range_mm(
+    *, rest_mm: float, rest_flow_mA: float, dc_gain_mm_per_mA: float, travel_mm: float
+) -> tuple[float, float]:
+    """The bladder's travel ``(d₀ − travel, d₀)``, mm, as the plant model defines it.
+
+    The zero-flow depth ``d₀`` is the depth the head would settle at with no flow; the
+    operating point holds it at ``rest_mm`` with ``rest_flow_mA`` flowing, so with the model's
+    DC gain ``g`` (mm/mA; negative: inflating raises the head)::
+
+        d₀ = rest_mm − g · rest_flow_mA
+
+    Parameters
+    ----------
+    rest_mm : float, mm, the depth at the operating point
+    rest_flow_mA : float, mA, the flow-equivalent current that holds it there
+    dc_gain_mm_per_mA : float, mm/mA, the model's steady-state gain
+    travel_mm : float, mm (> 0), the bladder's travel below ``d₀``
+    """
+    d0 = rest_mm - dc_gain_mm_per_mA * rest_flow_mA
+    return d0 - travel_mm, d0
 
 
 def _matrix(data: dict, key: str, shape: tuple[int | None, int | None], path: Path) -> np.ndarray:

@@ -14,7 +14,7 @@ import math
 
 from ..config import SENSORS, Config
 from ..errors import ConfigError, SetpointRefused
-from ..model import PUBLISHED
+from ..model import PUBLISHED, travel_range_mm
 from .control.base import CONTROLLERS, Controller
 from .control.lqg import LQGController, load_controller_model
 from .control.lqi import LQIController
@@ -23,7 +23,6 @@ from .control.reference import (
     SetpointLimits,
     check_script,
     parse_ref_script,
-    travel_range_mm,
 )
 from .control.trajectory import Trajectory
 from .core import CentralCore

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..model import PUBLISHED, LinearModel
+from ..model import PUBLISHED, LinearModel, travel_range_mm
 
 __all__ = ["Valve", "PlantState", "BladderPlant"]
 
@@ -87,8 +87,11 @@ class BladderPlant:
         self.valve = valve
         self.rest_mm = rest_mm
         self.rest_current_mA = rest_current_mA
-        self.zero_flow_mm = rest_mm - 1000.0 * model.dc_gain_m_per_mA * valve.effective(
-            rest_current_mA
+        _, self.zero_flow_mm = travel_range_mm(
+            rest_mm=rest_mm,
+            rest_flow_mA=valve.effective(rest_current_mA),
+            dc_gain_mm_per_mA=1000.0 * model.dc_gain_m_per_mA,
+            travel_mm=travel_mm,
         )
         self.travel_mm = travel_mm
         self.leak_mA = float(leak_mA)

@@ -11,7 +11,7 @@ relative to the set-point in force; once one is accepted it replaces the script 
 
 Limits (:class:`SetpointLimits`). Every set-point ``s`` — the initial one, each script item's,
 each run-time one — must lie in the allowed range, by default the bladder's travel
-(:func:`travel_range_mm`)::
+(:func:`fusion_svc.model.travel_range_mm`)::
 
     s_min ≤ s ≤ s_max,        [s_min, s_max] = [d₀ − travel, d₀]
 
@@ -37,7 +37,6 @@ __all__ = [
     "RefScript",
     "parse_ref_script",
     "SetpointLimits",
-    "travel_range_mm",
     "check_script",
     "Reference",
 ]
@@ -83,28 +82,6 @@ def parse_ref_script(spec: str) -> RefScript:
         steps.append((t, off))
     steps.sort()
     return RefScript(tuple(steps))
-
-
-def travel_range_mm(
-    *, rest_mm: float, rest_flow_mA: float, dc_gain_mm_per_mA: float, travel_mm: float
-) -> tuple[float, float]:
-    """The bladder's travel ``(d₀ − travel, d₀)``, mm, as the plant model defines it.
-
-    The zero-flow depth ``d₀`` is the depth the head would settle at with no flow; the
-    operating point holds it at ``rest_mm`` with ``rest_flow_mA`` flowing, so with the model's
-    DC gain ``g`` (mm/mA; negative: inflating raises the head)::
-
-        d₀ = rest_mm − g · rest_flow_mA
-
-    Parameters
-    ----------
-    rest_mm : float, mm, the depth at the operating point
-    rest_flow_mA : float, mA, the flow-equivalent current that holds it there
-    dc_gain_mm_per_mA : float, mm/mA, the model's steady-state gain
-    travel_mm : float, mm (> 0), the bladder's travel below ``d₀``
-    """
-    d0 = rest_mm - dc_gain_mm_per_mA * rest_flow_mA
-    return d0 - travel_mm, d0
 
 
 @dataclass(frozen=True, slots=True)

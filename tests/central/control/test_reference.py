@@ -11,9 +11,9 @@ from fusion_svc.central.control.reference import (
     SetpointLimits,
     check_script,
     parse_ref_script,
-    travel_range_mm,
 )
 from fusion_svc.errors import ConfigError, SetpointRefused
+from fusion_svc.model import travel_range_mm
 
 
 def test_script_offsets_relative_to_the_first_fused_depth():
