@@ -178,12 +178,12 @@ def tradeoff(cfg: Config, seeds: list[int], quiet_minutes: float) -> dict[str, A
     for q in TRADEOFF_Q_Z:
         c = with_central(lqi_q_z_mm2s2=q)
         row: dict[str, Any] = {"q_z_mm2s2": q}
-        for name in TRADEOFF_Q_Z_CASES:
-            r = summarise(_case_runs(c, cases[name], "lqi", seeds))
+        runs = {
+            name: summarise(_case_runs(c, cases[name], "lqi", seeds)) for name in TRADEOFF_Q_Z_CASES
+        }
+        for name, r in runs.items():
             row |= {f"{name}.{k}": r[k] for k in ("settling_s", "overshoot_mm", "ss_offset_mm")}
-        row["step10.ss_rms_true_mm"] = summarise(_case_runs(c, cases["step10"], "lqi", seeds))[
-            "ss_rms_true_mm"
-        ]
+        row["step10.ss_rms_true_mm"] = runs["step10"]["ss_rms_true_mm"]  # the same runs
         q_z.append(row)
         log.info("bench control: trade-off q_z %g done", q)
     z = []
