@@ -28,7 +28,15 @@ class SimSet:
     frames[pipe] : list of (arrival time.monotonic(), frame dict), oldest first
     """
 
-    def __init__(self, fifo_dir: Path, log_dir: Path, *, duration_s: float, taps: tuple[str, ...]):
+    def __init__(
+        self,
+        fifo_dir: Path,
+        log_dir: Path,
+        *,
+        duration_s: float,
+        taps: tuple[str, ...],
+        config: Path | None = None,
+    ):
         self.fifo_dir = fifo_dir
         self.proc = subprocess.Popen(
             [
@@ -44,6 +52,7 @@ class SimSet:
                 str(duration_s),
                 "--log-dir",
                 str(log_dir),
+                *(["--config", str(config)] if config else []),
             ],
             stdin=subprocess.DEVNULL,
         )
