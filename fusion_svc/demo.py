@@ -89,10 +89,13 @@ class _ProcessSampler:
 
 def _dropped(statuses: dict[str, dict[str, Any]]) -> dict[str, int | None]:
     out: dict[str, int | None] = {}
+    # the writer of each pipe, and its status file's count of frames dropped on it
+    writers = {"command": ("central", "commands_dropped"), "beam": ("central", "beam_dropped")}
+    writers["actuator"] = ("actuator", "frames_dropped")
     for pipe in PIPES:
-        owner = "central" if pipe == "command" else "tracker." + pipe.split(".", 1)[1]
+        owner, key = writers.get(pipe, ("tracker." + pipe.split(".", 1)[-1], "dropped"))
         st = statuses.get(owner, {})
-        v = st.get("commands_dropped" if pipe == "command" else "dropped")
+        v = st.get(key)
         out[pipe] = int(v) if isinstance(v, (int, float)) else None
     return out
 

@@ -39,7 +39,7 @@ __all__ = ["PIPES", "Recorder", "add_arguments", "run"]
 log = logging.getLogger(__name__)
 
 #: the pipes of the set
-PIPES = tuple(f"track.{s}" for s in SENSORS) + ("command",)
+PIPES = tuple(f"track.{s}" for s in SENSORS) + ("command", "beam", "actuator")
 
 
 class Recorder:

@@ -1,5 +1,5 @@
-"""Frames on the pipes: the ``track``, ``command`` and ``setpoint`` frames of DESIGN.md, and their
-framing.
+"""Frames on the pipes: the ``track``, ``command``, ``setpoint``, ``beam`` and ``actuator`` frames
+of DESIGN.md, and their framing.
 
 This module is the only one that turns frames into bytes and bytes into frames.
 
@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import logging
 import math
+import re
 from dataclasses import dataclass, field
 from typing import Any, Iterator
 
@@ -34,6 +35,9 @@ __all__ = [
     "TrackFrame",
     "CommandFrame",
     "SetpointFrame",
+    "BeamFrame",
+    "ActuatorFrame",
+    "ACTUATOR_STATES",
     "Frame",
     "encode",
     "pack_map",
@@ -50,6 +54,8 @@ MAX_FRAME = 4096
 TRACK_STATES = ("warming_up", "tracking", "searching", "lost")
 DETECTORS = ("cpu", "opencl", "cuda")
 MODES = ("track", "hold", "vent")
+#: the actuator's states on the ``actuator`` pipe (DESIGN.md)
+ACTUATOR_STATES = ("track", "hold", "vent", "estop", "fault")
 
 # Plausibility bounds. A value outside them is a broken or hostile writer, not a measurement.
 _DEPTH_MM = (0.0, 10_000.0)
@@ -61,6 +67,11 @@ _VAR_MIN = 1e-6
 _CURRENT_MA = (-1000.0, 1000.0)
 _MOVE_MM = (-_DEPTH_MM[1], _DEPTH_MM[1])
 _TIME_S = (0.0, 1e12)
+#: a valve driver current as applied, mA (both >= 0)
+_DRIVER_MA = (0.0, 1000.0)
+#: a hold reason code on the beam pipe: a short identifier (``no_camera``, ``actuator``, …)
+_CODE = re.compile(r"[a-z][a-z0-9_]{0,31}")
+_REASON_MAX = 240
 
 
 @dataclass(frozen=True, slots=True)
@@ -155,7 +166,74 @@ class SetpointFrame:
             )
 
 
-Frame = TrackFrame | CommandFrame | SetpointFrame
+@dataclass(frozen=True, slots=True)
+class BeamFrame:
+    """The beam permit, central → the interlock (pipe ``beam``), one per control tick.
+
+    Fail-safe contract (DESIGN.md): a consumer that has no ``permit = True`` frame younger
+    than 100 ms (``now − t_send``) holds the beam.
+
+    Attributes
+    ----------
+    permit : bool, True: the beam may be on
+    reason : '' with a permit; else the hold reason code, a short identifier (``no_camera``,
+        ``disagree``, ``position``, ``settling``, ``startup``, ``actuator``, ``estop``,
+        ``fusion``, ``command``, ``stopping``)
+    detail : str, the reason in words for people ('' with a permit), at most 240 characters
+    """
+
+    src: str
+    seq: int
+    t_send: float
+    permit: bool
+    reason: str
+    detail: str = ""
+    type: str = field(default="beam", init=False)
+
+    def __post_init__(self) -> None:
+        if self.permit and self.reason:
+            raise FrameError(f"beam frame: reason expected '' with a permit, found {self.reason!r}")
+        if not self.permit and not _CODE.fullmatch(self.reason):
+            raise FrameError(
+                f"beam frame: reason expected a hold reason code ([a-z][a-z0-9_]*, at most 32) "
+                f"without a permit, found {self.reason!r}"
+            )
+
+
+@dataclass(frozen=True, slots=True)
+class ActuatorFrame:
+    """What the actuator applies, actuator → central (pipe ``actuator``), after each command
+    it handled and each change of its state.
+
+    Attributes
+    ----------
+    state : one of :data:`ACTUATOR_STATES` (``track``: applying central's commands)
+    inlet_mA, outlet_mA : float or None, mA, the driver currents the backend last
+        acknowledged as applied (None: unknown, e.g. the myRIO link is down)
+    reason : '' or why the actuator is not applying central's commands (fault, e-stop, …)
+    cmd_inlet_mA, cmd_outlet_mA : float or None, mA, the currents the actuator asked the
+        backend for (after its limits and slew limit); None when not sent (optional on the wire)
+    """
+
+    src: str
+    seq: int
+    t_send: float
+    state: str
+    inlet_mA: float | None
+    outlet_mA: float | None
+    reason: str = ""
+    cmd_inlet_mA: float | None = None
+    cmd_outlet_mA: float | None = None
+    type: str = field(default="actuator", init=False)
+
+    @property
+    def applying(self) -> bool:
+        """Whether the actuator says it applies central's commands: state ``track`` and the
+        applied currents known."""
+        return self.state == "track" and self.inlet_mA is not None and self.outlet_mA is not None
+
+
+Frame = TrackFrame | CommandFrame | SetpointFrame | BeamFrame | ActuatorFrame
 
 
 def to_json_dict(frame: Frame) -> dict[str, Any]:
@@ -189,6 +267,17 @@ def to_json_dict(frame: Frame) -> dict[str, Any]:
             "beam_hold": frame.beam_hold,
             "ref_mm": frame.ref_mm,
             "est_mm": frame.est_mm,
+        }
+    elif isinstance(frame, BeamFrame):
+        body = {"permit": frame.permit, "reason": frame.reason, "detail": frame.detail}
+    elif isinstance(frame, ActuatorFrame):
+        body = {
+            "state": frame.state,
+            "inlet_mA": frame.inlet_mA,
+            "outlet_mA": frame.outlet_mA,
+            "reason": frame.reason,
+            "cmd_inlet_mA": frame.cmd_inlet_mA,
+            "cmd_outlet_mA": frame.cmd_outlet_mA,
         }
     else:  # only the form given goes on the wire
         body = {"ref_mm": frame.ref_mm} if frame.by_mm is None else {"by_mm": frame.by_mm}
@@ -291,6 +380,31 @@ def _optional(m: dict, key: str, parse):
     return parse()
 
 
+def _bool(m: dict, key: str) -> bool:
+    v = _get(m, key)
+    if not isinstance(v, bool):
+        raise FrameError(f"{m.get('type')} frame: {key} expected a bool, found {v!r}")
+    return v
+
+
+def _words(m: dict, key: str, *, required: bool = True) -> str:
+    """A free-text reason: a string of at most ``_REASON_MAX`` characters ('' allowed)."""
+    v = _get(m, key) if required else m.get(key, "")
+    if not isinstance(v, str) or len(v) > _REASON_MAX:
+        raise FrameError(
+            f"{m.get('type')} frame: {key} expected a string of at most {_REASON_MAX} "
+            f"characters, found {v!r:.80}"
+        )
+    return v
+
+
+def _current(m: dict, key: str, *, required: bool = True) -> float | None:
+    """A driver current, mA in [0, 1000], or None (nil: unknown; absent too, if optional)."""
+    if not required and key not in m:
+        return None
+    return _optional(m, key, lambda: _num(m, key, *_DRIVER_MA))
+
+
 def _common(m: dict) -> dict[str, Any]:
     v = _get(m, "v")
     if v != SCHEMA_VERSION:
@@ -329,9 +443,7 @@ def from_map(m: Any) -> Frame:
             detector=_choice(m, "detector", DETECTORS),
         )
     if kind == "command":
-        beam_hold = _get(m, "beam_hold")
-        if not isinstance(beam_hold, bool):
-            raise FrameError(f"command frame: beam_hold expected a bool, found {beam_hold!r}")
+        beam_hold = _bool(m, "beam_hold")
         return CommandFrame(
             **_common(m),
             t_capture=_num(m, "t_capture", *_TIME_S),
@@ -351,7 +463,26 @@ def from_map(m: Any) -> Frame:
         if given == ["ref_mm"]:
             return SetpointFrame(**_common(m), ref_mm=_num(m, "ref_mm", *_DEPTH_MM))
         return SetpointFrame(**_common(m), by_mm=_num(m, "by_mm", *_MOVE_MM))
-    raise FrameError(f"frame: type expected 'track', 'command' or 'setpoint', found {kind!r}")
+    if kind == "beam":
+        return BeamFrame(
+            **_common(m),
+            permit=_bool(m, "permit"),
+            reason=_words(m, "reason"),
+            detail=_words(m, "detail", required=False),
+        )
+    if kind == "actuator":
+        return ActuatorFrame(
+            **_common(m),
+            state=_choice(m, "state", ACTUATOR_STATES),
+            inlet_mA=_current(m, "inlet_mA"),
+            outlet_mA=_current(m, "outlet_mA"),
+            reason=_words(m, "reason"),
+            cmd_inlet_mA=_current(m, "cmd_inlet_mA", required=False),
+            cmd_outlet_mA=_current(m, "cmd_outlet_mA", required=False),
+        )
+    raise FrameError(
+        f"frame: type expected 'track', 'command', 'setpoint', 'beam' or 'actuator', found {kind!r}"
+    )
 
 
 # ---------------------------------------------------------------- streaming decoder
