@@ -253,6 +253,8 @@ class CentralConfig:
         How fast the head moves is not this limit's business but the controller's (``lqi``:
         the trajectory's ``ref_rate_mm_s``, ``ref_accel_mm_s2``; 20 mm take ≈ 7 s at the
         defaults)
+    actuator_max_age_s : the beam is held (reason ``actuator``) unless the newest frame on the
+        ``actuator`` pipe is younger than this and says it applies the commands, s, 0.02..1
     """
 
     ts_s: float = 0.048
@@ -295,8 +297,15 @@ class CentralConfig:
     setpoint_min_mm: float = 0.0
     setpoint_max_mm: float = 0.0
     setpoint_max_step_mm: float = 20.0
+    actuator_max_age_s: float = 0.15
 
     def __post_init__(self) -> None:
+        _check(
+            0.02 <= self.actuator_max_age_s <= 1,
+            "central.actuator_max_age_s",
+            "0.02..1 s",
+            self.actuator_max_age_s,
+        )
         for k in (
             "fusion_q_quiet",
             "fusion_q_move",
@@ -416,6 +425,8 @@ class ActuatorConfig:
     max_inlet_mA, max_outlet_mA : current limits of the valve drivers, mA
     ts_s : the actuator's loop period, s (the sim plant is stepped at this period)
     myrio_host, myrio_port : the myRIO agent (backend ``myrio``)
+    estop_mode : what an e-stop does when its flag does not say (SIGUSR1 alone, an unreadable
+        flag): ``hold`` closes both valves, ``vent`` opens the outlet
     model : path of a ``model.toml`` with an identified input map (a Hammerstein model from
         ``sysid fit``): the actuator applies its inverse, so the controller sees a linear
         valve; empty (the default): commands go to the valves as they are
@@ -431,10 +442,17 @@ class ActuatorConfig:
     myrio_host: str = ""
     myrio_port: int = 5005
     model: str = ""
+    estop_mode: str = "hold"
 
     def __post_init__(self) -> None:
         _check(
             self.backend in ("sim", "myrio"), "actuator.backend", "'sim' or 'myrio'", self.backend
+        )
+        _check(
+            self.estop_mode in ("hold", "vent"),
+            "actuator.estop_mode",
+            "'hold' or 'vent'",
+            self.estop_mode,
         )
         _check(0.01 <= self.watchdog_s <= 1, "actuator.watchdog_s", "0.01..1 s", self.watchdog_s)
         _check(

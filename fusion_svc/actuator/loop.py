@@ -6,6 +6,22 @@ backend ticks on its own period (the sim plant's 0.048 s). No valid command for
 one of the times the loop waits for, so it closes on time even when nothing arrives and the
 backend ticks slowly. On stop the valves are left closed.
 
+What is **applied** is what the backend acknowledged (:attr:`ValveBackend.applied
+<fusion_svc.actuator.backend.ValveBackend.applied>`), reported apart from what was commanded,
+in the status file (``inlet_mA``/``outlet_mA`` applied, None when unknown;
+``cmd_inlet_mA``/``cmd_outlet_mA`` commanded) and on the ``actuator`` pipe to central, one
+frame after each command handled and each change of state. A backend fault (its ``fault``, an
+exception from it, or a backend that cannot say what it applies) → state ``fault``: valves
+driven to safe, retried with backoff (:class:`~fusion_svc.actuator.fault.FaultEpisode`), no
+command applied until the backend is back; central holds the beam meanwhile.
+
+E-stop: the flag ``<fifo-dir>/estop`` (:mod:`fusion_svc.estop`) is looked for (one ``lstat``)
+on every loop iteration; SIGUSR1 wakes the loop at once (``signal.set_wakeup_fd``) and, with no
+flag there yet, makes the actuator write one (``actuator.estop_mode``), so that the e-stop
+lasts until a person clears it. While the flag exists: state ``estop``, valves closed
+(``hold``) or the outlet open (``vent``, the flag's mode), whatever the commands say. Only
+``fusion-svc estop --clear`` ends it; the actuator never removes the flag.
+
 Valid means fresh: a command sent more than ``actuator.max_command_age_s`` ago (one left in
 the pipe while the actuator was down) is refused and counted (``commands_stale``), and so is
 one stamped more than :data:`FUTURE_SKEW_S` ahead of the actuator's clock
@@ -35,15 +51,19 @@ import numpy as np
 from ..cliargs import add_common
 from ..config import Config, load_config
 from ..errors import ConfigError
+from ..estop import flag_present, read_flag, write_flag
 from ..model import load_model
-from ..pipes import FifoReader, ensure_dir, pipe_path
+from ..pipes import FifoReader, FifoWriter, ensure_dir, pipe_path
 from ..proc import Lifecycle
 from ..status import StatusWriter
-from ..wire import CommandFrame
-from .valves import CLOSED, ValveLimits, map_command, slew_limit
+from ..wire import ActuatorFrame, CommandFrame
+from .backend import ValveBackend, backend_report
+from .fault import FaultEpisode
+from .usr1 import Usr1Wakeup
+from .valves import CLOSED, ValveCurrents, ValveLimits, map_command, slew_limit
 from .watchdog import Watchdog
 
-__all__ = ["add_arguments", "run", "make_backend", "FUTURE_SKEW_S"]
+__all__ = ["add_arguments", "run", "make_backend", "FUTURE_SKEW_S", "NAME", "wire_state"]
 
 log = logging.getLogger(__name__)
 
@@ -52,6 +72,8 @@ FUTURE_SKEW_S = 0.05
 host: only scheduling jitter between the stamp and the read); beyond it it is refused."""
 
 _REFUSAL_LOG_EVERY_S = 1.0
+#: process name (status file, frame ``src``)
+NAME = "actuator"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -78,7 +100,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
 
 
-def make_backend(name: str, cfg: Config, fifo_dir: str | os.PathLike, *, t0: float):
+def make_backend(name: str, cfg: Config, fifo_dir: str | os.PathLike, *, t0: float) -> ValveBackend:
     """The backend called ``name``: ``sim`` (plant + world state) or ``myrio``.
 
     ``t0`` is the start time, monotonic seconds. The sim plant steps at its model's period,
@@ -96,7 +118,17 @@ def make_backend(name: str, cfg: Config, fifo_dir: str | os.PathLike, *, t0: flo
         return backend
     from .myrio import MyRioClient
 
-    return MyRioClient(cfg.actuator.myrio_host, cfg.actuator.myrio_port)
+    return MyRioClient(cfg.actuator.myrio_host, cfg.actuator.myrio_port)  # type: ignore[return-value]
+
+
+def wire_state(state: str) -> tuple[str, str]:
+    """The ``actuator`` frame's state and reason for a loop state: the loop's own states
+    (``waiting``, ``watchdog``, ``stopped``) are ``hold`` on the wire, with the reason."""
+    return {
+        "waiting": ("hold", "waiting for the first valid command"),
+        "watchdog": ("hold", "watchdog: no valid command in time, valves closed"),
+        "stopped": ("hold", "actuator stopping"),
+    }.get(state, (state, ""))
 
 
 def valve_inverse(path: str) -> Callable[[float], float] | None:
@@ -153,8 +185,9 @@ def run(args: argparse.Namespace) -> int:
     group = cfg.pipes.group or None
     fifo = ensure_dir(args.fifo_dir, group=group)
     reader = FifoReader(pipe_path(fifo, "command"), group=group)
+    out = FifoWriter(pipe_path(fifo, "actuator"), group=group)
     life = Lifecycle()
-    status = StatusWriter(fifo, "actuator")
+    status = StatusWriter(fifo, NAME)
     limits = ValveLimits(cfg.actuator.max_inlet_mA, cfg.actuator.max_outlet_mA)
     linearise = valve_inverse(args.model or cfg.actuator.model)
     watchdog = Watchdog(cfg.actuator.watchdog_s)
@@ -168,20 +201,36 @@ def run(args: argparse.Namespace) -> int:
     max_age = cfg.actuator.max_command_age_s
     slew = cfg.actuator.max_slew_mA_s or math.inf  # 0: off
     ts = cfg.actuator.ts_s
-    target = applied = CLOSED  # what the command asks; what the valves have (slew-limited)
-    t_applied = t_start  # when `applied` was last set
+    target = sent = CLOSED  # what the command asks; what the backend was told (slew-limited)
+    acked: ValveCurrents | None = CLOSED  # what the backend acknowledged (None: unknown)
+    t_sent = t_start  # when `sent` was last set
     last: CommandFrame | None = None  # the newest command applied
-    n_applied = 0
+    n_applied = n_held = 0
     refusals = _Refusals()
+    fault = FaultEpisode()
+    estop: str | None = None  # the e-stop's mode while one is in force
+    estop_latched = False  # SIGUSR1 with no flag written (the flag could not be written)
+    estops = 0
+    drive_error: str | None = None  # what the last failed call on the backend raised
     state = "waiting"
+    last_wire: tuple = ()
+    usr1 = Usr1Wakeup()
 
-    def counters(state: str, valves) -> dict:
+    def counters(state: str) -> dict:
         return dict(
             state=state,
             backend=backend.name,
-            inlet_mA=valves.inlet_mA,
-            outlet_mA=valves.outlet_mA,
+            inlet_mA=None if acked is None else acked.inlet_mA,  # applied, as acknowledged
+            outlet_mA=None if acked is None else acked.outlet_mA,
+            cmd_inlet_mA=sent.inlet_mA,
+            cmd_outlet_mA=sent.outlet_mA,
+            fault=fault.reason,
+            fault_episodes=fault.episodes,
+            fault_retries=fault.retries,
+            estop=estop,
+            estops=estops,
             commands_applied=n_applied,
+            commands_held=n_held,
             commands_stale=refusals.counts["stale"],
             commands_future=refusals.counts["future"],
             commands_out_of_order=refusals.counts["out_of_order"],
@@ -189,6 +238,8 @@ def run(args: argparse.Namespace) -> int:
             garbage_bytes=reader.decoder.garbage_bytes,
             seq_gaps=reader.seq_gaps,
             watchdog_trips=watchdog.trips,
+            frames_sent=out.sent,
+            frames_dropped=out.dropped,
             latency_ms={
                 "p50": _percentile_ms(latency, 50),
                 "p99": _percentile_ms(latency, 99),
@@ -196,17 +247,34 @@ def run(args: argparse.Namespace) -> int:
             },
         )
 
-    def set_valves(now: float, *, force: bool) -> None:
-        """Move ``applied`` toward ``target`` (slew-limited); to the backend when it changed or
-        ``force`` (each command is passed on: the myRIO agent's own watchdog wants them)."""
-        nonlocal applied, t_applied
-        # the rise since `applied` was set is bounded by the rate over that time (at most one
-        # period's worth: a valve left at rest for long does not bank a jump)
-        rise = math.inf if math.isinf(slew) else slew * min(now - t_applied, ts)
-        valves = slew_limit(target, applied, rise)
-        if force or valves != applied:
-            applied, t_applied = valves, now
+    def health() -> tuple[ValveCurrents | None, str | None]:
+        """What the backend applies and its fault; a failed call on it stays a fault (applied
+        unknown) until a call succeeds."""
+        if drive_error is not None:
+            return None, drive_error
+        return backend_report(backend)
+
+    def drive(valves: ValveCurrents, now: float) -> None:
+        """Tell the backend; whatever it raises is a fault, never the end of the loop."""
+        nonlocal sent, t_sent, acked, drive_error
+        sent, t_sent = valves, now
+        try:
             backend.set_valves(valves, now)
+            drive_error = None
+        except Exception as exc:  # a backend failure must close, not crash, the loop
+            drive_error = f"backend {backend.name}: {type(exc).__name__}: {exc}"[:200]
+        acked, why = health()
+        fault.report(why, now)
+
+    def set_valves(now: float, *, force: bool) -> None:
+        """Move ``sent`` toward ``target`` (slew-limited); to the backend when it changed or
+        ``force`` (each command is passed on: the myRIO agent's own watchdog wants them)."""
+        # the rise since `sent` was set is bounded by the rate over that time (at most one
+        # period's worth: a valve left at rest for long does not bank a jump)
+        rise = math.inf if math.isinf(slew) else slew * min(now - t_sent, ts)
+        valves = slew_limit(target, sent, rise)
+        if force or valves != sent:
+            drive(valves, now)
 
     def fresh(cmds: list[CommandFrame], now: float) -> CommandFrame | None:
         """The newest command fit to apply, or None; every refusal is counted."""
@@ -225,43 +293,128 @@ def run(args: argparse.Namespace) -> int:
                 return None
         return best
 
+    def check_estop(now: float, signalled: bool) -> None:
+        """The e-stop: on while the flag exists (or SIGUSR1 latched it); only a person
+        removing the flag ends it."""
+        nonlocal estop, estop_latched, estops
+        present = flag_present(fifo)
+        if signalled and not present:
+            try:
+                write_flag(
+                    fifo, cfg.actuator.estop_mode, by=f"actuator SIGUSR1 (pid {os.getpid()})"
+                )
+                present = True
+            except OSError as exc:  # it holds anyway, until the actuator is restarted
+                estop_latched = True
+                log.error("e-stop by SIGUSR1: cannot write the flag (%s): held until restart", exc)
+        if present or estop_latched:
+            if estop is None:
+                flag = read_flag(fifo, default_mode=cfg.actuator.estop_mode)
+                estop = cfg.actuator.estop_mode if flag is None else flag.mode
+                estops += 1
+                log.error(
+                    "E-STOP (%s) by %s: valves %s until `fusion-svc estop --clear`%s",
+                    estop,
+                    "SIGUSR1" if flag is None else flag.by,
+                    "closed" if estop == "hold" else "venting",
+                    f" (flag: {flag.problem})" if flag is not None and flag.problem else "",
+                )
+        elif estop is not None:
+            log.warning("e-stop cleared: commands are applied again")
+            estop = None
+
+    def report(now: float, *, force: bool) -> None:
+        """One ``actuator`` frame: after each command handled (``force``) or a change."""
+        nonlocal last_wire
+        st, why = wire_state(state)
+        if state == "fault":
+            why = fault.reason or "backend fault"
+        elif state == "estop":
+            why = f"e-stop ({estop}) until `fusion-svc estop --clear`"
+        key = (st, why, acked, sent)
+        if not force and key == last_wire:
+            return
+        last_wire = key
+        out.send(
+            ActuatorFrame(
+                src=NAME,
+                seq=out.next_seq,
+                t_send=time.monotonic(),
+                state=st,
+                inlet_mA=None if acked is None else acked.inlet_mA,
+                outlet_mA=None if acked is None else acked.outlet_mA,
+                reason=why[:240],
+                cmd_inlet_mA=sent.inlet_mA,
+                cmd_outlet_mA=sent.outlet_mA,
+            )
+        )
+
     try:
         now = t_start
         while not life.should_stop() and now < end:
-            wake = min(backend.next_tick, status.next_due, end)
+            wake = min(backend.next_tick, status.next_due, end, fault.retry_at)
             if watchdog.deadline is not None:
                 wake = min(wake, watchdog.deadline)
-            if applied != target:  # ramping: step at least once a period
+            if sent != target:  # ramping: step at least once a period
                 wake = min(wake, now + ts)
-            select.select([reader], [], [], max(0.0, wake - now))
+            select.select([reader, usr1], [], [], max(0.0, wake - now))
             now = time.monotonic()
+            check_estop(now, usr1.take())
             cmd = fresh([f for f in reader.read() if isinstance(f, CommandFrame)], now)
             force = cmd is not None
             if cmd is not None:
                 watchdog.feed(now)
-                if cmd.mode == "track":  # the controller has taken over
-                    backend.start(now)
-                target = map_command(cmd.u_mA, cmd.mode, limits, linearise=linearise)
-                if cmd.mode == "track":  # capture → applied; a hold has no camera frame
-                    latency.append(now - cmd.t_capture)
-                n_applied += 1
                 last = cmd
-                state = cmd.mode
-            if watchdog.expired(now) and last is not None and state != "watchdog":
-                log.warning(
-                    "no valid command for %.0f ms: valves closed (hold)",
-                    cfg.actuator.watchdog_s * 1000,
-                )
+                if estop is None and not fault.active:
+                    if cmd.mode == "track":  # the controller has taken over
+                        backend.start(now)
+                        latency.append(now - cmd.t_capture)  # capture → applied
+                    target = map_command(cmd.u_mA, cmd.mode, limits, linearise=linearise)
+                    n_applied += 1
+                    state = cmd.mode
+                else:
+                    n_held += 1
+            if watchdog.expired(now) and last is not None and state not in ("watchdog", "fault"):
+                if estop is None:
+                    log.warning(
+                        "no valid command for %.0f ms: valves closed (hold)",
+                        cfg.actuator.watchdog_s * 1000,
+                    )
+                    target, state, force = CLOSED, "watchdog", True
+            if estop is not None:
+                target = map_command(0.0, estop, limits)
+                force = force or state != "estop"
+                state = "estop"
+            elif fault.active:  # to safe now, then only at the retry times (backoff)
                 target = CLOSED
-                state = "watchdog"
-                force = True
+                force = state != "fault" or fault.due(now)
+                state = "fault"
+            elif state == "estop":  # cleared: closed until the next command
+                target, state, force = CLOSED, "hold", True
             set_valves(now, force=force)
-            backend.tick(now)
+            try:
+                backend.tick(now)
+            except Exception as exc:  # as for set_valves: a fault, not the end of the loop
+                drive_error = f"backend {backend.name}: {type(exc).__name__}: {exc}"[:200]
+            acked, why = health()
+            if fault.report(why, now) and estop is None and state != "fault":
+                target, state = CLOSED, "fault"  # found now: to safe at once
+                drive(CLOSED, now)
+            elif not fault.active and state == "fault":  # back: closed until the next command
+                target, state = CLOSED, "hold"
+            report(now, force=cmd is not None)
             if status.due(now):  # the percentiles cost: only for a file that will be written
-                status.update(now, **counters(state, applied))
+                status.update(now, **counters(state))
     finally:
-        backend.close()
-        status.update(time.monotonic(), force=True, **counters("stopped", CLOSED))
-        reader.close()
-        log.info("actuator stopped: valves closed")
+        usr1.close()
+        try:
+            backend.close()
+        finally:
+            acked, sent = backend_report(backend)[0], CLOSED
+            state = "stopped"
+            report(time.monotonic(), force=True)
+            status.update(time.monotonic(), force=True, **counters("stopped"))
+            reader.close()
+            out.close()
+            log.info("actuator stopped: valves closed")
     return 0

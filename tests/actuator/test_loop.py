@@ -113,7 +113,10 @@ class _Backend:
         pass
 
     def set_valves(self, valves, now):
-        pass
+        self.applied = valves
+
+    applied = None
+    fault = None
 
     def close(self):
         pass

@@ -69,6 +69,10 @@ class _World:
 
             def set_valves(self, valves, now):
                 world.sets.append((now, valves))
+                self.applied = valves
+
+            applied = CLOSED
+            fault = None
 
             def close(self):
                 pass
