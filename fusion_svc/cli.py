@@ -60,6 +60,11 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "fusion_svc.setpoint_cmd",
         "ask central for a new set-point (absolute MM, or --by ±MM), through the setpoint pipe",
     ),
+    "estop": ("fusion_svc.estop_cmd", "e-stop: hold (or --vent) the valves until --clear"),
+    "beam": (
+        "fusion_svc.beam_cmd",
+        "the reference interlock: follow the beam permit, exit 1 when it is lost",
+    ),
 }
 
 

@@ -28,11 +28,11 @@ from .control.trajectory import Trajectory
 from .core import CentralCore
 from .fusion import ImmParams, make_fuser
 from .gate.cusum import CusumDisagreement
-from .gate.health import SafetyMonitor
+from .gate.health import ActuatorHealth, SafetyMonitor
 from .gate.position import PositionGate
 from .gate.window import WindowDisagreement
 
-__all__ = ["build_core"]
+__all__ = ["build_core", "build_actuator_health"]
 
 
 def build_core(
@@ -117,6 +117,11 @@ def build_core(
             )
         ),
     )
+
+
+def build_actuator_health(cfg: Config) -> ActuatorHealth:
+    """The actuator's health for the beam permit (``central.actuator_max_age_s``)."""
+    return ActuatorHealth(max_age_s=cfg.central.actuator_max_age_s)
 
 
 def _setpoint_limits(cfg: Config) -> SetpointLimits:

@@ -36,7 +36,7 @@ from .gate.camera_gate import CameraGate
 from .gate.health import HOLD_U_MA, SafetyDecision, SafetyMonitor
 from .gate.position import PositionGate
 
-__all__ = ["Tick", "CentralCore"]
+__all__ = ["Tick", "CentralCore", "HOLD_CODES"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -54,6 +54,8 @@ class Tick:
     decision : the safety decision (None for the final hold sent on stop)
     track_mm : float or None, mm, the reference the controller tracked: the trajectory
         toward ``ref_mm`` (``ref_mm`` itself without a trajectory; None on hold)
+    code : '' when the beam is not held, else the hold reason's code for the ``beam`` pipe
+        (:data:`HOLD_CODES`)
     """
 
     t: float
@@ -67,6 +69,15 @@ class Tick:
     estimate: FusedEstimate | None
     decision: SafetyDecision | None
     track_mm: float | None = None
+    code: str = ""
+
+
+#: the hold reason codes a tick gives (the ``beam`` frame's ``reason``), and when:
+#: ``no_camera`` no healthy (or no trusted) camera; ``disagree`` the cameras disagree or are
+#: not compared yet; ``fusion`` no plausible fused estimate; ``command`` the controller's
+#: command is not finite; ``startup`` / ``settling`` / ``position`` the position gate
+#: (:mod:`.gate.position`). The loop adds ``estop``, ``actuator`` and ``stopping``.
+HOLD_CODES = ("no_camera", "disagree", "fusion", "command", "startup", "settling", "position")
 
 
 class CentralCore:
@@ -164,6 +175,7 @@ class CentralCore:
         """Run one control period at time ``t`` (s)."""
         decision = self.safety.assess(t)
         est = None
+        code = "no_camera"  # the code of the hold, if the beam ends up held
         if decision.mode == "track":
             dis, trusted = self._gate(t, decision.healthy)
             if not trusted:
@@ -179,9 +191,11 @@ class CentralCore:
                 reason = self._beam_reason(dis)
                 if reason:
                     decision = self.safety.assess(t, disagreement=reason)
+                    code = "disagree"
                 est, why = self._estimate(t, trusted)
                 if est is None:
                     decision = SafetyDecision("hold", True, (), why, decision.sensors)
+                    code = "fusion"
         else:
             self._gate(t, ())  # no camera: the test starts afresh
         dt = 0.0 if self._t_last is None else max(0.0, t - self._t_last)
@@ -202,6 +216,7 @@ class CentralCore:
                         f"the controller's command is not finite ({out.u_mA!r})",
                         decision.sensors,
                     ),
+                    "command",
                 )
             self.control_state = out.state
             beam_hold, reason = decision.beam_hold, decision.reason
@@ -209,6 +224,8 @@ class CentralCore:
                 held = self.position.update(
                     t, d_mm, math.sqrt(max(0.0, float(est.P[0, 0]))), setpoint, moving=moving
                 )
+                if held and not beam_hold:
+                    code = self.position.held
                 beam_hold, reason = beam_hold or bool(held), reason or held
             return Tick(
                 t,
@@ -222,15 +239,37 @@ class CentralCore:
                 est,
                 decision,
                 ref,
+                code if beam_hold else "",
             )
-        return self._hold(t, decision)
+        return self._hold(t, decision, code)
 
-    def _hold(self, t: float, decision: SafetyDecision) -> Tick:
+    def hold_for(self, t: float, code: str, reason: str) -> Tick:
+        """A tick at ``t`` (s) that holds the valves and the beam for a reason from outside
+        the core (the e-stop): the controller holds too (no wind-up while the valves are shut),
+        and the cameras keep being watched (their frames are still added). The position gate
+        starts afresh: after it the beam waits until the head has settled in tolerance."""
+        if self.position is not None:
+            self.position.reset()
+        decision = self.safety.assess(t)
+        return self._hold(t, SafetyDecision("hold", True, (), reason, decision.sensors), code)
+
+    def _hold(self, t: float, decision: SafetyDecision, code: str) -> Tick:
         """The tick with the valves closed (mode ``hold``) for ``decision``'s reason."""
         self.control_state = self.controller.hold(self.control_state)
         ref = self.reference.at(t, self.last_est_mm) if self.reference.t0 is not None else 0.0
         return Tick(
-            t, "hold", True, decision.reason, HOLD_U_MA, ref, self.last_est_mm, t, None, decision
+            t,
+            "hold",
+            True,
+            decision.reason,
+            HOLD_U_MA,
+            ref,
+            self.last_est_mm,
+            t,
+            None,
+            decision,
+            None,
+            code,
         )
 
     #: how far the fused depth may lie outside the fused cameras' own depths, mm, beyond

@@ -8,9 +8,16 @@ The loop is thin; the per-tick logic is :class:`~fusion_svc.central.core.Central
         (outside the travel, too big a step, stale) — logged and counted, never clipped
     at each tick of a fixed Ts timer (monotonic deadlines t0 + k·Ts: no drift; a tick found
     already past is an overrun, counted, and the missed deadlines are skipped)
+      → drain the ``actuator`` pipe (what the actuator applies) into ActuatorHealth
+      → the e-stop flag (one lstat): while it exists, a hold tick (CentralCore.hold_for)
       → CentralCore.tick(now) → one command frame on ``command``
+      → the beam permit (gate.health.beam_permit: e-stop, actuator, the tick's hold) → one
+        ``beam`` frame on ``beam``, every tick (the interlock's fail-safe rule needs them)
     once a second → the status file ``status/central.json``
-    on stop (signal, parent gone, --duration) → one final ``hold`` command
+    on stop (signal, parent gone, --duration) → one final ``hold`` command and a final
+      ``beam`` frame without a permit (reason ``stopping``)
+
+Central reads the e-stop flag and never removes it (only ``fusion-svc estop --clear`` does).
 
 Bad frames never stop the loop: the decoder rejects and counts them.
 """
@@ -32,11 +39,12 @@ from ..pipes import FifoReader, FifoWriter, ensure_dir, pipe_path
 from ..proc import Lifecycle
 from ..status import StatusWriter
 from ..wire import CommandFrame, SetpointFrame, TrackFrame
-from .build import build_core
+from .build import build_actuator_health, build_core
 from .control.base import CONTROLLERS
 from .core import CentralCore, Tick
 from .fusion import METHODS
-from .gate.health import frame_time_problem
+from .gate.health import Permit, frame_time_problem
+from .interlock import ACTUATOR_PIPE, Interlock
 from .state_file import StateKeeper
 
 __all__ = ["add_arguments", "run", "build_core", "NAME"]
@@ -117,6 +125,8 @@ class _Loop:
             s: FifoReader(pipe_path(fifo_dir, f"track.{s}"), group=group) for s in SENSORS
         }
         self.writer = FifoWriter(pipe_path(fifo_dir, "command"), group=group)
+        self.interlock = Interlock(fifo_dir, build_actuator_health(cfg), src=NAME, group=group)
+        self.delivered = False  # whether the latest command reached the command pipe
         self.setpoint_reader = FifoReader(pipe_path(fifo_dir, SETPOINT_PIPE), group=group)
         self.setpoints_accepted = 0
         self.setpoints_refused = 0
@@ -203,7 +213,9 @@ class _Loop:
                 f"{self.core.reference.script_refusal}",
             )
 
-    def send(self, tick: Tick) -> None:
+    def send(self, tick: Tick, *, beam_hold: bool) -> None:
+        """The command frame of ``tick`` (``beam_hold``: the permit's, which also counts the
+        e-stop and the actuator); notes whether it reached the pipe."""
         frame = CommandFrame(
             src=NAME,
             seq=self.writer.next_seq,
@@ -211,11 +223,11 @@ class _Loop:
             t_capture=tick.t_capture,
             u_mA=tick.u_mA,
             mode=tick.mode,
-            beam_hold=tick.beam_hold,
+            beam_hold=beam_hold,
             ref_mm=tick.ref_mm,
             est_mm=tick.est_mm,
         )
-        self.writer.send(frame)
+        self.delivered = self.writer.send(frame)
         # log when the situation changes, not when its numbers do ("silent for 1.20 s" → 1.25)
         key = (tick.mode, tick.beam_hold, _NUMBER.sub("#", tick.reason))
         if key != self._last_reason:
@@ -236,6 +248,7 @@ class _Loop:
             healthy=[] if t is None or t.decision is None else list(t.decision.healthy),
             beam_hold=None if t is None else t.beam_hold,
             reason="" if t is None else t.reason,
+            **self.interlock.status_fields(now),
             fused=None if t is None else CentralCore.fused_summary(t.estimate),
             u_mA=None if t is None else t.u_mA,
             ref_mm=None if t is None else t.ref_mm,
@@ -267,13 +280,14 @@ class _Loop:
         )
 
     def _all_readers(self) -> tuple[FifoReader, ...]:
-        return (*self.readers.values(), self.setpoint_reader)
+        return (*self.readers.values(), self.setpoint_reader, self.interlock.reader)
 
     def run(self, life: Lifecycle, duration: float | None) -> int:
         t0 = time.monotonic()
         end = math.inf if duration is None else t0 + duration
         fds = {r.fileno(): s for s, r in self.readers.items()}
         fds[self.setpoint_reader.fileno()] = SETPOINT_PIPE
+        fds[self.interlock.reader.fileno()] = ACTUATOR_PIPE
         self.state.resume(self.core, t0)
         try:
             self._loop(life, t0, end, fds)
@@ -293,13 +307,21 @@ class _Loop:
                 for fd in readable:
                     if fds[fd] == SETPOINT_PIPE:
                         self.drain_setpoints(time.monotonic())
+                    elif fds[fd] == ACTUATOR_PIPE:
+                        self.interlock.drain_actuator(time.monotonic())
                     else:
                         self.drain(fds[fd], time.monotonic())
                 continue
             for s in SENSORS:
                 self.drain(s, now)
-            tick = self.core.tick(now)
-            self.send(tick)
+            lock = self.interlock
+            lock.drain_actuator(now)
+            estop = lock.check_estop()
+            tick = self.core.hold_for(now, "estop", estop) if estop else self.core.tick(now)
+            self.send(
+                tick, beam_hold=not lock.permit_for(tick, now, delivered=self.delivered).permit
+            )
+            lock.send_beam(lock.permit_for(tick, now, delivered=self.delivered))  # this delivery
             self.last = tick
             self.state.save(now, tick)
             self.ticks += 1
@@ -322,8 +344,11 @@ class _Loop:
             now,
             None,
             None,
+            None,
+            "stopping",
         )
-        self.send(hold)
+        self.send(hold, beam_hold=True)
+        self.interlock.send_beam(Permit(False, "stopping", "central stopping"))
         self.state.forget()  # a deliberate stop: the next central starts afresh
         self.write_status(now, force=True, state="stopped")
         log.info(
@@ -334,6 +359,7 @@ class _Loop:
             self.writer.dropped,
         )
         self.writer.close()
+        self.interlock.writer.close()
         for r in self._all_readers():
             r.close()
 

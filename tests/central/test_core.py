@@ -247,3 +247,27 @@ def test_an_implausible_fused_estimate_holds_instead_of_commanding(track):
     t = c.tick(10.0)
     assert (t.mode, t.beam_hold, t.u_mA) == ("hold", True, 0.0)
     assert "implausible" in t.reason or "fusion failed" in t.reason
+
+
+def test_each_hold_carries_its_code_for_the_beam_pipe(track):
+    """The beam frame's reason comes from the tick: no camera, disagreement, the position
+    gate's startup, the e-stop's hold_for; a tick that does not hold the beam has none."""
+    from fusion_svc.central.core import HOLD_CODES
+    from fusion_svc.central.gate.position import PositionGate
+
+    c = _core()
+    t = c.tick(10.0)
+    assert (t.beam_hold, t.code) == (True, "no_camera")
+    c.add(track("xbox360", 9.98, (700.0, 0.0)))
+    c.add(track("kinect_v2", 9.99, (700.0, 0.0)))
+    t = c.tick(10.0)
+    assert (t.beam_hold, t.code) == (False, "")
+    c.position = PositionGate(tolerance_mm=1.0, z=2.0, settle_s=1.0)
+    c.add(track("xbox360", 10.03, (700.0, 0.0), seq=1))
+    c.add(track("kinect_v2", 10.04, (700.0, 0.0), seq=1))
+    t = c.tick(10.05)
+    assert (t.beam_hold, t.code) == (True, "startup")
+    e = c.hold_for(10.1, "estop", "e-stop (hold) by someone")
+    assert (e.mode, e.beam_hold, e.u_mA, e.code) == ("hold", True, 0.0, "estop")
+    assert e.reason == "e-stop (hold) by someone"
+    assert {"no_camera", "startup"} <= set(HOLD_CODES)

@@ -13,7 +13,7 @@ import pytest
 
 from fusion_svc.pipes import FifoReader, FifoWriter
 from fusion_svc.status import read_status
-from fusion_svc.wire import CommandFrame, TrackFrame
+from fusion_svc.wire import ActuatorFrame, BeamFrame, CommandFrame, TrackFrame
 
 DURATION_S = 3.0
 FEED_S = 1.5  # after the first command
@@ -73,11 +73,26 @@ def _frame(w: FifoWriter, sensor: str, now: float, d: float) -> TrackFrame:
     )
 
 
+def _applied(w: FifoWriter, u: float) -> ActuatorFrame:
+    """What an actuator applying ``u`` (mA) says on its pipe."""
+    return ActuatorFrame(
+        src="actuator",
+        seq=w.next_seq,
+        t_send=time.monotonic(),
+        state="track",
+        inlet_mA=max(u, 0.0),
+        outlet_mA=max(-u, 0.0),
+    )
+
+
 def test_central_commands_at_ts_tracks_then_holds(tmp_path, central):
     cmd = FifoReader(tmp_path / "command")
+    beam = FifoReader(tmp_path / "beam")
+    act = FifoWriter(tmp_path / "actuator", tap=False)  # an actuator answering each command
     writers = {s: FifoWriter(tmp_path / f"track.{s}", tap=False) for s in ("xbox360", "kinect_v2")}
     proc = central()
     got: list[tuple[float, CommandFrame]] = []
+    permits: list[BeamFrame] = []
     t_first = None
     deadline = time.monotonic() + 20.0
     next_feed = 0.0
@@ -91,13 +106,18 @@ def test_central_commands_at_ts_tracks_then_holds(tmp_path, central):
                 next_feed = now + 1 / 30
             for f in cmd.read():
                 got.append((now, f))
+                act.send(_applied(act, f.u_mA))
                 if t_first is None and f.mode == "track":
                     t_first = now
+            permits += beam.read()
             time.sleep(0.005)
         got += [(time.monotonic(), f) for f in cmd.read()]
+        permits += beam.read()
         assert proc.wait(timeout=10) == 0, proc.stderr.read().decode()[-2000:]
     finally:
         cmd.close()
+        beam.close()
+        act.close()
         for w in writers.values():
             w.close()
     frames = [f for _, f in got]
@@ -111,6 +131,14 @@ def test_central_commands_at_ts_tracks_then_holds(tmp_path, central):
     assert fed and all(f.mode == "track" for f in fed)
     # the beam is held at the start until the head has stayed in tolerance for settle_s (1 s)
     assert fed[0].beam_hold and not fed[-1].beam_hold
+    # one beam frame per command, the same verdict; startup first, then the permit
+    assert [p.seq for p in permits] == list(range(len(permits)))
+    assert abs(len(permits) - len(frames)) <= 2
+    by_seq = {f.seq: f for f in frames}
+    assert all(by_seq[p.seq].beam_hold != p.permit for p in permits[:-1] if p.seq in by_seq)
+    assert not permits[0].permit and permits[0].reason in ("actuator", "startup", "no_camera")
+    assert any(p.permit for p in permits)
+    assert not permits[-1].permit and permits[-1].reason == "stopping"
     # the default (adaptive) filter starts at the first camera's track and converges to the
     # two cameras' mean; the reference is the first fused depth, then held
     assert all(700.0 - 1e-6 <= f.est_mm <= 701.0 + 1e-6 for f in fed)
@@ -123,9 +151,18 @@ def test_central_commands_at_ts_tracks_then_holds(tmp_path, central):
     assert frames[-1].mode == "hold"  # the final hold on stop
     st = read_status(tmp_path)["central"]
     assert st["state"] == "stopped" and st["frames"]["kinect_v2"] > 0
-    assert st["rejected"] == {"track.xbox360": 0, "track.kinect_v2": 0, "setpoint": 0}
+    assert st["rejected"] == {
+        "track.xbox360": 0,
+        "track.kinect_v2": 0,
+        "setpoint": 0,
+        "actuator": 0,
+    }
     assert (st["setpoints_accepted"], st["setpoints_refused"]) == (0, 0)
-    assert st["tick_overruns"] >= 0 and st["commands_sent"] == len(frames)
+    assert st["commands_sent"] == len(frames) and st["actuator"]["frames"] > 0
+    # every period is a tick or an overrun: none lost, none invented (t_send's are the ticks)
+    periods = round((frames[-2].t_send - frames[0].t_send) / 0.048)
+    assert st["ticks"] + st["tick_overruns"] == pytest.approx(periods + 1, abs=2)
+    assert st["ticks"] == len(frames) - 1  # the final hold is no tick
 
 
 def test_central_refuses_an_unknown_fusion_method(tmp_path, central):
@@ -403,3 +440,37 @@ def test_a_future_dated_frame_cannot_keep_a_silent_camera_healthy(tmp_path):
     finally:
         for x in (*w.values(), lp.writer, *lp.readers.values(), lp.setpoint_reader):
             x.close()
+
+
+def test_a_slow_tick_is_counted_as_the_overruns_it_caused(tmp_path, monkeypatch):
+    """On a simulated clock: one tick that takes 0.15 s (3.1 periods) makes the next deadline
+    already past: that one runs late and the two whole periods lost are overruns, not ticks."""
+    import types
+
+    from fusion_svc.central import loop
+    from fusion_svc.config import load_config
+
+    clock = types.SimpleNamespace(t=1000.0)
+
+    def select(r, w, x, timeout):
+        clock.t += timeout
+        return [], [], []
+
+    monkeypatch.setattr(loop, "time", types.SimpleNamespace(monotonic=lambda: clock.t))
+    monkeypatch.setattr(loop, "select", types.SimpleNamespace(select=select))
+    cfg = load_config(None)
+    lp = loop._Loop(loop.build_core(cfg), cfg, str(tmp_path))
+    tick = lp.core.tick
+    calls = []
+
+    def slow_tick(now):
+        calls.append(now)
+        if len(calls) == 5:
+            clock.t += 0.15
+        return tick(now)
+
+    monkeypatch.setattr(lp.core, "tick", slow_tick)
+    lp.run(types.SimpleNamespace(should_stop=bool), 1.0)
+    assert lp.overruns == 2
+    assert lp.ticks == len(calls) and lp.ticks + lp.overruns == int(1.0 / 0.048)
+    assert calls[5] == pytest.approx(calls[4] + 0.15)  # the late one runs at once

@@ -13,6 +13,17 @@ Policy (pure: frames and the time are passed in):
 - A disagreement between the two cameras (a reason from :mod:`.camera_gate`'s test) keeps the
   loop in ``track`` but sets ``beam_hold`` with the reason: the head position is not
   trustworthy enough to irradiate, yet keeping the valves controlled is safer than freezing.
+
+The actuator's health (:class:`ActuatorHealth`) and the beam permit (:func:`beam_permit`):
+
+- The actuator is **healthy** when its newest frame on the ``actuator`` pipe is younger than
+  ``max_age_s`` (``now − t_send``), says ``track`` with the applied currents known
+  (:attr:`~fusion_svc.wire.ActuatorFrame.applying`), and central's latest command reached the
+  ``command`` pipe (a dead actuator leaves that pipe with no reader: the next write fails, so
+  a killed actuator is found within one control period, before its frames grow old). Frames
+  stamped ahead of central's clock by more than the skew are refused (never "newest").
+- The permit: an e-stop (reason ``estop``) first, then the actuator (``actuator``), then the
+  tick's own hold (its code); with none, the permit is given.
 """
 
 from __future__ import annotations
@@ -21,10 +32,19 @@ from dataclasses import dataclass
 from typing import Iterable
 
 from ...config import SENSORS
-from ...wire import TrackFrame
+from ...wire import ActuatorFrame, TrackFrame
 from ..fusion.base import NewestFrames
 
-__all__ = ["HOLD_U_MA", "SensorHealth", "SafetyDecision", "SafetyMonitor", "frame_time_problem"]
+__all__ = [
+    "HOLD_U_MA",
+    "SensorHealth",
+    "SafetyDecision",
+    "SafetyMonitor",
+    "frame_time_problem",
+    "ActuatorHealth",
+    "Permit",
+    "beam_permit",
+]
 
 #: the command sent with mode ``hold``: no current, both valves closed
 HOLD_U_MA = 0.0
@@ -146,3 +166,80 @@ class SafetyMonitor:
         if disagreement:
             return SafetyDecision("track", True, healthy, disagreement, verdicts)
         return SafetyDecision("track", False, healthy, "", verdicts)
+
+
+class ActuatorHealth:
+    """Whether the actuator applies central's commands, from its frames (pure: time passed in).
+
+    Parameters
+    ----------
+    max_age_s : float, s, the newest frame must be younger (``central.actuator_max_age_s``)
+    skew_s : float, s, how far ahead of central's clock a frame may be stamped
+    """
+
+    def __init__(self, *, max_age_s: float, skew_s: float = 0.05) -> None:
+        if not max_age_s > 0:
+            raise ValueError(f"max_age_s: expected > 0 s, found {max_age_s!r}")
+        self.max_age_s = float(max_age_s)
+        self.skew_s = float(skew_s)
+        self.newest: ActuatorFrame | None = None
+        self.refused = 0  # frames stamped ahead of the clock
+
+    def add(self, frame: ActuatorFrame, now: float) -> bool:
+        """Note a frame received at ``now`` (s); False when refused (stamped ahead of the
+        clock by more than the skew) or older than the newest held."""
+        if frame.t_send - now > self.skew_s:
+            self.refused += 1
+            return False
+        if self.newest is not None and frame.t_send < self.newest.t_send:
+            return False
+        self.newest = frame
+        return True
+
+    def problem(self, now: float, *, delivered: bool) -> str:
+        """Why the actuator is not known to apply the commands at ``now`` (s), or ''.
+
+        ``delivered``: whether central's latest command reached the ``command`` pipe.
+        """
+        if not delivered:
+            return "the command pipe has no reader or is full: the actuator is not reading"
+        f = self.newest
+        if f is None:
+            return "no frame from the actuator yet"
+        age = now - f.t_send
+        if not age <= self.max_age_s:
+            return f"actuator silent for {age * 1000:.0f} ms (limit {self.max_age_s * 1000:.0f} ms)"
+        if not f.applying:
+            why = f": {f.reason}" if f.reason else ""
+            if f.state == "track":
+                return "actuator cannot say what it applies (applied currents unknown)"
+            return f"actuator in state {f.state}{why}"
+        return ""
+
+
+@dataclass(frozen=True, slots=True)
+class Permit:
+    """The beam permit of one tick.
+
+    permit : bool;  reason : '' or the hold reason code;  detail : the reason in words
+    """
+
+    permit: bool
+    reason: str
+    detail: str
+
+
+def beam_permit(
+    *, tick_hold: bool, tick_code: str, tick_reason: str, actuator: str, estop: str
+) -> Permit:
+    """The permit (pure). ``estop``: '' or the e-stop in words; ``actuator``: '' or the
+    actuator's problem (:meth:`ActuatorHealth.problem`); ``tick_hold``, ``tick_code``,
+    ``tick_reason``: whether the tick holds the beam, its code and its words (a hold without a
+    code is still a hold: code ``held``)."""
+    if estop:
+        return Permit(False, "estop", estop)
+    if actuator:
+        return Permit(False, "actuator", actuator)
+    if tick_hold or tick_code:
+        return Permit(False, tick_code or "held", (tick_reason or tick_code or "held")[:240])
+    return Permit(True, "", "")
