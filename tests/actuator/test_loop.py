@@ -44,15 +44,20 @@ def test_applies_commands_watchdog_closes_valves(fifo_dir, spawn):
         time.sleep(0.05)
     s = world.read()
     assert s.inlet_mA == 150.0 and s.outlet_mA == 0.0
-    # out-of-limit command is clamped, negative goes to the outlet
-    w.send(_cmd(w, -999.0))
-    assert _wait(lambda: world.read().outlet_mA == 190.0)
-    # silence: the watchdog closes both valves within 250 ms (+ one loop period)
-    t_last = time.monotonic()
-    closed = _wait(
-        lambda: (lambda s: s.inlet_mA == 0.0 and s.outlet_mA == 0.0)(world.read()), timeout=2.0
-    )
-    assert closed and time.monotonic() - t_last < 0.25 + 0.2
+    # out-of-limit command is clamped, negative goes to the outlet (slew-limited: ~95 ms)
+    last = _cmd(w, -999.0)
+    w.send(last)
+    assert _wait(lambda: world.read().outlet_mA == 190.0, timeout=0.2)
+    # silence: the watchdog closes both valves on its deadline, 250 ms after the last command
+    # (the sim world's own time stamp of the closing state, polled every 1 ms so that the
+    # first closed state is seen before the plant's next step overwrites it)
+    end = time.monotonic() + 2.0
+    while (s := world.read()).outlet_mA != 0.0 and time.monotonic() < end:
+        time.sleep(0.001)
+    assert s.inlet_mA == 0.0 and s.outlet_mA == 0.0
+    # never before the deadline; after it by at most one period (the deadline test below
+    # measures the spread: median < 15 ms); provisional under load
+    assert 0.25 <= s.t - last.t_send < 0.25 + 0.048, s.t - last.t_send
     proc.terminate()
     assert proc.wait(timeout=10) == 0
     st = json.loads((fifo_dir / "status" / "actuator.json").read_text())
