@@ -22,6 +22,10 @@ BENCHES: dict[str, tuple[str, str]] = {
         "fusion_svc.bench.control",
         "controllers side by side in the closed loop on simulated plants",
     ),
+    "interlock": (
+        "fusion_svc.bench.interlock",
+        "safety chain timings on real processes: e-stop → valves closed, kill → permit lost",
+    ),
 }
 
 
