@@ -308,10 +308,13 @@ def run(args: argparse.Namespace) -> int:
                 estop_latched = True
                 log.error("e-stop by SIGUSR1: cannot write the flag (%s): held until restart", exc)
         if present or estop_latched:
-            if estop is None:
+            if estop is None or signalled:  # new, or maybe changed (`estop --vent` after it)
                 flag = read_flag(fifo, default_mode=cfg.actuator.estop_mode)
-                estop = cfg.actuator.estop_mode if flag is None else flag.mode
-                estops += 1
+                mode = cfg.actuator.estop_mode if flag is None else flag.mode
+                if mode == estop:
+                    return
+                estops += estop is None
+                estop = mode
                 log.error(
                     "E-STOP (%s) by %s: valves %s until `fusion-svc estop --clear`%s",
                     estop,

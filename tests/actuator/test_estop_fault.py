@@ -219,3 +219,27 @@ def test_applied_is_what_the_backend_acknowledged_not_what_was_commanded(monkeyp
     late = [f for f in world.frames if 100.55 < f.t_send < 100.95]
     assert late and all(f.inlet_mA is None and f.cmd_inlet_mA is not None for f in late)
     assert all(not f.applying for f in late)
+
+
+def test_sigusr1_alone_writes_the_flag_and_a_later_vent_switches_the_mode(monkeypatch, tmp_path):
+    import os
+    import signal
+
+    from fusion_svc.estop import read_flag
+
+    def usr1(w):
+        os.kill(os.getpid(), signal.SIGUSR1)
+
+    def vent(w):
+        write_flag(tmp_path, "vent", by="test")
+        usr1(w)
+
+    events = [(100.5, usr1), (100.8, vent)]
+    before = signal.getsignal(signal.SIGUSR1)
+    world = _run(monkeypatch, tmp_path, _stream(100.05, 101.2), events, duration=1.2)
+    assert all(v == CLOSED for t, v in world.sets if 100.5 <= t < 100.8)
+    assert all(v == ValveCurrents(0.0, 190.0) for t, v in world.sets if 100.8 <= t < 101.2)
+    assert [t for t, v in world.sets if t >= 100.5][0] == pytest.approx(100.5)
+    flag = read_flag(tmp_path)
+    assert flag.mode == "vent" and _status(tmp_path)["estops"] == 1
+    assert signal.getsignal(signal.SIGUSR1) is before  # the handler was put back
