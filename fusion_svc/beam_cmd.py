@@ -15,8 +15,10 @@ It prints each transition, one line flushed at once (wall time, ``PERMIT`` or ``
 <reason>: <detail>``), for a person, a relay driver or a shell script. Without ``--follow`` it
 exits 1 as soon as a permit it had is lost, or when none came within ``--timeout-ms`` (or
 ``--wait`` s) of its start; ``--duration`` ends it with 0 while permitted. With ``--follow``
-it keeps running and printing (exit 0 at ``--duration``). This process reads the real pipe: it
-is *the* interlock reader (``tap/beam`` is the people's view); run one per pipe directory.
+it keeps running and printing (exit 0 at ``--duration``). Stopped by a signal it prints
+``HOLD stopped`` and exits 1 in either mode: a consumer that no longer watches permits
+nothing. This process reads the real pipe: it is *the* interlock reader (``tap/beam`` is the
+people's view); run one per pipe directory.
 
 :class:`PermitWatch` is the rule, pure (frames and the time passed in); :func:`run` is the I/O.
 """
@@ -26,7 +28,6 @@ from __future__ import annotations
 import argparse
 import math
 import select
-import sys
 import time
 from datetime import UTC, datetime
 
@@ -159,5 +160,6 @@ def run(args: argparse.Namespace) -> int:
                 for f in reader.read():
                     if isinstance(f, BeamFrame):
                         watch.feed(f, now)
-    print(_line(False, "stopped", "the interlock consumer was stopped"), file=sys.stderr)
-    return EXIT_OK
+    # stopped by a signal: it no longer watches, which is never a permit
+    print(_line(False, "stopped", "the interlock consumer was stopped"), flush=True)
+    return EXIT_FAILURE

@@ -126,3 +126,21 @@ def test_bad_arguments_exit_78(fifo_dir, arg):
     p = _spawn(fifo_dir, *arg)
     assert p.wait(timeout=20) == 78
     assert arg[0] in p.stderr.read()
+
+
+def test_a_stopped_consumer_exits_1_not_0(fifo_dir):
+    import signal
+
+    p = _spawn(fifo_dir, "--follow")
+    try:
+        end = time.monotonic() + 20
+        while not (fifo_dir / "beam").exists() and time.monotonic() < end:
+            time.sleep(0.02)
+        time.sleep(0.2)
+        p.send_signal(signal.SIGTERM)
+        assert p.wait(timeout=10) == 1
+        assert "HOLD stopped" in p.stdout.read()
+    finally:
+        if p.poll() is None:
+            p.kill()
+        p.wait()
