@@ -71,6 +71,11 @@ FUTURE_SKEW_S = 0.05
 """How far ahead of the actuator's clock a command's ``t_send`` may be, s (one clock on one
 host: only scheduling jitter between the stamp and the read); beyond it it is refused."""
 
+HEARTBEAT_S = 0.1
+"""The longest the actuator stays silent on its ``actuator`` pipe, s: a frame goes out after
+each command, on each change, and at least this often otherwise, so a central that has just
+(re)started learns what the valves apply before it sends its first command."""
+
 _REFUSAL_LOG_EVERY_S = 1.0
 #: process name (status file, frame ``src``)
 NAME = "actuator"
@@ -214,6 +219,7 @@ def run(args: argparse.Namespace) -> int:
     drive_error: str | None = None  # what the last failed call on the backend raised
     state = "waiting"
     last_wire: tuple = ()
+    heartbeat_due = t_start  # an `actuator` frame at least every HEARTBEAT_S, commands or not
     usr1 = Usr1Wakeup()
 
     def counters(state: str) -> dict:
@@ -327,17 +333,18 @@ def run(args: argparse.Namespace) -> int:
             estop = None
 
     def report(now: float, *, force: bool) -> None:
-        """One ``actuator`` frame: after each command handled (``force``) or a change."""
-        nonlocal last_wire
+        """One ``actuator`` frame: after each command handled (``force``), on a change, and
+        every :data:`HEARTBEAT_S` otherwise."""
+        nonlocal last_wire, heartbeat_due
         st, why = wire_state(state)
         if state == "fault":
             why = fault.reason or "backend fault"
         elif state == "estop":
             why = f"e-stop ({estop}) until `fusion-svc estop --clear`"
         key = (st, why, acked, sent)
-        if not force and key == last_wire:
+        if not force and key == last_wire and now < heartbeat_due:
             return
-        last_wire = key
+        last_wire, heartbeat_due = key, now + HEARTBEAT_S
         out.send(
             ActuatorFrame(
                 src=NAME,
@@ -355,7 +362,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         now = t_start
         while not life.should_stop() and now < end:
-            wake = min(backend.next_tick, status.next_due, end, fault.retry_at)
+            wake = min(backend.next_tick, status.next_due, end, fault.retry_at, heartbeat_due)
             if watchdog.deadline is not None:
                 wake = min(wake, watchdog.deadline)
             if sent != target:  # ramping: step at least once a period

@@ -65,6 +65,9 @@ _REFUSAL_LOG_EVERY_S = 5.0
 #: how far ahead of central's clock a track frame may be stamped (one clock on one host: only
 #: the read-out order of two clock reads separates them), s
 _FRAME_SKEW_S = 0.05
+#: at start, how long central waits for the actuator's frame (it sends one at least every
+#: 0.1 s) to learn what the valves apply before resuming a saved state, s
+RESUME_WAIT_S = 0.25
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -282,13 +285,28 @@ class _Loop:
     def _all_readers(self) -> tuple[FifoReader, ...]:
         return (*self.readers.values(), self.setpoint_reader, self.interlock.reader)
 
+    def applied_now(self, until: float) -> float | None:
+        """The signed current (mA) the actuator's newest frame says it applies, waiting for
+        one until ``until`` (monotonic s); None when none came, or it did not know."""
+        while True:
+            self.interlock.drain_actuator(time.monotonic())
+            f = self.interlock.actuator.newest
+            if f is not None and time.monotonic() - f.t_send <= RESUME_WAIT_S:
+                if f.inlet_mA is None or f.outlet_mA is None:
+                    return None
+                return f.inlet_mA - f.outlet_mA
+            left = until - time.monotonic()
+            if left <= 0:
+                return None
+            select.select([self.interlock.reader], [], [], left)
+
     def run(self, life: Lifecycle, duration: float | None) -> int:
         t0 = time.monotonic()
         end = math.inf if duration is None else t0 + duration
         fds = {r.fileno(): s for s, r in self.readers.items()}
         fds[self.setpoint_reader.fileno()] = SETPOINT_PIPE
         fds[self.interlock.reader.fileno()] = ACTUATOR_PIPE
-        self.state.resume(self.core, t0)
+        self.state.resume(self.core, t0, applied_mA=self.applied_now(t0 + RESUME_WAIT_S))
         try:
             self._loop(life, t0, end, fds)
         finally:  # whatever happened, the actuator gets a final hold and the pipes are closed

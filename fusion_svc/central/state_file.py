@@ -24,7 +24,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from ..errors import SetpointRefused
-from ..status import read_status, write_atomic
+from ..status import write_atomic
 from .core import CentralCore, Tick
 
 __all__ = ["SavedState", "StateKeeper", "state_path", "save_state", "load_state"]
@@ -99,7 +99,7 @@ class StateKeeper:
 
     Parameters
     ----------
-    fifo_dir : the pipe directory (the file; the actuator's status file)
+    fifo_dir : the pipe directory (the file lives there)
     max_age_s : float, s, how old a saved state may be and still be resumed from
     controller : the controller's name, saved with the state
 
@@ -118,17 +118,25 @@ class StateKeeper:
         self.errors = 0
         self._due = -math.inf
 
-    def resume(self, core: CentralCore, now: float) -> None:
+    def resume(self, core: CentralCore, now: float, *, applied_mA: float | None) -> None:
         """Resume ``core`` from the saved state if it is fresh: the saved set-point, the
-        controller starting from the current the actuator applies now."""
+        controller starting from the current the actuator applies now.
+
+        applied_mA : float or None, mA, signed (inlet − outlet): what the actuator's newest
+            frame says it applies; None when no fresh frame came. A central that has just
+            started has been silent longer than the actuator's watchdog (a process start
+            takes longer), so with no frame the valves are taken as closed (0 mA), never as
+            the last command saved: that may be far from what the valves have now.
+        """
         saved, why = load_state(self.path, now=now, max_age_s=self.max_age_s)
         if saved is None:
             self.resumed = f"started afresh: {why}"
             log.info("%s", self.resumed)
             return
-        u0, source = self._applied_mA(now), "the actuator's applied current"
-        if u0 is None:
-            u0, source = saved.u_mA, "the last command saved (no fresh actuator status)"
+        if applied_mA is not None and math.isfinite(applied_mA):
+            u0, source = float(applied_mA), "the actuator's applied current"
+        else:
+            u0, source = 0.0, "no actuator frame: its watchdog has closed the valves"
         try:
             v = core.resume(saved.setpoint_mm, u0_mA=u0)
         except SetpointRefused as exc:
@@ -140,18 +148,6 @@ class StateKeeper:
             f"{v:g} mm, starting from {u0:.1f} mA ({source})"
         )
         log.warning("%s", self.resumed)
-
-    def _applied_mA(self, now: float) -> float | None:
-        """The signed current the actuator's status says it applies, if written in the last
-        2 s (None otherwise)."""
-        act = read_status(self.fifo_dir).get("actuator") or {}
-        try:
-            if now - float(act["t_mono"]) > 2.0:
-                return None
-            u = float(act["inlet_mA"]) - float(act["outlet_mA"])
-        except (KeyError, TypeError, ValueError):
-            return None
-        return u if math.isfinite(u) else None
 
     def save(self, now: float, tick: Tick) -> None:
         """The state a restarted central resumes from, five times a second while tracking."""

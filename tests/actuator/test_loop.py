@@ -251,3 +251,30 @@ def test_watchdog_closes_the_valves_on_its_deadline_measured_on_the_process(fifo
     print(f"watchdog close after the deadline, ms: {[round(x * 1000, 1) for x in late]}")
     assert late[-1] < 0.048, late
     assert late[len(late) // 2] < 0.015, late
+
+
+def test_the_actuator_reports_at_least_every_heartbeat_with_no_command(fifo_dir, spawn):
+    """With no central (no command), the actuator still sends its frame every HEARTBEAT_S: a
+    central that restarts learns what the valves apply before its first command."""
+    from fusion_svc.actuator.loop import HEARTBEAT_S
+    from fusion_svc.pipes import FifoReader
+    from fusion_svc.wire import ActuatorFrame
+
+    reader = FifoReader(fifo_dir / "actuator")
+    try:
+        spawn("actuator", "--backend", "sim", "--fifo-dir", str(fifo_dir), "--duration", "20")
+        got: list[tuple[float, ActuatorFrame]] = []
+        assert _wait(lambda: got.extend((time.monotonic(), f) for f in reader.read()) or got)
+        end = time.monotonic() + 1.5
+        while time.monotonic() < end:
+            time.sleep(0.01)
+            got += [(time.monotonic(), f) for f in reader.read()]
+    finally:
+        reader.close()
+    frames = [f for _, f in got if isinstance(f, ActuatorFrame)]
+    assert len(frames) >= 1.5 / HEARTBEAT_S * 0.8, len(frames)
+    gaps = [b.t_send - a.t_send for a, b in zip(frames, frames[1:], strict=False)]
+    # by the frames' own stamps; generous for a loaded machine, but a frame only on changes
+    # (the state stays `hold`) would give one or two frames in all
+    assert max(gaps) < 3 * HEARTBEAT_S, max(gaps)
+    assert {f.state for f in frames} == {"hold"} and frames[-1].inlet_mA == 0.0

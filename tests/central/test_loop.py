@@ -348,18 +348,20 @@ def test_a_script_dropped_at_the_first_fused_depth_is_reported(tmp_path, track, 
 def test_a_killed_central_resumes_its_set_point_without_a_current_jump(tmp_path, central):
     """`kill -9` of central while it holds a set-point from the pipe; the next central finds
     the saved state fresh: the same set-point (not the first fused depth, not a replayed
-    script), and its first command within 5 mA of the current the actuator reports applying.
-    A clean stop removes the state: the one after that starts afresh."""
-    import json
+    script), and its first command within 5 mA of the current the actuator reports applying
+    (its frames on the actuator pipe). A clean stop removes the state: the one after that
+    starts afresh."""
     import os
     import signal
 
-    from fusion_svc.wire import SetpointFrame
+    from fusion_svc.wire import ActuatorFrame, SetpointFrame
 
     writers = {s: FifoWriter(tmp_path / f"track.{s}", tap=False) for s in ("xbox360", "kinect_v2")}
     cmd = FifoReader(tmp_path / "command")
     sp = FifoWriter(tmp_path / "setpoint", tap=False)
     state = tmp_path / "central.state.json"
+    act = FifoWriter(tmp_path / "actuator", tap=False)
+    applied = None  # what the test's "actuator" says it applies; None: it sends nothing
 
     def feed_until(proc, stop, depth=700.0, limit=20.0):
         got, deadline, next_feed = [], time.monotonic() + limit, 0.0
@@ -368,6 +370,17 @@ def test_a_killed_central_resumes_its_set_point_without_a_current_jump(tmp_path,
             if now >= next_feed:
                 for s, w in writers.items():
                     w.send(_frame(w, s, now, depth))
+                if applied is not None:
+                    act.send(
+                        ActuatorFrame(
+                            src="test",
+                            seq=act.next_seq,
+                            t_send=now,
+                            state="hold",
+                            inlet_mA=applied,
+                            outlet_mA=0.0,
+                        )
+                    )
                 next_feed = now + 1 / 30
             got += cmd.read()
             if stop(got):
@@ -385,19 +398,8 @@ def test_a_killed_central_resumes_its_set_point_without_a_current_jump(tmp_path,
         os.kill(first.pid, signal.SIGKILL)
         first.wait(timeout=10)
         assert state.exists()  # a killed central leaves its state
-        # the actuator, still running, reports what it applies (its status file)
+        # the actuator, still running, reports what it applies (its frames, every 1/30 s here)
         applied = last.u_mA + 3.0
-        (tmp_path / "status").mkdir(exist_ok=True)
-        (tmp_path / "status" / "actuator.json").write_text(
-            json.dumps(
-                {
-                    "name": "actuator",
-                    "t_mono": time.monotonic(),
-                    "inlet_mA": applied,
-                    "outlet_mA": 0.0,
-                }
-            )
-        )
         cmd.read()
         second = central("--duration", "3", "--ref-script", "0:-5")
         got = feed_until(second, lambda g: any(f.mode == "track" for f in g), depth=704.0)
@@ -410,6 +412,7 @@ def test_a_killed_central_resumes_its_set_point_without_a_current_jump(tmp_path,
     finally:
         cmd.close()
         sp.close()
+        act.close()
         for w in writers.values():
             w.close()
 

@@ -77,6 +77,33 @@ def test_the_core_resumes_the_set_point_and_starts_from_the_applied_current(trac
         build_core(Config()).resume(600.0, u0_mA=None)
 
 
+@pytest.mark.parametrize(
+    "applied,u0",
+    [(87.0, 87.0), (None, 0.0), (float("nan"), 0.0)],
+    ids=["actuator-frame", "no-frame", "nan"],
+)
+def test_the_keeper_starts_from_the_actuators_frame_or_from_closed_valves(
+    tmp_path, track, applied, u0
+):
+    """With no (usable) frame from the actuator, the valves are taken as closed — its
+    watchdog closed them while central was down — never as the last command saved (123.4)."""
+    import time
+
+    from fusion_svc.central.build import build_core
+    from fusion_svc.central.state_file import StateKeeper
+    from fusion_svc.config import Config
+
+    now = time.monotonic()
+    save_state(state_path(tmp_path), SavedState(now - 1.0, 695.0, 695.0, 123.4, "lqi"))
+    keeper = StateKeeper(tmp_path, max_age_s=10.0, controller="lqi")
+    core = build_core(Config())
+    keeper.resume(core, now, applied_mA=applied)
+    assert f"starting from {u0:.1f} mA" in keeper.resumed
+    for s in ("xbox360", "kinect_v2"):
+        core.add(track(s, 9.99, (695.0, 0.0), seq=0))
+    assert core.tick(10.0).u_mA == pytest.approx(u0, abs=5.0)
+
+
 @pytest.mark.skipif(os.geteuid() != 0, reason="dropping to another user needs root")
 def test_the_ownership_check_holds_for_an_unprivileged_user():
     """Run as an unprivileged user (a forked child drops to uid 65534, as CI runs as root):
