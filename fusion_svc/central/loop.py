@@ -306,12 +306,35 @@ class _Loop:
         fds = {r.fileno(): s for s, r in self.readers.items()}
         fds[self.setpoint_reader.fileno()] = SETPOINT_PIPE
         fds[self.interlock.reader.fileno()] = ACTUATOR_PIPE
-        self.state.resume(self.core, t0, applied_mA=self.applied_now(t0 + RESUME_WAIT_S))
-        try:
-            self._loop(life, t0, end, fds)
+        self.state.resume(self.core, t0, applied_mA=lambda: self.applied_now(t0 + RESUME_WAIT_S))
+        try:  # the ticks' phase starts after any wait for the actuator (no overruns for it)
+            self._loop(life, time.monotonic(), end, fds)
         finally:  # whatever happened, the actuator gets a final hold and the pipes are closed
             self.stop()
         return 0
+
+    def control_tick(self, now: float) -> Tick:
+        """One control tick at ``now`` (s): the newest frames in, the tick (the e-stop's hold,
+        the actuator's, or the core's own), the command and the beam frame out."""
+        for s in SENSORS:
+            self.drain(s, now)
+        lock = self.interlock
+        lock.drain_actuator(now)
+        estop = lock.check_estop()
+        forced = lock.actuator.forced(now)
+        if estop:
+            tick = self.core.hold_for(now, "estop", estop)
+        elif forced:  # the valves are not ours to move: the controller holds too
+            tick = self.core.hold_for(now, "actuator", forced)
+        else:
+            tick = self.core.tick(now)
+        self.send(tick, beam_hold=not lock.permit_for(tick, now, delivered=self.delivered).permit)
+        lock.send_beam(lock.permit_for(tick, now, delivered=self.delivered))  # this delivery
+        self.last = tick
+        self.state.save(now, tick)
+        self.ticks += 1
+        self.check_script(now)
+        return tick
 
     def _loop(self, life: Lifecycle, t0: float, end: float, fds: dict[int, str]) -> None:
         k = 1
@@ -330,20 +353,7 @@ class _Loop:
                     else:
                         self.drain(fds[fd], time.monotonic())
                 continue
-            for s in SENSORS:
-                self.drain(s, now)
-            lock = self.interlock
-            lock.drain_actuator(now)
-            estop = lock.check_estop()
-            tick = self.core.hold_for(now, "estop", estop) if estop else self.core.tick(now)
-            self.send(
-                tick, beam_hold=not lock.permit_for(tick, now, delivered=self.delivered).permit
-            )
-            lock.send_beam(lock.permit_for(tick, now, delivered=self.delivered))  # this delivery
-            self.last = tick
-            self.state.save(now, tick)
-            self.ticks += 1
-            self.check_script(now)
+            self.control_tick(now)
             missed = int((now - deadline) // self.ts)  # whole periods already lost
             self.overruns += missed
             k += missed + 1

@@ -22,6 +22,7 @@ import os
 import stat
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Callable
 
 from ..errors import SetpointRefused
 from ..status import write_atomic
@@ -118,12 +119,15 @@ class StateKeeper:
         self.errors = 0
         self._due = -math.inf
 
-    def resume(self, core: CentralCore, now: float, *, applied_mA: float | None) -> None:
+    def resume(
+        self, core: CentralCore, now: float, *, applied_mA: Callable[[], float | None]
+    ) -> None:
         """Resume ``core`` from the saved state if it is fresh: the saved set-point, the
         controller starting from the current the actuator applies now.
 
-        applied_mA : float or None, mA, signed (inlet − outlet): what the actuator's newest
-            frame says it applies; None when no fresh frame came. A central that has just
+        applied_mA : called only when there is a fresh state to resume: float or None, mA,
+            signed (inlet − outlet), what the actuator's newest frame says it applies; None
+            when no fresh frame came. A central that has just
             started has been silent longer than the actuator's watchdog (a process start
             takes longer), so with no frame the valves are taken as closed (0 mA), never as
             the last command saved: that may be far from what the valves have now.
@@ -133,8 +137,9 @@ class StateKeeper:
             self.resumed = f"started afresh: {why}"
             log.info("%s", self.resumed)
             return
-        if applied_mA is not None and math.isfinite(applied_mA):
-            u0, source = float(applied_mA), "the actuator's applied current"
+        applied = applied_mA()
+        if applied is not None and math.isfinite(applied):
+            u0, source = float(applied), "the actuator's applied current"
         else:
             u0, source = 0.0, "no actuator frame: its watchdog has closed the valves"
         try:

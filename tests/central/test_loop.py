@@ -477,3 +477,45 @@ def test_a_slow_tick_is_counted_as_the_overruns_it_caused(tmp_path, monkeypatch)
     assert lp.overruns == 2
     assert lp.ticks == len(calls) and lp.ticks + lp.overruns == int(1.0 / 0.048)
     assert calls[5] == pytest.approx(calls[4] + 0.15)  # the late one runs at once
+
+
+def test_an_actuator_in_fault_holds_the_controller_and_the_beam(tmp_path):
+    """The actuator's frame says `fault` (its valves forced closed): central's tick is a hold
+    with code `actuator`, the beam is held, and the LQI integrator does not move (no wind-up
+    against valves that do not move); once the actuator applies again, central tracks."""
+    from fusion_svc.central import loop
+    from fusion_svc.config import load_config
+    from fusion_svc.wire import ActuatorFrame
+
+    cfg = load_config(None)
+    lp = loop._Loop(loop.build_core(cfg), cfg, str(tmp_path))
+    w = {s: FifoWriter(tmp_path / f"track.{s}", tap=False) for s in ("xbox360", "kinect_v2")}
+    beam = FifoReader(tmp_path / "beam")
+    try:
+        now = time.monotonic()
+
+        def tick(t, state, depth=705.0):
+            for s in ("xbox360", "kinect_v2"):
+                assert w[s].send(_frame(w[s], s, t, depth))
+            inlet = None if state == "fault" else 100.0
+            lp.interlock.actuator.add(
+                ActuatorFrame("actuator", 0, t, state, inlet, 0.0, "link lost"), t
+            )
+            return lp.control_tick(t)
+
+        assert tick(now, "track").mode == "track"
+        for k in range(1, 5):
+            tick(now + 0.048 * k, "track")
+        z0 = lp.core.control_state.z_ms
+        held = [tick(now + 0.048 * (5 + k), "fault") for k in range(10)]
+        assert {t.mode for t in held} == {"hold"} and {t.code for t in held} == {"actuator"}
+        assert (
+            lp.core.control_state.z_ms == z0
+        )  # the integrator held (705 mm vs 700: it would move)
+        frames = beam.read()
+        assert frames and frames[-1].permit is False and frames[-1].reason == "actuator"
+        assert tick(now + 0.048 * 16, "track").mode == "track"
+    finally:
+        for x in (*w.values(), lp.writer, *lp.readers.values(), lp.setpoint_reader, beam):
+            x.close()
+        lp.interlock.close()

@@ -97,7 +97,7 @@ def test_the_keeper_starts_from_the_actuators_frame_or_from_closed_valves(
     save_state(state_path(tmp_path), SavedState(now - 1.0, 695.0, 695.0, 123.4, "lqi"))
     keeper = StateKeeper(tmp_path, max_age_s=10.0, controller="lqi")
     core = build_core(Config())
-    keeper.resume(core, now, applied_mA=applied)
+    keeper.resume(core, now, applied_mA=lambda: applied)
     assert f"starting from {u0:.1f} mA" in keeper.resumed
     for s in ("xbox360", "kinect_v2"):
         core.add(track(s, 9.99, (695.0, 0.0), seq=0))

@@ -196,6 +196,16 @@ class ActuatorHealth:
         self.newest = frame
         return True
 
+    def forced(self, now: float) -> str:
+        """Why the actuator's valves are not central's to move at ``now`` (s), or '': its
+        newest fresh frame says ``fault`` or ``estop``. Central then holds its controller
+        too (no integration against valves that do not move); a merely silent or waiting
+        actuator is not forced (central's commands are what starts it)."""
+        f = self.newest
+        if f is None or not now - f.t_send <= self.max_age_s or f.state not in ("fault", "estop"):
+            return ""
+        return f"actuator in state {f.state}" + (f": {f.reason}" if f.reason else "")
+
     def problem(self, now: float, *, delivered: bool) -> str:
         """Why the actuator is not known to apply the commands at ``now`` (s), or ''.
 

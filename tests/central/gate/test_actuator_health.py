@@ -66,3 +66,23 @@ def test_the_permit_rule(kw, expected):
     p = beam_permit(**args)
     assert p == (Permit(True, "", "") if not expected else Permit(False, expected, p.detail))
     assert p.permit == (expected == "") and (p.detail != "") == (expected != "")
+
+
+@pytest.mark.parametrize(
+    "f,now,forced",
+    [
+        (None, 10.0, ""),
+        (frame(10.0), 10.05, ""),
+        (frame(10.0, "hold", 0.0, 0.0, "waiting for the first valid command"), 10.05, ""),
+        (frame(10.0, "fault", None, None, "link lost"), 10.05, "state fault: link lost"),
+        (frame(10.0, "estop", 0.0, 0.0), 10.05, "state estop"),
+        (frame(10.0, "fault", None, None, "link lost"), 10.2, ""),  # stale: not known
+    ],
+    ids=["none", "track", "waiting", "fault", "estop", "stale-fault"],
+)
+def test_the_valves_are_forced_only_in_fault_or_estop(f, now, forced):
+    h = ActuatorHealth(max_age_s=0.15)
+    if f is not None:
+        h.add(f, f.t_send)
+    got = h.forced(now)
+    assert (forced in got) if forced else got == ""
