@@ -60,6 +60,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "fusion_svc.setpoint_cmd",
         "ask central for a new set-point (absolute MM, or --by ±MM), through the setpoint pipe",
     ),
+    "console": (
+        "fusion_svc.console.server",
+        "serve the live operator page and /metrics (reads the taps; acts through the CLI)",
+    ),
 }
 
 
