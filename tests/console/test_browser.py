@@ -37,7 +37,7 @@ def _browser():
     opts.binary_location = str(CHROMIUM)
     for a in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage"):
         opts.add_argument(a)
-    opts.add_argument("--window-size=1400,1150")
+    opts.add_argument("--window-size=1400,1250")
     return webdriver.Chrome(options=opts, service=webdriver.ChromeService(str(DRIVER)))
 
 

@@ -21,14 +21,20 @@ const stamps = [];
 function reset() { for (const k in COLS) { S[k] = {}; for (const c of COLS[k]) S[k][c] = []; } }
 reset();
 
+const GAP_S = 1.0;  // a series silent this long is drawn with a gap, not a straight line
 function append(name, cols) {
   const s = S[name]; if (!s || !cols || !cols.length) return;
-  const t = cols[0], last = s.t.length ? s.t[s.t.length - 1] : -Infinity;
+  const t = cols[0];
   for (let i = 0; i < t.length; i++) {
+    const last = s.t.length ? s.t[s.t.length - 1] : -Infinity;
     if (t[i] <= last) continue;  // already had it (the hello and the first update overlap)
+    if (t[i] - last > GAP_S && Number.isFinite(last))
+      COLS[name].forEach((c, j) => s[c].push(j === 0 ? last + 0.001 : null));
     COLS[name].forEach((c, j) => s[c].push(cols[j][i]));
   }
 }
+// every column: an explicit null (a gap) also blanks the alignment artifacts next to it
+const EXPAND = (tables) => tables.map((t) => t.map(() => 2));
 
 function trim(now) {
   const cut = now - settings.history_s;
@@ -55,22 +61,22 @@ function mkChart(el, series, bands, h) {
 
 const depthChart = mkChart($("depth-chart"), [
   {},
-  { label: "Xbox 360", stroke: "#1f77b4", width: 1, spanGaps: true },
-  { label: "Kinect v2", stroke: "#ff7f0e", width: 1, spanGaps: true },
-  { label: "fused", stroke: "#111", width: 2, spanGaps: true },
-  { label: "fused +2σ", stroke: "rgba(0,0,0,0.25)", width: 1, spanGaps: true },
-  { label: "fused −2σ", stroke: "rgba(0,0,0,0.25)", width: 1, spanGaps: true },
-  { label: "reference", stroke: "#2ca02c", width: 2, dash: [6, 4], spanGaps: true },
-  { label: "tol +", stroke: "rgba(44,160,44,0.35)", width: 1, spanGaps: true },
-  { label: "tol −", stroke: "rgba(44,160,44,0.35)", width: 1, spanGaps: true },
-  { label: "true (sim)", stroke: "#9467bd", width: 1, dash: [2, 3], spanGaps: true },
+  { label: "Xbox 360", stroke: "#1f77b4", width: 1 },
+  { label: "Kinect v2", stroke: "#ff7f0e", width: 1 },
+  { label: "fused", stroke: "#111", width: 2 },
+  { label: "fused +2σ", stroke: "rgba(0,0,0,0.25)", width: 1 },
+  { label: "fused −2σ", stroke: "rgba(0,0,0,0.25)", width: 1 },
+  { label: "reference", stroke: "#2ca02c", width: 2, dash: [6, 4] },
+  { label: "tol +", stroke: "rgba(44,160,44,0.35)", width: 1 },
+  { label: "tol −", stroke: "rgba(44,160,44,0.35)", width: 1 },
+  { label: "true (sim)", stroke: "#9467bd", width: 1.5 },
 ], [{ series: [4, 5], fill: "rgba(0,0,0,0.08)" }, { series: [7, 8], fill: "rgba(44,160,44,0.10)" }], 300);
 
 const valveChart = mkChart($("valve-chart"), [
   {},
-  { label: "commanded u", stroke: "#111", width: 2, spanGaps: true },
-  { label: "applied inlet", stroke: "#d62728", width: 1, spanGaps: true },
-  { label: "applied −outlet", stroke: "#17becf", width: 1, spanGaps: true },
+  { label: "commanded u", stroke: "#111", width: 2 },
+  { label: "applied inlet", stroke: "#d62728", width: 1 },
+  { label: "applied −outlet", stroke: "#17becf", width: 1 },
 ], [], 170);
 
 window.addEventListener("resize", () => {
@@ -87,17 +93,19 @@ function depthData() {
   const lo = c.est.map((e, i) => c.std[i] == null ? null : e - 2 * c.std[i]);
   const rhi = c.ref.map((r) => tol == null ? null : r + tol);
   const rlo = c.ref.map((r) => tol == null ? null : r - tol);
-  return uPlot.join([
+  const tables = [
     [S.xbox360.t, S.xbox360.d], [S.kinect_v2.t, S.kinect_v2.d],
     [c.t, c.est, hi, lo, c.ref, rhi, rlo], [S.world.t, S.world.depth],
-  ]);
+  ];
+  return uPlot.join(tables, EXPAND(tables));
 }
 
 function valveData() {
   const useAct = S.act.t.length > 0, a = useAct ? S.act : S.world;
   $("applied-src").textContent = useAct ? "applied: actuator pipe"
     : (S.world.t.length ? "applied: sim world (actuator pipe not available)" : "applied: not available");
-  return uPlot.join([[S.cmd.t, S.cmd.u], [a.t, a.inlet, a.outlet.map((v) => v == null ? null : -v)]]);
+  const tables = [[S.cmd.t, S.cmd.u], [a.t, a.inlet, a.outlet.map((v) => v == null ? null : -v)]];
+  return uPlot.join(tables, EXPAND(tables));
 }
 
 function redraw() {
