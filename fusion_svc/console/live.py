@@ -94,7 +94,7 @@ def permit_view(
             "source": src,
             "age_s": round(age, 3),
         }
-    return {"permit": None, "reason": "not available", "source": None, "age_s": None}
+    return {"permit": None, "reason": "no beam or command frame yet", "source": None, "age_s": None}
 
 
 class LiveModel:

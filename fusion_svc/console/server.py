@@ -226,9 +226,7 @@ class Console:
 
         self.lease_until = time.monotonic() + METRICS_LEASE_S
         self.wake()
-        body = await asyncio.get_running_loop().run_in_executor(
-            None, generate_latest, self.registry
-        )
+        body = generate_latest(self.registry)  # a few ms: status files and psutil, no waits
         return web.Response(body=body, headers={"Content-Type": CONTENT_TYPE_LATEST})
 
     async def healthz(self, request: Any) -> Any:

@@ -82,14 +82,22 @@ def test_console_in_a_browser(spawn, fifo_dir, tmp_path):
         js = driver.execute_script
         state = lambda: js("return window.fsvc")  # noqa: E731
         # live: every trace present and advancing; the permit shown
-        _until(
-            lambda: all(
-                (state()["samples"].get(k) or 0) > 20
-                for k in ("xbox360", "kinect_v2", "cmd", "world")
-            ),
-            60,
-            "the depth traces filling",
-        )
+        try:
+            _until(
+                lambda: all(
+                    (state()["samples"].get(k) or 0) > 20
+                    for k in ("xbox360", "kinect_v2", "cmd", "world")
+                ),
+                60,
+                "the depth traces filling",
+            )
+        except AssertionError as exc:  # say whether the set itself never got going
+            sup = json.loads((fifo_dir / "status" / "supervisor.json").read_text())
+            raise AssertionError(
+                f"{exc}; the set's restarts: {sup.get('restarts')} (a crash loop of children "
+                "killed for no status file within 10 s means a machine too loaded to start "
+                "the set; see logs in the test's tmp dir)"
+            ) from None
         t0 = state()["tmax"]
         time.sleep(2.0)
         t1 = state()["tmax"]
