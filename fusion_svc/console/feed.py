@@ -30,7 +30,7 @@ from ..sim.world import WorldReader, world_path
 from .live import LiveModel, permit_view
 from .procs import ProcessTable, derive_events
 
-__all__ = ["TAPS", "METRICS_LEASE_S", "Events", "Feed"]
+__all__ = ["TAPS", "METRICS_LEASE_S", "ESTOP_FLAG", "Events", "Feed"]
 
 log = logging.getLogger(__name__)
 
@@ -39,6 +39,8 @@ TAPS = ("track.xbox360", "track.kinect_v2", "command", "beam", "actuator")
 #: a ``/metrics`` scrape keeps the taps open this long (s), so its counters stay continuous
 METRICS_LEASE_S = 60.0
 _SLOW_S = 1.0
+#: the e-stop flag file in the pipe directory (issue 8's ``fusion-svc estop`` writes it)
+ESTOP_FLAG = "estop"
 
 
 class Events:
@@ -89,6 +91,7 @@ class Feed:
         self._next_slow = 0.0
         self._refusal_logged: set[str] = set()
         self.lines_read = 0
+        self.estop: bool | None = None  # the flag file is there (None: not looked yet)
 
     # ------------------------------------------------------------ watching
     def start(self, now: float) -> None:
@@ -190,6 +193,13 @@ class Feed:
             self.model.fused_std = None
         self._check_replaced()
         self._open_taps()
+        estop = os.path.lexists(self.fifo_dir / ESTOP_FLAG)
+        if estop != self.estop:
+            if self.estop is not None or estop:
+                self.events.add(
+                    "warn" if estop else "info", f"e-stop {'set' if estop else 'cleared'}"
+                )
+            self.estop = estop
         return True
 
     def tick(self, now: float, *, last_event: int) -> dict[str, Any]:
@@ -207,6 +217,7 @@ class Feed:
             "events": self.events.since(last_event),
         }
         if slow:
+            out["estop"] = self.estop
             out["procs"] = self.table.rows
             out["taps"] = dict(self.tap_state)
             out["fused_std"] = self.model.fused_std
@@ -230,6 +241,7 @@ class Feed:
             "actuator": self.model.last.get("actuator"),
             "mode": (self.model.last.get("command") or {}).get("mode"),
             "events": list(self.events.items),
+            "estop": self.estop,
             "procs": self.table.rows,
             "taps": dict(self.tap_state),
             "fused_std": self.model.fused_std,

@@ -54,6 +54,13 @@ def _f(v: Any) -> float:
     return f
 
 
+def _depth(v: Any) -> float:
+    """A depth for the chart; 0 (central's "none yet", e.g. the hold it sends while stopping
+    before its first estimate) is a gap (NaN), not a point at 0 mm."""
+    f = _f(v)
+    return f if f > 0 else math.nan
+
+
 def permit_view(
     beam: dict[str, Any] | None, cmd: dict[str, Any] | None, now: float, *, reason: str = ""
 ) -> dict[str, Any]:
@@ -84,8 +91,10 @@ def permit_view(
                 "source": src,
                 "age_s": round(age, 3),
             }
-        if src == "beam":
+        if src == "beam":  # reason: the hold's code; detail (where given): its words
             permit, why = bool(frame["permit"]), str(frame.get("reason", ""))
+            if frame.get("detail"):
+                why = f"{why}: {frame['detail']}"
         else:
             permit, why = not bool(frame["beam_hold"]), reason
         return {
@@ -147,7 +156,8 @@ class LiveModel:
         elif pipe == "command":
             t = _f(m["t_send"])
             std = math.nan if self.fused_std is None else self.fused_std
-            self._add("cmd", (t, _f(m["ref_mm"]), _f(m["est_mm"]), _f(m["u_mA"]), std))
+            ref, est = _depth(m["ref_mm"]), _depth(m["est_mm"])
+            self._add("cmd", (t, ref, est, _f(m["u_mA"]), std))
             before = self.last.get("command")
             if before is None or before.get("mode") != m.get("mode"):
                 self._event("info" if m.get("mode") == "track" else "warn", f"mode {m['mode']}")

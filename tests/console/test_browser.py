@@ -154,6 +154,7 @@ def test_console_in_a_browser(spawn, fifo_dir, tmp_path):
                 "the valves closing",
             )
             _until(lambda: state()["permit"]["permit"] is False, 5, "the permit dropping")
+            _until(lambda: state().get("estop") is True, 5, "the e-stop flag shown")
             driver.save_screenshot(str(tmp_path / "console-estop.png"))
             n = len(state()["actions"])
             driver.find_element("id", "clear").click()
@@ -161,6 +162,7 @@ def test_console_in_a_browser(spawn, fifo_dir, tmp_path):
             driver.find_element("id", "confirm-ok").click()
             act = _until(lambda: state()["actions"][n:], 15, "the clear's result")[-1]
             assert act["ok"], act
+            _until(lambda: state().get("estop") is False, 5, "the e-stop flag cleared")
         else:
             # issue 8's `fusion-svc estop` is not in this tree: the button must report the
             # command's error cleanly (not break the page)

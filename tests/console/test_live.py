@@ -88,6 +88,8 @@ def test_permit_view():
     }
     v = permit_view(beam_hold, cmd, T + 0.05)
     assert v["permit"] is False and v["reason"] == "disagree" and v["source"] == "beam"
+    v = permit_view(beam_hold | {"detail": "cameras 4 mm apart"}, cmd, T + 0.05)
+    assert v["reason"] == "disagree: cameras 4 mm apart"
     # stale: shown held, with the reason
     v = permit_view(beam_ok, None, T + FRESH_S + 0.1)
     assert v["permit"] is False and "no beam frame" in v["reason"]
@@ -112,6 +114,12 @@ def test_beam_held_seconds_from_beam_frames_else_commands():
     m3.ingest("command", _cmd(T, hold=True), T)
     m3.ingest("command", _cmd(T + 10, hold=True), T + 10)
     assert m3.beam_held_s == 0.0
+
+
+def test_no_depth_yet_is_a_gap_not_zero():
+    m = LiveModel()
+    m.ingest("command", _cmd(T) | {"ref_mm": 0.0, "est_mm": 0.0}, T)
+    assert m.take_fresh(0.0)["cmd"][1:3] == [[None], [None]]
 
 
 def test_trim_and_snapshot():

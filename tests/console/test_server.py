@@ -270,3 +270,41 @@ def test_metrics_parse_and_carry_the_listed_families(fifo_dir):
         assert console.feed.watching
 
     _run(console, body)
+
+
+def test_a_restarted_writer_carries_on_into_the_open_tap(fifo_dir):
+    ensure_fifo(tap_path(fifo_dir, "command"))
+    console = _console(fifo_dir)
+    feed = console.feed
+    feed.start(time.monotonic())
+    try:
+        w1 = TapWriter(tap_path(fifo_dir, "command"))
+        w1.write(_command(1, time.monotonic()))
+        feed.pump(time.monotonic())
+        w1.close()  # central died
+        feed.pump(time.monotonic())
+        w2 = TapWriter(tap_path(fifo_dir, "command"))  # and came back
+        w2.write(_command(0, time.monotonic()))
+        feed.pump(time.monotonic())
+        w2.close()
+        assert len(feed.model.history["cmd"]) == 2
+    finally:
+        feed.stop()
+
+
+def test_the_estop_flag_is_shown_and_its_changes_are_events(fifo_dir):
+    console = _console(fifo_dir)
+    feed = console.feed
+    feed.start(time.monotonic())
+    try:
+        assert feed.hello(time.monotonic())["estop"] is False
+        (fifo_dir / "estop").write_text("")
+        feed._next_slow = 0.0
+        assert feed.tick(time.monotonic(), last_event=0)["estop"] is True
+        (fifo_dir / "estop").unlink()
+        feed._next_slow = 0.0
+        assert feed.tick(time.monotonic(), last_event=0)["estop"] is False
+        texts = [e["text"] for e in feed.events.items]
+        assert "e-stop set" in texts and "e-stop cleared" in texts
+    finally:
+        feed.stop()

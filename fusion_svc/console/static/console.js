@@ -196,6 +196,7 @@ function update(m, hello) {
   trim(m.t);
   showPermit(m.permit);
   if (m.procs) showProcs(m.procs);
+  if ("estop" in m) { $("estop-flag").hidden = !m.estop; fsvc.estop = m.estop; }
   if (m.taps) showTaps(m.taps);
   showEvents(m.events);
   showActuator(m.actuator);
