@@ -61,7 +61,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "ask central for a new set-point (absolute MM, or --by ±MM), through the setpoint pipe",
     ),
     "console": (
-        "fusion_svc.console.server",
+        "fusion_svc.console.command",
         "serve the live operator page and /metrics (reads the taps; acts through the CLI)",
     ),
 }

@@ -11,7 +11,8 @@ and its clear) runs the same CLI command an operator would type, as a subprocess
   the events derived from its changes.
 - :mod:`~fusion_svc.console.metrics`: the Prometheus collector.
 - :mod:`~fusion_svc.console.actions`: operator action → CLI argv → subprocess.
-- :mod:`~fusion_svc.console.server`: the aiohttp application and ``fusion-svc console``.
+- :mod:`~fusion_svc.console.server`: the aiohttp application; :mod:`~fusion_svc.console.command`:
+  ``fusion-svc console``, the process around it.
 
 The web stack (aiohttp) and prometheus-client are the ``console`` extra; only ``server`` and
 ``metrics`` import them.

@@ -1,15 +1,11 @@
-"""``fusion-svc console``: the live page, its Server-Sent Events stream, actions, ``/metrics``.
-
-::
-
-    fusion-svc console --fifo-dir fifo                 # http://127.0.0.1:8800/
-    fusion-svc console --listen 0.0.0.0:8800 --token-file /etc/fusion-svc/console.token
+"""The console's web application: the live page, its Server-Sent Events stream, actions,
+``/metrics``, ``/healthz`` (the process around it: :mod:`fusion_svc.console.command`).
 
 Routes: ``/`` (the page, with uPlot vendored in ``static/``), ``/api/stream`` (SSE: one
 ``hello`` with the last 60 s, then an update every 1/``--rate`` s), ``/api/snapshot`` (the
 ``hello`` as JSON), ``POST /api/action/<setpoint|hold|vent|estop|clear>`` (the token; see
 :mod:`~fusion_svc.console.access` and :mod:`~fusion_svc.console.actions`), ``/metrics``,
-``/healthz``. The console writes ``status/console.json`` (its URL, watchers) once a second.
+``/healthz``.
 
 The update loop runs only while a page is open (or a scrape is recent: ``feed.METRICS_LEASE_S``);
 with neither, the console sleeps in ``select`` and the taps are closed.
@@ -17,26 +13,20 @@ with neither, the console sleeps in ``select`` and the taps are closed.
 
 from __future__ import annotations
 
-import argparse
 import asyncio
 import json
 import logging
 import math
-import signal
 import time
 from pathlib import Path
 from typing import Any
 
-from ..cliargs import add_common
-from ..config import load_config
 from ..errors import ConfigError
-from ..pipes import ensure_dir
-from ..status import StatusWriter
 from . import access as acc
 from .actions import argv_for, run_action
 from .feed import METRICS_LEASE_S, Feed
 
-__all__ = ["add_arguments", "run", "Console"]
+__all__ = ["Console", "need_web"]
 
 log = logging.getLogger(__name__)
 
@@ -44,7 +34,8 @@ STATIC = Path(__file__).resolve().parent / "static"
 _QUEUE = 64  # updates a slow page may fall behind before it is dropped (it reconnects)
 
 
-def _need_extra() -> Any:
+def need_web() -> Any:
+    """``aiohttp.web``, or :class:`ConfigError` naming the extra to install."""
     try:
         from aiohttp import web
     except ImportError as exc:
@@ -103,6 +94,8 @@ class Console:
         self.clients: set[asyncio.Queue[str | None]] = set()
         self.lease_until = 0.0
         self.updates = 0
+        self.tick_errors = 0
+        self._error_logged = -1e9
         self._task: asyncio.Task[None] | None = None
 
     # ------------------------------------------------------------ the update loop
@@ -110,6 +103,7 @@ class Console:
         return bool(self.clients) or now < self.lease_until
 
     def wake(self) -> None:
+        """Start the update loop (and open the taps) unless it runs."""
         if self._task is None or self._task.done():
             self.feed.start(time.monotonic())
             self._task = asyncio.get_running_loop().create_task(self._loop())
@@ -120,9 +114,16 @@ class Console:
         try:
             while self._wanted(time.monotonic()):
                 now = time.monotonic()
-                batch = self.feed.tick(now, last_event=last_event)
+                try:
+                    batch = self.feed.tick(now, last_event=last_event)
+                except Exception:  # a bug here must not end the page's updates for good
+                    self.tick_errors += 1
+                    if now - self._error_logged >= 10.0:
+                        self._error_logged = now
+                        log.exception("console update failed (%d so far)", self.tick_errors)
+                    batch = None
                 last_event = self.feed.events.seq
-                if self.clients:
+                if self.clients and batch is not None:
                     msg = f"data: {_json(batch)}\n\n"
                     for q in list(self.clients):
                         try:
@@ -150,7 +151,8 @@ class Console:
 
     # ------------------------------------------------------------ handlers
     async def index(self, request: Any) -> Any:
-        web = _need_extra()
+        """``/``: the page."""
+        web = need_web()
         if "token" in request.query:  # off loopback: ?token= once sets the viewing cookie
             resp = web.HTTPFound("/")
             resp.set_cookie(acc.COOKIE, request.query["token"], httponly=True, samesite="Strict")
@@ -158,7 +160,8 @@ class Console:
         return web.FileResponse(STATIC / "index.html", headers={"Cache-Control": "no-cache"})
 
     async def stream(self, request: Any) -> Any:
-        web = _need_extra()
+        """``/api/stream``: SSE, a ``hello`` (the history) then one update per period."""
+        web = need_web()
         resp = web.StreamResponse(
             headers={
                 "Content-Type": "text/event-stream",
@@ -184,14 +187,16 @@ class Console:
         return resp
 
     async def snapshot(self, request: Any) -> Any:
-        web = _need_extra()
+        """``/api/snapshot``: the ``hello`` as one JSON document (keeps the taps open 5 s)."""
+        web = need_web()
         self.lease_until = max(self.lease_until, time.monotonic() + 5.0)
         self.wake()
         doc = self.feed.hello(time.monotonic()) | {"settings": self.settings}
         return web.Response(text=_json(doc), content_type="application/json")
 
     async def action(self, request: Any) -> Any:
-        web = _need_extra()
+        """``POST /api/action/<name>``: the token, then the CLI command; what it printed."""
+        web = need_web()
         name = request.match_info["name"]
         who = acc.origin(request.remote, request.headers)
         refusal = self.access.action_refusal(request.headers)
@@ -221,7 +226,8 @@ class Console:
         return web.json_response(result.as_dict())
 
     async def metrics(self, request: Any) -> Any:
-        web = _need_extra()
+        """``/metrics``: Prometheus text (keeps the taps open ``METRICS_LEASE_S``)."""
+        web = need_web()
         from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 
         self.lease_until = time.monotonic() + METRICS_LEASE_S
@@ -230,11 +236,13 @@ class Console:
         return web.Response(body=body, headers={"Content-Type": CONTENT_TYPE_LATEST})
 
     async def healthz(self, request: Any) -> Any:
-        web = _need_extra()
+        """``/healthz``: 200 while the console serves."""
+        web = need_web()
         return web.json_response({"ok": True, "watching": self.feed.watching})
 
     def app(self) -> Any:
-        web = _need_extra()
+        """The aiohttp application: the routes behind the access guard."""
+        web = need_web()
 
         @web.middleware
         async def guard(request: Any, handler: Any) -> Any:
@@ -268,120 +276,3 @@ def _hang_up(q: asyncio.Queue[str | None]) -> None:
     while not q.empty():
         q.get_nowait()
     q.put_nowait(None)
-
-
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    add_common(p)
-    p.add_argument(
-        "--listen",
-        default="127.0.0.1:8800",
-        metavar="HOST:PORT",
-        help="address to serve on (default 127.0.0.1:8800, loopback; port 0: any free port). "
-        "Off loopback the token is needed for viewing too",
-    )
-    p.add_argument(
-        "--token-file",
-        default=None,
-        metavar="FILE",
-        help="read the action token from FILE (0600, this user's) instead of generating one "
-        "into <fifo-dir>/console.token at start",
-    )
-    p.add_argument("--rate", type=float, default=20.0, metavar="HZ", help="updates/s (20)")
-    p.add_argument("--history", type=float, default=60.0, metavar="S", help="s kept (60)")
-    p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S s")
-
-
-def run(args: argparse.Namespace) -> int:
-    web = _need_extra()
-    _need_metrics()
-    host, port = acc.parse_listen(args.listen)
-    if not (math.isfinite(args.rate) and 1.0 <= args.rate <= 60.0):
-        raise ConfigError(f"--rate: expected 1..60 updates/s, found {args.rate!r}")
-    if not (math.isfinite(args.history) and 5.0 <= args.history <= 3600.0):
-        raise ConfigError(f"--history: expected 5..3600 s, found {args.history!r}")
-    cfg = load_config(args.config)
-    group = cfg.pipes.group or None
-    fifo = ensure_dir(args.fifo_dir, group=group)
-    generated = args.token_file is None
-    token_path = fifo / acc.TOKEN_FILE if generated else Path(args.token_file)
-    token = acc.create_token(token_path) if generated else acc.read_token(token_path)
-    console = Console(
-        fifo_dir=str(fifo),
-        config=args.config,
-        access=acc.Access(token=token, loopback=acc.is_loopback(host)),
-        rate_hz=args.rate,
-        history_s=args.history,
-        tolerance_mm=cfg.central.tolerance_mm,
-        group=group,
-    )
-    try:
-        return asyncio.run(_serve(web, console, host, port, token_path, args.duration, fifo))
-    finally:
-        if generated:
-            acc.remove_token(token_path, token)
-
-
-def _need_metrics() -> None:
-    try:
-        import prometheus_client  # noqa: F401
-    except ImportError:
-        raise ConfigError(
-            "console: prometheus-client is missing; install the 'console' extra: "
-            "pip install 'fusion-svc[console]'"
-        ) from None
-
-
-async def _serve(
-    web: Any,
-    console: Console,
-    host: str,
-    port: int,
-    token_path: Path,
-    duration: float | None,
-    fifo: Path,
-) -> int:
-    stop = asyncio.Event()
-    loop = asyncio.get_running_loop()
-    for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
-        loop.add_signal_handler(sig, stop.set)
-    runner = web.AppRunner(console.app(), access_log=None, shutdown_timeout=2.0)
-    await runner.setup()
-    site = web.TCPSite(runner, host, port)
-    try:
-        await site.start()
-    except OSError as exc:
-        await runner.cleanup()
-        raise ConfigError(f"--listen {host}:{port}: cannot bind ({exc.strerror or exc})") from None
-    bound = runner.addresses[0][1] if runner.addresses else port
-    shown = f"[{host}]" if ":" in host else host
-    url = f"http://{shown}:{bound}/"
-    log.info(
-        "console on %s (%s); action token in %s",
-        url,
-        "loopback: viewing open" if console.access.loopback else "viewing needs the token",
-        token_path,
-    )
-    status = StatusWriter(fifo, "console")
-    end = math.inf if duration is None else time.monotonic() + duration
-    try:
-        while not stop.is_set() and time.monotonic() < end:
-            status.update(
-                time.monotonic(),
-                state="running",
-                watching=console.feed.watching,
-                url=url,
-                port=bound,
-                pages=len(console.clients),
-                updates=console.updates,
-                token_file=str(token_path),
-            )
-            try:
-                await asyncio.wait_for(stop.wait(), min(1.0, max(0.0, end - time.monotonic())))
-            except TimeoutError:
-                pass
-    finally:
-        console.close_pages()
-        await runner.cleanup()
-        status.update(time.monotonic(), force=True, state="stopped", url=url, port=bound)
-        log.info("console stopped")
-    return 0

@@ -41,9 +41,14 @@ def _status(fifo: Path, name: str) -> dict:
 
 def _phase(fifo: Path, seconds: float, extra: dict[str, int]) -> dict:
     pids = {n: _status(fifo, n).get("pid") for n in LOOP} | extra
-    procs = {n: psutil.Process(p) for n, p in pids.items() if p}
+    procs, c0 = {}, {}
+    for n, pid in pids.items():
+        try:
+            procs[n] = psutil.Process(pid)
+            c0[n] = sum(procs[n].cpu_times()[:2])
+        except (psutil.Error, TypeError, ValueError):
+            procs.pop(n, None)
     t0 = time.monotonic()
-    c0 = {n: sum(p.cpu_times()[:2]) for n, p in procs.items()}
     ov0 = _status(fifo, "central").get("tick_overruns", 0)
     ms: dict[str, list[float]] = {"tracker.xbox360": [], "tracker.kinect_v2": []}
     seen: dict[str, float] = {}
@@ -56,11 +61,18 @@ def _phase(fifo: Path, seconds: float, extra: dict[str, int]) -> dict:
                 seen[n] = st["t_mono"]
                 ms[n].append(total)
     dt = time.monotonic() - t0
-    cpu = {n: round(100 * (sum(p.cpu_times()[:2]) - c0[n]) / dt, 2) for n, p in procs.items()}
+    cpu: dict[str, float | None] = {}
+    for n, p in procs.items():
+        try:
+            cpu[n] = round(100 * (sum(p.cpu_times()[:2]) - c0[n]) / dt, 2)
+        except psutil.Error:  # it died (or was restarted) during the phase
+            cpu[n] = None
     return {
         "seconds": round(dt, 1),
         "cpu_percent": cpu,
-        "loop_cpu_percent": round(sum(cpu[n] for n in LOOP if n in cpu), 2),
+        "loop_cpu_percent": round(sum(cpu[n] or 0.0 for n in LOOP if n in cpu), 2),
+        "complete": all(cpu.get(n) is not None for n in LOOP),
+        "restarts": _status(fifo, "supervisor").get("restarts"),
         "tracker_total_ms_median": {
             n: round(sorted(v)[len(v) // 2], 2) if v else None for n, v in ms.items()
         },
