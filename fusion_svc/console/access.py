@@ -12,7 +12,7 @@ The rules (issue 15):
 - Viewing (the page, the live stream, ``/metrics``) is open on a loopback address; bound to any
   other address the token is needed for viewing too (a header, the ``fsvc_token`` cookie, or
   ``?token=`` once, which sets that cookie). ``/healthz`` is always open and says nothing but
-  whether the console serves.
+  whether the console serves; so is ``/static/`` (the page's code and uPlot, no data).
 - On loopback the ``Host`` header must name a loopback host, so a web page elsewhere cannot
   read the live view through DNS rebinding.
 - Every action is logged with its origin (:func:`origin`).

@@ -10,7 +10,8 @@ metric                                         type      meaning
 ``fusion_svc_process_up``                      gauge     1: its status file is fresh
 ``fusion_svc_process_fps``                     gauge     frames (trackers) / ticks (central) /
                                                          commands applied (actuator) per s
-``fusion_svc_process_cpu_percent``             gauge     % of one core since the last scrape
+``fusion_svc_process_cpu_percent``             gauge     % of one core since the table's last
+                                                         refresh (1 s while watched)
 ``fusion_svc_process_rss_bytes``               gauge     resident memory
 ``fusion_svc_process_uptime_seconds``          gauge     since the process started
 ``fusion_svc_process_restarts_total``          counter   by the supervisor (resets with it)
@@ -71,7 +72,7 @@ class ServiceCollector(Collector):
             for k, h in (
                 ("process_up", "1 when the process's status file is fresh"),
                 ("process_fps", "frames / ticks / commands per second"),
-                ("process_cpu_percent", "CPU % of one core since the previous scrape"),
+                ("process_cpu_percent", "CPU % of one core since the previous refresh"),
                 ("process_rss_bytes", "resident memory, bytes"),
                 ("process_uptime_seconds", "seconds since the process started"),
             )
