@@ -65,6 +65,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "fusion_svc.beam_cmd",
         "the reference interlock: follow the beam permit, exit 1 when it is lost",
     ),
+    "console": (
+        "fusion_svc.console.command",
+        "serve the live operator page and /metrics (reads the taps; acts through the CLI)",
+    ),
 }
 
 
