@@ -2,6 +2,10 @@
 
 import sys
 
-from .cli import main
+from .proc import die_with_parent
+
+die_with_parent()  # a supervised child: before its config, its camera, anything
+
+from .cli import main  # noqa: E402
 
 sys.exit(main())

@@ -56,6 +56,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "sim": ("fusion_svc.sim.cli", "simulated-testbed tools (dump-fakenect)"),
     "sysid": ("fusion_svc.sysid.cli", "system identification: design, run, fit"),
     "bench": ("fusion_svc.bench", "benchmarks that write JSON"),
+    "check-config": (
+        "fusion_svc.check_config",
+        "validate the whole configuration (every process's start-up checks) without starting",
+    ),
     "setpoint": (
         "fusion_svc.setpoint_cmd",
         "ask central for a new set-point (absolute MM, or --by ±MM), through the setpoint pipe",

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import collections.abc
 import dataclasses
+import difflib
 import math
 import tomllib
 import typing
@@ -40,6 +41,7 @@ __all__ = [
     "Config",
     "load_config",
     "config_from_dict",
+    "unknown_key_message",
 ]
 
 #: the two cameras, by their frame/pipe name
@@ -572,14 +574,23 @@ def _coerce(key: str, tp: Any, value: Any, default: Any) -> Any:
     raise ConfigError(f"config: {key} has unsupported type {tp!r}")  # pragma: no cover
 
 
+def unknown_key_message(key: str, known: typing.Iterable[str]) -> str:
+    """The error for an unknown ``key`` (dotted, e.g. ``central.fuson``): the closest known
+    name of its table (:func:`difflib.get_close_matches`), if one is close, then all of them."""
+    leaf = key.rpartition(".")[2]
+    names = sorted(known)
+    close = difflib.get_close_matches(leaf, names, n=1, cutoff=0.6)
+    hint = f" (did you mean {close[0]!r}?)" if close else ""
+    return f"config: unknown key {key!r}{hint}; known: {', '.join(names)}"
+
+
 def _build(cls: type, data: Any, prefix: str, *, base: Any = None) -> Any:
     _check(isinstance(data, dict), prefix or "config", "a table", data)
     hints = typing.get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}
     for k in data:
         if k not in names:
-            where = f"{prefix}.{k}" if prefix else k
-            raise ConfigError(f"config: unknown key {where!r} (known: {', '.join(sorted(names))})")
+            raise ConfigError(unknown_key_message(f"{prefix}.{k}" if prefix else k, names))
     base = base if base is not None else cls()
     kwargs = {}
     for f in dataclasses.fields(cls):

@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import json
 import logging
+import math
 import os
 import time
 from pathlib import Path
@@ -17,7 +18,18 @@ from typing import Any
 
 import psutil
 
-__all__ = ["PROCESS_NAMES", "StatusWriter", "read_status", "collect", "status_dir", "write_atomic"]
+from .config import SENSORS
+from .sdnotify import Notifier
+
+__all__ = [
+    "PROCESS_NAMES",
+    "StatusWriter",
+    "read_status",
+    "collect",
+    "loop_summary",
+    "status_dir",
+    "write_atomic",
+]
 
 log = logging.getLogger(__name__)
 
@@ -49,6 +61,7 @@ class StatusWriter:
         self._last = -1e9
         self._last_error_log = -1e9
         self.errors = 0
+        self.notifier = Notifier()  # systemd's watchdog rides on this heartbeat
 
     @property
     def next_due(self) -> float:
@@ -65,10 +78,17 @@ class StatusWriter:
 
         ``now`` is monotonic seconds. Returns whether it wrote; a write that fails (directory
         gone, disk full) is counted in ``errors`` and logged at most every 10 s, never raised.
+        Under systemd each update is also the unit's watchdog heartbeat
+        (:mod:`fusion_svc.sdnotify`: ``READY=1`` the first time, then ``WATCHDOG=1``;
+        ``STOPPING=1`` for ``state="stopped"``).
         """
         if not force and not self.due(now):
             return False
         self._last = now
+        if fields.get("state") == "stopped":
+            self.notifier.stopping()
+        else:  # the loop turned: alive, whether or not the file can be written
+            self.notifier.heartbeat()
         doc = {
             "name": self.name,
             "pid": os.getpid(),
@@ -127,12 +147,101 @@ def read_status(fifo_dir: str | os.PathLike) -> dict[str, dict[str, Any]]:
     return out
 
 
+#: a central status file older than this (wall s) no longer describes the loop now
+STALE_S = 5.0
+#: the states a status file says when its process stopped on purpose
+_FINAL = ("stopped", "exited")
+
+
+def _row_state(st: dict[str, Any], sup_child: dict[str, Any] | None) -> tuple[str, bool]:
+    """``(state, running)`` of one process from its status file ``st`` and the supervisor's
+    row for it (None: no supervisor): the file's own state while its pid runs (and is the same
+    process: not a reused pid); ``stopped`` / ``exited`` when the process said so at its end,
+    or that (or ``fatal``, ``backoff``) when the supervisor says so; else ``dead`` (it ended
+    without a word: killed, crashed)."""
+    try:
+        p = psutil.Process(int(st["pid"]))
+        # a pid reused by a later process: created after the status file's process was
+        same = p.create_time() <= float(st.get("started_wall", math.inf)) + 1.0
+        if same and p.status() != psutil.STATUS_ZOMBIE:
+            return str(st.get("state", "unknown")), True
+    except (psutil.Error, KeyError, TypeError, ValueError):
+        pass
+    if st.get("state") in _FINAL:
+        return str(st["state"]), False
+    if sup_child is not None and sup_child.get("state") in (*_FINAL, "fatal", "backoff"):
+        return str(sup_child["state"]), False
+    return "dead", False
+
+
+def loop_summary(files: dict[str, dict[str, Any]], *, now_wall: float) -> dict[str, Any] | None:
+    """The control loop as central's (and the actuator's, the trackers') status files last
+    described it, or None without a central status file.
+
+    Keys:
+
+    - ``age_s``: s since central wrote it; ``stale``: older than :data:`STALE_S`, or central
+      stopped (the values are the last ones, not now's);
+    - ``mode``: ``track`` | ``hold`` | ``starting`` | ``stopped`` …;
+    - ``depth_mm``, ``sigma_mm``: the fused depth and its standard deviation √P₀₀, mm (None
+      before the first estimate, or on hold);
+    - ``ref_mm``: the set-point; ``track_mm``: the reference the controller tracks toward it;
+    - ``command_mA``: central's command, signed (+ inflates); ``applied``: the actuator's
+      state and the applied ``inlet_mA`` / ``outlet_mA``;
+    - ``beam_hold``, ``reason``; ``no_camera``: the supervisor says every tracker gave up;
+    - ``cameras``: per sensor, its tracker's ``state`` and ``fps``, and whether central
+      counts it ``healthy`` and ``fused`` it.
+    """
+    c = files.get("central")
+    if c is None:
+        return None
+    fused = c.get("fused") or {}
+    x, P = fused.get("x"), fused.get("P")
+    depth = sigma = None
+    if isinstance(x, list) and x and isinstance(P, list) and P and isinstance(P[0], list):
+        depth = float(x[0])
+        sigma = round(math.sqrt(max(0.0, float(P[0][0]))), 3)
+    act = files.get("actuator")
+    cameras = {}
+    for s in SENSORS:
+        t = files.get(f"tracker.{s}", {})
+        cameras[s] = {
+            "state": t.get("state"),
+            "fps": t.get("fps"),
+            "healthy": s in (c.get("healthy") or []),
+            "fused": s in (fused.get("sensors") or []),
+        }
+    age = now_wall - float(c.get("wall", now_wall))
+    return {
+        "age_s": round(age, 1),
+        "stale": age > STALE_S or c.get("state") == "stopped",
+        "mode": c.get("state"),
+        "depth_mm": None if depth is None else round(depth, 2),
+        "sigma_mm": sigma,
+        "ref_mm": c.get("ref_mm"),
+        "track_mm": c.get("track_mm"),
+        "command_mA": c.get("u_mA"),
+        "applied": None
+        if act is None
+        else {k: act.get(k) for k in ("state", "inlet_mA", "outlet_mA")},
+        "beam_hold": c.get("beam_hold"),
+        "reason": c.get("reason", ""),
+        "no_camera": bool(files.get("supervisor", {}).get("no_camera", False)),
+        "cameras": cameras,
+    }
+
+
 def collect(fifo_dir: str | os.PathLike, *, cpu_interval_s: float = 0.2) -> dict[str, Any]:
-    """The process table: ``{"processes": {NAME: {pid, state, cpu_percent, rss_mb, uptime_s,
-    restarts}}}`` for the names in :data:`PROCESS_NAMES` (state ``absent`` when unknown)."""
+    """The process table and the loop: ``{"processes": {NAME: {pid, state, cpu_percent,
+    rss_mb, uptime_s, restarts}}, "loop": loop_summary(...), "running": N, "seen": bool}``
+    for the names in :data:`PROCESS_NAMES`. A process's state is its status file's while it
+    runs, ``stopped`` (``exited``, ``fatal``) after an end it or the supervisor announced,
+    ``dead`` after one it did not, ``absent`` without a status file. ``running`` counts the
+    processes running; ``seen`` says whether any status file of the set is there at all."""
     files = read_status(fifo_dir)
     sup = files.get("supervisor", {})
     restarts = sup.get("restarts", {})
+    children = sup.get("children", {}) if sup else {}
     procs: dict[str, Any] = {}
     handles: dict[str, psutil.Process] = {}
     for name in PROCESS_NAMES:
@@ -147,17 +256,20 @@ def collect(fifo_dir: str | os.PathLike, *, cpu_interval_s: float = 0.2) -> dict
         }
         if st is not None:
             row["pid"] = st.get("pid")
-            row["state"] = st.get("state", "unknown")
-            try:
-                p = psutil.Process(int(st["pid"]))
-                p.cpu_percent(None)
-                handles[name] = p
-            except (psutil.Error, KeyError, TypeError, ValueError):
-                row["state"] = "dead"
+            # where the process is not running, the supervisor's word on it counts (a tracker
+            # it stopped writes no "stopped" of its own; one waiting to restart is "backoff")
+            row["state"], alive = _row_state(st, children.get(name))
+            if alive:
+                try:
+                    p = psutil.Process(int(st["pid"]))
+                    p.cpu_percent(None)
+                    handles[name] = p
+                except (psutil.Error, KeyError, TypeError, ValueError):
+                    row["state"] = "dead"
         procs[name] = row
     if handles:
         time.sleep(cpu_interval_s)
-    for name, p in handles.items():
+    for name, p in list(handles.items()):
         try:
             with p.oneshot():
                 procs[name]["cpu_percent"] = round(p.cpu_percent(None), 1)
@@ -165,4 +277,10 @@ def collect(fifo_dir: str | os.PathLike, *, cpu_interval_s: float = 0.2) -> dict
                 procs[name]["uptime_s"] = round(time.time() - p.create_time(), 1)
         except psutil.Error:
             procs[name]["state"] = "dead"
-    return {"processes": procs}
+            del handles[name]
+    return {
+        "processes": procs,
+        "loop": loop_summary(files, now_wall=time.time()),
+        "running": len(handles),
+        "seen": any(n in files for n in (*PROCESS_NAMES, "supervisor")),
+    }

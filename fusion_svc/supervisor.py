@@ -16,8 +16,17 @@ The loop reads like its policy (gunicorn's arbiter, with Supervisor's backoff)::
   ``hang_s`` (5 s) is hung, and is killed and restarted like a crashed one; so is one that
   has written no status file ``start_timeout_s`` (10 s) after it was started.
 - Exit code 0 means the child finished (a finite source ran out): it is not restarted.
-- Exit code 78 (:data:`~fusion_svc.errors.EXIT_CONFIG`) means "bad config": FATAL at once.
-  A FATAL central or actuator stops the whole set; a FATAL tracker leaves the rest running.
+- Before anything starts, ``up`` checks the whole configuration as every process will
+  (:func:`fusion_svc.check_config.check`: the file, central's components, the actuator's
+  backend, each tracker's source and the camera library it needs); a problem ends ``up``
+  with exit 78 and one message, no process started.
+- Exit code 78 (:data:`~fusion_svc.errors.EXIT_CONFIG`) from a child means "bad config": a
+  restart cannot fix it, so it is FATAL at once and, whichever child it is, ``up`` stops the
+  set and exits 78 (the choice, documented in the README: a set that runs on without a camera
+  it was configured for is the silent failure this avoids). A FATAL crash loop of central
+  or the actuator stops the whole set too; that of a tracker leaves the rest running (the
+  other camera carries the loop), and with no tracker left the live line, the status file
+  and ``fusion-svc status`` say "no camera" (central holds the beam).
 - Signal handlers only queue the signal; ``signal.set_wakeup_fd`` wakes the ``select()``.
 - Stop: SIGTERM to the trackers, then central, then the actuator (which leaves the valves
   closed), each with a grace period, then SIGKILL; final reap.
@@ -42,10 +51,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, TextIO
 
+from .check_config import PROCESSES, check, default_sources, parse_sources
 from .cliargs import add_common
-from .config import SENSORS, load_config
-from .errors import EXIT_CONFIG, ConfigError
+from .config import SENSORS
+from .errors import EXIT_CONFIG
 from .pipes import ensure_dir, ensure_fifo, pipe_path, tap_path
+from .proc import PARENT_ENV
 from .status import StatusWriter, read_status
 
 __all__ = ["ChildSpec", "Supervisor", "default_specs", "add_arguments", "run"]
@@ -92,9 +103,7 @@ def default_specs(
 ) -> list[ChildSpec]:
     """The standard set, in start order: actuator, central, one tracker per sensor."""
     common = ("--fifo-dir", str(fifo_dir)) + (("--config", config) if config else ())
-    srcs = {"xbox360": "sim" if sim else "freenect", "kinect_v2": "sim" if sim else "freenect2"} | (
-        sources or {}
-    )
+    srcs = default_sources(sim=sim) | (sources or {})
     specs = [
         ChildSpec(
             "actuator",
@@ -168,6 +177,12 @@ class Supervisor:
         self.exit_code = 0
         self.t_start = 0.0
         self.status = StatusWriter(self.fifo_dir, "supervisor")
+        # the children die with this process (fusion_svc.proc.die_with_parent); systemd's
+        # notify socket is this process's, not theirs
+        self._env = {k: v for k, v in os.environ.items() if k != "NOTIFY_SOCKET"} | {
+            PARENT_ENV: str(os.getpid())
+        }
+        self._no_camera_said = False
 
     # ------------------------------------------------------------ signals
     def _queue_signal(self, signum: int, frame: object) -> None:
@@ -199,7 +214,7 @@ class Supervisor:
                 c.log_file = open(self.log_dir / f"{c.spec.name}.log", "a", buffering=1)
             out = c.log_file
         c.proc = subprocess.Popen(
-            argv, stdin=subprocess.DEVNULL, stdout=out, stderr=out, close_fds=True
+            argv, stdin=subprocess.DEVNULL, stdout=out, stderr=out, close_fds=True, env=self._env
         )
         c.state = "starting"
         c.started_at = now
@@ -229,7 +244,16 @@ class Supervisor:
             return
         if code == EXIT_CONFIG:
             c.state = "fatal"
-            log.error("%s: bad configuration (%s); not restarting it", c.spec.name, how)
+            where = f" ({self.log_dir / (c.spec.name + '.log')} says which)" if self.log_dir else ""
+            log.error(
+                "%s: configuration error (exit 78)%s: a restart cannot fix it; stopping the "
+                "set. Fix it (`fusion-svc check-config` checks it all) and start again",
+                c.spec.name,
+                where,
+            )
+            self.exit_code = EXIT_CONFIG
+            self._stopping = True
+            return
         elif code == 0:
             c.state = "exited"  # it finished (a finite source ran out): nothing to restart
             log.info("%s exited cleanly; not restarting it", c.spec.name)
@@ -308,6 +332,20 @@ class Supervisor:
                 except ProcessLookupError:
                     pass
 
+    @property
+    def no_camera(self) -> bool:
+        """Every tracker of the set has given up (FATAL) or finished: the set has no camera."""
+        trackers = [c for c in self.children.values() if c.spec.name.startswith("tracker.")]
+        return bool(trackers) and all(c.state in ("fatal", "exited") for c in trackers)
+
+    def _say_no_camera(self) -> None:
+        if self.no_camera and not self._no_camera_said and not self._stopping:
+            self._no_camera_said = True
+            log.error(
+                "NO CAMERA: every tracker has given up (see above); central holds the beam "
+                "and the valves. Fix the camera and restart the set"
+            )
+
     def _reconcile(self, now: float) -> None:
         for c in self.children.values():
             if (
@@ -369,13 +407,14 @@ class Supervisor:
             now,
             force=force,
             state="stopping" if self._stopping else "running",
+            no_camera=self.no_camera,
             restarts={n: c.restarts for n, c in self.children.items()},
             children=self.table(),
         )
 
     def _print_line(self, now: float) -> None:
         st = read_status(self.fifo_dir)
-        parts = [f"up {now - self.t_start:5.0f}s"]
+        parts = [f"up {now - self.t_start:5.0f}s"] + (["NO CAMERA"] if self.no_camera else [])
         for n, c in self.children.items():
             s = st.get(n, {})
             extra = f" {s['fps']:.0f}fps" if isinstance(s.get("fps"), (int, float)) else ""
@@ -412,6 +451,7 @@ class Supervisor:
                 self._handle_signals()
                 self._reap(now)
                 self._reconcile(now)
+                self._say_no_camera()
                 self._check_heartbeats(now)
                 self._write_status(now)
                 if self.on_tick is not None:
@@ -440,18 +480,6 @@ def prepare_fifo_dir(fifo_dir: str | os.PathLike, *, group: str | None = None) -
         ensure_fifo(pipe_path(d, name), group=group)
         ensure_fifo(tap_path(d, name), group=group)
     return d
-
-
-def _parse_sources(items: list[str]) -> dict[str, str]:
-    out = {}
-    for it in items:
-        sensor, sep, spec = it.partition("=")
-        if not sep or sensor not in SENSORS or not spec:
-            raise ConfigError(
-                f"--source: expected SENSOR=SPEC with SENSOR in {SENSORS}, found {it!r}"
-            )
-        out[sensor] = spec
-    return out
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -498,14 +526,25 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    cfg = load_config(args.config)  # validate before starting anything
-    fifo = prepare_fifo_dir(args.fifo_dir, group=cfg.pipes.group or None)
+    sources = parse_sources(args.source)
+    only = tuple(n for n in PROCESSES if n != "central" or not args.no_central)
+    # the whole configuration, before anything starts: a ConfigError ends `up` (exit 78)
+    checked = check(
+        args.config,
+        sim=args.sim,
+        sources=sources,
+        backend=args.backend,
+        central_args=tuple(args.central_arg),
+        only=only,
+    )
+    log.info("configuration checked: %s", "; ".join(checked.lines))
+    fifo = prepare_fifo_dir(args.fifo_dir, group=checked.config.pipes.group or None)
     specs = default_specs(
         str(fifo),
         config=args.config,
         sim=args.sim,
         central=not args.no_central,
-        sources=_parse_sources(args.source),
+        sources=sources,
         backend=args.backend,
         central_args=tuple(args.central_arg),
     )

@@ -13,7 +13,7 @@ def test_killed_child_restarts_alone_and_flapping_child_goes_fatal(fifo_dir):
     specs = [
         ChildSpec("actuator", ("actuator", "--fifo-dir", str(fifo_dir)), essential=True),
         # a usage error (exit 2) at once, every time: a child that cannot start
-        ChildSpec("tracker.flappy", ("tap", "no-such-pipe")),
+        ChildSpec("tracker.flappy", ("status", "--no-such-option")),
     ]
     events = {}
 
@@ -84,7 +84,8 @@ def test_default_specs_start_order_and_args(fifo_dir):
 
 
 def test_clean_exit_is_not_restarted(fifo_dir):
-    specs = [ChildSpec("tracker.done", ("status", "--fifo-dir", str(fifo_dir)))]
+    # a short command that succeeds (exit 0): it finished, nothing to restart
+    specs = [ChildSpec("tracker.done", ("check-config", "--sim", "--only", "actuator"))]
     sup = Supervisor(specs, fifo_dir=fifo_dir, duration_s=4.0, status_line=False)
     assert sup.run() == 0
     row = sup.table()["tracker.done"]

@@ -92,15 +92,17 @@ def load_binding() -> ModuleType:
 
     Raises
     ------
-    DeviceError
+    ConfigError
         The binding (or libfreenect itself) is not installed; the message says what to install.
+        A missing library is a set-up error, not a device failure: the tracker exits 78 and
+        neither the supervisor nor systemd restarts it (a restart cannot install it).
     """
     flags = sys.getdlopenflags()
     try:
         sys.setdlopenflags((flags & ~os.RTLD_NOW) | os.RTLD_LAZY)
         import freenect  # type: ignore[import-not-found]
     except ImportError as exc:
-        raise DeviceError(
+        raise ConfigError(
             f"--source freenect: cannot import the libfreenect binding "
             f"'freenect' ({exc}); {INSTALL_HINT}"
         ) from None

@@ -74,13 +74,14 @@ def load_binding() -> Any:
 
     Raises
     ------
-    DeviceError
-        The binding (or libfreenect2) is not installed; the message says what to install.
+    ConfigError
+        The binding (or libfreenect2) is not installed; the message says what to install
+        (a set-up error: exit 78, not restarted, see :func:`.capture_freenect.load_binding`).
     """
     try:
         import pylibfreenect2  # type: ignore[import-not-found]
     except ImportError as exc:
-        raise DeviceError(
+        raise ConfigError(
             f"--source freenect2: cannot import the libfreenect2 binding "
             f"'pylibfreenect2' ({exc}); {INSTALL_HINT}"
         ) from None

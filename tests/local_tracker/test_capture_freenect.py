@@ -172,7 +172,7 @@ def test_bad_truth_file_names_the_line(tmp_path: Path) -> None:
 
 def test_missing_binding_says_what_to_install(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setitem(sys.modules, "freenect", None)  # makes `import freenect` fail
-    with pytest.raises(DeviceError, match=r"libfreenect-dev.*fusion-svc\[kinect\]"):
+    with pytest.raises(ConfigError, match=r"libfreenect-dev.*fusion-svc\[kinect\]"):
         cf.load_binding()
 
 

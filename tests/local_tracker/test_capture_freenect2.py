@@ -250,7 +250,7 @@ def test_a_pipeline_missing_from_the_build_is_named() -> None:
 
 def test_missing_binding_says_what_to_install(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setitem(sys.modules, "pylibfreenect2", None)
-    with pytest.raises(DeviceError, match="pip install pylibfreenect2"):
+    with pytest.raises(ConfigError, match="pip install pylibfreenect2"):
         cf2.load_binding()
 
 
