@@ -13,7 +13,7 @@ def test_killed_child_restarts_alone_and_flapping_child_goes_fatal(fifo_dir):
     specs = [
         ChildSpec("actuator", ("actuator", "--fifo-dir", str(fifo_dir)), essential=True),
         # a usage error (exit 2) at once, every time: a child that cannot start
-        ChildSpec("tracker.flappy", ("status", "--no-such-option")),
+        ChildSpec("tracker.flappy", ("--no-such-option",)),
     ]
     events = {}
 
@@ -187,3 +187,52 @@ def test_a_child_that_never_writes_its_status_is_killed(fifo_dir):
     )
     sup.run()
     assert sup.table()["tracker.silent"]["restarts"] >= 1
+
+
+def test_a_tracker_config_error_ends_the_set_with_78(fifo_dir, tmp_path, caplog):
+    """A tracker that exits 78 (a camera library missing, a bad setting) cannot be fixed by
+    a restart: `up` stops the set and exits 78 (the documented choice), at once."""
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[tracker]\ndownsampel = 2.0\n")
+    specs = [
+        ChildSpec("actuator", ("actuator", "--fifo-dir", str(fifo_dir)), essential=True),
+        ChildSpec("tracker.xbox360", ("check-config", "--config", str(bad))),
+    ]
+    sup = Supervisor(specs, fifo_dir=fifo_dir, duration_s=30.0, status_line=False)
+    t0 = time.monotonic()
+    assert sup.run() == EXIT_CONFIG
+    assert time.monotonic() - t0 < 20.0
+    tab = sup.table()
+    assert tab["tracker.xbox360"]["state"] == "fatal" and tab["tracker.xbox360"]["restarts"] == 0
+    assert tab["actuator"]["state"] == "stopped" and tab["actuator"]["pid"] is None
+    assert [m for m in caplog.messages if "configuration error (exit 78)" in m]
+
+
+def test_no_camera_left_is_said_in_the_status_file(fifo_dir):
+    from fusion_svc.status import read_status
+
+    specs = [
+        ChildSpec("actuator", ("actuator", "--fifo-dir", str(fifo_dir)), essential=True),
+        ChildSpec("tracker.flappy", ("--no-such-option",)),  # exit 2, every time
+    ]
+    seen = []
+    sup = Supervisor(
+        specs,
+        fifo_dir=fifo_dir,
+        duration_s=6.0,
+        startsecs=1.0,
+        max_fails=2,
+        status_line=False,
+        on_tick=lambda s: seen.append(s.no_camera),
+    )
+    assert sup.run() == 0
+    assert sup.no_camera and not seen[0] and seen[-1]
+    assert read_status(fifo_dir)["supervisor"]["no_camera"] is True
+
+
+def test_children_get_the_parent_pid_and_not_the_notify_socket(fifo_dir, monkeypatch):
+    from fusion_svc.proc import PARENT_ENV
+
+    monkeypatch.setenv("NOTIFY_SOCKET", "/run/systemd/notify")
+    sup = Supervisor([], fifo_dir=fifo_dir, status_line=False)
+    assert sup._env[PARENT_ENV] == str(os.getpid()) and "NOTIFY_SOCKET" not in sup._env
