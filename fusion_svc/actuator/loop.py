@@ -249,7 +249,9 @@ def run(args: argparse.Namespace) -> int:
                 state = cmd.mode
             if watchdog.expired(now) and last is not None and state != "watchdog":
                 log.warning(
-                    "no valid command for %.0f ms: valves closed (hold)",
+                    "no valid command from central for %.0f ms: both valves closed (hold) until "
+                    "the next one. Expected when central stops or restarts; while it runs, "
+                    "central is stalled or starved of CPU: see `fusion-svc status`",
                     cfg.actuator.watchdog_s * 1000,
                 )
                 target = CLOSED
