@@ -275,8 +275,9 @@ def collect(fifo_dir: str | os.PathLike, *, cpu_interval_s: float = 0.2) -> dict
                 procs[name]["cpu_percent"] = round(p.cpu_percent(None), 1)
                 procs[name]["rss_mb"] = round(p.memory_info().rss / 2**20, 1)
                 procs[name]["uptime_s"] = round(time.time() - p.create_time(), 1)
-        except psutil.Error:
-            procs[name]["state"] = "dead"
+        except psutil.Error:  # it ended while its CPU was measured: what did it say?
+            st = read_status(fifo_dir).get(name, {})
+            procs[name]["state"] = _row_state(st, children.get(name))[0] if st else "dead"
             del handles[name]
     return {
         "processes": procs,
