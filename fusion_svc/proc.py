@@ -41,7 +41,7 @@ def die_with_parent() -> None:
     """In a child of the supervisor (``$FUSION_SVC_PARENT`` holds its pid): SIGTERM on the
     parent's death, and if the parent is already gone (it died between the fork and this
     call, so no signal will come), exit now. Elsewhere: nothing."""
-    want = os.environ.get(PARENT_ENV, "")
+    want = os.environ.pop(PARENT_ENV, "")  # for this process only, not for its own children
     if not want.isdigit():
         return
     set_pdeathsig(signal.SIGTERM)

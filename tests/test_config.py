@@ -144,3 +144,12 @@ def test_sim_recorded_noise_config_makes_the_testbed_slow_errors():
     central = load_config(root / "testbed.toml").central
     assert dict(sim.noise_slow_var_mm2) == dict(central.fusion_slow_var_mm2)
     assert dict(sim.noise_slow_tau_s) == dict(central.fusion_slow_tau_s)
+
+
+def test_an_unknown_key_suggests_the_closest_known_one_only_when_close():
+    from fusion_svc.config import unknown_key_message
+
+    known = ("fusion", "ts_s", "sensor_timeout_s")
+    assert "(did you mean 'fusion'?)" in unknown_key_message("central.fuson", known)
+    far = unknown_key_message("central.zzz", known)
+    assert "did you mean" not in far and "known: fusion, sensor_timeout_s, ts_s" in far
