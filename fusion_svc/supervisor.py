@@ -17,9 +17,10 @@ The loop reads like its policy (gunicorn's arbiter, with Supervisor's backoff)::
   has written no status file ``start_timeout_s`` (10 s) after it was started.
 - Exit code 0 means the child finished (a finite source ran out): it is not restarted.
 - Before anything starts, ``up`` checks the whole configuration as every process will
-  (:func:`fusion_svc.check_config.check`: the file, central's components, the actuator's
-  backend, each tracker's source and the camera library it needs); a problem ends ``up``
-  with exit 78 and one message, no process started.
+  (``fusion-svc check-config``, :mod:`fusion_svc.check_config`: the file, central's
+  components, the actuator's backend, each tracker's source and the camera library it needs),
+  in a process of its own; a problem ends ``up`` with exit 78 and one message, no process
+  started.
 - Exit code 78 (:data:`~fusion_svc.errors.EXIT_CONFIG`) from a child means "bad config": a
   restart cannot fix it, so it is FATAL at once and, whichever child it is, ``up`` stops the
   set and exits 78 (the choice, documented in the README: a set that runs on without a camera
@@ -51,9 +52,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, TextIO
 
-from .check_config import PROCESSES, check, default_sources, parse_sources
+from .check_config import PROCESSES, default_sources, parse_sources
 from .cliargs import add_common
-from .config import SENSORS
+from .config import SENSORS, load_config
 from .errors import EXIT_CONFIG
 from .pipes import ensure_dir, ensure_fifo, pipe_path, tap_path
 from .proc import PARENT_ENV
@@ -525,20 +526,37 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no live status line")
 
 
+def check_first(args: argparse.Namespace) -> int:
+    """Run ``fusion-svc check-config`` with ``up``'s options, in a process of its own (what it
+    imports, central's numerics and the camera bindings, ~120 MB, stays out of this long-lived
+    one; it is the command the systemd units run first, too). Returns its exit code; on a
+    problem its one message is already on stderr."""
+    argv = [sys.executable, "-m", "fusion_svc", "check-config"]
+    argv += ["--config", args.config] if args.config else []
+    argv += ["--sim"] if args.sim else []
+    argv += ["--backend", args.backend] if args.backend else []
+    argv += [f"--source={s}" for s in args.source]
+    argv += [f"--central-arg={a}" for a in args.central_arg]
+    for n in PROCESSES:
+        if n != "central" or not args.no_central:
+            argv += ["--only", n]
+    out = subprocess.run(argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, text=True)
+    if out.returncode == 0:
+        checked = [ln.removeprefix("ok").strip() for ln in out.stdout.splitlines()]
+        log.info("configuration checked: %s", "; ".join(checked))
+    elif out.returncode != EXIT_CONFIG:
+        log.error("check-config failed (exit %d); not starting the set", out.returncode)
+    return out.returncode
+
+
 def run(args: argparse.Namespace) -> int:
-    sources = parse_sources(args.source)
-    only = tuple(n for n in PROCESSES if n != "central" or not args.no_central)
-    # the whole configuration, before anything starts: a ConfigError ends `up` (exit 78)
-    checked = check(
-        args.config,
-        sim=args.sim,
-        sources=sources,
-        backend=args.backend,
-        central_args=tuple(args.central_arg),
-        only=only,
-    )
-    log.info("configuration checked: %s", "; ".join(checked.lines))
-    fifo = prepare_fifo_dir(args.fifo_dir, group=checked.config.pipes.group or None)
+    sources = parse_sources(args.source)  # a bad --source: a usage error, before anything
+    # the whole configuration, before anything starts: a problem ends `up` (exit 78)
+    code = check_first(args)
+    if code != 0:
+        return code
+    cfg = load_config(args.config)
+    fifo = prepare_fifo_dir(args.fifo_dir, group=cfg.pipes.group or None)
     specs = default_specs(
         str(fifo),
         config=args.config,
