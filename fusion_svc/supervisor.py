@@ -14,7 +14,10 @@ The loop reads like its policy (gunicorn's arbiter, with Supervisor's backoff)::
   crash loop: FATAL too.
 - Liveness: every child rewrites its status file each second; one that has not for
   ``hang_s`` (5 s) is hung, and is killed and restarted like a crashed one; so is one that
-  has written no status file ``start_timeout_s`` (10 s) after it was started.
+  has written no status file ``start_timeout_s`` (30 s) after it was started: generous, as
+  the four processes start together and compete for the CPU while they import their
+  libraries (on a small, busy machine a tighter limit killed a set that was merely slow, so
+  it never started); a child really hung at start is still killed.
 - Exit code 0 means the child finished (a finite source ran out): it is not restarted.
 - Before anything starts, ``up`` checks the whole configuration as every process will
   (``fusion-svc check-config``, :mod:`fusion_svc.check_config`: the file, central's
@@ -155,7 +158,7 @@ class Supervisor:
         on_tick: Callable[[Supervisor], None] | None = None,
         status_line: bool = True,
         hang_s: float = 5.0,
-        start_timeout_s: float = 10.0,
+        start_timeout_s: float = 30.0,
         crash_window_s: float = 60.0,
         max_crashes: int = 5,
     ) -> None:
