@@ -174,6 +174,12 @@ def _row_state(st: dict[str, Any], sup_child: dict[str, Any] | None) -> tuple[st
     return "dead", False
 
 
+def _round(v: Any, ndigits: int = 2) -> Any:
+    """A number rounded for people (status output); anything else as it is."""
+    ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+    return round(float(v), ndigits) if ok else v
+
+
 def loop_summary(files: dict[str, dict[str, Any]], *, now_wall: float) -> dict[str, Any] | None:
     """The control loop as central's (and the actuator's, the trackers') status files last
     described it, or None without a central status file.
@@ -218,12 +224,13 @@ def loop_summary(files: dict[str, dict[str, Any]], *, now_wall: float) -> dict[s
         "mode": c.get("state"),
         "depth_mm": None if depth is None else round(depth, 2),
         "sigma_mm": sigma,
-        "ref_mm": c.get("ref_mm"),
-        "track_mm": c.get("track_mm"),
-        "command_mA": c.get("u_mA"),
+        "ref_mm": _round(c.get("ref_mm")),
+        "track_mm": _round(c.get("track_mm")),
+        "command_mA": _round(c.get("u_mA")),
         "applied": None
         if act is None
-        else {k: act.get(k) for k in ("state", "inlet_mA", "outlet_mA")},
+        else {"state": act.get("state")}
+        | {k: _round(act.get(k)) for k in ("inlet_mA", "outlet_mA")},
         "beam_hold": c.get("beam_hold"),
         "reason": c.get("reason", ""),
         "no_camera": bool(files.get("supervisor", {}).get("no_camera", False)),
