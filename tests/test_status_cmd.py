@@ -74,3 +74,30 @@ def test_status_watch_redraws_until_ctrl_c(tmp_path):
             p.wait()
     assert p.returncode == 0
     assert out.count("process            pid") >= 2  # redrawn, not printed once
+
+
+def test_status_watch_on_a_terminal_redraws_in_place(tmp_path):
+    import os
+    import pty
+    import select as sel
+
+    master, slave = pty.openpty()
+    p = subprocess.Popen(
+        [sys.executable, "-m", "fusion_svc", "status", "--watch", "--interval", "0.2"]
+        + ["--fifo-dir", str(tmp_path)],
+        stdout=slave,
+        stderr=subprocess.DEVNULL,
+    )
+    os.close(slave)
+    got = b""
+    try:
+        deadline = time.monotonic() + 20
+        while got.count(b"\x1b[H\x1b[J") < 2 and time.monotonic() < deadline:
+            if sel.select([master], [], [], 0.5)[0]:
+                got += os.read(master, 65536)
+    finally:
+        p.send_signal(signal.SIGINT)
+        p.wait(timeout=20)
+        os.close(master)
+    assert got.count(b"\x1b[H\x1b[J") >= 2  # cursor home, clear: each view over the last
+    assert p.returncode == 0
