@@ -43,7 +43,11 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "tracker": ("fusion_svc.local_tracker.loop", "run one camera's tracker process"),
     "central": ("fusion_svc.central.loop", "run the fusion + LQG control process"),
     "actuator": ("fusion_svc.actuator.loop", "run the valve actuator process"),
-    "status": ("fusion_svc.status_cmd", "show pid, CPU, memory, uptime, restarts of each process"),
+    "status": (
+        "fusion_svc.status_cmd",
+        "show each process (pid, state, CPU, memory, uptime, restarts) and the loop "
+        "(fused depth, set-point, command, beam hold, cameras)",
+    ),
     "tap": ("fusion_svc.record", "print the frames flowing through a pipe, without stealing them"),
     "decode": ("fusion_svc.record", "print a msgpack frame stream (file or -) as JSON lines"),
     "record": ("fusion_svc.record", "record every frame seen on the taps to a file"),
