@@ -387,7 +387,9 @@ def run(args: argparse.Namespace) -> int:
             if watchdog.expired(now) and last is not None and state not in ("watchdog", "fault"):
                 if estop is None:
                     log.warning(
-                        "no valid command for %.0f ms: valves closed (hold)",
+                        "no valid command from central for %.0f ms: both valves closed (hold) "
+                        "until the next one. Expected when central stops or restarts; while it "
+                        "runs, central is stalled or starved of CPU: see `fusion-svc status`",
                         cfg.actuator.watchdog_s * 1000,
                     )
                     target, state, force = CLOSED, "watchdog", True
