@@ -38,6 +38,7 @@ __all__ = [
     "ActuatorConfig",
     "SimConfig",
     "PipesConfig",
+    "SupervisorConfig",
     "Config",
     "load_config",
     "config_from_dict",
@@ -552,12 +553,44 @@ class PipesConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class SupervisorConfig:
+    """``fusion-svc up``'s restart policy (the systemd units repeat the crash-loop bound in
+    ``StartLimitBurst``/``StartLimitIntervalSec``: change both together).
+
+    max_crashes, crash_window_s : a child that dies ``max_crashes`` times within
+        ``crash_window_s`` (s) is FATAL, a crash loop (2..1000 deaths, 1..3600 s)
+    start_timeout_s : a child that has written no status file this long after its start is
+        killed and restarted, s (1..600: generous, a loaded machine imports slowly)
+    """
+
+    max_crashes: int = 5
+    crash_window_s: float = 60.0
+    start_timeout_s: float = 30.0
+
+    def __post_init__(self) -> None:
+        _check(2 <= self.max_crashes <= 1000, "supervisor.max_crashes", "2..1000", self.max_crashes)
+        _check(
+            1.0 <= self.crash_window_s <= 3600.0,
+            "supervisor.crash_window_s",
+            "1..3600 s",
+            self.crash_window_s,
+        )
+        _check(
+            1.0 <= self.start_timeout_s <= 600.0,
+            "supervisor.start_timeout_s",
+            "1..600 s",
+            self.start_timeout_s,
+        )
+
+
+@dataclass(frozen=True, slots=True)
 class Config:
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
     central: CentralConfig = field(default_factory=CentralConfig)
     actuator: ActuatorConfig = field(default_factory=ActuatorConfig)
     sim: SimConfig = field(default_factory=SimConfig)
     pipes: PipesConfig = field(default_factory=PipesConfig)
+    supervisor: SupervisorConfig = field(default_factory=SupervisorConfig)
 
 
 # ---------------------------------------------------------------- loading

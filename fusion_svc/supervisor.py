@@ -575,5 +575,8 @@ def run(args: argparse.Namespace) -> int:
         duration_s=args.duration,
         log_dir=args.log_dir,
         status_line=not args.quiet,
+        max_crashes=cfg.supervisor.max_crashes,
+        crash_window_s=cfg.supervisor.crash_window_s,
+        start_timeout_s=cfg.supervisor.start_timeout_s,
     )
     return sup.run()

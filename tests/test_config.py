@@ -153,3 +153,14 @@ def test_an_unknown_key_suggests_the_closest_known_one_only_when_close():
     assert "(did you mean 'fusion'?)" in unknown_key_message("central.fuson", known)
     far = unknown_key_message("central.zzz", known)
     assert "did you mean" not in far and "known: fusion, sensor_timeout_s, ts_s" in far
+
+
+def test_the_supervisors_policy_is_configured_and_bounded():
+
+    cfg = config_from_dict({"supervisor": {"max_crashes": 40, "start_timeout_s": 60}})
+    assert (cfg.supervisor.max_crashes, cfg.supervisor.crash_window_s) == (40, 60.0)
+    assert cfg.supervisor.start_timeout_s == 60.0
+    with pytest.raises(ConfigError, match=r"supervisor\.max_crashes expected 2\.\.1000, found 1"):
+        config_from_dict({"supervisor": {"max_crashes": 1}})
+    with pytest.raises(ConfigError, match=r"supervisor\.start_timeout_s"):
+        config_from_dict({"supervisor": {"start_timeout_s": 0.5}})
