@@ -113,24 +113,77 @@ def _valves_closed_after(world: WorldReader, t0: float, limit_s: float) -> float
 def test_central_killed_valves_closed_by_the_watchdog_then_the_set_recovers(tmp_path):
     fifo = tmp_path / "fifo"
     fifo.mkdir(mode=0o700)
-    s = SimSet(fifo, tmp_path / "logs", duration_s=200, taps=("command",))
+    s = SimSet(fifo, tmp_path / "logs", duration_s=200, taps=("command",), beam=True)
     world = WorldReader(world_path(fifo))
     try:
         _started(s)
+        assert s.pump(30, lambda: s.watch.state(time.monotonic())[0]), "no beam permit"
         # the valves are open at rest (the inlet holds the head up)
         w = world.read()
         assert w is not None and w.inlet_mA + w.outlet_mA > 0.0
         central = s.pids()["central"]
         t_kill = time.monotonic()
         os.kill(central, signal.SIGKILL)
+        lost = s.permit_lost_after(t_kill, 1.0)
         closed = _valves_closed_after(world, t_kill, 2.0)
-        print(f"\ncentral killed -> valves closed after {closed}")
+        print(f"\ncentral killed -> permit lost after {lost} s, valves closed after {closed} s")
+        assert lost is not None and lost <= 0.1, lost
         assert closed is not None and closed <= 0.25 + 0.03, closed
         back = s.pump(30, lambda: any(f["mode"] == "track" for f in s.since("command", t_kill)))
         assert back, "central did not come back to track mode"
         assert not pid_alive(central)
     finally:
         world.close()
+        s.stop()
+        s.kill_all()
+
+
+def test_actuator_killed_the_permit_is_lost_within_100_ms(tmp_path):
+    fifo = tmp_path / "fifo"
+    fifo.mkdir(mode=0o700)
+    s = SimSet(fifo, tmp_path / "logs", duration_s=200, taps=("command",), beam=True)
+    try:
+        _started(s)
+        assert s.pump(30, lambda: s.watch.state(time.monotonic())[0]), "no beam permit"
+        actuator = s.pids()["actuator"]
+        t_kill = time.monotonic()
+        os.kill(actuator, signal.SIGKILL)
+        lost = s.permit_lost_after(t_kill, 2.0)
+        print(
+            f"\nactuator killed -> permit lost after {lost} s ({s.watch.state(time.monotonic())})"
+        )
+        assert lost is not None and lost <= 0.1, lost
+        # the supervisor restarts it; the permit comes back once the head is settled again
+        assert s.pump(40, lambda: s.watch.state(time.monotonic())[0]), "the permit never came back"
+    finally:
+        s.stop()
+        s.kill_all()
+
+
+def test_myrio_link_cut_the_actuator_faults_and_the_permit_is_lost(tmp_path):
+    """The sim backend's link-cut flag stands for a cut myRIO link (nothing reaches the plant,
+    `applied` unknown): the actuator goes to `fault`, central holds the beam (reason
+    `actuator`), and both recover when the link is back."""
+    fifo = tmp_path / "fifo"
+    fifo.mkdir(mode=0o700)
+    s = SimSet(fifo, tmp_path / "logs", duration_s=200, taps=("command", "actuator"), beam=True)
+    try:
+        _started(s)
+        assert s.pump(30, lambda: s.watch.state(time.monotonic())[0]), "no beam permit"
+        cut = fifo / "sim-link-cut"
+        t_cut = time.monotonic()
+        cut.touch()
+        lost = s.permit_lost_after(t_cut, 2.0)
+        faulted = s.pump(
+            2.0, lambda: any(f["state"] == "fault" for f in s.since("actuator", t_cut))
+        )
+        print(f"\nlink cut -> permit lost after {lost} s; {s.watch.state(time.monotonic())}")
+        assert faulted, "the actuator never reported fault"
+        assert lost is not None and lost <= 0.25, lost
+        assert s.watch.state(time.monotonic())[1] == "actuator"
+        cut.unlink()
+        assert s.pump(40, lambda: s.watch.state(time.monotonic())[0]), "no permit after the link"
+    finally:
         s.stop()
         s.kill_all()
 
