@@ -8,7 +8,10 @@ On the same seeded sim sequences (:mod:`fusion_svc.sim.scenes`) for each sensor,
 - ``downsampled``: full search on the image shrunk by ``TrackerConfig.downsample``, the
   configured Haar parameters;
 - ``roi``: the tracker's detector (:class:`~fusion_svc.local_tracker.detect.FaceDetector` with
-  ROI tracking of the face and eyes).
+  ROI tracking of the face and eyes), every full search inline (``tracker --inline-search``);
+- ``roi_background``: the same with the full searches in the background worker (the tracker
+  process's default), frames paced at the sensor's rate (the worker's search has the time a
+  real camera gives it); its ``ms_*`` are the time the frame itself waits.
 
 Each mode runs the whole detector (grey, equalise, resize, face, eyes), timed per frame
 (rendering excluded). Per mode: ``ms_median``, ``ms_p95``, ``fps`` (= 1000 / mean ms, the rate
@@ -45,7 +48,7 @@ __all__ = ["add_arguments", "run", "MODES", "iou", "mode_config", "bench_sensor"
 
 log = logging.getLogger(__name__)
 
-MODES = ("naive", "downsampled", "roi")
+MODES = ("naive", "downsampled", "roi", "roi_background")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -105,7 +108,7 @@ def mode_config(mode: str, config: Config) -> tuple[Config, bool]:
         return dataclasses.replace(config, tracker=t), False
     if mode == "downsampled":
         return config, False
-    if mode == "roi":
+    if mode in ("roi", "roi_background"):
         return config, True
     raise ValueError(f"mode: expected one of {MODES}, found {mode!r}")
 
@@ -115,6 +118,8 @@ def _summary(ms: list[float], hits: list[bool]) -> dict[str, float]:
     return {
         "ms_median": round(float(np.median(a)), 3),
         "ms_p95": round(float(np.percentile(a, 95)), 3),
+        "ms_p99": round(float(np.percentile(a, 99)), 3),
+        "ms_max": round(float(a.max()), 3),
         "fps": round(1000.0 / float(a.mean()), 1),
         "detect_rate": round(float(np.mean(hits)), 4),
         "frames": int(a.size),
@@ -140,16 +145,27 @@ def bench_sensor(
         ms: list[float] = []
         hits: list[bool] = []
         by_seq: dict[str, float] = {}
+        background = mode == "roi_background"
+        period = 1.0 / config.tracker.sensors[sensor].fps
         for name in sequences:
             det = FaceDetector(
-                cfg.tracker, cfg.tracker.sensors[sensor], backend=make_backend(backend), roi=roi
+                cfg.tracker,
+                cfg.tracker.sensors[sensor],
+                backend=make_backend(backend),
+                roi=roi,
+                background=background,
             )
             seq_hits = []
+            t_next = time.perf_counter()
             for f in render_sequence(cam, name, n, np.random.default_rng([seed, len(name)])):
+                if background:  # a camera's pace: the worker runs between frames
+                    t_next = max(t_next + period, time.perf_counter())
+                    time.sleep(max(0.0, t_next - time.perf_counter()))
                 t0 = time.perf_counter()
                 d = det.detect(f.colour)
                 ms.append((time.perf_counter() - t0) * 1e3)
                 seq_hits.append(d.face is not None and iou(d.face, f.face_box) >= 0.5)
+            det.close()
             hits += seq_hits
             by_seq[name] = round(float(np.mean(seq_hits)), 4)
             print(
@@ -159,8 +175,12 @@ def bench_sensor(
             )
         out[mode] = _summary(ms, hits) | {"detect_rate_by_sequence": by_seq}
     out["roi_speedup"] = round(out["naive"]["ms_median"] / out["roi"]["ms_median"], 1)
-    hard = [out["roi"]["detect_rate_by_sequence"][s] for s in sequences if s in HARD_SEQUENCES]
-    out["hard_detect_rate"] = round(float(np.mean(hard)), 4) if hard else None
+    for key, mode in (
+        ("hard_detect_rate", "roi"),
+        ("hard_detect_rate_background", "roi_background"),
+    ):
+        hard = [out[mode]["detect_rate_by_sequence"][s] for s in sequences if s in HARD_SEQUENCES]
+        out[key] = round(float(np.mean(hard)), 4) if hard else None
     return out
 
 

@@ -21,6 +21,25 @@ Pipeline per frame (colour, BGR, full resolution ``W×H``):
    (:data:`EYE_ROI_MARGIN`, sizes within :data:`ROI_SCALE_RANGE`); the band search runs
    when that fails.
 
+**Background search** (``background=True``, the tracker process's default): the full-image
+search is the slow step (the whole pyramid of the whole image, several times an ROI frame), so
+it runs in a worker thread (:class:`~.search_worker.SearchWorker`; OpenCV releases the GIL inside
+``detectMultiScale``) and never delays the frame being tracked:
+
+- while the ROI tracks the face, the forced search every ``full_search_every`` frames is
+  handed to the worker on the current downsampled image and the frame goes on with its ROI
+  search; when the worker's boxes come back (a frame or two later) the nearest one replaces the
+  ROI's face only if it does not overlap it (IoU below :data:`ADOPT_IOU`: the ROI had locked
+  onto something else), since the ROI's box is the fresher of the two;
+- when the ROI misses (the face left the window) or there is no face yet (start-up, or after a
+  loss), the frame reports no face (``searched = "none"`` if nothing ran), the worker searches
+  the whole image, and the ROI keeps trying around the last face meanwhile; the worker's first
+  box is adopted on the next frame.
+
+The price is one or two frames without a face after a loss or at start-up (the inline search
+would have found it in the same frame); ``fusion-svc bench tracker`` runs both side by side
+(``roi`` and ``roi_inline``) with the detection rates.
+
 The returned :class:`Detection` is in full-resolution colour pixels. The cascade calls go
 through a backend object (:mod:`.backends`: CPU, OpenCL through ``cv2.UMat``, CUDA), so that
 all of them share the same ROI logic.
@@ -38,6 +57,7 @@ import numpy as np
 from ..config import SensorConfig, TrackerConfig
 from ..errors import ConfigError
 from .backends import Box, CascadeBackend, CpuBackend
+from .search_worker import SearchWorker, box_iou
 
 __all__ = [
     "Detection",
@@ -56,6 +76,7 @@ __all__ = [
     "EYE_SCALE_FACTOR",
     "EYE_MIN_NEIGHBORS",
     "EYE_ROI_MARGIN",
+    "ADOPT_IOU",
 ]
 
 #: the ROI search looks for faces within this factor of the last face size
@@ -69,6 +90,8 @@ EYE_SCALE_FACTOR = 1.15
 EYE_MIN_NEIGHBORS = 2
 #: eye ROI: a window this many eye sizes beyond each side of the last eye's predicted box
 EYE_ROI_MARGIN = 0.2
+#: a background full search's face replaces the ROI's only when their IoU is below this
+ADOPT_IOU = 0.3
 
 
 @dataclass(frozen=True, slots=True)
@@ -79,7 +102,8 @@ class Detection:
     ----------
     face : (x, y, w, h) in full-resolution colour px, or None (no face)
     eyes : eye centres (x, y), colour px, 0..2 of them, left to right in the image
-    searched : ``full`` | ``roi``, the kind of face search that ran
+    searched : ``full`` | ``roi`` | ``none``, the kind of face search that ran on this frame
+        (``none``: no face to track, the full search runs in the background)
     ms : float, ms spent in :meth:`FaceDetector.detect` (pre-processing included)
     ms_face, ms_eyes : ms spent in the face and the eye cascades
     backend : ``cpu`` | ``opencl`` | ``cuda``
@@ -178,6 +202,8 @@ class FaceDetector:
     backend : a :class:`CascadeBackend` (default: CPU)
     roi : False disables ROI tracking (every frame is a full search)
     eyes : False skips the eye search
+    background : run the full-image searches in a :class:`~.search_worker.SearchWorker`
+        thread (see the module docstring); call :meth:`close` when done
     """
 
     def __init__(
@@ -188,6 +214,7 @@ class FaceDetector:
         backend: CascadeBackend | None = None,
         roi: bool = True,
         eyes: bool = True,
+        background: bool = False,
     ) -> None:
         self.cfg = tracker_cfg
         self.backend = backend or CpuBackend()
@@ -202,6 +229,19 @@ class FaceDetector:
         self._last: Box | None = None  # last face, downsampled px
         self._last_eyes: tuple[tuple[float, float, float], ...] = ()  # (x, y, size) / face
         self._since_full = 0
+        self._roi_missed = False  # background mode: the ROI lost the face, the worker searches
+        self.worker: SearchWorker | None = None
+        if background and roi:
+            # the worker's own cascade (a cascade is not thread-safe)
+            cascade = load_cascade(sensor_cfg.face_cascade)
+            if register is not None:
+                register(cascade, str(cascade_path(sensor_cfg.face_cascade)))
+            self.worker = SearchWorker(lambda img: self._full_search(cascade, img))
+
+    def close(self) -> None:
+        """Stop the background worker (if any)."""
+        if self.worker is not None:
+            self.worker.close()
 
     def detect(self, colour: np.ndarray) -> Detection:
         """Detect the face and eyes in one BGR (or grey) frame."""
@@ -246,31 +286,19 @@ class FaceDetector:
     def _find_face(
         self, small: np.ndarray, grey: np.ndarray, scale: tuple[float, float]
     ) -> tuple[Box | None, str]:
+        if self.worker is not None:
+            return self._find_face_background(small, grey, scale, self.worker)
         c = self.cfg
         if self.roi and self._last is not None and self._since_full < c.full_search_every:
             self._since_full += 1
-            found = self._roi_search(small, self._last)
-            if not found and c.downsample > 1.0:
-                # retry the same window at full resolution (twice the detail; only on a miss)
-                fx, fy = scale
-                lx, ly, lw, lh = self._last
-                big = (int(lx * fx), int(ly * fy), int(lw * fx), int(lh * fy))
-                found = [
-                    (x / fx, y / fy, w / fx, h / fy) for x, y, w, h in self._roi_search(grey, big)
-                ]
+            found = self._roi_or_retry(small, grey, scale)
             if found:
                 best = self._nearest(found)
                 self._last = tuple(int(round(v)) for v in best)  # type: ignore[assignment]
                 return self._last, "roi"
             # lost in the window: fall through to a full search in the same frame
         self._since_full = 0
-        found = self.backend.detect(
-            self.face_cascade,
-            self.backend.upload(small),
-            scale_factor=c.scale_factor,
-            min_neighbors=c.min_neighbors,
-            min_size=c.min_face_px,
-        )
+        found = self._full_search(self.face_cascade, small)
         best = (
             (
                 self._nearest(found)
@@ -282,6 +310,57 @@ class FaceDetector:
         )
         self._last = best
         return best, "full"
+
+    def _full_search(self, cascade: cv2.CascadeClassifier, small: np.ndarray) -> list[Box]:
+        c = self.cfg
+        return self.backend.detect(
+            cascade,
+            self.backend.upload(small),
+            scale_factor=c.scale_factor,
+            min_neighbors=c.min_neighbors,
+            min_size=c.min_face_px,
+        )
+
+    def _roi_or_retry(self, small: np.ndarray, grey: np.ndarray, scale) -> list[Box]:
+        """The ROI search around the last face, retried at full resolution on a miss."""
+        found = self._roi_search(small, self._last)
+        if not found and self.cfg.downsample > 1.0:
+            # retry the same window at full resolution (twice the detail; only on a miss)
+            fx, fy = scale
+            lx, ly, lw, lh = self._last
+            big = (int(lx * fx), int(ly * fy), int(lw * fx), int(lh * fy))
+            found = [(x / fx, y / fy, w / fx, h / fy) for x, y, w, h in self._roi_search(grey, big)]
+        return found
+
+    def _find_face_background(
+        self, small: np.ndarray, grey: np.ndarray, scale, worker: SearchWorker
+    ) -> tuple[Box | None, str]:
+        """ROI tracking in this thread, every full search in ``worker`` (module docstring)."""
+        boxes = worker.take()
+        if boxes:  # a full search finished since the last frame
+            best = (
+                self._nearest(boxes)
+                if self._last is not None
+                else max(boxes, key=lambda b: b[2] * b[3])
+            )
+            if self._last is None or self._roi_missed or box_iou(best, self._last) < ADOPT_IOU:
+                self._last = tuple(int(round(v)) for v in best)  # type: ignore[assignment]
+                self._roi_missed = False
+        if self._last is None:
+            worker.submit(small)  # nothing to track: keep the worker searching
+            return None, "none"
+        found = self._roi_or_retry(small, grey, scale)
+        if not found:
+            self._roi_missed = True
+            worker.submit(small)
+            return None, "roi"
+        self._roi_missed = False
+        best = self._nearest(found)
+        self._last = tuple(int(round(v)) for v in best)  # type: ignore[assignment]
+        self._since_full += 1
+        if self._since_full >= self.cfg.full_search_every and worker.submit(small):
+            self._since_full = 0
+        return self._last, "roi"
 
     def _roi_search(self, img: np.ndarray, last: Box) -> list[Box]:
         """Faces in the ROI window around ``last`` (same pixel grid as ``img``)."""

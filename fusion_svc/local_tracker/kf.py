@@ -13,8 +13,10 @@ Constant-velocity model (:mod:`fusion_svc.motion`), ``Δt`` from the capture tim
 
 with ``H = [1, 0]``, ``σ_a² = TrackerConfig.sigma_a2`` (2000 mm²/s⁴) and
 ``R = SensorConfig.R_mm2`` (70 mm² Xbox, 60 mm² v2). The arithmetic is filterpy's
-``KalmanFilter`` (Joseph-form update); this module keeps it pure: every step takes a
-:class:`TrackState` and returns a new one.
+``KalmanFilter`` (Joseph-form update), written out here operation for operation in numpy
+(the results are bit-identical, checked against filterpy in the tests): importing filterpy
+imports all of it, ``scipy.stats`` included, which was most of a tracker's start-up time.
+This module keeps it pure: every step takes a :class:`TrackState` and returns a new one.
 
 The filter starts at the first measurement ``z₀``: ``x₀ = [z₀, 0]``,
 ``P₀ = diag(P0_DIAG) = diag(100 mm², 10⁴ mm²/s²)`` — σ = 10 mm on the depth (about one
@@ -34,7 +36,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from filterpy.kalman import KalmanFilter
 
 from .. import motion
 from ..config import SensorConfig, TrackerConfig
@@ -96,7 +97,7 @@ def _mat(a: np.ndarray) -> Mat2:
 
 
 class LocalKF:
-    """Pure constant-velocity Kalman filter steps (filterpy arithmetic).
+    """Pure constant-velocity Kalman filter steps (filterpy's arithmetic, in numpy).
 
     Parameters
     ----------
@@ -123,9 +124,9 @@ class LocalKF:
         self.R = float(R_mm2)
         self.P0 = (float(P0[0]), float(P0[1]))
         self.gate_nis = gate_nis
-        self._kf = KalmanFilter(dim_x=2, dim_z=1)
-        self._kf.H = motion.H.copy()
-        self._kf.R = np.array([[self.R]])
+        self._H = np.asarray(motion.H, dtype=float).reshape(1, 2).copy()
+        self._R = np.array([[self.R]])
+        self._I = np.eye(2)
 
     @classmethod
     def from_config(cls, tracker_cfg: TrackerConfig, sensor_cfg: SensorConfig) -> LocalKF:
@@ -148,11 +149,10 @@ class LocalKF:
         dt = t - s.t
         if not dt >= 0.0:
             raise ValueError(f"t: expected >= the state's time {s.t!r} s, found {t!r}")
-        kf = self._kf
-        kf.x = np.array([[s.x[0]], [s.x[1]]])
-        kf.P = s.P_array()
-        kf.predict(F=motion.transition(dt), Q=motion.process_noise(dt, self.sigma_a2))
-        return TrackState(_vec(kf.x), _mat(kf.P), float(t))
+        F = motion.transition(dt)
+        x = np.dot(F, np.array([[s.x[0]], [s.x[1]]]))
+        P = 1.0 * np.dot(np.dot(F, s.P_array()), F.T) + motion.process_noise(dt, self.sigma_a2)
+        return TrackState(_vec(x), _mat(P), float(t))
 
     def update(self, s: TrackState, z_mm: float) -> TrackState:
         """Update ``s`` (already predicted to the measurement's time) with depth ``z_mm``.
@@ -162,14 +162,17 @@ class LocalKF:
         """
         if not math.isfinite(z_mm):
             raise ValueError(f"z_mm: expected a finite depth, found {z_mm!r}")
-        kf = self._kf
-        kf.x = np.array([[s.x[0]], [s.x[1]]])
-        kf.P = s.P_array()
         y = z_mm - s.x[0]
         S = s.P[0][0] + self.R
         if self.gate_nis is not None and y * y / S > self.gate_nis:
             return TrackState(s.x, s.P, s.t, None, float(y), float(S), True)
-        kf.update(np.array([[z_mm]]))
-        return TrackState(
-            _vec(kf.x), _mat(kf.P), s.t, _vec(kf.K), float(kf.y.item()), float(kf.S.item())
-        )
+        H, R = self._H, self._R
+        x, P = np.array([[s.x[0]], [s.x[1]]]), s.P_array()
+        yv = np.array([[z_mm]]) - np.dot(H, x)
+        PHT = np.dot(P, H.T)
+        Sv = np.dot(H, PHT) + R
+        K = np.dot(PHT, np.linalg.inv(Sv))
+        x = x + np.dot(K, yv)
+        I_KH = self._I - np.dot(K, H)
+        P = np.dot(np.dot(I_KH, P), I_KH.T) + np.dot(np.dot(K, R), K.T)
+        return TrackState(_vec(x), _mat(P), s.t, _vec(K), float(yv.item()), float(Sv.item()))

@@ -104,6 +104,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="N",
         help="OpenCV worker threads (default 1: four processes share the cores)",
     )
+    p.add_argument(
+        "--inline-search",
+        action="store_true",
+        help="run the periodic and the re-detection full-image face searches in the frame "
+        "that needs them (default: in a background thread, so no frame waits for one)",
+    )
     add_common(p)
 
 
@@ -216,7 +222,12 @@ def run(args: argparse.Namespace) -> int:
     pipeline = TrackerPipeline(
         sensor,
         config,
-        detector=FaceDetector(config.tracker, config.tracker.sensors[sensor], backend=backend),
+        detector=FaceDetector(
+            config.tracker,
+            config.tracker.sensors[sensor],
+            backend=backend,
+            background=not getattr(args, "inline_search", False),
+        ),
     )
     writer = FifoWriter(
         pipe_path(args.fifo_dir, f"track.{sensor}"), group=config.pipes.group or None
@@ -290,6 +301,7 @@ def run(args: argparse.Namespace) -> int:
             if status.due(now):  # the fields (and the stage medians) only for a file written
                 _write_status(status, now, step, stats, pipeline, writer, fps, args.source)
     finally:
+        pipeline.detector.close()
         source.close()
         writer.close()
         if saver is not None:
@@ -332,7 +344,10 @@ def _write_status(
         frames=stats.frames,
         detect_rate=round(stats.faces / max(stats.searched, 1), 4),
         measure_rate=round(stats.measured / stats.frames, 4),
-        searches={"full": stats.full, "roi": stats.roi},
+        searches={
+            "full": stats.full + (w.searches if (w := pipeline.detector.worker) else 0),
+            "roi": stats.roi,
+        },
         gated=pipeline.rejected,
         frozen=pipeline.frozen,
         errors=stats.errors,

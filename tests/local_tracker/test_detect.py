@@ -114,3 +114,79 @@ def test_roi_miss_is_retried_at_full_resolution(cameras):
     d = det.detect(f.colour)
     assert sizes == [(240, 320), (480, 640)]
     assert d.searched == "roi" and _iou(d.face, f.face_box) > 0.7
+
+
+def _background(tracker=CFG.tracker, sensor="xbox360"):
+    return FaceDetector(tracker, CFG.tracker.sensors[sensor], background=True)
+
+
+def test_background_start_up_searches_in_the_worker_not_the_frame(cameras):
+    det = _background()
+    try:
+        rng = np.random.default_rng(0)
+        f = cameras["xbox360"].render(700.0, 60, rng)
+        first = det.detect(f.colour)
+        assert not first.found and first.searched == "none"  # nothing ran in this frame
+        assert det.worker.wait(10.0) and det.worker.searches == 1
+        d = det.detect(cameras["xbox360"].render(700.0, 60, rng).colour)
+        assert d.found and d.searched == "roi" and _iou(d.face, f.face_box) > 0.7
+        assert len(d.eyes) >= 1
+    finally:
+        det.close()
+
+
+def test_background_periodic_search_leaves_the_frame_on_its_roi(cameras):
+    det = _background(dataclasses.replace(CFG.tracker, full_search_every=3))
+    try:
+        rng = np.random.default_rng(0)
+        det.detect(cameras["xbox360"].render(700.0, 60, rng).colour)
+        det.worker.wait(10.0)
+        kinds = []
+        for i in range(7):
+            kinds.append(det.detect(cameras["xbox360"].render(700.0 + i, 60, rng).colour))
+            det.worker.wait(10.0)
+        assert [d.searched for d in kinds] == ["roi"] * 7 and all(d.found for d in kinds)
+        assert det.worker.searches == 3  # the start-up search and two periodic ones
+    finally:
+        det.close()
+
+
+def test_background_loss_is_found_again_by_the_worker(cameras):
+    det = _background(sensor="kinect_v2")
+    try:
+        rng = np.random.default_rng(0)
+        cam = cameras["kinect_v2"]
+        det.detect(cam.render(700.0, 60, rng).colour)
+        det.worker.wait(10.0)
+        assert det.detect(cam.render(700.0, 60, rng).colour).found
+        moved = cam.render(700.0, 60, rng, lateral_mm=250.0)
+        d = det.detect(moved.colour)  # out of the ROI window: no face in this frame
+        assert not d.found and d.searched == "roi" and det.worker.busy
+        det.worker.wait(10.0)
+        d = det.detect(cam.render(700.0, 60, rng, lateral_mm=250.0).colour)
+        assert d.found and _iou(d.face, moved.face_box) > 0.6
+    finally:
+        det.close()
+
+
+def test_search_worker_survives_a_failing_search():
+    from fusion_svc.local_tracker.search_worker import SearchWorker
+
+    calls = []
+
+    def search(img):
+        calls.append(img.shape)
+        if len(calls) == 1:
+            raise ValueError("bad image")
+        return [(1, 2, 3, 4)]
+
+    w = SearchWorker(search)
+    try:
+        assert w.take() is None
+        assert w.submit(np.zeros((4, 4), np.uint8)) and w.wait(5.0)
+        assert w.take() == [] and w.errors == 1 and w.take() is None
+        assert w.submit(np.zeros((4, 4), np.uint8)) and w.wait(5.0)
+        assert w.take() == [(1, 2, 3, 4)] and w.searches == 2
+    finally:
+        w.close()
+    assert not w.submit(np.zeros((4, 4), np.uint8))  # closed

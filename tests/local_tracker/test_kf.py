@@ -1,5 +1,6 @@
 """Tests of the local Kalman filter (fusion_svc/local_tracker/kf.py)."""
 
+import numpy as np
 import pytest
 
 from fusion_svc.config import Config
@@ -86,3 +87,29 @@ def test_bad_parameters_are_refused(kwargs, match):
 def test_trackstate_arrays():
     s = TrackState((1.0, 2.0), ((3.0, 0.5), (0.5, 4.0)), 0.0)
     assert s.x_array().tolist() == [1.0, 2.0] and s.P_array()[1, 1] == 4.0 and s.nis is None
+
+
+def test_arithmetic_is_filterpys_bit_for_bit():
+    """The numpy steps repeat filterpy's KalmanFilter operation for operation (the tracker no
+    longer imports filterpy: it pulls in scipy.stats, most of a restart)."""
+    from filterpy.kalman import KalmanFilter
+
+    from fusion_svc import motion
+
+    kf = LocalKF(sigma_a2=2000.0, R_mm2=70.0)
+    ref = KalmanFilter(dim_x=2, dim_z=1)
+    ref.H, ref.R = motion.H.copy(), np.array([[70.0]])
+    rng = np.random.default_rng(3)
+    s = kf.init(700.0, 0.0)
+    for k in range(1, 40):
+        t = k / 30.0 + rng.uniform(0, 0.005)
+        ref.x, ref.P = np.array([[s.x[0]], [s.x[1]]]), s.P_array()
+        ref.predict(F=motion.transition(t - s.t), Q=motion.process_noise(t - s.t, 2000.0))
+        s = kf.predict(s, t)
+        assert s.x == (ref.x[0, 0], ref.x[1, 0]) and s.P[0][0] == ref.P[0, 0]
+        z = 700.0 + rng.normal(0, 8.0)
+        ref.update(np.array([[z]]))
+        s = kf.update(s, z)
+        assert s.x == (ref.x[0, 0], ref.x[1, 0])
+        assert (s.P[0][0], s.P[1][1]) == (ref.P[0, 0], ref.P[1, 1])
+        assert s.K == (ref.K[0, 0], ref.K[1, 0]) and s.S == ref.S.item()
