@@ -1,19 +1,36 @@
-"""Process plumbing shared by every loop: stop flag from signals, parent watch, logging setup.
+"""Process plumbing shared by every loop: stop flag from signals, parent watch, logging setup,
+and :func:`settle`, which the control path's processes call once their start-up is done.
 
 Signal handlers only set a flag (STYLE rule 6); loops poll :meth:`Lifecycle.should_stop`.
 A child whose parent vanished stops too: the parent pid is remembered at start, and on Linux
 ``PR_SET_PDEATHSIG`` also sends SIGTERM when the parent dies.
+
+:func:`settle` (central and the actuator, after start-up): the loop keeps its period on a busy
+machine only if the scheduler prefers it and the garbage collector does not stop it for long.
+
+- **priority**: :data:`NICE` per process (a lower nice value: more CPU share under CFS when a
+  CPU-bound job competes); ``os.nice`` lowering the value needs ``CAP_SYS_NICE`` (root or the
+  systemd unit's ``Nice=``/``CPUSchedulingPolicy=``), so without it the process runs at its
+  current priority and says so once. A real-time policy (``SCHED_FIFO``) is left to the unit
+  file: a busy loop at FIFO priority would take a core from everything else.
+- **gc.freeze()**: after ``gc.collect()``, every object alive after start-up (modules, config,
+  the filters) moves to the permanent generation, so later full collections no longer walk
+  them; the tick's own allocations are short-lived and stay in the young generations.
 """
 
 from __future__ import annotations
 
 import ctypes
+import gc
 import logging
 import os
 import signal
 import sys
 
-__all__ = ["Lifecycle", "setup_logging"]
+__all__ = ["Lifecycle", "setup_logging", "settle", "raise_priority", "freeze_gc", "NICE"]
+
+#: nice value wanted per process (lower: more CPU share); others keep theirs
+NICE = {"actuator": -10, "central": -8}
 
 log = logging.getLogger(__name__)
 _PR_SET_PDEATHSIG = 1
@@ -60,3 +77,34 @@ class Lifecycle:
             log.warning("parent process %d is gone; stopping", self._ppid)
             return True
         return False
+
+
+def raise_priority(name: str) -> int | None:
+    """Lower this process's nice value to :data:`NICE` ``[name]``; the nice value it runs at,
+    or None where not permitted (logged once, the process goes on at its priority)."""
+    want = NICE.get(name)
+    now = os.getpriority(os.PRIO_PROCESS, 0)
+    if want is None or now <= want:
+        return now
+    try:
+        os.setpriority(os.PRIO_PROCESS, 0, want)
+    except PermissionError:
+        log.info("%s: nice %d not permitted (needs CAP_SYS_NICE); running at %d", name, want, now)
+        return None
+    return os.getpriority(os.PRIO_PROCESS, 0)
+
+
+def freeze_gc() -> int:
+    """``gc.collect()`` then ``gc.freeze()``: the start-up's objects are never scanned again;
+    the number of objects frozen."""
+    gc.collect()
+    gc.freeze()
+    return gc.get_freeze_count()
+
+
+def settle(name: str) -> dict[str, int | None]:
+    """After start-up of a control-path process: :func:`raise_priority` and :func:`freeze_gc`;
+    what was done (logged)."""
+    out = {"nice": raise_priority(name), "gc_frozen": freeze_gc()}
+    log.info("%s: settled (nice %s, %d objects frozen out of the gc)", name, *out.values())
+    return out

@@ -37,7 +37,7 @@ from ..config import Config, load_config
 from ..errors import ConfigError
 from ..model import load_model
 from ..pipes import FifoReader, ensure_dir, pipe_path
-from ..proc import Lifecycle
+from ..proc import Lifecycle, settle
 from ..status import StatusWriter
 from ..wire import CommandFrame
 from .valves import CLOSED, ValveLimits, map_command, slew_limit
@@ -225,6 +225,7 @@ def run(args: argparse.Namespace) -> int:
                 return None
         return best
 
+    settle("actuator")  # priority and gc.freeze() once start-up is done (fusion_svc.proc)
     try:
         now = t_start
         while not life.should_stop() and now < end:

@@ -29,7 +29,7 @@ from ..cliargs import add_common
 from ..config import SENSORS, Config, load_config
 from ..errors import ConfigError, SetpointRefused
 from ..pipes import FifoReader, FifoWriter, ensure_dir, pipe_path
-from ..proc import Lifecycle
+from ..proc import Lifecycle, settle
 from ..status import StatusWriter
 from ..wire import CommandFrame, SetpointFrame, TrackFrame
 from .build import build_core
@@ -362,4 +362,5 @@ def run(args: argparse.Namespace) -> int:
         [round(math.hypot(*z), 5) for z in info["closed_loop_poles"]],
         {k: v for k, v in info.items() if k != "closed_loop_poles"},
     )
+    settle("central")  # priority and gc.freeze() once start-up is done (fusion_svc.proc)
     return loop.run(life, args.duration)

@@ -35,6 +35,7 @@ from ..errors import ConfigError
 __all__ = [
     "RGBDFrame",
     "Source",
+    "Counted",
     "SOURCES",
     "IDENTITY_MAPPING",
     "open_source",
@@ -76,6 +77,14 @@ class RGBDFrame:
     colour_to_depth: tuple[float, float, float, float] = IDENTITY_MAPPING
     z_mm: float | None = None
     truth_mm: float | None = None
+
+
+@runtime_checkable
+class Counted(Protocol):
+    """A source that counts its own trouble (the sim camera's world reads): the tracker puts
+    :meth:`counters` into its status file as ``source_counters``."""
+
+    def counters(self) -> dict[str, int]: ...
 
 
 @runtime_checkable

@@ -39,7 +39,7 @@ from ..proc import Lifecycle
 from ..status import StatusWriter
 from ..wire import TrackFrame
 from .backends import BACKENDS, make_backend
-from .capture import open_source
+from .capture import Counted, Source, open_source
 from .detect import FaceDetector
 from .pipeline import NO_TRACK_VAR, Step, TrackerPipeline
 
@@ -299,7 +299,7 @@ def run(args: argparse.Namespace) -> int:
             )
             now = time.monotonic()
             if status.due(now):  # the fields (and the stage medians) only for a file written
-                _write_status(status, now, step, stats, pipeline, writer, fps, args.source)
+                _write_status(status, now, step, stats, pipeline, writer, fps, args.source, source)
     finally:
         pipeline.detector.close()
         source.close()
@@ -332,13 +332,14 @@ def _write_status(
     pipeline: TrackerPipeline,
     writer: FifoWriter,
     fps: float,
-    source: str,
+    source_name: str,
+    source: Source,
 ) -> None:
     status.update(
         now,
         state=step.phase.state,
         sensor=pipeline.sensor,
-        source=source,
+        source=source_name,
         backend=pipeline.detector.backend.name,
         fps=round(fps, 2),
         frames=stats.frames,
@@ -355,6 +356,7 @@ def _write_status(
         dropped=writer.dropped,
         unconnected=writer.unconnected,
         ms=stats.take_ms(),
+        source_counters=source.counters() if isinstance(source, Counted) else {},
     )
 
 

@@ -10,6 +10,13 @@ depth stays the world's truth. Frames are paced by
 restarting when the loop falls more than one period behind); ``t_capture`` is the time the frame
 was rendered.
 
+The camera never makes a depth up: while no world state has been written yet, it renders the
+head at rest with an all-invalid depth image (0 everywhere, ``truth_mm = None``), so the tracker
+measures nothing and says so (``warming_up``) instead of tracking a made-up 700 mm; such frames
+count in ``counters()["world_missing"]``. A read that found the writer mid-write for longer
+than :data:`~fusion_svc.sim.world.WAIT_S` reuses the last good state
+(``counters()["world_read_failures"]``).
+
 The tracker reaches this module only by name, from the source registry
 (:data:`fusion_svc.local_tracker.capture.SOURCES`), so the product imports nothing of the sim.
 """
@@ -19,6 +26,8 @@ from __future__ import annotations
 import dataclasses
 import logging
 import os
+
+import numpy as np
 
 from ..config import Config
 from ..errors import ConfigError
@@ -60,21 +69,27 @@ class SimSource:
         self.pacer = Pacer(rate_hz or config.tracker.sensors[sensor].fps)
         self._t0: float | None = None
         self._warned = False
+        self._missing = 0
 
-    def _truth(self) -> WorldState:
+    def _truth(self) -> WorldState | None:
         s = self.world.read()
         if s is None:
+            self._missing += 1
             if not self._warned:
                 log.warning(
-                    "%s: no sim world state in %s yet; rendering the rest depth "
-                    "%.1f mm until the actuator's sim backend writes it",
+                    "%s: no sim world state in %s yet; rendering frames without a valid "
+                    "depth until the actuator's sim backend writes it",
                     self.sensor,
                     self.world.path,
-                    self.config.sim.rest_mm,
                 )
                 self._warned = True
-            return WorldState(t=0.0, depth_mm=self.config.sim.rest_mm)
         return s
+
+    def counters(self) -> dict[str, int]:
+        """``world_read_failures``: reads that reused the last good world state (the writer
+        was mid-write for too long); ``world_missing``: frames rendered with no world state
+        (all-invalid depth)."""
+        return {"world_read_failures": self.world.failures, "world_missing": self._missing}
 
     def read(self) -> RGBDFrame:
         """Wait for the next deadline, read the truth, render (never ends: no None)."""
@@ -82,6 +97,16 @@ class SimSource:
         if self._t0 is None:
             self._t0 = t
         s = self._truth()
+        frame = self._render(t, s or WorldState(t=0.0, depth_mm=self.config.sim.rest_mm))
+        if s is None:  # no truth: nothing valid to measure (never a made-up depth)
+            frame = dataclasses.replace(
+                frame, depth_mm=np.zeros_like(frame.depth_mm), truth_mm=None
+            )
+            if self.sequence is not None:
+                self._last = frame  # a frozen camera repeats this one, not the rest depth
+        return frame
+
+    def _render(self, t: float, s: WorldState) -> RGBDFrame:
         if self.sequence is None:
             f = self.camera.render(
                 s.depth_mm, t - self._t0, self.rng, lateral_mm=s.lateral_mm, roll_deg=s.roll_deg

@@ -4,6 +4,12 @@ One writer (the actuator's sim backend) and many readers (the sim cameras, the d
 share a small memory-mapped file, ``<fifo_dir>/sim.world`` (tmpfs under ``/run``). A sequence
 lock makes reads consistent without blocking the writer: the writer makes the counter odd,
 writes, makes it even; a reader retries while the counter is odd or changed under it.
+
+Under CPU contention the writer can be preempted between its two counter writes, and a reader
+that only spins then sees an odd counter for as long as the writer is off the CPU. So a reader
+spins briefly, then sleeps between tries (letting the writer finish) for up to
+``WorldReader.wait_s``; if that is still not enough, it returns the **last good state** it read
+and counts the read in :attr:`WorldReader.failures` — it never makes a state up.
 """
 
 from __future__ import annotations
@@ -11,10 +17,16 @@ from __future__ import annotations
 import mmap
 import os
 import struct
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
-__all__ = ["WorldState", "WorldWriter", "WorldReader", "world_path"]
+__all__ = ["WorldState", "WorldWriter", "WorldReader", "world_path", "SPIN_TRIES", "WAIT_S"]
+
+#: tries of a read before it starts sleeping between tries
+SPIN_TRIES = 200
+#: how long a read waits for a consistent snapshot before it falls back to the last good one, s
+WAIT_S = 0.02
 
 _FIELDS = (
     "t",
@@ -81,10 +93,26 @@ class WorldWriter:
 
 
 class WorldReader:
-    """A reader; :meth:`read` returns None while no writer has written the file yet."""
+    """A reader; :meth:`read` returns None while no writer has written the file yet.
 
-    def __init__(self, path: str | os.PathLike) -> None:
+    Parameters
+    ----------
+    path : the world file
+    wait_s : s, how long one read keeps trying for a consistent snapshot (sleeping 0.2 ms
+        between tries after :data:`SPIN_TRIES`) before it returns the last good state
+
+    Attributes
+    ----------
+    failures : reads that got no consistent snapshot within ``wait_s`` (each returned the last
+        good state, or None if there was none)
+    last : the last consistent state read (None: none yet)
+    """
+
+    def __init__(self, path: str | os.PathLike, *, wait_s: float = WAIT_S) -> None:
         self.path = Path(path)
+        self.wait_s = wait_s
+        self.failures = 0
+        self.last: WorldState | None = None
         self._mm: mmap.mmap | None = None
 
     def _open(self) -> bool:
@@ -101,20 +129,34 @@ class WorldReader:
         return True
 
     def read(self) -> WorldState | None:
-        """The latest consistent state, or None (no file yet / never written)."""
+        """The latest consistent state; the last good one if the writer held the lock for
+        longer than ``wait_s`` (counted in :attr:`failures`); None while never written."""
         if self._mm is None and not self._open():
             return None
         mm = self._mm
         if mm is None or mm[: len(_MAGIC)] != _MAGIC:
             return None
         off = len(_MAGIC)
-        for _ in range(1000):
+        tries, deadline = 0, None
+        while True:
             seq1 = struct.unpack_from("<Q", mm, off)[0]
             vals = struct.unpack_from("<" + "d" * len(_FIELDS), mm, off + 8)
             seq2 = struct.unpack_from("<Q", mm, off)[0]
             if seq1 == seq2 and seq1 % 2 == 0:
-                return None if seq1 == 0 else WorldState(**dict(zip(_FIELDS, vals, strict=True)))
-        return None
+                if seq1 == 0:
+                    return None
+                self.last = WorldState(**dict(zip(_FIELDS, vals, strict=True)))
+                return self.last
+            tries += 1
+            if tries < SPIN_TRIES:
+                continue
+            now = time.monotonic()
+            if deadline is None:
+                deadline = now + self.wait_s
+            elif now >= deadline:
+                self.failures += 1
+                return self.last
+            time.sleep(0.0002)  # let a preempted writer finish
 
     def close(self) -> None:
         if self._mm is not None:

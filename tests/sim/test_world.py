@@ -1,3 +1,6 @@
+import os
+import time
+
 from fusion_svc.sim.world import WorldReader, WorldState, WorldWriter
 
 
@@ -15,3 +18,57 @@ def test_world_round_trip_between_writer_and_reader(tmp_path):
     w2 = WorldWriter(path)
     w2.write(WorldState(t=2.0, depth_mm=698.0))
     assert r.read().depth_mm == 698.0
+
+
+def _hold_odd(path):
+    """Leave the file as a writer preempted mid-write leaves it: the counter odd."""
+    import mmap
+    import struct
+
+    fd = os.open(path, os.O_RDWR)
+    mm = mmap.mmap(fd, 0)
+    os.close(fd)
+    seq = struct.unpack_from("<Q", mm, 8)[0]
+    struct.pack_into("<Q", mm, 8, seq + 1)
+    return mm, seq
+
+
+def test_a_read_during_a_stalled_write_returns_the_last_good_state_and_counts_it(tmp_path):
+    path = tmp_path / "sim.world"
+    w = WorldWriter(path)
+    w.write(WorldState(t=1.0, depth_mm=690.0))
+    r = WorldReader(path, wait_s=0.01)
+    assert r.read().depth_mm == 690.0 and r.failures == 0
+    mm, seq = _hold_odd(path)
+    t0 = time.monotonic()
+    s = r.read()
+    assert s == WorldState(t=1.0, depth_mm=690.0)  # the last good one, not a made-up depth
+    assert r.failures == 1 and time.monotonic() - t0 >= 0.01
+    fresh = WorldReader(path, wait_s=0.0)
+    assert fresh.read() is None and fresh.failures == 1  # nothing good yet: nothing at all
+    mm.close()
+    w.write(WorldState(t=2.0, depth_mm=695.0))
+    assert r.read().depth_mm == 695.0 and r.failures == 1
+
+
+def test_a_read_waits_for_a_writer_that_finishes_within_wait_s(tmp_path):
+    import struct
+    import threading
+
+    path = tmp_path / "sim.world"
+    w = WorldWriter(path)
+    w.write(WorldState(t=1.0, depth_mm=690.0))
+    r = WorldReader(path, wait_s=1.0)
+    mm, seq = _hold_odd(path)
+
+    def finish():
+        time.sleep(0.02)
+        struct.pack_into("<d", mm, 16 + 8, 680.0)  # depth_mm, then the counter even again
+        struct.pack_into("<Q", mm, 8, seq + 2)
+
+    th = threading.Thread(target=finish)
+    th.start()
+    s = r.read()
+    th.join()
+    mm.close()
+    assert s.depth_mm == 680.0 and r.failures == 0
