@@ -31,14 +31,15 @@ it runs in a worker thread (:class:`~.search_worker.SearchWorker`; OpenCV releas
   search; when the worker's boxes come back (a frame or two later) the nearest one replaces the
   ROI's face only if it does not overlap it (IoU below :data:`ADOPT_IOU`: the ROI had locked
   onto something else), since the ROI's box is the fresher of the two;
-- when the ROI misses (the face left the window) or there is no face yet (start-up, or after a
-  loss), the frame reports no face (``searched = "none"`` if nothing ran), the worker searches
+- when the ROI misses (the face left the window) or there is no face (a first search found
+  none), the frame reports no face (``searched = "none"`` if nothing ran), the worker searches
   the whole image, and the ROI keeps trying around the last face meanwhile; the worker's first
-  box is adopted on the next frame.
+  box is adopted on the next frame;
+- only the very first frame is searched inline (there is no track yet that it could delay).
 
-The price is one or two frames without a face after a loss or at start-up (the inline search
-would have found it in the same frame); ``fusion-svc bench tracker`` runs both side by side
-(``roi`` and ``roi_inline``) with the detection rates.
+The price is a frame or two without a face after a loss (the inline search would have found
+it in the same frame); ``fusion-svc bench tracker`` runs both side by side (``roi`` inline,
+``roi_background``) with the detection rates.
 
 The returned :class:`Detection` is in full-resolution colour pixels. The cascade calls go
 through a backend object (:mod:`.backends`: CPU, OpenCL through ``cv2.UMat``, CUDA), so that
@@ -230,6 +231,7 @@ class FaceDetector:
         self._last_eyes: tuple[tuple[float, float, float], ...] = ()  # (x, y, size) / face
         self._since_full = 0
         self._roi_missed = False  # background mode: the ROI lost the face, the worker searches
+        self._searched_once = False  # background mode: the first frame is searched inline
         self.worker: SearchWorker | None = None
         if background and roi:
             # the worker's own cascade (a cascade is not thread-safe)
@@ -346,6 +348,13 @@ class FaceDetector:
             if self._last is None or self._roi_missed or box_iou(best, self._last) < ADOPT_IOU:
                 self._last = tuple(int(round(v)) for v in best)  # type: ignore[assignment]
                 self._roi_missed = False
+        if self._last is None and not self._searched_once:
+            # the very first frame: there is no track to delay yet, so search it here (a
+            # start in the worker would cost the first frame or two their face)
+            self._searched_once = True
+            found = self._full_search(self.face_cascade, small)
+            self._last = max(found, key=lambda b: b[2] * b[3]) if found else None
+            return self._last, "full"
         if self._last is None:
             worker.submit(small)  # nothing to track: keep the worker searching
             return None, "none"

@@ -120,13 +120,16 @@ def _background(tracker=CFG.tracker, sensor="xbox360"):
     return FaceDetector(tracker, CFG.tracker.sensors[sensor], background=True)
 
 
-def test_background_start_up_searches_in_the_worker_not_the_frame(cameras):
+def test_background_first_frame_inline_then_a_faceless_start_searches_in_the_worker(cameras):
     det = _background()
     try:
         rng = np.random.default_rng(0)
+        blank = np.full((480, 640, 3), 128, np.uint8)
+        first = det.detect(blank)  # the first search runs in the frame (nothing to delay)
+        assert not first.found and first.searched == "full" and det.worker.searches == 0
         f = cameras["xbox360"].render(700.0, 60, rng)
-        first = det.detect(f.colour)
-        assert not first.found and first.searched == "none"  # nothing ran in this frame
+        d = det.detect(f.colour)
+        assert not d.found and d.searched == "none" and det.worker.busy  # not in this frame
         assert det.worker.wait(10.0) and det.worker.searches == 1
         d = det.detect(cameras["xbox360"].render(700.0, 60, rng).colour)
         assert d.found and d.searched == "roi" and _iou(d.face, f.face_box) > 0.7
@@ -146,7 +149,7 @@ def test_background_periodic_search_leaves_the_frame_on_its_roi(cameras):
             kinds.append(det.detect(cameras["xbox360"].render(700.0 + i, 60, rng).colour))
             det.worker.wait(10.0)
         assert [d.searched for d in kinds] == ["roi"] * 7 and all(d.found for d in kinds)
-        assert det.worker.searches == 3  # the start-up search and two periodic ones
+        assert det.worker.searches == 2  # two periodic ones (the first frame's was inline)
     finally:
         det.close()
 
@@ -156,8 +159,7 @@ def test_background_loss_is_found_again_by_the_worker(cameras):
     try:
         rng = np.random.default_rng(0)
         cam = cameras["kinect_v2"]
-        det.detect(cam.render(700.0, 60, rng).colour)
-        det.worker.wait(10.0)
+        assert det.detect(cam.render(700.0, 60, rng).colour).found
         assert det.detect(cam.render(700.0, 60, rng).colour).found
         moved = cam.render(700.0, 60, rng, lateral_mm=250.0)
         d = det.detect(moved.colour)  # out of the ROI window: no face in this frame
