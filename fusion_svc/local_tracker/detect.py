@@ -28,9 +28,10 @@ it runs in a worker thread (:class:`~.search_worker.SearchWorker`; OpenCV releas
 
 - while the ROI tracks the face, the forced search every ``full_search_every`` frames is
   handed to the worker on the current downsampled image and the frame goes on with its ROI
-  search; when the worker's boxes come back (a frame or two later) the nearest one replaces the
-  ROI's face only if it does not overlap it (IoU below :data:`ADOPT_IOU`: the ROI had locked
-  onto something else), since the ROI's box is the fresher of the two;
+  search; when the worker's boxes come back (a frame or two later, more on a busy machine) the
+  nearest one replaces the ROI's face only if *no* box of the full search overlaps it (IoU
+  above :data:`ADOPT_IOU`: the ROI had locked onto something the full search does not call a
+  face), since the ROI's box is the fresher;
 - when the ROI misses (the face left the window) or there is no face (a first search found
   none), the frame reports no face (``searched = "none"`` if nothing ran), the worker searches
   the whole image, and the ROI keeps trying around the last face meanwhile; the worker's first
@@ -91,8 +92,9 @@ EYE_SCALE_FACTOR = 1.15
 EYE_MIN_NEIGHBORS = 2
 #: eye ROI: a window this many eye sizes beyond each side of the last eye's predicted box
 EYE_ROI_MARGIN = 0.2
-#: a background full search's face replaces the ROI's only when their IoU is below this
-ADOPT_IOU = 0.3
+#: a background full search's face replaces the ROI's only when none of its boxes overlaps the
+#: ROI's face by more than this IoU (a moving face's box from a few frames back still does)
+ADOPT_IOU = 0.05
 
 
 @dataclass(frozen=True, slots=True)
@@ -345,7 +347,11 @@ class FaceDetector:
                 if self._last is not None
                 else max(boxes, key=lambda b: b[2] * b[3])
             )
-            if self._last is None or self._roi_missed or box_iou(best, self._last) < ADOPT_IOU:
+            if (
+                self._last is None
+                or self._roi_missed
+                or not any(box_iou(b, self._last) > ADOPT_IOU for b in boxes)
+            ):
                 self._last = tuple(int(round(v)) for v in best)  # type: ignore[assignment]
                 self._roi_missed = False
         if self._last is None and not self._searched_once:

@@ -14,6 +14,7 @@ from fusion_svc.local_tracker.detect import (
     roi_window,
     size_range,
 )
+from fusion_svc.local_tracker.search_worker import box_iou
 from fusion_svc.sim.camera import SimCamera
 
 CFG = Config()
@@ -192,3 +193,23 @@ def test_search_worker_survives_a_failing_search():
     finally:
         w.close()
     assert not w.submit(np.zeros((4, 4), np.uint8))  # closed
+
+
+def test_background_result_replaces_the_roi_face_only_when_nothing_overlaps_it(cameras):
+    det = _background()
+    try:
+        rng = np.random.default_rng(0)
+        f = cameras["xbox360"].render(700.0, 60, rng)
+        assert det.detect(f.colour).found
+        face = det._last
+        x, y, w, h = face
+        stale = (x + w // 4, y, w, h)  # the same face, a few frames back: kept the ROI's
+        det.worker._result = [stale]
+        det.detect(cameras["xbox360"].render(700.0, 60, rng).colour)
+        assert box_iou(det._last, face) > 0.7
+        far = (0, 0, w, h)  # the full search sees a face only elsewhere: the ROI's is dropped
+        det.worker._result = [far]
+        d = det.detect(cameras["xbox360"].render(700.0, 60, rng).colour)
+        assert not d.found and det._roi_missed  # the ROI now looks in the top-left corner
+    finally:
+        det.close()
