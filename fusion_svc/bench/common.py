@@ -151,7 +151,10 @@ class SetRun:
 
     After :meth:`run`: ``statuses`` (every status file at the end), ``taps`` (pipe → the JSON
     frames read from its tap, oldest first), ``table`` (the supervisor's view), ``probes``
-    (probed process → its :mod:`.probe` document).
+    (probed process → its :mod:`.probe` document), ``t_ready`` (monotonic s: when every
+    process had written its status and central had sent a command; None if never) —
+    warm-ups count from there (:meth:`since_ready`), since a busy machine can take many
+    seconds to start the set.
     """
 
     def __init__(
@@ -182,6 +185,8 @@ class SetRun:
         self.log_dir = Path()
         self._readers: dict[str, TapReader] = {}
         self.probes: dict[str, dict[str, Any]] = {}
+        self.t_ready: float | None = None
+        self._next_ready_check = 0.0
 
     def _specs(self) -> list[ChildSpec]:
         specs = default_specs(
@@ -204,8 +209,23 @@ class SetRun:
         for pipe, r in self._readers.items():
             self.taps[pipe] += r.read()
 
+    def _check_ready(self) -> None:
+        now = time.monotonic()
+        if self.t_ready is not None or now < self._next_ready_check:
+            return
+        self._next_ready_check = now + 0.5
+        st = read_status(self.fifo)
+        names = [n for n in self.sup.children] if self.sup is not None else []
+        if all(n in st for n in names) and (st.get("central", {}).get("commands_sent") or 0) > 0:
+            self.t_ready = now
+
+    def since_ready(self, warmup_s: float) -> float:
+        """Monotonic time ``warmup_s`` after the set was ready (its start if it never was)."""
+        return (self.t_ready if self.t_ready is not None else self.t0) + warmup_s
+
     def _tick(self, sup: Supervisor) -> None:
         self.sup = sup
+        self._check_ready()
         self.drain_taps()
         if self.hook is not None:
             self.hook(self)

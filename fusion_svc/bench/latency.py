@@ -102,13 +102,16 @@ def run(args: argparse.Namespace) -> int:
     r = SetRun(args.duration, config=args.config, probe=True, tapped=()).run()
     central = r.probes.get("central", {})
     actuator = r.probes.get("actuator", {})
-    doc = breakdown(central.get("reads", []), actuator.get("reads", []), t_from=r.t0 + args.warmup)
+    doc = breakdown(
+        central.get("reads", []), actuator.get("reads", []), t_from=r.since_ready(args.warmup)
+    )
     lat = r.statuses.get("actuator", {}).get("latency_ms", {})
     doc["actuator_status"] = {"p50_ms": lat.get("p50"), "p99_ms": lat.get("p99")}
     doc["gc"] = {"central": central.get("gc"), "actuator": actuator.get("gc")}
     doc["central_ts_s"] = r.cfg.central.ts_s
     doc["tick_overruns"] = r.statuses.get("central", {}).get("tick_overruns")
     doc["settings"] = {"duration_s": args.duration, "warmup_s": args.warmup}
+    doc["ready_after_s"] = None if r.t_ready is None else round(r.t_ready - r.t0, 1)
     doc["exit_code"] = r.exit_code
     doc["machine"] = machine()
     write_json(args.json, doc)

@@ -59,7 +59,10 @@ class _GcTimer:
 
 
 def run(args: argparse.Namespace) -> int:
-    from .. import cli, pipes, proc, wire
+    import runpy
+    import sys
+
+    from .. import pipes, proc, wire
 
     cmd = args.wrapped[1:] if args.wrapped[:1] == ["--"] else args.wrapped
     reads: deque[list[Any]] = deque(maxlen=MAX_READS)
@@ -95,8 +98,12 @@ def run(args: argparse.Namespace) -> int:
         return out
 
     proc.settle = settle_then_count  # type: ignore[assignment]  (before the loop imports it)
-    try:
-        return cli.main(cmd)
+    sys.argv = ["fusion-svc", *cmd]
+    try:  # the command as ``python -m fusion_svc COMMAND`` runs it (``__main__`` exits)
+        runpy.run_module("fusion_svc", run_name="__main__", alter_sys=True)
+        return 0
+    except SystemExit as exc:
+        return exc.code if isinstance(exc.code, int) else 1
     finally:
         gc.callbacks.remove(timer)
         pipes.FifoReader.read = real_read  # type: ignore[method-assign]

@@ -32,7 +32,15 @@ from typing import Any
 from ..sim.world import WorldReader, world_path
 from .common import SetRun, machine, positive, write_json
 
-__all__ = ["add_arguments", "run", "PROCESSES", "first_frame_after", "import_seconds"]
+__all__ = [
+    "add_arguments",
+    "run",
+    "PROCESSES",
+    "Killer",
+    "first_frame_after",
+    "import_seconds",
+    "summarise",
+]
 
 #: process → (the tap whose frames show it alive, its command module)
 PROCESSES: dict[str, tuple[str, str]] = {
@@ -74,16 +82,23 @@ def import_seconds(module: str, *, runs: int = 3) -> float:
     return round(statistics.median(times), 3)
 
 
-class _Killer:
+class Killer:
     """The hook: kill each planned process once it is up (it sent a frame since its last
     start) and ``gap`` s have passed since the previous kill; stop the run (SIGTERM to this
     process, which the supervisor handles as a stop) once the last one is back or
     ``give_up_s`` after it died."""
 
     def __init__(
-        self, plan: list[str], *, warmup: float, gap: float, give_up_s: float = 60.0
+        self,
+        plan: list[str],
+        *,
+        warmup: float,
+        gap: float,
+        give_up_s: float = 60.0,
+        stop_when_done: bool = True,
     ) -> None:
         self.plan = plan
+        self.stop_when_done = stop_when_done
         self.warmup, self.gap, self.give_up_s = warmup, gap, give_up_s
         self.kills: list[tuple[str, float, int]] = []  # (process, t_kill, old pid)
         self.world: list[dict[str, Any]] = []  # world steps seen, as {"t_send": t}
@@ -113,7 +128,8 @@ class _Killer:
         if not self.plan:  # all done once the last one is back (or hopeless)
             if last is None or self._alive(r, last[0], now) or now - last[1] > self.give_up_s:
                 self._done = True
-                os.kill(os.getpid(), signal.SIGTERM)  # the supervisor stops the set
+                if self.stop_when_done:
+                    os.kill(os.getpid(), signal.SIGTERM)  # the supervisor stops the set
             return
         name = self.plan[0]
         pid = r.sup.table()[name]["pid"] if r.sup is not None else None
@@ -129,18 +145,8 @@ class _Killer:
         self.kills.append((name, t, pid))
 
 
-def run(args: argparse.Namespace) -> int:
-    from ..errors import ConfigError
-
-    names = [n for n in args.processes.split(",") if n]
-    for n in names:
-        if n not in PROCESSES:
-            raise ConfigError(f"--processes: expected names in {tuple(PROCESSES)}, found {n!r}")
-    plan = [n for _ in range(args.repeats) for n in names]
-    killer = _Killer(list(plan), warmup=args.warmup, gap=args.gap)
-    cap = args.warmup + len(plan) * (args.gap + 60.0)
-    print(f"bench restart: {len(plan)} kills, {args.gap:g} s apart at least ...", flush=True)
-    r = SetRun(cap, config=args.config, hook=killer).run()
+def summarise(killer: Killer, r: SetRun, names: list[str]) -> dict[str, Any]:
+    """Per process: ``median_s``, ``max_s``, ``runs_s`` (kill → first frame), ``missed``."""
     spans: dict[str, list[float | None]] = {n: [] for n in names}
     for name, t_kill, _pid in killer.kills:
         t = first_frame_after(killer.frames(r, name), t_kill)
@@ -153,8 +159,25 @@ def run(args: argparse.Namespace) -> int:
             "max_s": round(max(ok), 3) if ok else None,
             "runs_s": [None if x is None else round(x, 3) for x in v],
             "missed": len(v) - len(ok),
-            "import_s": import_seconds(PROCESSES[name][1]),
         }
+    return procs
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..errors import ConfigError
+
+    names = [n for n in args.processes.split(",") if n]
+    for n in names:
+        if n not in PROCESSES:
+            raise ConfigError(f"--processes: expected names in {tuple(PROCESSES)}, found {n!r}")
+    plan = [n for _ in range(args.repeats) for n in names]
+    killer = Killer(list(plan), warmup=args.warmup, gap=args.gap)
+    cap = args.warmup + len(plan) * (args.gap + 60.0)
+    print(f"bench restart: {len(plan)} kills, {args.gap:g} s apart at least ...", flush=True)
+    r = SetRun(cap, config=args.config, hook=killer).run()
+    procs = summarise(killer, r, names)
+    for name, v in procs.items():
+        v["import_s"] = import_seconds(PROCESSES[name][1])
     doc = {
         "processes": procs,
         "restarts": {n: r.table.get(n, {}).get("restarts") for n in names},
