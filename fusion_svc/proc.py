@@ -8,11 +8,14 @@ A child whose parent vanished stops too: the parent pid is remembered at start, 
 :func:`settle` (central and the actuator, after start-up): the loop keeps its period on a busy
 machine only if the scheduler prefers it and the garbage collector does not stop it for long.
 
-- **priority**: :data:`NICE` per process (a lower nice value: more CPU share under CFS when a
-  CPU-bound job competes); ``os.nice`` lowering the value needs ``CAP_SYS_NICE`` (root or the
-  systemd unit's ``Nice=``/``CPUSchedulingPolicy=``), so without it the process runs at its
-  current priority and says so once. A real-time policy (``SCHED_FIFO``) is left to the unit
-  file: a busy loop at FIFO priority would take a core from everything else.
+- **priority**: the real-time policy ``SCHED_FIFO`` at :data:`RT_PRIORITY` where permitted
+  (root, ``CAP_SYS_NICE``, or ``LimitRTPRIO=`` in the unit): a woken tick then preempts any
+  CPU-bound job at once instead of waiting for its time slice. Both loops sleep in ``select``
+  between ticks and use a few % of a core; should one spin, the kernel's real-time throttling
+  (``sched_rt_runtime_us``, 95 % by default) still leaves the machine to the rest. A process
+  already given a real-time policy (systemd's ``CPUSchedulingPolicy=``) keeps it. Where
+  ``SCHED_FIFO`` is refused: the nice value :data:`NICE` (more CPU share under CFS), where that
+  is refused too: the current priority, said once in the log.
 - **gc.freeze()**: after ``gc.collect()``, every object alive after start-up (modules, config,
   the filters) moves to the permanent generation, so later full collections no longer walk
   them; the tick's own allocations are short-lived and stay in the young generations.
@@ -27,9 +30,19 @@ import os
 import signal
 import sys
 
-__all__ = ["Lifecycle", "setup_logging", "settle", "raise_priority", "freeze_gc", "NICE"]
+__all__ = [
+    "Lifecycle",
+    "setup_logging",
+    "settle",
+    "raise_priority",
+    "freeze_gc",
+    "NICE",
+    "RT_PRIORITY",
+]
 
-#: nice value wanted per process (lower: more CPU share); others keep theirs
+#: SCHED_FIFO priority per process (1..99; the actuator, last before the valves, above central)
+RT_PRIORITY = {"actuator": 20, "central": 10}
+#: nice value per process where SCHED_FIFO is refused (lower: more CPU share)
 NICE = {"actuator": -10, "central": -8}
 
 log = logging.getLogger(__name__)
@@ -79,19 +92,30 @@ class Lifecycle:
         return False
 
 
-def raise_priority(name: str) -> int | None:
-    """Lower this process's nice value to :data:`NICE` ``[name]``; the nice value it runs at,
-    or None where not permitted (logged once, the process goes on at its priority)."""
-    want = NICE.get(name)
-    now = os.getpriority(os.PRIO_PROCESS, 0)
-    if want is None or now <= want:
-        return now
-    try:
-        os.setpriority(os.PRIO_PROCESS, 0, want)
-    except PermissionError:
-        log.info("%s: nice %d not permitted (needs CAP_SYS_NICE); running at %d", name, want, now)
-        return None
-    return os.getpriority(os.PRIO_PROCESS, 0)
+def raise_priority(name: str) -> str:
+    """Give this process the priority of :data:`RT_PRIORITY` / :data:`NICE` ``[name]`` (see
+    the module docstring); what it runs at: ``"fifo:P"``, ``"rr:P"``, ``"nice:N"``."""
+    policy = os.sched_getscheduler(0)
+    if policy in (os.SCHED_FIFO, os.SCHED_RR):  # given by the unit file: keep it
+        kind = "fifo" if policy == os.SCHED_FIFO else "rr"
+        return f"{kind}:{os.sched_getparam(0).sched_priority}"
+    rt = RT_PRIORITY.get(name)
+    if rt is not None:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt))
+            return f"fifo:{rt}"
+        except PermissionError:
+            pass
+    want, now = NICE.get(name), os.getpriority(os.PRIO_PROCESS, 0)
+    if want is not None and now > want:
+        try:
+            os.setpriority(os.PRIO_PROCESS, 0, want)
+            now = want
+        except PermissionError:
+            log.info(
+                "%s: neither SCHED_FIFO nor nice %d permitted; running at nice %d", name, want, now
+            )
+    return f"nice:{now}"
 
 
 def freeze_gc() -> int:
@@ -102,9 +126,9 @@ def freeze_gc() -> int:
     return gc.get_freeze_count()
 
 
-def settle(name: str) -> dict[str, int | None]:
+def settle(name: str) -> dict[str, str | int]:
     """After start-up of a control-path process: :func:`raise_priority` and :func:`freeze_gc`;
     what was done (logged)."""
-    out = {"nice": raise_priority(name), "gc_frozen": freeze_gc()}
-    log.info("%s: settled (nice %s, %d objects frozen out of the gc)", name, *out.values())
+    out: dict[str, str | int] = {"priority": raise_priority(name), "gc_frozen": freeze_gc()}
+    log.info("%s: settled (priority %s, %d objects frozen out of the gc)", name, *out.values())
     return out

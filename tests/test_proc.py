@@ -6,51 +6,84 @@ import os
 import subprocess
 import sys
 
+import pytest
+
+from fusion_svc import proc
+
 _CHILD = """
 import gc, json, os, sys
 from fusion_svc import proc
-before = os.getpriority(os.PRIO_PROCESS, 0)
 out = proc.settle(sys.argv[1])
-print(json.dumps({"before": before, "out": out, "frozen": gc.get_freeze_count(),
-                  "nice": os.getpriority(os.PRIO_PROCESS, 0)}))
+print(json.dumps({"out": out, "frozen": gc.get_freeze_count(),
+                  "policy": os.sched_getscheduler(0), "nice": os.getpriority(os.PRIO_PROCESS, 0)}))
 """
 
 
-def _settle(name, *, preexec=None):
+def _settle(name):
     r = subprocess.run(
         [sys.executable, "-c", _CHILD, name],
         capture_output=True,
         text=True,
         timeout=60,
         env=os.environ | {"PYTHONPATH": os.getcwd()},
-        preexec_fn=preexec,
     )
     assert r.returncode == 0, r.stderr
     return json.loads(r.stdout)
 
 
-def test_settle_freezes_the_start_up_objects_and_lowers_nice_where_permitted():
+def _rt_permitted():
+    try:
+        pid = os.fork()
+    except OSError:
+        return False
+    if pid == 0:  # try in a throw-away child
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+            os._exit(0)
+        except PermissionError:
+            os._exit(1)
+    return os.waitpid(pid, 0)[1] == 0
+
+
+def test_settle_freezes_the_start_up_objects_and_raises_the_priority():
     r = _settle("actuator")
     assert r["frozen"] > 1000 and r["out"]["gc_frozen"] == r["frozen"]
-    if os.geteuid() == 0:  # root may lower the nice value
-        assert r["nice"] == -10 and r["out"]["nice"] == -10
+    if _rt_permitted():
+        assert r["out"]["priority"] == "fifo:20" and r["policy"] == os.SCHED_FIFO
     else:
-        assert r["out"]["nice"] in (None, r["before"])
+        assert r["out"]["priority"].startswith("nice:")
 
 
 def test_settle_leaves_other_processes_at_their_priority():
     r = _settle("tracker.xbox360")
-    assert r["nice"] == r["before"] and r["out"]["nice"] == r["before"]
+    assert r["policy"] == os.SCHED_OTHER and r["out"]["priority"] == f"nice:{r['nice']}"
 
 
-def test_raise_priority_without_permission_goes_on_at_its_priority(monkeypatch, caplog):
-    from fusion_svc import proc
-
+@pytest.fixture
+def refused(monkeypatch):
     def refuse(*a):
         raise PermissionError(1, "Operation not permitted")
 
-    caplog.set_level("INFO", logger="fusion_svc.proc")
+    monkeypatch.setattr(proc.os, "sched_getscheduler", lambda pid: os.SCHED_OTHER)
+    monkeypatch.setattr(proc.os, "sched_setscheduler", refuse)
     monkeypatch.setattr(proc.os, "getpriority", lambda *a: 0)
-    monkeypatch.setattr(proc.os, "setpriority", refuse)
-    assert proc.raise_priority("central") is None
-    assert "nice -8 not permitted" in caplog.text
+    return refuse
+
+
+def test_without_real_time_the_nice_value_is_lowered(refused, monkeypatch):
+    set_to = []
+    monkeypatch.setattr(proc.os, "setpriority", lambda which, who, v: set_to.append(v))
+    assert proc.raise_priority("central") == "nice:-8" and set_to == [-8]
+
+
+def test_without_any_permission_it_goes_on_at_its_priority(refused, monkeypatch, caplog):
+    caplog.set_level("INFO", logger="fusion_svc.proc")
+    monkeypatch.setattr(proc.os, "setpriority", refused)
+    assert proc.raise_priority("central") == "nice:0"
+    assert "neither SCHED_FIFO nor nice -8 permitted" in caplog.text
+
+
+def test_a_policy_given_by_the_unit_file_is_kept(monkeypatch):
+    monkeypatch.setattr(proc.os, "sched_getscheduler", lambda pid: os.SCHED_RR)
+    monkeypatch.setattr(proc.os, "sched_getparam", lambda pid: os.sched_param(7))
+    assert proc.raise_priority("actuator") == "rr:7"

@@ -8,7 +8,10 @@ time the read returned, and ``gc.callbacks`` so that every garbage collection af
 :func:`fusion_svc.proc.settle` (the end of start-up) is timed. The
 product code is unchanged: only this process is instrumented. At exit it writes ``FILE`` (JSON):
 ``{"reads": [[pipe, src, seq, t_send, t_capture|null, mode|null, t_recv], ...],
-"gc": {"collections": [n0, n1, n2], "max_ms": [...], "total_ms": [...]}}``.
+"gc": {"collections": [n0, n1, n2], "max_ms": [...], "total_ms": [...],
+"full_collection_ms": {"before_freeze", "after_freeze"}}}``: the collections of the running
+loop per generation, and what one full collection costs just before and just after
+``gc.freeze()`` (the worst pause the collector could put into a tick, either way).
 
 The recording costs a list append per frame; the wrapper also imports the benchmark package
 (a larger process than the bare command; start-up and memory figures come from unprobed runs).
@@ -92,8 +95,18 @@ def run(args: argparse.Namespace) -> int:
     gc.callbacks.append(timer)
     real_settle = proc.settle
 
+    full_ms: dict[str, float] = {}
+
     def settle_then_count(name: str) -> dict:
+        # what a full collection costs in this process before and after the freeze (the
+        # worst pause the gc could put into a tick)
+        t = time.perf_counter()
+        gc.collect()
+        full_ms["before_freeze"] = round((time.perf_counter() - t) * 1e3, 3)
         out = real_settle(name)
+        t = time.perf_counter()
+        gc.collect()
+        full_ms["after_freeze"] = round((time.perf_counter() - t) * 1e3, 3)
         timer.reset()  # the collections of the running loop only, not of the start-up
         return out
 
@@ -113,6 +126,7 @@ def run(args: argparse.Namespace) -> int:
                 "collections": timer.n,
                 "max_ms": [round(v, 3) for v in timer.max_ms],
                 "total_ms": [round(v, 3) for v in timer.total_ms],
+                "full_collection_ms": full_ms,
             },
         }
         Path(args.out).write_text(json.dumps(doc))

@@ -236,11 +236,9 @@ class FaceDetector:
         self._searched_once = False  # background mode: the first frame is searched inline
         self.worker: SearchWorker | None = None
         if background and roi:
-            # the worker's own cascade (a cascade is not thread-safe)
-            cascade = load_cascade(sensor_cfg.face_cascade)
-            if register is not None:
-                register(cascade, str(cascade_path(sensor_cfg.face_cascade)))
-            self.worker = SearchWorker(lambda img: self._full_search(cascade, img))
+            self.worker = SearchWorker(self._worker_search)
+        self._face_cascade_name = sensor_cfg.face_cascade
+        self._worker_cascade: cv2.CascadeClassifier | None = None
 
     def close(self) -> None:
         """Stop the background worker (if any)."""
@@ -324,6 +322,17 @@ class FaceDetector:
             min_neighbors=c.min_neighbors,
             min_size=c.min_face_px,
         )
+
+    def _worker_search(self, small: np.ndarray) -> list[Box]:
+        """A full search in the worker thread, on the worker's own cascade (a cascade is not
+        thread-safe), loaded there on the first search: not on the start-up's path."""
+        if self._worker_cascade is None:
+            name = self._face_cascade_name
+            self._worker_cascade = load_cascade(name)
+            register = getattr(self.backend, "register", None)  # the CUDA backend re-loads
+            if register is not None:
+                register(self._worker_cascade, str(cascade_path(name)))
+        return self._full_search(self._worker_cascade, small)
 
     def _roi_or_retry(self, small: np.ndarray, grey: np.ndarray, scale) -> list[Box]:
         """The ROI search around the last face, retried at full resolution on a miss."""
