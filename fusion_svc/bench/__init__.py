@@ -27,7 +27,10 @@ BENCHES: dict[str, tuple[str, str]] = {
     ),
     "ipc": ("fusion_svc.bench.ipc", "track-frame transports: FIFO+msgpack vs queue, socket, zmq"),
     "latency": ("fusion_svc.bench.latency", "the sim set at 30 Hz: capture → applied, by stage"),
-    "resources": ("fusion_svc.bench.resources", "CPU (share of one core) and RSS per process of the sim set"),
+    "resources": (
+        "fusion_svc.bench.resources",
+        "CPU (share of one core) and RSS per process of the sim set",
+    ),
     "restart": ("fusion_svc.bench.restart", "kill -9 → first new frame, per process"),
     "soak": ("fusion_svc.bench.soak", "the sim set for a long run: RSS, fds, drops over time"),
     "load": ("fusion_svc.bench.load", "the sim set beside a CPU hog on every core"),

@@ -29,11 +29,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--every", type=positive(float), default=2.0, help="sample period, s (2)")
 
 
-def growth(rows: list[tuple]) -> tuple[float, int]:
+def growth(rows: list[tuple]) -> tuple[float, int] | tuple[None, None]:
     """(RSS growth MiB, fd growth) of one process's rows ``(t, cpu, rss, fds, pid)``: median of
-    the last three samples minus median of the first three (0 with fewer than six)."""
+    the last three samples minus median of the first three (None, None with fewer than six:
+    the run was too short after the warm-up to say)."""
     if len(rows) < 6:
-        return 0.0, 0
+        return None, None
     first, last = rows[:3], rows[-3:]
     rss = statistics.median(r[2] for r in last) - statistics.median(r[2] for r in first)
     fds = statistics.median(r[3] for r in last) - statistics.median(r[3] for r in first)
@@ -60,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
     for name, rows in sorted(after.items()):
         rss, fds = growth(rows)
         procs[name] = {
-            "rss_growth_mb": round(rss, 2),
+            "rss_growth_mb": None if rss is None else round(rss, 2),
             "fd_growth": fds,
             "rss_mb_end": round(rows[-1][2], 1) if rows else None,
             "fds_end": rows[-1][3] if rows else None,
@@ -68,7 +69,8 @@ def run(args: argparse.Namespace) -> int:
             "pids": sorted({x[4] for x in rows}),
         }
     span_h = (r.t0 + args.duration - r.since_ready(args.warmup)) / 3600.0
-    rss_total = sum(v["rss_growth_mb"] for v in procs.values())
+    known = procs and all(v["fd_growth"] is not None for v in procs.values())
+    rss_total = sum(v["rss_growth_mb"] for v in procs.values()) if known else None
     st = r.statuses
     dropped = sum(
         int(st.get(n, {}).get(k) or 0)
@@ -80,9 +82,11 @@ def run(args: argparse.Namespace) -> int:
     )
     doc = {
         "duration_s": args.duration,
-        "rss_growth_mb": round(rss_total, 2),
-        "rss_growth_mb_per_h": round(rss_total / span_h, 1) if span_h > 0 else None,
-        "fd_growth": sum(v["fd_growth"] for v in procs.values()),
+        "rss_growth_mb": None if rss_total is None else round(rss_total, 2),
+        "rss_growth_mb_per_h": (
+            round(rss_total / span_h, 1) if rss_total is not None and span_h > 0 else None
+        ),
+        "fd_growth": sum(v["fd_growth"] for v in procs.values()) if known else None,
         "frames_dropped": dropped,
         "processes": procs,
         "restarts": {n: row["restarts"] for n, row in r.table.items()},
@@ -94,8 +98,10 @@ def run(args: argparse.Namespace) -> int:
     write_json(args.json, doc)
     print(
         f"soak: {args.duration:g} s, RSS growth {doc['rss_growth_mb']} MiB "
-        f"({doc['rss_growth_mb_per_h']} MiB/h), fds {doc['fd_growth']:+d}, "
+        f"({doc['rss_growth_mb_per_h']} MiB/h), fds {doc['fd_growth']}, "
         f"dropped {dropped}, restarts {sum(doc['restarts'].values())}",
         flush=True,
     )
-    return 0 if r.exit_code == 0 else 1
+    if not known:
+        print("soak: too few samples after the warm-up to measure growth", flush=True)
+    return 0 if r.exit_code == 0 and known else 1

@@ -14,7 +14,7 @@ def test_growth_compares_the_first_and_last_three_samples():
     rows = [(t, 1.0, 100.0 + t, 20 + (t >= 5), 7) for t in range(8)]
     rss, fds = soak.growth(rows)
     assert rss == pytest.approx(5.0) and fds == 1
-    assert soak.growth(rows[:5]) == (0.0, 0)
+    assert soak.growth(rows[:5]) == (None, None)  # too short to say, not "no growth"
 
 
 def test_resources_summary_sums_the_cpu_of_the_set():

@@ -176,6 +176,8 @@ def test_tracker_process_sends_tracking_frames_at_30hz(tmp_path, tracker_child):
     assert [f.seq for f in frames] == list(range(len(frames)))
     status = json.loads((tmp_path / "status" / "tracker.xbox360.json").read_text())
     assert status["frames"] > 30 and status["detect_rate"] > 0.9 and "detect" in status["ms"]
+    # the sim camera's world reads, counted (a world was there all along: no failure)
+    assert status["source_counters"] == {"world_read_failures": 0, "world_missing": 0}
 
 
 def test_tracker_records_frames_with_save_frames(tmp_path, tracker_child):
