@@ -249,6 +249,19 @@ def page(docs: dict[str, dict[str, Any]], *, source: str) -> str:
         table(_machine_rows(docs), first="bench"),
         "",
     ]
+    busy = [
+        n
+        for n, m in _machine_rows(docs).items()
+        if isinstance(m.get("load_avg_1m"), (int, float))
+        and isinstance(m.get("cores"), int)
+        and m["load_avg_1m"] > m["cores"]
+    ]
+    if busy:
+        out += [
+            f"**Provisional**: {', '.join(busy)} ran on a busy machine (load average above its "
+            "core count); rerun on a quiet one for figures to judge targets by.",
+            "",
+        ]
     for n, d in docs.items():
         out += _SECTIONS[n](d)
         if d.get("exit_code") not in (None, 0):

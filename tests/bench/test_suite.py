@@ -33,7 +33,9 @@ def test_page_has_a_table_per_bench_and_the_machine():
     assert "| total: capture → applied | 12.5 | 30.25 |" in md
     assert "| xbox360 | 6 | 8 | 900 |" in md
     assert md.count("Test CPU") == 4 and "*The set exited 1 during this run.*" in md
-    assert "do not edit by hand" in md
+    assert "do not edit by hand" in md and "Provisional" not in md
+    docs["ipc"]["machine"]["load_avg_1m"] = 9.5  # a busy 2-core machine: said so
+    assert "**Provisional**: ipc ran on a busy machine" in suite.page(docs, source="x")
 
 
 def test_each_bench_gets_its_durations_and_config():
