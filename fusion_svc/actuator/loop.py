@@ -54,7 +54,7 @@ from ..errors import ConfigError
 from ..estop import flag_present, read_flag, write_flag
 from ..model import load_model
 from ..pipes import FifoReader, FifoWriter, ensure_dir, pipe_path
-from ..proc import Lifecycle
+from ..proc import Lifecycle, settle
 from ..status import StatusWriter
 from ..wire import ActuatorFrame, CommandFrame
 from .backend import ValveBackend, backend_report
@@ -359,6 +359,7 @@ def run(args: argparse.Namespace) -> int:
             )
         )
 
+    settle("actuator")  # priority and gc.freeze() once start-up is done (fusion_svc.proc)
     try:
         now = t_start
         while not life.should_stop() and now < end:

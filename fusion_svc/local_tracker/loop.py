@@ -39,7 +39,7 @@ from ..proc import Lifecycle
 from ..status import StatusWriter
 from ..wire import TrackFrame
 from .backends import BACKENDS, make_backend
-from .capture import open_source
+from .capture import Counted, Source, open_source
 from .detect import FaceDetector
 from .pipeline import NO_TRACK_VAR, Step, TrackerPipeline
 
@@ -103,6 +103,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=1,
         metavar="N",
         help="OpenCV worker threads (default 1: four processes share the cores)",
+    )
+    p.add_argument(
+        "--inline-search",
+        action="store_true",
+        help="run the periodic and the re-detection full-image face searches in the frame "
+        "that needs them (default: in a background thread, so no frame waits for one)",
     )
     add_common(p)
 
@@ -216,7 +222,12 @@ def run(args: argparse.Namespace) -> int:
     pipeline = TrackerPipeline(
         sensor,
         config,
-        detector=FaceDetector(config.tracker, config.tracker.sensors[sensor], backend=backend),
+        detector=FaceDetector(
+            config.tracker,
+            config.tracker.sensors[sensor],
+            backend=backend,
+            background=not getattr(args, "inline_search", False),
+        ),
     )
     writer = FifoWriter(
         pipe_path(args.fifo_dir, f"track.{sensor}"), group=config.pipes.group or None
@@ -288,8 +299,9 @@ def run(args: argparse.Namespace) -> int:
             )
             now = time.monotonic()
             if status.due(now):  # the fields (and the stage medians) only for a file written
-                _write_status(status, now, step, stats, pipeline, writer, fps, args.source)
+                _write_status(status, now, step, stats, pipeline, writer, fps, args.source, source)
     finally:
+        pipeline.detector.close()
         source.close()
         writer.close()
         if saver is not None:
@@ -320,19 +332,23 @@ def _write_status(
     pipeline: TrackerPipeline,
     writer: FifoWriter,
     fps: float,
-    source: str,
+    source_name: str,
+    source: Source,
 ) -> None:
     status.update(
         now,
         state=step.phase.state,
         sensor=pipeline.sensor,
-        source=source,
+        source=source_name,
         backend=pipeline.detector.backend.name,
         fps=round(fps, 2),
         frames=stats.frames,
         detect_rate=round(stats.faces / max(stats.searched, 1), 4),
         measure_rate=round(stats.measured / stats.frames, 4),
-        searches={"full": stats.full, "roi": stats.roi},
+        searches={
+            "full": stats.full + (w.searches if (w := pipeline.detector.worker) else 0),
+            "roi": stats.roi,
+        },
         gated=pipeline.rejected,
         frozen=pipeline.frozen,
         errors=stats.errors,
@@ -340,6 +356,7 @@ def _write_status(
         dropped=writer.dropped,
         unconnected=writer.unconnected,
         ms=stats.take_ms(),
+        source_counters=source.counters() if isinstance(source, Counted) else {},
     )
 
 
