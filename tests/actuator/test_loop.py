@@ -158,7 +158,9 @@ def test_status_fields_are_built_only_when_the_file_is_due(tmp_path, monkeypatch
     )
     assert loop.run(args) == 0
     assert writes == [100.0, 101.0, 102.0, 103.0, 103.0]  # 1 Hz, then the final forced one
-    assert clock.wakeups == 13  # at 100.0 (timeout 0), then every 0.25 s to 103.0
+    # at 100.0 (timeout 0), then at each backend tick (every 0.25 s) and each heartbeat frame
+    # (every HEARTBEAT_S) to 103.0: many wake-ups, but the fields are built only for a file
+    assert 13 < clock.wakeups <= 13 + 3.0 / loop.HEARTBEAT_S + 1
     assert len(built) == 2 * len(writes)  # p50 and p99, for each file written only
     st = json.loads((tmp_path / "status" / "actuator.json").read_text())
     assert st["state"] == "stopped" and st["latency_ms"] == {"p50": None, "p99": None, "n": 0}
