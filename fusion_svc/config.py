@@ -416,6 +416,10 @@ class ActuatorConfig:
     max_inlet_mA, max_outlet_mA : current limits of the valve drivers, mA
     ts_s : the actuator's loop period, s (the sim plant is stepped at this period)
     myrio_host, myrio_port : the myRIO agent (backend ``myrio``)
+    myrio_key_file : the key shared with the myRIO agent (mode 0600, owned by the actuator's
+        user; ``docs/myrio-agent.md``); required with backend ``myrio``
+    myrio_ack_timeout_s : a frame the agent has not acknowledged for this long makes the
+        backend's ``applied`` unknown and its ``fault`` say so, 0.01..1 s
     model : path of a ``model.toml`` with an identified input map (a Hammerstein model from
         ``sysid fit``): the actuator applies its inverse, so the controller sees a linear
         valve; empty (the default): commands go to the valves as they are
@@ -430,6 +434,8 @@ class ActuatorConfig:
     ts_s: float = 0.048
     myrio_host: str = ""
     myrio_port: int = 5005
+    myrio_key_file: str = ""
+    myrio_ack_timeout_s: float = 0.15
     model: str = ""
 
     def __post_init__(self) -> None:
@@ -459,6 +465,12 @@ class ActuatorConfig:
             self.max_outlet_mA,
         )
         _check(0.001 <= self.ts_s <= 1.0, "actuator.ts_s", "0.001..1 s", self.ts_s)
+        _check(
+            0.01 <= self.myrio_ack_timeout_s <= 1.0,
+            "actuator.myrio_ack_timeout_s",
+            "0.01..1 s",
+            self.myrio_ack_timeout_s,
+        )
 
 
 @dataclass(frozen=True, slots=True)

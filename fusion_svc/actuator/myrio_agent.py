@@ -1,157 +1,591 @@
-"""The agent that runs on the myRIO: TCP JSON lines in, analog outputs C/AO0 and C/AO1 out.
+"""The agent that runs on the myRIO: authenticated frames in over TCP, C/AO0 and C/AO1 out.
 
-Run on the myRIO (Python 3 + ``nifpga``)::
+Run on the myRIO (Python 3 + ``msgpack`` + ``nifpga``)::
 
-    python3 -m fusion_svc.actuator.myrio_agent --bitfile myrio.lvbitx --resource RIO0
+    python3 -m fusion_svc.actuator.myrio_agent --listen 192.168.1.20:5005 \\
+        --key-file /etc/fusion-svc/myrio.key --bitfile myrio.lvbitx
 
-Protocol: see :mod:`fusion_svc.actuator.myrio`. Safety: both outputs go to 0 (valves closed)
-at start, when a client disconnects, when no command arrives for ``--watchdog`` seconds, on a
-malformed line, and on exit.
+The wire format, authentication and replay rule are :mod:`~fusion_svc.actuator.myrio_wire`'s;
+the security contract is ``docs/myrio-agent.md``. The loop's policy:
 
-STATUS: tested over loopback with a stand-in FPGA session; not yet run on a myRIO.
+- **Outputs safe by default.** Both outputs are 0 mA (valves closed) at start, on exit, when
+  the controller's connection ends, releases, is taken over or sends a refused frame, and when
+  no valid command has arrived for ``watchdog_s`` (default 0.25 s). The watchdog's deadline is
+  the ``select`` timeout, and every pass of the loop does a bounded amount of work, so no peer
+  can starve it.
+- **One controller.** The first connection to send a valid command controls the outputs; any
+  other is refused (``busy``) until the controller sends ``release``, disconnects, or has been
+  silent for ``takeover_s`` (default 5 s, far beyond the watchdog); each change is logged with
+  the peer's address.
+- **Bounded I/O.** Sockets are non-blocking; a peer holds at most one frame plus one read of
+  input, and at most ``max_out`` bytes of unsent acks: a peer that does not read them is
+  disconnected. At most ``max_clients`` connections; one that does not authenticate within
+  ``auth_timeout_s`` is dropped, and when all are held the oldest of those that have not
+  authenticated makes room for a new one (a flood of connections delays the host's, it cannot
+  lock it out for good). A bad tag, an impossible length or a full buffer ends the connection;
+  an authenticated but refused frame is answered with ``ok = false`` and the reason.
+- **Own limits.** Currents beyond the agent's limits, or both valves open, are refused; a rise
+  is slew-limited on the agent's clock (closing is immediate).
+
+STATUS: tested over loopback with a recording stand-in for the outputs; not yet run on a myRIO.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import logging
-import math
+import os
 import selectors
+import signal
 import socket
 import time
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Callable, Protocol
 
-from .valves import CLOSED, ValveCurrents
+from ..errors import EXIT_CONFIG, EXIT_FAILURE, ConfigError, DeviceError
+from .myrio_wire import (
+    AGENT_TO_HOST,
+    HOST_TO_AGENT,
+    MAX_FRAME,
+    SID_LEN,
+    AgentLimits,
+    FrameSplitter,
+    Refused,
+    ReplayGuard,
+    load_key,
+    parse_currents,
+    seal,
+    write_new_key,
+)
+from .valves import CLOSED, ValveCurrents, slew_limit
+from .watchdog import Watchdog
 
-__all__ = ["serve", "main"]
+__all__ = ["Outputs", "RecordingOutputs", "AgentSettings", "Agent", "parse_listen", "main"]
 
 log = logging.getLogger(__name__)
 
-
-def _parse(line: bytes, max_mA: float) -> tuple[int, ValveCurrents]:
-    msg = json.loads(line)
-    if not isinstance(msg, dict):
-        raise ValueError("expected a JSON object")
-    seq = msg.get("seq")
-    vals = [msg.get("ao0_mA"), msg.get("ao1_mA")]
-    for name, v in zip(("ao0_mA", "ao1_mA"), vals, strict=True):
-        if (
-            isinstance(v, bool)
-            or not isinstance(v, (int, float))
-            or not math.isfinite(v)
-            or not 0 <= v <= max_mA
-        ):
-            raise ValueError(f"{name}: expected a number in [0, {max_mA}] mA, found {v!r}")
-    if vals[0] > 0 and vals[1] > 0:
-        raise ValueError("inlet and outlet both open: refused")
-    return int(seq) if isinstance(seq, int) else -1, ValveCurrents(float(vals[0]), float(vals[1]))
+#: reasons that end a connection: the stream can no longer be trusted or read
+_FATAL = ("size", "auth", "buffer")
+#: longest dt, s, over which a rise is allowed (a long pause banks no jump): about one command
+#: period (0.048 s), so with the default 2500 mA/s one frame opens a valve by at most 125 mA
+_SLEW_DT_MAX_S = 0.05
+#: the loop wakes at least this often, s, to see ``should_stop``
+_POLL_S = 0.1
 
 
-def serve(
-    outputs,
-    sock: socket.socket,
-    *,
-    watchdog_s: float = 0.25,
-    max_mA: float = 190.0,
-    max_line: int = 4096,
-    should_stop=lambda: False,
-) -> None:
-    """Serve one controller at a time on the listening ``sock`` until ``should_stop()``.
+class Outputs(Protocol):
+    """The hardware output stage: C/AO0 (inlet driver) and C/AO1 (outlet driver)."""
 
-    A new connection replaces a client that has been silent past the watchdog (a host that
-    crashed leaves a half-open socket); otherwise it is refused. Any socket error, an overlong
-    line or a malformed command closes the valves; socket errors also drop the client.
+    def write(self, c: ValveCurrents) -> None: ...
+
+
+class RecordingOutputs:
+    """A stand-in output stage that records ``(monotonic s, ao0 mA, ao1 mA)`` for each write
+    (tests, ``--dry-run``)."""
+
+    def __init__(self, *, echo: bool = False) -> None:
+        self.writes: list[tuple[float, float, float]] = []
+        self.echo = echo
+
+    def write(self, c: ValveCurrents) -> None:
+        self.writes.append((time.monotonic(), c.inlet_mA, c.outlet_mA))
+        if self.echo:
+            log.info("outputs: AO0 %.1f mA, AO1 %.1f mA", c.inlet_mA, c.outlet_mA)
+
+
+@dataclass(frozen=True, slots=True)
+class AgentSettings:
+    """watchdog_s : s, no valid command this long → outputs 0 mA (0.01..1)
+    takeover_s : s, silence of the controller after which another may take over (≥ 1)
+    window_s : s, the oldest a frame may provably be on arrival (0.01..5)
+    auth_timeout_s : s, a connection must authenticate within this
+    max_clients : connections held at once (the controller included)
+    max_out : bytes of unsent acks one peer may have before it is disconnected
+    max_frame : largest frame, bytes
+    limits : the agent's current and slew limits
     """
-    outputs.write(CLOSED)
-    sel = selectors.DefaultSelector()
-    sel.register(sock, selectors.EVENT_READ)
-    client: socket.socket | None = None
-    buf = b""
-    last = time.monotonic()
 
-    def drop() -> None:
-        nonlocal client, buf
-        outputs.write(CLOSED)
-        if client is not None:
-            sel.unregister(client)
-            client.close()
-        client, buf = None, b""
+    watchdog_s: float = 0.25
+    takeover_s: float = 5.0
+    window_s: float = 0.25
+    auth_timeout_s: float = 2.0
+    max_clients: int = 4
+    max_out: int = 8192
+    max_frame: int = MAX_FRAME
+    limits: AgentLimits = field(default_factory=AgentLimits)
 
+    def __post_init__(self) -> None:
+        checks = (
+            ("watchdog_s", 0.01 <= self.watchdog_s <= 1.0, "0.01..1 s"),
+            ("takeover_s", 1.0 <= self.takeover_s <= 3600.0, "1..3600 s"),
+            ("window_s", 0.01 <= self.window_s <= 5.0, "0.01..5 s"),
+            ("auth_timeout_s", 0.1 <= self.auth_timeout_s <= 60.0, "0.1..60 s"),
+            ("max_clients", 1 <= self.max_clients <= 64, "1..64"),
+            ("max_out", 256 <= self.max_out <= 1 << 20, "256..1 MiB"),
+            ("max_frame", 64 <= self.max_frame <= 65535, "64..65535 bytes"),
+        )
+        for name, ok, expected in checks:
+            if not ok:
+                raise ConfigError(
+                    f"agent {name}: expected {expected}, found {getattr(self, name)!r}"
+                )
+
+
+@dataclass(eq=False)
+class _Peer:
+    sock: socket.socket
+    addr: str
+    splitter: FrameSplitter
+    guard: ReplayGuard
+    t_open: float
+    out: bytearray = field(default_factory=bytearray)
+    authed: bool = False
+    last_valid: float = 0.0
+
+
+class _RateLog:
+    """One log line per ``key`` per second at most; the rest are counted into the next."""
+
+    def __init__(self) -> None:
+        self._last: dict[str, float] = {}
+        self._held: Counter[str] = Counter()
+
+    def warning(self, key: str, now: float, msg: str, *args: object) -> None:
+        if now - self._last.get(key, -1e9) < 1.0:
+            self._held[key] += 1
+            return
+        held, self._held[key] = self._held[key], 0
+        self._last[key] = now
+        log.warning(
+            msg + (" (and %d more like it)" if held else ""), *args, *((held,) if held else ())
+        )
+
+
+class Agent:
+    """The agent's loop over a listening socket and an output stage (see the module docstring).
+
+    ``stats`` counts: ``refused.<reason>``, ``dropped``, ``watchdog_trips``, ``takeovers``,
+    ``releases``, ``applied``, ``turned_away`` (connections over ``max_clients`` while every
+    held one has authenticated), ``evicted`` (unauthenticated ones dropped to make room).
+    """
+
+    def __init__(
+        self,
+        outputs: Outputs,
+        sock: socket.socket,
+        *,
+        key: bytes,
+        settings: AgentSettings | None = None,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.outputs, self.sock, self.key = outputs, sock, key
+        self.s = settings or AgentSettings()
+        self.clock = clock
+        self.stats: Counter[str] = Counter()
+        self.controller: _Peer | None = None
+        self.current = CLOSED
+        self._t_current = clock()
+        self._watchdog = Watchdog(self.s.watchdog_s)
+        self._peers: dict[socket.socket, _Peer] = {}
+        self._sel = selectors.DefaultSelector()
+        self._ratelog = _RateLog()
+
+    # -------------------------------------------------------------- outputs
+
+    def _write(self, c: ValveCurrents, now: float) -> None:
+        self.outputs.write(c)
+        self.current, self._t_current = c, now
+
+    def _safe(self, now: float, why: str) -> None:
+        if self.current != CLOSED:
+            log.warning("outputs to 0 mA: %s", why)
+        self._write(CLOSED, now)
+
+    # -------------------------------------------------------------- the loop
+
+    def serve(self, should_stop: Callable[[], bool] = lambda: False) -> None:
+        """Run until ``should_stop()``; outputs 0 mA on entry and on every way out."""
+        self._write(CLOSED, self.clock())
+        self.sock.setblocking(False)
+        self._sel.register(self.sock, selectors.EVENT_READ)
+        try:
+            while not should_stop():
+                now = self.clock()
+                ready = self._sel.select(self._timeout(now))
+                # the peers held first, new connections last: a connection flood cannot evict
+                # a host whose first frame has already arrived
+                for key, mask in ready:
+                    if (peer := self._peers.get(key.fileobj)) is not None:  # type: ignore[arg-type]
+                        self._service(peer, mask)
+                if any(key.fileobj is self.sock for key, _ in ready):
+                    self._accept(self.clock())
+                now = self.clock()
+                if self._watchdog.expired(now) and self.current != CLOSED:
+                    self.stats["watchdog_trips"] += 1
+                    self._safe(now, f"no valid command for {self.s.watchdog_s * 1000:.0f} ms")
+                self._drop_idle(now)
+        finally:
+            try:
+                self._write(CLOSED, self.clock())
+            finally:
+                for peer in list(self._peers.values()):
+                    peer.sock.close()
+                self._peers.clear()
+                self._sel.close()
+
+    def _timeout(self, now: float) -> float:
+        wake = now + _POLL_S
+        if (deadline := self._watchdog.deadline) is not None:
+            wake = min(wake, deadline)
+        for p in self._peers.values():
+            if p is not self.controller:
+                wake = min(wake, max(p.t_open, p.last_valid) + self.s.auth_timeout_s)
+        return max(0.0, wake - now)
+
+    def _service(self, peer: _Peer, mask: int) -> None:
+        try:
+            if mask & selectors.EVENT_WRITE:
+                self._flush(peer)
+            if mask & selectors.EVENT_READ and peer.sock in self._peers:
+                self._read(peer)
+        except Exception:  # noqa: BLE001 - one peer's bug must not stop the loop
+            log.exception("peer %s: unexpected error; dropping it", peer.addr)
+            self._drop(peer, self.clock(), "unexpected error")
+
+    def _accept(self, now: float) -> None:
+        for _ in range(self.s.max_clients + 1):
+            try:
+                conn, addr = self.sock.accept()
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError as exc:  # e.g. EMFILE: try again on the next pass
+                self._ratelog.warning("accept", now, "accept failed (%s)", exc)
+                return
+            name = f"{addr[0]}:{addr[1]}" if isinstance(addr, tuple) else str(addr)
+            if len(self._peers) >= self.s.max_clients:
+                # a flood of connections without the key must not lock the host out: the
+                # oldest one that has not authenticated makes room; key holders are kept
+                unauthed = [p for p in self._peers.values() if not p.authed]
+                if unauthed:
+                    self.stats["evicted"] += 1
+                    self._drop(min(unauthed, key=lambda p: p.t_open), now, "evicted: agent full")
+            if len(self._peers) >= self.s.max_clients:
+                self.stats["turned_away"] += 1
+                self._ratelog.warning(
+                    "full", now, "connection from %s turned away: %d held", name, len(self._peers)
+                )
+                conn.close()
+                continue
+            conn.setblocking(False)
+            conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            sid = os.urandom(SID_LEN)
+            peer = _Peer(
+                conn,
+                name,
+                FrameSplitter(self.key, HOST_TO_AGENT, max_frame=self.s.max_frame),
+                ReplayGuard(sid, self.s.window_s),
+                t_open=now,
+            )
+            self._peers[conn] = peer
+            self._sel.register(conn, selectors.EVENT_READ)
+            log.info("connection from %s", name)
+            self._send(peer, {"type": "hello", "v": 1, "sid": sid, "ta": now}, now)
+
+    def _read(self, peer: _Peer) -> None:
+        try:
+            data = peer.sock.recv(max(1, min(4096, peer.splitter.room)))
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError as exc:
+            self._drop(peer, self.clock(), f"link error ({exc})")
+            return
+        now = self.clock()
+        if not data:
+            self._drop(peer, now, "closed by the peer")
+            return
+        try:
+            peer.splitter.feed(data)
+            while peer.sock in self._peers and (msg := self._next(peer)) is not None:
+                self._frame(peer, msg, self.clock())
+        except Refused as r:  # fatal to this stream
+            self.stats[f"refused.{r.reason}"] += 1
+            self._ratelog.warning(r.reason, now, "peer %s: %s; dropping it", peer.addr, r)
+            self._drop(peer, now, f"refused ({r.reason})")
+
+    def _next(self, peer: _Peer) -> dict | None:
+        """The next frame, with a parse error answered (the stream stays in step after it)."""
+        while True:
+            try:
+                return peer.splitter.next()
+            except Refused as r:
+                if r.reason in _FATAL:
+                    raise
+                peer.authed = True  # the tag was good: the peer has the key
+                self._refuse(peer, None, r, self.clock())
+
+    # -------------------------------------------------------------- frames
+
+    def _frame(self, peer: _Peer, msg: dict, now: float) -> None:
+        peer.authed = True
+        seq = msg.get("seq") if isinstance(msg.get("seq"), int) else 0
+        try:
+            peer.guard.check(msg, now)
+            kind = msg.get("type")
+            if kind == "release":
+                if peer is self.controller:
+                    self.stats["releases"] += 1
+                    log.info("controller %s released the outputs", peer.addr)
+                    self.controller = None
+                    self._safe(now, f"released by {peer.addr}")
+            elif kind == "cmd":
+                target = parse_currents(msg, self.s.limits)
+                if peer is not self.controller:
+                    self._claim(peer, now)
+                self._apply(target, now)
+            else:
+                raise Refused("parse", f"type: expected 'cmd' or 'release', found {kind!r}")
+        except Refused as r:
+            self._refuse(peer, seq, r, now)
+            return
+        peer.last_valid = now
+        self._send(peer, self._ack(peer, seq, ok=True, error="", now=now), now)
+
+    def _claim(self, peer: _Peer, now: float) -> None:
+        ctl = self.controller
+        if ctl is not None:
+            silent = now - ctl.last_valid
+            if silent < self.s.takeover_s:
+                raise Refused(
+                    "busy",
+                    f"another controller ({ctl.addr}) is active: takeover after its release or "
+                    f"{self.s.takeover_s:g} s of silence (silent {silent:.1f} s)",
+                )
+            self.stats["takeovers"] += 1
+            log.warning(
+                "takeover: controller %s silent for %.1f s; %s takes over",
+                ctl.addr,
+                silent,
+                peer.addr,
+            )
+            self._drop(ctl, now, f"taken over by {peer.addr}")
+        self.controller = peer
+        log.info("controller is now %s", peer.addr)
+
+    def _apply(self, target: ValveCurrents, now: float) -> None:
+        rate = self.s.limits.max_slew_mA_s
+        rise = float("inf") if rate == 0 else rate * min(now - self._t_current, _SLEW_DT_MAX_S)
+        self._write(slew_limit(target, self.current, max(0.0, rise)), now)
+        self._watchdog.feed(now)
+        self.stats["applied"] += 1
+
+    def _refuse(self, peer: _Peer, seq: int | None, r: Refused, now: float) -> None:
+        self.stats[f"refused.{r.reason}"] += 1
+        self._ratelog.warning(r.reason, now, "peer %s: refused: %s", peer.addr, r)
+        if peer is self.controller:
+            self._safe(now, f"the controller's frame was refused ({r.reason})")
+        self._send(peer, self._ack(peer, seq or 0, ok=False, error=str(r)[:200], now=now), now)
+        if r.reason == "busy" and peer.sock in self._peers:
+            self._drop(peer, now, "refused: another controller is active")
+
+    def _ack(self, peer: _Peer, seq: int, *, ok: bool, error: str, now: float) -> dict:
+        return {
+            "type": "ack",
+            "sid": peer.guard.sid,
+            "seq": seq,
+            "ok": ok,
+            "error": error,
+            "ao0_mA": self.current.inlet_mA,
+            "ao1_mA": self.current.outlet_mA,
+            "ta": now,
+            "ctl": peer is self.controller,
+        }
+
+    # -------------------------------------------------------------- sending, dropping
+
+    def _send(self, peer: _Peer, msg: dict, now: float) -> None:
+        frame = seal(self.key, AGENT_TO_HOST, msg, max_frame=self.s.max_frame)
+        if len(peer.out) + len(frame) > self.s.max_out:
+            self.stats["refused.not_reading"] += 1
+            self._drop(peer, now, f"not reading its acks ({len(peer.out)} bytes unsent)")
+            return
+        peer.out += frame
+        self._flush(peer)
+
+    def _flush(self, peer: _Peer) -> None:
+        if peer.sock not in self._peers:
+            return
+        try:
+            while peer.out:
+                n = peer.sock.send(peer.out)
+                del peer.out[:n]
+        except (BlockingIOError, InterruptedError):
+            pass
+        except OSError as exc:
+            self._drop(peer, self.clock(), f"link error ({exc})")
+            return
+        events = selectors.EVENT_READ | (selectors.EVENT_WRITE if peer.out else 0)
+        if self._sel.get_key(peer.sock).events != events:
+            self._sel.modify(peer.sock, events)
+
+    def _drop(self, peer: _Peer, now: float, why: str) -> None:
+        if self._peers.pop(peer.sock, None) is None:
+            return
+        self.stats["dropped"] += 1
+        self._sel.unregister(peer.sock)
+        peer.sock.close()
+        if peer is self.controller:
+            self.controller = None
+            log.warning("controller %s gone: %s", peer.addr, why)
+            self._safe(now, f"controller {peer.addr} gone")
+        else:
+            log.info("connection from %s closed: %s", peer.addr, why)
+
+    def _drop_idle(self, now: float) -> None:
+        for p in list(self._peers.values()):
+            if (
+                p is not self.controller
+                and now - max(p.t_open, p.last_valid) >= self.s.auth_timeout_s
+            ):
+                why = "idle" if p.authed else "did not authenticate"
+                self._drop(p, now, f"{why} within {self.s.auth_timeout_s:g} s")
+
+
+# ------------------------------------------------------------------ command line
+
+
+def parse_listen(text: str) -> tuple[str, int]:
+    """``HOST:PORT`` (``[v6]:PORT`` for IPv6) → (host, port); the host is required."""
+    host, sep, port = text.rpartition(":")
+    host = host[1:-1] if host.startswith("[") and host.endswith("]") else host
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise ConfigError(
+            f"--listen: expected HOST:PORT with an explicit address (e.g. 192.168.1.20:5005; "
+            f"there is no all-interfaces default), found {text!r}"
+        )
+    return host, int(port)
+
+
+def _listen(host: str, port: int) -> socket.socket:
+    if host in ("0.0.0.0", "::"):
+        log.warning(
+            "listening on every interface (%s): any host that reaches port %d may try "
+            "to authenticate",
+            host,
+            port,
+        )
     try:
-        while not should_stop():
-            for key, _ in sel.select(timeout=watchdog_s / 2):
-                if key.fileobj is sock:
-                    conn, _addr = sock.accept()
-                    if client is not None and time.monotonic() - last <= watchdog_s:
-                        conn.close()  # one live controller at a time
-                        continue
-                    if client is not None:
-                        log.warning("replacing a client silent for %.1f s", time.monotonic() - last)
-                        drop()
-                    client, buf, last = conn, b"", time.monotonic()
-                    sel.register(client, selectors.EVENT_READ)
-                    continue
-                if client is None:
-                    continue
-                try:
-                    data = client.recv(4096)
-                    if not data:
-                        drop()
-                        continue
-                    buf += data
-                    if len(buf) > max_line and b"\n" not in buf:
-                        log.warning("client sent %d bytes without a newline: dropping it", len(buf))
-                        drop()
-                        continue
-                    while b"\n" in buf:
-                        line, buf = buf.split(b"\n", 1)
-                        try:
-                            seq, currents = _parse(line, max_mA)
-                        except ValueError as exc:
-                            outputs.write(CLOSED)
-                            client.sendall(
-                                (json.dumps({"ok": False, "error": str(exc)}) + "\n").encode()
-                            )
-                            continue
-                        outputs.write(currents)
-                        last = time.monotonic()
-                        client.sendall((json.dumps({"seq": seq, "ok": True}) + "\n").encode())
-                except OSError as exc:  # reset, broken pipe, timeout: the link is gone
-                    log.warning("client link lost (%s)", exc)
-                    drop()
-            if time.monotonic() - last > watchdog_s:
-                outputs.write(CLOSED)
-    finally:
-        outputs.write(CLOSED)
-        if client is not None:
-            client.close()
+        family = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)[0][0]
+        return socket.create_server((host, port), family=family, backlog=8)
+    except OSError as exc:
+        raise ConfigError(f"--listen {host}:{port}: cannot listen ({exc})") from None
+
+
+def _arguments() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="python -m fusion_svc.actuator.myrio_agent",
+        description="fusion-svc valve agent for the NI myRIO: authenticated commands over TCP "
+        "drive C/AO0 (inlet) and C/AO1 (outlet); see docs/myrio-agent.md",
+    )
+    ap.add_argument(
+        "--listen",
+        metavar="HOST:PORT",
+        required=True,
+        help="address to listen on (required; no all-interfaces default)",
+    )
+    ap.add_argument(
+        "--key-file",
+        required=True,
+        help="shared key file (mode 0600, owned by this user); see --new-key",
+    )
+    ap.add_argument(
+        "--new-key",
+        action="store_true",
+        help="create --key-file with a new random key (never overwrites) and exit",
+    )
+    ap.add_argument(
+        "--watchdog-ms",
+        type=float,
+        default=250.0,
+        help="no valid command for this long → both outputs 0 mA (10..1000)",
+    )
+    ap.add_argument(
+        "--takeover-s",
+        type=float,
+        default=5.0,
+        help="controller silence after which another may take over (default 5)",
+    )
+    ap.add_argument(
+        "--window-ms",
+        type=float,
+        default=250.0,
+        help="oldest a command may provably be on arrival (replay window)",
+    )
+    ap.add_argument("--max-inlet-mA", type=float, default=190.0, help="AO0 limit, mA")
+    ap.add_argument("--max-outlet-mA", type=float, default=190.0, help="AO1 limit, mA")
+    ap.add_argument(
+        "--max-slew-mA-s",
+        type=float,
+        default=4000.0,
+        help="fastest rise of a current, mA/s (0: none)",
+    )
+    ap.add_argument("--max-clients", type=int, default=4, help="connections held at once")
+    ap.add_argument("--bitfile", help="FPGA personality (.lvbitx); required unless --dry-run")
+    ap.add_argument("--resource", default="RIO0", help="NI-RIO resource name")
+    ap.add_argument(
+        "--dry-run",
+        action="store_true",
+        help="no FPGA: log each output write instead (for trying the link)",
+    )
+    return ap
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description="fusion-svc valve agent for the NI myRIO")
-    ap.add_argument("--bitfile", required=True, help="FPGA personality (.lvbitx)")
-    ap.add_argument("--resource", default="RIO0", help="NI-RIO resource name")
-    ap.add_argument("--port", type=int, default=5005)
-    ap.add_argument("--bind", default="0.0.0.0")
-    ap.add_argument(
-        "--watchdog",
-        type=float,
-        default=0.25,
-        help="seconds without a command before both valves close",
-    )
-    args = ap.parse_args(argv)
-    logging.basicConfig(level=logging.INFO)
+    args = _arguments().parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(message)s")
+    stop = []
+    signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
+    signal.signal(signal.SIGINT, lambda *_: stop.append(1))
     try:
-        import nifpga  # type: ignore[import-not-found]
-    except ImportError:
-        log.error("nifpga is not installed: pip install 'fusion-svc[myrio]' on the myRIO")
-        return 1
-    from .myrio import NiFpgaOutputs
+        if args.new_key:
+            write_new_key(args.key_file)
+            log.info("wrote a new key to %s (mode 0600): copy it to the host", args.key_file)
+            return 0
+        host, port = parse_listen(args.listen)
+        settings = AgentSettings(
+            watchdog_s=args.watchdog_ms / 1000.0,
+            takeover_s=args.takeover_s,
+            window_s=args.window_ms / 1000.0,
+            max_clients=args.max_clients,
+            limits=AgentLimits(args.max_inlet_mA, args.max_outlet_mA, args.max_slew_mA_s),
+        )
+        key = load_key(args.key_file)
+        if not args.dry_run and not args.bitfile:
+            raise ConfigError("--bitfile: expected the FPGA personality (.lvbitx), found none")
+        srv = _listen(host, port)
+        log.info("agent listening on %s:%d, watchdog %.0f ms", host, port, args.watchdog_ms)
+        if args.dry_run:
+            Agent(RecordingOutputs(echo=True), srv, key=key, settings=settings).serve(
+                lambda: bool(stop)
+            )
+            return 0
+        try:
+            import nifpga  # type: ignore[import-not-found]
+        except ImportError:
+            raise DeviceError(
+                "nifpga is not installed: pip install 'fusion-svc[myrio]' on the myRIO"
+            ) from None
+        from .myrio import NiFpgaOutputs
 
-    with nifpga.Session(args.bitfile, args.resource) as session:
-        srv = socket.create_server((args.bind, args.port))
-        serve(NiFpgaOutputs(session), srv, watchdog_s=args.watchdog)
-    return 0
+        with nifpga.Session(args.bitfile, args.resource) as session:
+            Agent(NiFpgaOutputs(session), srv, key=key, settings=settings).serve(lambda: bool(stop))
+        return 0
+    except (ConfigError, FileExistsError) as exc:
+        log.error("%s", exc)
+        return EXIT_CONFIG
+    except DeviceError as exc:
+        log.error("%s", exc)
+        return EXIT_FAILURE
 
 
 if __name__ == "__main__":
