@@ -202,7 +202,8 @@ class MyRioClient:
     @property
     def applied(self) -> ValveCurrents | None:
         """The currents the agent last acknowledged on its outputs; None while the link is not
-        up or a frame has gone unacknowledged for more than ``ack_timeout_s``."""
+        up, this host is not the agent's controller, or a frame has gone unacknowledged for
+        more than ``ack_timeout_s``."""
         if self._state != "up" or self._overdue(time.monotonic()):
             return None
         return self._applied
@@ -383,7 +384,9 @@ class MyRioClient:
             )
             return
         ao0, ao1 = msg.get("ao0_mA"), msg.get("ao1_mA")
-        if isinstance(ao0, (int, float)) and isinstance(ao1, (int, float)):
+        if msg.get("ctl") is not True:  # the outputs are someone else's (or no one's)
+            self._applied = None
+        elif isinstance(ao0, (int, float)) and isinstance(ao1, (int, float)):
             self._applied = ValveCurrents(float(ao0), float(ao1))
         self._echo = max(self._echo, ta)
         self._acked_seq = seq

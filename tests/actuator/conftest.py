@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from fusion_svc.actuator.myrio_agent import Agent, AgentSettings, RecordingOutputs
+from fusion_svc.actuator.myrio_agent_loop import Agent, AgentSettings, RecordingOutputs
 from fusion_svc.actuator.myrio_wire import (
     AGENT_TO_HOST,
     HOST_TO_AGENT,

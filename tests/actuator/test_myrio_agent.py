@@ -334,7 +334,7 @@ def test_takeover_after_a_long_silence_is_logged_with_the_address(run_agent, pee
     assert second.cmd(10.0)["ok"] is False  # 0.6 s is not long
     third = peer(a.port)
     time.sleep(0.5)
-    with caplog.at_level(logging.WARNING, logger="fusion_svc.actuator.myrio_agent"):
+    with caplog.at_level(logging.WARNING, logger="fusion_svc.actuator.myrio_agent_loop"):
         ack = third.cmd(10.0)
     assert ack["ok"] is True and ack["ctl"] is True
     assert first.closed_by_agent()
