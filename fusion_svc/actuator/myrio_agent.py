@@ -85,14 +85,14 @@ def _arguments() -> argparse.ArgumentParser:
     ap.add_argument(
         "--watchdog-ms",
         type=float,
-        default=250.0,
-        help="no valid command for this long → both outputs 0 mA (10..1000)",
+        default=200.0,
+        help="no valid command for this long → both outputs 0 mA (10..1000; default %(default)g)",
     )
     ap.add_argument(
         "--takeover-s",
         type=float,
         default=5.0,
-        help="controller silence after which another may take over (default 5)",
+        help="controller silence after which another may take over (default %(default)g)",
     )
     ap.add_argument(
         "--window-ms",

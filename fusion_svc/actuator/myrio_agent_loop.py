@@ -6,7 +6,8 @@ and replay rule are :mod:`~fusion_svc.actuator.myrio_wire`'s; the security contr
 
 - **Outputs safe by default.** Both outputs are 0 mA (valves closed) at start, on exit, when
   the controller's connection ends, releases, is taken over or sends a refused frame, and when
-  no valid command has arrived for ``watchdog_s`` (default 0.25 s). The watchdog's deadline is
+  no valid command has arrived for ``watchdog_s`` (default 0.2 s: with the loop's wake-up
+  latency the outputs are safe within 250 ms of the last valid frame). The watchdog's deadline is
   the ``select`` timeout, and every pass of the loop does a bounded amount of work, so no peer
   can starve it.
 - **One controller.** The first connection to send a valid command controls the outputs; any
@@ -98,7 +99,7 @@ class AgentSettings:
     limits : the agent's current and slew limits
     """
 
-    watchdog_s: float = 0.25
+    watchdog_s: float = 0.2
     takeover_s: float = 5.0
     window_s: float = 0.25
     auth_timeout_s: float = 2.0
