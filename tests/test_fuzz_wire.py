@@ -49,6 +49,7 @@ def _tests(body, *, examples=(), **strategies):
     small = _fuzz(SMALL)(build())
 
     @pytest.mark.long
+    @pytest.mark.timeout(3600)  # pyproject's 300 s is for ordinary tests
     def long(request):
         if "long" not in (request.config.option.markexpr or ""):
             pytest.skip("10⁵ examples: run with -m long")
