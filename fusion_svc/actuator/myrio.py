@@ -134,7 +134,8 @@ class MyRioClient:
 
     Parameters
     ----------
-    host, port : the agent's address
+    host, port : the agent's address (give an IP address: a host name is resolved on each
+        connect attempt by a blocking ``getaddrinfo``)
     key_file : the shared key (mode 0600, owned by this user): ``actuator.myrio_key_file``
     ack_timeout_s : s, a frame unacknowledged this long makes ``applied`` None and ``fault`` say
         so; four times as long drops the link and reconnects
