@@ -201,3 +201,34 @@ def test_nifpga_write_failure_is_a_fault_not_a_crash():
     out = NiFpgaOutputs(FakeSession(fail=True))
     out.set_valves(ValveCurrents(100.0, 0.0), 0.0)
     assert out.applied is None and "FPGA session lost" in out.fault
+
+
+def test_a_lying_agent_is_a_fault_never_an_exception(key, client):
+    """A stand-in agent: a valid hello, an ack of another session (ignored), then garbage."""
+    srv = socket.create_server(("127.0.0.1", 0))
+    c = client(srv.getsockname()[1])
+    conn, _ = srv.accept()
+    sid = b"s" * 16
+    conn.sendall(seal(key, AGENT_TO_HOST, {"type": "hello", "v": 1, "sid": sid, "ta": 1.0}))
+    try:
+        assert pump(c, lambda: c.fault is None)
+        other = {
+            "type": "ack",
+            "sid": b"t" * 16,
+            "seq": 1,
+            "ok": True,
+            "error": "",
+            "ao0_mA": 190.0,
+            "ao1_mA": 0.0,
+            "ta": 2.0,
+            "ctl": True,
+        }
+        conn.sendall(seal(key, AGENT_TO_HOST, other))
+        pump(c, lambda: False, 0.05)
+        assert c.applied is None and c.errors == 1  # not this session's: not believed
+        conn.sendall(b"[" * 4000)
+        assert pump(c, lambda: c.fault is not None and "bad frame" in c.fault)
+        assert c.applied is None
+    finally:
+        conn.close()
+        srv.close()
