@@ -204,7 +204,8 @@ def test_nifpga_write_failure_is_a_fault_not_a_crash():
 
 
 def test_a_lying_agent_is_a_fault_never_an_exception(key, client):
-    """A stand-in agent: a valid hello, an ack of another session (ignored), then garbage."""
+    """A stand-in agent: a valid hello, an ack of another session (ignored), one for another
+    controller (not applied here), a good one, then garbage."""
     srv = socket.create_server(("127.0.0.1", 0))
     c = client(srv.getsockname()[1])
     conn, _ = srv.accept()
@@ -226,6 +227,11 @@ def test_a_lying_agent_is_a_fault_never_an_exception(key, client):
         conn.sendall(seal(key, AGENT_TO_HOST, other))
         pump(c, lambda: False, 0.05)
         assert c.applied is None and c.errors == 1  # not this session's: not believed
+        conn.sendall(seal(key, AGENT_TO_HOST, other | {"sid": sid, "ctl": False}))
+        pump(c, lambda: False, 0.05)
+        assert c.applied is None  # this session's, but the outputs are another host's
+        conn.sendall(seal(key, AGENT_TO_HOST, other | {"sid": sid, "seq": 2, "ta": 3.0}))
+        assert pump(c, lambda: c.applied == ValveCurrents(190.0, 0.0))  # ours: believed
         conn.sendall(b"[" * 4000)
         assert pump(c, lambda: c.fault is not None and "bad frame" in c.fault)
         assert c.applied is None
