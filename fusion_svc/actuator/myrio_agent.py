@@ -1,157 +1,170 @@
-"""The agent that runs on the myRIO: TCP JSON lines in, analog outputs C/AO0 and C/AO1 out.
+"""The agent that runs on the myRIO: its command line (the loop is
+:mod:`~fusion_svc.actuator.myrio_agent_loop`, the frames :mod:`~fusion_svc.actuator.myrio_wire`,
+the security contract ``docs/myrio-agent.md``).
 
-Run on the myRIO (Python 3 + ``nifpga``)::
+Run on the myRIO (Python 3 + ``msgpack`` + ``nifpga``)::
 
-    python3 -m fusion_svc.actuator.myrio_agent --bitfile myrio.lvbitx --resource RIO0
+    python3 -m fusion_svc.actuator.myrio_agent --new-key --key-file /etc/fusion-svc/myrio.key
+    python3 -m fusion_svc.actuator.myrio_agent --listen 192.168.1.20:5005 \\
+        --key-file /etc/fusion-svc/myrio.key --bitfile myrio.lvbitx
 
-Protocol: see :mod:`fusion_svc.actuator.myrio`. Safety: both outputs go to 0 (valves closed)
-at start, when a client disconnects, when no command arrives for ``--watchdog`` seconds, on a
-malformed line, and on exit.
+Exit codes: 0 on SIGTERM/SIGINT (outputs 0 mA), 78 for a bad command line, address or key
+file (do not restart), 1 when ``nifpga`` is missing.
 
-STATUS: tested over loopback with a stand-in FPGA session; not yet run on a myRIO.
+STATUS: tested over loopback with ``--dry-run`` outputs; not yet run on a myRIO.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import logging
-import math
-import selectors
+import signal
 import socket
-import time
 
-from .valves import CLOSED, ValveCurrents
+from ..errors import EXIT_CONFIG, EXIT_FAILURE, ConfigError, DeviceError
+from .myrio_agent_loop import Agent, AgentSettings, RecordingOutputs
+from .myrio_wire import AgentLimits, load_key, write_new_key
 
-__all__ = ["serve", "main"]
+__all__ = ["parse_listen", "main"]
 
 log = logging.getLogger(__name__)
 
 
-def _parse(line: bytes, max_mA: float) -> tuple[int, ValveCurrents]:
-    msg = json.loads(line)
-    if not isinstance(msg, dict):
-        raise ValueError("expected a JSON object")
-    seq = msg.get("seq")
-    vals = [msg.get("ao0_mA"), msg.get("ao1_mA")]
-    for name, v in zip(("ao0_mA", "ao1_mA"), vals, strict=True):
-        if (
-            isinstance(v, bool)
-            or not isinstance(v, (int, float))
-            or not math.isfinite(v)
-            or not 0 <= v <= max_mA
-        ):
-            raise ValueError(f"{name}: expected a number in [0, {max_mA}] mA, found {v!r}")
-    if vals[0] > 0 and vals[1] > 0:
-        raise ValueError("inlet and outlet both open: refused")
-    return int(seq) if isinstance(seq, int) else -1, ValveCurrents(float(vals[0]), float(vals[1]))
+# ------------------------------------------------------------------ command line
 
 
-def serve(
-    outputs,
-    sock: socket.socket,
-    *,
-    watchdog_s: float = 0.25,
-    max_mA: float = 190.0,
-    max_line: int = 4096,
-    should_stop=lambda: False,
-) -> None:
-    """Serve one controller at a time on the listening ``sock`` until ``should_stop()``.
+def parse_listen(text: str) -> tuple[str, int]:
+    """``HOST:PORT`` (``[v6]:PORT`` for IPv6) → (host, port); the host is required."""
+    host, sep, port = text.rpartition(":")
+    host = host[1:-1] if host.startswith("[") and host.endswith("]") else host
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise ConfigError(
+            f"--listen: expected HOST:PORT with an explicit address (e.g. 192.168.1.20:5005; "
+            f"there is no all-interfaces default), found {text!r}"
+        )
+    return host, int(port)
 
-    A new connection replaces a client that has been silent past the watchdog (a host that
-    crashed leaves a half-open socket); otherwise it is refused. Any socket error, an overlong
-    line or a malformed command closes the valves; socket errors also drop the client.
-    """
-    outputs.write(CLOSED)
-    sel = selectors.DefaultSelector()
-    sel.register(sock, selectors.EVENT_READ)
-    client: socket.socket | None = None
-    buf = b""
-    last = time.monotonic()
 
-    def drop() -> None:
-        nonlocal client, buf
-        outputs.write(CLOSED)
-        if client is not None:
-            sel.unregister(client)
-            client.close()
-        client, buf = None, b""
-
+def _listen(host: str, port: int) -> socket.socket:
+    if host in ("0.0.0.0", "::"):
+        log.warning(
+            "listening on every interface (%s): any host that reaches port %d may try "
+            "to authenticate",
+            host,
+            port,
+        )
     try:
-        while not should_stop():
-            for key, _ in sel.select(timeout=watchdog_s / 2):
-                if key.fileobj is sock:
-                    conn, _addr = sock.accept()
-                    if client is not None and time.monotonic() - last <= watchdog_s:
-                        conn.close()  # one live controller at a time
-                        continue
-                    if client is not None:
-                        log.warning("replacing a client silent for %.1f s", time.monotonic() - last)
-                        drop()
-                    client, buf, last = conn, b"", time.monotonic()
-                    sel.register(client, selectors.EVENT_READ)
-                    continue
-                if client is None:
-                    continue
-                try:
-                    data = client.recv(4096)
-                    if not data:
-                        drop()
-                        continue
-                    buf += data
-                    if len(buf) > max_line and b"\n" not in buf:
-                        log.warning("client sent %d bytes without a newline: dropping it", len(buf))
-                        drop()
-                        continue
-                    while b"\n" in buf:
-                        line, buf = buf.split(b"\n", 1)
-                        try:
-                            seq, currents = _parse(line, max_mA)
-                        except ValueError as exc:
-                            outputs.write(CLOSED)
-                            client.sendall(
-                                (json.dumps({"ok": False, "error": str(exc)}) + "\n").encode()
-                            )
-                            continue
-                        outputs.write(currents)
-                        last = time.monotonic()
-                        client.sendall((json.dumps({"seq": seq, "ok": True}) + "\n").encode())
-                except OSError as exc:  # reset, broken pipe, timeout: the link is gone
-                    log.warning("client link lost (%s)", exc)
-                    drop()
-            if time.monotonic() - last > watchdog_s:
-                outputs.write(CLOSED)
-    finally:
-        outputs.write(CLOSED)
-        if client is not None:
-            client.close()
+        family = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)[0][0]
+        return socket.create_server((host, port), family=family, backlog=8)
+    except OSError as exc:
+        raise ConfigError(f"--listen {host}:{port}: cannot listen ({exc})") from None
+
+
+def _arguments() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="python -m fusion_svc.actuator.myrio_agent",
+        description="fusion-svc valve agent for the NI myRIO: authenticated commands over TCP "
+        "drive C/AO0 (inlet) and C/AO1 (outlet); see docs/myrio-agent.md",
+    )
+    ap.add_argument(
+        "--listen",
+        metavar="HOST:PORT",
+        required=True,
+        help="address to listen on (required; no all-interfaces default)",
+    )
+    ap.add_argument(
+        "--key-file",
+        required=True,
+        help="shared key file (mode 0600, owned by this user); see --new-key",
+    )
+    ap.add_argument(
+        "--new-key",
+        action="store_true",
+        help="create --key-file with a new random key (never overwrites) and exit",
+    )
+    ap.add_argument(
+        "--watchdog-ms",
+        type=float,
+        default=200.0,
+        help="no valid command for this long → both outputs 0 mA (10..1000; default %(default)g)",
+    )
+    ap.add_argument(
+        "--takeover-s",
+        type=float,
+        default=5.0,
+        help="controller silence after which another may take over (default %(default)g)",
+    )
+    ap.add_argument(
+        "--window-ms",
+        type=float,
+        default=250.0,
+        help="oldest a command may provably be on arrival (replay window)",
+    )
+    ap.add_argument("--max-inlet-mA", type=float, default=190.0, help="AO0 limit, mA")
+    ap.add_argument("--max-outlet-mA", type=float, default=190.0, help="AO1 limit, mA")
+    ap.add_argument(
+        "--max-slew-mA-s",
+        type=float,
+        default=4000.0,
+        help="fastest rise of a current, mA/s (0: none)",
+    )
+    ap.add_argument("--max-clients", type=int, default=4, help="connections held at once")
+    ap.add_argument("--bitfile", help="FPGA personality (.lvbitx); required unless --dry-run")
+    ap.add_argument("--resource", default="RIO0", help="NI-RIO resource name")
+    ap.add_argument(
+        "--dry-run",
+        action="store_true",
+        help="no FPGA: log each output write instead (for trying the link)",
+    )
+    return ap
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description="fusion-svc valve agent for the NI myRIO")
-    ap.add_argument("--bitfile", required=True, help="FPGA personality (.lvbitx)")
-    ap.add_argument("--resource", default="RIO0", help="NI-RIO resource name")
-    ap.add_argument("--port", type=int, default=5005)
-    ap.add_argument("--bind", default="0.0.0.0")
-    ap.add_argument(
-        "--watchdog",
-        type=float,
-        default=0.25,
-        help="seconds without a command before both valves close",
-    )
-    args = ap.parse_args(argv)
-    logging.basicConfig(level=logging.INFO)
+    args = _arguments().parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(message)s")
+    stop = []
+    signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
+    signal.signal(signal.SIGINT, lambda *_: stop.append(1))
     try:
-        import nifpga  # type: ignore[import-not-found]
-    except ImportError:
-        log.error("nifpga is not installed: pip install 'fusion-svc[myrio]' on the myRIO")
-        return 1
-    from .myrio import NiFpgaOutputs
+        if args.new_key:
+            write_new_key(args.key_file)
+            log.info("wrote a new key to %s (mode 0600): copy it to the host", args.key_file)
+            return 0
+        host, port = parse_listen(args.listen)
+        settings = AgentSettings(
+            watchdog_s=args.watchdog_ms / 1000.0,
+            takeover_s=args.takeover_s,
+            window_s=args.window_ms / 1000.0,
+            max_clients=args.max_clients,
+            limits=AgentLimits(args.max_inlet_mA, args.max_outlet_mA, args.max_slew_mA_s),
+        )
+        key = load_key(args.key_file)
+        if not args.dry_run and not args.bitfile:
+            raise ConfigError("--bitfile: expected the FPGA personality (.lvbitx), found none")
+        srv = _listen(host, port)
+        log.info("agent listening on %s:%d, watchdog %.0f ms", host, port, args.watchdog_ms)
+        if args.dry_run:
+            Agent(RecordingOutputs(echo=True), srv, key=key, settings=settings).serve(
+                lambda: bool(stop)
+            )
+            return 0
+        try:
+            import nifpga  # type: ignore[import-not-found]
+        except ImportError:
+            raise DeviceError(
+                "nifpga is not installed: pip install 'fusion-svc[myrio]' on the myRIO"
+            ) from None
+        from .myrio import NiFpgaOutputs
 
-    with nifpga.Session(args.bitfile, args.resource) as session:
-        srv = socket.create_server((args.bind, args.port))
-        serve(NiFpgaOutputs(session), srv, watchdog_s=args.watchdog)
-    return 0
+        with nifpga.Session(args.bitfile, args.resource) as session:
+            Agent(NiFpgaOutputs(session), srv, key=key, settings=settings).serve(lambda: bool(stop))
+        return 0
+    except (ConfigError, FileExistsError) as exc:
+        log.error("%s", exc)
+        return EXIT_CONFIG
+    except DeviceError as exc:
+        log.error("%s", exc)
+        return EXIT_FAILURE
 
 
 if __name__ == "__main__":
