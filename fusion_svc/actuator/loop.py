@@ -123,7 +123,12 @@ def make_backend(name: str, cfg: Config, fifo_dir: str | os.PathLike, *, t0: flo
         return backend
     from .myrio import MyRioClient
 
-    return MyRioClient(cfg.actuator.myrio_host, cfg.actuator.myrio_port)  # type: ignore[return-value]
+    return MyRioClient(
+        cfg.actuator.myrio_host,
+        cfg.actuator.myrio_port,
+        key_file=cfg.actuator.myrio_key_file,
+        ack_timeout_s=cfg.actuator.myrio_ack_timeout_s,
+    )
 
 
 def wire_state(state: str) -> tuple[str, str]:
