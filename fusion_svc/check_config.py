@@ -130,6 +130,13 @@ def _check_actuator(cfg: Config, backend: str, config_path: str | None) -> str:
             f"one copy {_TESTBED_CONFIG}, set [actuator] myrio_host there and pass it with "
             "--config FILE"
         )
+    if backend == "myrio":  # the shared key: present, 0600, this user's (docs/myrio-agent.md)
+        from .actuator.myrio_wire import load_key
+
+        try:
+            load_key(cfg.actuator.myrio_key_file)
+        except ConfigError as exc:
+            raise ConfigError(f"actuator.myrio_key_file: {exc}") from None
     if backend == "sim" and not math.isclose(PUBLISHED.ts, cfg.actuator.ts_s, rel_tol=1e-6):
         raise ConfigError(
             f"actuator.ts_s = {cfg.actuator.ts_s:g} s: expected the sim plant's period "

@@ -681,9 +681,8 @@ def load_config(path: str | Path | None) -> Config:
     except OSError as exc:
         raise ConfigError(f"config: cannot read {p}: {exc.strerror}") from None
     except UnicodeDecodeError as exc:  # TOML is UTF-8
-        raise ConfigError(
-            f"config: {p} is not UTF-8 text (byte {exc.start}: {exc.object[exc.start : exc.start + 1]!r})"
-        ) from None
+        bad = exc.object[exc.start : exc.start + 1]
+        raise ConfigError(f"config: {p} is not UTF-8 text (byte {exc.start}: {bad!r})") from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

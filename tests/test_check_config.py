@@ -161,3 +161,29 @@ def test_a_tracker_alone_with_no_camera_library_exits_78(tmp_path):
         env=_no_camera_libraries(tmp_path),
     )
     assert out.returncode == 78 and "pip install pylibfreenect2" in out.stderr
+
+
+def test_the_myrio_backend_needs_a_usable_key_file(tmp_path):
+    """check-config (and so `up` and each unit's ExecStartPre) refuses a myRIO backend whose
+    shared key is missing or readable by others, before anything starts."""
+    from fusion_svc.actuator.myrio_wire import write_new_key
+
+    key = tmp_path / "myrio.key"
+    cfg = tmp_path / "c.toml"
+
+    def with_key(path):
+        cfg.write_text(
+            f'[actuator]\nbackend = "myrio"\nmyrio_host = "10.0.0.2"\nmyrio_key_file = "{path}"\n'
+        )
+        return str(cfg)
+
+    with pytest.raises(ConfigError, match=r"actuator\.myrio_key_file: .*cannot open"):
+        check(with_key(key), backend="myrio", only=("actuator",))
+    write_new_key(key)
+    assert (
+        "backend myrio 10.0.0.2:5005"
+        in check(with_key(key), backend="myrio", only=("actuator",)).lines[-1]
+    )
+    key.chmod(0o640)
+    with pytest.raises(ConfigError, match=r"actuator\.myrio_key_file: .*0640"):
+        check(with_key(key), backend="myrio", only=("actuator",))
