@@ -48,7 +48,14 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "decode": ("fusion_svc.record", "print a msgpack frame stream (file or -) as JSON lines"),
     "record": ("fusion_svc.record", "record every frame seen on the taps to a file"),
     "replay": ("fusion_svc.record", "write a recording's frames back onto pipes"),
-    "export": ("fusion_svc.record", "export a recording to CSV files"),
+    "export": (
+        "fusion_svc.export",
+        "export a recording to CSV files, a MATLAB .mat file or Parquet files",
+    ),
+    "report": (
+        "fusion_svc.report_cmd",
+        "report.json + report.png (figures and picture) from any recording",
+    ),
     "calibrate": (
         "fusion_svc.local_tracker.calibrate",
         "fit the Xbox→v2 depth mapping from a recording and write it to a config",

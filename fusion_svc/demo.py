@@ -3,8 +3,11 @@
 Runs ``up --sim`` in real time (this process is the supervisor), records every frame of every
 pipe from the taps plus the sim's true state, and scripts the reference through central:
 rest (the first third, ~20 s of a 60 s run), a 10 mm raise (head 10 mm closer to the camera),
-hold, and return at two thirds. Then writes ``OUT/report.json``, ``OUT/report.png`` and
-``OUT/run.msgpack``; each process's log is in ``OUT/logs/``.
+hold, and return at two thirds (central's script clock: seconds since its first fused estimate,
+a few seconds after the start). Then writes ``OUT/report.json``, ``OUT/report.png`` (through
+:func:`fusion_svc.report_cmd.write_report`, as ``fusion-svc report OUT/run.msgpack`` does) and
+the recording ``OUT/run.msgpack`` (frames, sim truth, status samples with each process's CPU
+and memory); each process's log is in ``OUT/logs/``.
 """
 
 from __future__ import annotations
@@ -14,19 +17,13 @@ import json
 import logging
 import shutil
 import tempfile
-import time
 from pathlib import Path
-from typing import Any
-
-import psutil
 
 from .cliargs import add_common
 from .config import load_config
 from .errors import ConfigError
-from .record import PIPES, Recorder
-from .recording import read_recording
-from .report import compute_metrics, plot_report, series_from_records
-from .status import read_status
+from .record import Recorder
+from .report_cmd import write_report
 from .supervisor import Supervisor, default_specs, prepare_fifo_dir
 
 __all__ = ["add_arguments", "run", "reference_script"]
@@ -47,59 +44,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         type=float,
         default=60.0,
         metavar="S",
-        help="length of the run, s (default 60; at least 30)",
+        help="length of the run, s (default 60; at least 15: a short run is for tests, its "
+        "figures include the cameras' ~30 s warm-up)",
     )
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     p.add_argument("--raise-mm", type=float, default=10.0, help="size of the scripted raise")
 
 
-class _ProcessSampler:
-    """Samples CPU % and RSS of every child every ``period_s`` (the supervisor's tick hook)."""
-
-    def __init__(self, period_s: float = 2.0) -> None:
-        self.period_s = period_s
-        self._next = 0.0
-        self._procs: dict[int, psutil.Process] = {}
-        self.cpu: dict[str, list[float]] = {}
-        self.rss: dict[str, float] = {}
-
-    def __call__(self, sup: Supervisor) -> None:
-        now = time.monotonic()
-        if now < self._next:
-            return
-        first = self._next == 0.0
-        self._next = now + self.period_s
-        for name, row in sup.table().items():
-            pid = row["pid"]
-            if pid is None:
-                continue
-            try:
-                p = self._procs.get(pid)
-                if p is None:
-                    p = self._procs[pid] = psutil.Process(pid)
-                    p.cpu_percent(None)
-                    continue
-                cpu = p.cpu_percent(None)
-                if not first:
-                    self.cpu.setdefault(name, []).append(cpu)
-                self.rss[name] = max(self.rss.get(name, 0.0), p.memory_info().rss / 2**20)
-            except psutil.Error:
-                self._procs.pop(pid, None)
-
-
-def _dropped(statuses: dict[str, dict[str, Any]]) -> dict[str, int | None]:
-    out: dict[str, int | None] = {}
-    for pipe in PIPES:
-        owner = "central" if pipe == "command" else "tracker." + pipe.split(".", 1)[1]
-        st = statuses.get(owner, {})
-        v = st.get("commands_dropped" if pipe == "command" else "dropped")
-        out[pipe] = int(v) if isinstance(v, (int, float)) else None
-    return out
-
-
 def run(args: argparse.Namespace) -> int:
-    if not args.duration >= 30:
-        raise ConfigError(f"demo: --duration expected >= 30 s, found {args.duration}")
+    if not args.duration >= 15:
+        raise ConfigError(f"demo: --duration expected >= 15 s, found {args.duration}")
     cfg = load_config(args.config)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -120,10 +74,7 @@ def run(args: argparse.Namespace) -> int:
             reference_script(args.duration, raise_mm=args.raise_mm),
         ),
     )
-    sampler = _ProcessSampler()
-    sup = Supervisor(
-        specs, fifo_dir=fifo, duration_s=args.duration, log_dir=out / "logs", on_tick=sampler
-    )
+    sup = Supervisor(specs, fifo_dir=fifo, duration_s=args.duration, log_dir=out / "logs")
     log.info(
         "demo: %.0f s on the simulated testbed; pipes in %s; writing %s", args.duration, fifo, out
     )
@@ -131,24 +82,15 @@ def run(args: argparse.Namespace) -> int:
         code = sup.run()
     finally:
         recorder.stop()
-    statuses = read_status(fifo)
-    records, dec = read_recording(rec_path)
-    series = series_from_records(records)
-    report: dict[str, Any] = {"duration_s": round(args.duration, 1)}
-    report |= compute_metrics(series)
-    lat = statuses.get("actuator", {}).get("latency_ms", {})
-    report["latency_ms"] = {"p50": lat.get("p50"), "p99": lat.get("p99")}
-    report["cpu_percent"] = {n: round(sum(v) / len(v), 1) for n, v in sampler.cpu.items() if v}
-    report["rss_mb"] = {n: round(v, 1) for n, v in sampler.rss.items()}
-    report["restarts"] = {n: r["restarts"] for n, r in sup.table().items()}
-    report["frames_dropped"] = _dropped(statuses)
-    report["records"] = recorder.records
-    report["exit_code"] = code
-    (out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
-    plot_report(
-        series,
-        str(out / "report.png"),
+    if recorder.failed is not None:
+        log.error("demo: %s", recorder.failed)
+    # the same code as `fusion-svc report OUT/run.msgpack`: the figures come from the recording
+    # (its status samples included), so that command gives this report again
+    report = write_report(
+        rec_path,
+        out,
         title=f"fusion-svc demo ({args.duration:.0f} s, simulated testbed)",
+        exit_code=code,
     )
     if own_fifo:
         shutil.rmtree(fifo, ignore_errors=True)

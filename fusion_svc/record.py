@@ -1,90 +1,146 @@
-"""Recording, replay, export, and the people's views of the pipes (``tap``, ``decode``).
+"""Recording, replay, and the people's views of the pipes (``tap``, ``decode``).
 
 A recording (``run.msgpack``; read back by :mod:`fusion_svc.recording`) is a stream of msgpack
 maps, one per record::
 
-    {"pipe": "track.xbox360" | "track.kinect_v2" | "command" | "world",
+    {"pipe": "track.xbox360" | "track.kinect_v2" | "command" | ... | "world" | "status",
      "t_rx": monotonic s when the recorder saw it, "frame": {the frame's map}}
 
-Frames come from the taps (so recording never takes a frame from a real reader); ``world``
-records are samples of the simulated testbed's true state. The file is flushed after every
-batch, so a crash loses at most the last fraction of a second.
+Frames come from the taps of :data:`PIPES` (so recording never takes a frame from a real
+reader); ``world`` records are samples of the simulated testbed's true state; ``status``
+records are the processes' status files, each time one changed (at most every
+``status_period_s``): ``{"name": process, "doc": the file's JSON text, "cpu_percent": %,
+"rss_mb": MiB}`` (CPU and memory measured by the recorder with psutil; None on a process's
+first sample), so that a report from any recording has the process figures too.
+
+Each batch of records goes to the file in whole ``write()`` calls, unbuffered, so a crash
+loses at most the batch being written. A write that fails (disk full, I/O error) stops the
+recording with a message (:attr:`Recorder.failed`); the file is readable up to its last whole
+record, and a recorder appending to it later first cuts off the incomplete record at its end.
+The taps are opened ``O_RDWR``, so a writer that restarts does not end the recording.
+
+``export`` (CSV, MATLAB, Parquet) is :mod:`fusion_svc.export`; ``report`` is
+:mod:`fusion_svc.report_cmd`.
 """
 
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import logging
 import math
+import os
 import select
 import sys
 import threading
 import time
 from dataclasses import asdict, replace
 from pathlib import Path
-from typing import Any, BinaryIO
+from typing import Any
 
 from .cliargs import add_common
 from .config import SENSORS, load_config
-from .errors import ConfigError, FrameError
+from .errors import EXIT_FAILURE, ConfigError, FrameError
 from .pipes import FifoWriter, TapReader, pipe_path, tap_path
-from .recording import iter_chunks, read_recording
+from .recording import cut_incomplete_tail, iter_chunks, read_recording
 from .sim.world import WorldReader, world_path
+from .status import status_dir
+from .status_sample import StatusSampler
 from .wire import FrameDecoder, from_map, pack_map
 
-__all__ = ["PIPES", "Recorder", "add_arguments", "run"]
+__all__ = ["PIPES", "RECORD_KINDS", "Recorder", "check_set_dir", "add_arguments", "run"]
 
 log = logging.getLogger(__name__)
 
-#: the pipes of the set
-PIPES = tuple(f"track.{s}" for s in SENSORS) + ("command",)
+#: the pipes of the set, recorded from their taps (add a pipe here and it is recorded; the
+#: readers of a recording skip, with a count, what they do not know)
+PIPES: tuple[str, ...] = tuple(f"track.{s}" for s in SENSORS) + ("command",)
+#: every record kind a recording holds: the pipes, then the sim truth and the status samples
+RECORD_KINDS: tuple[str, ...] = PIPES + ("world", "status")
 
 
 class Recorder:
-    """Records every frame seen on the taps (and the sim world state) to a file.
+    """Records every frame seen on the taps (and the sim world state, and the status files).
 
     Parameters
     ----------
     fifo_dir : pipe directory
     out : file to append to
     world : also sample the sim world state (true depth, currents) on every change
+    status : also record each status file when it changed, at most every ``status_period_s``
     group : pipe group (taps created ``0660``), as ``[pipes] group`` in the config
+
+    Attributes
+    ----------
+    records : {kind: records written}
+    failed : None, or why the recording stopped (a write failed: disk full, I/O error)
     """
 
     def __init__(
-        self, fifo_dir: str | Path, out: str | Path, *, world: bool = True, group: str | None = None
+        self,
+        fifo_dir: str | Path,
+        out: str | Path,
+        *,
+        world: bool = True,
+        status: bool = True,
+        status_period_s: float = 1.0,
+        group: str | None = None,
     ) -> None:
         self.taps = [TapReader(tap_path(fifo_dir, p), group=group) for p in PIPES]
         self.world = WorldReader(world_path(fifo_dir)) if world else None
+        self.status = StatusSampler(fifo_dir, period_s=status_period_s) if status else None
         self._last_world_t: float | None = None
         self.path = Path(out)
-        self._f: BinaryIO = open(self.path, "ab")
-        self.records = {p: 0 for p in PIPES + ("world",)}
+        cut_incomplete_tail(self.path)
+        self._f = open(self.path, "ab", buffering=0)
+        self.records = {p: 0 for p in RECORD_KINDS}
+        self.bytes_written = 0
+        self.failed: str | None = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
-    def poll(self, timeout: float = 0.02) -> int:
+    def _write(self, batch: list[dict[str, Any]]) -> None:
+        """Write a batch of records in whole ``write()`` calls; on failure stop recording."""
+        if self.failed is not None or not batch:
+            return
+        view = memoryview(b"".join(pack_map(r) for r in batch))
+        try:
+            while view:
+                n = self._f.write(view)
+                self.bytes_written += n
+                view = view[n:]
+        except OSError as exc:
+            self.failed = (
+                f"recording {self.path}: cannot write ({exc.strerror or exc}) after "
+                f"{self.bytes_written} byte(s): recording stopped; the file is readable up "
+                "to its last whole record"
+            )
+            log.error("%s", self.failed)
+            return
+        for r in batch:
+            self.records[r["pipe"]] = self.records.get(r["pipe"], 0) + 1
+
+    def poll(self, timeout: float = 0.02, *, force_status: bool = False) -> int:
         """Wait up to ``timeout`` for tap data, write what arrived; returns records written."""
+        if self.failed is not None:
+            time.sleep(timeout)
+            return 0
         ready, _, _ = select.select(self.taps, [], [], timeout)
         now = time.monotonic()
-        n = 0
+        batch = []
         for tap in ready:
             for frame in tap.read():
-                self._f.write(pack_map({"pipe": tap.name, "t_rx": now, "frame": frame}))
-                self.records[tap.name] += 1
-                n += 1
+                batch.append({"pipe": tap.name, "t_rx": now, "frame": frame})
         if self.world is not None:
             w = self.world.read()
             if w is not None and w.t != self._last_world_t:
                 self._last_world_t = w.t
-                self._f.write(pack_map({"pipe": "world", "t_rx": now, "frame": asdict(w)}))
-                self.records["world"] += 1
-                n += 1
-        if n:
-            self._f.flush()
-        return n
+                batch.append({"pipe": "world", "t_rx": now, "frame": asdict(w)})
+        if self.status is not None:
+            for doc in self.status.sample(now, force=force_status):
+                batch.append({"pipe": "status", "t_rx": now, "frame": doc})
+        self._write(batch)
+        return 0 if self.failed is not None else len(batch)
 
     @property
     def bad_lines(self) -> int:
@@ -102,16 +158,19 @@ class Recorder:
         return self
 
     def stop(self) -> None:
+        """Stop the thread, record what is left (and the final status files), close."""
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
-        self.poll(0.0)
+        self.poll(0.0, force_status=True)
         self.close()
 
     def close(self) -> None:
         if not self._f.closed:
-            self._f.flush()
-            self._f.close()
+            try:
+                self._f.close()
+            except OSError as exc:  # nothing is buffered: a failed close loses no record
+                log.warning("recording %s: close failed (%s)", self.path, exc)
         for t in self.taps:
             t.close()
         if self.world is not None:
@@ -135,6 +194,7 @@ def add_arguments(p: argparse.ArgumentParser, name: str) -> None:
         p.add_argument("--out", required=True, help="recording file (appended to)")
         p.add_argument("--duration", type=float, default=None, metavar="S")
         p.add_argument("--no-world", action="store_true", help="do not sample the sim world")
+        p.add_argument("--no-status", action="store_true", help="do not record the status files")
     elif name == "replay":
         add_common(p)
         p.add_argument("file", help="recording to replay")
@@ -146,10 +206,6 @@ def add_arguments(p: argparse.ArgumentParser, name: str) -> None:
             help="replay only these pipes (default: the track pipes)",
         )
         p.add_argument("--speed", type=float, default=1.0, help="time scale (2 = twice as fast)")
-    elif name == "export":
-        p.add_argument("file", help="recording to export")
-        p.add_argument("--out", required=True, help="directory for one CSV per pipe")
-        p.add_argument("-v", "--verbose", action="store_true")
     p.set_defaults(_record_cmd=name)
 
 
@@ -159,17 +215,54 @@ def run(args: argparse.Namespace) -> int:
         "decode": _decode,
         "record": _record,
         "replay": _replay,
-        "export": _export,
     }[args._record_cmd](args)
+
+
+def check_set_dir(fifo_dir: str | Path, pipe: str) -> None:
+    """Refuse a pipe directory where no set runs (no such directory, no pipe ``pipe``, or no
+    status files), with a hint where to look; never creates anything. Raises ConfigError."""
+    d = Path(fifo_dir)
+    if not d.is_dir():
+        problem = f"no pipe directory {d}"
+    elif not pipe_path(d, pipe).exists():
+        problem = f"no set runs in {d}: it has no pipe {pipe!r}"
+    elif not any(status_dir(d).glob("*.json")):
+        problem = f"no set runs in {d}: it has no status files ({status_dir(d)}/*.json)"
+    else:
+        return
+    raise ConfigError(f"{problem}; {_where_hint(d)}")
+
+
+def _where_hint(given: Path) -> str:
+    """Where a set was last seen: candidate pipe directories holding status files."""
+    env = os.environ.get("FUSION_SVC_FIFO_DIR")
+    seen = []
+    for cand in dict.fromkeys(c for c in (env, "fifo", "/run/fusion-svc") if c):
+        c = Path(cand)
+        if c.resolve() == given.resolve():
+            continue
+        files = list(status_dir(c).glob("*.json")) if c.is_dir() else []
+        if files:
+            newest = max(f.stat().st_mtime for f in files)
+            seen.append(
+                f"{c} (status files, newest {time.strftime('%F %T', time.localtime(newest))})"
+            )
+    parts = []
+    if env:
+        parts.append(f"$FUSION_SVC_FIFO_DIR is {env}")
+    if seen:
+        parts.append("a set was last seen in " + ", ".join(seen))
+    parts.append("pass the --fifo-dir the set was started with (`fusion-svc up --fifo-dir DIR`)")
+    return "; ".join(parts)
 
 
 def _tap(args: argparse.Namespace) -> int:
     from .proc import Lifecycle
 
+    group = load_config(args.config).pipes.group or None
+    check_set_dir(args.fifo_dir, args.pipe)
     life = Lifecycle(watch_parent=False)
-    tap = TapReader(
-        tap_path(args.fifo_dir, args.pipe), group=load_config(args.config).pipes.group or None
-    )
+    tap = TapReader(tap_path(args.fifo_dir, args.pipe), group=group)
     end = time.monotonic() + args.duration if args.duration else math.inf
     n = 0
     try:
@@ -225,20 +318,23 @@ def _record(args: argparse.Namespace) -> int:
         args.fifo_dir,
         args.out,
         world=not args.no_world,
+        status=not args.no_status,
         group=load_config(args.config).pipes.group or None,
     )
     end = time.monotonic() + args.duration if args.duration else math.inf
     next_note = time.monotonic() + 5.0
     try:
-        while not life.should_stop() and time.monotonic() < end:
+        while not life.should_stop() and time.monotonic() < end and rec.failed is None:
             rec.poll(0.05)
             if time.monotonic() >= next_note:
                 log.info("recorded %s", rec.records)
                 next_note += 5.0
+        if rec.failed is None:
+            rec.poll(0.0, force_status=True)
     finally:
         rec.close()
-    log.info("recorded %s to %s", rec.records, rec.path)
-    return 0
+    log.info("recorded %s to %s (%d bytes)", rec.records, rec.path, rec.bytes_written)
+    return EXIT_FAILURE if rec.failed is not None else 0
 
 
 def _replay(args: argparse.Namespace) -> int:
@@ -278,36 +374,4 @@ def _replay(args: argparse.Namespace) -> int:
     for w in writers.values():
         w.close()
     log.info("replayed %d frame(s) (%d bad, %d not delivered)", sent, bad, len(chosen) - sent - bad)
-    return 0
-
-
-def _flatten(prefix: str, v: Any, out: dict[str, Any]) -> None:
-    if isinstance(v, dict):
-        for k, x in v.items():
-            _flatten(f"{prefix}.{k}" if prefix else k, x, out)
-    elif isinstance(v, (list, tuple)):
-        for i, x in enumerate(v):
-            _flatten(f"{prefix}[{i}]", x, out)
-    else:
-        out[prefix] = v
-
-
-def _export(args: argparse.Namespace) -> int:
-    records, dec = read_recording(args.file)
-    outdir = Path(args.out)
-    outdir.mkdir(parents=True, exist_ok=True)
-    by_pipe: dict[str, list[dict[str, Any]]] = {}
-    for r in records:
-        row = {"t_rx": r.get("t_rx")}
-        _flatten("", r.get("frame", {}), row)
-        by_pipe.setdefault(str(r.get("pipe")), []).append(row)
-    for pipe, rows in by_pipe.items():
-        cols = list(dict.fromkeys(k for row in rows for k in row))
-        with open(outdir / f"{pipe}.csv", "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=cols)
-            w.writeheader()
-            w.writerows(rows)
-        print(f"{outdir / (pipe + '.csv')}: {len(rows)} rows")
-    if dec.garbage_bytes:
-        log.warning("export: skipped %d garbage byte(s) in %s", dec.garbage_bytes, args.file)
     return 0

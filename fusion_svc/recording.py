@@ -2,7 +2,7 @@
 
 A recording (``run.msgpack``) is a stream of msgpack maps, one per record::
 
-    {"pipe": "track.xbox360" | "track.kinect_v2" | "command" | "world",
+    {"pipe": "track.xbox360" | "track.kinect_v2" | "command" | ... | "world" | "status",
      "t_rx": monotonic s when the recorder saw it, "frame": {the frame's map}}
 
 Reading needs only the frame decoder, so the offline readers (``calibrate``, the report, the
@@ -12,13 +12,17 @@ world state.
 
 from __future__ import annotations
 
+import logging
+import os
 from pathlib import Path
 from typing import Any, BinaryIO, Iterator
 
 from .errors import ConfigError
 from .wire import FrameDecoder
 
-__all__ = ["iter_chunks", "read_recording"]
+log = logging.getLogger(__name__)
+
+__all__ = ["iter_chunks", "read_recording", "cut_incomplete_tail"]
 
 
 def iter_chunks(src: BinaryIO) -> Iterator[bytes]:
@@ -43,3 +47,20 @@ def read_recording(path: str | Path) -> tuple[list[dict[str, Any]], FrameDecoder
             dec.feed(chunk)
             out.extend(dec.iter_maps())
     return out, dec
+
+
+def cut_incomplete_tail(path: Path) -> int:
+    """Cut an incomplete last record (a write stopped half-way) off an existing recording, so
+    that records appended after it stay readable; returns the bytes cut."""
+    if not path.exists() or path.stat().st_size == 0:
+        return 0
+    _, dec = read_recording(path)
+    if dec.pending:
+        size = path.stat().st_size
+        os.truncate(path, size - dec.pending)
+        log.warning(
+            "recording %s: cut off %d byte(s) of an incomplete last record before appending",
+            path,
+            dec.pending,
+        )
+    return dec.pending

@@ -1,7 +1,8 @@
 import numpy as np
 import pytest
 
-from fusion_svc.report import compute_metrics, plot_report, series_from_records
+from fusion_svc.report import compute_metrics, series_from_records
+from fusion_svc.report_plot import plot_report
 
 
 def _records(noise_fused=0.3, settle_after=5.0):
@@ -116,10 +117,16 @@ def test_hold_before_the_first_estimate_is_no_reference_step():
     assert m["fused_std_static_mm"] == pytest.approx(0.3, rel=0.15)
 
 
-def test_no_world_samples_gives_nulls_not_a_crash():
-    recs = [r for r in _records() if r["pipe"] != "world"]
+def test_no_world_samples_gives_null_accuracy_and_control_from_the_fused_estimate():
+    # a real-testbed recording: no truth, so no accuracy figures; the control figures judge
+    # central's fused estimate instead, and say so
+    recs = [r for r in _records(noise_fused=0.05) if r["pipe"] != "world"]
     m = compute_metrics(series_from_records(recs))
-    assert m["settling_time_s"] is None and m["rmse_mm"]["fused"] is None
+    assert m["rmse_mm"] == {"xbox360": None, "kinect_v2": None, "fused": None}
+    assert m["control_depth"] == "fused"
+    assert m["settling_time_s"] == pytest.approx(np.log(10.0), abs=0.1)
+    assert m["fused_std_static_mm"] == pytest.approx(0.05, rel=0.2)
+    assert compute_metrics(series_from_records(_records()))["control_depth"] == "truth"
 
 
 def test_bad_world_samples_are_skipped_not_a_crash():
