@@ -1,8 +1,13 @@
+import json
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
-from fusion_svc.report import compute_metrics, series_from_records
-from fusion_svc.report_plot import plot_report
+from fusion_svc.report import build_report, compute_metrics, process_figures, series_from_records
+from fusion_svc.report_plot import hold_intervals, plot_report, time_origin
+from fusion_svc.wire import pack_map
 
 
 def _records(noise_fused=0.3, settle_after=5.0):
@@ -144,3 +149,120 @@ def test_bad_world_samples_are_skipped_not_a_crash():
     ref = series_from_records(good)
     assert np.array_equal(s.truth_t, ref.truth_t) and np.array_equal(s.truth_mm, ref.truth_mm)
     assert compute_metrics(s) == compute_metrics(ref)
+
+
+def _status(t, name, doc, cpu=None, rss=None):
+    return {
+        "pipe": "status",
+        "t_rx": t,
+        "frame": {"name": name, "doc": json.dumps(doc), "cpu_percent": cpu, "rss_mb": rss},
+    }
+
+
+def test_process_figures_from_status_samples():
+    recs = [
+        _status(1.0, "tracker.xbox360", {"pid": 10, "dropped": 0}, None, 50.0),
+        _status(2.0, "tracker.xbox360", {"pid": 10, "dropped": 2}, 40.0, 55.0),
+        _status(3.0, "tracker.xbox360", {"pid": 11, "dropped": 0}, 60.0, 52.0),
+        _status(2.0, "central", {"pid": 20, "commands_dropped": 1}, 10.0, 80.0),
+        _status(2.5, "actuator", {"pid": 30, "latency_ms": {"p50": 40.0, "p99": 90.0}}),
+        {"pipe": "status", "t_rx": 2.6, "frame": {"name": "central", "doc": "not json"}},
+    ]
+    pipes = ["track.xbox360", "track.kinect_v2", "command", "beam"]
+    f = process_figures(recs, pipes)
+    assert f["latency_ms"] == {"p50": 40.0, "p99": 90.0}
+    assert f["cpu_percent"] == {"tracker.xbox360": 50.0, "central": 10.0}
+    assert f["rss_mb"] == {"tracker.xbox360": 55.0, "central": 80.0}
+    # no supervisor: restarts are the pid changes seen
+    assert f["restarts"] == {"tracker.xbox360": 1, "central": 0, "actuator": 0}
+    # the last status of each writer; a pipe whose counter is unknown is left out
+    assert f["frames_dropped"] == {"track.xbox360": 0, "track.kinect_v2": None, "command": 1}
+    sup = _status(4.0, "supervisor", {"pid": 1, "restarts": {"tracker.xbox360": 3}})
+    assert process_figures(recs + [sup], pipes)["restarts"] == {"tracker.xbox360": 3}
+    assert process_figures([], [])["latency_ms"] == {"p50": None, "p99": None}
+
+
+def test_unknown_pipes_and_bad_records_are_counted_not_a_crash():
+    recs = _records()
+    extra = [
+        {"pipe": "gizmo", "t_rx": 3.0, "frame": {"type": "gizmo"}},
+        {"pipe": "command", "t_rx": 3.0, "frame": {"t_send": "x"}},
+        {"pipe": "track.xbox360", "t_rx": 3.0, "frame": None},
+        {"pipe": "status", "t_rx": 3.0, "frame": 5},
+    ]
+    r = build_report(recs + extra)
+    assert r["skipped"] == {"command": 1, "track.xbox360": 1}
+    assert r["records"]["gizmo"] == 1 and r["records"]["command"] == 1251
+    assert {k: r[k] for k in ("rmse_mm", "settling_time_s")} == {
+        k: v for k, v in build_report(recs).items() if k in ("rmse_mm", "settling_time_s")
+    }
+
+
+def test_hold_intervals_carry_the_reason_and_times_start_at_the_first_estimate():
+    recs = _records()
+    recs.append(_status(0.5, "central", {"beam_hold": True, "reason": "no camera for 250 ms"}))
+    s = series_from_records(recs)
+    (a, b, label), *rest = hold_intervals(s)
+    assert rest == [] and a == 0.0 and b == pytest.approx(1.008, abs=0.05)
+    assert label == "no camera for # ms"
+    beam = [
+        {
+            "pipe": "beam",
+            "t_rx": 0.2,
+            "frame": {"t_send": 0.2, "permit": False, "reason": "startup"},
+        }
+    ]
+    assert hold_intervals(series_from_records(recs + beam))[0][2] == "startup"
+    assert time_origin(s) == (0.0, "the first fused estimate")
+    hold_first = [
+        {
+            "pipe": "command",
+            "t_rx": -2.0,
+            "frame": {
+                "t_send": -2.0, "t_capture": -2.0, "u_mA": 0.0, "ref_mm": 0.0, "est_mm": 0.0,
+                "mode": "hold", "beam_hold": True,
+            },
+        }
+    ]  # fmt: skip
+    assert time_origin(series_from_records(hold_first + recs))[0] == 0.0
+    no_cmd = [r for r in recs if r["pipe"] != "command"]
+    assert time_origin(series_from_records(no_cmd)) == (0.0, "the recording's start")
+
+
+def _write(path, recs):
+    with open(path, "wb") as f:
+        for r in recs:  # numpy scalars as plain values, as a real recording has them
+            f.write(pack_map(json.loads(json.dumps(r, default=lambda o: o.item()))))
+
+
+def _report_cli(rec, out):
+    return subprocess.run(
+        [sys.executable, "-m", "fusion_svc", "report", str(rec), "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+
+
+def test_report_command_without_truth_and_on_a_truncated_recording(tmp_path):
+    recs = [r for r in _records() if r["pipe"] != "world"]
+    recs.append(_status(59.0, "actuator", {"pid": 3, "latency_ms": {"p50": 41.0, "p99": 80.0}}))
+    rec = tmp_path / "real.msgpack"
+    _write(rec, recs)
+    out = _report_cli(rec, tmp_path / "a")
+    assert out.returncode == 0, out.stderr
+    a = json.loads((tmp_path / "a" / "report.json").read_text())
+    assert a["truth"] is None and a["rmse_mm"]["fused"] is None and a["control_depth"] == "fused"
+    assert a["latency_ms"] == {"p50": 41.0, "p99": 80.0} and a["fps"]["kinect_v2"] > 29
+    assert (tmp_path / "a" / "report.png").stat().st_size > 10_000
+    data = rec.read_bytes()
+    rec.write_bytes(data[:-7])  # the last record cut
+    out = _report_cli(rec, tmp_path / "b")
+    assert out.returncode == 0, out.stderr
+    assert "incomplete record" in out.stderr
+    b = json.loads((tmp_path / "b" / "report.json").read_text())
+    assert b["latency_ms"] == {"p50": None, "p99": None}  # that record is gone, the rest is not
+    assert b["fps"] == a["fps"] and b["settling_time_s"] == a["settling_time_s"]
+    rec.write_bytes(b"")
+    out = _report_cli(rec, tmp_path / "c")
+    assert out.returncode == 78 and "no whole record" in out.stderr
