@@ -188,6 +188,10 @@ def tables_from_records(records: list[dict[str, Any]]) -> Tables:
         kind = WORLD if pipe == WORLD else frame.get("type")
         table = tables.get(pipe)
         if table is None:
+            if pipe == "status":
+                why = "status samples (free-form JSON: `fusion-svc decode` shows them)"
+                skipped[why] = skipped.get(why, 0) + 1
+                continue
             if kind not in known:
                 why = f"{pipe}: records of unknown type {kind!r}"
                 skipped[why] = skipped.get(why, 0) + 1

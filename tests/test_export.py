@@ -82,7 +82,7 @@ def test_unknown_frame_types_and_bad_records_are_skipped_with_a_count(tmp_path):
     assert "gizmo" not in t.tables and len(t.tables["command"]) == 4
     assert t.skipped == {
         "gizmo: records of unknown type 'gizmo'": 2,
-        "status: records of unknown type None": 1,
+        "status samples (free-form JSON: `fusion-svc decode` shows them)": 1,
         "command: records of type 'track' on a pipe of 'command'": 1,
         "records without a pipe name and a frame map": 1,
     }

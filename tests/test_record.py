@@ -4,6 +4,8 @@ import os
 import subprocess
 import sys
 
+import pytest
+
 from fusion_svc import wire
 from fusion_svc.pipes import FifoReader, FifoWriter
 from fusion_svc.record import Recorder
@@ -230,3 +232,20 @@ def test_tap_names_where_a_set_was_last_seen(fifo_dir, tmp_path):
     StatusWriter(fifo_dir, "central").update(1.0, state="track")
     out = _tap("--fifo-dir", str(fifo_dir), env=env)  # a set is there: it waits, then ends
     assert out.returncode == 0, out.stderr
+
+
+@pytest.mark.skipif(not os.path.exists("/dev/full"), reason="needs /dev/full (Linux)")
+def test_record_on_a_full_disk_stops_with_a_message_and_exit_1(fifo_dir):
+    from fusion_svc.status import StatusWriter
+
+    StatusWriter(fifo_dir, "central").update(1.0, state="track")  # a record at once
+    out = subprocess.run(
+        [
+            sys.executable, "-m", "fusion_svc", "record", "--fifo-dir", str(fifo_dir),
+            "--out", "/dev/full", "--duration", "20",
+        ],
+        capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert out.returncode == 1
+    assert "cannot write (No space left on device)" in out.stderr
+    assert "readable up to its last whole record" in out.stderr
