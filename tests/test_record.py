@@ -249,3 +249,22 @@ def test_record_on_a_full_disk_stops_with_a_message_and_exit_1(fifo_dir):
     assert out.returncode == 1
     assert "cannot write (No space left on device)" in out.stderr
     assert "readable up to its last whole record" in out.stderr
+
+
+def test_decode_reads_a_truncated_recording_up_to_its_last_whole_record(tmp_path):
+    f = tmp_path / "run.msgpack"
+    recs = [
+        {"pipe": "command", "t_rx": 1.0 + i, "frame": wire.to_json_dict(command(seq=i))}
+        for i in range(3)
+    ]
+    data = b"".join(wire.pack_map(r) for r in recs)
+    f.write_bytes(data[:-10])
+    out = subprocess.run(
+        [sys.executable, "-m", "fusion_svc", "decode", str(f)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert out.returncode == 0
+    assert [json.loads(x)["frame"]["seq"] for x in out.stdout.splitlines()] == [0, 1]
+    assert "trailing byte(s) of an incomplete frame" in out.stderr

@@ -266,3 +266,33 @@ def test_report_command_without_truth_and_on_a_truncated_recording(tmp_path):
     rec.write_bytes(b"")
     out = _report_cli(rec, tmp_path / "c")
     assert out.returncode == 78 and "no whole record" in out.stderr
+
+
+def test_report_of_a_real_testbed_run_without_truth(tmp_path):
+    """The original testbed's closed-loop run expt1_run0 (fused depth, set-point, current;
+    0.1667 s apart) as central's commands: no truth, so no accuracy figures and a picture
+    without truth; the fused depth's figures are there."""
+    from tests.conftest import shared_data
+
+    d = shared_data("closed_loop")
+    cols = {
+        k: np.loadtxt(d / f"expt1_run0_{k}.csv") for k in ("fused_mm", "setpoint_mm", "current_mA")
+    }
+    recs = []
+    for i, (est, ref, u) in enumerate(zip(*cols.values(), strict=True)):
+        t = 1000.0 + i / 6.0
+        frame = {
+            "t_send": t, "t_capture": t - 0.05, "u_mA": float(u), "ref_mm": float(ref),
+            "est_mm": float(est), "mode": "track", "beam_hold": False,
+        }  # fmt: skip
+        recs.append({"pipe": "command", "t_rx": t, "frame": frame})
+    r = build_report(recs)
+    assert r["truth"] is None and r["rmse_mm"] == {"fused": None}
+    assert r["control_depth"] == "fused" and r["settling_time_s"] is None  # a constant set-point
+    # the rest segment: 5 s after the first command to the first step (none: the last command)
+    t = 1000.0 + np.arange(len(recs)) / 6.0
+    rest = (t >= 1005.0) & (t < t[-1])
+    assert r["fused_std_static_mm"] == pytest.approx(np.std(cols["fused_mm"][rest]), abs=1e-3)
+    assert r["duration_s"] == pytest.approx((len(recs) - 1) / 6.0, abs=0.1)
+    plot_report(series_from_records(recs), str(tmp_path / "real.png"))
+    assert (tmp_path / "real.png").stat().st_size > 10_000
