@@ -241,9 +241,12 @@ def _where_hint(given: Path) -> str:
         c = Path(cand)
         if c.resolve() == given.resolve():
             continue
-        files = list(status_dir(c).glob("*.json")) if c.is_dir() else []
-        if files:
-            newest = max(f.stat().st_mtime for f in files)
+        try:
+            files = list(status_dir(c).glob("*.json")) if c.is_dir() else []
+            newest = max((f.stat().st_mtime for f in files), default=None)
+        except OSError:  # unreadable, or a file gone meanwhile: no hint from it
+            continue
+        if newest is not None:
             seen.append(
                 f"{c} (status files, newest {time.strftime('%F %T', time.localtime(newest))})"
             )
