@@ -37,6 +37,7 @@ def reference_script(duration_s: float, *, raise_mm: float = 10.0) -> str:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.epilog = "report.json: every key with its unit in docs/report.md (in the repository)"
     add_common(p)
     p.set_defaults(fifo_dir=None)
     p.add_argument(

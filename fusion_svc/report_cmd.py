@@ -64,6 +64,7 @@ def write_report(
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.epilog = "report.json: every key with its unit in docs/report.md (in the repository)"
     p.add_argument("file", metavar="RECORDING", help="recording (run.msgpack)")
     p.add_argument("--out", required=True, metavar="DIR", help="directory for report.json/.png")
     p.add_argument("--title", default=None, help="title of the picture")
