@@ -11,15 +11,17 @@ Real processes, real pipes, temp directories; two short runs (~18 s and ~15 s).
 
 import json
 import math
+import signal
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
 
 from fusion_svc.export import mat_name, tables_from_records
 from fusion_svc.recording import read_recording
-from fusion_svc.status import PROCESS_NAMES
+from fusion_svc.status import PROCESS_NAMES, read_status
 
 pytestmark = pytest.mark.slow
 
@@ -77,20 +79,33 @@ def test_demo_recording_round_trips_and_reports_the_demos_figures(tmp_path):
     _mat_equals_tables(tmp_path / "run.mat", tables)
 
 
+def _wait_until_commanding(fifo, timeout_s=90.0):
+    """Until central commands in mode ``track`` (every process up, both cameras fused); on a
+    loaded machine the first start of a child can take long."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        st = read_status(fifo)
+        if st.get("central", {}).get("state") == "track" and all(n in st for n in PROCESS_NAMES):
+            return
+        time.sleep(0.5)
+    pytest.fail(f"the set in {fifo} did not reach mode 'track' within {timeout_s:.0f} s")
+
+
 def test_record_on_a_running_set_reports_and_a_truncated_copy_still_does(tmp_path, spawn):
     fifo = tmp_path / "fifo"
     up = spawn(
-        "up", "--sim", "--quiet", "--fifo-dir", str(fifo), "--duration", "16",
-        "--log-dir", str(tmp_path / "logs"),
+        "up", "--sim", "--quiet", "--fifo-dir", str(fifo), "--log-dir", str(tmp_path / "logs")
     )  # fmt: skip
+    _wait_until_commanding(fifo)
     rec = tmp_path / "run.msgpack"
     r = _cli("record", "--fifo-dir", fifo, "--out", rec, "--duration", 15, timeout=60)
     assert r.returncode == 0, r.stderr[-3000:]
+    up.send_signal(signal.SIGTERM)
     assert up.wait(timeout=60) == 0
     r = _cli("report", rec, "--out", tmp_path / "rep")
     assert r.returncode == 0, r.stderr[-3000:]
     rep = json.loads((tmp_path / "rep" / "report.json").read_text())
-    assert 12 <= rep["duration_s"] <= 16
+    assert 14 <= rep["duration_s"] <= 16
     assert set(rep["fps"]) == {"xbox360", "kinect_v2"} and min(rep["fps"].values()) > 5
     assert rep["rmse_mm"]["fused"] is not None and rep["latency_ms"]["p50"] is not None
     assert set(PROCESS_NAMES) <= set(rep["cpu_percent"])
