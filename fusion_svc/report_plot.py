@@ -40,15 +40,17 @@ def time_origin(s: Series) -> tuple[float, str]:
 
 
 def _short(reason: str) -> str:
-    """A reason as a legend label: numbers as '#', at most 48 characters."""
-    r = re.sub(r"[-+]?\d+(\.\d+)?", "#", reason.strip()) or "beam hold"
+    """A reason as a legend label: the text before its details in parentheses, numbers as
+    '#', at most 48 characters."""
+    r = reason.split(" (", 1)[0].strip()
+    r = re.sub(r"[-+]?\d+(\.\d+)?", "#", r) or "reason not recorded"
     return r if len(r) <= 48 else r[:47] + "…"
 
 
 def hold_intervals(s: Series) -> list[tuple[float, float, str]]:
     """Beam-hold intervals (start s, end s, reason label; monotonic times) from the commands'
     ``beam_hold``; the reason is the most frequent one recorded within the interval (beam
-    frames, else central's status samples), ``beam hold`` when none was."""
+    frames, else central's status samples), ``reason not recorded`` when none was."""
     if not s.cmd:
         return []
     t, hold = s.cmd["t"], s.cmd["beam_hold"]
@@ -61,7 +63,7 @@ def hold_intervals(s: Series) -> list[tuple[float, float, str]]:
             if t_a - 0.5 <= tr <= t_b + 0.5:
                 key = _short(reason)
                 seen[key] = seen.get(key, 0) + 1
-        label = max(seen, key=seen.__getitem__) if seen else "beam hold"
+        label = max(seen, key=seen.__getitem__) if seen else "reason not recorded"
         out.append((t_a, t_b, label))
     return out
 
@@ -94,12 +96,12 @@ def plot_report(s: Series, path: str, *, title: str = "fusion-svc run") -> None:
         )
     if s.valves:
         src = "sim plant" if s.valves_from == "sim" else "actuator"
-        ax2.plot(
-            s.valves["t"] - t0, s.valves["inlet"], lw=1.2, color="tab:blue",
+        ax2.step(
+            s.valves["t"] - t0, s.valves["inlet"], where="post", lw=1.2, color="tab:blue",
             label=f"inlet applied ({src})",
         )  # fmt: skip
-        ax2.plot(
-            s.valves["t"] - t0, -s.valves["outlet"], lw=1.2, color="tab:orange",
+        ax2.step(
+            s.valves["t"] - t0, -s.valves["outlet"], where="post", lw=1.2, color="tab:orange",
             label=f"outlet applied ({src}), drawn negative",
         )  # fmt: skip
     if s.cmd:
