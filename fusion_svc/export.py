@@ -305,8 +305,10 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("export: expected at least one of --out DIR, --mat FILE, --parquet DIR")
     records, dec = read_recording(args.file)
     t = tables_from_records(records)
-    for why, n in t.skipped.items():
-        log.warning("export: skipped %d %s", n, why)
+    for why, n in t.skipped.items():  # the status samples are expected: no warning for them
+        (log.info if why.startswith("status samples") else log.warning)(
+            "export: skipped %d %s", n, why
+        )
     if dec.garbage_bytes or dec.rejected:
         log.warning(
             "export: %s: skipped %d garbage byte(s), %d non-map object(s)",
