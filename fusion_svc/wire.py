@@ -581,6 +581,10 @@ class FrameDecoder:
         """Bytes buffered but not yet decoded (part of a frame, or not yet scanned)."""
         return len(self._buf)
 
+    def pending_bytes(self) -> bytes:
+        """A copy of the bytes buffered but not yet decoded (what :attr:`pending` counts)."""
+        return bytes(self._buf)
+
     def __iter__(self) -> Iterator[Frame]:
         return self.iter_frames()
 

@@ -160,3 +160,15 @@ def test_a_recording_cut_anywhere_reads_back_its_whole_records_in_order(tmp_path
 def test_a_whole_record_after_garbage_is_still_read(tmp_path_factory, garbage):
     records = _read(tmp_path_factory, garbage + _BLOB)
     assert _RECORDS[-1] in records  # the decoder resynchronises on the records after it
+
+
+def test_appending_after_garbage_never_cuts_whole_records(tmp_path):
+    """`record` appending to a file cuts an incomplete last record first; garbage that looks
+    like a map's start (0x81 0xda) must not make it cut every record behind it."""
+    from fusion_svc.recording import cut_incomplete_tail
+
+    p = tmp_path / "run.msgpack"
+    p.write_bytes(b"\x81\xda" + _BLOB + _BLOB[:7])  # garbage, 30 records, half a record
+    assert cut_incomplete_tail(p) == 7
+    records, dec = read_recording(p)
+    assert records == _RECORDS and dec.pending == 0 and dec.garbage_bytes == 2
