@@ -253,6 +253,14 @@ class CentralConfig:
         How fast the head moves is not this limit's business but the controller's (``lqi``:
         the trajectory's ``ref_rate_mm_s``, ``ref_accel_mm_s2``; 20 mm take ≈ 7 s at the
         defaults)
+    commissioning : ``off`` (the default), ``refuse`` or ``adapt``: before the controller
+        takes over, a step of ``commission_bump_mA`` down from the start current for
+        ``commission_bump_s`` checks the sign of the model's gain against the head's response
+        (``central/control/commissioning.py``); a contradicting or unclear sign keeps the start
+        current (``refuse``), or (``adapt``, contradicting only) the controller is designed on
+        the model with the measured sign and gain. ``config/testbed.toml`` and
+        ``config/sim-testbed.toml`` set ``adapt`` (``docs/testbed-model.md``)
+    commission_bump_mA, commission_bump_s : the test's step, mA (> 0) and s (> 0)
     """
 
     ts_s: float = 0.048
@@ -295,8 +303,29 @@ class CentralConfig:
     setpoint_min_mm: float = 0.0
     setpoint_max_mm: float = 0.0
     setpoint_max_step_mm: float = 20.0
+    commissioning: str = "off"
+    commission_bump_mA: float = 30.0
+    commission_bump_s: float = 10.0
 
     def __post_init__(self) -> None:
+        _check(
+            self.commissioning in ("off", "refuse", "adapt"),
+            "central.commissioning",
+            "'off', 'refuse' or 'adapt'",
+            self.commissioning,
+        )
+        _check(
+            0 < self.commission_bump_mA <= 190,
+            "central.commission_bump_mA",
+            "0 < mA <= 190",
+            self.commission_bump_mA,
+        )
+        _check(
+            0 < self.commission_bump_s <= 120,
+            "central.commission_bump_s",
+            "0 < s <= 120",
+            self.commission_bump_s,
+        )
         for k in (
             "fusion_q_quiet",
             "fusion_q_move",
@@ -478,6 +507,11 @@ class SimConfig:
     dropout_prob : probability that a depth frame has no valid depth at the face
     warmup_drift_mm, warmup_tau_s : depth drift at start, decaying with this time constant
     seed : random seed of the camera noise
+    model : path of a ``model.toml`` (``sysid fit``) for the plant's linear part; empty (the
+        default): the published model. ``config/sim-testbed.toml`` sets the model fitted to
+        the real closed-loop runs (``docs/testbed-model.md``); its period is the sim's step
+    valve_jump : the inlet valve above its dead band: 0 (the default) opens straight to the
+        dead band's flow, 1 lets the flow grow from zero (``max(0, u − dead band)``)
     """
 
     rest_mm: float = 700.0
@@ -494,6 +528,8 @@ class SimConfig:
     warmup_drift_mm: float = 3.0
     warmup_tau_s: float = 10.0
     seed: int = 2015
+    model: str = ""
+    valve_jump: float = 0.0
 
     def __post_init__(self) -> None:
         _check(100 <= self.rest_mm <= 4000, "sim.rest_mm", "100..4000 mm", self.rest_mm)
@@ -510,6 +546,7 @@ class SimConfig:
             self.rest_current_mA,
         )
         _check(self.travel_mm > 0, "sim.travel_mm", "> 0 mm", self.travel_mm)
+        _check(0 <= self.valve_jump <= 1, "sim.valve_jump", "0..1", self.valve_jump)
         _check(0 <= self.dropout_prob < 1, "sim.dropout_prob", "0 <= p < 1", self.dropout_prob)
         for k, v in self.noise_var_mm2.items():
             _check(k in SENSORS and v >= 0, f"sim.noise_var_mm2.{k}", "a sensor and >= 0", v)

@@ -177,13 +177,19 @@ _Y_SCALE = {"m": 1.0, "mm": 1e-3}
 def travel_range_mm(
     *, rest_mm: float, rest_flow_mA: float, dc_gain_mm_per_mA: float, travel_mm: float
 ) -> tuple[float, float]:
-    """The bladder's travel ``(d₀ − travel, d₀)``, mm, as the plant model defines it.
+    """The bladder's travel, mm, as the plant model defines it: ``(d₀ − travel, d₀)`` for a
+    negative DC gain, ``(d₀, d₀ + travel)`` for a positive one.
 
     The zero-flow depth ``d₀`` is the depth the head would settle at with no flow; the
     operating point holds it at ``rest_mm`` with ``rest_flow_mA`` flowing, so with the model's
-    DC gain ``g`` (mm/mA; negative: inflating raises the head)::
+    DC gain ``g`` (mm/mA; negative, the published model: inflating brings the head closer to
+    the camera; positive, the model fitted to the real runs, ``docs/testbed-model.md``: it
+    takes the head away)::
 
         d₀ = rest_mm − g · rest_flow_mA
+
+    Inflating moves the head from ``d₀`` in the direction of ``g``'s sign, by at most
+    ``travel_mm``.
 
     Parameters
     ----------
@@ -193,6 +199,8 @@ def travel_range_mm(
     travel_mm : float, mm (> 0), the bladder's travel below ``d₀``
     """
     d0 = rest_mm - dc_gain_mm_per_mA * rest_flow_mA
+    if dc_gain_mm_per_mA > 0.0:
+        return d0, d0 + travel_mm
     return d0 - travel_mm, d0
 
 

@@ -10,12 +10,14 @@ benchmarks build their core here, so they run what ``fusion-svc central`` runs.
 
 from __future__ import annotations
 
+import logging
 import math
 
 from ..config import SENSORS, Config
 from ..errors import ConfigError, SetpointRefused
-from ..model import PUBLISHED, travel_range_mm
+from ..model import PUBLISHED, LinearModel, travel_range_mm
 from .control.base import CONTROLLERS, Controller
+from .control.commissioning import CommissionedController, SignCheck
 from .control.lqg import LQGController, load_controller_model
 from .control.lqi import LQIController
 from .control.reference import (
@@ -60,14 +62,13 @@ def build_core(
         )
     limits = {"u_min_mA": -cfg.actuator.max_outlet_mA, "u_max_mA": cfg.actuator.max_inlet_mA}
     op = {"op_depth_mm": c.op_depth_mm, "op_current_mA": c.op_current_mA}
-    ctrl: Controller
-    if name == "paper-lqg":
-        ctrl = LQGController(
-            model, lqr_q=c.lqr_q, lqr_r=c.lqr_r, kf_q=c.kf_q, kf_r=c.kf_r, **op, **limits
-        )
-        trajectory = None
-    else:
-        ctrl = LQIController(
+
+    def design(model: LinearModel) -> Controller:
+        if name == "paper-lqg":
+            return LQGController(
+                model, lqr_q=c.lqr_q, lqr_r=c.lqr_r, kf_q=c.kf_q, kf_r=c.kf_r, **op, **limits
+            )
+        return LQIController(
             model,
             q_y_mm2=c.lqi_q_y_mm2,
             q_z_mm2s2=c.lqi_q_z_mm2s2,
@@ -79,7 +80,21 @@ def build_core(
             **op,
             **limits,
         )
+
+    ctrl = design(model)
+    trajectory = None
+    if name != "paper-lqg":
         trajectory = Trajectory(v_max_mm_s=c.ref_rate_mm_s, a_max_mm_s2=c.ref_accel_mm_s2)
+    if c.commissioning != "off":  # the sign check first (issue 19)
+        check = SignCheck(c.ts_s, bump_mA=c.commission_bump_mA, bump_s=c.commission_bump_s)
+        ctrl = CommissionedController(
+            model,
+            design,
+            check=check,
+            policy=c.commissioning,
+            u_rest_mA=c.op_current_mA,
+            report=logging.getLogger(__name__).warning,
+        )
     ref_name = "--ref-mm"
     if ref_mm is None and c.ref_mm > 0:
         ref_mm, ref_name = c.ref_mm, "central.ref_mm"

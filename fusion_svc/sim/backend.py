@@ -13,7 +13,7 @@ import os
 
 from ..actuator.valves import CLOSED, ValveCurrents
 from ..config import SimConfig
-from .plant import BladderPlant, Valve
+from .plant import plant_from_config
 from .world import WorldState, WorldWriter, world_path
 
 __all__ = ["SimBackend"]
@@ -32,12 +32,7 @@ class SimBackend:
     name = "sim"
 
     def __init__(self, fifo_dir: str | os.PathLike, sim: SimConfig, *, t0: float) -> None:
-        self.plant = BladderPlant(
-            valve=Valve(sim.dead_band_mA, sim.saturation_mA),
-            rest_mm=sim.rest_mm,
-            rest_current_mA=sim.rest_current_mA,
-            travel_mm=sim.travel_mm,
-        )
+        self.plant = plant_from_config(sim)
         self.ts = self.plant.model.ts
         self.state = self.plant.rest_state()
         self.currents = CLOSED

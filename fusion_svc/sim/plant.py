@@ -15,7 +15,9 @@ What the linear model lacks, and the real testbed showed:
 - inlet valve dead band: below ``dead_band_mA`` the valve does not open (no flow);
 - inlet saturation: above ``saturation_mA`` the flow grows no more;
 - the outlet (vacuum side, negative commands) saturates at ``saturation_mA`` too;
-- limited travel: the head stays within ``[d₀ − travel, d₀]`` (bladder empty at ``d₀``);
+- limited travel: the head stays within ``[d₀ − travel, d₀]`` (bladder empty at ``d₀``), or
+  ``[d₀, d₀ + travel]`` for a model whose gain is positive (the one fitted to the real runs,
+  ``config/sim-testbed.toml``: inflating takes the head away from the camera);
 - optionally a leak: a constant deflating flow ``ℓ`` (flow-equivalent mA) whatever the valves
   do, ``u_eff = valve(u) − ℓ``; the operating point is the leak-free plant's, so a leaking
   plant started at :meth:`BladderPlant.rest_state` sinks by ``|dc gain|·ℓ``.
@@ -30,9 +32,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..model import PUBLISHED, LinearModel, travel_range_mm
+from ..config import SimConfig
+from ..model import PUBLISHED, LinearModel, load_model, travel_range_mm
 
-__all__ = ["Valve", "PlantState", "BladderPlant"]
+__all__ = ["Valve", "PlantState", "BladderPlant", "plant_from_config"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -41,11 +44,17 @@ class Valve:
 
     dead_band_mA: float = 60.0
     saturation_mA: float = 190.0
+    #: 0: the valve opens at the dead band straight to that flow; 1: the flow grows from 0
+    #: there (``max(0, u − dead band)``); the map of :class:`fusion_svc.model.DeadBandSaturation`
+    jump: float = 0.0
 
     def effective(self, u_mA: float) -> float:
-        """Flow-equivalent current: 0 in the inlet dead band, clipped at saturation."""
+        """Flow-equivalent current: 0 in the inlet dead band, clipped at saturation (less
+        ``jump · dead_band_mA`` above the dead band)."""
         if u_mA >= 0.0:
-            return 0.0 if u_mA < self.dead_band_mA else min(u_mA, self.saturation_mA)
+            if u_mA < self.dead_band_mA:
+                return 0.0
+            return min(u_mA, self.saturation_mA) - self.jump * self.dead_band_mA
         return max(u_mA, -self.saturation_mA)
 
 
@@ -63,7 +72,8 @@ class BladderPlant:
 
     Parameters
     ----------
-    model : the linear part (default :data:`PUBLISHED`)
+    model : the linear part (default :data:`PUBLISHED`; any :class:`LinearModel` whose input is
+        the flow-equivalent current in mA, e.g. ``sim.model``'s file)
     valve : the inlet/outlet nonlinearity
     rest_mm, rest_current_mA : the operating point (head at ``rest_mm`` with that inlet current)
     travel_mm : bladder travel below the zero-flow depth
@@ -87,19 +97,22 @@ class BladderPlant:
         self.valve = valve
         self.rest_mm = rest_mm
         self.rest_current_mA = rest_current_mA
-        _, self.zero_flow_mm = travel_range_mm(
+        g = 1000.0 * model.dc_gain_m_per_mA
+        self._limits = travel_range_mm(
             rest_mm=rest_mm,
             rest_flow_mA=valve.effective(rest_current_mA),
-            dc_gain_mm_per_mA=1000.0 * model.dc_gain_m_per_mA,
+            dc_gain_mm_per_mA=g,
             travel_mm=travel_mm,
         )
+        self.zero_flow_mm = rest_mm - g * valve.effective(rest_current_mA)
         self.travel_mm = travel_mm
         self.leak_mA = float(leak_mA)
 
     @property
     def limits_mm(self) -> tuple[float, float]:
-        """(closest, farthest) head depth the bladder allows."""
-        return self.zero_flow_mm - self.travel_mm, self.zero_flow_mm
+        """(closest, farthest) head depth the bladder allows
+        (:func:`fusion_svc.model.travel_range_mm`)."""
+        return self._limits
 
     def depth(self, x: np.ndarray) -> float:
         return self.zero_flow_mm + 1000.0 * float((self.model.C @ x).item())
@@ -124,3 +137,16 @@ class BladderPlant:
             y = (d - self.zero_flow_mm) / 1000.0
             x = self.model.steady_state(y / self.model.dc_gain_m_per_mA)
         return PlantState(x=x, depth_mm=d, u_eff_mA=u)
+
+
+def plant_from_config(sim: SimConfig) -> BladderPlant:
+    """The sim's plant from its configuration: ``sim.model`` ('' → :data:`PUBLISHED`, else the
+    file's linear part, read by :func:`fusion_svc.model.load_model`), the valve
+    (``dead_band_mA``, ``saturation_mA``, ``valve_jump``), the operating point and the travel."""
+    return BladderPlant(
+        model=load_model(sim.model) if sim.model else PUBLISHED,
+        valve=Valve(sim.dead_band_mA, sim.saturation_mA, sim.valve_jump),
+        rest_mm=sim.rest_mm,
+        rest_current_mA=sim.rest_current_mA,
+        travel_mm=sim.travel_mm,
+    )

@@ -37,6 +37,7 @@ log = logging.getLogger(__name__)
 def add_arguments(p: argparse.ArgumentParser) -> None:
     from ..cliargs import add_common
     from .fit import STRUCTURES
+    from .multirun import MULTI_STRUCTURES
     from .signals import KINDS, RNG_NAME
 
     sub = p.add_subparsers(dest="sysid_command", metavar="STEP")
@@ -114,17 +115,58 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="estimate ARX/ARMAX/state-space/Hammerstein models, "
         "score them, write table, JSON, plots and model.toml",
     )
-    f.add_argument("--input", required=True, help="input CSV (mA)")
-    f.add_argument("--output", required=True, help="output CSV")
-    f.add_argument("--ts", type=float, required=True, help="sample period, s")
-    f.add_argument("--orders", type=int, nargs="+", default=[2, 4, 6, 8])
-    f.add_argument("--split", type=float, default=0.6, help="estimation fraction")
+    f.add_argument(
+        "--input",
+        nargs="+",
+        help="input CSV (mA); several (with as many --output files): one run each, fitted "
+        "together and validated leave-one-run-out",
+    )
+    f.add_argument("--output", nargs="+", help="output CSV (one per --input)")
+    f.add_argument(
+        "--runs",
+        metavar="DIR",
+        help="a folder of closed-loop runs (*_current_mA.csv + *_fused_mm.csv, e.g. "
+        "../shared/data/srs2015/closed_loop): fitted together, each run its own offset, "
+        "validated leave-one-run-out (instead of --input/--output)",
+    )
+    f.add_argument(
+        "--ts", type=float, help="sample period, s (required, but 1/6 s with --runs by default)"
+    )
+    f.add_argument(
+        "--orders",
+        type=int,
+        nargs="+",
+        default=None,
+        help="model orders (default 2 4 6 8; several runs: 1 2 3 4)",
+    )
+    f.add_argument("--split", type=float, default=0.6, help="estimation fraction (one run)")
     f.add_argument(
         "--structure",
         nargs="+",
-        choices=STRUCTURES,
-        default=["ss", "armax", "arx"],
-        help="structures (default: ss armax arx)",
+        choices=sorted(set(STRUCTURES) | set(MULTI_STRUCTURES)),
+        default=None,
+        help="structures (default: ss armax arx; several runs: arx armax oe)",
+    )
+    f.add_argument(
+        "--hammerstein-order",
+        type=int,
+        default=2,
+        help="several runs: order of the Hammerstein (dead band + saturation) rows, a grid "
+        "of breakpoints (0: none; default 2)",
+    )
+    f.add_argument(
+        "--init-s",
+        type=float,
+        default=5.0,
+        help="several runs: seconds at a left-out run's start that fix its offset for the "
+        "second simulation score (default 5)",
+    )
+    f.add_argument(
+        "--model-ts",
+        type=float,
+        default=0.048,
+        help="several runs: period of the written model.toml, s (resampled; default 0.048, "
+        "central's and the sim's)",
     )
     f.add_argument("--detrend", choices=("constant", "linear"), default="constant")
     f.add_argument("--horizon", type=int, help="N4SID block rows (default max(15, 2·order))")
@@ -298,9 +340,25 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _fit(args: argparse.Namespace) -> int:
-    from .fit import fit_table
+    from .fit import STRUCTURES, fit_table
     from .report import write_fit
 
+    if args.runs or (args.input and len(args.input) > 1):
+        from .multi_cli import fit_several
+
+        return fit_several(args, say=_say)
+    if not args.input or not args.output:
+        raise ConfigError("sysid fit: give --input and --output (or --runs DIR)")
+    if args.ts is None:
+        raise ConfigError("sysid fit: --ts (the sample period, s) is required with --input")
+    args.input, args.output = args.input[0], args.output[0]
+    args.orders = args.orders or [2, 4, 6, 8]
+    args.structure = args.structure or ["ss", "armax", "arx"]
+    bad = [x for x in args.structure if x not in STRUCTURES]
+    if bad:
+        raise ConfigError(
+            f"--structure: one run takes some of {', '.join(STRUCTURES)}, found {bad}"
+        )
     u = read_column(args.input, what="input")
     y = read_column(args.output, what="output")
     if u.size != y.size:
