@@ -11,7 +11,12 @@ Cases (40 s each: 10 s at rest, then a 10 mm raise, reference script ``10:-10``)
 ``step10`` (nominal plant: linear valve), ``step10_deadband`` (the default valve's 60 mA
 inlet dead band), ``gain_x0.3``, ``gain_x3``, ``slow_x2``, ``leak``; ``patient_shift``
 (nominal plant, no set-point change: the head moves 3 mm away from the camera by itself in
-0.3 s at 15 s and stays there); ``testbed_replay`` and ``testbed_replay_gain_x0.3`` (the
+0.3 s at 15 s and stays there); ``testbed_fitted`` and ``testbed_fitted_matched`` (160 s: the
+plant fitted to the real runs, ``config/sim-testbed.toml``, with that file's central settings,
+the start-up sign check included (22 s); 40 s at rest, then 5 mm toward the camera, ``40:-5``: the
+fitted valve reaches only 1 mm away from the camera from its rest point; the controller is
+designed on the published model, or on the fitted one for ``_matched``); ``testbed_replay``
+and ``testbed_replay_gain_x0.3`` (the
 set-points of the real closed-loop runs, ``closed_loop/expt*_run*_setpoint_mm.csv`` of the
 SRS2015 data, each relative to the run's first fused depth, samples 1/6 s apart, for the
 run's length; skipped, saying why, when the folder is absent); ``quiet`` (the head at rest
@@ -54,7 +59,7 @@ from .control_scoring import (
     score_trace,
     summarise,
 )
-from .plants import LEAK_SINK_MM_S, describe_plant, make_plant
+from .plants import LEAK_SINK_MM_S, describe_plant, make_plant, testbed_config
 from .recorded_noise import SRS2015
 from .results import add_page_arguments, control_markdown, page_only, positive_int, write_page
 from .scenarios import NOISE_VAR
@@ -87,6 +92,9 @@ class Case:
     ref_script : reference offsets ``'T:OFF,...'`` (s from the reference's start : mm)
     duration_s : s;  move_at_s : s from the reference's start, the set-point change (or shift)
     shift_mm : mm, the head's own move at ``move_at_s`` (:class:`OutputShift`), 0: none
+    matched : ``testbed_fitted`` plant only: central designs on the fitted model (else on the
+        published one); either way with ``config/sim-testbed.toml``'s central settings
+        (:func:`~fusion_svc.bench.plants.testbed_config`: its operating point, the sign check)
     """
 
     name: str
@@ -95,6 +103,7 @@ class Case:
     duration_s: float = 40.0
     move_at_s: float = 10.0
     shift_mm: float = 0.0
+    matched: bool = False
 
     def disturbance(self) -> OutputShift | None:
         """The head's own move, in the run's clock (the first tick is at ``CAMERA_LEAD_S``)."""
@@ -111,12 +120,23 @@ CASES = (
     Case("slow_x2", "slow_x2"),
     Case("leak", "leak"),
     Case("patient_shift", "nominal", ref_script="", move_at_s=15.0, shift_mm=3.0),
+    Case("testbed_fitted", "testbed_fitted", ref_script="40:-5", duration_s=160.0, move_at_s=40.0),
+    Case(
+        "testbed_fitted_matched",
+        "testbed_fitted",
+        ref_script="40:-5",
+        duration_s=160.0,
+        move_at_s=40.0,
+        matched=True,
+    ),
 )
 
 
 def _case_runs(cfg: Config, case: Case, controller: str, seeds: list[int]) -> list[dict[str, Any]]:
     """One case's metrics, one dict per seed."""
     plant = make_plant(case.plant)
+    if case.plant == "testbed_fitted":
+        cfg = testbed_config(matched=case.matched)
     runs = []
     for seed in seeds:
         tr = run_closed_loop(

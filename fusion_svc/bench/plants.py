@@ -20,6 +20,11 @@ controller's operating point, so a variant is wrong about the *incremental* beha
     time under a zero-order hold (:func:`to_continuous`: ``[[A_c, B_c], [0, 0]] =
     log([[A, B], [0, 1]]) / Ts``), ``A_c`` and ``B_c`` are halved, and the result is sampled
     again at ``Ts`` (:func:`to_discrete`, :func:`scipy.signal.cont2discrete`).
+``testbed_fitted``
+    the plant fitted to the real testbed's closed-loop runs (``config/sim-testbed.toml``: its
+    model file, valve, rest point and travel; :func:`testbed_config`), positive gain
+    (``docs/testbed-model.md``). Unlike the others it rests at its own operating point
+    (690 mm at 150 mA), which that file gives central too.
 ``leak``
     a constant deflating flow ``ℓ`` (``BladderPlant(leak_mA=ℓ)``) from the start. The
     published model has no integrator (with both valves closed the head sinks to ``d₀`` by
@@ -31,12 +36,15 @@ controller's operating point, so a variant is wrong about the *incremental* beha
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from pathlib import Path
 
 import numpy as np
 
+from ..config import Config, load_config
 from ..model import PUBLISHED, LinearModel
-from ..sim.plant import BladderPlant, Valve
+from ..sim.plant import BladderPlant, Valve, plant_from_config
 
 __all__ = [
     "PLANTS",
@@ -53,10 +61,14 @@ __all__ = [
     "leak_for_sink_rate",
     "make_plant",
     "describe_plant",
+    "SIM_TESTBED",
+    "testbed_config",
 ]
 
 #: the plant variants :func:`make_plant` builds
-PLANTS = ("nominal", "deadband", "gain_x0.3", "gain_x3", "slow_x2", "leak")
+PLANTS = ("nominal", "deadband", "gain_x0.3", "gain_x3", "slow_x2", "leak", "testbed_fitted")
+#: the fitted testbed's profile (``testbed_fitted``)
+SIM_TESTBED = Path(__file__).resolve().parents[2] / "config" / "sim-testbed.toml"
 #: the leak's peak open-loop sink rate, mm/s
 LEAK_SINK_MM_S = 0.2
 #: the default plant's bladder travel, mm
@@ -183,6 +195,8 @@ def make_plant(name: str) -> BladderPlant:
         return BladderPlant(model=slowed(PUBLISHED, 2.0), valve=LINEAR_VALVE)
     if name == "leak":
         return BladderPlant(valve=LINEAR_VALVE, leak_mA=leak_for_sink_rate(PUBLISHED))
+    if name == "testbed_fitted":
+        return plant_from_config(testbed_config().sim)
     raise ValueError(f"plant: expected one of {', '.join(PLANTS)}, found {name!r}")
 
 
@@ -200,3 +214,17 @@ def describe_plant(plant: BladderPlant) -> dict[str, float]:
         "zero_flow_mm": plant.zero_flow_mm,
         "travel_mm": [lo, hi],
     }
+
+
+def testbed_config(path: Path = SIM_TESTBED, *, matched: bool = False) -> Config:
+    """``config/sim-testbed.toml`` with its model's path made absolute (it is relative to the
+    checkout); ``matched``: central designs on that model too (``central.model``), else on its
+    own (the published one, the default controller's)."""
+    cfg = load_config(path)
+    model = cfg.sim.model
+    if model and not Path(model).is_absolute():
+        model = str(path.resolve().parents[1] / model)
+    cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, model=model))
+    if matched:
+        cfg = dataclasses.replace(cfg, central=dataclasses.replace(cfg.central, model=model))
+    return cfg

@@ -162,6 +162,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "second simulation score (default 5)",
     )
     f.add_argument(
+        "--op-current-mA",
+        type=float,
+        default=None,
+        help="several runs: the written model's operating point, mA (default: the median of "
+        "the runs' mean current over their second halves)",
+    )
+    f.add_argument(
+        "--op-depth-mm",
+        type=float,
+        default=None,
+        help="several runs: the operating point's depth, mm (default: as --op-current-mA)",
+    )
+    f.add_argument(
         "--model-ts",
         type=float,
         default=0.048,

@@ -2,8 +2,9 @@
 
 Writes ``OUT/fit.json`` (:func:`~.multifit.study`: every row, per-run and leave-one-run-out
 figures), ``OUT/table.md`` (the same as a table) and ``OUT/model.toml`` (the chosen model,
-resampled to ``--model-ts`` about the runs' operating point: the median over the runs of the
-mean current and depth over each run's second half).
+resampled to ``--model-ts`` about an operating point: ``--op-current-mA``/``--op-depth-mm``,
+by default the runs' own, the median over the runs of the mean current and depth over each
+run's second half).
 
 Example::
 
@@ -125,6 +126,9 @@ def fit_several(args: argparse.Namespace, *, say: Callable[[str], None]) -> int:
     half = [slice(r.u.size // 2, None) for r in runs]
     op_u = float(np.median([r.u[h].mean() for r, h in zip(runs, half, strict=True)]))
     op_y = float(np.median([r.y[h].mean() for r, h in zip(runs, half, strict=True)]))
+    doc["runs_operating_point"] = {"current_mA": op_u, "depth_mm": op_y}
+    op_u = op_u if args.op_current_mA is None else float(args.op_current_mA)
+    op_y = op_y if args.op_depth_mm is None else float(args.op_depth_mm)
     model = to_linear_model(
         model_of_row(row),
         ts=args.model_ts,

@@ -124,3 +124,13 @@ def test_cli_writes_the_json(tmp_path, monkeypatch):
     assert "## step10" in text and "| paper-lqg | " in text
     with pytest.raises(ConfigError, match="expected --json"):
         control.run(_parse("--seeds", "1"))
+
+
+def test_testbed_cases_run_the_default_controller_with_the_profiles_sign_check():
+    cases = {c.name: c for c in control.CASES}
+    fitted, matched = cases["testbed_fitted"], cases["testbed_fitted_matched"]
+    assert fitted.plant == matched.plant == "testbed_fitted"
+    assert not fitted.matched and matched.matched
+    short = control.Case("testbed_fitted", "testbed_fitted", "", duration_s=3.0, move_at_s=1.0)
+    (run,) = control._case_runs(CFG, short, "lqi", [2015])
+    assert set(run) == METRICS

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -89,3 +91,13 @@ def test_describe_plant_is_plain_numbers():
     d = plants.describe_plant(plants.make_plant("slow_x2"))
     assert d["time_constant_s"] == pytest.approx(2 * plants.time_constant_s(PUBLISHED))
     assert all(isinstance(v, (float, list)) for v in d.values())
+
+
+def test_testbed_fitted_is_the_sim_testbed_profile():
+    p = plants.make_plant("testbed_fitted")
+    d = plants.describe_plant(p)
+    assert d["dc_gain_mm_per_mA"] > 0  # the real testbed's sign, not the published one
+    assert d["rest_mm"] == 690.0 and d["rest_current_mA"] == 150.0
+    assert plants.testbed_config().central.commissioning == "adapt"
+    matched = plants.testbed_config(matched=True)
+    assert matched.central.model == matched.sim.model and Path(matched.sim.model).is_file()

@@ -18,11 +18,13 @@ opposite (``docs/testbed-model.md``). So before it hands over to the controller,
 
 and then, by policy: ``agree`` → the controller designed on the model; ``contradict`` →
 ``refuse`` (keep commanding u₀, the head where the operator left it, and report it) or
-``adapt`` (redesign on the model with its gain scaled by ``ρ = Δy/Δŷ``: the measured sign and
+``adapt`` (redesign on the model with its gain scaled by ``ρ = Δy/(g·(−Δu))``, ``g`` the model's
+DC gain: the measured sign and
 an estimate of the gain, which the controller's integrator then corrects; the scaling is put
 on ``C``, not ``B``: the same transfer function, and the LQR design on ``ρB`` fails for many
 values of ``ρ`` in python-control's Riccati solver where the one on ``ρC`` does not);
-``inconclusive`` → ``refuse`` (never guess the sign). A loss of every camera during the test (a hold) restarts it.
+``inconclusive`` → ``refuse`` (never guess the sign). A loss of every camera during the test
+(a hold) restarts it.
 
 The estimate of the gain's size is biased (the bump is shorter than the plant's settling), the
 sign is what the test is for. The white-noise σ is optimistic for the fused depth (its errors
@@ -95,10 +97,17 @@ class Verdict:
     dy_mm: float
     dy_model_mm: float
     sigma_mm: float
+    #: the model's steady-state response to the bump, mm (``g · (−Δu)``)
+    dy_dc_mm: float = math.nan
 
     @property
     def ratio(self) -> float:
-        return self.dy_mm / self.dy_model_mm if self.dy_model_mm else math.nan
+        """ρ = Δy / (g · (−Δu)): the plant's gain over the model's, from the measured response
+        and the model's *steady-state* one (the plant has not settled by the end of the bump,
+        so |ρ| is an underestimate; the model's own transient, an oscillating one for the
+        published model, would bias it more)."""
+        ref = self.dy_dc_mm if math.isfinite(self.dy_dc_mm) else self.dy_model_mm
+        return self.dy_mm / ref if ref else math.nan
 
     def describe(self) -> str:
         return (
@@ -121,7 +130,9 @@ def model_response_mm(model: LinearModel, check: SignCheck) -> float:
     return float(end.mean() - ys_a[: check.n_pre].mean())
 
 
-def judge(y_mm: np.ndarray, dy_model_mm: float, check: SignCheck) -> Verdict:
+def judge(
+    y_mm: np.ndarray, dy_model_mm: float, check: SignCheck, *, dy_dc_mm: float = math.nan
+) -> Verdict:
     """The verdict of the module docstring from the depths of the whole test (mm, one a tick,
     ``n_pre + n_bump`` of them)."""
     y = np.asarray(y_mm, dtype=float)
@@ -137,7 +148,7 @@ def judge(y_mm: np.ndarray, dy_model_mm: float, check: SignCheck) -> Verdict:
         kind = "agree"
     else:
         kind = "contradict"
-    return Verdict(kind, dy, float(dy_model_mm), sigma)
+    return Verdict(kind, dy, float(dy_model_mm), sigma, float(dy_dc_mm))
 
 
 @dataclass(frozen=True, slots=True)
@@ -218,7 +229,8 @@ class CommissionedController:
         y = state.y + (float(y_mm),)
         if len(y) < self.check.n_pre + self.check.n_bump:
             return CommissioningOutput(self._command(len(y), u0), dataclasses.replace(state, y=y))
-        verdict = judge(np.asarray(y), self.dy_model_mm, self.check)
+        dc = -1000.0 * self.model.dc_gain_m_per_mA * self.check.bump_mA
+        verdict = judge(np.asarray(y), self.dy_model_mm, self.check, dy_dc_mm=dc)
         self.report(verdict.describe())
         if verdict.kind == "agree" or (verdict.kind == "contradict" and self.policy == "adapt"):
             ctrl = self.nominal
