@@ -1,7 +1,8 @@
 """``fusion-svc sysid fit --runs DIR`` (or several ``--input``/``--output``): the several-run fit.
 
 Writes ``OUT/fit.json`` (:func:`~.multifit.study`: every row, per-run and leave-one-run-out
-figures), ``OUT/table.md`` (the same as a table) and ``OUT/model.toml`` (the chosen model,
+figures; :func:`~.sign_evidence.sign_evidence`), ``OUT/table.md`` (the same as a table) and
+``OUT/model.toml`` (the chosen model,
 resampled to ``--model-ts`` about an operating point: ``--op-current-mA``/``--op-depth-mm``,
 by default the runs' own, the median over the runs of the mean current and depth over each
 run's second half).
@@ -25,6 +26,7 @@ from ..model import save_model
 from .multifit import study, to_linear_model
 from .multirun import MULTI_STRUCTURES, RunModel
 from .runs_io import CLOSED_LOOP_TS, load_closed_loop, load_pairs
+from .sign_evidence import sign_evidence
 
 __all__ = ["fit_several", "table_markdown", "model_of_row"]
 
@@ -122,6 +124,7 @@ def fit_several(args: argparse.Namespace, *, say: Callable[[str], None]) -> int:
     )
     for r in doc["rows"]:
         r["ts"] = ts
+    doc["sign_evidence"] = sign_evidence(runs)
     row = doc["rows"][doc["chosen"]]
     half = [slice(r.u.size // 2, None) for r in runs]
     op_u = float(np.median([r.u[h].mean() for r, h in zip(runs, half, strict=True)]))
@@ -153,7 +156,14 @@ def fit_several(args: argparse.Namespace, *, say: Callable[[str], None]) -> int:
     if nl is not None:
         extra |= {f"fitted_{k}": float(v) for k, v in nl.items()}
     save_model(out / "model.toml", model, extra=extra)
+    ev = doc["sign_evidence"]
     print(table)
+    print(
+        f"sign: the start's step gain is positive in {ev['positive_start_gain_runs']} of "
+        f"{len(runs)} runs (median {ev['median']['start_gain_mm_per_mA']:+.3f} mm/mA); at "
+        f"steady state the current moved with the depth by "
+        f"{ev['median']['steady_du_dy_mA_per_mm']:+.2f} mA/mm (median)"
+    )
     print(
         f"chosen: {row['structure']} n={row['order']}; operating point {op_u:.1f} mA, "
         f"{op_y:.2f} mm; wrote {out / 'fit.json'}, {out / 'table.md'}, {out / 'model.toml'}"

@@ -126,3 +126,18 @@ def test_bad_settings() -> None:
         SignCheck(0.048, bump_mA=-1)
     with pytest.raises(ConfigError, match="expected off or one of refuse, adapt, found 'guess'"):
         CommissionedController(PUBLISHED, _design, check=CHECK, policy="guess", u_rest_mA=100.0)
+
+
+def test_central_accepts_the_fitted_model_and_wraps_its_controller(monkeypatch) -> None:
+    from pathlib import Path
+
+    from fusion_svc.central.build import build_core
+    from fusion_svc.config import load_config
+
+    monkeypatch.chdir(Path(__file__).resolve().parents[3])
+    cfg = load_config("config/sim-testbed.toml")
+    core = build_core(cfg, model_path="config/testbed-model.toml")  # `central --model FILE`
+    assert isinstance(core.controller, CommissionedController)
+    assert core.controller.dy_model_mm < 0  # the fitted model: less current, head closer
+    plain = build_core(load_config(None))
+    assert isinstance(plain.controller, LQIController)  # commissioning is off by default
