@@ -72,6 +72,7 @@ __all__ = [
     "CASES",
     "replay_cases",
     "run_bench",
+    "merge_cases",
     "add_arguments",
     "run",
 ]
@@ -345,6 +346,28 @@ def run_bench(
     return doc
 
 
+def merge_cases(base: dict[str, Any], part: dict[str, Any]) -> dict[str, Any]:
+    """``base`` (an earlier document) with ``part``'s cases put in (added or replaced), their
+    settings and plants too; ``settings.partial_runs`` gains ``part``'s cases, seeds,
+    controllers and wall time, so the page says which figures come from which run."""
+    out = json.loads(json.dumps(base))
+    st, pst = out.setdefault("settings", {}), part["settings"]
+    for name, row in part["cases"].items():
+        out.setdefault("cases", {})[name] = row
+        st.setdefault("cases", {})[name] = pst["cases"][name]
+    for plant, d in pst.get("plants", {}).items():
+        st.setdefault("plants", {})[plant] = d
+    st.setdefault("partial_runs", []).append(
+        {
+            "cases": list(part["cases"]),
+            "seeds": pst["seeds"],
+            "controllers": pst["controllers"],
+            "wall_s": pst.get("wall_s"),
+        }
+    )
+    return out
+
+
 def _replay_into(
     doc: dict[str, Any], cfg: Config, folder: Path, controllers: tuple[str, ...], seeds: list[int]
 ) -> None:
@@ -430,6 +453,21 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "closed_loop; testbed_replay is skipped when absent)",
     )
     p.add_argument(
+        "--cases",
+        default="",
+        metavar="A,B",
+        help="run only these cases (default: all); testbed_replay, the trade-off and quiet "
+        "are then skipped",
+    )
+    p.add_argument(
+        "--update",
+        type=Path,
+        metavar="IN",
+        help="with --cases: merge the cases run into this earlier --json document (the other "
+        "cases keep their figures; settings.partial_runs records what was rerun, with which "
+        "seeds) and write the result to --json",
+    )
+    p.add_argument(
         "--config", default=None, help="TOML configuration file (default: built-in defaults)"
     )
 
@@ -446,18 +484,27 @@ def run(args: argparse.Namespace) -> int:
         v = getattr(args, name)
         if not (math.isfinite(v) and v >= 0):
             raise ConfigError(f"--{name.replace('_', '-')}: expected >= 0, found {v!r}")
+    names = [c.strip() for c in args.cases.split(",") if c.strip()]
+    known = {c.name: c for c in CASES}
+    unknown = [n for n in names if n not in known]
+    if unknown:
+        raise ConfigError(f"--cases: expected some of {', '.join(known)}, found {unknown}")
+    if args.update is not None and not names:
+        raise ConfigError("--update: expected --cases NAME,... to rerun, found none")
     t0 = time.monotonic()
     doc = run_bench(
         load_config(args.config),
         controllers=controllers,
         seeds=args.seeds,
         seed=args.seed,
-        quiet_minutes=args.quiet_minutes,
-        cases=CASES,
-        replay=args.replay,
-        tradeoff_minutes=args.tradeoff_minutes,
+        quiet_minutes=0.0 if names else args.quiet_minutes,
+        cases=tuple(known[n] for n in names) if names else CASES,
+        replay=None if names else args.replay,
+        tradeoff_minutes=0.0 if names else args.tradeoff_minutes,
     )
     doc["settings"]["wall_s"] = round(time.monotonic() - t0, 1)
+    if args.update is not None:
+        doc = merge_cases(json.loads(args.update.read_text()), doc)
     Path(args.json).write_text(json.dumps(doc, indent=2) + "\n")
     log.info("wrote %s (%.0f s)", args.json, time.monotonic() - t0)
     if args.markdown is not None:

@@ -134,3 +134,36 @@ def test_testbed_cases_run_the_default_controller_with_the_profiles_sign_check()
     short = control.Case("testbed_fitted", "testbed_fitted", "", duration_s=3.0, move_at_s=1.0)
     (run,) = control._case_runs(CFG, short, "lqi", [2015])
     assert set(run) == METRICS
+
+
+def test_merge_cases_replaces_only_the_cases_rerun():
+    base = {
+        "cases": {"step10": {"lqi": {"a": 1}}, "testbed_fitted": {"lqi": {"a": 0}}},
+        "settings": {"seeds": [1, 2, 3, 4], "cases": {"step10": {}}, "plants": {"nominal": {}}},
+    }
+    part = {
+        "cases": {"testbed_fitted": {"lqi": {"a": 2}}},
+        "settings": {
+            "seeds": [7],
+            "controllers": ["lqi"],
+            "wall_s": 3.0,
+            "cases": {"testbed_fitted": {"plant": "testbed_fitted"}},
+            "plants": {"testbed_fitted": {"rest_mm": 690.0}},
+        },
+    }
+    out = control.merge_cases(base, part)
+    assert out["cases"]["step10"] == {"lqi": {"a": 1}}
+    assert out["cases"]["testbed_fitted"] == {"lqi": {"a": 2}}
+    assert out["settings"]["seeds"] == [1, 2, 3, 4]
+    assert out["settings"]["plants"]["testbed_fitted"] == {"rest_mm": 690.0}
+    assert out["settings"]["partial_runs"] == [
+        {"cases": ["testbed_fitted"], "seeds": [7], "controllers": ["lqi"], "wall_s": 3.0}
+    ]
+    assert base["cases"]["testbed_fitted"] == {"lqi": {"a": 0}}  # not modified
+
+
+def test_cases_flag_is_checked(tmp_path):
+    with pytest.raises(ConfigError, match=r"--cases: expected some of .*found \['nope'\]"):
+        control.run(_parse("--json", str(tmp_path / "o.json"), "--cases", "nope"))
+    with pytest.raises(ConfigError, match="--update: expected --cases"):
+        control.run(_parse("--json", str(tmp_path / "o.json"), "--update", str(tmp_path / "x")))
