@@ -326,6 +326,12 @@ def control_markdown(doc: Mapping[str, Any], *, source: str) -> str:
         f"the steady state; default controller `{doc.get('default')}`.",
         "",
     ]
+    for part in st.get("partial_runs", []):  # cases rerun alone (bench control --update)
+        out += [
+            f"Rerun alone and merged in (`--cases … --update`): {_cell(part.get('cases'))}, "
+            f"seeds {_cell(part.get('seeds'))}, controllers {_cell(part.get('controllers'))}.",
+            "",
+        ]
     for name, rows in doc.get("cases", {}).items():
         case = st.get("cases", {}).get(name, {})
         out += [f"## {name}", ""]

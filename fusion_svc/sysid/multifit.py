@@ -187,14 +187,15 @@ def to_linear_model(
 ) -> LinearModel:
     """``m`` as a :class:`LinearModel` at period ``ts`` (s), about an operating point.
 
-    Observer canonical form of ``B/A`` (state in mm, input the flow-equivalent current in mA),
-    ``C = [10⁻³, 0, …]`` (y in metres); resampled to ``ts`` under a zero-order hold (the
-    continuous-time model behind ``m.ts``); ``u_offset_mA = op_current_mA`` and ``y_offset``
-    = ``op_depth_mm`` in metres, so ``(u, y)`` are deviations from that point. The input map
-    ``f`` is left out: between its dead band and its saturation its slope is 1, so about an
-    operating point there the current's deviation is the flow's and the linear model is what
-    a controller needs; the simulator takes ``f`` from its own keys (``sim.dead_band_mA``,
-    ``saturation_mA``, ``valve_jump``).
+    Observer canonical form of ``B/A`` (input the flow-equivalent current in mA; state and y
+    in metres, ``C = [1, 0, …]``, as the published model, so that central's estimator noise
+    ``lqi_kf_q_mm2``, per state, means the same for both); resampled to ``ts`` under a
+    zero-order hold (the continuous-time model behind ``m.ts``). ``u_offset_mA`` is
+    ``op_current_mA`` and ``y_offset`` is ``op_depth_mm`` in metres, so ``(u, y)`` are
+    deviations from that point. The input map ``f`` is left out: between its dead band and its
+    saturation its slope is 1, so about an operating point there the current's deviation is
+    the flow's and the linear model is what a controller needs; the simulator takes ``f`` from
+    its own keys (``sim.dead_band_mA``, ``saturation_mA``, ``valve_jump``).
     """
     n = m.order
     a = m.a[1:]
@@ -203,9 +204,9 @@ def to_linear_model(
     A = np.zeros((n, n))
     A[:, 0] = -a
     A[: n - 1, 1:] = np.eye(n - 1)
-    B = b.reshape(n, 1)
+    B = 1e-3 * b.reshape(n, 1)  # m per mA: the state in metres, as the published model's
     C = np.zeros((1, n))
-    C[0, 0] = 1e-3
+    C[0, 0] = 1.0
     if abs(ts - m.ts) > 1e-12:
         Ac, Bc = _to_continuous(A, B, m.ts)
         A, B, *_ = cont2discrete((Ac, Bc, C, np.zeros((1, 1))), ts, method="zoh")
