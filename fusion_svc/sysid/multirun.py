@@ -29,8 +29,8 @@ set up by hand, so each has its own); G, H are common to all runs. Three estimat
     (biased under feedback when the noise is not white; shown for comparison).
 
 Every run's residuals start after ``burn`` samples (the filters' start transient). A run is
-simulated (:func:`simulate_run`) from its own start: its offset and the initial state of G
-are fitted to its first ``init_s`` seconds only, the rest is pure simulation of the recorded
+simulated (:func:`simulate_run`) from rest at its first current, its offset taken from its
+first ``init_s`` seconds (or from the whole run), the rest pure simulation of the recorded
 current; :func:`leave_one_out` fits on all other runs and simulates the one left out.
 """
 
