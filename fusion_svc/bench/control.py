@@ -11,7 +11,12 @@ Cases (40 s each: 10 s at rest, then a 10 mm raise, reference script ``10:-10``)
 ``step10`` (nominal plant: linear valve), ``step10_deadband`` (the default valve's 60 mA
 inlet dead band), ``gain_x0.3``, ``gain_x3``, ``slow_x2``, ``leak``; ``patient_shift``
 (nominal plant, no set-point change: the head moves 3 mm away from the camera by itself in
-0.3 s at 15 s and stays there); ``testbed_replay`` and ``testbed_replay_gain_x0.3`` (the
+0.3 s at 15 s and stays there); ``testbed_fitted`` and ``testbed_fitted_matched`` (160 s: the
+plant fitted to the real runs, ``config/sim-testbed.toml``, with that file's central settings,
+the start-up sign check included (22 s); 40 s at rest, then 5 mm toward the camera, ``40:-5``: the
+fitted valve reaches only 1 mm away from the camera from its rest point; the controller is
+designed on the published model, or on the fitted one for ``_matched``); ``testbed_replay``
+and ``testbed_replay_gain_x0.3`` (the
 set-points of the real closed-loop runs, ``closed_loop/expt*_run*_setpoint_mm.csv`` of the
 SRS2015 data, each relative to the run's first fused depth, samples 1/6 s apart, for the
 run's length; skipped, saying why, when the folder is absent); ``quiet`` (the head at rest
@@ -54,7 +59,7 @@ from .control_scoring import (
     score_trace,
     summarise,
 )
-from .plants import LEAK_SINK_MM_S, describe_plant, make_plant
+from .plants import LEAK_SINK_MM_S, describe_plant, make_plant, testbed_config
 from .recorded_noise import SRS2015
 from .results import add_page_arguments, control_markdown, page_only, positive_int, write_page
 from .scenarios import NOISE_VAR
@@ -67,6 +72,7 @@ __all__ = [
     "CASES",
     "replay_cases",
     "run_bench",
+    "merge_cases",
     "add_arguments",
     "run",
 ]
@@ -87,6 +93,9 @@ class Case:
     ref_script : reference offsets ``'T:OFF,...'`` (s from the reference's start : mm)
     duration_s : s;  move_at_s : s from the reference's start, the set-point change (or shift)
     shift_mm : mm, the head's own move at ``move_at_s`` (:class:`OutputShift`), 0: none
+    matched : ``testbed_fitted`` plant only: central designs on the fitted model (else on the
+        published one); either way with ``config/sim-testbed.toml``'s central settings
+        (:func:`~fusion_svc.bench.plants.testbed_config`: its operating point, the sign check)
     """
 
     name: str
@@ -95,6 +104,7 @@ class Case:
     duration_s: float = 40.0
     move_at_s: float = 10.0
     shift_mm: float = 0.0
+    matched: bool = False
 
     def disturbance(self) -> OutputShift | None:
         """The head's own move, in the run's clock (the first tick is at ``CAMERA_LEAD_S``)."""
@@ -111,12 +121,23 @@ CASES = (
     Case("slow_x2", "slow_x2"),
     Case("leak", "leak"),
     Case("patient_shift", "nominal", ref_script="", move_at_s=15.0, shift_mm=3.0),
+    Case("testbed_fitted", "testbed_fitted", ref_script="40:-5", duration_s=160.0, move_at_s=40.0),
+    Case(
+        "testbed_fitted_matched",
+        "testbed_fitted",
+        ref_script="40:-5",
+        duration_s=160.0,
+        move_at_s=40.0,
+        matched=True,
+    ),
 )
 
 
 def _case_runs(cfg: Config, case: Case, controller: str, seeds: list[int]) -> list[dict[str, Any]]:
     """One case's metrics, one dict per seed."""
     plant = make_plant(case.plant)
+    if case.plant == "testbed_fitted":
+        cfg = testbed_config(matched=case.matched)
     runs = []
     for seed in seeds:
         tr = run_closed_loop(
@@ -325,6 +346,28 @@ def run_bench(
     return doc
 
 
+def merge_cases(base: dict[str, Any], part: dict[str, Any]) -> dict[str, Any]:
+    """``base`` (an earlier document) with ``part``'s cases put in (added or replaced), their
+    settings and plants too; ``settings.partial_runs`` gains ``part``'s cases, seeds,
+    controllers and wall time, so the page says which figures come from which run."""
+    out = json.loads(json.dumps(base))
+    st, pst = out.setdefault("settings", {}), part["settings"]
+    for name, row in part["cases"].items():
+        out.setdefault("cases", {})[name] = row
+        st.setdefault("cases", {})[name] = pst["cases"][name]
+    for plant, d in pst.get("plants", {}).items():
+        st.setdefault("plants", {})[plant] = d
+    st.setdefault("partial_runs", []).append(
+        {
+            "cases": list(part["cases"]),
+            "seeds": pst["seeds"],
+            "controllers": pst["controllers"],
+            "wall_s": pst.get("wall_s"),
+        }
+    )
+    return out
+
+
 def _replay_into(
     doc: dict[str, Any], cfg: Config, folder: Path, controllers: tuple[str, ...], seeds: list[int]
 ) -> None:
@@ -410,6 +453,21 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "closed_loop; testbed_replay is skipped when absent)",
     )
     p.add_argument(
+        "--cases",
+        default="",
+        metavar="A,B",
+        help="run only these cases (default: all); testbed_replay, the trade-off and quiet "
+        "are then skipped",
+    )
+    p.add_argument(
+        "--update",
+        type=Path,
+        metavar="IN",
+        help="with --cases: merge the cases run into this earlier --json document (the other "
+        "cases keep their figures; settings.partial_runs records what was rerun, with which "
+        "seeds) and write the result to --json",
+    )
+    p.add_argument(
         "--config", default=None, help="TOML configuration file (default: built-in defaults)"
     )
 
@@ -426,18 +484,27 @@ def run(args: argparse.Namespace) -> int:
         v = getattr(args, name)
         if not (math.isfinite(v) and v >= 0):
             raise ConfigError(f"--{name.replace('_', '-')}: expected >= 0, found {v!r}")
+    names = [c.strip() for c in args.cases.split(",") if c.strip()]
+    known = {c.name: c for c in CASES}
+    unknown = [n for n in names if n not in known]
+    if unknown:
+        raise ConfigError(f"--cases: expected some of {', '.join(known)}, found {unknown}")
+    if args.update is not None and not names:
+        raise ConfigError("--update: expected --cases NAME,... to rerun, found none")
     t0 = time.monotonic()
     doc = run_bench(
         load_config(args.config),
         controllers=controllers,
         seeds=args.seeds,
         seed=args.seed,
-        quiet_minutes=args.quiet_minutes,
-        cases=CASES,
-        replay=args.replay,
-        tradeoff_minutes=args.tradeoff_minutes,
+        quiet_minutes=0.0 if names else args.quiet_minutes,
+        cases=tuple(known[n] for n in names) if names else CASES,
+        replay=None if names else args.replay,
+        tradeoff_minutes=0.0 if names else args.tradeoff_minutes,
     )
     doc["settings"]["wall_s"] = round(time.monotonic() - t0, 1)
+    if args.update is not None:
+        doc = merge_cases(json.loads(args.update.read_text()), doc)
     Path(args.json).write_text(json.dumps(doc, indent=2) + "\n")
     log.info("wrote %s (%.0f s)", args.json, time.monotonic() - t0)
     if args.markdown is not None:
