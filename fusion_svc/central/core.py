@@ -76,8 +76,18 @@ class Tick:
 #: ``no_camera`` no healthy (or no trusted) camera; ``disagree`` the cameras disagree or are
 #: not compared yet; ``fusion`` no plausible fused estimate; ``command`` the controller's
 #: command is not finite; ``startup`` / ``settling`` / ``position`` the position gate
-#: (:mod:`.gate.position`). The loop adds ``estop``, ``actuator`` and ``stopping``.
-HOLD_CODES = ("no_camera", "disagree", "fusion", "command", "startup", "settling", "position")
+#: (:mod:`.gate.position`); ``commissioning`` the controller's own test is moving the head
+#: (or refused the model). The loop adds ``estop``, ``actuator`` and ``stopping``.
+HOLD_CODES = (
+    "no_camera",
+    "disagree",
+    "fusion",
+    "command",
+    "startup",
+    "settling",
+    "position",
+    "commissioning",
+)
 
 
 class CentralCore:
@@ -227,6 +237,10 @@ class CentralCore:
                 if held and not beam_hold:
                     code = self.position.held
                 beam_hold, reason = beam_hold or bool(held), reason or held
+            busy = self.controller.beam_hold_reason(self.control_state)
+            if busy and not beam_hold:
+                code = "commissioning"
+            beam_hold, reason = beam_hold or bool(busy), reason or busy
             return Tick(
                 t,
                 "track",

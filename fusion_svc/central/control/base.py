@@ -38,5 +38,9 @@ class Controller(Protocol):
     def hold(self, state: Any) -> Any:
         """One period with the valves closed and no measurement."""
 
+    def beam_hold_reason(self, state: Any) -> str:
+        """Why the beam must be held because of what the controller itself is doing (e.g. a
+        commissioning test moving the head), or '' (the tracking controllers: never)."""
+
     def describe(self) -> dict[str, Any]:
         """Gains and poles as plain values (logs and status files)."""

@@ -249,6 +249,16 @@ class CommissionedController:
             return CommissioningState(u0_mA=state.u0_mA)
         return state
 
+    def beam_hold_reason(self, state: CommissioningState) -> str:
+        """The beam is held while the sign check moves the head, and for good when it refused
+        the model (the head stays at the start current, no controller tracks)."""
+        if state.phase == "test":
+            return "commissioning: the sign check is moving the head"
+        if state.phase == "refused":
+            why = state.verdict.describe() if state.verdict is not None else "no verdict"
+            return f"commissioning refused the model ({why}): no controller tracks"
+        return state.controller.beam_hold_reason(state.inner)
+
     def describe(self) -> dict[str, Any]:
         d = self.nominal.describe()
         d["commissioning"] = {

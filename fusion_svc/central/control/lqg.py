@@ -212,6 +212,10 @@ class LQGController:
         v = -self.u_offset_mA
         return LQGState(x_pred=self.A @ state.x_pred + self.B[:, 0] * v, u_prev_mA=v)
 
+    def beam_hold_reason(self, state: Any) -> str:
+        """Never: tracking is what the beam waits for (the core's gates judge it)."""
+        return ""
+
     def describe(self) -> dict[str, Any]:
         """Gains and poles, as plain lists (for logs and status files)."""
 

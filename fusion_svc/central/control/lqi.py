@@ -244,6 +244,10 @@ class LQIController:
             x_ref=state.x_ref,
         )
 
+    def beam_hold_reason(self, state: Any) -> str:
+        """Never: tracking is what the beam waits for (the core's gates judge it)."""
+        return ""
+
     def describe(self) -> dict[str, Any]:
         """Gains and poles, as plain lists (for logs and status files)."""
         return {

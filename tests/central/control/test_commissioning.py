@@ -141,3 +141,37 @@ def test_central_accepts_the_fitted_model_and_wraps_its_controller(monkeypatch) 
     assert core.controller.dy_model_mm < 0  # the fitted model: less current, head closer
     plain = build_core(load_config(None))
     assert isinstance(plain.controller, LQIController)  # commissioning is off by default
+
+
+def test_the_beam_is_held_while_the_check_moves_the_head_and_after_a_refusal() -> None:
+    """Safety: the sign check moves the head on purpose; no beam while it does, nor after it
+    refused the model (nothing tracks then). Once a controller runs, the hold is its own."""
+    ctrl = CommissionedController(PUBLISHED, _design, check=CHECK, policy="refuse", u_rest_mA=100)
+    st = ctrl.initial_state()
+    assert "sign check" in ctrl.beam_hold_reason(st)
+    _, _, refused, _ = _run(FLIPPED, "refuse")
+    assert "refused the model" in ctrl.beam_hold_reason(refused)
+    _, _, running, _ = _run(PUBLISHED, "refuse")
+    assert running.phase == "run" and ctrl.beam_hold_reason(running) == ""
+
+
+def test_the_core_holds_the_beam_with_code_commissioning_during_the_check(
+    track, monkeypatch
+) -> None:
+    from pathlib import Path
+
+    from fusion_svc.central.build import build_core
+    from fusion_svc.config import load_config
+
+    monkeypatch.chdir(Path(__file__).resolve().parents[3])
+    core = build_core(load_config("config/sim-testbed.toml"))
+    core.position = None  # the position gate would hold first (its own test); this is the check's
+    ticks = []
+    for k in range(40):
+        t = 10.0 + 0.048 * k
+        for s in ("xbox360", "kinect_v2"):
+            core.add(track(s, t - 0.01, (690.0, 0.0), seq=k))
+        ticks.append(core.tick(t))
+    tracking = [t for t in ticks if t.mode == "track"]
+    assert tracking and all(t.beam_hold for t in tracking)
+    assert tracking[-1].code == "commissioning" and "sign check" in tracking[-1].reason
