@@ -42,6 +42,7 @@ __all__ = [
     "parse_sources",
     "default_sources",
     "check",
+    "add_set_arguments",
     "add_arguments",
     "run",
 ]
@@ -240,13 +241,9 @@ def check(
     return Checked(cfg, tuple(lines))
 
 
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    add_common(p, fifo=False)
-    p.add_argument(
-        "--sim",
-        action="store_true",
-        help="check for the simulated testbed (as `up --sim`): sim cameras and sim plant",
-    )
+def add_set_arguments(p: argparse.ArgumentParser) -> None:
+    """``--source`` and ``--backend``: how the set is made up (``up`` and ``check-config``
+    take the same, so that ``up`` checks exactly what it will start)."""
     p.add_argument(
         "--source",
         action="append",
@@ -260,6 +257,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=None,
         help="actuator backend (default: sim with --sim, else myrio)",
     )
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    add_common(p, fifo=False)
+    p.add_argument(
+        "--sim",
+        action="store_true",
+        help="check for the simulated testbed (as `up --sim`): sim cameras and sim plant",
+    )
+    add_set_arguments(p)
     p.add_argument(
         "--central-arg",
         action="append",

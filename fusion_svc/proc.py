@@ -124,14 +124,16 @@ class Lifecycle:
 def raise_priority(name: str) -> str:
     """Give this process the priority of :data:`RT_PRIORITY` / :data:`NICE` ``[name]`` (see
     the module docstring); what it runs at: ``"fifo:P"``, ``"rr:P"``, ``"nice:N"``."""
-    policy = os.sched_getscheduler(0)
+    policy = os.sched_getscheduler(0) & ~os.SCHED_RESET_ON_FORK
     if policy in (os.SCHED_FIFO, os.SCHED_RR):  # given by the unit file: keep it
         kind = "fifo" if policy == os.SCHED_FIFO else "rr"
         return f"{kind}:{os.sched_getparam(0).sched_priority}"
     rt = RT_PRIORITY.get(name)
     if rt is not None:
         try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt))
+            # RESET_ON_FORK: a child (a subprocess, a test's helper) starts at the normal
+            # policy; a real-time policy inherited by a CPU-bound child would starve the box
+            os.sched_setscheduler(0, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(rt))
             return f"fifo:{rt}"
         except PermissionError:
             pass

@@ -55,7 +55,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, TextIO
 
-from .check_config import PROCESSES, default_sources, parse_sources
+from .check_config import PROCESSES, add_set_arguments, default_sources, parse_sources
 from .cliargs import add_common
 from .config import SENSORS, load_config
 from .errors import EXIT_CONFIG
@@ -500,19 +500,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="S",
         help="stop after S seconds (default: until Ctrl-C/SIGTERM)",
     )
-    p.add_argument(
-        "--source",
-        action="append",
-        default=[],
-        metavar="SENSOR=SPEC",
-        help="capture source of one tracker, e.g. xbox360=freenect (repeatable)",
-    )
-    p.add_argument(
-        "--backend",
-        choices=("sim", "myrio"),
-        default=None,
-        help="actuator backend (default: sim with --sim, else myrio)",
-    )
+    add_set_arguments(p)
     p.add_argument(
         "--no-central",
         action="store_true",

@@ -14,6 +14,20 @@ REPO = Path(__file__).resolve().parents[1]
 SHARED_DATA = REPO.parent / "shared" / "data" / "srs2015"
 
 
+@pytest.fixture(autouse=True)
+def _the_test_process_stays_an_ordinary_process():
+    """A loop run in-process (the actuator's and central's loop tests) calls ``proc.settle``,
+    which may make this process SCHED_FIFO (as root) and lower its nice value: put both back
+    after each test, so that the rest of the suite, and every child it starts, runs at the
+    normal policy."""
+    policy, nice = os.sched_getscheduler(0), os.getpriority(os.PRIO_PROCESS, 0)
+    yield
+    if os.sched_getscheduler(0) != policy:
+        os.sched_setscheduler(0, policy, os.sched_param(0))
+    if os.getpriority(os.PRIO_PROCESS, 0) != nice:
+        os.setpriority(os.PRIO_PROCESS, 0, nice)
+
+
 @pytest.fixture
 def fifo_dir(tmp_path: Path) -> Path:
     d = tmp_path / "fifo"

@@ -11,11 +11,14 @@ import pytest
 from fusion_svc import proc
 
 _CHILD = """
-import gc, json, os, sys
+import gc, json, os, subprocess, sys
 from fusion_svc import proc
 out = proc.settle(sys.argv[1])
+child = subprocess.run([sys.executable, "-c", "import os; print(os.sched_getscheduler(0))"],
+                       capture_output=True, text=True).stdout
 print(json.dumps({"out": out, "frozen": gc.get_freeze_count(),
-                  "policy": os.sched_getscheduler(0), "nice": os.getpriority(os.PRIO_PROCESS, 0)}))
+                  "policy": os.sched_getscheduler(0) & ~os.SCHED_RESET_ON_FORK,
+                  "child_policy": int(child), "nice": os.getpriority(os.PRIO_PROCESS, 0)}))
 """
 
 
@@ -50,6 +53,8 @@ def test_settle_freezes_the_start_up_objects_and_raises_the_priority():
     assert r["frozen"] > 1000 and r["out"]["gc_frozen"] == r["frozen"]
     if _rt_permitted():
         assert r["out"]["priority"] == "fifo:20" and r["policy"] == os.SCHED_FIFO
+        # never inherited: a CPU-bound child at a real-time policy would starve the machine
+        assert r["child_policy"] == os.SCHED_OTHER
     else:
         assert r["out"]["priority"].startswith("nice:")
 
