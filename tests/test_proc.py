@@ -33,6 +33,8 @@ def test_a_supervised_child_dies_with_its_parent(fifo_dir, mode):
     # `tap` does not watch its parent itself (Lifecycle(watch_parent=False)): only the
     # parent-death signal set by `python -m fusion_svc` under $FUSION_SVC_PARENT ends it
     ensure_fifo(fifo_dir / "command")
+    (fifo_dir / "status").mkdir()  # `tap` runs only where a set runs: its status files
+    (fifo_dir / "status" / "central.json").write_text("{}")
     parent = subprocess.Popen(
         [sys.executable, "-c", _PARENT, str(fifo_dir), mode, PARENT_ENV],
         stdout=subprocess.PIPE,

@@ -110,7 +110,13 @@ def test_record_on_a_running_set_reports_and_a_truncated_copy_still_does(tmp_pat
     assert rep["rmse_mm"]["fused"] is not None and rep["latency_ms"]["p50"] is not None
     assert set(PROCESS_NAMES) <= set(rep["cpu_percent"])
     assert set(rep["restarts"]) >= set(PROCESS_NAMES)
-    assert set(rep["frames_dropped"]) == {"track.xbox360", "track.kinect_v2", "command"}
+    assert set(rep["frames_dropped"]) == {
+        "track.xbox360",
+        "track.kinect_v2",
+        "command",
+        "beam",
+        "actuator",
+    }
     data = rec.read_bytes()
     cut = tmp_path / "cut.msgpack"
     cut.write_bytes(data[: len(data) * 2 // 3 + 5])  # most likely inside a record
