@@ -249,10 +249,11 @@ def page(docs: dict[str, dict[str, Any]], *, source: str) -> str:
         table(_machine_rows(docs), first="bench"),
         "",
     ]
-    busy = [
+    busy = [  # `load` loads the machine itself: its own load average says nothing
         n
         for n, m in _machine_rows(docs).items()
-        if isinstance(m.get("load_avg_1m"), (int, float))
+        if n != "load"
+        and isinstance(m.get("load_avg_1m"), (int, float))
         and isinstance(m.get("cores"), int)
         and m["load_avg_1m"] > m["cores"]
     ]
