@@ -244,9 +244,11 @@ def test_watchdog_closes_the_valves_on_its_deadline_measured_on_the_process(fifo
             assert w.send(last)
             time.sleep(0.048 + 0.007 * k)  # a different phase against the plant's ticks
         end = time.monotonic() + 2.0
-        while (s := world.read()).inlet_mA != 0.0 and time.monotonic() < end:
+        s = None  # (a read that returns None — seen once in a loaded CI run — polls again)
+        while (s is None or s.inlet_mA != 0.0) and time.monotonic() < end:
+            s = world.read()
             time.sleep(0.001)  # the first state that shows them closed is the one closing them
-        closed = s if s.inlet_mA == 0.0 and s.t > last.t_send else None
+        closed = s if s is not None and s.inlet_mA == 0.0 and s.t > last.t_send else None
         assert closed is not None
         late.append(closed.t - last.t_send - 0.25)
     late.sort()
