@@ -10,7 +10,6 @@ in a temp pipe directory; ~25 s on a quiet machine (its bounds are generous).
 """
 
 import os
-import select
 import signal
 import subprocess
 import sys
@@ -18,59 +17,21 @@ import time
 
 import pytest
 
-from fusion_svc.pipes import TapReader
 from fusion_svc.sim.world import WorldReader, world_path
 from fusion_svc.status import read_status
 from tests.conftest import pid_alive
+from tests.faults.simset import SimSet
 
 pytestmark = pytest.mark.slow
-
-
-def _central_pid(fifo_dir):
-    return (
-        read_status(fifo_dir)
-        .get("supervisor", {})
-        .get("children", {})
-        .get("central", {})
-        .get("pid")
-    )
 
 
 def test_kill_9_central_mid_hold_resumes_the_same_set_point_without_a_current_jump(
     fifo_dir, tmp_path
 ):
-    up = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "fusion_svc",
-            "up",
-            "--sim",
-            "--quiet",
-            "--fifo-dir",
-            str(fifo_dir),
-            "--duration",
-            "150",
-            "--log-dir",
-            str(tmp_path / "logs"),
-        ],
-        stdin=subprocess.DEVNULL,
-    )
-    cmd_tap = None
+    s = SimSet(fifo_dir, tmp_path / "logs", duration_s=150, taps=("command",))
+    commands = s.frames["command"]  # (arrival time, frame), filled by s.pump
     try:
-        deadline = time.monotonic() + 30
-        while not (fifo_dir / "tap" / "command").exists() and time.monotonic() < deadline:
-            time.sleep(0.1)
-        cmd_tap = TapReader(fifo_dir / "tap" / "command")
-        commands: list[tuple[float, dict]] = []
-
-        def collect(until: float, stop=lambda: False) -> None:
-            while time.monotonic() < until and up.poll() is None and not stop():
-                select.select([cmd_tap], [], [], 0.05)
-                now = time.monotonic()
-                commands.extend((now, c) for c in cmd_tap.read())
-
-        collect(time.monotonic() + 60, lambda: sum(c["mode"] == "track" for _, c in commands) > 40)
+        s.pump(60, lambda: sum(c["mode"] == "track" for _, c in commands) > 40)
         track = [c for _, c in commands if c["mode"] == "track"]
         assert len(track) > 40, "the set never reached track mode"
         target = round(track[-1]["ref_mm"] - 3.0, 1)  # a 3 mm raise, well inside the limits
@@ -91,15 +52,12 @@ def test_kill_9_central_mid_hold_resumes_the_same_set_point_without_a_current_ju
         )
         assert sp.returncode == 0, sp.stderr
         # hold: the reference has reached the set-point and stays there for a while
-        collect(
-            time.monotonic() + 30,
-            lambda: sum(abs(c["ref_mm"] - target) < 1e-6 for _, c in commands[-60:]) >= 60,
-        )
+        s.pump(30, lambda: sum(abs(c["ref_mm"] - target) < 1e-6 for _, c in commands[-60:]) >= 60)
         held = [c for _, c in commands[-60:] if abs(c["ref_mm"] - target) < 1e-6]
         assert len(held) >= 60, f"central never held {target} mm"
         assert (fifo_dir / "central.state.json").exists()
 
-        killed = _central_pid(fifo_dir)
+        killed = s.pids()["central"]
         assert killed
         n_before = len(commands)
         os.kill(killed, signal.SIGKILL)
@@ -116,13 +74,13 @@ def test_kill_9_central_mid_hold_resumes_the_same_set_point_without_a_current_ju
             return any(c["mode"] == "track" for t, c in commands[n_before:] if t > t_kill)
 
         try:
-            collect(time.monotonic() + 40, resumed)
+            s.pump(40, resumed)
         finally:
             world.close()
         after = [(t, c) for t, c in commands[n_before:] if t > t_kill]
         first_track = next((c for _, c in after if c["mode"] == "track"), None)
         assert first_track is not None, "the restarted central never commanded in track mode"
-        assert _central_pid(fifo_dir) not in (None, killed)
+        assert s.pids()["central"] not in (None, killed)
         assert not pid_alive(killed)
         # the same reference: neither the head's sunk depth nor a replayed script
         assert first_track["ref_mm"] == pytest.approx(target)
@@ -141,11 +99,5 @@ def test_kill_9_central_mid_hold_resumes_the_same_set_point_without_a_current_ju
         restarts = read_status(fifo_dir)["supervisor"]["restarts"]
         assert restarts["central"] == 1 and restarts["actuator"] == 0
     finally:
-        if cmd_tap is not None:
-            cmd_tap.close()
-        up.send_signal(signal.SIGTERM)
-        try:
-            up.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            up.kill()
-            up.wait()
+        s.stop()
+        s.kill_all()
