@@ -7,49 +7,22 @@ import json
 import os
 import select
 import signal
-import subprocess
-import sys
 import time
 
 import numpy as np
 import pytest
 
-from fusion_svc.pipes import TapReader
 from fusion_svc.status import read_status
 from tests.conftest import pid_alive
+from tests.faults.simset import SimSet
 
 pytestmark = pytest.mark.slow
 
 
-def _pids(fifo_dir):
-    st = read_status(fifo_dir).get("supervisor", {}).get("children", {})
-    return {n: c["pid"] for n, c in st.items()}
-
-
 def test_kill_9_tracker_restarts_alone_loop_keeps_commanding(fifo_dir, tmp_path):
-    up = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "fusion_svc",
-            "up",
-            "--sim",
-            "--quiet",
-            "--fifo-dir",
-            str(fifo_dir),
-            "--duration",
-            "40",
-            "--log-dir",
-            str(tmp_path / "logs"),
-        ],
-        stdin=subprocess.DEVNULL,
-    )
+    s = SimSet(fifo_dir, tmp_path / "logs", duration_s=40, taps=("command", "track.kinect_v2"))
     try:
-        deadline = time.monotonic() + 30
-        while not (fifo_dir / "tap" / "command").exists() and time.monotonic() < deadline:
-            time.sleep(0.1)
-        cmd_tap = TapReader(fifo_dir / "tap" / "command")
-        v2_tap = TapReader(fifo_dir / "tap" / "track.kinect_v2")
+        cmd_tap, v2_tap = s.taps["command"], s.taps["track.kinect_v2"]
         commands, v2_lines = [], []
         killed = back_after = None
         before = {}
@@ -60,12 +33,12 @@ def test_kill_9_tracker_restarts_alone_loop_keeps_commanding(fifo_dir, tmp_path)
             commands += [(now, c) for c in cmd_tap.read()]
             v2_lines += v2_tap.read()
             if killed is None and len(commands) > 100 and len(v2_lines) > 60:
-                before = _pids(fifo_dir)
+                before = s.pids()
                 killed = before["tracker.xbox360"]
                 t_kill = now
                 os.kill(killed, signal.SIGKILL)
             if killed is not None and back_after is None:
-                pid = _pids(fifo_dir).get("tracker.xbox360")
+                pid = s.pids().get("tracker.xbox360")
                 st = read_status(fifo_dir).get("tracker.xbox360", {})
                 if pid not in (None, killed) and st.get("pid") == pid:
                     back_after = now - t_kill
@@ -77,7 +50,7 @@ def test_kill_9_tracker_restarts_alone_loop_keeps_commanding(fifo_dir, tmp_path)
         assert back_after is not None and back_after < 2.0, (
             f"tracker.xbox360 not back within 2 s (after {back_after})"
         )
-        after = _pids(fifo_dir)
+        after = s.pids()
         for name in ("actuator", "central", "tracker.kinect_v2"):
             assert after[name] == before[name], f"{name} was restarted too"
         assert not pid_alive(killed)
@@ -95,12 +68,8 @@ def test_kill_9_tracker_restarts_alone_loop_keeps_commanding(fifo_dir, tmp_path)
         central = json.loads((fifo_dir / "status" / "central.json").read_text())
         assert central["seq_gaps"]["track.kinect_v2"] == 0
     finally:
-        up.send_signal(signal.SIGTERM)
-        try:
-            code = up.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            up.kill()
-            code = up.wait()
+        code = s.stop()
+        s.kill_all()
     assert code == 0
     st = read_status(fifo_dir)["supervisor"]["children"]
     assert all(c["pid"] is None for c in st.values())
