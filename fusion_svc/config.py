@@ -198,6 +198,10 @@ class CentralConfig:
     """Central (fuse → control) settings.
 
     ts_s : control period, s (the identification data's 0.048 s)
+    align_wait_s : once a tick is due, central waits up to this long for the next camera
+        frame and ticks as soon as it is in, so a command is sent on an estimate that is
+        fresh (``central/loop.py``); 0: tick at the period's grid, whatever the frames' age.
+        At most half the period (the ticks stay on their grid on average)
     sensor_timeout_s : a sensor silent for longer leaves the fusion
     fusion : fusion method name (``naive``, ``bar-shalom-campo``, ``ci``, ``centralized``,
         ``adaptive``)
@@ -269,6 +273,7 @@ class CentralConfig:
     """
 
     ts_s: float = 0.048
+    align_wait_s: float = 0.02
     sensor_timeout_s: float = 0.5
     fusion: str = "adaptive"
     lqr_q: float = 1.0566
@@ -383,6 +388,12 @@ class CentralConfig:
             self.op_current_mA,
         )
         _check(0.001 <= self.ts_s <= 1.0, "central.ts_s", "0.001..1 s", self.ts_s)
+        _check(
+            0.0 <= self.align_wait_s <= self.ts_s / 2,
+            "central.align_wait_s",
+            f"0..{self.ts_s / 2:g} s (half of central.ts_s)",
+            self.align_wait_s,
+        )
         _check(
             self.sensor_timeout_s > 0, "central.sensor_timeout_s", "> 0 s", self.sensor_timeout_s
         )

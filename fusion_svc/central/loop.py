@@ -124,6 +124,7 @@ class _Loop:
         ensure_dir(fifo_dir, group=group)
         self.core = core
         self.ts = cfg.central.ts_s
+        self.align_s = cfg.central.align_wait_s  # a due tick waits this long for a frame
         self.readers = {
             s: FifoReader(pipe_path(fifo_dir, f"track.{s}"), group=group) for s in SENSORS
         }
@@ -147,6 +148,8 @@ class _Loop:
         self.time_refused = {s: 0 for s in SENSORS}  # frames from the future, or too old
         self._time_refusal_logged = -math.inf
         self.ticks = 0
+        self.ticks_on_frame = 0  # ticks that a fresh camera frame set off (align_wait_s)
+        self.accepted = 0  # track frames accepted, all cameras
         self.overruns = 0
         self.last: Tick | None = None
         self._last_reason: tuple = ("", False, "")
@@ -170,6 +173,7 @@ class _Loop:
                     )
                 continue
             self.frames[sensor] += 1
+            self.accepted += 1
             self.core.add(f)
 
     def drain_setpoints(self, now: float) -> None:
@@ -273,6 +277,7 @@ class _Loop:
             resumed=self.state.resumed,
             state_file_errors=self.state.errors,
             ticks=self.ticks,
+            ticks_on_frame=self.ticks_on_frame,
             tick_overruns=self.overruns,
             disagreement_test=None
             if self.core.disagreement is None
@@ -336,23 +341,40 @@ class _Loop:
         self.check_script(now)
         return tick
 
+    def _wait(self, fds: dict[int, str], timeout: float) -> None:
+        """Wait up to ``timeout`` s for any pipe and drain what came in."""
+        readable, _, _ = select.select(list(fds), [], [], max(0.0, timeout))
+        for fd in readable:
+            if fds[fd] == SETPOINT_PIPE:
+                self.drain_setpoints(time.monotonic())
+            elif fds[fd] == ACTUATOR_PIPE:
+                self.interlock.drain_actuator(time.monotonic())
+            else:
+                self.drain(fds[fd], time.monotonic())
+
     def _loop(self, life: Lifecycle, t0: float, end: float, fds: dict[int, str]) -> None:
+        """Tick ``k`` is due at ``t0 + k·Ts``. Once due, it waits up to ``align_s`` for the
+        next camera frame and runs as soon as one is in, so the command goes out on the
+        newest estimate (the wait for the tick shrinks to the wake-up); with no frame by
+        then it runs anyway. The grid stays: the period is ``Ts`` on average, each tick
+        late by at most ``align_s`` (≤ Ts/2: never an overrun)."""
         k = 1
+        armed_k, mark = 0, 0  # the tick waiting for a frame, and the frame count when due
         while not life.should_stop():
             now = time.monotonic()
             if now >= end:
                 break
             deadline = t0 + k * self.ts
             if now < deadline:
-                readable, _, _ = select.select(list(fds), [], [], min(deadline, end) - now)
-                for fd in readable:
-                    if fds[fd] == SETPOINT_PIPE:
-                        self.drain_setpoints(time.monotonic())
-                    elif fds[fd] == ACTUATOR_PIPE:
-                        self.interlock.drain_actuator(time.monotonic())
-                    else:
-                        self.drain(fds[fd], time.monotonic())
+                self._wait(fds, min(deadline, end) - now)
                 continue
+            if armed_k != k:  # the tick just fell due: frames from now on are fresh
+                armed_k, mark = k, self.accepted
+            fresh = self.accepted != mark
+            if not fresh and now < deadline + self.align_s:
+                self._wait(fds, min(deadline + self.align_s, end) - now)
+                continue
+            self.ticks_on_frame += fresh
             self.control_tick(now)
             missed = int((now - deadline) // self.ts)  # whole periods already lost
             self.overruns += missed
@@ -408,10 +430,12 @@ def run(args: argparse.Namespace) -> int:
     loop = _Loop(core, cfg, args.fifo_dir)
     info: dict[str, Any] = core.controller.describe()
     log.info(
-        "central: fusion %s, controller %s, Ts %g s, sensor timeout %g s, closed-loop |z| %s; %s",
+        "central: fusion %s, controller %s, Ts %g s (a due tick waits up to %g s for a frame), "
+        "sensor timeout %g s, closed-loop |z| %s; %s",
         args.fusion or cfg.central.fusion,
         args.controller or cfg.central.controller,
         cfg.central.ts_s,
+        cfg.central.align_wait_s,
         cfg.central.sensor_timeout_s,
         [round(math.hypot(*z), 5) for z in info["closed_loop_poles"]],
         {k: v for k, v in info.items() if k != "closed_loop_poles"},

@@ -28,6 +28,8 @@ def test_breakdown_follows_each_command_back_to_its_camera_frame():
     for s, ms in want.items():
         assert d["stages"][s]["p50_ms"] == pytest.approx(ms, abs=1e-6)
     assert d["p50_ms"] == pytest.approx(31.0) and d["p99_ms"] == pytest.approx(31.0)
+    # from the newest frame central had when it sent the command: kinect_v2's, captured 10.004
+    assert d["newest"]["n"] == 1 and d["newest"]["p50_ms"] == pytest.approx(27.0)
     assert d["tracker"]["xbox360"]["p50_ms"] == pytest.approx(5.0)
     assert d["tracker"]["kinect_v2"]["p50_ms"] == pytest.approx(8.0)
 

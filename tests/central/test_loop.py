@@ -123,9 +123,11 @@ def test_central_commands_at_ts_tracks_then_holds(tmp_path, central):
     frames = [f for _, f in got]
     assert t_first is not None, "central never reached mode track"
     assert all(isinstance(f, CommandFrame) and f.src == "central" for f in frames)
-    # rate: one command per Ts (the first ones may wait for the reader to open)
+    # rate: one command per Ts on average (the first ones may wait for the reader to open;
+    # each tick may wait up to central.align_wait_s for a frame, so single periods vary)
     dt = np.diff([f.t_send for f in frames[:-1]])
-    assert np.median(dt) == pytest.approx(0.048, abs=0.004)
+    assert np.mean(dt[2:]) == pytest.approx(0.048, abs=0.004)
+    assert dt[2:].max() < 0.048 + 0.02 + 0.03  # never later than the wait (and a slow wake-up)
     assert len(frames) >= 0.8 * DURATION_S / 0.048
     fed = [f for t, f in got if t_first <= t < t_first + FEED_S - 0.1]
     assert fed and all(f.mode == "track" for f in fed)
@@ -163,6 +165,64 @@ def test_central_commands_at_ts_tracks_then_holds(tmp_path, central):
     periods = round((frames[-2].t_send - frames[0].t_send) / 0.048)
     assert st["ticks"] + st["tick_overruns"] == pytest.approx(periods + 1, abs=2)
     assert st["ticks"] == len(frames) - 1  # the final hold is no tick
+
+
+def _gaps_after_frames(tmp_path, central, align_s: float) -> tuple[list[float], dict]:
+    """Feed one camera at 30 Hz for 2.5 s into a central whose ticks wait up to ``align_s``
+    for a frame; return, per track command, how long after the newest frame sent before it
+    the command went out (s), and central's final status."""
+    cfg = tmp_path / f"align-{align_s}.toml"
+    cfg.write_text(f"[central]\nalign_wait_s = {align_s}\n")
+    d = tmp_path / f"set-{align_s}"
+    d.mkdir()
+    cmd = FifoReader(d / "command")
+    act = FifoWriter(d / "actuator", tap=False)
+    w = FifoWriter(d / "track.xbox360", tap=False)
+    p = subprocess.Popen(
+        [sys.executable, "-m", "fusion_svc", "central", "--fifo-dir", str(d)]
+        + ["--duration", "2.5", "--config", str(cfg)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
+    sent: list[float] = []
+    gaps: list[float] = []
+    try:
+        t_end = time.monotonic() + 20.0
+        next_feed = 0.0
+        while p.poll() is None and time.monotonic() < t_end:
+            now = time.monotonic()
+            if now >= next_feed:
+                w.send(_frame(w, "xbox360", now, 700.0))
+                sent.append(now)
+                next_feed = now + 1 / 30
+            for f in cmd.read():
+                act.send(_applied(act, f.u_mA))
+                before = [t for t in sent if t <= f.t_send]
+                if f.mode == "track" and before:
+                    gaps.append(f.t_send - before[-1])
+            time.sleep(0.001)
+        assert p.wait(timeout=10) == 0, p.stderr.read().decode()[-2000:]
+    finally:
+        p.stderr.close()
+        for x in (cmd, act, w):
+            x.close()
+    return gaps, read_status(d)["central"]
+
+
+def test_a_due_tick_waits_for_the_next_frame(tmp_path, central):
+    """With ``central.align_wait_s`` a due tick runs as soon as a camera frame is in (the
+    command goes out on a fresh estimate); with 0 it runs on the grid, whatever the frames'
+    age. Fails when the loop stops waiting for a frame."""
+    aligned, st_a = _gaps_after_frames(tmp_path, central, 0.024)
+    fixed, st_f = _gaps_after_frames(tmp_path, central, 0.0)
+    assert len(aligned) > 20 and len(fixed) > 20
+    # 30 Hz frames, a wait of up to 24 ms: most ticks (≈ 24/33) find a frame in time
+    assert st_a["ticks_on_frame"] >= 0.5 * st_a["ticks"]
+    assert st_f["ticks_on_frame"] == 0
+    # on the grid the newest frame is 0..33 ms old (≈ 16 ms at the median); aligned ~ a wake-up
+    assert np.median(aligned) < 0.5 * np.median(fixed)
+    for st in (st_a, st_f):
+        assert st["ticks"] + st["tick_overruns"] == pytest.approx(2.5 / 0.048, abs=4)
 
 
 def test_central_refuses_an_unknown_fusion_method(tmp_path, central):
