@@ -46,6 +46,8 @@ def bench_argv(name: str, out: Path, args: argparse.Namespace) -> list[str]:
     argv = ["--json", str(out)]
     if name in ("latency", "resources", "restart", "soak", "load", "tracker") and args.config:
         argv += ["--config", args.config]
+    if name == "latency" and not args.config:  # the fixed grid beside the default
+        argv += ["--variants"]
     if name == "soak":
         argv += ["--duration", str(args.soak_duration)]
     if name == "load":
@@ -125,17 +127,37 @@ def _ms_row(v: dict[str, Any]) -> dict[str, Any]:
     return {"p50 ms": v.get("p50_ms"), "p99 ms": v.get("p99_ms")}
 
 
-def _latency(d: dict[str, Any]) -> list[str]:
+def _latency_rows(d: dict[str, Any]) -> dict[str, dict[str, Any]]:
     stages = {s: _ms_row(v) for s, v in d.get("stages", {}).items()}
-    stages["total: capture → applied"] = _ms_row(d)
-    return [
+    stages["total: capture (oldest frame) → applied"] = _ms_row(d)
+    if d.get("newest"):
+        stages["total: capture (newest frame) → applied"] = _ms_row(d["newest"])
+    return stages
+
+
+def _latency(d: dict[str, Any]) -> list[str]:
+    lines = [
         "## latency: camera capture → valve current applied",
         "",
-        f"{d.get('n')} commands; central's period {d.get('central_ts_s')} s; tick overruns "
-        f"{d.get('tick_overruns')}; the actuator's own figure {d.get('actuator_status')}.",
+        f"{d.get('n')} commands; central's period {d.get('central_ts_s')} s, a due tick waiting "
+        f"up to {d.get('central_align_wait_s')} s for a frame (ticks set off by a frame: "
+        f"{d.get('ticks_on_frame_fraction')}); tick overruns {d.get('tick_overruns')}; the "
+        f"actuator's own figure {d.get('actuator_status')}. The command's `t_capture` is the "
+        "oldest camera frame behind it (DESIGN.md); the newest frame's row is how fresh the "
+        "command is.",
         "",
-        table(stages, first="stage"),
+        table(_latency_rows(d), first="stage"),
         "",
+    ]
+    for name, v in d.get("variants", {}).items():
+        lines += [
+            f"The same, central on its fixed grid (`{name}`: align_wait_s "
+            f"{v.get('central_align_wait_s')}), run after it:",
+            "",
+            table(_latency_rows(v), first="stage"),
+            "",
+        ]
+    return lines + [
         "Tracker capture → track sent, every frame:",
         "",
         table(
