@@ -8,11 +8,12 @@ OUT ?= demo-out
 .PHONY: demo lint test venv clean
 
 # The Kinect 360 binding (`freenect`) builds only where Debian's libfreenect-dev is installed
-# (`.ci/run` installs it); elsewhere its tests skip, saying why.
+# (`.ci/run` installs it; Debian puts the header in /usr/include, other builds in
+# /usr/include/libfreenect); elsewhere its tests skip, saying why.
 $(BIN)/fusion-svc: pyproject.toml
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
-	@if [ -e /usr/include/libfreenect/libfreenect.h ]; then \
+	@if [ -e /usr/include/libfreenect.h ] || [ -e /usr/include/libfreenect/libfreenect.h ]; then \
 	  $(BIN)/pip install -q -e '.[test,kinect]'; \
 	else \
 	  echo "note: libfreenect-dev is not installed: no Kinect 360 binding, its tests will skip"; \
