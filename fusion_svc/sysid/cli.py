@@ -162,6 +162,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "second simulation score (default 5)",
     )
     f.add_argument(
+        "--doc",
+        metavar="PAGE",
+        help="several runs: also write the summary (OUT/summary.md) into PAGE, between its "
+        "generated-part marker lines (e.g. docs/testbed-model.md)",
+    )
+    f.add_argument(
+        "--noise-logs",
+        metavar="DIR",
+        help="several runs: the static-target camera logs for the noise floor (default: "
+        "sensor_logs/static beside the --runs folder, when there)",
+    )
+    f.add_argument(
         "--op-current-mA",
         type=float,
         default=None,

@@ -6,8 +6,11 @@ grid), :func:`study` fits all runs at once and then each run left out
 (:func:`~.multirun.leave_one_out`), simulating the run left out in two ways: with its offset
 from its first ``init_s`` seconds (``fit_sim_init``), and with its offset from the whole run
 (``fit_sim``, MATLAB's ``compare`` with an estimated offset: the offset is the run's own
-no-flow depth, unknown for a run not fitted). Parameters are reported with their spread over
-the runs: each run fitted alone (``per_run``).
+no-flow depth, unknown for a run not fitted), and with the mean of the training runs' offsets
+(``fit_sim_train``: nothing of the left-out run's output is used). Only ``fit_sim_init`` and
+``fit_sim_train`` are honest predictions of a run not seen; ``fit_sim`` takes one number,
+the offset, from the whole run it scores. Parameters are reported with their spread over the
+runs: each run fitted alone (``per_run``).
 
 The chosen model is the one with the best median ``fit_sim`` among those a controller and the
 simulator can use: stable, minimum phase (``lqi`` inverts the model) and with real positive
@@ -77,12 +80,16 @@ def _row(
     model = fit_runs(runs, order, **kw)
     loo = leave_one_out(runs, order, init_s=None, **kw)
     loo_init = []  # the same left-out models, the offset from the run's first init_s only
+    loo_train = []  # ... and the offset the mean of the training runs' offsets
     for run, s in zip(runs, loo, strict=True):
-        ysim, m0 = simulate_run(s.model, run, init_s=init_s)
         ok = s.model.is_stable()
+        ysim, m0 = simulate_run(s.model, run, init_s=init_s)
         loo_init.append(
             RunScore(run.name, fit_percent(run.y[m0:], ysim[m0:]) if ok else -math.inf, s.model)
         )
+        o_train = float(np.mean(list(s.model.offsets_mm.values())))
+        ysim, _ = simulate_run(s.model, run, offset_mm=o_train)
+        loo_train.append(RunScore(run.name, fit_percent(run.y, ysim) if ok else -math.inf, s.model))
     single = [fit_runs([r], order, **kw) for r in runs]
     fits = [s.fit_sim for s in loo]
     row = {
@@ -95,6 +102,8 @@ def _row(
         "fit_sim_median": float(np.median(fits)),
         "fit_sim_init": {s.run: s.fit_sim for s in loo_init},
         "fit_sim_init_median": float(np.median([s.fit_sim for s in loo_init])),
+        "fit_sim_train": {s.run: s.fit_sim for s in loo_train},
+        "fit_sim_train_median": float(np.median([s.fit_sim for s in loo_train])),
         "loo_dc_gain_mm_per_mA": _spread([s.model.dc_gain_mm_per_mA for s in loo]),
         "per_run": {
             r.name: {"dc_gain_mm_per_mA": m.dc_gain_mm_per_mA, "time_constant_s": m.time_constant_s}
@@ -108,7 +117,8 @@ def _row(
         f"{row['structure']:<18} n={order} nb={row['input_order']}: gain "
         f"{model.dc_gain_mm_per_mA:+.3f} mm/mA, τ {model.time_constant_s:5.1f} s; "
         f"leave-one-out sim fit median {row['fit_sim_median']:6.1f} % "
-        f"(offset from the first {init_s:g} s: {row['fit_sim_init_median']:6.1f} %) "
+        f"(offset from the first {init_s:g} s: {row['fit_sim_init_median']:6.1f} %, "
+        f"from the training runs: {row['fit_sim_train_median']:6.1f} %) "
         f"({row['seconds']} s)"
     )
     return row

@@ -293,7 +293,7 @@ def fit_runs(
 
 
 def simulate_run(
-    model: RunModel, run: Run, *, init_s: float | None = 5.0
+    model: RunModel, run: Run, *, init_s: float | None = 5.0, offset_mm: float | None = None
 ) -> tuple[np.ndarray, int]:
     """Simulate ``y = o + G f(u)`` over ``run`` from rest; only its offset is fitted.
 
@@ -301,7 +301,8 @@ def simulate_run(
     steady state ``G(1) f(u(0))``); the offset ``o`` (the run's own operating point, unknown
     for a run left out) is the mean of ``y − G f(u)`` over the first ``init_s`` seconds
     (``m`` samples), or over the whole run with ``init_s`` None (``m`` = 0; MATLAB's
-    ``compare`` with an estimated offset). Returns ``(y_sim mm, m)``: score on ``y[m:]``.
+    ``compare`` with an estimated offset), or ``offset_mm`` (mm) when given: nothing of the
+    run's output is used then (``m`` = 0). Returns ``(y_sim mm, m)``: score on ``y[m:]``.
     """
     v = np.asarray(model.input_of(run.u), dtype=float)
     n = model.order
@@ -310,6 +311,8 @@ def simulate_run(
         raise ConfigError(f"run {run.name}: init_s {init_s} s leaves too few samples to score")
     zi = lfiltic(model.b, model.a, [model.dc_gain_mm_per_mA * v[0]] * n, [v[0]] * n)
     s = lfilter(model.b, model.a, v, zi=zi)[0]
+    if offset_mm is not None:
+        return s + float(offset_mm), 0
     o = float(np.mean(run.y[:m] - s[:m]))
     return s + o, (0 if init_s is None else m)
 

@@ -69,3 +69,28 @@ def test_fit_pairs_and_bad_input(tmp_path, caplog):
     bad = base + ["--runs", str(cl), "--structure", "ss", "--out", str(tmp_path / "h")]
     assert main(bad) == EXIT_CONFIG
     assert "several runs take some of arx, armax, oe, found ['ss']" in caplog.text
+
+
+def test_fit_runs_writes_summary_limits_and_doc_section(tmp_path, caplog):
+    from fusion_svc.sysid.multi_cli import DOC_BEGIN, DOC_END
+
+    _write_runs(tmp_path / "cl")
+    page = tmp_path / "page.md"
+    page.write_text(f"# Page\n\nprose\n\n{DOC_BEGIN}\nstale\n{DOC_END}\n\nmore prose\n")
+    out = tmp_path / "fit"
+    args = ["sysid", "fit", "--runs", str(tmp_path / "cl"), "--orders", "1"]
+    args += ["--structure", "oe", "--hammerstein-order", "0", "--out", str(out)]
+    assert main(args + ["--doc", str(page)]) == 0
+    doc = json.loads((out / "fit.json").read_text())
+    row = doc["rows"][0]
+    # open-loop runs with offsets 680, 681, 682: the training runs' mean is 1 mm off at most
+    assert row["fit_sim_train_median"] < row["fit_sim_median"]
+    assert set(doc["limits"]["per_run"]) == {f"expt1_run{i}" for i in range(3)}
+    assert doc["limits"]["camera"] is None  # no sensor_logs/static beside the folder
+    text = page.read_text()
+    summary = (out / "summary.md").read_text()
+    assert text.startswith("# Page\n\nprose\n") and text.endswith("more prose\n")
+    assert summary in text and "stale" not in text and "**median**" in summary
+    page.write_text("# no markers\n")
+    assert main(args + ["--doc", str(page)]) == EXIT_CONFIG
+    assert "expected one line" in caplog.text
