@@ -13,8 +13,9 @@ inlet dead band), ``gain_x0.3``, ``gain_x3``, ``slow_x2``, ``leak``; ``patient_s
 (nominal plant, no set-point change: the head moves 3 mm away from the camera by itself in
 0.3 s at 15 s and stays there); ``testbed_fitted`` and ``testbed_fitted_matched`` (160 s: the
 plant fitted to the real runs, ``config/sim-testbed.toml``, with that file's central settings,
-the start-up sign check included (22 s); 40 s at rest, then 5 mm toward the camera, ``40:-5``: the
-fitted valve reaches only 1 mm away from the camera from its rest point; the controller is
+the start-up sign check included (32 s with the profile's step); 40 s at rest, then 5 mm
+toward the camera, ``40:-5``: the fitted valve reaches only 1 mm away from the camera from
+its rest point; the controller is
 designed on the published model, or on the fitted one for ``_matched``); ``testbed_replay``
 and ``testbed_replay_gain_x0.3`` (the
 set-points of the real closed-loop runs, ``closed_loop/expt*_run*_setpoint_mm.csv`` of the
