@@ -27,6 +27,7 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..model import save_model
+from .camera_noise import STATIC_LOGS
 from .fit_limits import fit_limits
 from .multifit import study, to_linear_model
 from .multirun import MULTI_STRUCTURES, RunModel
@@ -243,6 +244,13 @@ def fit_several(args: argparse.Namespace, *, say: Callable[[str], None]) -> int:
         r["ts"] = ts
     doc["sign_evidence"] = sign_evidence(runs)
     logs = getattr(args, "noise_logs", None)
+    if logs is not None:
+        missing = [n for n in STATIC_LOGS.values() if not (Path(logs) / n).is_file()]
+        if missing:
+            raise ConfigError(
+                f"--noise-logs {logs}: expected the static-target logs "
+                f"{sorted(STATIC_LOGS.values())}, found none of {missing}"
+            )
     if logs is None and args.runs:  # the data's layout: closed_loop/ beside sensor_logs/
         guess = Path(args.runs).resolve().parent / "sensor_logs" / "static"
         logs = str(guess) if guess.is_dir() else None

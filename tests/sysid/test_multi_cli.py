@@ -91,6 +91,8 @@ def test_fit_runs_writes_summary_limits_and_doc_section(tmp_path, caplog):
     summary = (out / "summary.md").read_text()
     assert text.startswith("# Page\n\nprose\n") and text.endswith("more prose\n")
     assert summary in text and "stale" not in text and "**median**" in summary
+    assert main(args + ["--noise-logs", str(tmp_path)]) == EXIT_CONFIG
+    assert "--noise-logs" in caplog.text and "xbox_raw_face_depth_mm.csv" in caplog.text
     page.write_text("# no markers\n")
     assert main(args + ["--doc", str(page)]) == EXIT_CONFIG
     assert "expected one line" in caplog.text
