@@ -252,7 +252,7 @@ def fit_several(args: argparse.Namespace, *, say: Callable[[str], None]) -> int:
                 f"{sorted(STATIC_LOGS.values())}, found none of {missing}"
             )
     if logs is None and args.runs:  # the data's layout: closed_loop/ beside sensor_logs/
-        guess = Path(args.runs).resolve().parent / "sensor_logs" / "static"
+        guess = Path(args.runs).parent / "sensor_logs" / "static"
         logs = str(guess) if guess.is_dir() else None
     say("limits: in-sample fits of every run, the late wander, the cameras' noise")
     doc["limits"] = fit_limits(runs, static_logs=None if logs is None else Path(logs))
