@@ -11,13 +11,25 @@ feedback on the augmented model (the same model, period and estimator as :mod:`.
     J = Σ q_y (y − r)² + q_z z² + r_u u²      (weights in mm⁻², (mm·s)⁻², mA⁻²)
     [K_x, K_z] = dlqr(A_a, B_a, diag(Cᵀ q_y C, q_z), r_u)     (python-control)
 
-    u(k) = u_ss(r) − K_x (x̂(k|k) − x_ss(r)) − K_z z(k),   clipped to the valve limits
+    u(k) = u_ff(k) − K_x (x̂(k|k) − x_ref(k)) − K_z z(k),   clipped to the valve limits
            and, with ``du_max_mA_s``, to a rate limit
 
 ``x̂(k|k)`` is the steady-state Kalman filter in filter form of :class:`~.lqg.LQGController`
 (its ``M``, the same estimator noise) run on the fused depth with the command actually
-sent; ``(x_ss, u_ss)`` its steady state for ``r``. At a steady state ``y = r`` whatever the
-plant's gain: the integrator supplies what the feed-forward gets wrong.
+sent. ``x_ref`` is the reference model: the plant model driven by ``u_ff``, the input that
+brings its output to ``r`` in one period (the model's stable inverse along the trajectory);
+with ``ff_weight`` α < 1 the law uses ``α u_ff + (1 − α) u_ss(r)`` instead (``u_ss`` the
+model's steady-state input; the reference model still runs on ``u_ff``).
+
+**The integrator** (``integrate``). ``measured`` (the default) integrates the fused depth's
+error against the reference model's output, ``z += Ts (y(k) − C x_ref(k))``: at a steady
+state the fused depth equals ``r`` whatever the plant's gain, the integrator supplying what
+the feed-forward gets wrong. ``estimate`` (the former law) integrates the estimate's,
+``Ts C (x̂ − x_ref)``: with a slow estimator on a plant unlike its model, x̂'s steady state
+blends the model and the measurement, and the head settles off by a share of the model's
+error (0.1 mm on a 5 mm move with the plant's gain 0.3×: ``tests/central/control/
+test_lqi.py``). The design model above is the same for both. Without a measurement the
+integrator holds.
 
 **Anti-windup** (conditional integration): when the command was clipped (a valve limit, the
 rate limit) and the tracking error would drive the integrator further into the clip, the
@@ -27,8 +39,10 @@ working, which is what carries the command across it.
 **Weights**, in physical units: ``q_y`` = 1 per mm² of tracking error; ``q_z`` per (mm·s)²,
 setting how fast an offset is integrated away; ``r_u`` per mA², the price of valve current.
 They set the closed-loop speed against the amplification of the fused depth's noise into the
-command and the head; the values (``central.lqi_*``) were chosen on ``fusion-svc bench
-control`` (``docs/results/control.md``; the choice in ``docs/decisions.md``).
+command and the head, and against the loop's stability on plants unlike the model; the values
+(``central.lqi_*``) were chosen on ``fusion-svc bench control`` (``docs/results/control.md``)
+and ``fusion-svc bench control-design`` (``docs/results/control-design.md``: the linear loop
+over the plant family; the choice in ``docs/decisions.md`` §4).
 
 **Bumpless start**: the first measurement starts the estimate at the steady state of that
 depth, and the integrator where the command equals ``u0_mA`` (the current the valves already
@@ -47,7 +61,10 @@ from ...errors import ConfigError
 from ...model import PUBLISHED, LinearModel
 from .lqg import LQGController
 
-__all__ = ["LQIState", "LQIOutput", "LQIController"]
+__all__ = ["INTEGRATE", "LQIState", "LQIOutput", "LQIController"]
+
+#: what the integrator integrates (:class:`LQIController`'s ``integrate``)
+INTEGRATE = ("measured", "estimate")
 
 
 @dataclass(frozen=True, slots=True)
@@ -96,6 +113,8 @@ class LQIController:
     delay : int, periods by which the fused depth lags the head (≥ 0): the measurement is
         compared with the estimator's output of that many periods ago (a Smith-predictor
         form of the filter), so the feedback acts on the model's present state
+    integrate : ``measured`` or ``estimate``: what the integrator integrates (module docstring)
+    ff_weight : float, 0..1, the share of the reference model's input in the feed-forward
 
     Attributes
     ----------
@@ -118,6 +137,8 @@ class LQIController:
         u_max_mA: float = 1000.0,
         du_max_mA_s: float | None = None,
         delay: int = 0,
+        integrate: str = "measured",
+        ff_weight: float = 1.0,
     ) -> None:
         import control  # python-control
 
@@ -145,6 +166,14 @@ class LQIController:
         if not (isinstance(delay, int) and 0 <= delay <= 100):
             raise ConfigError(f"LQI: delay expected 0..100 periods, found {delay!r}")
         self.delay = delay
+        if integrate not in INTEGRATE:
+            raise ConfigError(
+                f"LQI: integrate expected one of {', '.join(INTEGRATE)}, found {integrate!r}"
+            )
+        self.integrate = integrate
+        if not (isinstance(ff_weight, (int, float)) and 0.0 <= ff_weight <= 1.0):
+            raise ConfigError(f"LQI: ff_weight expected 0..1, found {ff_weight!r}")
+        self.ff_weight = float(ff_weight)
         A_a = np.block([[b.A, np.zeros((n, 1))], [self.ts * b.C, np.ones((1, 1))]])
         B_a = np.vstack([b.B, np.zeros((1, 1))])
         Q_a = np.zeros((n + 1, n + 1))
@@ -208,12 +237,23 @@ class LQIController:
         # the reference model: the input that brings its output to ref_mm in one period
         r = (float(ref_mm) - b.y0_mm) / 1000.0
         u_ff = (r - float((b.C @ b.A @ x_ref).item())) / self._cb
+        # the share ff_weight of the reference model's input, the rest its steady-state input
+        u_fw = (
+            u_ff
+            if self.ff_weight == 1.0
+            else (self.ff_weight * u_ff + (1.0 - self.ff_weight) * b.target(ref_mm)[1])
+        )
         if state.x_pred is None:  # bumpless: the integrator where the law gives u_prev now
-            z = float((u_ff - self.K_x @ (x_hat - x_ref) - u_prev) / self.K_z)
-        u_raw = u_ff - float(self.K_x @ (x_hat - x_ref)) - self.K_z * z
+            z = float((u_fw - self.K_x @ (x_hat - x_ref) - u_prev) / self.K_z)
+        u_raw = u_fw - float(self.K_x @ (x_hat - x_ref)) - self.K_z * z
         v = self._limit(b.u_offset_mA + u_raw, b.u_offset_mA + u_prev) - b.u_offset_mA
         clipped = v != u_raw
-        dz = self.ts * float((b.C @ (x_hat - x_ref)).item())
+        if self.integrate == "estimate":
+            dz = self.ts * float((b.C @ (x_hat - x_ref)).item())
+        elif y_mm is not None:  # the fused depth against the reference model's output
+            dz = self.ts * (y - float((b.C @ x_ref).item()))
+        else:  # no measurement: the integrator holds
+            dz = 0.0
         # conditional integration: hold the integrator if it would push further into the clip
         # (u falls as z grows: du/dz = −K_z)
         if not (clipped and (u_raw - v) * (-self.K_z * dz) > 0):

@@ -84,3 +84,55 @@ def test_the_rate_limit_holds_and_bad_weights_are_refused():
         LQIController(q_z_mm2s2=0.0)
     with pytest.raises(ConfigError, match="du_max_mA_s"):
         LQIController(du_max_mA_s=-1.0)
+
+
+def _configured(**kw):
+    """``lqi`` with the configuration's weights and estimator (the slow one of the defaults)."""
+    from fusion_svc.config import load_config
+
+    c = load_config(None).central
+    return LQIController(
+        q_y_mm2=c.lqi_q_y_mm2,
+        q_z_mm2s2=c.lqi_q_z_mm2s2,
+        r_u_mA2=c.lqi_r_u_mA2,
+        kf_q=c.lqi_kf_q_mm2 * 1e-6,
+        kf_r=c.lqi_kf_r_mm2 * 1e-6,
+        **kw,
+    )
+
+
+def test_integrating_the_measurement_is_offset_free_where_the_estimate_is_not():
+    # plant gain 0.3x the model's, the configured (slow) estimator, 288 s: the integrator of
+    # the fused depth's error leaves nothing; one of the estimate's error leaves what the
+    # estimator attributes to the model (its steady state blends measurement and model)
+    d, _, _ = _close(_configured(), gain=0.3, n=6000)
+    assert abs(d[-200:].mean() - 695.0) < 0.005
+    d_est, _, _ = _close(_configured(integrate="estimate"), gain=0.3, n=6000)
+    assert abs(d_est[-200:].mean() - 695.0) > 0.05
+
+
+def test_without_a_measurement_the_measured_integrator_holds():
+    ctrl = _configured()
+    st = ctrl.step(ctrl.initial_state(u0_mA=100.0), 700.0, 695.0).state
+    st = ctrl.step(st, 699.0, 695.0).state
+    held = ctrl.step(st, None, 695.0).state
+    assert held.z_ms == st.z_ms
+    assert ctrl.step(st, 699.0, 695.0).state.z_ms != st.z_ms
+
+
+def test_the_feed_forward_weight_blends_the_reference_model_and_the_steady_state():
+    # the same state and measurement: the command is linear in the weight
+    us = {}
+    for a in (0.0, 0.5, 1.0):
+        ctrl = _configured(ff_weight=a)
+        st = ctrl.step(ctrl.initial_state(u0_mA=100.0), 700.0, 700.0).state
+        us[a] = ctrl.step(st, 700.0, 699.99).u_mA  # a small move: no limit is hit
+    assert us[1.0] != pytest.approx(us[0.0])
+    assert us[0.5] == pytest.approx(0.5 * (us[0.0] + us[1.0]))
+
+
+def test_bad_integrate_and_feed_forward_weight_are_refused():
+    with pytest.raises(ConfigError, match="integrate expected one of measured, estimate"):
+        LQIController(integrate="model")
+    with pytest.raises(ConfigError, match="ff_weight expected 0..1"):
+        LQIController(ff_weight=1.5)
