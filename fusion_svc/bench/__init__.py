@@ -25,6 +25,10 @@ BENCHES: dict[str, tuple[str, str]] = {
         "fusion_svc.bench.control",
         "controllers side by side in the closed loop on simulated plants",
     ),
+    "control-design": (
+        "fusion_svc.bench.control_design",
+        "lqi's weights on the linear closed loop of the plant family (poles, noise, no-noise runs)",
+    ),
     "interlock": (
         "fusion_svc.bench.interlock",
         "safety chain timings on real processes: e-stop → valves closed, kill → permit lost",

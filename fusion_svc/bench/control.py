@@ -28,7 +28,9 @@ the per-seed lists (``per_seed``); ``patient_shift`` also ``hold_latency_ms``, f
 error first exceeding ``central.tolerance_mm`` to the first beam hold for ``position``;
 ``quiet``: ``false_holds_per_hour``, the rising edges of a ``position`` beam hold per hour of
 one run at the first seed. ``testbed_replay*``: the medians over every run and seed, and per
-run (``runs``) the per-seed lists.
+run (``runs``) the per-seed lists. Per case in ``settings.cases``, ``reachable``: whether the
+plant can hold the head where the case ends, with the valves' headroom and the earliest any
+controller could settle (:func:`~fusion_svc.bench.plants.reachable`).
 """
 
 from __future__ import annotations
@@ -45,6 +47,7 @@ from typing import Any
 
 import numpy as np
 
+from ..central.control.reference import parse_ref_script
 from ..config import Config, load_config
 from ..errors import ConfigError
 from .closed_loop import CAMERA_LEAD_S, OutputShift, check_controller, run_closed_loop
@@ -59,7 +62,7 @@ from .control_scoring import (
     score_trace,
     summarise,
 )
-from .plants import LEAK_SINK_MM_S, describe_plant, make_plant, testbed_config
+from .plants import LEAK_SINK_MM_S, describe_plant, make_plant, reachable, testbed_config
 from .recorded_noise import SRS2015
 from .results import add_page_arguments, control_markdown, page_only, positive_int, write_page
 from .scenarios import NOISE_VAR
@@ -159,6 +162,20 @@ def _case_runs(cfg: Config, case: Case, controller: str, seeds: list[int]) -> li
             m["hold_latency_ms"] = hold_latency_ms(tr, t_move, cfg.central.tolerance_mm)
         runs.append(m)
     return runs
+
+
+def _reachable(cfg: Config, case: Case) -> dict[str, Any]:
+    """What ``case``'s plant allows at its end (:func:`~.plants.reachable`): the final
+    set-point's offset less the head's own move, under the drivers' limits."""
+    steps = parse_ref_script(case.ref_script).steps
+    cfg = testbed_config(matched=case.matched) if case.plant == "testbed_fitted" else cfg
+    return reachable(
+        make_plant(case.plant),
+        (steps[-1][1] if steps else 0.0) - case.shift_mm,
+        u_limits_mA=(cfg.actuator.max_outlet_mA, cfg.actuator.max_inlet_mA),
+        ts=cfg.central.ts_s,
+        band_mm=SETTLE_BAND_MM,
+    )
 
 
 def _quiet(cfg: Config, controller: str, seed: int, minutes: float) -> dict[str, Any]:
@@ -312,6 +329,7 @@ def run_bench(
                     "duration_s": c.duration_s,
                     "move_at_s": c.move_at_s,
                     "shift_mm": c.shift_mm,
+                    "reachable": _reachable(cfg, c),
                 }
                 for c in cases
             },

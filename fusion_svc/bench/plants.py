@@ -63,6 +63,7 @@ __all__ = [
     "describe_plant",
     "SIM_TESTBED",
     "testbed_config",
+    "reachable",
 ]
 
 #: the plant variants :func:`make_plant` builds
@@ -228,3 +229,46 @@ def testbed_config(path: Path = SIM_TESTBED, *, matched: bool = False) -> Config
     if matched:
         cfg = dataclasses.replace(cfg, central=dataclasses.replace(cfg.central, model=model))
     return cfg
+
+
+def reachable(
+    plant: BladderPlant,
+    offset_mm: float,
+    *,
+    u_limits_mA: tuple[float, float],
+    ts: float,
+    band_mm: float,
+) -> dict[str, object]:
+    """What ``plant`` allows for holding its head ``offset_mm`` from its rest depth (negative:
+    toward the camera), with the drivers' limits ``u_limits_mA`` = (outlet, inlet), mA.
+
+    Returns ``target_mm``; ``steady_flow_mA``, the flow-equivalent current that holds the head
+    there (``(target − d₀)/g`` plus the leak; the command itself on a linear valve);
+    ``flow_range_mA``, what the valves can give (``valve.effective`` of the limits: saturation
+    and driver); ``headroom_mA``, how far the steady flow is inside that range (< 0: beyond
+    it); ``reachable``, inside the travel and the range; ``earliest_in_band_s``, the earliest
+    (period ``ts``, s) a full command toward the target from rest brings the head within
+    ``band_mm`` of it (None: not within 60 s), a bound no controller within the limits beats."""
+    g = 1000.0 * plant.model.dc_gain_m_per_mA
+    target = plant.rest_mm + offset_mm
+    need = (target - plant.zero_flow_mm) / g + plant.leak_mA
+    u_out, u_in = u_limits_mA
+    lo_f, hi_f = plant.valve.effective(-u_out), plant.valve.effective(u_in)
+    headroom = min(hi_f - need, need - lo_f)
+    lo, hi = plant.limits_mm
+    rest_flow = plant.valve.effective(plant.rest_current_mA)
+    full = u_in if need > rest_flow else (-u_out if need < rest_flow else plant.rest_current_mA)
+    s, earliest = plant.rest_state(), None
+    for k in range(int(60.0 / ts)):
+        if abs(s.depth_mm - target) <= band_mm:
+            earliest = round(k * ts, 3)
+            break
+        s = plant.step(s, full)
+    return {
+        "target_mm": round(target, 4),
+        "steady_flow_mA": round(need, 3),
+        "flow_range_mA": [lo_f, hi_f],
+        "headroom_mA": round(headroom, 3),
+        "reachable": bool(lo <= target <= hi and headroom >= 0),
+        "earliest_in_band_s": earliest,
+    }

@@ -66,6 +66,10 @@ def test_json_shape_of_a_tiny_run(tmp_path):
     s = doc["settings"]
     assert s["seeds"] == [2015] and s["tolerance_mm"] == CFG.central.tolerance_mm
     assert set(s["plants"]) == {"nominal", "gain_x0.3"} and s["plants"]["nominal"]["leak_mA"] == 0
+    # what the plant allows where each case ends: the raise's set-point, the shift's -3 mm
+    reach = {n: s["cases"][n]["reachable"] for n in ("step10", "patient_shift")}
+    assert reach["step10"]["target_mm"] == pytest.approx(690.0) and reach["step10"]["reachable"]
+    assert reach["patient_shift"]["target_mm"] == pytest.approx(697.0)
 
 
 def test_testbed_replay_is_skipped_when_the_data_is_absent(tmp_path):

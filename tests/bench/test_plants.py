@@ -101,3 +101,27 @@ def test_testbed_fitted_is_the_sim_testbed_profile():
     assert plants.testbed_config().central.commissioning == "adapt"
     matched = plants.testbed_config(matched=True)
     assert matched.central.model == matched.sim.model and Path(matched.sim.model).is_file()
+
+
+def test_reachable_is_what_the_plant_holds_in_steady_state():
+    from fusion_svc.bench.plants import make_plant, reachable
+
+    plant = make_plant("gain_x0.3")
+    kw = {"u_limits_mA": (190.0, 190.0), "ts": 0.048, "band_mm": 0.5}
+    r = reachable(plant, -10.0, **kw)
+    assert r["reachable"] and 0 < r["headroom_mA"] < 190.0
+    s = plant.rest_state()  # the plant held at that flow settles on the target
+    for _ in range(3000):
+        s = plant.step(s, r["steady_flow_mA"])
+    assert s.depth_mm == pytest.approx(r["target_mm"], abs=1e-3)
+    assert r["earliest_in_band_s"] is not None and r["earliest_in_band_s"] > 0
+    # 30 mm toward the camera needs more than the inlet gives; so does 10 mm at 150 mA
+    far = reachable(plant, -30.0, **kw)
+    assert not far["reachable"] and far["headroom_mA"] < 0
+    low = dict(kw, u_limits_mA=(190.0, 150.0))
+    assert reachable(plant, -10.0, **low)["reachable"] is False
+    # the leak takes flow too: the leaking plant needs more than the nominal one
+    assert (
+        reachable(make_plant("leak"), -10.0, **kw)["steady_flow_mA"]
+        > reachable(make_plant("nominal"), -10.0, **kw)["steady_flow_mA"]
+    )
