@@ -73,6 +73,7 @@ __all__ = [
     "DEFAULT_CONTROLLERS",
     "Case",
     "CASES",
+    "case_runs",
     "replay_cases",
     "run_bench",
     "merge_cases",
@@ -136,7 +137,7 @@ CASES = (
 )
 
 
-def _case_runs(cfg: Config, case: Case, controller: str, seeds: list[int]) -> list[dict[str, Any]]:
+def case_runs(cfg: Config, case: Case, controller: str, seeds: list[int]) -> list[dict[str, Any]]:
     """One case's metrics, one dict per seed."""
     plant = make_plant(case.plant)
     if case.plant == "testbed_fitted":
@@ -217,7 +218,7 @@ def tradeoff(cfg: Config, seeds: list[int], quiet_minutes: float) -> dict[str, A
         c = with_central(lqi_q_z_mm2s2=q)
         row: dict[str, Any] = {"q_z_mm2s2": q}
         runs = {
-            name: summarise(_case_runs(c, cases[name], "lqi", seeds)) for name in TRADEOFF_Q_Z_CASES
+            name: summarise(case_runs(c, cases[name], "lqi", seeds)) for name in TRADEOFF_Q_Z_CASES
         }
         for name, r in runs.items():
             row |= {f"{name}.{k}": r[k] for k in ("settling_s", "overshoot_mm", "ss_offset_mm")}
@@ -227,7 +228,7 @@ def tradeoff(cfg: Config, seeds: list[int], quiet_minutes: float) -> dict[str, A
     z = []
     for zz in TRADEOFF_Z:
         c = with_central(position_z=zz)
-        lat = [r["hold_latency_ms"] for r in _case_runs(c, cases["patient_shift"], "lqi", seeds)]
+        lat = [r["hold_latency_ms"] for r in case_runs(c, cases["patient_shift"], "lqi", seeds)]
         finite = [math.inf if v is None else v for v in lat]
         q = _quiet(c, "lqi", seeds[0], quiet_minutes)
         z.append(
@@ -280,7 +281,7 @@ def _run_replay(
     every, per_run = [], {}
     for name, (script, duration, _) in runs.items():
         case = Case(name, plant, ref_script=script, duration_s=duration, move_at_s=0.0)
-        res = _case_runs(cfg, case, controller, seeds)
+        res = case_runs(cfg, case, controller, seeds)
         every += res
         per_run[name] = summarise(res)["per_seed"]
     out = summarise(every)
@@ -340,7 +341,7 @@ def run_bench(
         t0 = time.monotonic()
         doc["settings"]["plants"].setdefault(case.plant, describe_plant(make_plant(case.plant)))
         doc["cases"][case.name] = {
-            c: summarise(_case_runs(cfg, case, c, seed_list)) for c in controllers
+            c: summarise(case_runs(cfg, case, c, seed_list)) for c in controllers
         }
         _log_case(case.name, doc["cases"][case.name], time.monotonic() - t0)
     if replay is not None:

@@ -15,6 +15,7 @@ noise and the real fusion. JSON: ``{"bench": "control-design", "settings": {...}
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import itertools
 import json
 import logging
@@ -27,7 +28,8 @@ import numpy as np
 
 from ..config import Config, load_config
 from ..errors import ConfigError
-from .control import CASES
+from .control import CASES, case_runs
+from .control_design_page import design_markdown
 from .control_linear import (
     ROBUST_PLANTS,
     deterministic_case,
@@ -39,18 +41,16 @@ from .control_linear import (
     r_eff_mm2,
     slowest_mode,
 )
-from .control_scoring import SETTLE_BAND_MM
+from .control_scoring import SETTLE_BAND_MM, summarise
 from .plants import make_plant, reachable
-from .results import add_page_arguments, page_only, write_page
+from .results import add_page_arguments, page_only, positive_int, write_page
 
 __all__ = [
     "DESIGN_CASES",
     "GRID",
-    "TARGETS",
     "evaluate",
     "sweep",
-    "meets",
-    "design_markdown",
+    "confirm",
     "add_arguments",
     "run",
 ]
@@ -185,114 +185,27 @@ def sweep(
     }
 
 
-#: the issue's targets judged on the noise-free runs (``move`` fused-depth model)
-TARGETS = {"settling_s": 6.0, "overshoot_mm": 0.5, "ss_offset_mm": 0.1}
+def _central(cfg: Config, weights: dict[str, Any]) -> Config:
+    """``cfg`` with a grid row's weights (config units) as central's ``lqi_*`` keys."""
+    keys = {"r_u_mA2": "lqi_r_u_mA2", "q_z_mm2s2": "lqi_q_z_mm2s2", "kf_q_mm2": "lqi_kf_q_mm2"}
+    kw = {keys[k]: v for k, v in weights.items() if k in keys}
+    return dataclasses.replace(cfg, central=dataclasses.replace(cfg.central, **kw))
 
 
-def meets(row: dict[str, Any], fuser: str = "move") -> dict[str, bool]:
-    """Per case of ``row`` (:func:`evaluate`), whether its noise-free run under ``fuser`` meets
-    the issue's targets: |offset| ≤ 0.1 mm and stable everywhere; on ``step10`` settling ≤ 6 s
-    and overshoot ≤ 0.5 mm; on ``patient_shift`` settling ≤ 6 s."""
-    out = {}
-    for key, m in row["cases"].items():
-        case, f = key.split("/")
-        if f != fuser:
-            continue
-        ok = m["stable"] and m["ss_offset_mm"] is not None and abs(m["ss_offset_mm"]) <= 0.1
-        if case in ("step10", "patient_shift"):
-            ok = ok and m["settling_s"] is not None and m["settling_s"] <= TARGETS["settling_s"]
-        if case == "step10":
-            ok = ok and m["overshoot_mm"] is not None and m["overshoot_mm"] <= 0.5
-        out[case] = bool(ok)
+def confirm(
+    cfg: Config, rows: list[dict[str, Any]], seeds: list[int], cases: tuple[str, ...]
+) -> list[dict[str, Any]]:
+    """Each of ``rows`` (config units: ``r_u_mA2``, ``q_z_mm2s2``, ``kf_q_mm2``) run as ``bench
+    control`` runs it (:func:`~.control.case_runs`: the cameras' noise, the real fusion and
+    core) on ``cases`` over ``seeds``: per case the medians and per-seed lists."""
+    known = {c.name: c for c in CASES}
+    out = []
+    for w in rows:
+        c = _central(cfg, w)
+        res = {n: summarise(case_runs(c, known[n], "lqi", seeds)) for n in cases}
+        out.append({"weights": w, "seeds": seeds, "cases": res})
+        log.info("control-design: confirmed %s", w)
     return out
-
-
-def _c(v: Any) -> str:
-    if v is None:
-        return "–"
-    if isinstance(v, bool):
-        return "yes" if v else "no"
-    if isinstance(v, float):
-        return f"{v:.4g}"
-    return str(v)
-
-
-_MODE = ("natural_rad_s", "damping", "time_constant_s", "period_s")
-
-
-def design_markdown(doc: dict[str, Any], *, source: str) -> str:
-    """The page of one ``bench control-design`` document (``source``: its path)."""
-    st = doc["settings"]
-    out = [
-        "# Results: `fusion-svc bench control-design`",
-        "",
-        f"Generated from `{source}` by `fusion-svc bench control-design --from-json {source} "
-        "--markdown …`; do not edit by hand. `lqi` on the linear closed loop of the plants "
-        f"{', '.join(st['plants'])} (one period of computation delay; the fused depth a "
-        "constant-velocity Kalman filter at the `adaptive` fusion's quiet and moving process "
-        f"noise {_c(st['fusion_q_mm2_s3'])} mm²/s³, one measurement of "
-        f"{_c(st['r_eff_mm2'])} mm² per period), and noise-free runs of the bench's cases "
-        "(real controller, limits, trajectory and plant). No camera noise: `bench control` "
-        "judges the steady-state rms.",
-        "",
-        "## The loop's parts",
-        "",
-        "The slowest mode of each plant on its own and of the fused depth's filter (how fast it "
-        "follows the head: at rest, moving), as continuous poles.",
-        "",
-        "| part | natural rad/s | damping | time constant s | period s |",
-        "|---|---|---|---|---|",
-        *(
-            f"| {name} | " + " | ".join(_c(m[k]) for k in _MODE) + " |"
-            for name, m in st.get("parts", {}).items()
-        ),
-        "",
-        "## What the plants allow",
-        "",
-        "Where each case's plant must hold the head at the end (the final set-point, less the "
-        "patient's own move): the steady flow-equivalent current that takes, the range the "
-        "valves give (saturation, driver limits), how far inside it that is, and the earliest "
-        "a full command from rest brings the head into ±0.5 mm of it (no controller within "
-        "the limits settles sooner).",
-        "",
-        "| case | plant target mm | steady flow mA | valves' range mA | headroom mA | reachable "
-        "| earliest s |",
-        "|---|---|---|---|---|---|---|",
-    ]
-    for name, r in doc["reachable"].items():
-        cells = [r["target_mm"], r["steady_flow_mA"], " … ".join(_c(v) for v in r["flow_range_mA"])]
-        cells += [r["headroom_mA"], r["reachable"], r["earliest_in_band_s"]]
-        out.append(f"| {name} | " + " | ".join(_c(v) for v in cells) + " |")
-    cases = st["cases"]
-    head = ["r_u", "q_z", "kf_q", "ff", "integrate", "stable", "slowest s", "noise mm", "noise mA"]
-    head += [f"{c} settle s / os mm / offset mm" for c in cases] + ["targets met"]
-    out += [
-        "",
-        "## Trade-off: the weights",
-        "",
-        "Per setting: stable on every plant under both fused-depth models, the slowest closed-"
-        "loop time constant among them, the noise-only rms of the true depth and of the command "
-        "(nominal plant, quiet fusion); per case (moving fusion) settling, overshoot and "
-        "offset; the cases meeting the targets (settling ≤ 6 s where asked, overshoot ≤ 0.5 mm "
-        "on step10, |offset| ≤ 0.1 mm). The first row is the configured setting.",
-        "",
-        "| " + " | ".join(head) + " |",
-        "|" + "---|" * len(head),
-    ]
-    for row in doc["rows"]:
-        w, lin = row["weights"], row["linear"]["nominal/quiet"]
-        cells = [w.get("r_u_mA2"), w.get("q_z_mm2s2"), w.get("kf_q_mm2"), w.get("ff_weight", 1.0)]
-        cells += [w.get("integrate"), row["stable_all"], row["slowest_s_worst"]]
-        cells += [lin["noise_rms_true_mm"], lin["noise_rms_mA"]]
-        for c in cases:
-            m = row["cases"][f"{c}/move"]
-            cells.append(
-                " / ".join(_c(m[k]) for k in ("settling_s", "overshoot_mm", "ss_offset_mm"))
-            )
-        ok = meets(row)
-        cells.append(f"{sum(ok.values())}/{len(ok)}")
-        out.append("| " + " | ".join(_c(v) for v in cells) + " |")
-    return "\n".join(out) + "\n"
 
 
 def _floats(flag: str, text: str) -> tuple[float, ...]:
@@ -325,6 +238,20 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default="measured",
         metavar="A,B",
         help="what the integrator integrates: measured, estimate (default measured)",
+    )
+    p.add_argument(
+        "--confirm",
+        default="",
+        metavar="R:Q:K,...",
+        help="also run these settings (r_u:q_z:kf_q) and the configured one as bench control "
+        "does, with the cameras' noise (default: none)",
+    )
+    p.add_argument(
+        "--confirm-seeds",
+        type=positive_int,
+        default=2,
+        metavar="N",
+        help="seeds of each --confirm run, from 2015 (default 2)",
     )
     p.add_argument(
         "--cases",
@@ -360,8 +287,21 @@ def run(args: argparse.Namespace) -> int:
     known = [c.name for c in CASES]
     if not cases or any(c not in known for c in cases):
         raise ConfigError(f"--cases: expected some of {', '.join(known)}, found {args.cases!r}")
+    extra = []
+    for item in (x.strip() for x in args.confirm.split(",") if x.strip()):
+        parts = item.split(":")
+        if len(parts) != 3:
+            raise ConfigError(f"--confirm: item {item!r} expected R_U:Q_Z:KF_Q")
+        vals = _floats("--confirm", ",".join(parts))
+        extra.append(dict(zip(("r_u_mA2", "q_z_mm2s2", "kf_q_mm2"), vals, strict=True)))
+    cfg = load_config(args.config)
     t0 = time.monotonic()
-    doc = sweep(load_config(args.config), grid, cases)
+    doc = sweep(cfg, grid, cases)
+    if extra:
+        c = cfg.central
+        here = {"r_u_mA2": c.lqi_r_u_mA2, "q_z_mm2s2": c.lqi_q_z_mm2s2, "kf_q_mm2": c.lqi_kf_q_mm2}
+        seeds = [2015 + i for i in range(args.confirm_seeds)]
+        doc["confirmed"] = confirm(cfg, [here, *extra], seeds, cases)
     doc["settings"]["wall_s"] = round(time.monotonic() - t0, 1)
     Path(args.json).write_text(json.dumps(doc, indent=1) + "\n")
     log.info("wrote %s (%.0f s)", args.json, time.monotonic() - t0)

@@ -136,7 +136,7 @@ def test_testbed_cases_run_the_default_controller_with_the_profiles_sign_check()
     assert fitted.plant == matched.plant == "testbed_fitted"
     assert not fitted.matched and matched.matched
     short = control.Case("testbed_fitted", "testbed_fitted", "", duration_s=3.0, move_at_s=1.0)
-    (run,) = control._case_runs(CFG, short, "lqi", [2015])
+    (run,) = control.case_runs(CFG, short, "lqi", [2015])
     assert set(run) == METRICS
 
 

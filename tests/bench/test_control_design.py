@@ -9,6 +9,7 @@ import sys
 import pytest
 
 from fusion_svc.bench import control_design as cd
+from fusion_svc.bench.control_design_page import meets
 from fusion_svc.cli import main
 from fusion_svc.config import load_config
 from fusion_svc.errors import EXIT_CONFIG
@@ -28,7 +29,7 @@ def _m(settling, overshoot, offset, stable=True):
 
 
 def test_meets_applies_each_cases_targets():
-    ok = cd.meets(
+    ok = meets(
         _row(
             step10=_m(5.0, 0.4, 0.05),
             gain_x3=_m(None, 9.0, -0.09),  # settling and overshoot are not asked there
@@ -44,7 +45,7 @@ def test_meets_applies_each_cases_targets():
         "leak": False,
         "slow_x2": False,
     }
-    assert cd.meets(_row(step10=_m(5.0, 0.6, 0.0))) == {"step10": False}
+    assert meets(_row(step10=_m(5.0, 0.6, 0.0))) == {"step10": False}
 
 
 def test_a_small_sweep_writes_its_document_and_page(tmp_path):
@@ -102,3 +103,19 @@ def test_the_grid_rows_are_every_combination():
     doc = cd.sweep(cfg, grid, cases=())
     qs = [r["weights"].get("q_z_mm2s2") for r in doc["rows"][4:]]
     assert qs == [0.1, 0.3]
+
+
+def test_confirm_runs_the_settings_through_bench_controls_closed_loop(tmp_path):
+    out, page = tmp_path / "d.json", tmp_path / "d.md"
+    argv = ["bench", "control-design", "--r-u", "1", "--q-z", "0.1", "--kf-q", "0.0001"]
+    argv += ["--cases", "leak", "--confirm", "0.3:0.1:0.001", "--confirm-seeds", "1"]
+    assert main(argv + ["--json", str(out), "--markdown", str(page)]) == 0
+    conf = json.loads(out.read_text())["confirmed"]
+    assert [r["weights"]["r_u_mA2"] for r in conf] == [load_config(None).central.lqi_r_u_mA2, 0.3]
+    assert conf[0]["seeds"] == [2015] and set(conf[1]["cases"]) == {"leak"}
+    assert len(conf[1]["cases"]["leak"]["per_seed"]["settling_s"]) == 1
+    # other weights, another loop: the runs differ
+    assert conf[0]["cases"]["leak"]["ss_rms_true_mm"] != conf[1]["cases"]["leak"]["ss_rms_true_mm"]
+    assert "## Confirmed with the cameras' noise" in page.read_text()
+    bad = ["bench", "control-design", "--json", str(tmp_path / "y.json"), "--confirm", "1:2"]
+    assert main(bad) == EXIT_CONFIG
