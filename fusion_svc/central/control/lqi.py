@@ -299,5 +299,7 @@ class LQIController:
             ],
             "weights": self.weights,
             "du_max_mA_s": self.du_max_mA_s,
+            "integrate": self.integrate,
+            "ff_weight": self.ff_weight,
             "ts_s": self.ts,
         }

@@ -132,6 +132,9 @@ def test_the_feed_forward_weight_blends_the_reference_model_and_the_steady_state
 
 
 def test_bad_integrate_and_feed_forward_weight_are_refused():
+    d = LQIController(integrate="estimate", ff_weight=0.5).describe()
+    assert (d["integrate"], d["ff_weight"]) == ("estimate", 0.5)
+    assert LQIController().describe()["integrate"] == "measured"
     with pytest.raises(ConfigError, match="integrate expected one of measured, estimate"):
         LQIController(integrate="model")
     with pytest.raises(ConfigError, match="ff_weight expected 0..1"):
