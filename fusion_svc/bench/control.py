@@ -29,7 +29,9 @@ the per-seed lists (``per_seed``); ``patient_shift`` also ``hold_latency_ms``, f
 error first exceeding ``central.tolerance_mm`` to the first beam hold for ``position``;
 ``quiet``: ``false_holds_per_hour``, the rising edges of a ``position`` beam hold per hour of
 one run at the first seed. ``testbed_replay*``: the medians over every run and seed, and per
-run (``runs``) the per-seed lists.
+run (``runs``) the per-seed lists. Per case in ``settings.cases``, ``reachable``: whether the
+plant can hold the head where the case ends, with the valves' headroom and the earliest any
+controller could settle (:func:`~fusion_svc.bench.plants.reachable`).
 """
 
 from __future__ import annotations
@@ -46,6 +48,7 @@ from typing import Any
 
 import numpy as np
 
+from ..central.control.reference import parse_ref_script
 from ..config import Config, load_config
 from ..errors import ConfigError
 from .closed_loop import CAMERA_LEAD_S, OutputShift, check_controller, run_closed_loop
@@ -60,7 +63,7 @@ from .control_scoring import (
     score_trace,
     summarise,
 )
-from .plants import LEAK_SINK_MM_S, describe_plant, make_plant, testbed_config
+from .plants import LEAK_SINK_MM_S, describe_plant, make_plant, reachable, testbed_config
 from .recorded_noise import SRS2015
 from .results import add_page_arguments, control_markdown, page_only, positive_int, write_page
 from .scenarios import NOISE_VAR
@@ -71,6 +74,7 @@ __all__ = [
     "DEFAULT_CONTROLLERS",
     "Case",
     "CASES",
+    "case_runs",
     "replay_cases",
     "run_bench",
     "merge_cases",
@@ -134,7 +138,7 @@ CASES = (
 )
 
 
-def _case_runs(cfg: Config, case: Case, controller: str, seeds: list[int]) -> list[dict[str, Any]]:
+def case_runs(cfg: Config, case: Case, controller: str, seeds: list[int]) -> list[dict[str, Any]]:
     """One case's metrics, one dict per seed."""
     plant = make_plant(case.plant)
     if case.plant == "testbed_fitted":
@@ -160,6 +164,20 @@ def _case_runs(cfg: Config, case: Case, controller: str, seeds: list[int]) -> li
             m["hold_latency_ms"] = hold_latency_ms(tr, t_move, cfg.central.tolerance_mm)
         runs.append(m)
     return runs
+
+
+def _reachable(cfg: Config, case: Case) -> dict[str, Any]:
+    """What ``case``'s plant allows at its end (:func:`~.plants.reachable`): the final
+    set-point's offset less the head's own move, under the drivers' limits."""
+    steps = parse_ref_script(case.ref_script).steps
+    cfg = testbed_config(matched=case.matched) if case.plant == "testbed_fitted" else cfg
+    return reachable(
+        make_plant(case.plant),
+        (steps[-1][1] if steps else 0.0) - case.shift_mm,
+        u_limits_mA=(cfg.actuator.max_outlet_mA, cfg.actuator.max_inlet_mA),
+        ts=cfg.central.ts_s,
+        band_mm=SETTLE_BAND_MM,
+    )
 
 
 def _quiet(cfg: Config, controller: str, seed: int, minutes: float) -> dict[str, Any]:
@@ -201,7 +219,7 @@ def tradeoff(cfg: Config, seeds: list[int], quiet_minutes: float) -> dict[str, A
         c = with_central(lqi_q_z_mm2s2=q)
         row: dict[str, Any] = {"q_z_mm2s2": q}
         runs = {
-            name: summarise(_case_runs(c, cases[name], "lqi", seeds)) for name in TRADEOFF_Q_Z_CASES
+            name: summarise(case_runs(c, cases[name], "lqi", seeds)) for name in TRADEOFF_Q_Z_CASES
         }
         for name, r in runs.items():
             row |= {f"{name}.{k}": r[k] for k in ("settling_s", "overshoot_mm", "ss_offset_mm")}
@@ -211,7 +229,7 @@ def tradeoff(cfg: Config, seeds: list[int], quiet_minutes: float) -> dict[str, A
     z = []
     for zz in TRADEOFF_Z:
         c = with_central(position_z=zz)
-        lat = [r["hold_latency_ms"] for r in _case_runs(c, cases["patient_shift"], "lqi", seeds)]
+        lat = [r["hold_latency_ms"] for r in case_runs(c, cases["patient_shift"], "lqi", seeds)]
         finite = [math.inf if v is None else v for v in lat]
         q = _quiet(c, "lqi", seeds[0], quiet_minutes)
         z.append(
@@ -264,7 +282,7 @@ def _run_replay(
     every, per_run = [], {}
     for name, (script, duration, _) in runs.items():
         case = Case(name, plant, ref_script=script, duration_s=duration, move_at_s=0.0)
-        res = _case_runs(cfg, case, controller, seeds)
+        res = case_runs(cfg, case, controller, seeds)
         every += res
         per_run[name] = summarise(res)["per_seed"]
     out = summarise(every)
@@ -313,6 +331,7 @@ def run_bench(
                     "duration_s": c.duration_s,
                     "move_at_s": c.move_at_s,
                     "shift_mm": c.shift_mm,
+                    "reachable": _reachable(cfg, c),
                 }
                 for c in cases
             },
@@ -323,7 +342,7 @@ def run_bench(
         t0 = time.monotonic()
         doc["settings"]["plants"].setdefault(case.plant, describe_plant(make_plant(case.plant)))
         doc["cases"][case.name] = {
-            c: summarise(_case_runs(cfg, case, c, seed_list)) for c in controllers
+            c: summarise(case_runs(cfg, case, c, seed_list)) for c in controllers
         }
         _log_case(case.name, doc["cases"][case.name], time.monotonic() - t0)
     if replay is not None:
