@@ -27,6 +27,8 @@ from .results import table
 __all__ = ["add_arguments", "run", "DEFAULT", "page", "bench_argv"]
 
 DEFAULT = ("ipc", "latency", "resources", "restart", "soak", "load")
+#: runs made by hand (too long for ``bench all``), shown on its page when their JSON is there
+LONG = ("soak-1h",)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -85,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
                 flush=True,
             )
     docs = {}
-    for n in names:
+    for n in [*names, *LONG]:  # the long runs made by hand are shown when they are there
         f = out_dir / f"{n}.json"
         if f.is_file():
             docs[n] = json.loads(f.read_text())
@@ -212,6 +214,27 @@ def _soak(d: dict[str, Any]) -> list[str]:
     ]
 
 
+def _soak_long(d: dict[str, Any]) -> list[str]:
+    return [
+        f"## soak, by hand: {d.get('duration_s')} s",
+        "",
+        "Not part of `bench all` (it takes an hour): `fusion-svc bench soak --duration 3600 "
+        "--json docs/results/soak-1h.json`, then `fusion-svc bench all --from-json`.",
+        "",
+        *_soak(d)[2:],
+        table(
+            {
+                k: {
+                    c: v.get(c) for c in ("rss_growth_mb", "fd_growth", "rss_mb_end", "cpu_percent")
+                }
+                for k, v in d.get("processes", {}).items()
+            },
+            first="process",
+        ),
+        "",
+    ]
+
+
 def _load(d: dict[str, Any]) -> list[str]:
     keys = ("tick_overruns", "watchdog_trips", "tick_jitter_p99_ms", "world_read_failures")
     row = {k: d.get(k) for k in keys} | {
@@ -252,6 +275,7 @@ _SECTIONS = {
     "resources": _resources,
     "restart": _restart,
     "soak": _soak,
+    "soak-1h": _soak_long,
     "load": _load,
     "tracker": _tracker,
 }

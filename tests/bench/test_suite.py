@@ -38,6 +38,11 @@ def test_page_has_a_table_per_bench_and_the_machine():
     assert "| xbox360 | 6 | 8 | 900 |" in md
     assert md.count("Test CPU") == 4 and "*The set exited 1 during this run.*" in md
     assert "do not edit by hand" in md and "Provisional" not in md
+    assert "## soak, by hand" not in md
+    docs["soak-1h"] = _doc(
+        duration_s=3600.0, rss_growth_mb=3.2, fd_growth=0, frames_dropped=0, processes={}
+    )
+    assert "## soak, by hand: 3600.0 s" in suite.page(docs, source="x")
     docs["ipc"]["machine"]["load_avg_1m"] = 9.5  # a busy 2-core machine: said so
     assert "**Provisional**: ipc ran on a busy machine" in suite.page(docs, source="x")
 
