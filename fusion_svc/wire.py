@@ -308,8 +308,9 @@ def _get(m: dict, key: str) -> Any:
 
 def _num(m: dict, key: str, lo: float, hi: float, value: Any = None) -> float:
     v = _get(m, key) if value is None else value
+    # bool first: Python's bool is an int, msgpack's true/false are not numbers
     if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise FrameError(f"{m.get('type')} frame: {key} expected a number, found {v!r}")
+        raise FrameError(f"{m.get('type')} frame: {key} expected a number, found {_found(v)}")
     v = float(v)
     if not math.isfinite(v):
         raise FrameError(f"{m.get('type')} frame: {key} expected finite, found {v!r}")
@@ -318,13 +319,29 @@ def _num(m: dict, key: str, lo: float, hi: float, value: Any = None) -> float:
     return v
 
 
-def _int(m: dict, key: str, lo: int, hi: int) -> int:
-    v = _get(m, key)
+def _found(v: Any) -> str:
+    """A found value for a message, with its type: ``True (bool)``, ``1.0 (float)``."""
+    return f"{v!r:.80} ({type(v).__name__})"
+
+
+def _int(m: dict, key: str, lo: int, hi: int, value: Any = None) -> int:
+    """An integer field: an int, not a bool (an int in Python) nor a float (even ``1.0``)."""
+    v = _get(m, key) if value is None else value
     if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
         raise FrameError(
-            f"{m.get('type')} frame: {key} expected an int in [{lo}, {hi}], found {v!r}"
+            f"{m.get('type')} frame: {key} expected an int in [{lo}, {hi}], found {_found(v)}"
         )
     return v
+
+
+def _ints(m: dict, key: str, n: int, lo: int, hi: int) -> tuple[int, ...]:
+    """A list of ``n`` integer fields, each in ``[lo, hi]``."""
+    v = _get(m, key)
+    if not isinstance(v, (list, tuple)) or len(v) != n:
+        raise FrameError(
+            f"{m.get('type')} frame: {key} expected a list of {n} ints, found {v!r:.80}"
+        )
+    return tuple(_int(m, f"{key}[{i}]", lo, hi, value=e) for i, e in enumerate(v))
 
 
 def _choice(m: dict, key: str, choices: tuple[str, ...]) -> str:
@@ -407,8 +424,12 @@ def _current(m: dict, key: str, *, required: bool = True) -> float | None:
 
 def _common(m: dict) -> dict[str, Any]:
     v = _get(m, "v")
-    if v != SCHEMA_VERSION:
-        raise FrameError(f"frame: v expected {SCHEMA_VERSION}, found {v!r}")
+    # by type, not by ==: true == 1 and 1.0 == 1 in Python, and neither is the schema version
+    if type(v) is not int or v != SCHEMA_VERSION:
+        raise FrameError(
+            f"{m.get('type', '?')} frame: v expected the integer {SCHEMA_VERSION}, "
+            f"found {_found(v)}"
+        )
     return {
         "src": _text(m, "src"),
         "seq": _int(m, "seq", 0, 2**63 - 1),
@@ -436,9 +457,7 @@ def from_map(m: Any) -> Frame:
             R=_num(m, "R", 1e-9, _VAR_MAX),
             K=_optional(m, "K", lambda: _vec(m, "K", 2, [(-1e6, 1e6)] * 2)),
             state=_choice(m, "state", TRACK_STATES),
-            face=_optional(
-                m, "face", lambda: tuple(int(e) for e in _vec(m, "face", 4, [(0, 100_000)] * 4))
-            ),
+            face=_optional(m, "face", lambda: _ints(m, "face", 4, 0, 100_000)),
             fps=_num(m, "fps", 0.0, 10_000.0),
             detector=_choice(m, "detector", DETECTORS),
         )

@@ -132,7 +132,7 @@ def _outside(lo, hi):
 
 #: per field, values just outside what is valid (the boundaries a check must hold)
 BAD_FIELDS = {
-    "v": st.sampled_from([0, 2, "1", None]),
+    "v": st.sampled_from([0, 2, "1", None, True, 1.0]),
     "type": st.sampled_from(["", "Command", "beam", 1]),  # not another frame's type
     "src": st.sampled_from(["", "x" * 65]),
     "seq": st.sampled_from([-1, 2**63, 1.0]),
@@ -162,9 +162,9 @@ def command_is_valid(m: dict) -> bool:
         return False
     seq = m["seq"]
     return (
-        # v: the schema version 1. The contract wants the integer; wire.py compares with ==, so
-        # true and 1.0 pass too: pinned by test_schema_version_must_be_the_integer_1 (xfail)
-        m["v"] == 1
+        # v: the schema version, the integer 1 (not true, not 1.0: both == 1 in Python)
+        type(m["v"]) is int
+        and m["v"] == 1
         and m["type"] == "command"
         and isinstance(m["src"], str)
         and 0 < len(m["src"]) <= 64
@@ -237,6 +237,8 @@ _BOUNDARIES = (
         _GOOD | {k: v}
         for k, v in [
             ("v", 2),
+            ("v", True),
+            ("v", 1.0),
             ("src", ""),
             ("src", "x" * 65),
             ("seq", -1),
@@ -300,12 +302,6 @@ test_a_valid_frame_after_garbage_is_decoded, test_long_a_valid_frame_after_garba
 )
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="wire.py's _common compares v with ==, so v = true or 1.0 is accepted: an ill-typed "
-    "required key that the contract says is rejected (found by the fuzz oracle; wire.py is "
-    "outside this change). Remove this mark when it is fixed.",
-)
 @pytest.mark.parametrize("v", [True, 1.0], ids=["true", "float"])
 def test_schema_version_must_be_the_integer_1(v):
     m = {

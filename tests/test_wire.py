@@ -102,7 +102,7 @@ def test_garbage_between_frames_is_skipped_and_counted():
         ("P", [[4.0, 2.0], [2.0, 1.0]], "positive definite"),  # correlation 1: singular too
         ("P", [[1e-9, 0.0], [0.0, 1.0]], "variances >= 1e-06"),
         ("seq", True, "seq expected an int"),
-        ("v", 2, "v expected 1"),
+        ("v", 2, "v expected the integer 1, found 2 \\(int\\)"),
         ("detector", "tpu", "detector expected one of"),
     ],
     ids=[

@@ -230,10 +230,15 @@ def decode_body(body: bytes, *, max_len: int = 16) -> dict[str, Any]:
 # ---------------------------------------------------------------- replay and limits
 
 
+def _found(v: Any) -> str:
+    return f"{v!r:.40} ({type(v).__name__})"
+
+
 def _number(msg: dict[str, Any], key: str) -> float:
     v = msg.get(key)
+    # bool first: Python's bool is an int, msgpack's true/false are not numbers
     if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise Refused("parse", f"{key}: expected a finite number, found {v!r}")
+        raise Refused("parse", f"{key}: expected a finite number, found {_found(v)}")
     return float(v)
 
 
@@ -261,8 +266,8 @@ class ReplayGuard:
                 "another: a frame of another session",
             )
         seq = msg.get("seq")
-        if isinstance(seq, bool) or not isinstance(seq, int):
-            raise Refused("replay", f"seq: expected an integer, found {seq!r}")
+        if isinstance(seq, bool) or not isinstance(seq, int):  # true is an int in Python
+            raise Refused("replay", f"seq: expected an integer, found {_found(seq)}")
         if seq <= self.last_seq:
             raise Refused(
                 "replay", f"seq: expected > {self.last_seq}, found {seq} (replayed or reordered)"

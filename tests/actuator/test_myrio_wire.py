@@ -207,6 +207,29 @@ def test_replay_guard_refuses(msg, now, reason):
     assert e.value.reason == reason and g.last_seq == 3
 
 
+@pytest.mark.parametrize(
+    "msg, reason, found",
+    [
+        (_msg(seq=True), "replay", "seq: expected an integer, found True (bool)"),
+        (_msg(seq=1.0), "replay", "seq: expected an integer, found 1.0 (float)"),
+        (_msg(echo=True), "parse", "echo: expected a finite number, found True (bool)"),
+    ],
+    ids=["bool-seq", "integral-float-seq", "bool-echo"],
+)
+def test_replay_guard_refuses_a_bool_or_float_as_a_number(msg, reason, found):
+    g = ReplayGuard(b"s" * 16, 10.0)  # last_seq 0: seq true (== 1) would pass by value
+    with pytest.raises(Refused) as e:
+        g.check(msg, 10.0)
+    assert e.value.reason == reason and str(e.value) == found and g.last_seq == 0
+
+
+@pytest.mark.parametrize("key", ["ao0_mA", "ao1_mA"])
+def test_parse_currents_refuses_a_bool(key):
+    msg = {"ao0_mA": 0.0, "ao1_mA": 0.0} | {key: True}  # true == 1 mA by value
+    with pytest.raises(Refused, match=rf"{key}: expected a finite number, found True \(bool\)"):
+        parse_currents(msg, AgentLimits())
+
+
 # ------------------------------------------------------------------ limits
 
 
