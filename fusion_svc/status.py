@@ -3,15 +3,26 @@
 Each process writes ``<fifo_dir>/status/<name>.json`` atomically (write + rename) at most once
 a second: its pid, state, start time and counters. :func:`collect` joins those files with
 psutil's view of each pid (CPU %, RSS, uptime) and with the supervisor's restart counts.
+
+The status directory is checked like the pipe directory (:mod:`fusion_svc.pipes`), whether
+:class:`StatusWriter` made it or found it: a real directory (not a symlink), owned by this
+process's user, not writable by others, and not writable by its group unless that group is the
+configured ``pipes.group``. A bad one at start-up is a :class:`~fusion_svc.errors.PipeError`
+(the process exits 78 with the reason); one that goes bad later (replaced, made writable) is a
+write failure, counted and never raised. Files are written through a descriptor of the
+directory that was checked, so a directory swapped for a symlink is never written through.
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
+import grp
 import json
 import logging
 import math
 import os
+import stat
 import time
 from pathlib import Path
 from typing import Any
@@ -19,6 +30,8 @@ from typing import Any
 import psutil
 
 from .config import SENSORS
+from .errors import PipeError
+from .pipes import ensure_dir
 from .sdnotify import Notifier
 
 __all__ = [
@@ -28,6 +41,7 @@ __all__ = [
     "collect",
     "loop_summary",
     "status_dir",
+    "check_status_dir",
     "write_atomic",
 ]
 
@@ -42,6 +56,74 @@ def status_dir(fifo_dir: str | os.PathLike) -> Path:
     return Path(fifo_dir) / "status"
 
 
+def _group_gid(group: str | None) -> int | None:
+    if not group:
+        return None
+    try:
+        return grp.getgrnam(group).gr_gid
+    except KeyError:
+        raise PipeError(f"pipes.group: no such group {group!r}") from None
+
+
+def _dir_problem(st: os.stat_result, gid: int | None) -> str:
+    """What is wrong with a status directory whose (l)stat is ``st`` ('' if nothing); ``gid``:
+    the configured ``pipes.group``'s gid, the only group that may have write access."""
+    mode = stat.S_IMODE(st.st_mode)
+    if stat.S_ISLNK(st.st_mode):
+        return "is a symlink; refusing it (expected a real directory)"
+    if not stat.S_ISDIR(st.st_mode):
+        return f"expected a directory, found mode {stat.filemode(st.st_mode)}"
+    if st.st_uid != os.geteuid():
+        return f"owned by uid {st.st_uid}, expected uid {os.geteuid()} (this process's user)"
+    if st.st_mode & stat.S_IWOTH:
+        return f"writable by others (mode {mode:04o}); expected no 'o+w'"
+    if st.st_mode & stat.S_IWGRP and st.st_gid != gid:
+        allowed = "pipes.group is not set" if gid is None else f"pipes.group is gid {gid}"
+        return (
+            f"writable by its group gid {st.st_gid} (mode {mode:04o}); expected no 'g+w' "
+            f"({allowed})"
+        )
+    return ""
+
+
+def check_status_dir(path: str | os.PathLike, *, group: str | None = None) -> int:
+    """Open the status directory ``path`` and check the directory actually opened (see the
+    module's rules); returns its descriptor (``O_DIRECTORY | O_NOFOLLOW``; the caller closes
+    it). ``group``: the configured ``pipes.group`` ('' or None: none). Raises
+    :class:`~fusion_svc.errors.PipeError` naming the path and the rule it breaks."""
+    p = os.fspath(path)
+    gid = _group_gid(group)
+    try:
+        fd = os.open(p, os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW | os.O_CLOEXEC)
+    except OSError as exc:
+        problem = ""
+        if exc.errno in (errno.ELOOP, errno.ENOTDIR):  # a symlink or not a directory
+            with contextlib.suppress(OSError):
+                problem = _dir_problem(os.lstat(p), gid)
+        problem = problem or f"cannot open ({exc.strerror})"
+        raise PipeError(f"status directory {p}: {problem}") from None
+    problem = _dir_problem(os.fstat(fd), gid)
+    if problem:
+        os.close(fd)
+        raise PipeError(f"status directory {p}: {problem}")
+    return fd
+
+
+def _make_status_dir(path: Path, group: str | None) -> None:
+    """Create the status directory (``0700``, ``0750`` with a group) if nothing is there."""
+    if os.path.lexists(path):
+        return
+    if not os.path.lexists(path.parent):  # the pipe directory, made and checked as pipes do
+        ensure_dir(path.parent, group=group or None)
+    try:
+        path.mkdir(mode=0o750 if group else 0o700)
+    except FileExistsError:
+        return  # another process made it first; checked by the caller
+    gid = _group_gid(group)
+    if gid is not None:
+        os.chown(path, -1, gid)
+
+
 class StatusWriter:
     """Writes one process's status file, at most every ``period_s`` (1 Hz by default).
 
@@ -49,11 +131,26 @@ class StatusWriter:
 
         if status.due(now):
             status.update(now, **fields())
+
+    ``group``: the configured ``pipes.group`` (None: none), the one group allowed write access
+    to the status directory. Raises :class:`~fusion_svc.errors.PipeError` if the directory is
+    unsafe (:func:`check_status_dir`).
     """
 
-    def __init__(self, fifo_dir: str | os.PathLike, name: str, *, period_s: float = 1.0) -> None:
+    def __init__(
+        self,
+        fifo_dir: str | os.PathLike,
+        name: str,
+        *,
+        period_s: float = 1.0,
+        group: str | None = None,
+    ) -> None:
         self.dir = status_dir(fifo_dir)
-        self.dir.mkdir(mode=0o700, parents=True, exist_ok=True)
+        self.group = group or None
+        _make_status_dir(self.dir, self.group)
+        self._dir_fd = check_status_dir(self.dir, group=self.group)
+        st = os.fstat(self._dir_fd)
+        self._dir_id = (st.st_dev, st.st_ino)
         self.path = self.dir / f"{name}.json"
         self.name = name
         self.period_s = period_s
@@ -98,33 +195,68 @@ class StatusWriter:
         } | fields
         try:
             write_atomic(
-                self.path, json.dumps(doc, separators=(",", ":"), default=_jsonable), mode=0o644
+                self.path,
+                json.dumps(doc, separators=(",", ":"), default=_jsonable),
+                mode=0o644,
+                dir_fd=self._checked_dir(),
             )
-        except OSError as exc:  # a heartbeat must never stop a control loop
+        except (OSError, PipeError) as exc:  # a heartbeat must never stop a control loop
             self.errors += 1
             if now - self._last_error_log >= 10.0:
                 self._last_error_log = now
                 log.warning(
                     "status file %s: cannot write (%s); %d failure(s) so far",
                     self.path,
-                    exc.strerror or exc,
+                    getattr(exc, "strerror", None) or exc,
                     self.errors,
                 )
             return False
         return True
 
+    def _checked_dir(self) -> int:
+        """The descriptor to write through: the checked directory while the path still names
+        it and it still passes the rules; a directory put in its place is checked afresh
+        (and used if it passes). Raises PipeError or OSError (counted by :meth:`update`)."""
+        st = os.lstat(self.dir)
+        problem = _dir_problem(st, _group_gid(self.group))
+        if problem:
+            raise PipeError(f"status directory {self.dir}: {problem}")
+        if (st.st_dev, st.st_ino) != self._dir_id:  # replaced (by a checked-good directory?)
+            fd = check_status_dir(self.dir, group=self.group)
+            os.close(self._dir_fd)
+            self._dir_fd = fd
+            new = os.fstat(fd)
+            self._dir_id = (new.st_dev, new.st_ino)
+            log.warning("status directory %s was replaced; checked it again", self.dir)
+        return self._dir_fd
 
-def write_atomic(path: Path, text: str, *, mode: int = 0o600) -> None:
+    def close(self) -> None:
+        """Close the status directory's descriptor (also done when the writer is collected)."""
+        fd, self._dir_fd = getattr(self, "_dir_fd", -1), -1
+        if fd >= 0:
+            os.close(fd)
+
+    def __del__(self) -> None:
+        with contextlib.suppress(OSError):
+            self.close()
+
+
+def write_atomic(path: Path, text: str, *, mode: int = 0o600, dir_fd: int | None = None) -> None:
     """Write ``text`` to ``path`` atomically: a new temporary file beside it, created
     ``O_EXCL | O_NOFOLLOW`` (a symlink or a hard link planted there is never written
-    through: a stale one is unlinked first), then renamed over ``path``. Raises OSError."""
+    through: a stale one is unlinked first), then renamed over ``path``. With ``dir_fd`` (a
+    descriptor of ``path``'s directory) both names are taken relative to it, so the directory
+    cannot be swapped between a check and the write. Raises OSError."""
     tmp = path.with_name(path.name + ".tmp")
+    if dir_fd is not None:
+        tmp, path = Path(tmp.name), Path(path.name)
     with contextlib.suppress(FileNotFoundError):
-        os.unlink(tmp)
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC, mode)
+        os.unlink(tmp, dir_fd=dir_fd)
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC
+    fd = os.open(tmp, flags, mode, dir_fd=dir_fd)
     with os.fdopen(fd, "w") as f:
         f.write(text)
-    os.replace(tmp, path)
+    os.replace(tmp, path, src_dir_fd=dir_fd, dst_dir_fd=dir_fd)
 
 
 def _jsonable(o: Any) -> Any:
