@@ -216,6 +216,13 @@ class CentralConfig:
         time constant (s) of the camera's slow depth error, carried as a state
         (``central/fusion/slow.py``); empty (the default, right for the simulator's white
         noise): none. ``config/testbed.toml`` has the real cameras' values
+    fusion_blend_s : when the set of fused cameras changes (one leaves or rejoins), the step
+        of the fused depth (their slow errors' difference) fades out linearly over this time,
+        s (``central/fusion/blend.py``); 0: off, the estimate jumps. 1 s: a 2 mm step moves
+        the depth ≤ 0.1 mm per 48 ms tick, and the fault suite's storm of kills stays under
+        1 mm per tick, while nothing is carried for longer than a second
+    fusion_blend_max_mm : a larger step is not slow errors but a camera that was wrong: it
+        passes through unblended, mm (3: below the disagreement tests' 4 mm and 5 mm)
     disagreement_bias_mm : the camera bias the CUSUM disagreement test is tuned for, mm
     disagreement_h : the difference test's alarm threshold, nats (higher: fewer false beam
         holds, later flags)
@@ -286,6 +293,8 @@ class CentralConfig:
     noise_window_s: float = 30.0
     fusion_slow_var_mm2: Mapping[str, float] = field(default_factory=dict)
     fusion_slow_tau_s: Mapping[str, float] = field(default_factory=dict)
+    fusion_blend_s: float = 1.0
+    fusion_blend_max_mm: float = 3.0
     disagreement_bias_mm: float = 5.0
     disagreement_h: float = 10.0
     disagreement_h_fast: float = 10.0
@@ -349,6 +358,18 @@ class CentralConfig:
             "disagreement_h",
         ):
             _check(getattr(self, k) > 0, f"central.{k}", "> 0", getattr(self, k))
+        _check(
+            math.isfinite(self.fusion_blend_s) and 0 <= self.fusion_blend_s <= 10,
+            "central.fusion_blend_s",
+            "0..10 s (0: off)",
+            self.fusion_blend_s,
+        )
+        _check(
+            math.isfinite(self.fusion_blend_max_mm) and 0 < self.fusion_blend_max_mm <= 20,
+            "central.fusion_blend_max_mm",
+            "0 < mm <= 20",
+            self.fusion_blend_max_mm,
+        )
         _check(
             self.disagreement_h_fast >= 0,
             "central.disagreement_h_fast",

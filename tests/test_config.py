@@ -134,7 +134,8 @@ def test_testbed_config_loads_and_models_the_cameras_slow_errors():
     from fusion_svc.central.gate.window import WindowDisagreement
 
     core = build_core(c)
-    assert isinstance(core.fuser, SlowErrorFuser)
+    # central's fusion is wrapped in the bumpless transfer (central.fusion_blend_s > 0)
+    assert isinstance(core.fuser.inner, SlowErrorFuser)
     assert isinstance(core.disagreement, WindowDisagreement)
 
 

@@ -111,7 +111,13 @@ def build_core(
         ),
     )
     return CentralCore(
-        fuser=make_fuser(fusion or c.fusion, sigma_a2=cfg.tracker.sigma_a2, params=params),
+        fuser=make_fuser(
+            fusion or c.fusion,
+            sigma_a2=cfg.tracker.sigma_a2,
+            params=params,
+            blend_s=c.fusion_blend_s,
+            blend_max_mm=c.fusion_blend_max_mm,
+        ),
         safety=SafetyMonitor(SENSORS, timeout_s=c.sensor_timeout_s),
         controller=ctrl,
         reference=reference,

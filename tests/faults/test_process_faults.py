@@ -47,7 +47,7 @@ def _new_frame_after(s: SimSet, sensor: str, t_kill: float, seq_before: int) -> 
 def test_a_storm_of_tracker_kills_leaves_the_loop_commanding(tmp_path):
     """20 random ``kill -9`` of the trackers in about 2 min: each is back (a new frame) within
     2 s, central never stops commanding for more than 2 periods, the fused depth never jumps
-    by more than 1.5 mm from one command to the next (the issue asks 1 mm: see below)."""
+    by more than 1 mm from one command to the next (issue 14)."""
     cfg = tmp_path / "storm.toml"
     # 20 kills in 2 min is ~5 per tracker per minute, the supervisor's crash-loop bound:
     # this run is a deliberate storm, not a crash loop
@@ -93,20 +93,22 @@ def test_a_storm_of_tracker_kills_leaves_the_loop_commanding(tmp_path):
         f"\n20 kills in {storm_s:.0f} s; back after median {np.median(backs):.2f} s, "
         f"max {max(backs):.2f} s"
     )
+    est = np.array([f["est_mm"] for f in cmds if f["mode"] == "track"])
+    ts = np.array([f["t_send"] for f in cmds if f["mode"] == "track"])
+    # printed before any assertion, so that a run failing on a timing bound still says them
+    for i in np.argsort(-np.abs(np.diff(est)))[:3]:  # the largest, beside the kills near them
+        near = [round(k - ts[i + 1], 2) for k in kill_times if abs(k - ts[i + 1]) < 3]
+        print(f"fused depth jump {est[i + 1] - est[i]:+.3f} mm; kills at {near} s from it")
     assert max(backs) <= 2.0, f"a tracker took {max(backs):.2f} s to send again"
     t_send = np.array([f["t_send"] for f in cmds])
     gaps = np.diff(t_send)
     assert gaps.max() <= 2 * TS_S + 0.005, f"command gap {gaps.max() * 1000:.0f} ms"
-    est = np.array([f["est_mm"] for f in cmds if f["mode"] == "track"])
-    ts = np.array([f["t_send"] for f in cmds if f["mode"] == "track"])
-    for i in np.argsort(-np.abs(np.diff(est)))[:3]:  # the largest, beside the kills near them
-        near = [round(k - ts[i + 1], 2) for k in kill_times if abs(k - ts[i + 1]) < 3]
-        print(f"fused depth jump {est[i + 1] - est[i]:+.3f} mm; kills at {near} s from it")
     assert len(est) > 0.9 * len(cmds), "central left track mode during the storm"
-    # the issue asks ≤ 1 mm; the largest jumps come 0.2–1.5 s after a kill, when a camera
-    # leaves the fusion and the mean moves to the other's estimate (the cameras differ by a
-    # millimetre or two): 0.7–1.05 mm on a quiet machine. 1.5 mm bounds that; docs/limits.md
-    assert np.abs(np.diff(est)).max() <= 1.5, "the fused depth jumped by more than 1.5 mm"
+    # issue 14: ≤ 1 mm. Unblended, the largest jumps (0.7–1.05 mm) came when a camera left the
+    # fusion and the depth moved to the other's estimate (they differ by their slow errors);
+    # central.fusion_blend_s (central/fusion/blend.py) fades that step out. What is left is
+    # one camera's noise through the filter (~0.6 mm at a 3σ measurement); docs/limits.md
+    assert np.abs(np.diff(est)).max() <= 1.0, "the fused depth jumped by more than 1 mm"
 
 
 def _valves_closed_after(world: WorldReader, t0: float, limit_s: float) -> float | None:
