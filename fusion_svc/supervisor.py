@@ -143,6 +143,7 @@ class Supervisor:
     log_dir : each child's stderr/stdout goes to ``log_dir/NAME.log`` (None: inherited)
     on_tick : called once per loop turn with the supervisor (the demo's hook)
     status_line : print a live one-line status to stderr
+    group : ``pipes.group``: the group that may share the status directory (None: none)
     """
 
     def __init__(
@@ -161,6 +162,7 @@ class Supervisor:
         start_timeout_s: float = 30.0,
         crash_window_s: float = 60.0,
         max_crashes: int = 5,
+        group: str | None = None,
     ) -> None:
         self.children = {s.name: _Child(s) for s in specs}
         self.fifo_dir = Path(fifo_dir)
@@ -180,7 +182,7 @@ class Supervisor:
         self._stopping = False
         self.exit_code = 0
         self.t_start = 0.0
-        self.status = StatusWriter(self.fifo_dir, "supervisor")
+        self.status = StatusWriter(self.fifo_dir, "supervisor", group=group)
         # the children die with this process (fusion_svc.proc.die_with_parent); systemd's
         # notify socket is this process's, not theirs
         self._env = {k: v for k, v in os.environ.items() if k != "NOTIFY_SOCKET"} | {
@@ -566,5 +568,6 @@ def run(args: argparse.Namespace) -> int:
         max_crashes=cfg.supervisor.max_crashes,
         crash_window_s=cfg.supervisor.crash_window_s,
         start_timeout_s=cfg.supervisor.start_timeout_s,
+        group=cfg.pipes.group or None,
     )
     return sup.run()

@@ -105,6 +105,8 @@ def test_a_process_run_as_an_ordinary_user_exits_on_a_foreign_status_directory(n
     stop the check from being skipped), exits 78 with the reason and writes nothing there."""
     d = _status(nobody_dir, 0o755)
     probe = _as_nobody(sys.executable, "-c", "import os; print(os.geteuid())")
+    if probe.returncode != 0:  # e.g. a checkout under root's 0700 home (.ci/run opens it)
+        pytest.skip(f"nobody cannot run {sys.executable}: {probe.stderr.strip()[-300:]}")
     assert probe.stdout.strip() == str(NOBODY), probe.stderr
     r = _as_nobody(
         sys.executable, "-m", "fusion_svc", "actuator", "--backend", "sim",
@@ -137,3 +139,22 @@ def test_a_status_directory_made_writable_later_is_a_counted_failure(fifo_dir):
     assert not w.path.exists()
     os.chmod(w.dir, 0o700)
     assert w.update(2.0, state="y") and w.errors == 1
+
+
+def test_the_processes_pass_pipes_group_to_their_status_directory(fifo_dir, tmp_path):
+    """With ``pipes.group`` set, a process accepts a status directory writable by that group
+    (the set's shared directory); fails (exit 78) when a loop does not pass the group."""
+    d = _status(fifo_dir, 0o770)
+    name = grp.getgrgid(os.stat(d).st_gid).gr_name
+    cfg = tmp_path / "group.toml"
+    cfg.write_text(f'[pipes]\ngroup = "{name}"\n')
+    r = subprocess.run(
+        [sys.executable, "-m", "fusion_svc", "actuator", "--backend", "sim"]
+        + ["--fifo-dir", str(fifo_dir), "--duration", "1", "--config", str(cfg)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env=os.environ | {"PYTHONPATH": str(REPO)},
+    )
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert read_status(fifo_dir)["actuator"]["state"] == "stopped"

@@ -197,7 +197,7 @@ def run(args: argparse.Namespace) -> int:
     reader = FifoReader(pipe_path(fifo, "command"), group=group)
     out = FifoWriter(pipe_path(fifo, "actuator"), group=group)
     life = Lifecycle()
-    status = StatusWriter(fifo, NAME)
+    status = StatusWriter(fifo, NAME, group=group)
     limits = ValveLimits(cfg.actuator.max_inlet_mA, cfg.actuator.max_outlet_mA)
     linearise = valve_inverse(args.model or cfg.actuator.model)
     watchdog = Watchdog(cfg.actuator.watchdog_s)

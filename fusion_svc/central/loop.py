@@ -138,7 +138,7 @@ class _Loop:
         self.setpoint_last_mm: float | None = None  # the latest accepted set-point
         self._refusal_logged = -math.inf
         self._script_checked = False
-        self.status = StatusWriter(fifo_dir, NAME)
+        self.status = StatusWriter(fifo_dir, NAME, group=group)
         self.state = StateKeeper(
             fifo_dir, max_age_s=cfg.central.state_max_age_s, controller=cfg.central.controller
         )

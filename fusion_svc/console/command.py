@@ -81,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
         group=group,
     )
     try:
-        return asyncio.run(_serve(web, console, host, port, token_path, args.duration, fifo))
+        return asyncio.run(_serve(web, console, host, port, token_path, args.duration, fifo, group))
     finally:
         if generated:
             acc.remove_token(token_path, token)
@@ -105,6 +105,7 @@ async def _serve(
     token_path: Path,
     duration: float | None,
     fifo: Path,
+    group: str | None,
 ) -> int:
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
@@ -127,7 +128,7 @@ async def _serve(
         "loopback: viewing open" if console.access.loopback else "viewing needs the token",
         token_path,
     )
-    status = StatusWriter(fifo, "console")
+    status = StatusWriter(fifo, "console", group=group)
     end = math.inf if duration is None else time.monotonic() + duration
     try:
         while not stop.is_set() and time.monotonic() < end:

@@ -232,7 +232,7 @@ def run(args: argparse.Namespace) -> int:
     writer = FifoWriter(
         pipe_path(args.fifo_dir, f"track.{sensor}"), group=config.pipes.group or None
     )
-    status = StatusWriter(args.fifo_dir, name)
+    status = StatusWriter(args.fifo_dir, name, group=config.pipes.group or None)
     saver = None
     if getattr(args, "save_frames", None):
         from .frame_saver import FrameSaver
