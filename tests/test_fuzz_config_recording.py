@@ -14,8 +14,12 @@ By default each property runs a few hundred examples (CI); ``pytest -m long`` ru
 
 from __future__ import annotations
 
+import atexit
 import math
+import shutil
+import tempfile
 import tomllib
+from pathlib import Path
 
 import msgpack
 import pytest
@@ -51,6 +55,28 @@ def _pair(body, **strategies):
         _fuzz(LONG)(given(**strategies)(body))()
 
     return small, long
+
+
+_SCRATCH: list[Path] = []
+
+
+def _scratch(name: str) -> Path:
+    """A path in one scratch directory for the long runs (10⁵ examples: one file, rewritten,
+    not a directory per example); removed at exit."""
+    if not _SCRATCH:
+        _SCRATCH.append(Path(tempfile.mkdtemp(prefix="fusion-fuzz-")))
+        atexit.register(shutil.rmtree, _SCRATCH[0], True)
+    return _SCRATCH[0] / name
+
+
+class _Scratch:
+    """``tmp_path_factory``'s ``mktemp`` for the long runs: the same scratch directory."""
+
+    @staticmethod
+    def mktemp(name: str) -> Path:
+        d = _scratch(name)
+        d.mkdir(exist_ok=True)
+        return d
 
 
 # ------------------------------------------------------------------ config
@@ -123,6 +149,12 @@ def test_any_bytes_as_a_config_file_load_or_raise_config_error(tmp_path_factory,
     _config_file_property(tmp_path_factory, data)
 
 
+_, test_config_bytes_long = _pair(
+    lambda data: _config_file_property(_Scratch, data),
+    data=st.binary(max_size=200) | st.text(max_size=200).map(str.encode),
+)
+
+
 # ------------------------------------------------------------------ recording
 
 _RECORDS = [
@@ -160,6 +192,19 @@ def test_a_recording_cut_anywhere_reads_back_its_whole_records_in_order(tmp_path
 def test_a_whole_record_after_garbage_is_still_read(tmp_path_factory, garbage):
     records = _read(tmp_path_factory, garbage + _BLOB)
     assert _RECORDS[-1] in records  # the decoder resynchronises on the records after it
+
+
+def _any_bytes_long(data: bytes) -> None:
+    records = _read(_Scratch, data)
+    assert isinstance(records, list) and all(isinstance(r, dict) for r in records)
+
+
+def _garbage_long(garbage: bytes) -> None:
+    assert _RECORDS[-1] in _read(_Scratch, garbage + _BLOB)
+
+
+_, test_recording_bytes_long = _pair(_any_bytes_long, data=st.binary(max_size=2000))
+_, test_recording_garbage_long = _pair(_garbage_long, garbage=st.binary(min_size=1, max_size=300))
 
 
 def test_appending_after_garbage_never_cuts_whole_records(tmp_path):
