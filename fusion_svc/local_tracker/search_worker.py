@@ -2,11 +2,20 @@
 
 OpenCV releases the GIL inside ``detectMultiScale``, so a search in this thread runs beside the
 tracker's per-frame work on another core and does not delay the frame being tracked.
+
+The thread runs at a lower CPU priority than the tracker's own thread (``nice`` +
+:data:`WORKER_NICE` on Linux, where a nice value is per thread): on a small machine where the
+two trackers' per-frame work, their searches, central and the actuator share two cores, the
+scheduler then runs a frame that is due before a search that can wait, instead of giving both
+equal slices (which delayed the frames that coincided with a search: the tracker's latency
+tail). A search still gets every cycle nothing more urgent wants; on a saturated machine it
+takes longer (a re-detection after a loss comes later), which is the trade this makes.
 """
 
 from __future__ import annotations
 
 import logging
+import os
 import threading
 from typing import Callable
 
@@ -14,9 +23,12 @@ import numpy as np
 
 from .backends import Box
 
-__all__ = ["SearchWorker", "box_iou"]
+__all__ = ["SearchWorker", "box_iou", "WORKER_NICE"]
 
 log = logging.getLogger(__name__)
+
+#: how much lower the worker thread's priority is than its creator's (``nice`` steps, 0..19)
+WORKER_NICE = 10
 
 
 def box_iou(a: Box, b: Box) -> float:
@@ -34,15 +46,31 @@ class SearchWorker:
     ----------
     search : the search, image → boxes (it must not share a cascade object with the caller's
         thread: an OpenCV cascade is not safe to use from two threads at once)
+    nice : the thread's priority below the caller's, ``nice`` steps (0: the same); where the
+        platform has no per-thread priority or refuses it, the thread runs at the caller's
+        priority and :attr:`nice` is 0 (logged)
 
     :meth:`submit` hands over an image if the worker is idle (else it is refused: a search
     still running is newer than none); :meth:`take` returns the boxes of the last finished
     search once (None: none finished since the last take; ``[]``: it found nothing). A search
     that raises counts in :attr:`errors` and returns ``[]``; the thread goes on.
+
+    Attributes
+    ----------
+    nice : the priority steps the thread actually runs below the caller (set once it started)
+    native_id : the thread's kernel id (None until it started)
     """
 
-    def __init__(self, search: Callable[[np.ndarray], list[Box]]) -> None:
+    def __init__(
+        self, search: Callable[[np.ndarray], list[Box]], *, nice: int = WORKER_NICE
+    ) -> None:
+        if not (isinstance(nice, int) and 0 <= nice <= 19):
+            raise ValueError(f"nice: expected an integer 0..19, found {nice!r}")
         self._search = search
+        self._want_nice = nice
+        self.nice = 0
+        self.native_id: int | None = None
+        self._started = threading.Event()
         self._cv = threading.Condition()
         self._job: np.ndarray | None = None
         self._result: list[Box] | None = None
@@ -52,6 +80,7 @@ class SearchWorker:
         self.errors = 0
         self._thread = threading.Thread(target=self._run, name="face-search", daemon=True)
         self._thread.start()
+        self._started.wait(2.0)
 
     @property
     def busy(self) -> bool:
@@ -82,7 +111,22 @@ class SearchWorker:
             self._cv.notify_all()
         self._thread.join(timeout=2.0)
 
+    def _lower_priority(self) -> None:
+        """Run this thread ``nice`` steps below its creator (Linux: ``setpriority`` on the
+        thread id changes that thread only)."""
+        self.native_id = threading.get_native_id()
+        if not self._want_nice:
+            return
+        try:
+            base = os.getpriority(os.PRIO_PROCESS, self.native_id)
+            os.setpriority(os.PRIO_PROCESS, self.native_id, min(19, base + self._want_nice))
+            self.nice = os.getpriority(os.PRIO_PROCESS, self.native_id) - base
+        except (OSError, AttributeError) as exc:  # no per-thread priority here: run as is
+            log.warning("background face search: priority not lowered (%s)", exc)
+
     def _run(self) -> None:
+        self._lower_priority()
+        self._started.set()
         while True:
             with self._cv:
                 self._cv.wait_for(lambda: self._job is not None or self._closed)

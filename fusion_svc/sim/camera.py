@@ -32,7 +32,9 @@ pin-hole models for the v2 (the baseline parallax is ignored: < 2 px at 0.7 m).
 
 :meth:`SimCamera.render` is pure given ``(truth, t, rng)``: no clock, no file, no process, so the
 tests and benchmarks use it directly. Everything that does not depend on the frame (background,
-scaled faces per size, shape patches) is computed once and cached.
+scaled faces per size, shape patches) is computed once and cached, and so are the last
+:data:`PATCH_CACHE` blended face patches by (size, roll, position): a head that has not moved
+costs a copy instead of a float blend, with the same pixels.
 """
 
 from __future__ import annotations
@@ -47,7 +49,7 @@ import numpy as np
 
 from ..config import SENSORS, SensorConfig, SimConfig
 from ..errors import ConfigError
-from ..kinect360 import mm_to_raw11, raw11_depth_mm
+from ..kinect360 import mm_to_raw11, raw11_depth_mm, raw11_lut
 
 __all__ = [
     "FACE_WIDTH_MM",
@@ -57,6 +59,7 @@ __all__ = [
     "SimFrame",
     "SimCamera",
     "load_face",
+    "PATCH_CACHE",
 ]
 
 #: physical width of the face photograph (the whole 200-px crop), mm; its Haar face box is
@@ -66,6 +69,8 @@ FACE_WIDTH_MM = 280.0
 SHAPE_DEPTH_MM = 30.0
 #: per-pixel depth noise σ_p, mm (small: most of the measured variance is per-frame common mode)
 PIXEL_SIGMA_MM = {"xbox360": 1.0, "kinect_v2": 0.8}
+#: blended face patches a camera keeps, by (size, roll, position) (:meth:`SimCamera.render`)
+PATCH_CACHE = 16
 #: side of the depth window the noise calibration assumes, px (TrackerConfig.depth_window_px)
 _CAL_WINDOW_PX = 5
 
@@ -75,6 +80,7 @@ _HEAD_C = (108.0 / 200.0, 95.0 / 200.0)
 _HEAD_AX = (78.0 / 200.0, 98.0 / 200.0)
 _FLAT_R2 = 0.2  # s(u, v) = 0 for r² < 0.2 (eyes at r² ≈ 0.12, face centre ≈ 0): flat front
 _FACE_PATH = Path(__file__).parent / "assets" / "face.png"
+_RAW11_LUT = raw11_lut()  # raw disparity → whole mm
 
 
 @dataclass(frozen=True, slots=True)
@@ -246,6 +252,7 @@ class SimCamera:
             for _ in range(4)
         ]
         self._face_cache: dict[tuple[int, float], tuple[np.ndarray, np.ndarray]] = {}
+        self._patch_cache: dict[tuple[int, float, int, int], tuple[tuple, np.ndarray] | None] = {}
         self._shape_cache: dict[tuple[int, float], tuple[np.ndarray, np.ndarray]] = {}
         self.slow_var_mm2 = float(sim_cfg.noise_slow_var_mm2.get(sensor, 0.0))
         self._slow = (
@@ -310,7 +317,7 @@ class SimCamera:
         cy = m.colour_centre[1]
         x0, y0 = int(round(cx - wc / 2)), int(round(cy - face.shape[0] / 2))
         colour = self._bg_colour.copy()
-        _blend(colour, face, alpha, x0, y0)
+        self._paste_face(colour, face, alpha, (wc, roll, x0, y0))
         rot = _rot(x0 + wc / 2, y0 + face.shape[0] / 2, roll)
         eyes = tuple(rot(x0 + ex * wc, y0 + ey * wc) for ex, ey in _EYES)
         fb = _FACE_BOX
@@ -349,6 +356,28 @@ class SimCamera:
             dropout=dropout,
         )
         return SimFrame(colour, depth, m.colour_to_depth, float(truth_mm), face_box, eyes, dropout)  # type: ignore[arg-type]
+
+    def _paste_face(
+        self,
+        colour: np.ndarray,
+        face: np.ndarray,
+        alpha: np.ndarray,
+        key: tuple[int, float, int, int],
+    ) -> None:
+        """Blend the scaled ``face`` into ``colour`` (a copy of the background) at ``key``'s
+        ``(x0, y0)``. The blended patch depends only on ``key = (width, roll, x0, y0)`` (the
+        background is fixed), so the last :data:`PATCH_CACHE` patches are kept: a head that
+        stays where it was (most frames of a session) costs a copy, not a float blend; the
+        pixels are the same either way."""
+        hit = self._patch_cache.get(key, False)
+        if hit is False:
+            hit = _blended_patch(self._bg_colour, face, alpha, key[2], key[3])
+            if len(self._patch_cache) >= PATCH_CACHE:
+                del self._patch_cache[next(iter(self._patch_cache))]  # the oldest entry
+            self._patch_cache[key] = hit
+        if hit is not None:
+            d, patch = hit
+            colour[d] = patch
 
     def _scaled_face(self, width: int, roll: float) -> tuple[np.ndarray, np.ndarray]:
         key = (width, roll)
@@ -420,14 +449,18 @@ def _clip_rect(x0: int, y0: int, w: int, h: int, W: int, H: int):
     )
 
 
-def _blend(dst: np.ndarray, face: np.ndarray, alpha: np.ndarray, x0: int, y0: int) -> None:
-    r = _clip_rect(x0, y0, face.shape[1], face.shape[0], dst.shape[1], dst.shape[0])
+def _blended_patch(
+    bg_img: np.ndarray, face: np.ndarray, alpha: np.ndarray, x0: int, y0: int
+) -> tuple[tuple[slice, slice], np.ndarray] | None:
+    """(destination slices, blended uint8 patch) of ``face`` over ``bg_img`` at (x0, y0),
+    ``round(bg + α·(face − bg))``; None when the face lies outside the image."""
+    r = _clip_rect(x0, y0, face.shape[1], face.shape[0], bg_img.shape[1], bg_img.shape[0])
     if r is None:
-        return
+        return None
     d, s = r
-    bg = dst[d].astype(np.float32)
+    bg = bg_img[d].astype(np.float32)
     a = alpha[s]
-    dst[d] = (bg + a * (face[s].astype(np.float32) - bg) + 0.5).astype(np.uint8)
+    return d, (bg + a * (face[s].astype(np.float32) - bg) + 0.5).astype(np.uint8)
 
 
 def _paste_depth(
@@ -454,8 +487,9 @@ def _paste_depth(
         return
     vals = shape[s][m] + np.float32(z_mm)
     vals += rng.standard_normal(vals.shape[0], dtype=np.float32) * np.float32(sigma_mm)
-    if quantise:
-        vals = raw11_depth_mm(mm_to_raw11(vals))
+    if quantise:  # round(raw11_depth_mm(raw)) is the table's entry: the same values, cheaper
+        region[m] = _RAW11_LUT[mm_to_raw11(vals)]
+        return
     region[m] = np.clip(np.rint(vals), 0, 65535).astype(np.uint16)
 
 

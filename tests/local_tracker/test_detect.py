@@ -1,6 +1,7 @@
 """Tests of face/eye detection (fusion_svc/local_tracker/detect.py) on rendered frames."""
 
 import dataclasses
+import sys
 
 import numpy as np
 import pytest
@@ -193,6 +194,37 @@ def test_search_worker_survives_a_failing_search():
     finally:
         w.close()
     assert not w.submit(np.zeros((4, 4), np.uint8))  # closed
+
+
+def _nice_of(tid):
+    import os
+
+    return os.getpriority(os.PRIO_PROCESS, tid)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="per-thread nice is Linux's")
+def test_search_worker_runs_below_the_callers_priority():
+    import threading
+
+    from fusion_svc.local_tracker.search_worker import WORKER_NICE, SearchWorker
+
+    me = _nice_of(threading.get_native_id())
+    w = SearchWorker(lambda img: [])
+    try:
+        assert w.native_id is not None and w.native_id != threading.get_native_id()
+        assert (
+            _nice_of(w.native_id) == min(19, me + WORKER_NICE) and w.nice == min(19, me + 10) - me
+        )
+        assert _nice_of(threading.get_native_id()) == me  # the caller's thread is untouched
+    finally:
+        w.close()
+    same = SearchWorker(lambda img: [], nice=0)
+    try:
+        assert same.nice == 0 and _nice_of(same.native_id) == me
+    finally:
+        same.close()
+    with pytest.raises(ValueError, match="nice: expected an integer 0..19, found 25"):
+        SearchWorker(lambda img: [], nice=25)
 
 
 def test_background_result_replaces_the_roi_face_only_when_nothing_overlaps_it(cameras):

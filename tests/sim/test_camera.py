@@ -171,3 +171,36 @@ def test_warmup_drift_decays():
 def test_bad_truth_is_refused():
     with pytest.raises(ValueError, match="truth_mm"):
         _camera("xbox360").render(float("nan"), 0.0, np.random.default_rng(0))
+
+
+@pytest.mark.parametrize("sensor", SENSORS)
+def test_cached_face_patches_draw_the_same_pixels_and_stay_bounded(sensor):
+    from fusion_svc.sim.camera import PATCH_CACHE
+
+    warm = _camera(sensor)
+    poses = [(700.0 + 3.5 * k, 4.0 * (k % 3), 0.5 * (k % 2)) for k in range(PATCH_CACHE + 4)]
+    for z, lat, roll in poses:  # fill the cache past its size, then render each pose again
+        warm.render(z, 5.0, np.random.default_rng(0), lateral_mm=lat, roll_deg=roll)
+    assert len(warm._patch_cache) == PATCH_CACHE
+    for z, lat, roll in reversed(poses):  # hits (the newest) and evicted ones (the oldest)
+        again = warm.render(z, 5.0, np.random.default_rng(0), lateral_mm=lat, roll_deg=roll)
+        fresh = _camera(sensor).render(
+            z, 5.0, np.random.default_rng(0), lateral_mm=lat, roll_deg=roll
+        )
+        np.testing.assert_array_equal(again.colour, fresh.colour)
+        np.testing.assert_array_equal(again.depth_mm, fresh.depth_mm)
+    assert len(warm._patch_cache) == PATCH_CACHE
+
+
+def test_a_face_outside_the_image_leaves_the_background():
+    cam = _camera("xbox360")
+    f = cam.render(700.0, 5.0, np.random.default_rng(0), lateral_mm=5000.0)
+    np.testing.assert_array_equal(f.colour, cam._bg_colour)
+
+
+def test_xbox_depth_is_quantised_to_the_disparity_model():
+    from fusion_svc.kinect360 import mm_to_raw11, raw11_depth_mm
+
+    f = _camera("xbox360", dropout_prob=0.0).render(700.0, 100.0, np.random.default_rng(4))
+    v = f.depth_mm[f.depth_mm > 0].astype(np.float64)
+    np.testing.assert_array_equal(v, np.rint(raw11_depth_mm(mm_to_raw11(v))))
