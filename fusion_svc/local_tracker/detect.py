@@ -10,8 +10,11 @@ Pipeline per frame (colour, BGR, full resolution ``W×H``):
    - **ROI** search: a window around the last face (``roi_margin`` × its size on each side),
      sizes ``[w/ROI_SCALE_RANGE, w·ROI_SCALE_RANGE]`` only, with the finer pyramid
      ``roi_scale_factor`` / ``roi_min_neighbors`` (cheap over so few sizes; it keeps blurred,
-     dim or partly occluded faces). On a miss the same window is searched once more at full
-     resolution (twice the detail), then the whole image. A full search also runs on the
+     dim or partly occluded faces). The sizes within :data:`ROI_NARROW_RANGE` of ``w`` are
+     tried first (about half the pyramid levels, and the face-like windows that cost most of
+     a search lie on them); only when they find no face is the whole range searched. On a miss
+     the same window is searched once more at full resolution (twice the detail), then the
+     whole image. A full search also runs on the
      first frame and every ``full_search_every`` frames;
 
 4. eye cascade (``TrackerConfig.eye_cascade``) at full resolution in the upper half of the
@@ -80,6 +83,7 @@ __all__ = [
     "EYE_MIN_NEIGHBORS",
     "EYE_ROI_MARGIN",
     "ADOPT_IOU",
+    "ROI_NARROW_RANGE",
 ]
 
 #: eyes are searched in this band of the face box height (fractions from its top)
@@ -91,6 +95,10 @@ EYE_SCALE_FACTOR = 1.15
 EYE_MIN_NEIGHBORS = 2
 #: eye ROI: a window this many eye sizes beyond each side of the last eye's predicted box
 EYE_ROI_MARGIN = 0.2
+#: the ROI face search first tries sizes within this factor of the last face (fewer pyramid
+#: levels: a face changes size by well under 1 % between frames), then, on a miss, the whole
+#: ``ROI_SCALE_RANGE``; None: only the latter
+ROI_NARROW_RANGE: float | None = 1.1
 #: a background full search's face replaces the ROI's only when none of its boxes overlaps the
 #: ROI's face by more than this IoU (a moving face's box from a few frames back still does)
 ADOPT_IOU = 0.05
@@ -354,21 +362,34 @@ class FaceDetector:
         return self._last, "roi"
 
     def _roi_search(self, img: np.ndarray, last: Box) -> list[Box]:
-        """Faces in the ROI window around ``last`` (same pixel grid as ``img``)."""
+        """Faces in the ROI window around ``last`` (same pixel grid as ``img``): sizes within
+        :data:`ROI_NARROW_RANGE` of the last face first, then (on a miss) the whole
+        :data:`ROI_SCALE_RANGE`."""
         c = self.cfg
         wx, wy, ww, wh = roi_window(last, c.roi_margin, img.shape[:2])
         lo, hi = size_range(last[2], min_px=c.min_face_px)
         if ww < lo or wh < lo:
             return []
         roi = self.backend.upload(np.ascontiguousarray(img[wy : wy + wh, wx : wx + ww]))
-        found = self.backend.detect(
-            self.face_cascade,
-            roi,
-            scale_factor=c.roi_scale_factor,
-            min_neighbors=c.roi_min_neighbors,
-            min_size=lo,
-            max_size=min(hi, ww, wh),
-        )
+        tries = [(lo, hi)]
+        if ROI_NARROW_RANGE:
+            narrow = size_range(last[2], factor=ROI_NARROW_RANGE, min_px=c.min_face_px)
+            if narrow[0] > lo or narrow[1] < hi:
+                tries.insert(0, narrow)
+        found: list[Box] = []
+        for a, b in tries:
+            if ww < a or wh < a:
+                continue
+            found = self.backend.detect(
+                self.face_cascade,
+                roi,
+                scale_factor=c.roi_scale_factor,
+                min_neighbors=c.roi_min_neighbors,
+                min_size=a,
+                max_size=min(b, ww, wh),
+            )
+            if found:
+                break
         return [(x + wx, y + wy, w, h) for x, y, w, h in found]
 
     def _nearest(self, boxes: list[Box]) -> Box:
@@ -387,17 +408,13 @@ class FaceDetector:
                 size = rs * w
                 cx, cy = x + rx * w, y + ry * h
                 m = EYE_ROI_MARGIN * size
-                box = self._eyes_in(
-                    grey,
-                    (
-                        int(cx - size / 2 - m),
-                        int(cy - size / 2 - m),
-                        int(size + 2 * m),
-                        int(size + 2 * m),
-                    ),
-                    *size_range(int(round(size)), min_px=8),
-                    face,
+                win = (
+                    int(cx - size / 2 - m),
+                    int(cy - size / 2 - m),
+                    int(size + 2 * m),
+                    int(size + 2 * m),
                 )
+                box = self._eyes_in(grey, win, *size_range(int(round(size)), min_px=8), face)
                 if len(box) != 1:
                     break
                 found.append(box[0])

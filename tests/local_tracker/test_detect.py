@@ -9,6 +9,7 @@ import pytest
 from fusion_svc.config import SENSORS, Config
 from fusion_svc.errors import ConfigError
 from fusion_svc.local_tracker.detect import (
+    CpuBackend,
     FaceDetector,
     load_cascade,
     pick_eyes,
@@ -116,6 +117,54 @@ def test_roi_miss_is_retried_at_full_resolution(cameras):
     d = det.detect(f.colour)
     assert sizes == [(240, 320), (480, 640)]
     assert d.searched == "roi" and _iou(d.face, f.face_box) > 0.7
+
+
+class _Recording(CpuBackend):
+    """The CPU backend, recording each call's (min_size, max_size); ``miss`` makes the calls
+    with those sizes find nothing."""
+
+    def __init__(self, miss=()):
+        self.calls, self.miss = [], set(miss)
+
+    def detect(self, cascade, img, *, scale_factor, min_neighbors, min_size, max_size=0):
+        self.calls.append((min_size, max_size))
+        if (min_size, max_size) in self.miss:
+            return []
+        return super().detect(
+            cascade,
+            img,
+            scale_factor=scale_factor,
+            min_neighbors=min_neighbors,
+            min_size=min_size,
+            max_size=max_size,
+        )
+
+
+@pytest.mark.parametrize("sensor", SENSORS)
+def test_roi_searches_the_narrow_sizes_first_and_the_whole_range_on_a_miss(cameras, sensor):
+    from fusion_svc.local_tracker.detect import ROI_NARROW_RANGE, ROI_SCALE_RANGE
+
+    rng = np.random.default_rng(0)
+    frames = [cameras[sensor].render(700.0, 60, rng) for _ in range(3)]
+    rec = _Recording()
+    det = FaceDetector(CFG.tracker, CFG.tracker.sensors[sensor], backend=rec, eyes=False)
+    det.detect(frames[0].colour)  # the full search
+    w = det._last[2]
+    narrow = size_range(w, factor=ROI_NARROW_RANGE, min_px=CFG.tracker.min_face_px)
+    wide = size_range(w, factor=ROI_SCALE_RANGE, min_px=CFG.tracker.min_face_px)
+    assert narrow[0] > wide[0] and narrow[1] < wide[1]
+    rec.calls.clear()
+    d = det.detect(frames[1].colour)  # found on the narrow sizes: one cascade call
+    assert [c[0] for c in rec.calls] == [narrow[0]] and d.searched == "roi"
+    assert _iou(d.face, frames[1].face_box) > 0.7
+    w = det._last[2]
+    narrow = size_range(w, factor=ROI_NARROW_RANGE, min_px=CFG.tracker.min_face_px)
+    wide = size_range(w, factor=ROI_SCALE_RANGE, min_px=CFG.tracker.min_face_px)
+    rec.calls.clear()
+    rec.miss = {(narrow[0], m) for m in range(narrow[1] + 1)}  # whatever the clipped max is
+    d = det.detect(frames[2].colour)  # the narrow sizes miss: the whole range, same window
+    assert [c[0] for c in rec.calls] == [narrow[0], wide[0]]
+    assert d.searched == "roi" and _iou(d.face, frames[2].face_box) > 0.7
 
 
 def _background(tracker=CFG.tracker, sensor="xbox360"):
