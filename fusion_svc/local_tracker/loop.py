@@ -16,7 +16,10 @@ Errors: a frame that fails on its own (:data:`FRAME_ERRORS`: a bad image, a fram
 order) is skipped, counted and logged at most every :data:`LOG_EVERY_S`; the loop never dies
 on one. Anything else ends the process: a :class:`~fusion_svc.errors.DeviceError` (a camera
 that stopped answering) reaches ``cli.main``, which exits 1, so the supervisor or systemd
-restarts the tracker and re-opens the device. The loop stops cleanly on SIGTERM/SIGINT, when
+restarts the tracker and re-opens the device. Once the first frame is sent, the start-up's
+objects are frozen out of the garbage collector (:func:`~fusion_svc.proc.freeze_gc`): a full
+collection then no longer walks the modules, and cannot put a pause of tens of ms into a
+frame. The loop stops cleanly on SIGTERM/SIGINT, when
 the parent goes away, at ``--duration``, or at the end of a finite source. ``--save-frames
 DIR`` records the captured frames (:class:`~.frame_saver.FrameSaver`, a background writer).
 """
@@ -35,7 +38,7 @@ from ..cliargs import add_common
 from ..config import SENSORS, load_config
 from ..errors import EXIT_OK, ConfigError, DeviceError
 from ..pipes import FifoWriter, ensure_dir, pipe_path
-from ..proc import Lifecycle
+from ..proc import Lifecycle, freeze_gc
 from ..status import StatusWriter
 from ..wire import TrackFrame
 from .backends import BACKENDS, make_backend
@@ -242,6 +245,7 @@ def run(args: argparse.Namespace) -> int:
     R = pipeline.sensor_cfg.R_mm2
     t_end = None if args.duration is None else time.monotonic() + args.duration
     last_log = -math.inf
+    frozen = False
     log.info(
         "%s: source %s, detector %s, writing %s",
         name,
@@ -290,6 +294,9 @@ def run(args: argparse.Namespace) -> int:
                 continue
             fps, t_send = frame_out.fps, frame_out.t_send
             writer.send(frame_out)
+            if not frozen:  # after the first frame is out (a restart is not delayed by it)
+                frozen = True
+                log.info("%s: %d start-up objects frozen out of the gc", name, freeze_gc())
             _count(
                 stats,
                 step,

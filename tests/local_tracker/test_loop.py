@@ -295,14 +295,18 @@ def test_status_fields_are_built_only_when_the_file_is_due(tmp_path, monkeypatch
     monkeypatch.setattr(
         loop, "time", types.SimpleNamespace(monotonic=lambda: clock.t, sleep=lambda s: None)
     )
-    monkeypatch.setattr(loop, "open_source", lambda *a, **k: Source())
+    src = Source()
+    monkeypatch.setattr(loop, "open_source", lambda *a, **k: src)
     monkeypatch.setattr(loop, "Lifecycle", lambda: types.SimpleNamespace(should_stop=bool))
     monkeypatch.setattr(loop.cv2, "setNumThreads", lambda n: None)
+    frozen = []
+    monkeypatch.setattr(loop, "freeze_gc", lambda: frozen.append(src.reads) or 1)
     p = argparse.ArgumentParser()
     loop.add_arguments(p)
     args = p.parse_args(["--sensor", "xbox360", "--source", "fake", "--fifo-dir", str(tmp_path)])
     args.config = None
     assert loop.run(args) == 0
+    assert frozen == [1]  # the gc is frozen once, after the first frame went out
     assert built == [100.25, 101.25, 102.25]
     status = json.loads((tmp_path / "status" / "tracker.xbox360.json").read_text())
     assert status["t_mono"] == 102.25 and status["frames"] == 9
