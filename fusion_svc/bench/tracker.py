@@ -20,6 +20,19 @@ IoU ≥ 0.5), plus ``frames`` and ``detect_rate_by_sequence``. ``roi_speedup`` i
 naive ms_median / roi ms_median, ``hard_detect_rate`` the ROI detection rate over the harder
 sequences. With several ``--backends`` the top-level ``sensors`` is the first backend's and
 ``by_backend`` holds them all.
+
+``frame_path`` (per sensor, CPU backend): a tracker process's whole per-frame path, as
+:mod:`fusion_svc.local_tracker.loop` runs it (sim render, the
+:class:`~fusion_svc.local_tracker.pipeline.TrackerPipeline` with the background worker, the
+track frame and its msgpack bytes), ``--path-frames`` frames of each sequence paced at the
+sensor's rate, in ms, ``{"p50", "p99", "mean"}``: ``cpu_ms`` of ``render`` (the simulator;
+a real camera's driver does this work elsewhere) and ``tracker`` (the rest: the real
+tracker's cost),
+``stage_ms``, the wall time of ``render``, ``detect``, ``depth``, ``kf`` and ``frame`` (track
+frame + msgpack); ``worker_cpu_ms_per_frame``, the background search thread's CPU per frame;
+``wall_ms``, capture → track frame built (render included, as ``bench latency``'s ``tracker``
+block counts it), ``{"p50", "p99"}``. Wall times depend on what else the machine runs; the CPU
+times much less.
 """
 
 from __future__ import annotations
@@ -88,6 +101,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="OpenCV threads (default 1, as in the tracker process)",
     )
     p.add_argument("--seed", type=int, default=2015, help="noise seed of the sequences")
+    p.add_argument(
+        "--path-frames",
+        type=int,
+        default=60,
+        help="frames per sequence of the frame_path block (default 60; 0: skip it)",
+    )
 
 
 def iou(a: tuple[int, int, int, int], b: tuple[int, int, int, int]) -> float:
@@ -184,6 +203,82 @@ def bench_sensor(
     return out
 
 
+def _stats(v: list[float]) -> dict[str, float]:
+    a = np.asarray(v) * 1e3
+    return {
+        "p50": round(float(np.median(a)), 3),
+        "p99": round(float(np.percentile(a, 99)), 3),
+        "mean": round(float(a.mean()), 3),
+    }
+
+
+def bench_frame_path(
+    sensor: str, config: Config, sequences: list[str], *, frames: int, seed: int
+) -> dict[str, Any]:
+    """The tracker's per-frame path by stage (module docstring, ``frame_path``)."""
+    from ..local_tracker.capture import RGBDFrame
+    from ..local_tracker.loop import track_frame
+    from ..local_tracker.pipeline import TrackerPipeline
+    from ..wire import encode
+
+    scfg = config.tracker.sensors[sensor]
+    cam = SimCamera(sensor, scfg, config.sim)
+    period = 1.0 / scfg.fps
+    stage: dict[str, list[float]] = {k: [] for k in ("render", "detect", "depth", "kf", "frame")}
+    cpu: dict[str, list[float]] = {"render": [], "tracker": []}
+    wall: list[float] = []
+    worker_s, n = 0.0, 0
+    for name in sequences:
+        det = FaceDetector(config.tracker, scfg, background=True)
+        worker = det.worker
+        assert worker is not None  # background=True with ROI tracking
+        pipe = TrackerPipeline(sensor, config, detector=det)
+        w0 = worker.cpu_time()
+        frames_it = render_sequence(cam, name, frames, np.random.default_rng([seed, len(name)]))
+        t_next = time.monotonic()
+        try:
+            for k in range(frames):
+                t_next = max(t_next + period, time.monotonic())
+                time.sleep(max(0.0, t_next - time.monotonic()))
+                t_cap, c0 = time.monotonic(), time.thread_time()
+                f = next(frames_it)
+                t1, c1 = time.monotonic(), time.thread_time()
+                step = pipe.process(RGBDFrame(f.colour, f.depth_mm, t_cap, f.colour_to_depth))
+                t2 = time.monotonic()
+                out = track_frame(
+                    step,
+                    sensor=sensor,
+                    src=f"tracker.{sensor}",
+                    seq=k,
+                    t_send=time.monotonic(),
+                    R=scfg.R_mm2,
+                    fps=scfg.fps,
+                    detector=det.backend.name,
+                )
+                wall.append(out.t_send - t_cap)
+                encode(out)
+                t3, c3 = time.monotonic(), time.thread_time()
+                stage["render"].append(t1 - t_cap)
+                stage["detect"].append(step.ms_detect * 1e-3)
+                stage["depth"].append(step.ms_depth * 1e-3)
+                stage["kf"].append(step.ms_kf * 1e-3)
+                stage["frame"].append(t3 - t2)
+                cpu["render"].append(c1 - c0)
+                cpu["tracker"].append(c3 - c1)
+            worker.wait(10.0)
+            worker_s += worker.cpu_time() - w0
+        finally:
+            det.close()
+        n += frames
+    return {
+        "cpu_ms": {k: _stats(v) for k, v in cpu.items()},
+        "stage_ms": {k: _stats(v) for k, v in stage.items()},
+        "worker_cpu_ms_per_frame": round(worker_s / max(n, 1) * 1e3, 3),
+        "wall_ms": {k: v for k, v in _stats(wall).items() if k != "mean"},
+        "frames": n,
+    }
+
+
 def cpu_name() -> str:
     """CPU model and count, e.g. ``AMD EPYC ×2``."""
     model = platform.processor() or platform.machine()
@@ -235,8 +330,17 @@ def run(args: argparse.Namespace) -> int:
             )
             for s in sensors
         }
+    paths = (
+        {
+            s: bench_frame_path(s, config, sequences, frames=args.path_frames, seed=args.seed)
+            for s in sensors
+        }
+        if args.path_frames > 0
+        else {}
+    )
     ocl = opencl_info()
     doc = {
+        "frame_path": paths,
         "sensors": by_backend[backends[0]],
         "backend": backends[0],
         "cpu": cpu_name(),
@@ -260,4 +364,12 @@ def run(args: argparse.Namespace) -> int:
                 )
                 + f"  speedup {r['roi_speedup']}x  hard {r['hard_detect_rate']}"
             )
+    for s, r in paths.items():
+        c = r["cpu_ms"]
+        print(
+            f"frame path {s}: cpu render (sim) {c['render']['p50']:.2f} ms, tracker "
+            f"{c['tracker']['p50']:.2f} ms (p99 {c['tracker']['p99']:.2f}), worker "
+            f"{r['worker_cpu_ms_per_frame']:.2f} ms/frame; wall p50 {r['wall_ms']['p50']:.2f} "
+            f"p99 {r['wall_ms']['p99']:.2f} ms"
+        )
     return 0

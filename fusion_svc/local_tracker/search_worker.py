@@ -17,6 +17,7 @@ from __future__ import annotations
 import logging
 import os
 import threading
+import time
 from typing import Callable
 
 import numpy as np
@@ -85,6 +86,14 @@ class SearchWorker:
     @property
     def busy(self) -> bool:
         return self._busy
+
+    def cpu_time(self) -> float:
+        """CPU time the thread has used so far, s (while it runs; 0.0 where the platform has
+        no per-thread clock)."""
+        try:
+            return time.clock_gettime(time.pthread_getcpuclockid(self._thread.ident))  # type: ignore[arg-type]
+        except (AttributeError, OSError, TypeError):
+            return 0.0
 
     def submit(self, img: np.ndarray) -> bool:
         """Start a search on ``img`` (not copied: the caller must not change it); False if busy."""

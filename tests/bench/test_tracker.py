@@ -22,6 +22,8 @@ def _args(tmp_path, **kw):
         "2",
         "--sequences",
         "static",
+        "--path-frames",
+        "12",
     ]
     for k, v in kw.items():
         argv += [f"--{k.replace('_', '-')}", str(v)]
@@ -40,6 +42,24 @@ def test_json_has_the_issue_shape(tmp_path):
     assert r["naive"]["frames"] == 2 and r["roi"]["frames"] == 10 and r["hard_detect_rate"] is None
     assert r["roi_speedup"] > 1.0  # the ROI detector beats the naive search
     assert r["roi"]["detect_rate_by_sequence"]["static"] == 1.0
+
+
+def test_frame_path_splits_the_sim_render_from_the_trackers_own_cost(tmp_path):
+    assert tracker.run(_args(tmp_path, sensors="kinect_v2")) == 0
+    r = json.loads((tmp_path / "out.json").read_text())["frame_path"]["kinect_v2"]
+    assert r["frames"] == 12
+    assert set(r["cpu_ms"]) == {"render", "tracker"}
+    assert set(r["stage_ms"]) == {"render", "detect", "depth", "kf", "frame"}
+    for block in (*r["cpu_ms"].values(), *r["stage_ms"].values()):
+        assert block["p99"] >= block["p50"] >= 0.0 and block["mean"] >= 0.0
+    assert r["cpu_ms"]["render"]["p50"] > 0 and r["cpu_ms"]["tracker"]["p50"] > 0
+    assert r["stage_ms"]["detect"]["p50"] > r["stage_ms"]["kf"]["p50"]
+    # the first frame's full search is inline; the periodic ones (every 30 frames) are not due
+    # in 12 frames, so the worker thread has done (almost) nothing
+    assert 0.0 <= r["worker_cpu_ms_per_frame"] < r["cpu_ms"]["tracker"]["mean"]
+    assert r["wall_ms"]["p99"] >= r["wall_ms"]["p50"] > 0
+    assert tracker.run(_args(tmp_path, sensors="kinect_v2", path_frames=0)) == 0
+    assert json.loads((tmp_path / "out.json").read_text())["frame_path"] == {}
 
 
 def test_mode_configs():
