@@ -16,7 +16,7 @@ from fusion_svc.local_tracker.detect import (
     roi_window,
     size_range,
 )
-from fusion_svc.local_tracker.search_worker import box_iou
+from fusion_svc.local_tracker.search_worker import SearchWorker, box_iou
 from fusion_svc.sim.camera import SimCamera
 
 CFG = Config()
@@ -274,6 +274,26 @@ def test_search_worker_runs_below_the_callers_priority():
         same.close()
     with pytest.raises(ValueError, match="nice: expected an integer 0..19, found 25"):
         SearchWorker(lambda img: [], nice=25)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="per-thread CPU clock")
+def test_search_worker_reports_its_own_cpu_time():
+    import time
+
+    def busy(img):  # 50 ms of CPU in the worker thread
+        t0 = time.thread_time()
+        while time.thread_time() - t0 < 0.05:
+            pass
+        return []
+
+    w = SearchWorker(busy)
+    try:
+        before, mine = w.cpu_time(), time.thread_time()
+        assert w.submit(np.zeros((4, 4), np.uint8)) and w.wait(10.0)
+        assert w.cpu_time() - before >= 0.045
+        assert time.thread_time() - mine < 0.045  # not this thread's
+    finally:
+        w.close()
 
 
 def test_background_result_replaces_the_roi_face_only_when_nothing_overlaps_it(cameras):
