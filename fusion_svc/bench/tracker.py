@@ -25,9 +25,9 @@ sequences. With several ``--backends`` the top-level ``sensors`` is the first ba
 :mod:`fusion_svc.local_tracker.loop` runs it (sim render, the
 :class:`~fusion_svc.local_tracker.pipeline.TrackerPipeline` with the background worker, the
 track frame and its msgpack bytes), ``--path-frames`` frames of each sequence paced at the
-sensor's rate, in ms, ``{"p50", "p99", "mean"}``: ``cpu_ms`` of ``render`` (the simulator;
-a real camera's driver does this work elsewhere) and ``tracker`` (the rest: the real
-tracker's cost),
+sensor's rate (the first frame of each, whose full search is inline by design, left out),
+in ms, ``{"p50", "p99", "mean"}``: ``cpu_ms`` of ``render`` (the simulator; a real camera's
+driver does this work elsewhere) and ``tracker`` (the rest: the real tracker's cost),
 ``stage_ms``, the wall time of ``render``, ``detect``, ``depth``, ``kf`` and ``frame`` (track
 frame + msgpack); ``worker_cpu_ms_per_frame``, the background search thread's CPU per frame;
 ``wall_ms``, capture → track frame built (render included, as ``bench latency``'s ``tracker``
@@ -258,6 +258,8 @@ def bench_frame_path(
                 wall.append(out.t_send - t_cap)
                 encode(out)
                 t3, c3 = time.monotonic(), time.thread_time()
+                if k == 0:  # the start-up frame: its full search is inline by design
+                    continue
                 stage["render"].append(t1 - t_cap)
                 stage["detect"].append(step.ms_detect * 1e-3)
                 stage["depth"].append(step.ms_depth * 1e-3)
@@ -269,7 +271,7 @@ def bench_frame_path(
             worker_s += worker.cpu_time() - w0
         finally:
             det.close()
-        n += frames
+        n += frames - 1
     return {
         "cpu_ms": {k: _stats(v) for k, v in cpu.items()},
         "stage_ms": {k: _stats(v) for k, v in stage.items()},

@@ -47,7 +47,7 @@ def test_json_has_the_issue_shape(tmp_path):
 def test_frame_path_splits_the_sim_render_from_the_trackers_own_cost(tmp_path):
     assert tracker.run(_args(tmp_path, sensors="kinect_v2")) == 0
     r = json.loads((tmp_path / "out.json").read_text())["frame_path"]["kinect_v2"]
-    assert r["frames"] == 12
+    assert r["frames"] == 11  # the start-up frame (inline full search) left out
     assert set(r["cpu_ms"]) == {"render", "tracker"}
     assert set(r["stage_ms"]) == {"render", "detect", "depth", "kf", "frame"}
     for block in (*r["cpu_ms"].values(), *r["stage_ms"].values()):
@@ -55,7 +55,9 @@ def test_frame_path_splits_the_sim_render_from_the_trackers_own_cost(tmp_path):
     assert r["cpu_ms"]["render"]["p50"] > 0 and r["cpu_ms"]["tracker"]["p50"] > 0
     assert r["stage_ms"]["detect"]["p50"] > r["stage_ms"]["kf"]["p50"]
     # the first frame's full search is inline; the periodic ones (every 30 frames) are not due
-    # in 12 frames, so the worker thread has done (almost) nothing
+    # in 12 frames, so the worker thread has done (almost) nothing; without the start-up frame
+    # no frame had a full search in it
+    assert r["cpu_ms"]["tracker"]["p99"] < 10 * r["cpu_ms"]["tracker"]["p50"]
     assert 0.0 <= r["worker_cpu_ms_per_frame"] < r["cpu_ms"]["tracker"]["mean"]
     assert r["wall_ms"]["p99"] >= r["wall_ms"]["p50"] > 0
     assert tracker.run(_args(tmp_path, sensors="kinect_v2", path_frames=0)) == 0
