@@ -1,6 +1,7 @@
 """Tests of face/eye detection (fusion_svc/local_tracker/detect.py) on rendered frames."""
 
 import dataclasses
+import sys
 
 import numpy as np
 import pytest
@@ -8,13 +9,14 @@ import pytest
 from fusion_svc.config import SENSORS, Config
 from fusion_svc.errors import ConfigError
 from fusion_svc.local_tracker.detect import (
+    CpuBackend,
     FaceDetector,
     load_cascade,
     pick_eyes,
     roi_window,
     size_range,
 )
-from fusion_svc.local_tracker.search_worker import box_iou
+from fusion_svc.local_tracker.search_worker import SearchWorker, box_iou
 from fusion_svc.sim.camera import SimCamera
 
 CFG = Config()
@@ -117,6 +119,54 @@ def test_roi_miss_is_retried_at_full_resolution(cameras):
     assert d.searched == "roi" and _iou(d.face, f.face_box) > 0.7
 
 
+class _Recording(CpuBackend):
+    """The CPU backend, recording each call's (min_size, max_size); ``miss`` makes the calls
+    with those sizes find nothing."""
+
+    def __init__(self, miss=()):
+        self.calls, self.miss = [], set(miss)
+
+    def detect(self, cascade, img, *, scale_factor, min_neighbors, min_size, max_size=0):
+        self.calls.append((min_size, max_size))
+        if (min_size, max_size) in self.miss:
+            return []
+        return super().detect(
+            cascade,
+            img,
+            scale_factor=scale_factor,
+            min_neighbors=min_neighbors,
+            min_size=min_size,
+            max_size=max_size,
+        )
+
+
+@pytest.mark.parametrize("sensor", SENSORS)
+def test_roi_searches_the_narrow_sizes_first_and_the_whole_range_on_a_miss(cameras, sensor):
+    from fusion_svc.local_tracker.detect import ROI_NARROW_RANGE, ROI_SCALE_RANGE
+
+    rng = np.random.default_rng(0)
+    frames = [cameras[sensor].render(700.0, 60, rng) for _ in range(3)]
+    rec = _Recording()
+    det = FaceDetector(CFG.tracker, CFG.tracker.sensors[sensor], backend=rec, eyes=False)
+    det.detect(frames[0].colour)  # the full search
+    w = det._last[2]
+    narrow = size_range(w, factor=ROI_NARROW_RANGE, min_px=CFG.tracker.min_face_px)
+    wide = size_range(w, factor=ROI_SCALE_RANGE, min_px=CFG.tracker.min_face_px)
+    assert narrow[0] > wide[0] and narrow[1] < wide[1]
+    rec.calls.clear()
+    d = det.detect(frames[1].colour)  # found on the narrow sizes: one cascade call
+    assert [c[0] for c in rec.calls] == [narrow[0]] and d.searched == "roi"
+    assert _iou(d.face, frames[1].face_box) > 0.7
+    w = det._last[2]
+    narrow = size_range(w, factor=ROI_NARROW_RANGE, min_px=CFG.tracker.min_face_px)
+    wide = size_range(w, factor=ROI_SCALE_RANGE, min_px=CFG.tracker.min_face_px)
+    rec.calls.clear()
+    rec.miss = {(narrow[0], m) for m in range(narrow[1] + 1)}  # whatever the clipped max is
+    d = det.detect(frames[2].colour)  # the narrow sizes miss: the whole range, same window
+    assert [c[0] for c in rec.calls] == [narrow[0], wide[0]]
+    assert d.searched == "roi" and _iou(d.face, frames[2].face_box) > 0.7
+
+
 def _background(tracker=CFG.tracker, sensor="xbox360"):
     return FaceDetector(tracker, CFG.tracker.sensors[sensor], background=True)
 
@@ -193,6 +243,57 @@ def test_search_worker_survives_a_failing_search():
     finally:
         w.close()
     assert not w.submit(np.zeros((4, 4), np.uint8))  # closed
+
+
+def _nice_of(tid):
+    import os
+
+    return os.getpriority(os.PRIO_PROCESS, tid)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="per-thread nice is Linux's")
+def test_search_worker_runs_below_the_callers_priority():
+    import threading
+
+    from fusion_svc.local_tracker.search_worker import WORKER_NICE, SearchWorker
+
+    me = _nice_of(threading.get_native_id())
+    w = SearchWorker(lambda img: [])
+    try:
+        assert w.native_id is not None and w.native_id != threading.get_native_id()
+        assert (
+            _nice_of(w.native_id) == min(19, me + WORKER_NICE) and w.nice == min(19, me + 10) - me
+        )
+        assert _nice_of(threading.get_native_id()) == me  # the caller's thread is untouched
+    finally:
+        w.close()
+    same = SearchWorker(lambda img: [], nice=0)
+    try:
+        assert same.nice == 0 and _nice_of(same.native_id) == me
+    finally:
+        same.close()
+    with pytest.raises(ValueError, match="nice: expected an integer 0..19, found 25"):
+        SearchWorker(lambda img: [], nice=25)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="per-thread CPU clock")
+def test_search_worker_reports_its_own_cpu_time():
+    import time
+
+    def busy(img):  # 50 ms of CPU in the worker thread
+        t0 = time.thread_time()
+        while time.thread_time() - t0 < 0.05:
+            pass
+        return []
+
+    w = SearchWorker(busy)
+    try:
+        before, mine = w.cpu_time(), time.thread_time()
+        assert w.submit(np.zeros((4, 4), np.uint8)) and w.wait(10.0)
+        assert w.cpu_time() - before >= 0.045
+        assert time.thread_time() - mine < 0.045  # not this thread's
+    finally:
+        w.close()
 
 
 def test_background_result_replaces_the_roi_face_only_when_nothing_overlaps_it(cameras):
