@@ -76,8 +76,10 @@ def _gid(group: str | None) -> int | None:
         raise PipeError(f"pipe group: no such group {group!r}") from None
 
 
-def check_path(path: str | os.PathLike, *, kind: str) -> os.stat_result:
-    """Refuse an unsafe pipe (``kind='fifo'``) or pipe directory (``kind='dir'``).
+def check_path(path: str | os.PathLike, *, kind: str, group: str | None = None) -> os.stat_result:
+    """Refuse an unsafe pipe (``kind='fifo'``) or pipe directory (``kind='dir'``): a symlink,
+    the wrong type, another owner, writable by others; a directory writable by its group
+    unless that group is ``group`` (``pipes.group``: its members share the set's pipes).
 
     Raises :class:`PipeError` saying which rule the path breaks.
     """
@@ -101,6 +103,12 @@ def check_path(path: str | os.PathLike, *, kind: str) -> os.stat_result:
     if st.st_mode & stat.S_IWOTH:
         raise PipeError(
             f"{p}: writable by others (mode {stat.S_IMODE(st.st_mode):04o}); expected no 'o+w'"
+        )
+    if kind == "dir" and st.st_mode & stat.S_IWGRP and st.st_gid != _gid(group):
+        why = "pipes.group is not set" if group is None else f"its group is not {group!r}"
+        raise PipeError(
+            f"{p}: writable by its group gid {st.st_gid} (mode {stat.S_IMODE(st.st_mode):04o}) "
+            f"and {why}; expected no 'g+w', or pipes.group naming that group"
         )
     return st
 
@@ -152,7 +160,7 @@ def ensure_dir(path: str | os.PathLike, *, group: str | None = None) -> Path:
         gid = _gid(group)
         if gid is not None:
             os.chown(p, -1, gid)
-    check_path(p, kind="dir")
+    check_path(p, kind="dir", group=group)
     return p
 
 

@@ -261,3 +261,23 @@ def test_a_status_file_is_never_written_through_a_planted_link(tmp_path):
     assert s.update(100.0, state="track")
     assert victim.read_text() == "keep me\n"
     assert read_status(tmp_path)["central"]["state"] == "track"
+
+
+def test_a_group_writable_pipe_directory_needs_pipes_group(tmp_path):
+    """A pipe directory writable by its group lets that group's members plant pipes: refused
+    unless pipes.group names that very group (fails with the group rule removed)."""
+    import grp
+
+    d = tmp_path / "fifo"
+    d.mkdir(mode=0o700)
+    os.chmod(d, 0o770)
+    with pytest.raises(PipeError, match=r"writable by its group .*pipes.group is not set"):
+        pipes.ensure_dir(d)
+    own = grp.getgrgid(os.stat(d).st_gid).gr_name
+    assert pipes.ensure_dir(d, group=own) == d  # the configured group: shared on purpose
+    other = next((g.gr_name for g in grp.getgrall() if g.gr_gid != os.stat(d).st_gid), None)
+    if other is not None:
+        with pytest.raises(PipeError, match=rf"its group is not '{other}'"):
+            pipes.ensure_dir(d, group=other)
+    os.chmod(d, 0o750)  # group may read and traverse, not write: fine without a group
+    assert pipes.ensure_dir(d) == d
