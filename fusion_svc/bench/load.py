@@ -8,7 +8,12 @@ as they do in production. Measured:
 
 - ``tick_overruns`` (central's status) and ``watchdog_trips`` (the actuator's status);
 - ``tick_jitter_p99_ms``: p99 over the commands after ``--warmup`` of
-  ``|Δt_send − Ts|`` between consecutive commands (taps; a tick with no command shows up too);
+  ``|Δt_send − Ts|`` between consecutive commands (taps; a tick with no command shows up too).
+  It includes the wait by design for the cameras' frames (``central.align_wait_s``: each
+  tick up to that much after its grid time), so it is bounded by about that wait even
+  without contention; ``tick_late_ms`` is the part that contention adds;
+- ``tick_late_ms``: central's own p50/p99/max of how late each tick ran after its plan (the
+  last awaited frame written, or the end of the wait): wake-up and CPU delays only;
 - ``latency``: the actuator's capture → applied percentiles (its status);
 - ``world_read_failures``: sim world reads that had to fall back to the last good state (the
   trackers' ``source_counters``), and ``world_missing`` (frames with no world state at all);
@@ -95,6 +100,8 @@ def run(args: argparse.Namespace) -> int:
         "tick_overruns": st.get("central", {}).get("tick_overruns"),
         "watchdog_trips": st.get("actuator", {}).get("watchdog_trips"),
         "tick_jitter_p99_ms": pct(jit, 99),
+        "tick_late_ms": st.get("central", {}).get("tick_late_ms"),
+        "align_wait_s": r.cfg.central.align_wait_s,
         "latency": {"p50_ms": lat.get("p50"), "p99_ms": lat.get("p99")},
         "world_read_failures": sum(int(c.get("world_read_failures", 0)) for c in trackers.values()),
         "world_missing": sum(int(c.get("world_missing", 0)) for c in trackers.values()),
@@ -111,7 +118,8 @@ def run(args: argparse.Namespace) -> int:
     write_json(args.json, doc)
     print(
         f"load: overruns {doc['tick_overruns']}, watchdog trips {doc['watchdog_trips']}, "
-        f"jitter p99 {doc['tick_jitter_p99_ms']} ms, latency {doc['latency']}, "
+        f"jitter p99 {doc['tick_jitter_p99_ms']} ms (late after plan {doc['tick_late_ms']}), "
+        f"latency {doc['latency']}, "
         f"world read failures {doc['world_read_failures']}, restart {doc['restart']}",
         flush=True,
     )

@@ -237,11 +237,13 @@ def _soak_long(d: dict[str, Any]) -> list[str]:
 
 def _load(d: dict[str, Any]) -> list[str]:
     keys = ("tick_overruns", "watchdog_trips", "tick_jitter_p99_ms", "world_read_failures")
+    late = d.get("tick_late_ms") or {}
     row = {k: d.get(k) for k in keys} | {
+        "tick late after plan p99 ms": late.get("p99"),
         "latency p50/p99 ms": [
             d.get("latency", {}).get("p50_ms"),
             d.get("latency", {}).get("p99_ms"),
-        ]
+        ],
     }
     return [
         f"## load: beside {d.get('hogs')} CPU-bound busy loop(s)",

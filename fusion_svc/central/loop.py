@@ -25,12 +25,15 @@ Bad frames never stop the loop: the decoder rejects and counts them.
 from __future__ import annotations
 
 import argparse
+import collections
 import logging
 import math
 import re
 import select
 import time
 from typing import Any
+
+import numpy as np
 
 from ..cliargs import add_common
 from ..config import SENSORS, Config, load_config
@@ -116,6 +119,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _late_ms(late_s: collections.deque[float]) -> dict[str, float | None]:
+    """p50/p99/max of the ticks' lateness after their plan, ms (None before any tick)."""
+    if not late_s:
+        return {"p50": None, "p99": None, "max": None}
+    a = np.asarray(late_s) * 1e3
+    return {
+        k: round(float(v), 3)
+        for k, v in zip(("p50", "p99", "max"), (*np.percentile(a, [50, 99]), a.max()), strict=True)
+    }
+
+
 class _Loop:
     """The process's I/O around a :class:`CentralCore`."""
 
@@ -148,8 +162,12 @@ class _Loop:
         self.time_refused = {s: 0 for s in SENSORS}  # frames from the future, or too old
         self._time_refusal_logged = -math.inf
         self.ticks = 0
-        self.ticks_on_frame = 0  # ticks that a fresh camera frame set off (align_wait_s)
-        self.accepted = 0  # track frames accepted, all cameras
+        self.ticks_on_frame = 0  # ticks that fresh camera frames set off (align_wait_s)
+        self.arrived = {s: -math.inf for s in SENSORS}  # when each camera's last frame came in
+        self.sent_at = {s: -math.inf for s in SENSORS}  # and when its tracker wrote it
+        # how late each tick ran after its plan (the last awaited frame written, or the end
+        # of the wait), s: the loop's own delay (wake-up, contention), not the designed wait
+        self.late_s: collections.deque[float] = collections.deque(maxlen=4096)
         self.overruns = 0
         self.last: Tick | None = None
         self._last_reason: tuple = ("", False, "")
@@ -173,7 +191,8 @@ class _Loop:
                     )
                 continue
             self.frames[sensor] += 1
-            self.accepted += 1
+            self.arrived[sensor] = now
+            self.sent_at[sensor] = f.t_send
             self.core.add(f)
 
     def drain_setpoints(self, now: float) -> None:
@@ -278,6 +297,7 @@ class _Loop:
             state_file_errors=self.state.errors,
             ticks=self.ticks,
             ticks_on_frame=self.ticks_on_frame,
+            tick_late_ms=_late_ms(self.late_s),
             tick_overruns=self.overruns,
             disagreement_test=None
             if self.core.disagreement is None
@@ -352,14 +372,26 @@ class _Loop:
             else:
                 self.drain(fds[fd], time.monotonic())
 
+    def _ready(self, due: float, now: float) -> float | None:
+        """When the tick due at ``due`` could run (None: not yet): once every camera that is
+        sending (a frame within the last two periods) has one in since ``due``, and at least
+        one has; the time is ``due`` or the last of those frames' ``t_send``, whichever is
+        later. Waiting for each sending camera, not the first, matters when the cameras'
+        frames come in pairs (the same phase): on the first of a pair the other camera's
+        newest frame is a whole frame period old."""
+        sending = [s for s, t in self.arrived.items() if now - t <= 2 * self.ts]
+        fresh = [s for s in sending if self.arrived[s] >= due]
+        if not fresh or len(fresh) != len(sending):
+            return None
+        return max(due, *(self.sent_at[s] for s in fresh))
+
     def _loop(self, life: Lifecycle, t0: float, end: float, fds: dict[int, str]) -> None:
-        """Tick ``k`` is due at ``t0 + k·Ts``. Once due, it waits up to ``align_s`` for the
-        next camera frame and runs as soon as one is in, so the command goes out on the
-        newest estimate (the wait for the tick shrinks to the wake-up); with no frame by
-        then it runs anyway. The grid stays: the period is ``Ts`` on average, each tick
-        late by at most ``align_s`` (≤ Ts/2: never an overrun)."""
+        """Tick ``k`` is due at ``t0 + k·Ts``. Once due, it waits up to ``align_s`` for a new
+        frame from every camera that is sending and runs as soon as they are in, so the
+        command goes out on the newest estimate (the wait for the tick shrinks to the
+        wake-up); without them by then it runs anyway. The grid stays: the period is ``Ts``
+        on average, each tick late by at most ``align_s`` (≤ Ts/2: never an overrun)."""
         k = 1
-        armed_k, mark = 0, 0  # the tick waiting for a frame, and the frame count when due
         while not life.should_stop():
             now = time.monotonic()
             if now >= end:
@@ -368,13 +400,12 @@ class _Loop:
             if now < deadline:
                 self._wait(fds, min(deadline, end) - now)
                 continue
-            if armed_k != k:  # the tick just fell due: frames from now on are fresh
-                armed_k, mark = k, self.accepted
-            fresh = self.accepted != mark
-            if not fresh and now < deadline + self.align_s:
+            ready = self._ready(deadline, now) if self.align_s > 0 else None  # 0: the grid
+            if ready is None and now < deadline + self.align_s:
                 self._wait(fds, min(deadline + self.align_s, end) - now)
                 continue
-            self.ticks_on_frame += fresh
+            self.ticks_on_frame += ready is not None
+            self.late_s.append(now - (deadline + self.align_s if ready is None else ready))
             self.control_tick(now)
             missed = int((now - deadline) // self.ts)  # whole periods already lost
             self.overruns += missed

@@ -167,17 +167,22 @@ def test_central_commands_at_ts_tracks_then_holds(tmp_path, central):
     assert st["ticks"] == len(frames) - 1  # the final hold is no tick
 
 
-def _gaps_after_frames(tmp_path, central, align_s: float) -> tuple[list[float], dict]:
-    """Feed one camera at 30 Hz for 2.5 s into a central whose ticks wait up to ``align_s``
-    for a frame; return, per track command, how long after the newest frame sent before it
-    the command went out (s), and central's final status."""
-    cfg = tmp_path / f"align-{align_s}.toml"
+def _gaps_after_frames(
+    tmp_path, central, align_s: float, *, pair_s: float | None = None
+) -> tuple[list[float], dict, list[float]]:
+    """Feed one camera at 30 Hz for 2.5 s (with ``pair_s``: the second camera too, each of
+    its frames ``pair_s`` after the first's, the same phase) into a central whose ticks wait
+    up to ``align_s`` for frames; return, per track command, how long after the newest frame
+    sent before it the command went out (s), central's final status, and per track command
+    the age of its oldest frame (``t_send − t_capture``, s)."""
+    cfg = tmp_path / f"align-{align_s}-{pair_s}.toml"
     cfg.write_text(f"[central]\nalign_wait_s = {align_s}\n")
-    d = tmp_path / f"set-{align_s}"
+    d = tmp_path / f"set-{align_s}-{pair_s}"
     d.mkdir()
     cmd = FifoReader(d / "command")
     act = FifoWriter(d / "actuator", tap=False)
     w = FifoWriter(d / "track.xbox360", tap=False)
+    w2 = FifoWriter(d / "track.kinect_v2", tap=False)
     p = subprocess.Popen(
         [sys.executable, "-m", "fusion_svc", "central", "--fifo-dir", str(d)]
         + ["--duration", "2.5", "--config", str(cfg)],
@@ -186,6 +191,8 @@ def _gaps_after_frames(tmp_path, central, align_s: float) -> tuple[list[float], 
     )
     sent: list[float] = []
     gaps: list[float] = []
+    ages: list[float] = []
+    second = None  # when the second camera's frame of the pair is due
     try:
         t_end = time.monotonic() + 20.0
         next_feed = 0.0
@@ -195,26 +202,32 @@ def _gaps_after_frames(tmp_path, central, align_s: float) -> tuple[list[float], 
                 w.send(_frame(w, "xbox360", now, 700.0))
                 sent.append(now)
                 next_feed = now + 1 / 30
+                second = None if pair_s is None else now + pair_s
+            if second is not None and now >= second:
+                w2.send(_frame(w2, "kinect_v2", now, 700.0))
+                sent.append(now)
+                second = None
             for f in cmd.read():
                 act.send(_applied(act, f.u_mA))
                 before = [t for t in sent if t <= f.t_send]
                 if f.mode == "track" and before:
                     gaps.append(f.t_send - before[-1])
+                    ages.append(f.t_send - f.t_capture)
             time.sleep(0.001)
         assert p.wait(timeout=10) == 0, p.stderr.read().decode()[-2000:]
     finally:
         p.stderr.close()
-        for x in (cmd, act, w):
+        for x in (cmd, act, w, w2):
             x.close()
-    return gaps, read_status(d)["central"]
+    return gaps, read_status(d)["central"], ages
 
 
 def test_a_due_tick_waits_for_the_next_frame(tmp_path, central):
     """With ``central.align_wait_s`` a due tick runs as soon as a camera frame is in (the
     command goes out on a fresh estimate); with 0 it runs on the grid, whatever the frames'
     age. Fails when the loop stops waiting for a frame."""
-    aligned, st_a = _gaps_after_frames(tmp_path, central, 0.024)
-    fixed, st_f = _gaps_after_frames(tmp_path, central, 0.0)
+    aligned, st_a, _ = _gaps_after_frames(tmp_path, central, 0.024)
+    fixed, st_f, _ = _gaps_after_frames(tmp_path, central, 0.0)
     assert len(aligned) > 20 and len(fixed) > 20
     # 30 Hz frames, a wait of up to 24 ms: most ticks (≈ 24/33) find a frame in time
     assert st_a["ticks_on_frame"] >= 0.5 * st_a["ticks"]
@@ -223,6 +236,18 @@ def test_a_due_tick_waits_for_the_next_frame(tmp_path, central):
     assert np.median(aligned) < 0.5 * np.median(fixed)
     for st in (st_a, st_f):
         assert st["ticks"] + st["tick_overruns"] == pytest.approx(2.5 / 0.048, abs=4)
+
+
+def test_a_due_tick_waits_for_every_sending_camera(tmp_path, central):
+    """Two cameras in the same phase (the second's frame 5 ms after the first's): the tick
+    waits for both, so the oldest frame behind a command is this pair's, not the previous
+    one (which ticking on the first frame of a pair would fuse: a frame period older).
+    Fails when the tick runs on the first camera's frame."""
+    _, st, ages = _gaps_after_frames(tmp_path, central, 0.024, pair_s=0.005)
+    assert len(ages) > 20 and st["ticks_on_frame"] >= 0.5 * st["ticks"]
+    # t_capture is 20 ms before each frame's send: this pair's first frame is ≈ 25 ms old
+    # when the second is in; the previous pair's would be ≈ 58 ms old
+    assert np.median(ages) < 0.020 + 0.005 + 0.012
 
 
 def test_central_refuses_an_unknown_fusion_method(tmp_path, central):
