@@ -165,6 +165,7 @@ class _Loop:
         self.ticks_on_frame = 0  # ticks that fresh camera frames set off (align_wait_s)
         self.arrived = {s: -math.inf for s in SENSORS}  # when each camera's last frame came in
         self.sent_at = {s: -math.inf for s in SENSORS}  # and when its tracker wrote it
+        self.interval = {s: 1 / 30 for s in SENSORS}  # each camera's frame interval, s (mean)
         # how late each tick ran after its plan (the last awaited frame written, or the end
         # of the wait), s: the loop's own delay (wake-up, contention), not the designed wait
         self.late_s: collections.deque[float] = collections.deque(maxlen=4096)
@@ -191,6 +192,9 @@ class _Loop:
                     )
                 continue
             self.frames[sensor] += 1
+            gap = now - self.arrived[sensor]
+            if 0.005 <= gap <= 0.2:  # a camera's period, smoothed (not the bursts, not outages)
+                self.interval[sensor] += 0.1 * (gap - self.interval[sensor])
             self.arrived[sensor] = now
             self.sent_at[sensor] = f.t_send
             self.core.add(f)
@@ -372,25 +376,35 @@ class _Loop:
             else:
                 self.drain(fds[fd], time.monotonic())
 
-    def _ready(self, due: float, now: float) -> float | None:
-        """When the tick due at ``due`` could run (None: not yet): once every camera that is
-        sending (a frame within the last two periods) has one in since ``due``, and at least
-        one has; the time is ``due`` or the last of those frames' ``t_send``, whichever is
-        later. Waiting for each sending camera, not the first, matters when the cameras'
-        frames come in pairs (the same phase): on the first of a pair the other camera's
-        newest frame is a whole frame period old."""
+    def _ready(self, due: float, now: float, until: float) -> float | None:
+        """When the tick due at ``due`` could have run (None: wait on, up to ``until``).
+
+        The tick runs on the newest frames, and the oldest of the frames it fuses is what
+        its command's age is. So once a frame is in since ``due``, it runs now unless another
+        sending camera (a frame within two periods) is expected, from its own frame interval,
+        before ``until`` with a frame that would leave the oldest frame younger than now
+        (cameras in the same phase: on the first frame of a pair the other camera's newest is
+        a whole period old; waiting for it makes the fused frames a pair). The time returned
+        is ``due`` or the last of the frames' ``t_send``, whichever is later."""
         sending = [s for s, t in self.arrived.items() if now - t <= 2 * self.ts]
         fresh = [s for s in sending if self.arrived[s] >= due]
-        if not fresh or len(fresh) != len(sending):
+        if not fresh:
             return None
+        oldest_now = min(self.arrived[s] for s in sending)
+        for s in sending:
+            nxt = self.arrived[s] + self.interval[s]
+            if now < nxt <= until:  # s's next frame comes in the wait: better then?
+                then = min(nxt if x == s else self.arrived[x] for x in sending)
+                if nxt - then < now - oldest_now:
+                    return None
         return max(due, *(self.sent_at[s] for s in fresh))
 
     def _loop(self, life: Lifecycle, t0: float, end: float, fds: dict[int, str]) -> None:
-        """Tick ``k`` is due at ``t0 + k·Ts``. Once due, it waits up to ``align_s`` for a new
-        frame from every camera that is sending and runs as soon as they are in, so the
-        command goes out on the newest estimate (the wait for the tick shrinks to the
-        wake-up); without them by then it runs anyway. The grid stays: the period is ``Ts``
-        on average, each tick late by at most ``align_s`` (≤ Ts/2: never an overrun)."""
+        """Tick ``k`` is due at ``t0 + k·Ts``. Once due, it waits up to ``align_s`` for new
+        camera frames and runs as soon as they are in (:meth:`_ready`), so the command goes
+        out on the newest estimate (the wait for the tick shrinks to the wake-up); without
+        them by then it runs anyway. The grid stays: the period is ``Ts`` on average, each
+        tick late by at most ``align_s`` (≤ Ts/2: never an overrun)."""
         k = 1
         while not life.should_stop():
             now = time.monotonic()
@@ -400,12 +414,13 @@ class _Loop:
             if now < deadline:
                 self._wait(fds, min(deadline, end) - now)
                 continue
-            ready = self._ready(deadline, now) if self.align_s > 0 else None  # 0: the grid
-            if ready is None and now < deadline + self.align_s:
-                self._wait(fds, min(deadline + self.align_s, end) - now)
+            late = deadline + self.align_s  # the latest the tick may run
+            ready = self._ready(deadline, now, late) if self.align_s > 0 else None  # 0: grid
+            if ready is None and now < late:
+                self._wait(fds, min(late, end) - now)
                 continue
             self.ticks_on_frame += ready is not None
-            self.late_s.append(now - (deadline + self.align_s if ready is None else ready))
+            self.late_s.append(now - (late if ready is None else ready))
             self.control_tick(now)
             missed = int((now - deadline) // self.ts)  # whole periods already lost
             self.overruns += missed
