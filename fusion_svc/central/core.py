@@ -181,8 +181,11 @@ class CentralCore:
             )
         return ""
 
-    def tick(self, t: float) -> Tick:
-        """Run one control period at time ``t`` (s)."""
+    def tick(self, t: float, *, t_grid: float | None = None) -> Tick:
+        """Run one control period at time ``t`` (s). ``t_grid``: the period's time on the
+        control grid (default ``t``), which moves the trajectory on: a tick that runs a
+        little late (waiting for a frame) must not move the reference by more than a period,
+        since the controller's feed-forward inverts the plant over exactly one period."""
         decision = self.safety.assess(t)
         est = None
         code = "no_camera"  # the code of the hold, if the beam ends up held
@@ -208,8 +211,9 @@ class CentralCore:
                     code = "fusion"
         else:
             self._gate(t, ())  # no camera: the test starts afresh
-        dt = 0.0 if self._t_last is None else max(0.0, t - self._t_last)
-        self._t_last = t
+        tg = t if t_grid is None else t_grid
+        dt = 0.0 if self._t_last is None else max(0.0, tg - self._t_last)
+        self._t_last = tg
         if est is not None:
             d_mm = float(est.x[0])
             self.last_est_mm = d_mm

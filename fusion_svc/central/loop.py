@@ -342,7 +342,7 @@ class _Loop:
             self.stop()
         return 0
 
-    def control_tick(self, now: float) -> Tick:
+    def control_tick(self, now: float, *, t_grid: float | None = None) -> Tick:
         """One control tick at ``now`` (s): the newest frames in, the tick (the e-stop's hold,
         the actuator's, or the core's own), the command and the beam frame out."""
         for s in SENSORS:
@@ -356,7 +356,7 @@ class _Loop:
         elif forced:  # the valves are not ours to move: the controller holds too
             tick = self.core.hold_for(now, "actuator", forced)
         else:
-            tick = self.core.tick(now)
+            tick = self.core.tick(now, t_grid=t_grid)
         self.send(tick, beam_hold=not lock.permit_for(tick, now, delivered=self.delivered).permit)
         lock.send_beam(lock.permit_for(tick, now, delivered=self.delivered))  # this delivery
         self.last = tick
@@ -421,7 +421,7 @@ class _Loop:
                 continue
             self.ticks_on_frame += ready is not None
             self.late_s.append(now - (late if ready is None else ready))
-            self.control_tick(now)
+            self.control_tick(now, t_grid=deadline)
             missed = int((now - deadline) // self.ts)  # whole periods already lost
             self.overruns += missed
             k += missed + 1

@@ -181,6 +181,36 @@ def test_lqi_tracks_the_trajectory_and_the_position_gate_holds_the_beam(track):
     assert ticks[0].beam_hold and ticks[0].reason.startswith("startup")
 
 
+def test_late_ticks_move_the_trajectory_by_the_grid_not_by_their_own_spacing(track):
+    """A tick that runs late (central waits for a frame) moves the trajectory by the grid's
+    period: ``lqi``'s feed-forward inverts the plant over exactly one period, so irregular
+    reference steps made its command alternate between the valve limits (seen in the demo).
+    Fails when the core moves the trajectory by the ticks' own spacing."""
+    from fusion_svc.central.build import build_core
+    from fusion_svc.config import Config
+
+    def run(late_s: float) -> tuple[list[float], list[float]]:
+        c = build_core(Config(), controller="lqi", ref_script="1:-10")
+        P = ((1.0, 0.0), (0.0, 1.0))
+        refs, us = [], []
+        for k in range(80):
+            grid = 10.0 + 0.048 * k
+            t = grid + (late_s if k % 2 else 0.0)  # every other tick late
+            for s in ("xbox360", "kinect_v2"):
+                c.add(track(s, t - 0.005, (700.0, 0.0), P, z=700.0, seq=k))
+            tick = c.tick(t, t_grid=grid)
+            refs.append(tick.track_mm)
+            us.append(tick.u_mA)
+        start = next(i for i in range(1, 80) if refs[i] != refs[i - 1])  # the move's start
+        return [b - a for a, b in zip(refs[start - 1 :], refs[start:], strict=False)], us
+
+    on_time, u_on_time = run(0.0)
+    late, u_late = run(0.018)
+    assert late[:30] == pytest.approx(on_time[:30], abs=1e-9)  # the same trajectory
+    du = [abs(b - a) for a, b in zip(u_late[20:60], u_late[21:61], strict=True)]
+    assert max(du) < 30.0  # no alternation between the valve limits
+
+
 def test_an_unknown_controller_is_refused():
     from fusion_svc.central.build import build_core
     from fusion_svc.config import Config
