@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import errno
 import logging
+import math
 import select
 import socket
 import time
@@ -121,6 +122,11 @@ class NiFpgaOutputs:
 
     def close(self) -> None:
         self.set_valves(CLOSED, time.monotonic())
+
+
+def _current(v: object) -> bool:
+    """Whether an ack's output current is a finite number of mA (a bool is not)."""
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
 class MyRioClient:
@@ -376,6 +382,7 @@ class MyRioClient:
             kind != "ack"
             or msg.get("sid") != self._sid
             or not isinstance(seq, int)
+            or isinstance(seq, bool)  # a bool is an int to Python, not a sequence number
             or not isinstance(ta, float)
             or not self._acked_seq <= seq <= self._seq
         ):
@@ -387,7 +394,7 @@ class MyRioClient:
         ao0, ao1 = msg.get("ao0_mA"), msg.get("ao1_mA")
         if msg.get("ctl") is not True:  # the outputs are someone else's (or no one's)
             self._applied = None
-        elif isinstance(ao0, (int, float)) and isinstance(ao1, (int, float)):
+        elif _current(ao0) and _current(ao1):
             self._applied = ValveCurrents(float(ao0), float(ao1))
         self._echo = max(self._echo, ta)
         self._acked_seq = seq

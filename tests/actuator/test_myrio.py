@@ -230,6 +230,13 @@ def test_a_lying_agent_is_a_fault_never_an_exception(key, client):
         conn.sendall(seal(key, AGENT_TO_HOST, other | {"sid": sid, "ctl": False}))
         pump(c, lambda: False, 0.05)
         assert c.applied is None  # this session's, but the outputs are another host's
+        errors = c.errors
+        conn.sendall(seal(key, AGENT_TO_HOST, other | {"sid": sid, "seq": True, "ta": 2.5}))
+        pump(c, lambda: False, 0.05)
+        assert c.errors == errors + 1  # a bool is no sequence number: ignored, counted
+        conn.sendall(seal(key, AGENT_TO_HOST, other | {"sid": sid, "ao0_mA": True, "ta": 2.6}))
+        pump(c, lambda: False, 0.05)
+        assert c.applied is None  # true mA is not a current: not believed
         conn.sendall(seal(key, AGENT_TO_HOST, other | {"sid": sid, "seq": 2, "ta": 3.0}))
         assert pump(c, lambda: c.applied == ValveCurrents(190.0, 0.0))  # ours: believed
         conn.sendall(b"[" * 4000)
