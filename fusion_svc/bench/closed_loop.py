@@ -10,7 +10,11 @@ valve mapping (:func:`~fusion_svc.actuator.valves.map_command`) and a
 
     cameras     every capture before t_k samples the true depth at its capture time,
                 d(t) = plant depth at the latest plant step ≤ t  +  disturbance(t), mm
-    core        the frames with t_send ≤ t_k (send order) → core.add;  core.tick(t_k) → u_k
+    core        the frames with t_send ≤ t_k (send order) → core.add; then, as central's
+                loop does (``central.align_wait_s``, :class:`~fusion_svc.central.frame_clock.
+                FrameClock`), up to that long for fresh frames: the tick runs at the frame
+                that makes it ready (or at the wait's end), the trajectory on the grid:
+                core.tick(t_run, t_grid=t_k) → u_k
     valves      map_command(u_k, mode_k, limits).signed_mA → c_k  (hold: both closed, 0)
     plant       x(k+1) = plant.step(x(k), c_(k−1)): one period of computation delay — the
                 command of tick k acts on the plant from t_(k+1) on
@@ -34,6 +38,7 @@ import numpy as np
 
 from ..actuator.valves import ValveLimits, map_command
 from ..central.core import CentralCore
+from ..central.frame_clock import FrameClock
 from ..central.loop import build_core
 from ..config import SENSORS, Config
 from ..sim.plant import BladderPlant
@@ -154,15 +159,29 @@ def run_closed_loop(
     pending: list[tuple[float, int, TrackFrame]] = []  # (t_send, arrival order, frame)
     order = 0
     state, c_prev, started, t_ref0 = rest, plant.rest_current_mA, False, None
+    align = cfg.central.align_wait_s
+    clock = FrameClock(SENSORS, ts)
+
+    def take() -> float:  # the next frame in, as central's loop takes it; its t_send
+        f = heapq.heappop(pending)[2]
+        clock.arrive(f.sensor, f.t_send, f.t_send)
+        core.add(f)
+        return f.t_send
+
     for k in range(n):
         t = CAMERA_LEAD_S + k * ts
+        until = t + align  # the latest the tick may run (central.align_wait_s)
         for trk in trackers:
-            for f in trk.frames_until(t, truth):
+            for f in trk.frames_until(until, truth):
                 heapq.heappush(pending, (f.t_send, order, f))
                 order += 1
         while pending and pending[0][0] <= t:
-            core.add(heapq.heappop(pending)[2])
-        tick = core.tick(t)
+            take()
+        t_run = t if align == 0 or clock.ready(t, t, until) is not None else None
+        while t_run is None and pending and pending[0][0] <= until:
+            now = take()
+            t_run = now if clock.ready(t, now, until) is not None else None
+        tick = core.tick(until if t_run is None else t_run, t_grid=t)
         c = map_command(tick.u_mA, tick.mode, limits).signed_mA
         if tick.mode == "track" and not started:
             started, t_ref0 = True, t

@@ -45,6 +45,7 @@ from ..wire import CommandFrame, SetpointFrame, TrackFrame
 from .build import build_actuator_health, build_core
 from .control.base import CONTROLLERS
 from .core import CentralCore, Tick
+from .frame_clock import FrameClock
 from .fusion import METHODS
 from .gate.health import Permit, frame_time_problem
 from .interlock import ACTUATOR_PIPE, Interlock
@@ -163,9 +164,7 @@ class _Loop:
         self._time_refusal_logged = -math.inf
         self.ticks = 0
         self.ticks_on_frame = 0  # ticks that fresh camera frames set off (align_wait_s)
-        self.arrived = {s: -math.inf for s in SENSORS}  # when each camera's last frame came in
-        self.sent_at = {s: -math.inf for s in SENSORS}  # and when its tracker wrote it
-        self.interval = {s: 1 / 30 for s in SENSORS}  # each camera's frame interval, s (mean)
+        self.clock = FrameClock(SENSORS, self.ts)  # the cameras' arrivals, for the tick's wait
         # how late each tick ran after its plan (the last awaited frame written, or the end
         # of the wait), s: the loop's own delay (wake-up, contention), not the designed wait
         self.late_s: collections.deque[float] = collections.deque(maxlen=4096)
@@ -192,11 +191,7 @@ class _Loop:
                     )
                 continue
             self.frames[sensor] += 1
-            gap = now - self.arrived[sensor]
-            if 0.005 <= gap <= 0.2:  # a camera's period, smoothed (not the bursts, not outages)
-                self.interval[sensor] += 0.1 * (gap - self.interval[sensor])
-            self.arrived[sensor] = now
-            self.sent_at[sensor] = f.t_send
+            self.clock.arrive(sensor, now, f.t_send)
             self.core.add(f)
 
     def drain_setpoints(self, now: float) -> None:
@@ -376,35 +371,12 @@ class _Loop:
             else:
                 self.drain(fds[fd], time.monotonic())
 
-    def _ready(self, due: float, now: float, until: float) -> float | None:
-        """When the tick due at ``due`` could have run (None: wait on, up to ``until``).
-
-        The tick runs on the newest frames, and the oldest of the frames it fuses is what
-        its command's age is. So once a frame is in since ``due``, it runs now unless another
-        sending camera (a frame within two periods) is expected, from its own frame interval,
-        before ``until`` with a frame that would leave the oldest frame younger than now
-        (cameras in the same phase: on the first frame of a pair the other camera's newest is
-        a whole period old; waiting for it makes the fused frames a pair). The time returned
-        is ``due`` or the last of the frames' ``t_send``, whichever is later."""
-        sending = [s for s, t in self.arrived.items() if now - t <= 2 * self.ts]
-        fresh = [s for s in sending if self.arrived[s] >= due]
-        if not fresh:
-            return None
-        oldest_now = min(self.arrived[s] for s in sending)
-        for s in sending:
-            nxt = self.arrived[s] + self.interval[s]
-            if now < nxt <= until:  # s's next frame comes in the wait: better then?
-                then = min(nxt if x == s else self.arrived[x] for x in sending)
-                if nxt - then < now - oldest_now:
-                    return None
-        return max(due, *(self.sent_at[s] for s in fresh))
-
     def _loop(self, life: Lifecycle, t0: float, end: float, fds: dict[int, str]) -> None:
         """Tick ``k`` is due at ``t0 + k·Ts``. Once due, it waits up to ``align_s`` for new
-        camera frames and runs as soon as they are in (:meth:`_ready`), so the command goes
-        out on the newest estimate (the wait for the tick shrinks to the wake-up); without
-        them by then it runs anyway. The grid stays: the period is ``Ts`` on average, each
-        tick late by at most ``align_s`` (≤ Ts/2: never an overrun)."""
+        camera frames and runs as soon as they are in (:meth:`FrameClock.ready`), so the
+        command goes out on the newest estimate (the wait for the tick shrinks to the
+        wake-up); without them by then it runs anyway. The grid stays: the period is ``Ts``
+        on average, each tick late by at most ``align_s`` (≤ Ts/2: never an overrun)."""
         k = 1
         while not life.should_stop():
             now = time.monotonic()
@@ -415,7 +387,7 @@ class _Loop:
                 self._wait(fds, min(deadline, end) - now)
                 continue
             late = deadline + self.align_s  # the latest the tick may run
-            ready = self._ready(deadline, now, late) if self.align_s > 0 else None  # 0: grid
+            ready = self.clock.ready(deadline, now, late) if self.align_s > 0 else None  # 0: grid
             if ready is None and now < late:
                 self._wait(fds, min(late, end) - now)
                 continue

@@ -551,11 +551,11 @@ def test_a_slow_tick_is_counted_as_the_overruns_it_caused(tmp_path, monkeypatch)
     tick = lp.core.tick
     calls = []
 
-    def slow_tick(now):
+    def slow_tick(now, **kw):
         calls.append(now)
         if len(calls) == 5:
             clock.t += 0.15
-        return tick(now)
+        return tick(now, **kw)
 
     monkeypatch.setattr(lp.core, "tick", slow_tick)
     lp.run(types.SimpleNamespace(should_stop=bool), 1.0)
