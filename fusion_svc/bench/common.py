@@ -50,18 +50,21 @@ START_TIMEOUT_S = 30.0
 TAPPED = ("track.xbox360", "track.kinect_v2", "command", "actuator")
 
 
-def machine() -> dict[str, Any]:
-    """The machine a figure was measured on, and how busy it was (load average at the time)."""
-    model = platform.processor() or platform.machine()
+def cpu_model() -> str:
+    """The CPU's model name (``/proc/cpuinfo``; else what ``platform`` says)."""
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
             if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
+                return line.split(":", 1)[1].strip()
     except OSError:
         pass
+    return platform.processor() or platform.machine()
+
+
+def machine() -> dict[str, Any]:
+    """The machine a figure was measured on, and how busy it was (load average at the time)."""
     return {
-        "cpu": model,
+        "cpu": cpu_model(),
         "cores": os.cpu_count(),
         "load_avg_1m": round(os.getloadavg()[0], 2),
         "memory_gb": round(psutil.virtual_memory().total / 2**30, 1),

@@ -42,7 +42,6 @@ import dataclasses
 import json
 import logging
 import os
-import platform
 import sys
 import time
 from pathlib import Path
@@ -56,6 +55,7 @@ from ..local_tracker.backends import BACKENDS, available_backends, make_backend,
 from ..local_tracker.detect import FaceDetector
 from ..sim.camera import SimCamera
 from ..sim.scenes import HARD_SEQUENCES, SEQUENCES, render_sequence
+from .common import cpu_model
 
 __all__ = ["add_arguments", "run", "MODES", "iou", "mode_config", "bench_sensor", "cpu_name"]
 
@@ -283,15 +283,7 @@ def bench_frame_path(
 
 def cpu_name() -> str:
     """CPU model and count, e.g. ``AMD EPYC ×2``."""
-    model = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"{model} ×{os.cpu_count()}"
+    return f"{cpu_model()} ×{os.cpu_count()}"
 
 
 def run(args: argparse.Namespace) -> int:
