@@ -23,38 +23,21 @@ from pathlib import Path
 
 import msgpack
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 
 from fusion_svc.config import Config, config_from_dict, load_config
 from fusion_svc.errors import ConfigError
 from fusion_svc.recording import read_recording
+from tests.fuzzing import fuzz as _fuzz
+from tests.fuzzing import pair
 
 SMALL = 300
-LONG = 100_000
-
-
-def _fuzz(n: int):
-    return settings(
-        max_examples=n,
-        deadline=None,
-        database=None,
-        suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
-    )
 
 
 def _pair(body, **strategies):
-    """The property as two tests: ``SMALL`` examples always, ``LONG`` under ``-m long``."""
-    small = _fuzz(SMALL)(given(**strategies)(body))
-
-    @pytest.mark.long
-    @pytest.mark.timeout(3600)
-    def long(request):
-        if "long" not in (request.config.option.markexpr or ""):
-            pytest.skip("10⁵ examples: run with -m long")
-        _fuzz(LONG)(given(**strategies)(body))()
-
-    return small, long
+    """The property as two tests: ``SMALL`` examples always, 10⁵ under ``-m long``."""
+    return pair(body, SMALL, **strategies)
 
 
 _SCRATCH: list[Path] = []

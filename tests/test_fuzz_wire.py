@@ -18,44 +18,18 @@ import math
 
 import msgpack
 import pytest
-from hypothesis import HealthCheck, assume, example, given, settings
+from hypothesis import assume
 from hypothesis import strategies as st
 
 from fusion_svc.wire import MAX_FRAME, CommandFrame, FrameDecoder, encode
+from tests.fuzzing import pair
 
 SMALL = 500
-LONG = 100_000
-
-
-def _fuzz(n: int):
-    return settings(
-        max_examples=n,
-        deadline=None,
-        database=None,
-        suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
-    )
 
 
 def _tests(body, *, examples=(), **strategies):
-    """Two tests of one property: ``SMALL`` examples (always) and ``LONG`` (marked ``long``,
-    skipped unless ``-m long`` selects it); ``examples`` (keyword dicts) are always run."""
-
-    def build():
-        test = given(**strategies)(body)
-        for kw in examples:
-            test = example(**kw)(test)
-        return test
-
-    small = _fuzz(SMALL)(build())
-
-    @pytest.mark.long
-    @pytest.mark.timeout(3600)  # pyproject's 300 s is for ordinary tests
-    def long(request):
-        if "long" not in (request.config.option.markexpr or ""):
-            pytest.skip("10⁵ examples: run with -m long")
-        _fuzz(LONG)(build())()
-
-    return small, long
+    """The property as two tests: ``SMALL`` examples always, 10⁵ under ``-m long``."""
+    return pair(body, SMALL, examples=examples, **strategies)
 
 
 def _feed_in_chunks(dec: FrameDecoder, data: bytes, cuts: list[int]) -> list:
