@@ -40,6 +40,26 @@ def _writer(path) -> int:
     return os.open(path, os.O_WRONLY | os.O_NONBLOCK)
 
 
+def _track(seq: int, t: float, d_mm: float) -> wire.TrackFrame:
+    """An xbox360 track frame from the fault injector, sent and captured at ``t``."""
+    return wire.TrackFrame(
+        src="fault",
+        seq=seq,
+        t_send=t,
+        sensor="xbox360",
+        t_capture=t,
+        x=(d_mm, 0.0),
+        P=((1.0, 0.0), (0.0, 1.0)),
+        z=d_mm,
+        R=20.0,
+        K=None,
+        state="tracking",
+        face=None,
+        fps=30.0,
+        detector="cpu",
+    )
+
+
 def _still_commanding(s: SimSet, seconds: float = 1.5) -> None:
     t = time.monotonic()
     s.pump(seconds)
@@ -51,24 +71,7 @@ def test_garbage_and_half_frames_in_every_pipe_are_counted_and_skipped(simset):
     s = simset
     before = s.pids()
     # a valid frame's first half, then garbage, then a whole valid frame: for each reader
-    track = wire.encode(
-        wire.TrackFrame(
-            src="fault",
-            seq=0,
-            t_send=time.monotonic(),
-            sensor="xbox360",
-            t_capture=time.monotonic(),
-            x=(700.0, 0.0),
-            P=((1.0, 0.0), (0.0, 1.0)),
-            z=700.0,
-            R=20.0,
-            K=None,
-            state="tracking",
-            face=None,
-            fps=30.0,
-            detector="cpu",
-        )
-    )
+    track = wire.encode(_track(0, time.monotonic(), 700.0))
     junk = b"\xc1\xff\x00garbage" + msgpack.packb([[[[1]]]]) + b"\x92" * 64
     for pipe in ("track.xbox360", "track.kinect_v2", "command", "setpoint"):
         fd = _writer(s.fifo_dir / pipe)
@@ -139,25 +142,7 @@ def test_clock_skewed_track_frames_are_refused_and_counted(simset):
     st0 = read_status(s.fifo_dir)["central"]
     refused0 = sum((st0.get("time_refused_frames") or {}).values())
     now = time.monotonic()
-    frames = [
-        wire.TrackFrame(
-            src="fault",
-            seq=10**6 + i,
-            t_send=t,
-            sensor="xbox360",
-            t_capture=t,
-            x=(650.0, 0.0),
-            P=((1.0, 0.0), (0.0, 1.0)),
-            z=650.0,
-            R=20.0,
-            K=None,
-            state="tracking",
-            face=None,
-            fps=30.0,
-            detector="cpu",
-        )
-        for i, t in enumerate((now + 3600.0, now - 600.0))
-    ]
+    frames = [_track(10**6 + i, t, 650.0) for i, t in enumerate((now + 3600.0, now - 600.0))]
     fd = _writer(s.fifo_dir / "track.xbox360")
     try:
         for f in frames:
