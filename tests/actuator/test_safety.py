@@ -10,82 +10,11 @@ from fusion_svc.actuator import loop
 from fusion_svc.actuator.valves import CLOSED, ValveCurrents, slew_limit
 from fusion_svc.config import config_from_dict
 from fusion_svc.errors import ConfigError
-from fusion_svc.wire import CommandFrame
-
-
-class _World:
-    """A monotonic clock that moves only in select(), which returns when the timeout runs out
-    or the next scheduled command arrives; a reader of those commands; a backend that records
-    what it is told and ticks every ``period`` s."""
-
-    def __init__(self, arrivals, period, t0=100.0):
-        self.t = t0
-        self.arrivals = sorted(arrivals, key=lambda a: a[0])  # (arrival time, CommandFrame)
-        self.period = period
-        self.sets: list[tuple[float, ValveCurrents]] = []
-
-    def monotonic(self):
-        return self.t
-
-    def select(self, r, w, x, timeout):
-        nxt = [a for a, _ in self.arrivals if a > self.t]
-        self.t = min([self.t + timeout, *nxt])
-        return [], [], []
-
-    def reader(self, path, *, group=None):
-        world = self
-
-        class Reader:
-            decoder = types.SimpleNamespace(rejected=0, garbage_bytes=0)
-            seq_gaps = 0
-
-            def fileno(self):
-                return 0
-
-            def read(self):
-                due = [f for a, f in world.arrivals if a <= world.t]
-                world.arrivals = [(a, f) for a, f in world.arrivals if a > world.t]
-                return due
-
-            def close(self):
-                pass
-
-        return Reader()
-
-    def backend(self, name, cfg, fifo, *, t0):
-        world = self
-
-        class Backend:
-            def __init__(self):
-                self.name = "fake"
-                self.next_tick = t0 + world.period
-
-            def tick(self, now):
-                while self.next_tick <= now:
-                    self.next_tick += world.period
-
-            def start(self, now):
-                pass
-
-            def set_valves(self, valves, now):
-                world.sets.append((now, valves))
-                self.applied = valves
-
-            applied = CLOSED
-            fault = None
-
-            def close(self):
-                pass
-
-        return Backend()
-
-
-def _cmd(t_send, u=150.0, seq=1, src="central", mode="track"):
-    return CommandFrame(src, seq, t_send, t_send - 0.03, u, mode, False, 700.0, 700.0)
+from tests.actuator.clock_world import World, cmd
 
 
 def _run(monkeypatch, tmp_path, arrivals, *, period=0.048, duration=2.0, actuator=None):
-    world = _World(arrivals, period)
+    world = World(arrivals, period=period)
     monkeypatch.setattr(loop, "time", types.SimpleNamespace(monotonic=world.monotonic))
     monkeypatch.setattr(loop, "select", types.SimpleNamespace(select=world.select))
     monkeypatch.setattr(loop, "FifoReader", world.reader)
@@ -109,7 +38,7 @@ def _status(tmp_path):
 def test_watchdog_deadline_is_waited_for_even_when_the_backend_ticks_slowly(monkeypatch, tmp_path):
     # a backend that wakes the loop once a second (the myRIO client's is 0.1 s): the valves
     # must still close 250 ms after the last command, not at the next tick
-    world = _run(monkeypatch, tmp_path, [(100.1, _cmd(100.1))], period=1.0, duration=3.0)
+    world = _run(monkeypatch, tmp_path, [(100.1, cmd(100.1))], period=1.0, duration=3.0)
     opened = [t for t, v in world.sets if v != CLOSED]
     closed = [t for t, v in world.sets if v == CLOSED and t > 100.1]
     assert opened and opened[0] == pytest.approx(100.1)
@@ -119,10 +48,10 @@ def test_watchdog_deadline_is_waited_for_even_when_the_backend_ticks_slowly(monk
 
 def test_a_command_older_than_max_age_or_ahead_of_the_clock_is_refused(monkeypatch, tmp_path):
     arrivals = [
-        (100.2, _cmd(100.2 - 30.0, u=150.0)),  # sat in the pipe 30 s
-        (100.3, _cmd(100.3 - 0.11, u=160.0)),  # just over 0.1 s
-        (100.4, _cmd(100.4 + 0.06, u=170.0)),  # 60 ms ahead
-        (100.5, _cmd(100.5 - 0.09, u=40.0)),  # 90 ms old: fresh enough
+        (100.2, cmd(100.2 - 30.0, u=150.0)),  # sat in the pipe 30 s
+        (100.3, cmd(100.3 - 0.11, u=160.0)),  # just over 0.1 s
+        (100.4, cmd(100.4 + 0.06, u=170.0)),  # 60 ms ahead
+        (100.5, cmd(100.5 - 0.09, u=40.0)),  # 90 ms old: fresh enough
     ]
     world = _run(monkeypatch, tmp_path, arrivals, duration=1.0)
     assert [v for t, v in world.sets if v != CLOSED] == [ValveCurrents(40.0, 0.0)]
@@ -134,9 +63,9 @@ def test_a_command_older_than_max_age_or_ahead_of_the_clock_is_refused(monkeypat
 def test_a_future_dated_huge_seq_frame_does_not_block_later_genuine_ones(monkeypatch, tmp_path):
     # a frame stamped t_send = 1e11 with a huge seq, then a restarted central (seq from 0):
     # each later genuine command is applied
-    arrivals = [(100.1, _cmd(100.1, u=50.0, seq=7))]
-    arrivals.append((100.15, _cmd(1e11, u=190.0, seq=2**62)))
-    arrivals += [(100.2 + 0.048 * k, _cmd(100.2 + 0.048 * k, u=60.0 + k, seq=k)) for k in range(5)]
+    arrivals = [(100.1, cmd(100.1, u=50.0, seq=7))]
+    arrivals.append((100.15, cmd(1e11, u=190.0, seq=2**62)))
+    arrivals += [(100.2 + 0.048 * k, cmd(100.2 + 0.048 * k, u=60.0 + k, seq=k)) for k in range(5)]
     world = _run(monkeypatch, tmp_path, arrivals, duration=1.0, actuator={"max_slew_mA_s": 0})
     inlets = [v.inlet_mA for t, v in world.sets if v != CLOSED]
     assert inlets == [50.0, 60.0, 61.0, 62.0, 63.0, 64.0]
@@ -146,7 +75,7 @@ def test_a_future_dated_huge_seq_frame_does_not_block_later_genuine_ones(monkeyp
 
 def test_an_older_fresh_frame_after_a_newer_one_is_refused(monkeypatch, tmp_path):
     # both fresh, the second sent before the first: out of order, never applied
-    arrivals = [(100.1, _cmd(100.1, u=50.0, seq=1)), (100.12, _cmd(100.05, u=90.0, seq=2))]
+    arrivals = [(100.1, cmd(100.1, u=50.0, seq=1)), (100.12, cmd(100.05, u=90.0, seq=2))]
     world = _run(monkeypatch, tmp_path, arrivals, duration=1.0)
     assert [v.inlet_mA for t, v in world.sets if v != CLOSED] == [50.0]
     assert _status(tmp_path)["commands_out_of_order"] == 1
@@ -154,8 +83,8 @@ def test_an_older_fresh_frame_after_a_newer_one_is_refused(monkeypatch, tmp_path
 
 def test_valve_opening_is_slew_limited_closing_is_not(monkeypatch, tmp_path):
     ts = 0.048
-    arrivals = [(100.0 + ts * k, _cmd(100.0 + ts * k, u=190.0, seq=k)) for k in range(1, 8)]
-    arrivals += [(100.0 + ts * 8, _cmd(100.0 + ts * 8, u=-190.0, seq=8))]
+    arrivals = [(100.0 + ts * k, cmd(100.0 + ts * k, u=190.0, seq=k)) for k in range(1, 8)]
+    arrivals += [(100.0 + ts * 8, cmd(100.0 + ts * 8, u=-190.0, seq=8))]
     world = _run(monkeypatch, tmp_path, arrivals, duration=1.0)
     sets = [(100.0, CLOSED)] + [(t, v) for t, v in world.sets if t <= 100.0 + ts * 8]
     for (t0, v0), (t1, v1) in zip(sets, sets[1:], strict=False):
