@@ -442,6 +442,8 @@ class Supervisor:
         try:
             for c in self.children.values():
                 self._spawn(c, time.monotonic())
+            # at once, not after the first loop: `tap`/`status` refuse a directory without one
+            self._write_status(time.monotonic(), force=True)
             while not self._stopping:
                 try:
                     select.select([r], [], [], 0.1)

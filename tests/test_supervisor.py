@@ -173,9 +173,13 @@ def test_a_child_that_never_writes_its_status_is_killed(fifo_dir):
     looked only at children already up with a status file); now it is, after
     start_timeout_s, and restarted."""
     from fusion_svc.pipes import ensure_fifo
+    from fusion_svc.status import StatusWriter
 
     ensure_fifo(fifo_dir / "command")
-    # `tap` runs until stopped and writes no status file: a child stuck before its first one
+    # `tap` runs until stopped and writes no status file: a child stuck before its first one.
+    # It refuses a directory with no status file at all, and the supervisor writes its own only
+    # after its first loop (a race a CI run lost: the tap exited 78), so one is there first.
+    StatusWriter(fifo_dir, "central").update(time.monotonic(), force=True, state="track")
     specs = [ChildSpec("tracker.silent", ("tap", "command", "--fifo-dir", str(fifo_dir)))]
     sup = Supervisor(
         specs,

@@ -40,6 +40,12 @@ _FIELDS = (
 )
 _FMT = "<Q" + "d" * len(_FIELDS)
 _SIZE = struct.calcsize(_FMT)
+#: index of the sequence counter among the file's 8-byte words. The counter is read and written
+#: through a memoryview of native words (one aligned 8-byte load or store), never with
+#: ``struct.pack_into``, which clears its target before it packs: a reader between the two saw
+#: the counter as 0 ("never written") a few hundred times in 10 s of a busy writer, and a read
+#: returned None after states had been read (two CI failures). The file never leaves the host.
+_SEQ_WORD = 1  # after the 8-byte magic
 _MAGIC = b"FSVCWLD1"
 _TOTAL = len(_MAGIC) + _SIZE
 
@@ -76,19 +82,21 @@ class WorldWriter:
         finally:
             os.close(fd)
         self._mm[: len(_MAGIC)] = _MAGIC
-        self._seq = struct.unpack_from("<Q", self._mm, len(_MAGIC))[0] & ~1
+        self._words = memoryview(self._mm).cast("Q")
+        self._seq = self._words[_SEQ_WORD] & ~1
 
     def write(self, s: WorldState) -> None:
         off = len(_MAGIC)
         self._seq += 1  # odd: write in progress
-        struct.pack_into("<Q", self._mm, off, self._seq)
+        self._words[_SEQ_WORD] = self._seq
         struct.pack_into(
             "<" + "d" * len(_FIELDS), self._mm, off + 8, *(getattr(s, f) for f in _FIELDS)
         )
         self._seq += 1  # even: consistent
-        struct.pack_into("<Q", self._mm, off, self._seq)
+        self._words[_SEQ_WORD] = self._seq
 
     def close(self) -> None:
+        self._words.release()
         self._mm.close()
 
 
@@ -114,6 +122,7 @@ class WorldReader:
         self.failures = 0
         self.last: WorldState | None = None
         self._mm: mmap.mmap | None = None
+        self._words: memoryview | None = None
 
     def _open(self) -> bool:
         try:
@@ -124,6 +133,7 @@ class WorldReader:
             if os.fstat(fd).st_size < _TOTAL:
                 return False
             self._mm = mmap.mmap(fd, _TOTAL, prot=mmap.PROT_READ)
+            self._words = memoryview(self._mm).cast("Q")
         finally:
             os.close(fd)
         return True
@@ -133,18 +143,18 @@ class WorldReader:
         longer than ``wait_s`` (counted in :attr:`failures`); None while never written."""
         if self._mm is None and not self._open():
             return None
-        mm = self._mm
-        if mm is None or mm[: len(_MAGIC)] != _MAGIC:
+        mm, words = self._mm, self._words
+        if mm is None or words is None or mm[: len(_MAGIC)] != _MAGIC:
             return None
         off = len(_MAGIC)
         tries, deadline = 0, None
         while True:
-            seq1 = struct.unpack_from("<Q", mm, off)[0]
+            seq1 = words[_SEQ_WORD]
             vals = struct.unpack_from("<" + "d" * len(_FIELDS), mm, off + 8)
-            seq2 = struct.unpack_from("<Q", mm, off)[0]
+            seq2 = words[_SEQ_WORD]
             if seq1 == seq2 and seq1 % 2 == 0:
                 if seq1 == 0:
-                    return None
+                    return None  # never written
                 self.last = WorldState(**dict(zip(_FIELDS, vals, strict=True)))
                 return self.last
             tries += 1
@@ -160,5 +170,6 @@ class WorldReader:
 
     def close(self) -> None:
         if self._mm is not None:
+            self._words.release()
             self._mm.close()
-            self._mm = None
+            self._mm = self._words = None

@@ -72,3 +72,43 @@ def test_a_read_waits_for_a_writer_that_finishes_within_wait_s(tmp_path):
     th.join()
     mm.close()
     assert s.depth_mm == 680.0 and r.failures == 0
+
+
+def _busy_writer(path, stop):
+    w = WorldWriter(path)
+    i = 1
+    while not stop.is_set():
+        w.write(WorldState(t=float(i), depth_mm=float(i)))  # t == depth: a torn read shows
+        i += 1
+
+
+def test_a_busy_writer_never_makes_a_reader_see_nothing_or_a_torn_state(tmp_path):
+    """Seen twice in loaded CI runs: a read returned None after states had been read. The
+    writer's ``struct.pack_into`` cleared the counter before writing it, and a reader in
+    between saw 0, "never written" (a few hundred times in 10 s of a busy writer). A writer
+    process rewrites the state as fast as it can while this process reads for 2 s."""
+    import multiprocessing as mp
+
+    path = tmp_path / "sim.world"
+    WorldWriter(path).close()  # the file exists, never written
+    stop = mp.Event()
+    proc = mp.get_context("fork").Process(target=_busy_writer, args=(path, stop), daemon=True)
+    proc.start()
+    try:
+        r = WorldReader(path)
+        end = time.monotonic() + 10.0
+        while r.read() is None and time.monotonic() < end:
+            pass
+        assert r.last is not None, "the writer process never wrote"
+        reads = nothing = torn = 0
+        end = time.monotonic() + 2.0
+        while time.monotonic() < end:
+            s = r.read()
+            reads += 1
+            nothing += s is None
+            torn += s is not None and s.t != s.depth_mm
+    finally:
+        stop.set()
+        proc.join(timeout=10)
+    assert reads > 10_000, reads
+    assert nothing == 0 and torn == 0, (nothing, torn, reads)
