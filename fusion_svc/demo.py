@@ -19,6 +19,7 @@ import shutil
 import tempfile
 from pathlib import Path
 
+from .central.control.base import CONTROLLERS
 from .cliargs import add_common
 from .config import load_config
 from .errors import ConfigError
@@ -26,7 +27,7 @@ from .record import Recorder
 from .report_cmd import write_report
 from .supervisor import Supervisor, default_specs, prepare_fifo_dir
 
-__all__ = ["add_arguments", "run", "reference_script"]
+__all__ = ["add_arguments", "run", "reference_script", "central_args"]
 
 log = logging.getLogger(__name__)
 
@@ -34,6 +35,20 @@ log = logging.getLogger(__name__)
 def reference_script(duration_s: float, *, raise_mm: float = 10.0) -> str:
     """Central's ``--ref-script``: raise at a third of the run, return at two thirds."""
     return f"{duration_s / 3:.1f}:{-raise_mm:g},{2 * duration_s / 3:.1f}:0"
+
+
+def central_args(
+    rest_mm: float, duration_s: float, *, raise_mm: float = 10.0, controller: str | None = None
+) -> tuple[str, ...]:
+    """Central's arguments in the demo: the reference at the sim's rest depth, the script of
+    :func:`reference_script`, and ``--controller`` when one is chosen."""
+    ref = (
+        "--ref-mm",
+        f"{rest_mm:g}",
+        "--ref-script",
+        reference_script(duration_s, raise_mm=raise_mm),
+    )
+    return ref + (("--controller", controller) if controller else ())
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -50,6 +65,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     p.add_argument("--raise-mm", type=float, default=10.0, help="size of the scripted raise")
+    p.add_argument(
+        "--controller",
+        metavar="NAME",
+        default=None,
+        choices=CONTROLLERS,
+        help=f"central's controller: {', '.join(CONTROLLERS)} (default: central.controller of "
+        "the config, lqi)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -68,11 +91,8 @@ def run(args: argparse.Namespace) -> int:
         str(fifo),
         config=args.config,
         sim=True,
-        central_args=(
-            "--ref-mm",
-            f"{cfg.sim.rest_mm:g}",
-            "--ref-script",
-            reference_script(args.duration, raise_mm=args.raise_mm),
+        central_args=central_args(
+            cfg.sim.rest_mm, args.duration, raise_mm=args.raise_mm, controller=args.controller
         ),
     )
     sup = Supervisor(specs, fifo_dir=fifo, duration_s=args.duration, log_dir=out / "logs")

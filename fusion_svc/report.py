@@ -318,8 +318,9 @@ def _int_or_none(v: Any) -> int | None:
 
 
 def process_figures(records: list[dict[str, Any]], pipes: list[str]) -> dict[str, Any]:
-    """``latency_ms``, ``cpu_percent``, ``rss_mb``, ``restarts`` and ``frames_dropped`` (for
-    ``pipes``) from the recording's status samples; empty maps / nulls without any."""
+    """``controller`` (central's last status), ``latency_ms``, ``cpu_percent``, ``rss_mb``,
+    ``restarts`` and ``frames_dropped`` (for ``pipes``) from the recording's status samples;
+    empty maps / nulls without any."""
     samples = status_samples(records)
     last: dict[str, dict[str, Any]] = {}
     cpu: dict[str, list[float]] = {}
@@ -353,7 +354,9 @@ def process_figures(records: list[dict[str, Any]], pipes: list[str]) -> dict[str
         else:
             continue
         dropped[pipe] = _int_or_none(last.get(owner, {}).get(key))
+    controller = last.get("central", {}).get("controller")
     return {
+        "controller": controller if isinstance(controller, str) else None,
         "latency_ms": {"p50": lat.get("p50"), "p99": lat.get("p99")},
         "cpu_percent": {n: round(sum(v) / len(v), 1) for n, v in cpu.items() if v},
         "rss_mb": {n: round(v, 1) for n, v in rss.items()},

@@ -164,13 +164,16 @@ def test_process_figures_from_status_samples():
         _status(1.0, "tracker.xbox360", {"pid": 10, "dropped": 0}, None, 50.0),
         _status(2.0, "tracker.xbox360", {"pid": 10, "dropped": 2}, 40.0, 55.0),
         _status(3.0, "tracker.xbox360", {"pid": 11, "dropped": 0}, 60.0, 52.0),
-        _status(2.0, "central", {"pid": 20, "commands_dropped": 1}, 10.0, 80.0),
+        _status(
+            2.0, "central", {"pid": 20, "commands_dropped": 1, "controller": "lqi"}, 10.0, 80.0
+        ),
         _status(2.5, "actuator", {"pid": 30, "latency_ms": {"p50": 40.0, "p99": 90.0}}),
         {"pipe": "status", "t_rx": 2.6, "frame": {"name": "central", "doc": "not json"}},
     ]
     pipes = ["track.xbox360", "track.kinect_v2", "command", "beam"]
     f = process_figures(recs, pipes)
     assert f["latency_ms"] == {"p50": 40.0, "p99": 90.0}
+    assert f["controller"] == "lqi"  # central's last parsed status ("not json" is skipped)
     assert f["cpu_percent"] == {"tracker.xbox360": 50.0, "central": 10.0}
     assert f["rss_mb"] == {"tracker.xbox360": 55.0, "central": 80.0}
     # no supervisor: restarts are the pid changes seen
@@ -185,6 +188,7 @@ def test_process_figures_from_status_samples():
     sup = _status(4.0, "supervisor", {"pid": 1, "restarts": {"tracker.xbox360": 3}})
     assert process_figures(recs + [sup], pipes)["restarts"] == {"tracker.xbox360": 3}
     assert process_figures([], [])["latency_ms"] == {"p50": None, "p99": None}
+    assert process_figures([], [])["controller"] is None
 
 
 def test_unknown_pipes_and_bad_records_are_counted_not_a_crash():

@@ -134,8 +134,13 @@ def _late_ms(late_s: collections.deque[float]) -> dict[str, float | None]:
 class _Loop:
     """The process's I/O around a :class:`CentralCore`."""
 
-    def __init__(self, core: CentralCore, cfg: Config, fifo_dir: str) -> None:
+    def __init__(
+        self, core: CentralCore, cfg: Config, fifo_dir: str, *, controller: str | None = None
+    ) -> None:
+        """``controller``: the controller's name as the core was built with it (default
+        ``central.controller``), for the status file and the saved state."""
         group = cfg.pipes.group or None
+        self.controller = controller or cfg.central.controller
         ensure_dir(fifo_dir, group=group)
         self.core = core
         self.ts = cfg.central.ts_s
@@ -155,7 +160,7 @@ class _Loop:
         self._script_checked = False
         self.status = StatusWriter(fifo_dir, NAME, group=group)
         self.state = StateKeeper(
-            fifo_dir, max_age_s=cfg.central.state_max_age_s, controller=cfg.central.controller
+            fifo_dir, max_age_s=cfg.central.state_max_age_s, controller=self.controller
         )
         self.frames = {s: 0 for s in SENSORS}
         self.foreign = {s: 0 for s in SENSORS} | {SETPOINT_PIPE: 0}
@@ -270,6 +275,7 @@ class _Loop:
             now,
             force=force,
             state=state or ("starting" if t is None else t.mode),
+            controller=self.controller,
             healthy=[] if t is None or t.decision is None else list(t.decision.healthy),
             beam_hold=None if t is None else t.beam_hold,
             reason="" if t is None else t.reason,
@@ -445,7 +451,7 @@ def run(args: argparse.Namespace) -> int:
         controller=args.controller,
     )
     life = Lifecycle()
-    loop = _Loop(core, cfg, args.fifo_dir)
+    loop = _Loop(core, cfg, args.fifo_dir, controller=args.controller)
     info: dict[str, Any] = core.controller.describe()
     log.info(
         "central: fusion %s, controller %s, Ts %g s (a due tick waits up to %g s for a frame), "

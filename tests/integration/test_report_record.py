@@ -69,6 +69,7 @@ def test_demo_recording_round_trips_and_reports_the_demos_figures(tmp_path):
     assert demo["truth"] == "sim" and demo["rmse_mm"]["fused"] is not None
     assert set(demo["fps"]) == {"xbox360", "kinect_v2"} and min(demo["fps"].values()) > 5
     assert demo["latency_ms"]["p50"] is not None
+    assert demo["controller"] == "lqi"  # the default
     assert set(PROCESS_NAMES) <= set(demo["cpu_percent"]) and set(PROCESS_NAMES) <= set(
         demo["rss_mb"]
     )
