@@ -7,7 +7,9 @@ the fused depth at rest and moving (stable, slowest time constant, the noise-onl
 head and the command), and on one noise-free run of each of the bench's cases (``--cases``:
 settling, overshoot, offset, …). Beside them, per case, what the plant allows
 (:func:`~.plants.reachable`). ``bench control`` confirms a choice with the cameras'
-noise and the real fusion. JSON: ``{"bench": "control-design", "settings": {...},
+noise and the real fusion (``--confirm``); ``--limit`` adds how fast the feedback of two
+controller families gets at the cameras' noise at best (:mod:`.control_limit`, key
+``limit``). JSON: ``{"bench": "control-design", "settings": {...},
 "reachable": {CASE: {...}}, "rows": [{"weights": {...}, "linear": {PLANT/FUSED: {...}},
 "cases": {CASE/FUSED: {...}}, ...}]}``.
 """
@@ -30,6 +32,7 @@ from ..config import Config, load_config
 from ..errors import ConfigError
 from .control import CASES, case_runs
 from .control_design_page import design_markdown
+from .control_limit import limit
 from .control_linear import (
     ROBUST_PLANTS,
     deterministic_case,
@@ -260,6 +263,20 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="the bench's cases to run noise-free (default %(default)s)",
     )
     p.add_argument(
+        "--limit",
+        action="store_true",
+        help="also search the fastest feedback two controller families (lqi on a wider grid, "
+        "an optimised PID) reach at the cameras' noise (fusion_svc/bench/control_limit.py; "
+        "a few minutes)",
+    )
+    p.add_argument(
+        "--limit-noise",
+        default="0.3:20",
+        metavar="MM:MA",
+        help="--limit's bounds on the nominal loop's noise-only rms: head mm, command mA "
+        "(default %(default)s)",
+    )
+    p.add_argument(
         "--config", default=None, help="TOML configuration file (default: built-in defaults)"
     )
 
@@ -294,9 +311,15 @@ def run(args: argparse.Namespace) -> int:
             raise ConfigError(f"--confirm: item {item!r} expected R_U:Q_Z:KF_Q")
         vals = _floats("--confirm", ",".join(parts))
         extra.append(dict(zip(("r_u_mA2", "q_z_mm2s2", "kf_q_mm2"), vals, strict=True)))
+    bounds = _floats("--limit-noise", args.limit_noise.replace(":", ","))
+    if len(bounds) != 2:
+        raise ConfigError(f"--limit-noise: expected MM:MA, found {args.limit_noise!r}")
     cfg = load_config(args.config)
     t0 = time.monotonic()
     doc = sweep(cfg, grid, cases)
+    if args.limit:
+        log.info("control-design: searching the limit (two families, two fused depths)")
+        doc["limit"] = limit(cfg, noise_mm=bounds[0], noise_mA=bounds[1])
     if extra:
         c = cfg.central
         here = {"r_u_mA2": c.lqi_r_u_mA2, "q_z_mm2s2": c.lqi_q_z_mm2s2, "kf_q_mm2": c.lqi_kf_q_mm2}

@@ -133,7 +133,54 @@ def design_markdown(doc: dict[str, Any], *, source: str) -> str:
         out.append("| " + " | ".join(_c(v) for v in cells) + " |")
     if doc.get("confirmed"):
         out += _confirmed_table(doc["confirmed"])
+    if doc.get("limit"):
+        out += _limit_table(doc["limit"], st["plants"])
     return "\n".join(out) + "\n"
+
+
+def _limit_table(lim: dict[str, Any], plants: list[str]) -> list[str]:
+    """The section of :func:`~fusion_svc.bench.control_limit.limit`'s search."""
+    g, sh = lim["needed"]["gain_x0.3"], lim["needed"]["patient_shift"]
+    head = ["family", "fused depth", "worst ratio"]
+    head += [f"{p}: 1/{g['error_mm'] / g['to_mm']:.0f} recovery s" for p in plants]
+    head += [f"nominal: 1/{sh['error_mm'] / sh['to_mm']:.0f} recovery s"]
+    head += ["noise mm", "noise mA", "settings", "tried"]
+    out = [
+        "",
+        "## The limit: the fastest feedback found at the cameras' noise",
+        "",
+        "Beyond `lqi`'s weights: two controller families on the same linear loops, `lqi` over "
+        "a wider grid (its estimator's `kf_r` also at the cameras' own per-period variance) and "
+        "a PID with a filtered derivative, its gains optimised (Nelder–Mead from several "
+        "starts; `fusion_svc/bench/control_limit.py`). Each under a lag-free fused depth (the "
+        "true depth plus one white measurement per period of "
+        f"{_c(lim['r_eff_mm2'])} mm²: all the two cameras tell, the best any fusion can give) "
+        "and under the `adaptive` fusion's filter at rest. The best setting found whose "
+        f"noise-only rms on the nominal plant is at most {_c(lim['noise_mm'])} mm on the "
+        f"head and {_c(lim['noise_mA'])} mA on the command: after the head moves by a step "
+        "of its own, the last time its error is outside the fraction of the step the targets "
+        f"ask — 1/{g['error_mm'] / g['to_mm']:.0f} within {_c(g['within_s'])} s on every plant "
+        f"(`gain_x0.3`'s {_c(g['error_mm'])} mm to ≤ {_c(g['to_mm'])} mm before its offset "
+        f"window), 1/{sh['error_mm'] / sh['to_mm']:.0f} within {_c(sh['within_s'])} s on the "
+        "nominal plant (the patient's move). The worst ratio of a recovery time to its bound "
+        "is what the search minimised: ≤ 1 would meet both. A search over two families, not a "
+        "bound over every controller.",
+        "",
+        "| " + " | ".join(head) + " |",
+        "|" + "---|" * len(head),
+    ]
+    for r in lim["rows"]:
+        if not r["found"]:
+            cells = [r["family"], r["fused"], "none within the noise bounds"]
+            cells += ["–"] * (len(head) - 4) + [_c(r["tried"])]
+        else:
+            per = r["per_plant"]
+            cells = [r["family"], r["fused"], _c(r["worst_ratio"])]
+            cells += [_c(per[p]["offset_s"]) for p in plants] + [_c(per["nominal"]["shift_s"])]
+            cells += [_c(r["noise_rms_true_mm"]), _c(r["noise_rms_mA"])]
+            cells += [", ".join(f"{k} {_c(v)}" for k, v in r["params"].items()), _c(r["tried"])]
+        out.append("| " + " | ".join(cells) + " |")
+    return out
 
 
 _CONFIRM = ("settling_s", "overshoot_mm", "ss_rms_true_mm", "ss_offset_mm")
