@@ -265,18 +265,69 @@ def _jsonable(o: Any) -> Any:
     return str(o)
 
 
+#: the largest status file read, bytes (a bigger one is skipped)
+MAX_STATUS_BYTES = 1 << 20
+_read_warned: set[tuple[str, str]] = set()
+
+
+def _read_refused(d: Path, why: str) -> dict[str, dict[str, Any]]:
+    if (str(d), why) not in _read_warned:  # once per directory and reason
+        _read_warned.add((str(d), why))
+        log.warning("status directory %s: %s; not reading it", d, why)
+    return {}
+
+
 def read_status(fifo_dir: str | os.PathLike) -> dict[str, dict[str, Any]]:
-    """Every status file in the directory, by process name (unreadable files are skipped)."""
+    """Every status file in the directory, by process name; empty when there is none.
+
+    What is read drives displays, `fusion-svc status` and the supervisor's hang detection, so
+    it is read as carefully as it is written: a status directory that is a symlink, not a
+    directory, or writable by others is not read at all (logged once, naming the rule); a
+    file that is a symlink, not a regular file, not owned by the directory's owner, over
+    :data:`MAX_STATUS_BYTES` or not JSON is skipped. Files are opened relative to the
+    directory actually checked (``dir_fd``)."""
     out: dict[str, dict[str, Any]] = {}
     d = status_dir(fifo_dir)
-    if not d.is_dir():
+    try:
+        dfd = os.open(d, os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW | os.O_CLOEXEC)
+    except FileNotFoundError:
         return out
-    for p in sorted(d.glob("*.json")):
-        try:
-            out[p.stem] = json.loads(p.read_text())
-        except (OSError, ValueError):
-            continue
+    except OSError as exc:
+        if exc.errno in (errno.ELOOP, errno.ENOTDIR):
+            return _read_refused(d, "is a symlink or not a directory")
+        return _read_refused(d, f"cannot open ({exc.strerror})")
+    try:
+        dst = os.fstat(dfd)
+        if dst.st_mode & stat.S_IWOTH:
+            mode = stat.S_IMODE(dst.st_mode)
+            return _read_refused(d, f"writable by others (mode {mode:04o})")
+        for name in sorted(os.listdir(dfd)):
+            if name.startswith(".") or not name.endswith(".json"):
+                continue
+            doc = _read_one(dfd, name, dst.st_uid)
+            if doc is not None:
+                out[name[: -len(".json")]] = doc
+    finally:
+        os.close(dfd)
     return out
+
+
+def _read_one(dfd: int, name: str, owner: int) -> dict[str, Any] | None:
+    """One status file of the directory ``dfd`` (owned by ``owner``), or None (skipped)."""
+    try:
+        fd = os.open(name, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC, dir_fd=dfd)
+    except OSError:  # gone, a symlink (ELOOP), unreadable
+        return None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode) or st.st_uid != owner or st.st_size > MAX_STATUS_BYTES:
+            return None
+        doc = json.loads(os.read(fd, MAX_STATUS_BYTES + 1))
+    except (OSError, ValueError):
+        return None
+    finally:
+        os.close(fd)
+    return doc if isinstance(doc, dict) else None
 
 
 #: a central status file older than this (wall s) no longer describes the loop now
