@@ -45,6 +45,7 @@ from .control_linear import (
     ROBUST_PLANTS,
     Loop,
     fused_depth_filter,
+    loop_from_tick,
     loop_matrices,
     loop_summary,
     lqi_from_config,
@@ -110,15 +111,7 @@ def pid_loop(
         nxt = np.concatenate([Ap @ xp + Bp * ub, [u, i1, d1, e], xf1])
         return nxt, u, yp
 
-    cols = [tick(e, 0.0) for e in np.eye(size)]
-    b, d_u, _ = tick(np.zeros(size), 1.0)
-    return Loop(
-        A=np.column_stack([c[0] for c in cols]),
-        b=b,
-        c_u=np.array([c[1] for c in cols]),
-        d_u=d_u,
-        c_y=np.array([c[2] for c in cols]),
-    )
+    return loop_from_tick(tick, size)
 
 
 def needed() -> dict[str, dict[str, float]]:

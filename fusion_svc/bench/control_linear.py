@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -53,6 +53,7 @@ __all__ = [
     "lqi_from_config",
     "Loop",
     "loop_matrices",
+    "loop_from_tick",
     "loop_summary",
     "slowest_mode",
     "final_offset_mm",
@@ -159,9 +160,17 @@ def loop_matrices(
         ]
         return np.concatenate(nxt), u, yp
 
-    N = int(edges[-1])
-    cols = [tick(e, 0.0) for e in np.eye(N)]
-    s0, u0, _ = tick(np.zeros(N), 1.0)
+    return loop_from_tick(tick, int(edges[-1]))
+
+
+def loop_from_tick(
+    tick: Callable[[np.ndarray, float], tuple[np.ndarray, float, float]], size: int
+) -> Loop:
+    """The :class:`Loop` of a linear ``tick(state, noise) → (next state, command mA, true
+    depth mm)`` on ``size`` states: one tick from each unit state (no noise) gives ``A``,
+    ``c_u``, ``c_y``; one from rest with unit noise gives ``b`` and ``d_u``."""
+    cols = [tick(e, 0.0) for e in np.eye(size)]
+    s0, u0, _ = tick(np.zeros(size), 1.0)
     return Loop(
         A=np.column_stack([c[0] for c in cols]),
         b=s0,
