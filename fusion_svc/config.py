@@ -28,6 +28,7 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Any, Mapping
 
+from .config_base import SENSORS, check, check_slow_taus
 from .errors import ConfigError
 
 __all__ = [
@@ -44,30 +45,6 @@ __all__ = [
     "config_from_dict",
     "unknown_key_message",
 ]
-
-#: the two cameras, by their frame/pipe name
-SENSORS = ("xbox360", "kinect_v2")
-
-
-def _check(cond: bool, key: str, expected: str, found: Any) -> None:
-    if not cond:
-        raise ConfigError(f"config: {key} expected {expected}, found {found!r}")
-
-
-def _slow_taus(cfg: Any, section: str, var_key: str, tau_key: str) -> None:
-    """A per-sensor slow error's time constants (``tau_key``): each a sensor and > 0 s, the
-    same sensors as its variances (``var_key``, checked by the caller); both made read-only."""
-    var, tau = getattr(cfg, var_key), getattr(cfg, tau_key)
-    for k, v in tau.items():
-        _check(k in SENSORS and v > 0, f"{section}.{tau_key}.{k}", "a sensor and > 0 s", v)
-    _check(
-        set(var) == set(tau),
-        f"{section}.{tau_key}",
-        f"the sensors of {section}.{var_key} ({sorted(var)})",
-        sorted(tau),
-    )
-    for k in (var_key, tau_key):
-        object.__setattr__(cfg, k, MappingProxyType(dict(getattr(cfg, k))))
 
 
 @dataclass(frozen=True, slots=True)
@@ -90,15 +67,15 @@ class SensorConfig:
     face_cascade: str = "haarcascade_frontalface_alt.xml"
 
     def __post_init__(self) -> None:
-        _check(self.R_mm2 > 0, "R_mm2", "> 0 mm²", self.R_mm2)
-        _check(self.depth_scale > 0, "depth_scale", "> 0", self.depth_scale)
-        _check(
+        check(self.R_mm2 > 0, "R_mm2", "> 0 mm²", self.R_mm2)
+        check(self.depth_scale > 0, "depth_scale", "> 0", self.depth_scale)
+        check(
             16 <= self.width <= 8192 and 16 <= self.height <= 8192,
             "width/height",
             "16..8192 px",
             (self.width, self.height),
         )
-        _check(0 < self.fps <= 240, "fps", "0 < fps <= 240 Hz", self.fps)
+        check(0 < self.fps <= 240, "fps", "0 < fps <= 240 Hz", self.fps)
 
 
 def _default_sensors() -> dict[str, SensorConfig]:
@@ -154,42 +131,42 @@ class TrackerConfig:
     sensors: Mapping[str, SensorConfig] = field(default_factory=_default_sensors)
 
     def __post_init__(self) -> None:
-        _check(self.sigma_a2 > 0, "tracker.sigma_a2", "> 0", self.sigma_a2)
-        _check(1.0 <= self.downsample <= 8.0, "tracker.downsample", "1..8", self.downsample)
-        _check(
+        check(self.sigma_a2 > 0, "tracker.sigma_a2", "> 0", self.sigma_a2)
+        check(1.0 <= self.downsample <= 8.0, "tracker.downsample", "1..8", self.downsample)
+        check(
             1.0 < self.scale_factor <= 2.0, "tracker.scale_factor", "1 < s <= 2", self.scale_factor
         )
-        _check(0 <= self.min_neighbors <= 50, "tracker.min_neighbors", "0..50", self.min_neighbors)
-        _check(self.depth_window_px >= 1, "tracker.depth_window_px", ">= 1", self.depth_window_px)
-        _check(
+        check(0 <= self.min_neighbors <= 50, "tracker.min_neighbors", "0..50", self.min_neighbors)
+        check(self.depth_window_px >= 1, "tracker.depth_window_px", ">= 1", self.depth_window_px)
+        check(
             0 <= self.depth_min_mm < self.depth_max_mm,
             "tracker.depth_min_mm/depth_max_mm",
             "0 <= min < max",
             (self.depth_min_mm, self.depth_max_mm),
         )
-        _check(self.warmup_s >= 0, "tracker.warmup_s", ">= 0 s", self.warmup_s)
-        _check(self.lost_after_s > 0, "tracker.lost_after_s", "> 0 s", self.lost_after_s)
-        _check(
+        check(self.warmup_s >= 0, "tracker.warmup_s", ">= 0 s", self.warmup_s)
+        check(self.lost_after_s > 0, "tracker.lost_after_s", "> 0 s", self.lost_after_s)
+        check(
             1.0 < self.roi_scale_factor <= 2.0,
             "tracker.roi_scale_factor",
             "1 < s <= 2",
             self.roi_scale_factor,
         )
-        _check(
+        check(
             0 <= self.roi_min_neighbors <= 50,
             "tracker.roi_min_neighbors",
             "0..50",
             self.roi_min_neighbors,
         )
-        _check(self.gate_nis >= 0, "tracker.gate_nis", ">= 0 (0: no gate)", self.gate_nis)
-        _check(
+        check(self.gate_nis >= 0, "tracker.gate_nis", ">= 0 (0: no gate)", self.gate_nis)
+        check(
             self.detector in ("auto", "cpu", "opencl", "cuda"),
             "tracker.detector",
             "'auto', 'cpu', 'opencl' or 'cuda'",
             self.detector,
         )
         for name in self.sensors:
-            _check(name in SENSORS, "tracker.sensors", f"names in {SENSORS}", name)
+            check(name in SENSORS, "tracker.sensors", f"names in {SENSORS}", name)
         object.__setattr__(self, "sensors", MappingProxyType(dict(self.sensors)))  # read-only
 
 
@@ -329,25 +306,25 @@ class CentralConfig:
     commission_bump_s: float = 10.0
 
     def __post_init__(self) -> None:
-        _check(
+        check(
             0.02 <= self.actuator_max_age_s <= 1,
             "central.actuator_max_age_s",
             "0.02..1 s",
             self.actuator_max_age_s,
         )
-        _check(
+        check(
             self.commissioning in ("off", "refuse", "adapt"),
             "central.commissioning",
             "'off', 'refuse' or 'adapt'",
             self.commissioning,
         )
-        _check(
+        check(
             0 < self.commission_bump_mA <= 190,
             "central.commission_bump_mA",
             "0 < mA <= 190",
             self.commission_bump_mA,
         )
-        _check(
+        check(
             0 < self.commission_bump_s <= 120,
             "central.commission_bump_s",
             "0 < s <= 120",
@@ -362,66 +339,64 @@ class CentralConfig:
             "disagreement_bias_mm",
             "disagreement_h",
         ):
-            _check(getattr(self, k) > 0, f"central.{k}", "> 0", getattr(self, k))
-        _check(
+            check(getattr(self, k) > 0, f"central.{k}", "> 0", getattr(self, k))
+        check(
             math.isfinite(self.fusion_blend_s) and 0 <= self.fusion_blend_s <= 10,
             "central.fusion_blend_s",
             "0..10 s (0: off)",
             self.fusion_blend_s,
         )
-        _check(
+        check(
             math.isfinite(self.fusion_blend_max_mm) and 0 < self.fusion_blend_max_mm <= 20,
             "central.fusion_blend_max_mm",
             "0 < mm <= 20",
             self.fusion_blend_max_mm,
         )
-        _check(
+        check(
             self.disagreement_h_fast >= 0,
             "central.disagreement_h_fast",
             ">= 0 (0: off)",
             self.disagreement_h_fast,
         )
-        _check(
+        check(
             0 <= self.disagreement_window_s <= 600,
             "central.disagreement_window_s",
             "0..600 s (0: the CUSUM tests)",
             self.disagreement_window_s,
         )
-        _check(
+        check(
             self.disagreement_level_mm > 0,
             "central.disagreement_level_mm",
             "> 0 mm",
             self.disagreement_level_mm,
         )
-        _check(
+        check(
             self.fusion_q_quiet < self.fusion_q_move,
             "central.fusion_q_quiet",
             f"< central.fusion_q_move ({self.fusion_q_move!r})",
             self.fusion_q_quiet,
         )
-        _check(
+        check(
             100 <= self.op_depth_mm <= 4000, "central.op_depth_mm", "100..4000 mm", self.op_depth_mm
         )
-        _check(
+        check(
             -1000 <= self.op_current_mA <= 1000,
             "central.op_current_mA",
             "-1000..1000 mA",
             self.op_current_mA,
         )
-        _check(0.001 <= self.ts_s <= 1.0, "central.ts_s", "0.001..1 s", self.ts_s)
-        _check(
+        check(0.001 <= self.ts_s <= 1.0, "central.ts_s", "0.001..1 s", self.ts_s)
+        check(
             0.0 <= self.align_wait_s <= self.ts_s / 2,
             "central.align_wait_s",
             f"0..{self.ts_s / 2:g} s (half of central.ts_s)",
             self.align_wait_s,
         )
-        _check(
-            self.sensor_timeout_s > 0, "central.sensor_timeout_s", "> 0 s", self.sensor_timeout_s
-        )
+        check(self.sensor_timeout_s > 0, "central.sensor_timeout_s", "> 0 s", self.sensor_timeout_s)
         for k in ("lqr_q", "lqr_r", "kf_q", "kf_r"):
             v = getattr(self, k)
-            _check(v > 0, f"central.{k}", "> 0", v)
-        _check(
+            check(v > 0, f"central.{k}", "> 0", v)
+        check(
             self.controller in ("paper-lqg", "lqi"),
             "central.controller",
             "'paper-lqg' or 'lqi'",
@@ -439,40 +414,40 @@ class CentralConfig:
             "state_max_age_s",
         ):
             v = getattr(self, k)
-            _check(math.isfinite(v) and v > 0, f"central.{k}", "a finite number > 0", v)
+            check(math.isfinite(v) and v > 0, f"central.{k}", "a finite number > 0", v)
         for k in ("lqi_du_max_mA_s", "lqi_delay_s", "position_z", "settle_s"):
             v = getattr(self, k)
-            _check(math.isfinite(v) and v >= 0, f"central.{k}", "a finite number >= 0", v)
-        _check(self.ref_mm >= 0, "central.ref_mm", ">= 0 mm", self.ref_mm)
+            check(math.isfinite(v) and v >= 0, f"central.{k}", "a finite number >= 0", v)
+        check(self.ref_mm >= 0, "central.ref_mm", ">= 0 mm", self.ref_mm)
         for k in ("setpoint_min_mm", "setpoint_max_mm"):
             v = getattr(self, k)
-            _check(
+            check(
                 math.isfinite(v) and 0 <= v <= 10_000,
                 f"central.{k}",
                 "0..10000 mm (0: the simulated plant's travel)",
                 v,
             )
         if self.setpoint_min_mm > 0 and self.setpoint_max_mm > 0:
-            _check(
+            check(
                 self.setpoint_min_mm < self.setpoint_max_mm,
                 "central.setpoint_min_mm",
                 f"< central.setpoint_max_mm ({self.setpoint_max_mm!r})",
                 self.setpoint_min_mm,
             )
-        _check(
+        check(
             math.isfinite(self.setpoint_max_step_mm) and self.setpoint_max_step_mm > 0,
             "central.setpoint_max_step_mm",
             "a finite number > 0 mm",
             self.setpoint_max_step_mm,
         )
         for k, v in self.fusion_slow_var_mm2.items():
-            _check(
+            check(
                 k in SENSORS and v > 0,
                 f"central.fusion_slow_var_mm2.{k}",
                 "a sensor and > 0 mm²",
                 v,
             )
-        _slow_taus(self, "central", "fusion_slow_var_mm2", "fusion_slow_tau_s")
+        check_slow_taus(self, "central", "fusion_slow_var_mm2", "fusion_slow_tau_s")
 
 
 @dataclass(frozen=True, slots=True)
@@ -516,39 +491,39 @@ class ActuatorConfig:
     estop_mode: str = "hold"
 
     def __post_init__(self) -> None:
-        _check(
+        check(
             self.backend in ("sim", "myrio"), "actuator.backend", "'sim' or 'myrio'", self.backend
         )
-        _check(
+        check(
             self.estop_mode in ("hold", "vent"),
             "actuator.estop_mode",
             "'hold' or 'vent'",
             self.estop_mode,
         )
-        _check(0.01 <= self.watchdog_s <= 1, "actuator.watchdog_s", "0.01..1 s", self.watchdog_s)
-        _check(
+        check(0.01 <= self.watchdog_s <= 1, "actuator.watchdog_s", "0.01..1 s", self.watchdog_s)
+        check(
             0 < self.max_command_age_s <= 1,
             "actuator.max_command_age_s",
             "0 < v <= 1 s",
             self.max_command_age_s,
         )
-        _check(
+        check(
             0 <= self.max_slew_mA_s <= 1e6,
             "actuator.max_slew_mA_s",
             "0..1e6 mA/s (0: off)",
             self.max_slew_mA_s,
         )
-        _check(
+        check(
             0 < self.max_inlet_mA <= 1000, "actuator.max_inlet_mA", "0..1000 mA", self.max_inlet_mA
         )
-        _check(
+        check(
             0 < self.max_outlet_mA <= 1000,
             "actuator.max_outlet_mA",
             "0..1000 mA",
             self.max_outlet_mA,
         )
-        _check(0.001 <= self.ts_s <= 1.0, "actuator.ts_s", "0.001..1 s", self.ts_s)
-        _check(
+        check(0.001 <= self.ts_s <= 1.0, "actuator.ts_s", "0.001..1 s", self.ts_s)
+        check(
             0.01 <= self.myrio_ack_timeout_s <= 1.0,
             "actuator.myrio_ack_timeout_s",
             "0.01..1 s",
@@ -598,33 +573,33 @@ class SimConfig:
     valve_jump: float = 0.0
 
     def __post_init__(self) -> None:
-        _check(100 <= self.rest_mm <= 4000, "sim.rest_mm", "100..4000 mm", self.rest_mm)
-        _check(
+        check(100 <= self.rest_mm <= 4000, "sim.rest_mm", "100..4000 mm", self.rest_mm)
+        check(
             0 <= self.dead_band_mA < self.saturation_mA,
             "sim.dead_band_mA/saturation_mA",
             "0 <= dead band < saturation",
             (self.dead_band_mA, self.saturation_mA),
         )
-        _check(
+        check(
             self.dead_band_mA <= self.rest_current_mA <= self.saturation_mA,
             "sim.rest_current_mA",
             "between dead band and saturation",
             self.rest_current_mA,
         )
-        _check(self.travel_mm > 0, "sim.travel_mm", "> 0 mm", self.travel_mm)
-        _check(0 <= self.valve_jump <= 1, "sim.valve_jump", "0..1", self.valve_jump)
-        _check(0 <= self.dropout_prob < 1, "sim.dropout_prob", "0 <= p < 1", self.dropout_prob)
+        check(self.travel_mm > 0, "sim.travel_mm", "> 0 mm", self.travel_mm)
+        check(0 <= self.valve_jump <= 1, "sim.valve_jump", "0..1", self.valve_jump)
+        check(0 <= self.dropout_prob < 1, "sim.dropout_prob", "0 <= p < 1", self.dropout_prob)
         for k, v in self.noise_var_mm2.items():
-            _check(k in SENSORS and v >= 0, f"sim.noise_var_mm2.{k}", "a sensor and >= 0", v)
+            check(k in SENSORS and v >= 0, f"sim.noise_var_mm2.{k}", "a sensor and >= 0", v)
         object.__setattr__(self, "noise_var_mm2", MappingProxyType(dict(self.noise_var_mm2)))
         for k, v in self.noise_slow_var_mm2.items():
-            _check(
+            check(
                 k in SENSORS and 0 < v <= self.noise_var_mm2.get(k, 0.0),
                 f"sim.noise_slow_var_mm2.{k}",
                 f"a sensor and 0 < var <= sim.noise_var_mm2 ({self.noise_var_mm2.get(k)!r})",
                 v,
             )
-        _slow_taus(self, "sim", "noise_slow_var_mm2", "noise_slow_tau_s")
+        check_slow_taus(self, "sim", "noise_slow_var_mm2", "noise_slow_tau_s")
 
 
 @dataclass(frozen=True, slots=True)
@@ -650,14 +625,14 @@ class SupervisorConfig:
     start_timeout_s: float = 30.0
 
     def __post_init__(self) -> None:
-        _check(2 <= self.max_crashes <= 1000, "supervisor.max_crashes", "2..1000", self.max_crashes)
-        _check(
+        check(2 <= self.max_crashes <= 1000, "supervisor.max_crashes", "2..1000", self.max_crashes)
+        check(
             1.0 <= self.crash_window_s <= 3600.0,
             "supervisor.crash_window_s",
             "1..3600 s",
             self.crash_window_s,
         )
-        _check(
+        check(
             1.0 <= self.start_timeout_s <= 600.0,
             "supervisor.start_timeout_s",
             "1..600 s",
@@ -683,26 +658,26 @@ def _coerce(key: str, tp: Any, value: Any, default: Any) -> Any:
     if dataclasses.is_dataclass(tp):
         return _build(tp, value, key, base=default)
     if origin in (dict, collections.abc.Mapping):
-        _check(isinstance(value, dict), key, "a table", value)
+        check(isinstance(value, dict), key, "a table", value)
         _, vtype = typing.get_args(tp)
         out = dict(default or {})
         for k, v in value.items():
             out[k] = _coerce(f"{key}.{k}", vtype, v, (default or {}).get(k))
         return out
     if tp is float:
-        _check(
+        check(
             isinstance(value, (int, float)) and not isinstance(value, bool), key, "a number", value
         )
-        _check(math.isfinite(value), key, "a finite number", value)
+        check(math.isfinite(value), key, "a finite number", value)
         return float(value)
     if tp is int:
-        _check(isinstance(value, int) and not isinstance(value, bool), key, "an integer", value)
+        check(isinstance(value, int) and not isinstance(value, bool), key, "an integer", value)
         return value
     if tp is str:
-        _check(isinstance(value, str), key, "a string", value)
+        check(isinstance(value, str), key, "a string", value)
         return value
     if tp is bool:
-        _check(isinstance(value, bool), key, "true or false", value)
+        check(isinstance(value, bool), key, "true or false", value)
         return value
     raise ConfigError(f"config: {key} has unsupported type {tp!r}")  # pragma: no cover
 
@@ -718,7 +693,7 @@ def unknown_key_message(key: str, known: typing.Iterable[str]) -> str:
 
 
 def _build(cls: type, data: Any, prefix: str, *, base: Any = None) -> Any:
-    _check(isinstance(data, dict), prefix or "config", "a table", data)
+    check(isinstance(data, dict), prefix or "config", "a table", data)
     hints = typing.get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}
     for k in data:
