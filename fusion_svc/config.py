@@ -17,19 +17,14 @@ Example::
 
 from __future__ import annotations
 
-import collections.abc
-import dataclasses
-import difflib
 import math
-import tomllib
-import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
 from typing import Any, Mapping
 
 from .config_base import SENSORS, check, check_slow_taus
-from .errors import ConfigError
+from .config_load import build_section, read_toml, unknown_key_message
 
 __all__ = [
     "SENSORS",
@@ -650,86 +645,13 @@ class Config:
     supervisor: SupervisorConfig = field(default_factory=SupervisorConfig)
 
 
-# ---------------------------------------------------------------- loading
-
-
-def _coerce(key: str, tp: Any, value: Any, default: Any) -> Any:
-    origin = typing.get_origin(tp)
-    if dataclasses.is_dataclass(tp):
-        return _build(tp, value, key, base=default)
-    if origin in (dict, collections.abc.Mapping):
-        check(isinstance(value, dict), key, "a table", value)
-        _, vtype = typing.get_args(tp)
-        out = dict(default or {})
-        for k, v in value.items():
-            out[k] = _coerce(f"{key}.{k}", vtype, v, (default or {}).get(k))
-        return out
-    if tp is float:
-        check(
-            isinstance(value, (int, float)) and not isinstance(value, bool), key, "a number", value
-        )
-        check(math.isfinite(value), key, "a finite number", value)
-        return float(value)
-    if tp is int:
-        check(isinstance(value, int) and not isinstance(value, bool), key, "an integer", value)
-        return value
-    if tp is str:
-        check(isinstance(value, str), key, "a string", value)
-        return value
-    if tp is bool:
-        check(isinstance(value, bool), key, "true or false", value)
-        return value
-    raise ConfigError(f"config: {key} has unsupported type {tp!r}")  # pragma: no cover
-
-
-def unknown_key_message(key: str, known: typing.Iterable[str]) -> str:
-    """The error for an unknown ``key`` (dotted, e.g. ``central.fuson``): the closest known
-    name of its table (:func:`difflib.get_close_matches`), if one is close, then all of them."""
-    leaf = key.rpartition(".")[2]
-    names = sorted(known)
-    close = difflib.get_close_matches(leaf, names, n=1, cutoff=0.6)
-    hint = f" (did you mean {close[0]!r}?)" if close else ""
-    return f"config: unknown key {key!r}{hint}; known: {', '.join(names)}"
-
-
-def _build(cls: type, data: Any, prefix: str, *, base: Any = None) -> Any:
-    check(isinstance(data, dict), prefix or "config", "a table", data)
-    hints = typing.get_type_hints(cls)
-    names = {f.name for f in dataclasses.fields(cls)}
-    for k in data:
-        if k not in names:
-            raise ConfigError(unknown_key_message(f"{prefix}.{k}" if prefix else k, names))
-    base = base if base is not None else cls()
-    kwargs = {}
-    for f in dataclasses.fields(cls):
-        default = getattr(base, f.name)
-        if f.name in data:
-            key = f"{prefix}.{f.name}" if prefix else f.name
-            kwargs[f.name] = _coerce(key, hints[f.name], data[f.name], default)
-        else:
-            kwargs[f.name] = default
-    return cls(**kwargs)
-
-
 def config_from_dict(data: dict[str, Any]) -> Config:
     """Build and validate a :class:`Config` from a plain mapping (the parsed TOML)."""
-    return _build(Config, data, "")
+    return build_section(Config, data, "")
 
 
 def load_config(path: str | Path | None) -> Config:
     """Read ``path`` (TOML) into a validated :class:`Config`; ``None`` gives the defaults."""
     if path is None:
         return Config()
-    p = Path(path)
-    try:
-        text = p.read_bytes().decode("utf-8")  # as TOML says: no newline translation
-    except OSError as exc:
-        raise ConfigError(f"config: cannot read {p}: {exc.strerror}") from None
-    except UnicodeDecodeError as exc:  # TOML is UTF-8
-        bad = exc.object[exc.start : exc.start + 1]
-        raise ConfigError(f"config: {p} is not UTF-8 text (byte {exc.start}: {bad!r})") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"config: {p} is not valid TOML: {exc}") from None
-    return config_from_dict(data)
+    return config_from_dict(read_toml(path))
