@@ -6,6 +6,20 @@ own section. The file has the sections of :class:`Config`; a per-sensor table li
 :class:`~fusion_svc.errors.ConfigError` naming the key, the expected and the found value, at
 start-up. Nothing is mutated after start (all dataclasses are frozen).
 
+Import every name from here; this module re-exports what lives in its siblings, split off by
+size (STYLE rule 2), each standard library only:
+
+- here: the sections ``[tracker]`` (with ``[tracker.sensors.<name>]``), ``[actuator]``,
+  ``[sim]``, ``[pipes]``, ``[supervisor]``, the :class:`Config` they make up, and the two
+  entry points :func:`load_config` and :func:`config_from_dict`;
+- :mod:`fusion_svc.config_central`: ``[central]`` (:class:`CentralConfig`), the largest
+  section, whose docstring is the reference of its keys;
+- :mod:`fusion_svc.config_load`: the schema-free machinery, TOML file → tables → dataclasses
+  key by key, with the types checked and unknown keys refused (:func:`unknown_key_message`);
+- :mod:`fusion_svc.config_base`: :data:`SENSORS` and the checks every section uses.
+
+Each section's docstring lists its keys with their units; the defaults are the fields'.
+
 Example::
 
     [central]
