@@ -3,9 +3,9 @@
 Part of :mod:`fusion_svc.config`, split from it by size (STYLE rule 2); import the
 configuration from :mod:`fusion_svc.config`, which re-exports :data:`SENSORS`. This module is
 the bottom of the configuration's modules: the sections (:mod:`fusion_svc.config`,
-:mod:`fusion_svc.config_central`) and the loader (:mod:`fusion_svc.config_load`) import it,
-it imports none of them. Standard library only, like the rest of the configuration: every
-process imports it before anything else.
+:mod:`fusion_svc.config_tracker`, :mod:`fusion_svc.config_central`) and the loader
+(:mod:`fusion_svc.config_load`) import it, it imports none of them. Standard library only,
+like the rest of the configuration: every process imports it before anything else.
 """
 
 from __future__ import annotations

@@ -5,7 +5,8 @@ Part of :mod:`fusion_svc.config`, split from it by size (STYLE rule 2); import
 its own because it is the largest section by far: its docstring is the reference of every
 ``[central]`` key (meaning, unit, the reason for a default) and its ``__post_init__`` the
 checks of their ranges and of the keys that bound each other. The other sections are in
-:mod:`fusion_svc.config`; the checks it uses in :mod:`fusion_svc.config_base`.
+:mod:`fusion_svc.config` and :mod:`fusion_svc.config_tracker`; the checks it uses in
+:mod:`fusion_svc.config_base`.
 Standard library only.
 """
 

@@ -4,10 +4,11 @@ Part of :mod:`fusion_svc.config`, split from it by size (STYLE rule 2); import
 :func:`~fusion_svc.config.load_config` and :func:`~fusion_svc.config.config_from_dict` from
 :mod:`fusion_svc.config`, which re-exports :func:`unknown_key_message` too. This is the
 machinery, which knows nothing of the schema (the sections' dataclasses live in
-:mod:`fusion_svc.config` and :mod:`fusion_svc.config_central`): it reads the file
-(:func:`read_toml`), refuses unknown keys with the closest known name
-(:func:`unknown_key_message`) and checks each value's type against its field's annotation
-(:func:`build_section`), while each dataclass checks its own ranges. Standard library only.
+:mod:`fusion_svc.config`, :mod:`fusion_svc.config_tracker` and
+:mod:`fusion_svc.config_central`): it reads the file (:func:`read_toml`), refuses unknown keys
+with the closest known name (:func:`unknown_key_message`) and checks each value's type against
+its field's annotation (:func:`build_section`), while each dataclass checks its own ranges.
+Standard library only.
 """
 
 from __future__ import annotations
