@@ -1,10 +1,18 @@
 """One frozen, validated configuration, read from one TOML file.
 
-Every process reads the same file (``--config FILE``; none → the defaults below) and uses its
-own section. The file has the sections of :class:`Config`; a per-sensor table lives under
+Every process reads the same file (``--config FILE``; none → the defaults) and uses its own
+section. The file has the sections of :class:`Config`; a per-sensor table lives under
 ``[tracker.sensors.<name>]``. Unknown keys, wrong types and out-of-range values raise
 :class:`~fusion_svc.errors.ConfigError` naming the key, the expected and the found value, at
 start-up. Nothing is mutated after start (all dataclasses are frozen).
+
+Example::
+
+    [central]
+    sensor_timeout_s = 0.3
+
+    [tracker.sensors.xbox360]
+    R_mm2 = 80.0
 
 Import every name from here; this module re-exports what lives in its siblings, split off by
 size (STYLE rule 2), each standard library only:
@@ -21,14 +29,6 @@ size (STYLE rule 2), each standard library only:
 - :mod:`fusion_svc.config_base`: :data:`SENSORS` and the checks every section uses.
 
 Each section's docstring lists its keys with their units; the defaults are the fields'.
-
-Example::
-
-    [central]
-    sensor_timeout_s = 0.3
-
-    [tracker.sensors.xbox360]
-    R_mm2 = 80.0
 """
 
 from __future__ import annotations
