@@ -29,6 +29,7 @@ __all__ = ["add_arguments", "run", "format_table", "format_loop", "running_sets"
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     add_common(p, config=False)
+    p.epilog = "the status files' keys, with their units: docs/status.md (in the repository)"
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.add_argument("--watch", action="store_true", help="refresh in place until Ctrl-C")
     p.add_argument(

@@ -233,3 +233,13 @@ def test_every_key_documented_is_written(written, page, section):
 def test_the_fusion_fields_of_every_method_are_documented(page):
     missing = _undocumented(_fusion_fields(), page["central"])
     assert not missing, f"a fusion method's diagnostics() not in docs/status.md: {missing}"
+
+
+def test_status_help_names_the_page():
+    import argparse
+
+    from fusion_svc.status_cmd import add_arguments
+
+    p = argparse.ArgumentParser()
+    add_arguments(p)
+    assert "docs/status.md" in p.format_help() and DOC.is_file()
