@@ -1,6 +1,6 @@
 """docs/status.md documents every key the status files hold, and no key that nothing writes.
 
-The keys written are taken from a real run: ``fusion-svc up --sim`` for 8 s (and a console
+The keys written are taken from a real run: ``fusion-svc up --sim`` for ~8 s (and a console
 beside it, when aiohttp is installed), its status files read every 0.25 s while it runs and
 once after; plus the status fields of every fusion method (``diagnostics()``), of which a run
 shows only the default's. The keys documented are parsed from the tables of docs/status.md,
@@ -33,7 +33,9 @@ PLACEHOLDERS = {
 #: the section of the page (the first word of its `## ` heading) for each status file
 SECTIONS = ("supervisor", "central", "actuator", "tracker", "console")
 COMMON = "Every"  # "## Every file": the keys of every status file
-RUN_S = 8.0
+#: s, the least the set runs (the files of a few seconds of tracking), and the most
+RUN_S = 7.0
+LIMIT_S = 60.0
 HAS_WEB = importlib.util.find_spec("aiohttp") is not None
 
 
@@ -102,25 +104,33 @@ def _stop(p: subprocess.Popen) -> None:
 
 @pytest.fixture(scope="module")
 def written(tmp_path_factory) -> dict[str, set[tuple[str, bool]]]:
-    """``(key, empty)`` of every status file of a short simulated run, by section."""
+    """``(key, empty)`` of every status file of a short simulated run, by section: the set
+    runs until central has fused an estimate and for at least :data:`RUN_S`, then stops on
+    SIGTERM (the last files of a clean stop are read too)."""
     fifo = tmp_path_factory.mktemp("statusdoc") / "fifo"
     fifo.mkdir(mode=0o700)
     cmd = [sys.executable, "-m", "fusion_svc"]
-    up = subprocess.Popen(
-        [*cmd, "up", "--sim", "--quiet", "--fifo-dir", str(fifo), "--duration", str(RUN_S)],
+    up = subprocess.Popen(  # --duration: a bound, should this test die before it stops it
+        [*cmd, "up", "--sim", "--quiet", "--fifo-dir", str(fifo), "--duration", str(LIMIT_S)],
         stdin=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
     console = None
     out: dict[str, set[tuple[str, bool]]] = {}
 
-    def take() -> None:
-        for name, doc in read_status(fifo).items():
+    def take() -> bool:
+        """Read the files; whether central has fused an estimate."""
+        files = read_status(fifo)
+        for name, doc in files.items():
             out.setdefault(name, set()).update(flatten(doc))
+        return files.get("central", {}).get("fused") is not None
 
     try:
-        deadline = time.monotonic() + RUN_S + 30
-        while up.poll() is None and time.monotonic() < deadline:
+        t0 = time.monotonic()
+        fused = False
+        while not (fused and time.monotonic() - t0 >= RUN_S):
+            assert up.poll() is None, f"`up --sim` ended early (exit {up.returncode})"
+            assert time.monotonic() - t0 < LIMIT_S - 5, "central fused nothing in time"
             if console is None and HAS_WEB and (fifo / "status" / "supervisor.json").exists():
                 console = subprocess.Popen(
                     [*cmd, "console", "--fifo-dir", str(fifo), "--listen", "127.0.0.1:0"]
@@ -128,9 +138,10 @@ def written(tmp_path_factory) -> dict[str, set[tuple[str, bool]]]:
                     stdin=subprocess.DEVNULL,
                     stderr=subprocess.DEVNULL,
                 )
-            take()
+            fused = take() or fused
             time.sleep(0.25)
-        assert up.poll() == 0, f"`up --sim` did not end cleanly within {RUN_S + 30:g} s"
+        up.send_signal(signal.SIGTERM)
+        assert up.wait(timeout=20) == 0, f"`up --sim` did not stop cleanly ({up.returncode})"
         if console is not None:
             console.wait(timeout=15)
         take()
