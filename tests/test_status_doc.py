@@ -180,10 +180,12 @@ def _undocumented(keys: set[tuple[str, bool]], patterns: set[str]) -> list[str]:
     exact = [_regex(p) for p in patterns]
     above = [_regex(a) for p in patterns for a in _ancestors(p)]
     return sorted(
-        k
-        for k, empty in keys
-        if not any(r.fullmatch(k) for r in exact)
-        and not (empty and any(r.fullmatch(k) for r in above))
+        {
+            k
+            for k, empty in keys
+            if not any(r.fullmatch(k) for r in exact)
+            and not (empty and any(r.fullmatch(k) for r in above))
+        }
     )
 
 
