@@ -1,7 +1,8 @@
 """Frames on the pipes: the ``track``, ``command``, ``setpoint``, ``beam`` and ``actuator`` frames
 of DESIGN.md, and their framing.
 
-This module is the only one that turns frames into bytes and bytes into frames.
+This module, with its parts listed below, is the only one that turns frames into bytes and
+bytes into frames.
 
 - :func:`encode` packs one frame into one msgpack map of at most :data:`MAX_FRAME` bytes, so
   that one ``write()`` of it on a FIFO is atomic.
