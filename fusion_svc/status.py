@@ -377,7 +377,10 @@ def loop_summary(files: dict[str, dict[str, Any]], *, now_wall: float) -> dict[s
     - ``ref_mm``: the set-point; ``track_mm``: the reference the controller tracks toward it;
     - ``command_mA``: central's command, signed (+ inflates); ``applied``: the actuator's
       state and the applied ``inlet_mA`` / ``outlet_mA``;
-    - ``beam_hold``, ``reason``; ``no_camera``: the supervisor says every tracker gave up;
+    - ``beam_hold``, ``reason``: the tick's own hold and its reason; ``permit``,
+      ``beam_reason``, ``beam_detail``: the beam permit central sends (the interlock: also
+      withheld for the actuator's health, the e-stop; None before the first); ``no_camera``:
+      the supervisor says every tracker gave up;
     - ``cameras``: per sensor, its tracker's ``state`` and ``fps``, and whether central
       counts it ``healthy`` and ``fused`` it.
     """
@@ -416,6 +419,9 @@ def loop_summary(files: dict[str, dict[str, Any]], *, now_wall: float) -> dict[s
         | {k: _round(act.get(k)) for k in ("inlet_mA", "outlet_mA")},
         "beam_hold": c.get("beam_hold"),
         "reason": c.get("reason", ""),
+        "permit": c.get("permit") if isinstance(c.get("permit"), bool) else None,
+        "beam_reason": c.get("beam_reason") or "",
+        "beam_detail": c.get("beam_detail") or "",
         "no_camera": bool(files.get("supervisor", {}).get("no_camera", False)),
         "cameras": cameras,
     }

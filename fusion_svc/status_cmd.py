@@ -68,11 +68,14 @@ def format_loop(loop: dict[str, Any] | None) -> str:
     if loop["sigma_mm"] is not None:
         depth += f" ± {loop['sigma_mm']:.2f} (1σ)"
     act = loop["applied"] or {}
-    beam = (
-        "-"
-        if loop["beam_hold"] is None
-        else ("HELD: " + (loop["reason"] or "?") if loop["beam_hold"] else "permitted")
-    )
+    permit = loop.get("permit")
+    if permit is not None:  # the permit central sends is what the beam obeys
+        why = loop.get("beam_detail") or loop["reason"] or loop.get("beam_reason") or "?"
+        beam = "permitted" if permit else f"HELD: {why}"
+    elif loop["beam_hold"] is None:
+        beam = "-"
+    else:
+        beam = "HELD: " + (loop["reason"] or "?") if loop["beam_hold"] else "permitted"
     lines = [
         f"{head}: mode {loop['mode'] or '-'}" + ("   NO CAMERA" if loop["no_camera"] else ""),
         f"  fused depth  {depth}",
@@ -83,7 +86,7 @@ def format_loop(loop: dict[str, Any] | None) -> str:
         f"outlet {_num(act.get('outlet_mA'), '.1f', 'mA')}",
         f"  beam         {beam}",
     ]
-    if loop["beam_hold"] is False and loop["reason"]:
+    if loop["beam_hold"] is False and loop.get("permit") is not False and loop["reason"]:
         lines.append(f"  note         {loop['reason']}")
     for s, cam in loop["cameras"].items():
         use = "fused" if cam["fused"] else ("healthy" if cam["healthy"] else "not used")

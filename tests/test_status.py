@@ -202,3 +202,25 @@ def test_the_loop_table_says_each_value():
     ):
         assert part in text, (part, text)
     assert format_loop(None) == "loop: no status from central"
+
+
+def test_the_beam_line_follows_the_permit_central_sends():
+    """The tick's own hold is not all: central also withholds the permit for the actuator's
+    health or the e-stop (central/interlock.py). `status` showed "permitted" from the tick's
+    ``beam_hold`` while the permit sent was withheld; it shows the permit now."""
+    from fusion_svc.status import loop_summary
+    from fusion_svc.status_cmd import format_loop
+
+    stale = "the actuator's frames are 1.2 s old (> 0.5 s)"
+    now, files = _loop_files(
+        beam_hold=False, reason="", permit=False, beam_reason="actuator", beam_detail=stale
+    )
+    loop = loop_summary(files, now_wall=now)
+    assert loop["permit"] is False and loop["beam_hold"] is False
+    assert f"beam         HELD: {stale}" in format_loop(loop)
+    now, files = _loop_files(beam_hold=False, reason="", permit=True, beam_reason="ok")
+    assert "beam         permitted" in format_loop(loop_summary(files, now_wall=now))
+    # before the first permit (or an older central without the key): the tick's hold
+    now, files = _loop_files(beam_hold=False, reason="")
+    assert loop_summary(files, now_wall=now)["permit"] is None
+    assert "beam         permitted" in format_loop(loop_summary(files, now_wall=now))
