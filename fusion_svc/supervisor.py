@@ -180,6 +180,7 @@ class Supervisor:
         self._next_heartbeat_check = 0.0
         self._signals: list[int] = []
         self._stopping = False
+        self._stopped = False  # set after the stop, once every child has stopped
         self.exit_code = 0
         self.t_start = 0.0
         self.status = StatusWriter(self.fifo_dir, "supervisor", group=group)
@@ -412,7 +413,7 @@ class Supervisor:
         self.status.update(
             now,
             force=force,
-            state="stopping" if self._stopping else "running",
+            state="stopped" if self._stopped else "stopping" if self._stopping else "running",
             no_camera=self.no_camera,
             restarts={n: c.restarts for n, c in self.children.items()},
             children=self.table(),
@@ -474,6 +475,7 @@ class Supervisor:
             if self.status_line and sys.stderr.isatty():
                 sys.stderr.write("\n")
             self._stop_all()
+            self._stopped = True  # every child has stopped: the last file says so
             self._write_status(time.monotonic(), force=True)
             signal.set_wakeup_fd(-1)
             os.close(r)

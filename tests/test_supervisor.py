@@ -5,6 +5,7 @@ import signal
 import time
 
 from fusion_svc.errors import EXIT_CONFIG
+from fusion_svc.status import read_status
 from fusion_svc.supervisor import ChildSpec, Supervisor, default_specs
 from tests.conftest import pid_alive
 
@@ -90,6 +91,8 @@ def test_clean_exit_is_not_restarted(fifo_dir):
     assert sup.run() == 0
     row = sup.table()["tracker.done"]
     assert row["state"] == "exited" and row["restarts"] == 0 and row["last_exit"] == 0
+    # its last status file says it stopped (after the children), not "stopping"
+    assert read_status(fifo_dir)["supervisor"]["state"] == "stopped"
 
 
 def test_hung_child_is_killed_and_restarted(fifo_dir):
