@@ -271,10 +271,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--limit-noise",
-        default="0.3:20",
-        metavar="MM:MA",
-        help="--limit's bounds on the nominal loop's noise-only rms: head mm, command mA "
-        "(default %(default)s)",
+        default="0.3:20,0.3:80,0.5:80",
+        metavar="MM:MA,...",
+        help="--limit's bounds on the nominal loop's noise-only rms, head mm : command mA, "
+        "one search per pair (default %(default)s: the target's 0.3 mm, then looser)",
     )
     p.add_argument(
         "--config", default=None, help="TOML configuration file (default: built-in defaults)"
@@ -311,15 +311,20 @@ def run(args: argparse.Namespace) -> int:
             raise ConfigError(f"--confirm: item {item!r} expected R_U:Q_Z:KF_Q")
         vals = _floats("--confirm", ",".join(parts))
         extra.append(dict(zip(("r_u_mA2", "q_z_mm2s2", "kf_q_mm2"), vals, strict=True)))
-    bounds = _floats("--limit-noise", args.limit_noise.replace(":", ","))
-    if len(bounds) != 2:
-        raise ConfigError(f"--limit-noise: expected MM:MA, found {args.limit_noise!r}")
+    bounds = []
+    for item in (x.strip() for x in args.limit_noise.split(",") if x.strip()):
+        pair = _floats("--limit-noise", item.replace(":", ","))
+        if len(pair) != 2:
+            raise ConfigError(f"--limit-noise: item {item!r} expected MM:MA")
+        bounds.append((pair[0], pair[1]))
+    if not bounds:
+        raise ConfigError(f"--limit-noise: expected MM:MA[,MM:MA...], found {args.limit_noise!r}")
     cfg = load_config(args.config)
     t0 = time.monotonic()
     doc = sweep(cfg, grid, cases)
     if args.limit:
         log.info("control-design: searching the limit (two families, two fused depths)")
-        doc["limit"] = limit(cfg, noise_mm=bounds[0], noise_mA=bounds[1])
+        doc["limit"] = limit(cfg, bounds=tuple(bounds))
     if extra:
         c = cfg.central
         here = {"r_u_mA2": c.lqi_r_u_mA2, "q_z_mm2s2": c.lqi_q_z_mm2s2, "kf_q_mm2": c.lqi_kf_q_mm2}

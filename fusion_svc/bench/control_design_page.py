@@ -141,7 +141,7 @@ def design_markdown(doc: dict[str, Any], *, source: str) -> str:
 def _limit_table(lim: dict[str, Any], plants: list[str]) -> list[str]:
     """The section of :func:`~fusion_svc.bench.control_limit.limit`'s search."""
     g, sh = lim["needed"]["gain_x0.3"], lim["needed"]["patient_shift"]
-    head = ["family", "fused depth", "worst ratio"]
+    head = ["noise bound mm / mA", "family", "fused depth", "worst ratio"]
     head += [f"{p}: 1/{g['error_mm'] / g['to_mm']:.0f} recovery s" for p in plants]
     head += [f"nominal: 1/{sh['error_mm'] / sh['to_mm']:.0f} recovery s"]
     head += ["noise mm", "noise mA", "settings", "tried"]
@@ -155,9 +155,9 @@ def _limit_table(lim: dict[str, Any], plants: list[str]) -> list[str]:
         "starts; `fusion_svc/bench/control_limit.py`). Each under a lag-free fused depth (the "
         "true depth plus one white measurement per period of "
         f"{_c(lim['r_eff_mm2'])} mm²: all the two cameras tell, the best any fusion can give) "
-        "and under the `adaptive` fusion's filter at rest. The best setting found whose "
-        f"noise-only rms on the nominal plant is at most {_c(lim['noise_mm'])} mm on the "
-        f"head and {_c(lim['noise_mA'])} mA on the command: after the head moves by a step "
+        "and under the `adaptive` fusion's filter at rest. Per bound on the noise-only rms "
+        "on the nominal plant (head mm / command mA; the target's 0.3 mm first, then looser "
+        "ones: the trade-off), the best setting found within it: after the head moves by a step "
         "of its own, the last time its error is outside the fraction of the step the targets "
         f"ask — 1/{g['error_mm'] / g['to_mm']:.0f} within {_c(g['within_s'])} s on every plant "
         f"(`gain_x0.3`'s {_c(g['error_mm'])} mm to ≤ {_c(g['to_mm'])} mm before its offset "
@@ -170,12 +170,13 @@ def _limit_table(lim: dict[str, Any], plants: list[str]) -> list[str]:
         "|" + "---|" * len(head),
     ]
     for r in lim["rows"]:
+        bound = " / ".join(_c(v) for v in r["noise_bound"])
         if not r["found"]:
-            cells = [r["family"], r["fused"], "none within the noise bounds"]
-            cells += ["–"] * (len(head) - 4) + [_c(r["tried"])]
+            cells = [bound, r["family"], r["fused"], "none within the noise bounds"]
+            cells += ["–"] * (len(head) - 5) + [_c(r["tried"])]
         else:
             per = r["per_plant"]
-            cells = [r["family"], r["fused"], _c(r["worst_ratio"])]
+            cells = [bound, r["family"], r["fused"], _c(r["worst_ratio"])]
             cells += [_c(per[p]["offset_s"]) for p in plants] + [_c(per["nominal"]["shift_s"])]
             cells += [_c(r["noise_rms_true_mm"]), _c(r["noise_rms_mA"])]
             cells += [", ".join(f"{k} {_c(v)}" for k, v in r["params"].items()), _c(r["tried"])]

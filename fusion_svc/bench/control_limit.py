@@ -260,16 +260,20 @@ def _row(family: str, fused: str, best: dict[str, Any] | None, tried: int) -> di
     return row
 
 
-def limit(cfg: Config, *, noise_mm: float = 0.3, noise_mA: float = 20.0) -> dict[str, Any]:
-    """Every family × fused depth (module docstring), and what the targets need."""
+def limit(
+    cfg: Config, *, bounds: tuple[tuple[float, float], ...] = ((0.3, 20.0),)
+) -> dict[str, Any]:
+    """Every family × fused depth (module docstring) under each of ``bounds`` (head mm,
+    command mA: a trade-off of noise against speed when several), and what the targets
+    need. Each row carries its ``noise_bound``."""
+    rows = []
+    for mm, ma in bounds:
+        for f in (lqi_limit, pid_limit):
+            for fused in FUSED:
+                rows.append(f(cfg, fused, noise_mm=mm, noise_mA=ma) | {"noise_bound": [mm, ma]})
     return {
-        "noise_mm": noise_mm,
-        "noise_mA": noise_mA,
+        "bounds": [list(b) for b in bounds],
         "r_eff_mm2": round(r_eff_mm2(cfg.central.ts_s), 4),
         "needed": needed(),
-        "rows": [
-            f(cfg, fused, noise_mm=noise_mm, noise_mA=noise_mA)
-            for f in (lqi_limit, pid_limit)
-            for fused in FUSED
-        ],
+        "rows": rows,
     }

@@ -78,6 +78,8 @@ def test_a_small_sweep_writes_its_document_and_page(tmp_path):
         ("--ff-weight", "1.5", "--ff-weight"),
         ("--r-u", "0,1", "--r-u: expected comma-separated numbers > 0"),
         ("--cases", "step10,nope", "--cases"),
+        ("--limit-noise", "0.3", "--limit-noise: item '0.3' expected MM:MA"),
+        ("--limit-noise", "0.3:-1", "--limit-noise: expected comma-separated numbers > 0"),
     ],
 )
 def test_bad_arguments_are_refused_naming_them(tmp_path, caplog, flag, value, named):

@@ -76,16 +76,17 @@ def test_the_pid_search_keeps_its_noise_bounds_and_the_page_shows_it(monkeypatch
     monkeypatch.setattr(
         cl, "LQI_GRID", {"r_u_mA2": (1.0,), "q_z_mm2s2": (0.1,), "kf_q_mm2": (1e-4,)}
     )
-    lim = cl.limit(CFG, noise_mm=0.3, noise_mA=20.0)
-    assert [(r["family"], r["fused"]) for r in lim["rows"]] == [
-        ("lqi", "lag-free"),
-        ("lqi", "at rest"),
-        ("pid", "lag-free"),
-        ("pid", "at rest"),
+    lim = cl.limit(CFG, bounds=((0.3, 20.0), (0.5, 80.0)))
+    assert [(r["noise_bound"], r["family"], r["fused"]) for r in lim["rows"]] == [
+        ([b, a], f, u)
+        for b, a in ((0.3, 20.0), (0.5, 80.0))
+        for f in ("lqi", "pid")
+        for u in ("lag-free", "at rest")
     ]
     for r in lim["rows"]:
+        mm, ma = r["noise_bound"]
         if r["found"]:
-            assert r["noise_rms_true_mm"] <= 0.3 * 1.001 and r["noise_rms_mA"] <= 20.0 * 1.001
+            assert r["noise_rms_true_mm"] <= mm * 1.001 and r["noise_rms_mA"] <= ma * 1.001
     assert lim["needed"]["gain_x0.3"]["within_s"] == 20.0
     doc = {
         "settings": {
@@ -100,4 +101,5 @@ def test_the_pid_search_keeps_its_noise_bounds_and_the_page_shows_it(monkeypatch
     }
     page = design_markdown(doc, source="x.json")
     assert "## The limit: the fastest feedback found" in page
-    assert page.count("| lqi | ") == 2 and page.count("| pid | ") == 2
+    assert page.count(" | lqi | ") == 4 and page.count(" | pid | ") == 4
+    assert "| 0.5 / 80 | pid | lag-free |" in page
