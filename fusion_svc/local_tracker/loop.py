@@ -246,6 +246,8 @@ def run(args: argparse.Namespace) -> int:
     t_end = None if args.duration is None else time.monotonic() + args.duration
     last_log = -math.inf
     frozen = False
+    last: tuple[Step, float] | None = None  # the last step sent and its fps (the last file)
+    clean = False  # the loop ended as asked (duration, a stop, the end of a recording)
     log.info(
         "%s: source %s, detector %s, writing %s",
         name,
@@ -294,6 +296,7 @@ def run(args: argparse.Namespace) -> int:
                 continue
             fps, t_send = frame_out.fps, frame_out.t_send
             writer.send(frame_out)
+            last = (step, fps)
             if not frozen:  # after the first frame is out (a restart is not delayed by it)
                 frozen = True
                 log.info("%s: %d start-up objects frozen out of the gc", name, freeze_gc())
@@ -307,7 +310,25 @@ def run(args: argparse.Namespace) -> int:
             now = time.monotonic()
             if status.due(now):  # the fields (and the stage medians) only for a file written
                 _write_status(status, now, step, stats, pipeline, writer, fps, args.source, source)
+        clean = True
     finally:
+        if clean:  # a stop as asked: the last file says so (a crash leaves the running one)
+            now = time.monotonic()
+            if last is None:
+                status.update(now, force=True, state="stopped", sensor=sensor, frames=0)
+            else:
+                _write_status(
+                    status,
+                    now,
+                    last[0],
+                    stats,
+                    pipeline,
+                    writer,
+                    last[1],
+                    args.source,
+                    source,
+                    state="stopped",
+                )
         pipeline.detector.close()
         source.close()
         writer.close()
@@ -341,10 +362,15 @@ def _write_status(
     fps: float,
     source_name: str,
     source: Source,
+    *,
+    state: str | None = None,
 ) -> None:
+    """The status file from the last step; ``state`` (e.g. ``stopped``, the last file, written
+    at once) instead of the step's own."""
     status.update(
         now,
-        state=step.phase.state,
+        force=state is not None,
+        state=state or step.phase.state,
         sensor=pipeline.sensor,
         source=source_name,
         backend=pipeline.detector.backend.name,

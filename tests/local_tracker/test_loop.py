@@ -175,6 +175,7 @@ def test_tracker_process_sends_tracking_frames_at_30hz(tmp_path, tracker_child):
     assert abs(np.mean([f.x[0] for f in tracking]) - truth) < 3.0
     assert [f.seq for f in frames] == list(range(len(frames)))
     status = json.loads((tmp_path / "status" / "tracker.xbox360.json").read_text())
+    assert status["state"] == "stopped"  # a clean stop: its last file says so, not "tracking"
     assert status["frames"] > 30 and status["detect_rate"] > 0.9 and "detect" in status["ms"]
     # the sim camera's world reads, counted (a world was there all along: no failure)
     assert status["source_counters"] == {"world_read_failures": 0, "world_missing": 0}
@@ -258,6 +259,9 @@ def test_a_stalled_camera_ends_the_process_with_exit_1(tmp_path):
     assert p.returncode == 1, out
     assert out.count("read ") == 1 and "closed" in out, out  # no retry loop
     assert "no frame within 2.0 s" in out and "skipped a bad frame" in out, out
+    # a crash is not a stop: the status file (if one was written) never says "stopped"
+    st = tmp_path / "status" / "tracker.xbox360.json"
+    assert not st.exists() or json.loads(st.read_text())["state"] != "stopped"
 
 
 def test_status_fields_are_built_only_when_the_file_is_due(tmp_path, monkeypatch):
@@ -290,7 +294,9 @@ def test_status_fields_are_built_only_when_the_file_is_due(tmp_path, monkeypatch
     monkeypatch.setattr(
         loop,
         "_write_status",
-        lambda status, now, *a: built.append(now) or write_status(status, now, *a),
+        lambda status, now, *a, **k: (
+            built.append((now, k.get("state"))) or write_status(status, now, *a, **k)
+        ),
     )
     monkeypatch.setattr(
         loop, "time", types.SimpleNamespace(monotonic=lambda: clock.t, sleep=lambda s: None)
@@ -307,6 +313,7 @@ def test_status_fields_are_built_only_when_the_file_is_due(tmp_path, monkeypatch
     args.config = None
     assert loop.run(args) == 0
     assert frozen == [1]  # the gc is frozen once, after the first frame went out
-    assert built == [100.25, 101.25, 102.25]
+    # due at 3 frames, then once more at the clean stop (the end of the stream): "stopped"
+    assert built == [(100.25, None), (101.25, None), (102.25, None), (103.0, "stopped")]
     status = json.loads((tmp_path / "status" / "tracker.xbox360.json").read_text())
-    assert status["t_mono"] == 102.25 and status["frames"] == 9
+    assert status["t_mono"] == 103.0 and status["frames"] == 12 and status["state"] == "stopped"
