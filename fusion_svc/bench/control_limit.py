@@ -35,6 +35,7 @@ controllers: a limit of what was tried, which the docs say.
 from __future__ import annotations
 
 import itertools
+import logging
 from typing import Any
 
 import numpy as np
@@ -52,6 +53,8 @@ from .control_linear import (
     r_eff_mm2,
 )
 from .plants import make_plant
+
+log = logging.getLogger(__name__)
 
 __all__ = [
     "LQI_GRID",
@@ -270,7 +273,16 @@ def limit(
     for mm, ma in bounds:
         for f in (lqi_limit, pid_limit):
             for fused in FUSED:
-                rows.append(f(cfg, fused, noise_mm=mm, noise_mA=ma) | {"noise_bound": [mm, ma]})
+                row = f(cfg, fused, noise_mm=mm, noise_mA=ma) | {"noise_bound": [mm, ma]}
+                log.info(
+                    "control-design: limit %s, %s, noise ≤ %g mm / %g mA: worst ratio %s",
+                    row["family"],
+                    fused,
+                    mm,
+                    ma,
+                    row.get("worst_ratio", "none found"),
+                )
+                rows.append(row)
     return {
         "bounds": [list(b) for b in bounds],
         "r_eff_mm2": round(r_eff_mm2(cfg.central.ts_s), 4),
