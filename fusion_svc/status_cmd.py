@@ -68,9 +68,9 @@ def format_loop(loop: dict[str, Any] | None) -> str:
     if loop["sigma_mm"] is not None:
         depth += f" ± {loop['sigma_mm']:.2f} (1σ)"
     act = loop["applied"] or {}
-    permit = loop.get("permit")
+    permit = loop["permit"]
     if permit is not None:  # the permit central sends is what the beam obeys
-        why = loop.get("beam_detail") or loop["reason"] or loop.get("beam_reason") or "?"
+        why = loop["beam_detail"] or loop["reason"] or loop["beam_reason"] or "?"
         beam = "permitted" if permit else f"HELD: {why}"
     elif loop["beam_hold"] is None:
         beam = "-"
@@ -86,7 +86,7 @@ def format_loop(loop: dict[str, Any] | None) -> str:
         f"outlet {_num(act.get('outlet_mA'), '.1f', 'mA')}",
         f"  beam         {beam}",
     ]
-    if loop["beam_hold"] is False and loop.get("permit") is not False and loop["reason"]:
+    if loop["beam_hold"] is False and permit is not False and loop["reason"]:
         lines.append(f"  note         {loop['reason']}")
     for s, cam in loop["cameras"].items():
         use = "fused" if cam["fused"] else ("healthy" if cam["healthy"] else "not used")

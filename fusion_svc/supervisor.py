@@ -180,7 +180,6 @@ class Supervisor:
         self._next_heartbeat_check = 0.0
         self._signals: list[int] = []
         self._stopping = False
-        self._stopped = False  # set after the stop, once every child has stopped
         self.exit_code = 0
         self.t_start = 0.0
         self.status = StatusWriter(self.fifo_dir, "supervisor", group=group)
@@ -407,13 +406,15 @@ class Supervisor:
             for n, c in self.children.items()
         }
 
-    def _write_status(self, now: float, *, force: bool = False) -> None:
+    def _write_status(self, now: float, *, force: bool = False, state: str | None = None) -> None:
+        """The supervisor's status file (``state``: instead of running/stopping, e.g. the last
+        file's ``stopped``)."""
         if not (force or self.status.due(now)):  # the loop turns at 10 Hz, the file is 1 Hz
             return
         self.status.update(
             now,
             force=force,
-            state="stopped" if self._stopped else "stopping" if self._stopping else "running",
+            state=state or ("stopping" if self._stopping else "running"),
             no_camera=self.no_camera,
             restarts={n: c.restarts for n, c in self.children.items()},
             children=self.table(),
@@ -475,8 +476,8 @@ class Supervisor:
             if self.status_line and sys.stderr.isatty():
                 sys.stderr.write("\n")
             self._stop_all()
-            self._stopped = True  # every child has stopped: the last file says so
-            self._write_status(time.monotonic(), force=True)
+            # every child has stopped: the last file says so
+            self._write_status(time.monotonic(), force=True, state="stopped")
             signal.set_wakeup_fd(-1)
             os.close(r)
             os.close(w)
