@@ -28,7 +28,6 @@ from this module, never from its parts):
 
 from __future__ import annotations
 
-import logging
 from typing import Any
 
 import msgpack
@@ -71,8 +70,6 @@ __all__ = [
     "to_json_dict",
     "FrameDecoder",
 ]
-
-log = logging.getLogger(__name__)
 
 
 def pack_map(obj: dict[str, Any]) -> bytes:
