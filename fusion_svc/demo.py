@@ -2,9 +2,12 @@
 
 Runs ``up --sim`` in real time (this process is the supervisor), records every frame of every
 pipe from the taps plus the sim's true state, and scripts the reference through central:
-rest (the first third, ~20 s of a 60 s run), a 10 mm raise (head 10 mm closer to the camera),
-hold, and return at two thirds (central's script clock: seconds since its first fused estimate,
-a few seconds after the start). Then writes ``OUT/report.json``, ``OUT/report.png`` (through
+rest, a 10 mm raise (head 10 mm closer to the camera), hold, and return (central's script
+clock: seconds since its first fused estimate, a few seconds after the start). The raise waits
+for the simulated cameras' warm-up (:data:`WARM_TAUS` time constants of ``sim.warmup_tau_s``,
+30 s at the defaults): a drift both cameras share is not seen by the fusion, so a move made
+during it positions the head off by the drift, as a real one would; a clinic warms its cameras
+up before the patient is positioned (``docs/decisions.md`` R12 measures both). Then writes ``OUT/report.json``, ``OUT/report.png`` (through
 :func:`fusion_svc.report_cmd.write_report`, as ``fusion-svc report OUT/run.msgpack`` does) and
 the recording ``OUT/run.msgpack`` (frames, sim truth, status samples with each process's CPU
 and memory); each process's log is in ``OUT/logs/``.
@@ -27,18 +30,38 @@ from .record import Recorder
 from .report_cmd import write_report
 from .supervisor import Supervisor, default_specs, prepare_fifo_dir
 
-__all__ = ["add_arguments", "run", "reference_script", "central_args"]
+__all__ = ["WARM_TAUS", "add_arguments", "run", "reference_script", "central_args", "warm_s"]
 
 log = logging.getLogger(__name__)
 
 
-def reference_script(duration_s: float, *, raise_mm: float = 10.0) -> str:
-    """Central's ``--ref-script``: raise at a third of the run, return at two thirds."""
-    return f"{duration_s / 3:.1f}:{-raise_mm:g},{2 * duration_s / 3:.1f}:0"
+#: the raise waits this many of the simulated cameras' warm-up time constants (the drift left:
+#: e⁻³ ≈ 5 % of ``sim.warmup_drift_mm``)
+WARM_TAUS = 3.0
+
+
+def warm_s(drift_mm: float, tau_s: float) -> float:
+    """How long the demo lets the simulated cameras warm up before the raise, s (0 without a
+    drift)."""
+    return WARM_TAUS * tau_s if drift_mm else 0.0
+
+
+def reference_script(duration_s: float, *, raise_mm: float = 10.0, warm_s: float = 0.0) -> str:
+    """Central's ``--ref-script``: the raise at a third of the run or after ``warm_s`` s,
+    whichever is later (but by half the run at the latest), the return half-way from the raise
+    to the end."""
+    t1 = min(max(duration_s / 3, warm_s), duration_s / 2)
+    t2 = t1 + (duration_s - t1) / 2
+    return f"{t1:.1f}:{-raise_mm:g},{t2:.1f}:0"
 
 
 def central_args(
-    rest_mm: float, duration_s: float, *, raise_mm: float = 10.0, controller: str | None = None
+    rest_mm: float,
+    duration_s: float,
+    *,
+    raise_mm: float = 10.0,
+    controller: str | None = None,
+    warm_s: float = 0.0,
 ) -> tuple[str, ...]:
     """Central's arguments in the demo: the reference at the sim's rest depth, the script of
     :func:`reference_script`, and ``--controller`` when one is chosen."""
@@ -46,7 +69,7 @@ def central_args(
         "--ref-mm",
         f"{rest_mm:g}",
         "--ref-script",
-        reference_script(duration_s, raise_mm=raise_mm),
+        reference_script(duration_s, raise_mm=raise_mm, warm_s=warm_s),
     )
     return ref + (("--controller", controller) if controller else ())
 
@@ -60,8 +83,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         type=float,
         default=60.0,
         metavar="S",
-        help="length of the run, s (default 60; at least 15: a short run is for tests, its "
-        "figures include the cameras' ~30 s warm-up)",
+        help="length of the run, s (default 60; at least 15: the raise waits for the simulated "
+        "cameras' warm-up, 30 s at the defaults, or half the run in a shorter one, whose "
+        "figures then include the warm-up's drift)",
     )
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     p.add_argument("--raise-mm", type=float, default=10.0, help="size of the scripted raise")
@@ -92,7 +116,11 @@ def run(args: argparse.Namespace) -> int:
         config=args.config,
         sim=True,
         central_args=central_args(
-            cfg.sim.rest_mm, args.duration, raise_mm=args.raise_mm, controller=args.controller
+            cfg.sim.rest_mm,
+            args.duration,
+            raise_mm=args.raise_mm,
+            controller=args.controller,
+            warm_s=warm_s(cfg.sim.warmup_drift_mm, cfg.sim.warmup_tau_s),
         ),
     )
     sup = Supervisor(specs, fifo_dir=fifo, duration_s=args.duration, log_dir=out / "logs")
