@@ -1,17 +1,17 @@
 """``fusion-svc demo``: the whole set on the simulated testbed, a scripted reference, a report.
 
 Runs ``up --sim`` in real time (this process is the supervisor), records every frame of every
-pipe from the taps plus the sim's true state, and scripts the reference through central:
-rest, a 10 mm raise (head 10 mm closer to the camera), hold, and return (central's script
-clock: seconds since its first fused estimate, a few seconds after the start). The raise waits
-for the simulated cameras' warm-up (:data:`WARM_TAUS` time constants of ``sim.warmup_tau_s``,
-30 s at the defaults): a drift both cameras share is not seen by the fusion, so a move made
-during it positions the head off by the drift, as a real one would; a clinic warms its cameras
-up before the patient is positioned (``docs/decisions.md`` R12 measures both). Then writes ``OUT/report.json``, ``OUT/report.png`` (through
-:func:`fusion_svc.report_cmd.write_report`, as ``fusion-svc report OUT/run.msgpack`` does) and
-the recording ``OUT/run.msgpack`` (frames, sim truth, status samples with each process's CPU
-and memory); each process's log is in ``OUT/logs/``.
-"""
+pipe from the taps plus the sim's true state, and scripts the reference through central: rest,
+a 10 mm raise (head 10 mm closer to the camera), hold, and return (central's script clock:
+seconds since its first fused estimate, a few seconds after the start). The raise waits for the
+simulated cameras' warm-up (:data:`WARM_TAUS` time constants of ``sim.warmup_tau_s``, 30 s at
+the defaults): a drift both cameras share is not seen by the fusion, so a move made during it
+positions the head off by the drift, as a real one would; a clinic warms its cameras up before
+the patient is positioned (``docs/decisions.md`` R12 measures both). Then writes
+``OUT/report.json``, ``OUT/report.png`` (through :func:`fusion_svc.report_cmd.write_report`, as
+``fusion-svc report OUT/run.msgpack`` does) and the recording ``OUT/run.msgpack`` (frames, sim
+truth, status samples with each process's CPU and memory); each process's log is in
+``OUT/logs/``."""
 
 from __future__ import annotations
 
