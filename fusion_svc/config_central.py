@@ -72,6 +72,12 @@ class CentralConfig:
     lqi_du_max_mA_s : ``lqi``'s rate limit of the command, mA/s (0: none)
     lqi_delay_s : how long the fused depth lags the head, s: ``lqi``'s estimator compares it
         with its own output that long ago (0: no lag modelled)
+    lqi_refit_band : > 1 (default 1.5): ``lqi`` fits the plant's gain against the model's on
+        each set-point move and, when the fit is clear and outside ``[1/band, band]``, designs
+        itself again on the fitted gain and re-plans the rest of the move
+        (``central/control/refit.py``); 0: off
+    lqi_refit_window_s : how long a move is recorded for that fit, s (1..60; default 10: a
+        shorter window mistakes a slower plant for a weaker one, ``docs/decisions.md`` §4e)
     ref_rate_mm_s, ref_accel_mm_s2 : ``lqi`` tracks a set-point change along a trajectory of
         at most this rate and acceleration (``central/control/trajectory.py``)
     tolerance_mm : the clinical tolerance on |fused depth − set-point|, mm: outside it the
@@ -141,6 +147,8 @@ class CentralConfig:
     lqi_kf_r_mm2: float = 0.2
     lqi_du_max_mA_s: float = 0.0
     lqi_delay_s: float = 0.0
+    lqi_refit_band: float = 1.5
+    lqi_refit_window_s: float = 10.0
     ref_rate_mm_s: float = 3.3
     ref_accel_mm_s2: float = 3.3
     tolerance_mm: float = 1.0
@@ -269,6 +277,19 @@ class CentralConfig:
         for k in ("lqi_du_max_mA_s", "lqi_delay_s", "position_z", "settle_s"):
             v = getattr(self, k)
             check(math.isfinite(v) and v >= 0, f"central.{k}", "a finite number >= 0", v)
+        check(
+            self.lqi_refit_band == 0
+            or (math.isfinite(self.lqi_refit_band) and self.lqi_refit_band > 1),
+            "central.lqi_refit_band",
+            "0 (off) or a finite number > 1",
+            self.lqi_refit_band,
+        )
+        check(
+            math.isfinite(self.lqi_refit_window_s) and 1 <= self.lqi_refit_window_s <= 60,
+            "central.lqi_refit_window_s",
+            "1..60 s",
+            self.lqi_refit_window_s,
+        )
         check(self.ref_mm >= 0, "central.ref_mm", ">= 0 mm", self.ref_mm)
         for k in ("setpoint_min_mm", "setpoint_max_mm"):
             v = getattr(self, k)

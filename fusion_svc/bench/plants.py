@@ -43,7 +43,7 @@ from pathlib import Path
 import numpy as np
 
 from ..config import Config, load_config
-from ..model import PUBLISHED, LinearModel
+from ..model import PUBLISHED, LinearModel, slowed, to_continuous, to_discrete
 from ..sim.plant import BladderPlant, Valve, plant_from_config
 
 __all__ = [
@@ -76,58 +76,6 @@ LEAK_SINK_MM_S = 0.2
 NOMINAL_TRAVEL_MM = 80.0
 #: the inlet valve without its dead band (saturation as the default valve's)
 LINEAR_VALVE = Valve(dead_band_mA=0.0)
-
-
-def to_continuous(model: LinearModel) -> tuple[np.ndarray, np.ndarray]:
-    """``(A_c, B_c)``, s⁻¹ and m/(mA·s): the continuous-time system whose zero-order-hold
-    sampling at ``model.ts`` is ``(A, B)``.
-
-    .. math::
-
-        \\exp\\left(\\begin{bmatrix} A_c & B_c \\\\ 0 & 0 \\end{bmatrix} T_s\\right)
-        = \\begin{bmatrix} A & B \\\\ 0 & 1 \\end{bmatrix}
-
-    (the principal matrix logarithm). Raises ValueError when it is not real (a pole of ``A``
-    on the negative real axis, or at 0: no continuous system samples to it)."""
-    from scipy.linalg import logm
-
-    n, m = model.A.shape[0], model.B.shape[1]
-    big = np.block([[model.A, model.B], [np.zeros((m, n)), np.eye(m)]])
-    log = np.asarray(logm(big)) / model.ts
-    if np.max(np.abs(np.imag(log))) > 1e-9 * max(1.0, np.max(np.abs(log))):
-        raise ValueError(
-            f"model: expected a discrete model with a real logarithm, found poles "
-            f"{np.linalg.eigvals(model.A).tolist()}"
-        )
-    log = np.real(log)
-    return log[:n, :n], log[:n, n:]
-
-
-def to_discrete(A_c: np.ndarray, B_c: np.ndarray, like: LinearModel) -> LinearModel:
-    """``(A_c, B_c)`` sampled under a zero-order hold at ``like.ts``, with ``like``'s ``C``,
-    ``D`` and operating point (no noise model)."""
-    from scipy.signal import cont2discrete
-
-    A, B, _, _, _ = cont2discrete((A_c, B_c, like.C, np.array([[like.D]])), like.ts, method="zoh")
-    return LinearModel(
-        A=np.asarray(A, dtype=float),
-        B=np.asarray(B, dtype=float),
-        C=like.C,
-        ts=like.ts,
-        D=like.D,
-        u_offset_mA=like.u_offset_mA,
-        y_offset_m=like.y_offset_m,
-        source=f"resampled from: {like.source}",
-    )
-
-
-def slowed(model: LinearModel, factor: float) -> LinearModel:
-    """``model`` with every time constant ``factor`` times longer and the same DC gain: its
-    continuous-time ``A_c``, ``B_c`` divided by ``factor``, sampled again at ``model.ts``."""
-    if not (math.isfinite(factor) and factor > 0):
-        raise ValueError(f"factor: expected a finite number > 0, found {factor!r}")
-    A_c, B_c = to_continuous(model)
-    return to_discrete(A_c / factor, B_c / factor, model)
 
 
 def gain_scaled(model: LinearModel, gain: float) -> LinearModel:

@@ -26,6 +26,7 @@ from .control.reference import (
     check_script,
     parse_ref_script,
 )
+from .control.refit import RefitController, RefitSettings
 from .control.trajectory import Trajectory
 from .core import CentralCore
 from .fusion import ImmParams, make_fuser
@@ -63,16 +64,16 @@ def build_core(
     limits = {"u_min_mA": -cfg.actuator.max_outlet_mA, "u_max_mA": cfg.actuator.max_inlet_mA}
     op = {"op_depth_mm": c.op_depth_mm, "op_current_mA": c.op_current_mA}
 
-    def design(model: LinearModel) -> Controller:
-        if name == "paper-lqg":
-            return LQGController(
-                model, lqr_q=c.lqr_q, lqr_r=c.lqr_r, kf_q=c.kf_q, kf_r=c.kf_r, **op, **limits
-            )
+    def lqi_design(model: LinearModel, gain: float = 1.0) -> LQIController:
+        """``lqi`` on ``model``; ``gain``: the model's gain over the one the weights were
+        chosen for. On a weaker plant (``gain`` < 1) the price of current falls by its square,
+        which gives the closed loop the weights give the nominal one; on a stronger plant the
+        weights stay (a faster loop, not a slower one: decisions §4e)."""
         return LQIController(
             model,
             q_y_mm2=c.lqi_q_y_mm2,
             q_z_mm2s2=c.lqi_q_z_mm2s2,
-            r_u_mA2=c.lqi_r_u_mA2,
+            r_u_mA2=c.lqi_r_u_mA2 * min(1.0, abs(gain)) ** 2,
             kf_q=c.lqi_kf_q_mm2 * 1e-6,  # the model's units: m²
             kf_r=c.lqi_kf_r_mm2 * 1e-6,
             du_max_mA_s=c.lqi_du_max_mA_s or None,
@@ -81,15 +82,38 @@ def build_core(
             **limits,
         )
 
-    ctrl = design(model)
+    def design(model: LinearModel) -> Controller:
+        if name == "paper-lqg":
+            return LQGController(
+                model, lqr_q=c.lqr_q, lqr_r=c.lqr_r, kf_q=c.kf_q, kf_r=c.kf_r, **op, **limits
+            )
+        return lqi_design(model)
+
     trajectory = None
     if name != "paper-lqg":
         trajectory = Trajectory(v_max_mm_s=c.ref_rate_mm_s, a_max_mm_s2=c.ref_accel_mm_s2)
+    refit = None
+    if trajectory is not None and c.lqi_refit_band > 0:  # the gain refitted on each move
+        refit = RefitSettings(c.ts_s, band=c.lqi_refit_band, window_s=c.lqi_refit_window_s)
+
+    def designed(model: LinearModel) -> Controller:
+        """``design``, refitting the gain on each move when ``central.lqi_refit_band`` asks."""
+        if refit is None or trajectory is None:
+            return design(model)
+        return RefitController(
+            model,
+            lqi_design,
+            trajectory=trajectory,
+            settings=refit,
+            report=logging.getLogger(__name__).warning,
+        )
+
+    ctrl = designed(model)
     if c.commissioning != "off":  # the sign check first (issue 19)
         check = SignCheck(c.ts_s, bump_mA=c.commission_bump_mA, bump_s=c.commission_bump_s)
         ctrl = CommissionedController(
             model,
-            design,
+            designed,
             check=check,
             policy=c.commissioning,
             u_rest_mA=c.op_current_mA,

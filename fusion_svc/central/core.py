@@ -329,6 +329,18 @@ class CentralCore:
         self.traj = self.trajectory.step(self.traj, setpoint, dt)
         return self.traj.r_mm, not self.trajectory.settled(self.traj, setpoint)
 
+    def model_gain(self) -> float | None:
+        """The plant's gain over the model's that the controller adopted on a move
+        (:mod:`.control.refit`: 1.0 until one is), or None for a controller that does not
+        refit (or while a commissioning test runs)."""
+        st = self.control_state
+        for _ in range(3):  # the controller's state, or the one it wraps (commissioning)
+            rho = getattr(st, "rho", None)
+            if isinstance(rho, float):
+                return rho
+            st = getattr(st, "inner", None)
+        return None
+
     @staticmethod
     def fused_summary(est: FusedEstimate | None) -> dict[str, object] | None:
         """The fused state as plain numbers (status files)."""

@@ -276,6 +276,7 @@ class _Loop:
             force=force,
             state=state or ("starting" if t is None else t.mode),
             controller=self.controller,
+            model_gain=self.core.model_gain(),
             healthy=[] if t is None or t.decision is None else list(t.decision.healthy),
             beam_hold=None if t is None else t.beam_hold,
             reason="" if t is None else t.reason,

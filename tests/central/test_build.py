@@ -81,3 +81,32 @@ def test_start_up_refuses_a_reference_beyond_the_limits_naming_the_option(data, 
 )
 def test_start_up_accepts_a_reference_within_the_limits(kw):
     build_core(config_from_dict({}), **kw)
+
+
+def test_lqi_refits_its_gain_unless_told_not_to_and_paper_lqg_never_does():
+    from fusion_svc.central.control.lqg import LQGController
+    from fusion_svc.central.control.lqi import LQIController
+    from fusion_svc.central.control.refit import RefitController
+
+    ctrl = build_core(config_from_dict({})).controller
+    assert isinstance(ctrl, RefitController) and ctrl.s.band == 1.5 and ctrl.s.window_s == 10.0
+    off = build_core(config_from_dict({"central": {"lqi_refit_band": 0}})).controller
+    assert isinstance(off, LQIController)
+    lqg = build_core(config_from_dict({}), controller="paper-lqg").controller
+    assert isinstance(lqg, LQGController)
+    # the gain central's status reports (model_gain): the model's until a move refits it
+    assert build_core(config_from_dict({})).model_gain() == 1.0
+    assert build_core(config_from_dict({}), controller="paper-lqg").model_gain() is None
+
+
+@pytest.mark.parametrize(
+    "data,match",
+    [
+        ({"lqi_refit_band": 1.0}, "central.lqi_refit_band expected 0 .off. or a finite number > 1"),
+        ({"lqi_refit_band": -2.0}, "central.lqi_refit_band"),
+        ({"lqi_refit_window_s": 0.5}, "central.lqi_refit_window_s expected 1..60 s, found 0.5"),
+    ],
+)
+def test_bad_refit_settings_are_refused_naming_the_key(data, match):
+    with pytest.raises(ConfigError, match=match):
+        config_from_dict({"central": data})

@@ -591,11 +591,11 @@ def test_an_actuator_in_fault_holds_the_controller_and_the_beam(tmp_path):
         assert tick(now, "track").mode == "track"
         for k in range(1, 5):
             tick(now + 0.048 * k, "track")
-        z0 = lp.core.control_state.z_ms
+        z0 = lp.core.control_state.inner.z_ms
         held = [tick(now + 0.048 * (5 + k), "fault") for k in range(10)]
         assert {t.mode for t in held} == {"hold"} and {t.code for t in held} == {"actuator"}
         assert (
-            lp.core.control_state.z_ms == z0
+            lp.core.control_state.inner.z_ms == z0
         )  # the integrator held (705 mm vs 700: it would move)
         frames = beam.read()
         assert frames and frames[-1].permit is False and frames[-1].reason == "actuator"

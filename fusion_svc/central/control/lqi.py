@@ -78,6 +78,8 @@ class LQIState:
     x_ref : (n,) array or None, the reference model's state (m): the state whose output
         follows the reference exactly
     y_past : the estimator's predicted outputs of the last ``delay`` periods, m (oldest first)
+    x_start : (n,) array or None, m: the state to start the estimate from at the first
+        measurement (None: the steady state of that depth)
     """
 
     x_pred: np.ndarray | None = None
@@ -86,6 +88,7 @@ class LQIState:
     u0_mA: float | None = None
     x_ref: np.ndarray | None = None
     y_past: tuple[float, ...] = ()
+    x_start: np.ndarray | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -197,9 +200,14 @@ class LQIController:
                 "its reference model cannot follow a reference"
             )
 
-    def initial_state(self, *, u0_mA: float | None = None) -> LQIState:
-        """The state before any measurement; ``u0_mA``: the command to start from."""
-        return LQIState(u0_mA=u0_mA)
+    def initial_state(
+        self, *, u0_mA: float | None = None, x0: np.ndarray | None = None
+    ) -> LQIState:
+        """The state before any measurement; ``u0_mA``: the command to start from; ``x0``: the
+        model state (m) the plant is in, when known (a controller taking over from another,
+        :mod:`.refit`), else the steady state of the first depth measured is assumed."""
+        x = None if x0 is None else np.asarray(x0, dtype=float).reshape(self.base.A.shape[0])
+        return LQIState(u0_mA=u0_mA, x_start=x)
 
     def _limit(self, u: float, u_prev: float) -> float:
         lo, hi = self.u_min_mA, self.u_max_mA
@@ -219,6 +227,8 @@ class LQIController:
                 raise ValueError("y_mm: the first LQI step needs a measurement, found None")
             x_prior, u_here = b.target(y_mm)
             x_ref, _ = b.target(ref_mm)
+            if state.x_start is not None:  # the plant's state is known: the estimate starts there
+                x_prior = state.x_start
             u_prev = u_here if state.u0_mA is None else state.u0_mA - b.u_offset_mA
         else:
             x_prior, u_prev, x_ref = state.x_pred, state.u_prev_mA, state.x_ref

@@ -14,6 +14,7 @@ from fusion_svc.central.control.commissioning import (
     model_response_mm,
 )
 from fusion_svc.central.control.lqi import LQIController
+from fusion_svc.central.control.refit import RefitController
 from fusion_svc.errors import ConfigError
 from fusion_svc.model import PUBLISHED
 from fusion_svc.sim.plant import BladderPlant, Valve
@@ -140,7 +141,9 @@ def test_central_accepts_the_fitted_model_and_wraps_its_controller(monkeypatch) 
     assert isinstance(core.controller, CommissionedController)
     assert core.controller.dy_model_mm < 0  # the fitted model: less current, head closer
     plain = build_core(load_config(None))
-    assert isinstance(plain.controller, LQIController)  # commissioning is off by default
+    # commissioning is off by default: the default lqi, refitting its gain on each move
+    assert isinstance(plain.controller, RefitController)
+    assert isinstance(plain.controller.nominal, LQIController)
 
 
 def test_the_beam_is_held_while_the_check_moves_the_head_and_after_a_refusal() -> None:

@@ -1,0 +1,367 @@
+"""Refit: each set-point move is also a measurement of the plant's gain against the model's.
+
+``lqi``'s feed-forward moves the head by the model's DC gain, and its integrator corrects the
+rest at a speed the fused depth's noise limits (``docs/decisions.md`` §4b): on a plant whose
+gain is a third of the model's, 3 mm of a 10 mm raise were still missing 30 s later. But the
+move itself tells the gain. While a move runs, :class:`RefitController` records the fused
+depth and its own commands; ``window_s`` after the move began it fits (pure: the tick count
+is the clock)::
+
+    y(k) − ȳ_pre  ≈  ρ · ŷ(k − d),     k over the window, d = 0 … max_lag periods
+
+    ȳ_pre   the mean fused depth over the ``pre_s`` before the move (the head at rest)
+    ŷ       the model's response, from rest, to the commands sent minus their mean over the
+            pre window (the model in charge: its C already scaled by the ρ adopted so far)
+    ρ, d    least squares: ρ_d = ⟨ŷ_d, y⟩ / ⟨ŷ_d, ŷ_d⟩, the d with the smallest residual
+            (d absorbs the fused depth's lag and the command's period of delay)
+
+The same fit is made with the model's time constants scaled by each of ``speeds``. ρ is
+adopted (:func:`judge_fit`, in this order) only if the model expected a move of at least
+``min_move_mm``; ρ > 0 (a wrong sign is the sign check's business: ``commissioning.py``); the
+fit explains the move (residual ≤ ``max_resid_frac`` of the fitted move); no other speed fits
+clearly better (residual < ``speed_ratio`` × this one: then the model's *speed* is wrong, and a
+gain fitted to it would be wrong too: on a plant twice as slow the fit says about 0.5, and
+adopting it makes that loop unstable); ρ is *clearly* not 1, outside ``[1/band, band]`` (on
+the controller's own model the fit scatters by about ±20 %: the cameras' slow errors); and the
+product of the ρ's stays within ``rho_min`` … ``rho_max``. A window with a missing depth is
+not fitted. Then:
+
+- the controller is designed again on the model with ``C`` scaled by the product of the ρ's
+  (as the sign check's ``adapt`` does: the same transfer function as scaling ``B``, where
+  python-control's Riccati solver fails for some ρ), its estimate started at the plant's state
+  by the fitted model (the steady state before the move driven by the commands since) and its
+  integrator where the command does not jump;
+- the rest of the move is planned again, from the fitted model's depth now to the set-point,
+  along the trajectory's limits scaled by ``min(1, ρ)`` (a weaker plant needs more current for
+  the same speed, and the feed-forward must stay within the valves); the beam is held until
+  that plan has arrived (``beam_hold_reason``).
+
+Every move refits (the ρ's multiply), so a later move refines an earlier one's estimate. The
+plant's speed is only checked, not fitted. The adopted ρ is not saved: a restarted central
+starts from the model again and refits on the next move. Figures: ``docs/results/control.md``;
+the choice of the settings: ``docs/decisions.md`` §4e.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from ...errors import ConfigError
+from ...model import LinearModel, slowed
+from .lqi import LQIController
+from .trajectory import Trajectory, TrajectoryState
+
+__all__ = [
+    "RefitSettings",
+    "GainFit",
+    "fit_gain",
+    "judge_fit",
+    "model_response_mm",
+    "RefitState",
+    "RefitOutput",
+    "RefitController",
+]
+
+
+@dataclass(frozen=True, slots=True)
+class RefitSettings:
+    """``ts`` (s, the tick); ``pre_s`` (s, the baseline before a move); ``window_s`` (s, how long
+    a move is recorded from its start); ``band`` (> 1: ρ is adopted outside ``[1/band,
+    band]``); ``min_move_mm`` (mm, the model's expected move needed for a fit);
+    ``max_lag_s`` (s, the largest lag fitted); ``rho_min``, ``rho_max``: the range of the
+    product of the adopted ρ's (beyond it: not adopted)."""
+
+    ts: float
+    pre_s: float = 2.0
+    window_s: float = 10.0
+    band: float = 1.5
+    min_move_mm: float = 3.0
+    max_lag_s: float = 0.6
+    rho_min: float = 0.1
+    rho_max: float = 10.0
+    speeds: tuple[float, ...] = (0.5, 0.7, 1.4, 2.0, 2.8)
+    speed_ratio: float = 0.8
+    max_resid_frac: float = 0.2
+
+    def __post_init__(self) -> None:
+        for name in ("ts", "pre_s", "window_s", "min_move_mm", "max_lag_s", "rho_min"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ConfigError(f"refit: {name} expected a number > 0, found {v!r}")
+        if not (math.isfinite(self.band) and self.band > 1):
+            raise ConfigError(f"refit: band expected a number > 1, found {self.band!r}")
+        if not (math.isfinite(self.rho_max) and self.rho_max > self.rho_min):
+            raise ConfigError(f"refit: rho_max expected > rho_min, found {self.rho_max!r}")
+
+    @property
+    def n_pre(self) -> int:
+        return max(2, int(round(self.pre_s / self.ts)))
+
+    @property
+    def n_win(self) -> int:
+        return max(4, int(round(self.window_s / self.ts)))
+
+    @property
+    def max_lag(self) -> int:
+        return int(round(self.max_lag_s / self.ts))
+
+
+@dataclass(frozen=True, slots=True)
+class GainFit:
+    """rho : the fitted gain over the model's; lag : periods; resid_mm : rms residual of the
+    fit, mm; resid_model_mm : the same with ρ = 1 (the model as it is), mm; move_model_mm :
+    the model's response at the window's end, mm."""
+
+    rho: float
+    lag: int
+    resid_mm: float
+    resid_model_mm: float
+    move_model_mm: float
+    #: the speed factor of the alternative that fitted best (1: the model's own speed) and
+    #: its residual, mm
+    speed: float = 1.0
+    resid_speed_mm: float = math.nan
+
+
+def model_response_mm(model: LinearModel, du_mA: np.ndarray) -> np.ndarray:
+    """The model's output (mm) from the zero state under the input deviations ``du_mA`` (one
+    a period; the output at k before input k acts)."""
+    x = np.zeros(model.A.shape[0])
+    b = model.B[:, 0]
+    out = np.empty(du_mA.size)
+    for k, u in enumerate(du_mA):
+        out[k] = 1000.0 * float((model.C @ x).item())
+        x = model.A @ x + b * float(u)
+    return out
+
+
+def _best_gain(y: np.ndarray, yh: np.ndarray, max_lag: int) -> tuple[float, int, float] | None:
+    """(ρ, lag, rms residual) of the least-squares fit ``y ≈ ρ ŷ(k − d)`` over the lags."""
+    best: tuple[float, int, float] | None = None
+    for d in range(0, max(0, max_lag) + 1):
+        yd = np.concatenate([np.zeros(d), yh[: yh.size - d]])
+        den = float(yd @ yd)
+        if den <= 0.0:
+            continue
+        rho = float(yd @ y) / den
+        r = float(np.sqrt(np.mean((y - rho * yd) ** 2)))
+        if best is None or r < best[2]:
+            best = (rho, d, r)
+    return best
+
+
+def fit_gain(
+    model: LinearModel,
+    y_pre_mm: np.ndarray,
+    u_pre_mA: np.ndarray,
+    y_mm: np.ndarray,
+    u_mA: np.ndarray,
+    *,
+    max_lag: int,
+    alternatives: Sequence[tuple[float, LinearModel]] = (),
+) -> GainFit:
+    """The fit of the module docstring: ``y_pre_mm``, ``u_pre_mA`` the fused depths and commands
+    before the move, ``y_mm``, ``u_mA`` over the window (mm, mA, one a period).
+    ``alternatives``: ``(speed factor, model)`` pairs fitted the same way; the best of them
+    is reported (``speed``, ``resid_speed_mm``), the gain is the model's own."""
+    y = np.asarray(y_mm, dtype=float) - float(np.mean(y_pre_mm))
+    du = np.asarray(u_mA, dtype=float) - float(np.mean(u_pre_mA))
+    yh = model_response_mm(model, du)
+    best = _best_gain(y, yh, max_lag)
+    if best is None:  # the model expected no move at all
+        return GainFit(math.nan, 0, math.nan, float(np.sqrt(np.mean(y**2))), 0.0)
+    rho, d, r = best
+    yd = np.concatenate([np.zeros(d), yh[: yh.size - d]])
+    speed, r_speed = 1.0, r
+    for factor, alt in alternatives:
+        b = _best_gain(y, model_response_mm(alt, du), max_lag)
+        if b is not None and b[2] < r_speed:
+            speed, r_speed = float(factor), b[2]
+    return GainFit(rho, d, r, float(np.sqrt(np.mean((y - yd) ** 2))), float(yh[-1]), speed, r_speed)
+
+
+def judge_fit(fit: GainFit, rho_now: float, s: RefitSettings) -> str:
+    """Why ``fit`` is not adopted, or '' when it is (the rules of the module docstring, in
+    order); ``rho_now``: the product of the ρ's adopted before."""
+    move = abs(fit.rho * fit.move_model_mm)
+    if not (abs(fit.move_model_mm) >= s.min_move_mm):
+        return f"the model expected a move of {fit.move_model_mm:.1f} mm, < {s.min_move_mm:g}"
+    if not (math.isfinite(fit.rho) and fit.rho > 0):
+        return "not a positive gain (the sign check's business)"
+    if not fit.resid_mm <= s.max_resid_frac * move:
+        return (
+            f"the fit leaves {fit.resid_mm:.2f} mm of a {move:.1f} mm move unexplained (more "
+            f"than {s.max_resid_frac:.0%})"
+        )
+    if fit.resid_speed_mm < s.speed_ratio * fit.resid_mm:
+        return (
+            f"the model's speed is wrong, not its gain: {fit.speed:g}× its time constants fit "
+            f"with {fit.resid_speed_mm:.2f} mm"
+        )
+    if 1.0 / s.band <= fit.rho <= s.band:
+        return f"within 1/{s.band:g}..{s.band:g} of the model"
+    if not (s.rho_min <= rho_now * fit.rho <= s.rho_max):
+        return f"the gain ×{rho_now * fit.rho:.2f} outside {s.rho_min:g}..{s.rho_max:g}"
+    return ""
+
+
+@dataclass(frozen=True, slots=True)
+class RefitState:
+    """controller, inner : the controller in charge and its state; rho : the product of the ρ's
+    adopted; pre : the last ``n_pre`` (y, u) before a move; win : the (y, u) recorded since a
+    move began (None: no move being recorded); r_last : the reference of the last tick;
+    plan : the re-planned rest of a move (None: none); fits : how many fits were made."""
+
+    controller: Any = field(default=None, repr=False)
+    inner: Any = None
+    rho: float = 1.0
+    pre: tuple[tuple[float, float], ...] = ()
+    win: tuple[tuple[float, float], ...] | None = None
+    win_pre: tuple[tuple[float, float], ...] = ()
+    r_last: float | None = None
+    plan: TrajectoryState | None = None
+    fits: int = 0
+    u_last: float | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class RefitOutput:
+    """u_mA : the command, mA; state : the next :class:`RefitState`."""
+
+    u_mA: float
+    state: RefitState
+
+
+class RefitController:
+    """A :class:`~.base.Controller` that refits the model's gain on every move (module
+    docstring).
+
+    Parameters
+    ----------
+    model : the model the controller is first designed on
+    design : builds the controller for a model
+    trajectory : the reference's trajectory (its limits, scaled, re-plan a move)
+    settings : :class:`RefitSettings`
+    report : called with a line on each fit (central logs it)
+    """
+
+    def __init__(
+        self,
+        model: LinearModel,
+        design: Callable[[LinearModel, float], LQIController],
+        *,
+        trajectory: Trajectory,
+        settings: RefitSettings,
+        report: Callable[[str], None] | None = None,
+    ) -> None:
+        self.model, self.design, self.trajectory, self.s = model, design, trajectory, settings
+        self.nominal = design(model, 1.0)
+        self.report = report or (lambda line: None)
+
+    def _model(self, rho: float) -> LinearModel:
+        return self.model if rho == 1.0 else dataclasses.replace(self.model, C=self.model.C * rho)
+
+    def initial_state(self, *, u0_mA: float | None = None) -> RefitState:
+        return RefitState(self.nominal, self.nominal.initial_state(u0_mA=u0_mA))
+
+    def step(self, state: RefitState, y_mm: float | None, ref_mm: float) -> RefitOutput:
+        """The controller in charge's step (toward the re-planned reference while there is
+        one), the move's record, and the fit at the window's end."""
+        s = self.s
+        plan = state.plan
+        r = ref_mm
+        if plan is not None:
+            k = min(1.0, state.rho)
+            traj = Trajectory(
+                v_max_mm_s=self.trajectory.v_max * k, a_max_mm_s2=self.trajectory.a_max * k
+            )
+            plan = traj.step(plan, ref_mm, s.ts)
+            r = plan.r_mm
+            if traj.settled(plan, ref_mm):
+                plan = None
+        out = state.controller.step(state.inner, y_mm, r)
+        st = dataclasses.replace(state, inner=out.state, plan=plan, u_last=out.u_mA)
+        sample = (math.nan if y_mm is None else float(y_mm), float(out.u_mA))
+        moved = state.r_last is not None and ref_mm != state.r_last and plan is None
+        st = dataclasses.replace(st, r_last=ref_mm)
+        if st.win is None:
+            if moved and len(st.pre) >= s.n_pre:  # a move begins: record it
+                return RefitOutput(out.u_mA, dataclasses.replace(st, win=(sample,), win_pre=st.pre))
+            return RefitOutput(
+                out.u_mA, dataclasses.replace(st, pre=(st.pre + (sample,))[-s.n_pre :])
+            )
+        win = st.win + (sample,)
+        if len(win) < s.n_win:
+            return RefitOutput(out.u_mA, dataclasses.replace(st, win=win))
+        st = dataclasses.replace(st, win=None, pre=win[-s.n_pre :], fits=st.fits + 1)
+        return RefitOutput(out.u_mA, self._refit(st, win, y_mm))
+
+    def _refit(
+        self, st: RefitState, win: tuple[tuple[float, float], ...], y_mm: float | None
+    ) -> RefitState:
+        s = self.s
+        pre = np.asarray(st.win_pre, dtype=float)
+        w = np.asarray(win, dtype=float)
+        if y_mm is None or not (np.all(np.isfinite(pre)) and np.all(np.isfinite(w))):
+            self.report("refit: a depth was missing during the move; no fit")
+            return st
+        model = self._model(st.rho)
+        fit = fit_gain(
+            model,
+            pre[:, 0],
+            pre[:, 1],
+            w[:, 0],
+            w[:, 1],
+            max_lag=s.max_lag,
+            alternatives=[(f, slowed(model, f)) for f in s.speeds],
+        )
+        rho = st.rho * fit.rho
+        line = (
+            f"refit: the head moved {fit.rho:.2f}× what the model (gain ×{st.rho:.2f}) predicts "
+            f"(lag {fit.lag} periods, residual {fit.resid_mm:.2f} mm against "
+            f"{fit.resid_model_mm:.2f} mm)"
+        )
+        why = judge_fit(fit, st.rho, s)
+        if why:
+            self.report(f"{line}: kept ({why})")
+            return st
+        self.report(f"{line}: adopted, gain ×{rho:.2f}")
+        ctrl = self.design(self._model(rho), rho)
+        # the plant's state now, by the fitted model: the steady state before the move driven
+        # by the commands since (their deviation from the mean before it), in the new
+        # controller's model (``base.A``, ``base.B``, ``base.target``: only C differs by ρ)
+        base = ctrl.base
+        x, u_ss = base.target(float(np.mean(pre[:, 0])))
+        for u in w[:, 1] - float(np.mean(pre[:, 1])):
+            x = base.A @ x + base.B[:, 0] * (u_ss + float(u))
+        d0 = float(base.y0_mm + 1000.0 * float((base.C @ x).item()))
+        inner = ctrl.initial_state(u0_mA=st.u_last, x0=x)
+        return dataclasses.replace(
+            st, controller=ctrl, inner=inner, rho=rho, plan=TrajectoryState(d0)
+        )
+
+    def hold(self, state: RefitState) -> RefitState:
+        """A period with the valves closed: the controller's hold; a move's record is dropped."""
+        return dataclasses.replace(
+            state, inner=state.controller.hold(state.inner), win=None, pre=()
+        )
+
+    def beam_hold_reason(self, state: RefitState) -> str:
+        if state.plan is not None:
+            return f"refit: the rest of the move re-planned on the refitted gain ×{state.rho:.2f}"
+        return state.controller.beam_hold_reason(state.inner)
+
+    def describe(self) -> dict[str, Any]:
+        d = self.nominal.describe()
+        d["refit"] = {
+            "band": self.s.band,
+            "window_s": self.s.window_s,
+            "pre_s": self.s.pre_s,
+            "min_move_mm": self.s.min_move_mm,
+        }
+        return d

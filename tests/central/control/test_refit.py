@@ -1,0 +1,218 @@
+"""Refit: the gain fitted on a move, the rules that keep a fit out, the re-planned move."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from fusion_svc.central.control.lqi import LQIController
+from fusion_svc.central.control.refit import (
+    GainFit,
+    RefitController,
+    RefitSettings,
+    fit_gain,
+    judge_fit,
+    model_response_mm,
+)
+from fusion_svc.central.control.trajectory import Trajectory
+from fusion_svc.errors import ConfigError
+from fusion_svc.model import PUBLISHED, LinearModel, slowed
+
+TS = PUBLISHED.ts
+TRAJ = Trajectory(v_max_mm_s=3.3, a_max_mm_s2=3.3)
+
+
+def _scaled(gain: float) -> LinearModel:
+    return dataclasses.replace(PUBLISHED, B=np.asarray(PUBLISHED.B) * gain)
+
+
+def _design(model: LinearModel, gain: float = 1.0) -> LQIController:
+    # central's default weights (config_central.py), r_u scaled as build.lqi_design does
+    return LQIController(
+        model, q_z_mm2s2=0.1, r_u_mA2=1.0 * min(1.0, abs(gain)) ** 2, kf_q=1e-10, kf_r=0.2e-6
+    )
+
+
+def _response(plant: LinearModel, du: np.ndarray, lag: int) -> np.ndarray:
+    y = model_response_mm(plant, du)
+    return np.concatenate([np.zeros(lag), y[: y.size - lag]])
+
+
+def _step_input(n: int = 208) -> np.ndarray:
+    du = np.zeros(n)
+    du[5:] = 20.0
+    du[5:40] = 60.0  # a move's feed-forward: a burst, then the new steady current
+    return du
+
+
+# ------------------------------------------------------------------ the fit
+
+
+def test_the_fit_recovers_the_gain_and_the_lag_through_noise():
+    rng = np.random.default_rng(7)
+    du = _step_input()
+    y = 0.3 * _response(PUBLISHED, du, 4) + rng.normal(0.0, 0.2, du.size)
+    pre_y = rng.normal(0.0, 0.2, 40)
+    fit = fit_gain(PUBLISHED, pre_y, np.zeros(40), y, du, max_lag=12)
+    assert fit.rho == pytest.approx(0.3, rel=0.05)
+    assert abs(fit.lag - 4) <= 1
+    assert fit.resid_mm < 0.3 < fit.resid_model_mm
+    # the model's own move (mm): what min_move_mm judges
+    assert fit.move_model_mm == pytest.approx(model_response_mm(PUBLISHED, du)[-1])
+
+
+def test_the_fit_finds_a_plant_slower_than_the_model():
+    du = _step_input()
+    y = _response(slowed(PUBLISHED, 2.0), du, 2)
+    alts = [(f, slowed(PUBLISHED, f)) for f in (0.5, 2.0)]
+    fit = fit_gain(PUBLISHED, np.zeros(40), np.zeros(40), y, du, max_lag=12, alternatives=alts)
+    assert fit.speed == 2.0 and fit.resid_speed_mm < 0.1 * fit.resid_mm
+
+
+def test_the_fit_is_relative_to_the_commands_and_depth_before_the_move():
+    du = _step_input()
+    y = 2.0 * _response(PUBLISHED, du, 0)
+    fit = fit_gain(
+        PUBLISHED, np.full(40, 700.0), np.full(40, 100.0), 700.0 + y, 100.0 + du, max_lag=0
+    )
+    assert fit.rho == pytest.approx(2.0, rel=1e-9)
+
+
+# ------------------------------------------------------------------ the rules
+
+
+S = RefitSettings(TS)
+
+
+def _fit(**kw) -> GainFit:
+    base = dict(rho=0.3, lag=4, resid_mm=0.3, resid_model_mm=7.0, move_model_mm=-20.0)
+    base.update(kw)
+    return GainFit(**base)
+
+
+def test_a_clear_gain_is_adopted():
+    assert judge_fit(_fit(), 1.0, S) == ""
+    assert judge_fit(_fit(rho=3.0), 1.0, S) == ""
+
+
+@pytest.mark.parametrize(
+    ("kw", "rho_now", "words"),
+    [
+        (dict(move_model_mm=-2.0), 1.0, "expected a move of"),
+        (dict(rho=-0.5), 1.0, "not a positive gain"),
+        (dict(rho=math.nan), 1.0, "not a positive gain"),
+        (dict(resid_mm=1.5), 1.0, "unexplained"),
+        (dict(speed=2.0, resid_speed_mm=0.1), 1.0, "speed is wrong"),
+        (dict(rho=1.3), 1.0, "within 1/1.5..1.5"),
+        (dict(rho=1 / 1.4), 1.0, "within 1/1.5..1.5"),
+        (dict(rho=0.3), 0.3, "outside 0.1..10"),
+    ],
+    ids=["small-move", "negative", "nan", "residual", "speed", "near-1-up", "near-1-down", "range"],
+)
+def test_each_rule_keeps_a_fit_out(kw, rho_now, words):
+    # each rule on its own: removing it lets this fit through (checked by removing each)
+    assert words in judge_fit(_fit(**kw), rho_now, S)
+
+
+def test_bad_settings_are_refused():
+    for kw, words in (
+        (dict(band=1.0), "band"),
+        (dict(window_s=0.0), "window_s"),
+        (dict(rho_min=0.5, rho_max=0.4), "rho_max"),
+    ):
+        with pytest.raises(ConfigError, match=words):
+            RefitSettings(TS, **kw)
+
+
+# ------------------------------------------------------------------ the closed loop
+
+
+def _run(ctrl, plant: LinearModel, *, n: int = 900, move_at: int = 100, drop=None):
+    """The controller on ``plant`` (noise-free, one period of delay), a 10 mm raise along the
+    trajectory from tick ``move_at``; ``drop``: ticks without a depth. Returns (depth, u,
+    states, beam reasons)."""
+    x = np.linalg.solve(np.eye(2) - plant.A, plant.B[:, 0] * 100.0)  # at rest on 100 mA
+    y0 = 700.0 - 1000.0 * float((plant.C @ x).item())
+
+    def depth(x):
+        return y0 + 1000.0 * float((plant.C @ x).item())
+
+    st = ctrl.initial_state(u0_mA=100.0)
+    traj = Trajectory(v_max_mm_s=3.3, a_max_mm_s2=3.3)
+    from fusion_svc.central.control.trajectory import TrajectoryState
+
+    ts_ = TrajectoryState(700.0)
+    u_prev, ds, us, states, why = 100.0, [], [], [], []
+    for k in range(n):
+        if k >= move_at:
+            ts_ = traj.step(ts_, 690.0, TS)
+        y = None if drop is not None and k in drop else depth(x)
+        out = ctrl.step(st, y, ts_.r_mm)
+        st = out.state
+        x = plant.A @ x + plant.B[:, 0] * u_prev
+        u_prev = out.u_mA
+        ds.append(depth(x))
+        us.append(out.u_mA)
+        states.append(st)
+        why.append(ctrl.beam_hold_reason(st))
+    return np.array(ds), np.array(us), states, why
+
+
+def _refit(**kw):
+    lines: list[str] = []
+    ctrl = RefitController(
+        PUBLISHED, _design, trajectory=TRAJ, settings=RefitSettings(TS, **kw), report=lines.append
+    )
+    return ctrl, lines
+
+
+def test_a_weak_plant_is_refitted_and_the_head_reaches_the_set_point_sooner():
+    plant = _scaled(0.3)
+    ctrl, lines = _refit()
+    d, u, states, why = _run(ctrl, plant)
+    assert states[-1].rho == pytest.approx(0.3, rel=0.1), lines
+    assert any("adopted" in line for line in lines)
+    # the re-planned move holds the beam while it runs, then lets go
+    assert any(w.startswith("refit:") for w in why) and why[-1] == ""
+    # no jump of the command when the refitted controller takes over; the re-planned move
+    # then starts as any move does (its acceleration through the model's inverse), with a
+    # smaller step than a fresh move on that model makes
+    k = next(i for i, s in enumerate(states) if s.rho != 1.0)
+    assert abs(u[k + 1] - u[k]) < 0.5
+    _, u_fresh, _, _ = _run(_design(_scaled(0.3), 0.3), plant)
+    assert np.abs(np.diff(u[k:])).max() < np.abs(np.diff(u_fresh)).max()
+    # the plain lqi on the same plant is still short of the set-point at the end
+    plain, _, _, _ = _run(_design(PUBLISHED), plant)
+    assert abs(d[-100:].mean() - 690.0) < 0.1 < abs(plain[-100:].mean() - 690.0)
+
+
+def test_the_model_plant_is_not_refitted():
+    ctrl, lines = _refit()
+    _, _, states, _ = _run(ctrl, PUBLISHED)
+    assert states[-1].rho == 1.0 and states[-1].fits == 1
+    assert "within 1/1.5..1.5" in lines[0]
+
+
+def test_a_slow_plant_is_not_taken_for_a_weak_one():
+    # safety: adopting the ~0.5 such a plant's fit gives makes its loop unstable
+    ctrl, lines = _refit()
+    _, _, states, _ = _run(ctrl, slowed(PUBLISHED, 2.0))
+    assert states[-1].rho == 1.0 and states[-1].fits == 1, lines
+    assert "kept" in lines[0]
+
+
+def test_a_missing_depth_during_the_move_spoils_the_fit():
+    ctrl, lines = _refit()
+    _, _, states, _ = _run(ctrl, _scaled(0.3), drop={300})
+    assert states[-1].rho == 1.0 and "missing" in lines[0]
+
+
+def test_a_hold_drops_the_move_being_recorded():
+    ctrl, _ = _refit()
+    _, _, states, _ = _run(ctrl, _scaled(0.3), n=200)
+    assert states[-1].win is not None
+    held = ctrl.hold(states[-1])
+    assert held.win is None and held.pre == ()
