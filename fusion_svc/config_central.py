@@ -78,6 +78,10 @@ class CentralConfig:
         (``central/control/refit.py``); 0: off
     lqi_refit_window_s : how long a move is recorded for that fit, s (1..60; default 10: a
         shorter window mistakes a slower plant for a weaker one, ``docs/decisions.md`` §4e)
+    lqi_shift_mm : > 0: with the refit on, a sudden departure of the fused depth from the
+        set-point at rest by more than this is taken as the patient's own move of the head and
+        corrected along a plan (``central/control/refit.py``); 0 (the default): off, the
+        integrator corrects it (``docs/decisions.md`` §4e)
     ref_rate_mm_s, ref_accel_mm_s2 : ``lqi`` tracks a set-point change along a trajectory of
         at most this rate and acceleration (``central/control/trajectory.py``)
     tolerance_mm : the clinical tolerance on |fused depth − set-point|, mm: outside it the
@@ -149,6 +153,7 @@ class CentralConfig:
     lqi_delay_s: float = 0.0
     lqi_refit_band: float = 1.5
     lqi_refit_window_s: float = 10.0
+    lqi_shift_mm: float = 0.0
     ref_rate_mm_s: float = 3.3
     ref_accel_mm_s2: float = 3.3
     tolerance_mm: float = 1.0
@@ -289,6 +294,12 @@ class CentralConfig:
             "central.lqi_refit_window_s",
             "1..60 s",
             self.lqi_refit_window_s,
+        )
+        check(
+            math.isfinite(self.lqi_shift_mm) and 0 <= self.lqi_shift_mm <= 20,
+            "central.lqi_shift_mm",
+            "0 (off) .. 20 mm",
+            self.lqi_shift_mm,
         )
         check(self.ref_mm >= 0, "central.ref_mm", ">= 0 mm", self.ref_mm)
         for k in ("setpoint_min_mm", "setpoint_max_mm"):

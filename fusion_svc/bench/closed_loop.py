@@ -85,6 +85,9 @@ class Trace:
     rest_mm : float, mm, the plant's rest depth (the initial set-point)
     limits_mm : (closest, farthest) depth of the plant's travel
     u_limits_mA : (outlet, inlet) limits of the valve drivers, mA (> 0)
+    model_gain : the plant's gain over the model's that the controller had adopted at the end
+        (:meth:`~fusion_svc.central.core.CentralCore.model_gain`; None: it does not refit)
+    shifts : how many of the head's own shifts it took (None: it does not refit)
     """
 
     t: np.ndarray
@@ -100,6 +103,8 @@ class Trace:
     rest_mm: float
     limits_mm: tuple[float, float]
     u_limits_mA: tuple[float, float]
+    model_gain: float | None = None
+    shifts: int | None = None
 
 
 def _core(cfg: Config, controller: str, ref_script: str) -> CentralCore:
@@ -215,4 +220,6 @@ def run_closed_loop(
         rest_mm=rest.depth_mm,
         limits_mm=plant.limits_mm,
         u_limits_mA=(limits.max_outlet_mA, limits.max_inlet_mA),
+        model_gain=core.model_gain(),
+        shifts=None if core.refit_state() is None else int(core.refit_state().shifts),
     )

@@ -162,6 +162,10 @@ def case_runs(cfg: Config, case: Case, controller: str, seeds: list[int]) -> lis
         m = score_trace(tr, t_move=t_move, direction=direction)
         if case.shift_mm:
             m["hold_latency_ms"] = hold_latency_ms(tr, t_move, cfg.central.tolerance_mm)
+        if tr.model_gain is not None:
+            m["model_gain"] = tr.model_gain
+        if tr.shifts:
+            m["shifts"] = tr.shifts
         runs.append(m)
     return runs
 
@@ -202,13 +206,40 @@ def _quiet(cfg: Config, controller: str, seed: int, minutes: float) -> dict[str,
 TRADEOFF_Q_Z = (0.03, 0.1, 0.3, 1.0)
 TRADEOFF_Q_Z_CASES = ("step10", "gain_x0.3", "gain_x3", "patient_shift")
 TRADEOFF_Z = (0.5, 1.0, 2.0, 3.0)
+#: and lqi's refit: (``lqi_refit_band``, ``lqi_refit_window_s``, ``lqi_shift_mm``; band 0: off,
+#: shift 0: off) on these cases, with all of the bench's seeds (a wrong adoption or shift is
+#: a seed's event)
+TRADEOFF_REFIT = (
+    (0.0, 10.0, 0.0),
+    (1.5, 5.0, 0.0),
+    (1.5, 7.0, 0.0),
+    (1.5, 10.0, 0.0),
+    (1.25, 10.0, 0.0),
+    (2.0, 10.0, 0.0),
+    (1.5, 10.0, 1.5),
+    (1.5, 10.0, 2.0),
+)
+TRADEOFF_REFIT_CASES = (
+    "step10",
+    "step10_deadband",
+    "gain_x0.3",
+    "gain_x3",
+    "slow_x2",
+    "leak",
+    "patient_shift",
+)
 
 
-def tradeoff(cfg: Config, seeds: list[int], quiet_minutes: float) -> dict[str, Any]:
+def tradeoff(
+    cfg: Config, seeds: list[int], quiet_minutes: float, *, refit_seeds: list[int] | None = None
+) -> dict[str, Any]:
     """``lqi`` under other settings than the configuration's: its integral weight
-    (``q_z``: :data:`TRADEOFF_Q_Z` on :data:`TRADEOFF_Q_Z_CASES`) and the position hold's ``z``
+    (``q_z``: :data:`TRADEOFF_Q_Z` on :data:`TRADEOFF_Q_Z_CASES`), the position hold's ``z``
     (:data:`TRADEOFF_Z`: ``patient_shift``'s hold latency, p90 over the seeds, and the false
-    holds per hour at rest over ``quiet_minutes``)."""
+    holds per hour at rest over ``quiet_minutes``) and the refit of the gain
+    (:data:`TRADEOFF_REFIT` on :data:`TRADEOFF_REFIT_CASES`, over ``refit_seeds``, default
+    ``seeds``: per case the median offset, the largest |offset|, the runs that adopted a gain
+    and the unstable ones)."""
 
     def with_central(**kw: Any) -> Config:
         return dataclasses.replace(cfg, central=dataclasses.replace(cfg.central, **kw))
@@ -242,7 +273,36 @@ def tradeoff(cfg: Config, seeds: list[int], quiet_minutes: float) -> dict[str, A
             }
         )
         log.info("bench control: trade-off z %g done", zz)
-    return {"q_z": q_z, "position_z": z}
+    refit = []
+    for band, window, shift in TRADEOFF_REFIT:
+        c = with_central(lqi_refit_band=band, lqi_refit_window_s=window, lqi_shift_mm=shift)
+        for name in TRADEOFF_REFIT_CASES:
+            runs_ = case_runs(c, cases[name], "lqi", refit_seeds or seeds)
+            off = [r["ss_offset_mm"] for r in runs_]
+            settle = [math.inf if r["settling_s"] is None else r["settling_s"] for r in runs_]
+            refit.append(
+                {
+                    "lqi_refit_band": band,
+                    "lqi_refit_window_s": window,
+                    "lqi_shift_mm": shift,
+                    "case": name,
+                    "settling_s": rounded(float(np.median(settle))),
+                    "max_overshoot_mm": rounded(max(r["overshoot_mm"] or 0.0 for r in runs_)),
+                    "ss_offset_mm": rounded(float(np.median(off))),
+                    "max_abs_offset_mm": rounded(float(np.max(np.abs(off)))),
+                    "adopted": sum(r.get("model_gain", 1.0) != 1.0 for r in runs_),
+                    "shifts": sum(r.get("shifts", 0) for r in runs_),
+                    "unstable": sum(not r["stable"] for r in runs_),
+                    "runs": len(runs_),
+                }
+            )
+        log.info(
+            "bench control: trade-off refit band %g window %g s shift %g mm done",
+            band,
+            window,
+            shift,
+        )
+    return {"q_z": q_z, "position_z": z, "refit": refit}
 
 
 def replay_cases(folder: Path) -> dict[str, tuple[str, float, float]] | None:
@@ -348,7 +408,7 @@ def run_bench(
     if replay is not None:
         _replay_into(doc, cfg, replay, controllers, seed_list)
     if tradeoff_minutes > 0 and "lqi" in controllers:
-        doc["tradeoff"] = tradeoff(cfg, seed_list[:2], tradeoff_minutes)
+        doc["tradeoff"] = tradeoff(cfg, seed_list[:2], tradeoff_minutes, refit_seeds=seed_list)
     if quiet_minutes > 0:
         t0 = time.monotonic()
         doc["cases"]["quiet"] = {

@@ -308,6 +308,8 @@ _CONTROL = (
     ("stable", "stable"),
     ("hold_latency_ms", "hold latency ms"),
     ("false_holds_per_hour", "false holds/h"),
+    ("model_gain", "gain adopted"),
+    ("shifts", "shifts taken"),
 )
 
 
@@ -365,6 +367,20 @@ def control_markdown(doc: Mapping[str, Any], *, source: str) -> str:
             table(trade.get("position_z", [])),
             "",
         ]
+        if trade.get("refit"):
+            out += [
+                "## Trade-off: `lqi`'s refit of the gain on a move",
+                "",
+                "Each row is `lqi` on one case with `central.lqi_refit_band` (0: off), "
+                "`lqi_refit_window_s` and `lqi_shift_mm` (0: off) set, everything else as "
+                "configured, over all of the bench's seeds (`runs`): the median settling (inf: "
+                "not settled in some runs), the largest overshoot, the median and the largest "
+                "|steady-state offset|, how many runs adopted a gain, how many shifts were taken "
+                "in all, how many runs were unstable (`central/control/refit.py`).",
+                "",
+                table(trade["refit"]),
+                "",
+            ]
     plants = st.get("plants")
     if plants:
         out += ["## The plants", "", table(plants, first="plant"), ""]

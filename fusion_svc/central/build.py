@@ -94,7 +94,12 @@ def build_core(
         trajectory = Trajectory(v_max_mm_s=c.ref_rate_mm_s, a_max_mm_s2=c.ref_accel_mm_s2)
     refit = None
     if trajectory is not None and c.lqi_refit_band > 0:  # the gain refitted on each move
-        refit = RefitSettings(c.ts_s, band=c.lqi_refit_band, window_s=c.lqi_refit_window_s)
+        refit = RefitSettings(
+            c.ts_s,
+            band=c.lqi_refit_band,
+            window_s=c.lqi_refit_window_s,
+            shift_mm=c.lqi_shift_mm,
+        )
 
     def designed(model: LinearModel) -> Controller:
         """``design``, refitting the gain on each move when ``central.lqi_refit_band`` asks."""
@@ -105,7 +110,8 @@ def build_core(
             lqi_design,
             trajectory=trajectory,
             settings=refit,
-            report=logging.getLogger(__name__).warning,
+            report=logging.getLogger(RefitController.__module__).warning,
+            note=logging.getLogger(RefitController.__module__).info,
         )
 
     ctrl = designed(model)

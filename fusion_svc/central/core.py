@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -329,17 +330,22 @@ class CentralCore:
         self.traj = self.trajectory.step(self.traj, setpoint, dt)
         return self.traj.r_mm, not self.trajectory.settled(self.traj, setpoint)
 
+    def refit_state(self) -> Any:
+        """The state of a refitting controller (:class:`~.control.refit.RefitState`: its
+        ``rho``, ``shifts``, …), itself or the one a commissioning test wraps, or None."""
+        st = self.control_state
+        for _ in range(3):
+            if isinstance(getattr(st, "rho", None), float):
+                return st
+            st = getattr(st, "inner", None)
+        return None
+
     def model_gain(self) -> float | None:
         """The plant's gain over the model's that the controller adopted on a move
         (:mod:`.control.refit`: 1.0 until one is), or None for a controller that does not
         refit (or while a commissioning test runs)."""
-        st = self.control_state
-        for _ in range(3):  # the controller's state, or the one it wraps (commissioning)
-            rho = getattr(st, "rho", None)
-            if isinstance(rho, float):
-                return rho
-            st = getattr(st, "inner", None)
-        return None
+        st = self.refit_state()
+        return None if st is None else float(st.rho)
 
     @staticmethod
     def fused_summary(est: FusedEstimate | None) -> dict[str, object] | None:

@@ -90,6 +90,7 @@ def test_lqi_refits_its_gain_unless_told_not_to_and_paper_lqg_never_does():
 
     ctrl = build_core(config_from_dict({})).controller
     assert isinstance(ctrl, RefitController) and ctrl.s.band == 1.5 and ctrl.s.window_s == 10.0
+    assert ctrl.s.shift_mm == 0.0  # the head's own shift: off unless asked for
     off = build_core(config_from_dict({"central": {"lqi_refit_band": 0}})).controller
     assert isinstance(off, LQIController)
     lqg = build_core(config_from_dict({}), controller="paper-lqg").controller
@@ -105,6 +106,7 @@ def test_lqi_refits_its_gain_unless_told_not_to_and_paper_lqg_never_does():
         ({"lqi_refit_band": 1.0}, "central.lqi_refit_band expected 0 .off. or a finite number > 1"),
         ({"lqi_refit_band": -2.0}, "central.lqi_refit_band"),
         ({"lqi_refit_window_s": 0.5}, "central.lqi_refit_window_s expected 1..60 s, found 0.5"),
+        ({"lqi_shift_mm": -1.0}, "central.lqi_shift_mm expected 0 .off. .. 20 mm, found -1.0"),
     ],
 )
 def test_bad_refit_settings_are_refused_naming_the_key(data, match):

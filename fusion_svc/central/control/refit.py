@@ -37,8 +37,22 @@ not fitted. Then:
   that plan has arrived (``beam_hold_reason``).
 
 Every move refits (the ρ's multiply), so a later move refines an earlier one's estimate. The
-plant's speed is only checked, not fitted. The adopted ρ is not saved: a restarted central
-starts from the model again and refits on the next move. Figures: ``docs/results/control.md``;
+plant's speed is only checked, not fitted.
+
+**The head's own shift** (``shift_mm`` > 0; off by default, ``central.lqi_shift_mm``): the
+integrator corrects a patient's own move of the head on the bladder as slowly as any offset.
+With the set-point and any plan at rest for ``shift_steady_s``, a fused depth more than
+``shift_mm`` from the set-point on one side for ``shift_confirm_s``, after having been within a
+third of that less than ``shift_rise_s`` before (sudden: a drift or a plant's own swing is the
+integrator's to correct), is taken, ``shift_wait_s`` later (the fused depth catching up), as the
+head having moved by the mean error then: the bladder's target moves the other way by as much,
+along a new plan (the beam held), and the controller sees the fused depth minus the shifts
+taken, so its model stays the bladder's. Not while the last move's fit found a model that does
+not explain it (its own error would pass for a shift). How often it is right, and what a wrong
+one costs, is in ``docs/decisions.md`` §4e; that is why it is off.
+
+The adopted ρ and the shifts are not saved: a restarted central starts from the model again
+and refits on the next move. Figures: ``docs/results/control.md``;
 the choice of the settings: ``docs/decisions.md`` §4e.
 """
 
@@ -87,6 +101,11 @@ class RefitSettings:
     speeds: tuple[float, ...] = (0.5, 0.7, 1.4, 2.0, 2.8)
     speed_ratio: float = 0.8
     max_resid_frac: float = 0.2
+    shift_mm: float = 0.0
+    shift_confirm_s: float = 0.25
+    shift_rise_s: float = 0.5
+    shift_steady_s: float = 2.0
+    shift_wait_s: float = 0.5
 
     def __post_init__(self) -> None:
         for name in ("ts", "pre_s", "window_s", "min_move_mm", "max_lag_s", "rho_min"):
@@ -109,6 +128,22 @@ class RefitSettings:
     @property
     def max_lag(self) -> int:
         return int(round(self.max_lag_s / self.ts))
+
+    @property
+    def n_confirm(self) -> int:
+        return max(2, int(round(self.shift_confirm_s / self.ts)))
+
+    @property
+    def n_rise(self) -> int:
+        return max(1, int(round(self.shift_rise_s / self.ts)))
+
+    @property
+    def n_wait(self) -> int:
+        return int(round(self.shift_wait_s / self.ts))
+
+    @property
+    def n_steady(self) -> int:
+        return int(round(self.shift_steady_s / self.ts))
 
 
 @dataclass(frozen=True, slots=True)
@@ -185,6 +220,18 @@ def fit_gain(
     return GainFit(rho, d, r, float(np.sqrt(np.mean((y - yd) ** 2))), float(yh[-1]), speed, r_speed)
 
 
+def explains(fit: GainFit, s: RefitSettings) -> bool:
+    """Whether the model, with its gain fitted, explains the move: a positive gain, the
+    residual within ``max_resid_frac`` of the move, no other speed clearly better."""
+    move = abs(fit.rho * fit.move_model_mm)
+    return bool(
+        math.isfinite(fit.rho)
+        and fit.rho > 0
+        and fit.resid_mm <= s.max_resid_frac * move
+        and not fit.resid_speed_mm < s.speed_ratio * fit.resid_mm
+    )
+
+
 def judge_fit(fit: GainFit, rho_now: float, s: RefitSettings) -> str:
     """Why ``fit`` is not adopted, or '' when it is (the rules of the module docstring, in
     order); ``rho_now``: the product of the ρ's adopted before."""
@@ -214,8 +261,14 @@ def judge_fit(fit: GainFit, rho_now: float, s: RefitSettings) -> str:
 class RefitState:
     """controller, inner : the controller in charge and its state; rho : the product of the ρ's
     adopted; pre : the last ``n_pre`` (y, u) before a move; win : the (y, u) recorded since a
-    move began (None: no move being recorded); r_last : the reference of the last tick;
-    plan : the re-planned rest of a move (None: none); fits : how many fits were made."""
+    move began (None: no move being recorded), win_pre : ``pre`` when it began; r_last : the
+    reference of the last tick; plan : the re-planned rest of a move or the correction of a
+    shift (None: none); fits : how many fits were made; u_last : the last command, mA;
+    offset_mm : the head's own shift on the bladder taken so far, mm (the controller sees the
+    fused depth minus it); trusted : whether the last fit's model explained its move (shifts
+    are taken only then); steady, errs, waited : the shift test's ticks at rest, its recent
+    errors (mm) and the ticks waited since it saw a departure (−1: none); shifts : how many
+    shifts were taken."""
 
     controller: Any = field(default=None, repr=False)
     inner: Any = None
@@ -227,6 +280,12 @@ class RefitState:
     plan: TrajectoryState | None = None
     fits: int = 0
     u_last: float | None = None
+    offset_mm: float = 0.0
+    trusted: bool = True
+    waited: int = -1
+    steady: int = 0
+    errs: tuple[float, ...] = ()
+    shifts: int = 0
 
 
 @dataclass(frozen=True, slots=True)
@@ -247,7 +306,9 @@ class RefitController:
     design : builds the controller for a model
     trajectory : the reference's trajectory (its limits, scaled, re-plan a move)
     settings : :class:`RefitSettings`
-    report : called with a line on each fit (central logs it)
+    report : called with the line of a fit adopted (central logs it as a warning)
+    note : called with the line of a fit kept out, or of a move not fitted (default:
+        ``report``; central logs it as information)
     """
 
     def __init__(
@@ -258,10 +319,12 @@ class RefitController:
         trajectory: Trajectory,
         settings: RefitSettings,
         report: Callable[[str], None] | None = None,
+        note: Callable[[str], None] | None = None,
     ) -> None:
         self.model, self.design, self.trajectory, self.s = model, design, trajectory, settings
         self.nominal = design(model, 1.0)
         self.report = report or (lambda line: None)
+        self.note = note or self.report
 
     def _model(self, rho: float) -> LinearModel:
         return self.model if rho == 1.0 else dataclasses.replace(self.model, C=self.model.C * rho)
@@ -271,35 +334,75 @@ class RefitController:
 
     def step(self, state: RefitState, y_mm: float | None, ref_mm: float) -> RefitOutput:
         """The controller in charge's step (toward the re-planned reference while there is
-        one), the move's record, and the fit at the window's end."""
+        one), the move's record and its fit, the head's own shift."""
         s = self.s
         plan = state.plan
-        r = ref_mm
+        target = ref_mm - state.offset_mm  # where the bladder puts the head at the set-point
+        r = target
         if plan is not None:
             k = min(1.0, state.rho)
             traj = Trajectory(
                 v_max_mm_s=self.trajectory.v_max * k, a_max_mm_s2=self.trajectory.a_max * k
             )
-            plan = traj.step(plan, ref_mm, s.ts)
+            plan = traj.step(plan, target, s.ts)
             r = plan.r_mm
-            if traj.settled(plan, ref_mm):
+            if traj.settled(plan, target):
                 plan = None
-        out = state.controller.step(state.inner, y_mm, r)
+        y_in = None if y_mm is None else float(y_mm) - state.offset_mm
+        out = state.controller.step(state.inner, y_in, r)
         st = dataclasses.replace(state, inner=out.state, plan=plan, u_last=out.u_mA)
-        sample = (math.nan if y_mm is None else float(y_mm), float(out.u_mA))
-        moved = state.r_last is not None and ref_mm != state.r_last and plan is None
+        sample = (math.nan if y_in is None else y_in, float(out.u_mA))
+        moved = state.r_last is not None and ref_mm != state.r_last
         st = dataclasses.replace(st, r_last=ref_mm)
         if st.win is None:
-            if moved and len(st.pre) >= s.n_pre:  # a move begins: record it
+            if moved and plan is None and len(st.pre) >= s.n_pre:  # a move begins: record it
                 return RefitOutput(out.u_mA, dataclasses.replace(st, win=(sample,), win_pre=st.pre))
-            return RefitOutput(
-                out.u_mA, dataclasses.replace(st, pre=(st.pre + (sample,))[-s.n_pre :])
-            )
+            st = dataclasses.replace(st, pre=(st.pre + (sample,))[-s.n_pre :])
+            return RefitOutput(out.u_mA, self._shift(st, y_in, ref_mm, moved))
         win = st.win + (sample,)
         if len(win) < s.n_win:
             return RefitOutput(out.u_mA, dataclasses.replace(st, win=win))
         st = dataclasses.replace(st, win=None, pre=win[-s.n_pre :], fits=st.fits + 1)
-        return RefitOutput(out.u_mA, self._refit(st, win, y_mm))
+        return RefitOutput(out.u_mA, self._refit(st, win, y_in))
+
+    def _shift(self, st: RefitState, y_in: float | None, ref_mm: float, moved: bool) -> RefitState:
+        """The head's own shift on the bladder (``shift_mm`` > 0; module docstring)."""
+        s = self.s
+        if s.shift_mm <= 0:
+            return st
+        if moved or st.plan is not None or y_in is None or not st.trusted:
+            return dataclasses.replace(st, steady=0, errs=(), waited=-1)
+        e = y_in + st.offset_mm - ref_mm  # the head's error against the set-point
+        n, rise = s.n_confirm, s.n_rise
+        errs = (st.errs + (e,))[-(n + rise) :]
+        st = dataclasses.replace(st, steady=st.steady + 1, errs=errs)
+        if st.steady < s.n_steady or len(errs) < n + rise:
+            return st
+        hist = np.asarray(errs)
+        if st.waited < 0:  # not yet seen: a sudden departure from the set-point
+            last, before = hist[-n:], hist[:rise]
+            out_one_side = bool(np.all(last > s.shift_mm) or np.all(last < -s.shift_mm))
+            if not (out_one_side and np.min(np.abs(before)) < s.shift_mm / 3):
+                return st
+        if st.waited < s.n_wait:  # seen: let the fused depth catch up with the head
+            return dataclasses.replace(st, waited=st.waited + 1)
+        shift = float(np.mean(hist[-n:]))
+        if not abs(shift) > s.shift_mm:  # it did not last: no shift
+            return dataclasses.replace(st, waited=-1)
+        self.report(
+            f"refit: the head moved by {shift:+.2f} mm on its own (at rest, within "
+            f"{s.shift_rise_s + s.shift_confirm_s:g} s): the bladder's target moves by "
+            f"{-shift:+.2f} mm"
+        )
+        return dataclasses.replace(
+            st,
+            offset_mm=st.offset_mm + shift,
+            plan=TrajectoryState(ref_mm - st.offset_mm),
+            steady=0,
+            errs=(),
+            waited=-1,
+            shifts=st.shifts + 1,
+        )
 
     def _refit(
         self, st: RefitState, win: tuple[tuple[float, float], ...], y_mm: float | None
@@ -308,7 +411,7 @@ class RefitController:
         pre = np.asarray(st.win_pre, dtype=float)
         w = np.asarray(win, dtype=float)
         if y_mm is None or not (np.all(np.isfinite(pre)) and np.all(np.isfinite(w))):
-            self.report("refit: a depth was missing during the move; no fit")
+            self.note("refit: a depth was missing during the move; no fit")
             return st
         model = self._model(st.rho)
         fit = fit_gain(
@@ -327,8 +430,11 @@ class RefitController:
             f"{fit.resid_model_mm:.2f} mm)"
         )
         why = judge_fit(fit, st.rho, s)
+        # a model that does not explain a move cannot tell the head's own move from its own
+        # error: no shift is taken while that holds (until a later move's fit explains it)
+        st = dataclasses.replace(st, trusted=explains(fit, s))
         if why:
-            self.report(f"{line}: kept ({why})")
+            self.note(f"{line}: kept ({why})")
             return st
         self.report(f"{line}: adopted, gain ×{rho:.2f}")
         ctrl = self.design(self._model(rho), rho)
@@ -353,7 +459,10 @@ class RefitController:
 
     def beam_hold_reason(self, state: RefitState) -> str:
         if state.plan is not None:
-            return f"refit: the rest of the move re-planned on the refitted gain ×{state.rho:.2f}"
+            return (
+                f"refit: a move re-planned (the gain ×{state.rho:.2f}, the head's own shift "
+                f"{state.offset_mm:+.2f} mm)"
+            )
         return state.controller.beam_hold_reason(state.inner)
 
     def describe(self) -> dict[str, Any]:

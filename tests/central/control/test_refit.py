@@ -130,10 +130,13 @@ def test_bad_settings_are_refused():
 # ------------------------------------------------------------------ the closed loop
 
 
-def _run(ctrl, plant: LinearModel, *, n: int = 900, move_at: int = 100, drop=None):
+def _run(
+    ctrl, plant: LinearModel, *, n: int = 900, move_at: int | None = 100, drop=None, shift=None
+):
     """The controller on ``plant`` (noise-free, one period of delay), a 10 mm raise along the
-    trajectory from tick ``move_at``; ``drop``: ticks without a depth. Returns (depth, u,
-    states, beam reasons)."""
+    trajectory from tick ``move_at`` (None: none); ``drop``: ticks without a depth; ``shift``:
+    ``f(k)``, mm added to the depth (the head's own move). Returns (head depth, u, states,
+    beam reasons)."""
     x = np.linalg.solve(np.eye(2) - plant.A, plant.B[:, 0] * 100.0)  # at rest on 100 mA
     y0 = 700.0 - 1000.0 * float((plant.C @ x).item())
 
@@ -147,14 +150,15 @@ def _run(ctrl, plant: LinearModel, *, n: int = 900, move_at: int = 100, drop=Non
     ts_ = TrajectoryState(700.0)
     u_prev, ds, us, states, why = 100.0, [], [], [], []
     for k in range(n):
-        if k >= move_at:
+        if move_at is not None and k >= move_at:
             ts_ = traj.step(ts_, 690.0, TS)
-        y = None if drop is not None and k in drop else depth(x)
+        head = depth(x) + (0.0 if shift is None else shift(k))
+        y = None if drop is not None and k in drop else head
         out = ctrl.step(st, y, ts_.r_mm)
         st = out.state
         x = plant.A @ x + plant.B[:, 0] * u_prev
         u_prev = out.u_mA
-        ds.append(depth(x))
+        ds.append(depth(x) + (0.0 if shift is None else shift(k + 1)))
         us.append(out.u_mA)
         states.append(st)
         why.append(ctrl.beam_hold_reason(st))
@@ -216,3 +220,48 @@ def test_a_hold_drops_the_move_being_recorded():
     assert states[-1].win is not None
     held = ctrl.hold(states[-1])
     assert held.win is None and held.pre == ()
+
+
+# ------------------------------------------------------------------ the head's own shift
+
+
+def _step_shift(k: int) -> float:
+    return 0.0 if k < 200 else min(3.0, 3.0 * (k - 200) / 6)  # 3 mm in 0.3 s at tick 200
+
+
+def test_a_sudden_shift_at_rest_is_corrected_along_a_plan():
+    ctrl, lines = _refit(shift_mm=1.5)
+    d, _, states, why = _run(ctrl, PUBLISHED, n=700, move_at=None, shift=_step_shift)
+    # the error when it was taken: the shift less what the integrator had corrected by then
+    assert states[-1].shifts == 1 and 2.7 < states[-1].offset_mm < 3.0, lines
+    assert any(w.startswith("refit:") for w in why[200:260])  # the beam held while it corrects
+    six_s = 200 + round(6.0 / TS)
+    assert np.all(np.abs(d[six_s:] - 700.0) < 0.5)
+    # without it (the default) the integrator alone is still far off 6 s later
+    plain, _ = _refit()
+    d0, _, states0, _ = _run(plain, PUBLISHED, n=700, move_at=None, shift=_step_shift)
+    assert states0[-1].shifts == 0 and abs(d0[six_s] - 700.0) > 1.0
+
+
+def test_a_slow_drift_is_left_to_the_integrator():
+    ctrl, _ = _refit(shift_mm=1.5)
+    # 3 mm over 7 s: the error passes 1.5 mm, but not within 0.75 s of being under 0.5
+    drift = lambda k: 0.0 if k < 200 else min(3.0, 3.0 * (k - 200) / 150)  # noqa: E731
+    d, _, states, _ = _run(ctrl, PUBLISHED, n=900, move_at=None, shift=drift)
+    assert np.max(d - 700.0) > 1.6 and states[-1].shifts == 0
+
+
+def test_no_shift_is_taken_while_the_model_did_not_explain_the_last_move():
+    # safety: on a plant the model does not describe, its own error passes for a shift
+    ctrl, _ = _refit(shift_mm=1.5)
+    _, _, states, _ = _run(ctrl, slowed(PUBLISHED, 2.0), n=700)
+    assert states[-1].trusted is False
+    st = states[-1]
+    for k in range(300):  # a sudden 3 mm departure at rest now
+        st = ctrl.step(st, 693.0 if k > 50 else 690.0, 690.0).state
+    assert st.shifts == 0
+    # the same departure with a trusted model is taken
+    st = dataclasses.replace(states[-1], trusted=True, steady=0, errs=())
+    for k in range(300):
+        st = ctrl.step(st, 693.0 if k > 50 else 690.0, 690.0).state
+    assert st.shifts >= 1
