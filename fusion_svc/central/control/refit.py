@@ -15,7 +15,9 @@ is the clock)::
     ρ, d    least squares: ρ_d = ⟨ŷ_d, y⟩ / ⟨ŷ_d, ŷ_d⟩, the d with the smallest residual
             (d absorbs the fused depth's lag and the command's period of delay)
 
-The same fit is made with the model's time constants scaled by each of ``speeds``. ρ is
+A move is recorded only when it starts from rest: the reference still for ``pre_s`` before
+it and no plan running (else the model's response from rest is not what the plant does). The
+same fit is made with the model's time constants scaled by each of ``speeds``. ρ is
 adopted (:func:`judge_fit`, in this order) only if the model expected a move of at least
 ``min_move_mm``; ρ > 0 (a wrong sign is the sign check's business: ``commissioning.py``); the
 fit explains the move (residual ≤ ``max_resid_frac`` of the fitted move); no other speed fits
@@ -268,7 +270,7 @@ class RefitState:
     fused depth minus it); trusted : whether the last fit's model explained its move (shifts
     are taken only then); steady, errs, waited : the shift test's ticks at rest, its recent
     errors (mm) and the ticks waited since it saw a departure (−1: none); shifts : how many
-    shifts were taken."""
+    shifts were taken; still : ticks since the reference last moved."""
 
     controller: Any = field(default=None, repr=False)
     inner: Any = None
@@ -283,6 +285,7 @@ class RefitState:
     offset_mm: float = 0.0
     trusted: bool = True
     waited: int = -1
+    still: int = 0
     steady: int = 0
     errs: tuple[float, ...] = ()
     shifts: int = 0
@@ -353,9 +356,11 @@ class RefitController:
         st = dataclasses.replace(state, inner=out.state, plan=plan, u_last=out.u_mA)
         sample = (math.nan if y_in is None else y_in, float(out.u_mA))
         moved = state.r_last is not None and ref_mm != state.r_last
-        st = dataclasses.replace(st, r_last=ref_mm)
+        st = dataclasses.replace(st, r_last=ref_mm, still=0 if moved else state.still + 1)
         if st.win is None:
-            if moved and plan is None and len(st.pre) >= s.n_pre:  # a move begins: record it
+            # a move from rest begins (the reference still over the pre window, no plan
+            # running): record it
+            if moved and plan is None and len(st.pre) >= s.n_pre and state.still >= s.n_pre:
                 return RefitOutput(out.u_mA, dataclasses.replace(st, win=(sample,), win_pre=st.pre))
             st = dataclasses.replace(st, pre=(st.pre + (sample,))[-s.n_pre :])
             return RefitOutput(out.u_mA, self._shift(st, y_in, ref_mm, moved))

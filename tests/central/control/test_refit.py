@@ -265,3 +265,12 @@ def test_no_shift_is_taken_while_the_model_did_not_explain_the_last_move():
     for k in range(300):
         st = ctrl.step(st, 693.0 if k > 50 else 690.0, 690.0).state
     assert st.shifts >= 1
+
+
+def test_a_move_that_does_not_start_from_rest_is_not_fitted():
+    # the reference moving on from one tick to the next: never still for pre_s before a move
+    ctrl, lines = _refit()
+    st = ctrl.initial_state(u0_mA=100.0)
+    for k in range(600):
+        st = ctrl.step(st, 700.0 - 0.01 * k, 700.0 - 0.01 * (k + 1)).state
+    assert st.win is None and st.fits == 0 and lines == []
