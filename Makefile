@@ -2,7 +2,7 @@
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
-DURATION ?= 60
+DURATION ?= 80
 OUT ?= demo-out
 
 .PHONY: demo lint test venv clean

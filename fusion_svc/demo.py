@@ -81,9 +81,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--duration",
         type=float,
-        default=60.0,
+        default=80.0,
         metavar="S",
-        help="length of the run, s (default 60; at least 15: the raise waits for the simulated "
+        help="length of the run, s (default 80; at least 15: the raise waits for the simulated "
         "cameras' warm-up, 30 s at the defaults, or half the run in a shorter one, whose "
         "figures then include the warm-up's drift)",
     )

@@ -5,11 +5,11 @@ depth only when the simulated truth was recorded, the applied currents from the 
 samples or else the ``actuator`` pipe, the commanded current from the ``command`` pipe.
 
 Times are seconds since the first fused estimate (central's first ``track`` command), the clock
-of central's ``--ref-script`` (the demo's reference steps on that clock: 30 s and 45 s in a 60
-s demo, :func:`fusion_svc.demo.reference_script`); the recording starts earlier, at negative
-times. A recording with no ``track`` command is drawn from its start. Depth is distance from
-the v2 camera along its optical axis, so the axis is drawn inverted: up is the head raised
-(closer to the camera)."""
+of central's ``--ref-script`` (the demo's reference steps on that clock: 30 s and 55 s in the
+default 80 s demo, :func:`fusion_svc.demo.reference_script`); the recording starts earlier, at
+negative times. A recording with no ``track`` command is drawn from its start. Depth is
+distance from the v2 camera along its optical axis, so the axis is drawn inverted: up is the
+head raised (closer to the camera)."""
 
 from __future__ import annotations
 

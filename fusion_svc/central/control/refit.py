@@ -326,11 +326,18 @@ class RefitController:
     ) -> None:
         self.model, self.design, self.trajectory, self.s = model, design, trajectory, settings
         self.nominal = design(model, 1.0)
+        # the model at the other speeds, made now: their first making imports scipy's matrix
+        # logarithm, which takes most of a second, too long for a tick (the fit itself, ~5 ms)
+        self.alternatives = tuple((f, slowed(model, f)) for f in settings.speeds)
         self.report = report or (lambda line: None)
         self.note = note or self.report
 
     def _model(self, rho: float) -> LinearModel:
-        return self.model if rho == 1.0 else dataclasses.replace(self.model, C=self.model.C * rho)
+        return self._scaled(self.model, rho)
+
+    @staticmethod
+    def _scaled(model: LinearModel, rho: float) -> LinearModel:
+        return model if rho == 1.0 else dataclasses.replace(model, C=model.C * rho)
 
     def initial_state(self, *, u0_mA: float | None = None) -> RefitState:
         return RefitState(self.nominal, self.nominal.initial_state(u0_mA=u0_mA))
@@ -426,7 +433,7 @@ class RefitController:
             w[:, 0],
             w[:, 1],
             max_lag=s.max_lag,
-            alternatives=[(f, slowed(model, f)) for f in s.speeds],
+            alternatives=[(f, self._scaled(alt, st.rho)) for f, alt in self.alternatives],
         )
         rho = st.rho * fit.rho
         line = (

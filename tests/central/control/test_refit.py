@@ -274,3 +274,20 @@ def test_a_move_that_does_not_start_from_rest_is_not_fitted():
     for k in range(600):
         st = ctrl.step(st, 700.0 - 0.01 * k, 700.0 - 0.01 * (k + 1)).state
     assert st.win is None and st.fits == 0 and lines == []
+
+
+def test_the_other_speeds_are_made_at_start_up_not_in_a_tick(monkeypatch):
+    # making them first imports scipy's matrix logarithm (most of a second): at a move's fit
+    # that stalled central's loop long enough for the cameras' frames to go stale (seen in a
+    # demo); the fit must use the models made when the controller was built
+    from fusion_svc.central.control import refit
+
+    ctrl, lines = _refit()
+    assert [f for f, _ in ctrl.alternatives] == list(RefitSettings(TS).speeds)
+
+    def refuse(*a, **k):
+        raise AssertionError("slowed() called during a tick")
+
+    monkeypatch.setattr(refit, "slowed", refuse)
+    _, _, states, _ = _run(ctrl, _scaled(0.3))
+    assert states[-1].rho != 1.0, lines
