@@ -78,7 +78,9 @@ class Tick:
 #: not compared yet; ``fusion`` no plausible fused estimate; ``command`` the controller's
 #: command is not finite; ``startup`` / ``settling`` / ``position`` the position gate
 #: (:mod:`.gate.position`); ``commissioning`` the controller's own test is moving the head
-#: (or refused the model). The loop adds ``estop``, ``actuator`` and ``stopping``.
+#: (or refused the model); ``refit`` the controller re-plans a move on a refitted gain or
+#: corrects the head's own shift (:mod:`.control.refit`). The loop adds ``estop``,
+#: ``actuator`` and ``stopping``.
 HOLD_CODES = (
     "no_camera",
     "disagree",
@@ -88,6 +90,7 @@ HOLD_CODES = (
     "settling",
     "position",
     "commissioning",
+    "refit",
 )
 
 
@@ -243,8 +246,8 @@ class CentralCore:
                     code = self.position.held
                 beam_hold, reason = beam_hold or bool(held), reason or held
             busy = self.controller.beam_hold_reason(self.control_state)
-            if busy and not beam_hold:
-                code = "commissioning"
+            if busy and not beam_hold:  # the controller's own move: its test or a re-plan
+                code = "refit" if busy.startswith("refit:") else "commissioning"
             beam_hold, reason = beam_hold or bool(busy), reason or busy
             return Tick(
                 t,
@@ -343,7 +346,8 @@ class CentralCore:
     def model_gain(self) -> float | None:
         """The plant's gain over the model's that the controller adopted on a move
         (:mod:`.control.refit`: 1.0 until one is), or None for a controller that does not
-        refit (or while a commissioning test runs)."""
+        refit (or while a commissioning test runs). Under ``central.commissioning = adapt``
+        the model is the one the sign check adapted, not the configured one."""
         st = self.refit_state()
         return None if st is None else float(st.rho)
 

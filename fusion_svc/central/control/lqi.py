@@ -283,10 +283,12 @@ class LQIController:
     def hold(self, state: LQIState) -> LQIState:
         """One period with the valves closed (command 0 mA) and no measurement: the time
         update with the model input ``−u_offset_mA``; the integrator holds."""
-        if state.x_pred is None:
-            return state
         b = self.base
         v = -b.u_offset_mA
+        if state.x_pred is None:  # not started: a known start state moves on with the valves
+            if state.x_start is None:
+                return state
+            return LQIState(u0_mA=0.0, x_start=b.A @ state.x_start + b.B[:, 0] * v)
         return LQIState(
             x_pred=b.A @ state.x_pred + b.B[:, 0] * v,
             z_ms=state.z_ms,

@@ -16,7 +16,9 @@ is the clock)::
             (d absorbs the fused depth's lag and the command's period of delay)
 
 A move is recorded only when it starts from rest: the reference still for ``pre_s`` before
-it and no plan running (else the model's response from rest is not what the plant does). The
+it, no plan running and no hold in that time, and the fused depth then within ``rest_mm`` of
+the reference and not drifting (:func:`at_rest`; else the model's response from rest is not
+what the plant does: a head still recovering from a hold passes for a plant of another gain). The
 same fit is made with the model's time constants scaled by each of ``speeds``. ρ is
 adopted (:func:`judge_fit`, in this order) only if the model expected a move of at least
 ``min_move_mm``; ρ > 0 (a wrong sign is the sign check's business: ``commissioning.py``); the
@@ -90,7 +92,13 @@ class RefitSettings:
     a move is recorded from its start); ``band`` (> 1: ρ is adopted outside ``[1/band,
     band]``); ``min_move_mm`` (mm, the model's expected move needed for a fit);
     ``max_lag_s`` (s, the largest lag fitted); ``rho_min``, ``rho_max``: the range of the
-    product of the adopted ρ's (beyond it: not adopted)."""
+    product of the adopted ρ's (beyond it: not adopted); ``rest_mm`` (mm, how near the
+    reference and how still the head must be before a move, :func:`at_rest`); ``speeds``
+    (the factors of the model's time constants also fitted) and ``speed_ratio`` (another
+    speed's residual below this share of the model's: its speed is wrong);
+    ``max_resid_frac`` (the residual allowed, a share of the fitted move); ``shift_mm`` (mm,
+    > 0: the head's own shift is taken, 0: off) and its ``shift_confirm_s``,
+    ``shift_rise_s``, ``shift_steady_s``, ``shift_wait_s`` (s; the module docstring)."""
 
     ts: float
     pre_s: float = 2.0
@@ -100,6 +108,7 @@ class RefitSettings:
     max_lag_s: float = 0.6
     rho_min: float = 0.1
     rho_max: float = 10.0
+    rest_mm: float = 1.0
     speeds: tuple[float, ...] = (0.5, 0.7, 1.4, 2.0, 2.8)
     speed_ratio: float = 0.8
     max_resid_frac: float = 0.2
@@ -110,10 +119,26 @@ class RefitSettings:
     shift_wait_s: float = 0.5
 
     def __post_init__(self) -> None:
-        for name in ("ts", "pre_s", "window_s", "min_move_mm", "max_lag_s", "rho_min"):
+        for name in (
+            "ts",
+            "pre_s",
+            "window_s",
+            "min_move_mm",
+            "max_lag_s",
+            "rho_min",
+            "rest_mm",
+            "speed_ratio",
+            "max_resid_frac",
+            "shift_confirm_s",
+            "shift_rise_s",
+        ):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ConfigError(f"refit: {name} expected a number > 0, found {v!r}")
+        for name in ("shift_mm", "shift_steady_s", "shift_wait_s"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ConfigError(f"refit: {name} expected a number >= 0, found {v!r}")
         if not (math.isfinite(self.band) and self.band > 1):
             raise ConfigError(f"refit: band expected a number > 1, found {self.band!r}")
         if not (math.isfinite(self.rho_max) and self.rho_max > self.rho_min):
@@ -222,6 +247,20 @@ def fit_gain(
     return GainFit(rho, d, r, float(np.sqrt(np.mean((y - yd) ** 2))), float(yh[-1]), speed, r_speed)
 
 
+def at_rest(pre: Sequence[tuple[float, float]], ref_mm: float | None, s: RefitSettings) -> bool:
+    """Whether the head was at rest at the reference over the pre window ``pre`` ((y, u) mm,
+    mA, one a tick): its mean within ``rest_mm`` of ``ref_mm`` and its two halves' means
+    within ``rest_mm`` / 2 of each other (not still recovering from a hold or a start)."""
+    y = np.asarray([v for v, _ in pre], dtype=float)
+    if ref_mm is None or y.size < 4 or not np.all(np.isfinite(y)):
+        return False
+    half = y.size // 2
+    return bool(
+        abs(float(np.mean(y)) - ref_mm) <= s.rest_mm
+        and abs(float(np.mean(y[half:]) - np.mean(y[:half]))) <= s.rest_mm / 2
+    )
+
+
 def explains(fit: GainFit, s: RefitSettings) -> bool:
     """Whether the model, with its gain fitted, explains the move: a positive gain, the
     residual within ``max_resid_frac`` of the move, no other speed clearly better."""
@@ -270,7 +309,7 @@ class RefitState:
     fused depth minus it); trusted : whether the last fit's model explained its move (shifts
     are taken only then); steady, errs, waited : the shift test's ticks at rest, its recent
     errors (mm) and the ticks waited since it saw a departure (−1: none); shifts : how many
-    shifts were taken; still : ticks since the reference last moved."""
+    shifts were taken; still : ticks since the reference last moved or a plan last ran."""
 
     controller: Any = field(default=None, repr=False)
     inner: Any = None
@@ -363,18 +402,32 @@ class RefitController:
         st = dataclasses.replace(state, inner=out.state, plan=plan, u_last=out.u_mA)
         sample = (math.nan if y_in is None else y_in, float(out.u_mA))
         moved = state.r_last is not None and ref_mm != state.r_last
-        st = dataclasses.replace(st, r_last=ref_mm, still=0 if moved else state.still + 1)
+        still = 0 if moved or plan is not None else state.still + 1  # a plan moves the bladder
+        st = dataclasses.replace(st, r_last=ref_mm, still=still)
         if st.win is None:
             # a move from rest begins (the reference still over the pre window, no plan
             # running): record it
-            if moved and plan is None and len(st.pre) >= s.n_pre and state.still >= s.n_pre:
-                return RefitOutput(out.u_mA, dataclasses.replace(st, win=(sample,), win_pre=st.pre))
+            if (
+                moved
+                and plan is None
+                and len(st.pre) >= s.n_pre
+                and state.still >= s.n_pre
+                and at_rest(
+                    st.pre, None if state.r_last is None else state.r_last - state.offset_mm, s
+                )
+            ):
+                nxt = dataclasses.replace(
+                    st, win=(sample,), win_pre=st.pre, steady=0, errs=(), waited=-1
+                )
+                return RefitOutput(out.u_mA, nxt)
             st = dataclasses.replace(st, pre=(st.pre + (sample,))[-s.n_pre :])
             return RefitOutput(out.u_mA, self._shift(st, y_in, ref_mm, moved))
         win = st.win + (sample,)
         if len(win) < s.n_win:
             return RefitOutput(out.u_mA, dataclasses.replace(st, win=win))
-        st = dataclasses.replace(st, win=None, pre=win[-s.n_pre :], fits=st.fits + 1)
+        st = dataclasses.replace(
+            st, win=None, pre=win[-s.n_pre :], fits=st.fits + 1, steady=0, errs=(), waited=-1
+        )
         return RefitOutput(out.u_mA, self._refit(st, win, y_in))
 
     def _shift(self, st: RefitState, y_in: float | None, ref_mm: float, moved: bool) -> RefitState:
@@ -464,9 +517,18 @@ class RefitController:
         )
 
     def hold(self, state: RefitState) -> RefitState:
-        """A period with the valves closed: the controller's hold; a move's record is dropped."""
+        """A period with the valves closed: the controller's hold; a move's record is dropped,
+        and the head is not at rest again until it has been for ``pre_s`` (the shift test
+        starts afresh)."""
         return dataclasses.replace(
-            state, inner=state.controller.hold(state.inner), win=None, pre=()
+            state,
+            inner=state.controller.hold(state.inner),
+            win=None,
+            pre=(),
+            still=0,
+            steady=0,
+            errs=(),
+            waited=-1,
         )
 
     def beam_hold_reason(self, state: RefitState) -> str:

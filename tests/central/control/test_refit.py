@@ -131,11 +131,20 @@ def test_bad_settings_are_refused():
 
 
 def _run(
-    ctrl, plant: LinearModel, *, n: int = 900, move_at: int | None = 100, drop=None, shift=None
+    ctrl,
+    plant: LinearModel,
+    *,
+    n: int = 900,
+    move_at: int | None = 100,
+    drop=None,
+    shift=None,
+    hold=(),
+    to_mm: float = 690.0,
 ):
     """The controller on ``plant`` (noise-free, one period of delay), a 10 mm raise along the
     trajectory from tick ``move_at`` (None: none); ``drop``: ticks without a depth; ``shift``:
-    ``f(k)``, mm added to the depth (the head's own move). Returns (head depth, u, states,
+    ``f(k)``, mm added to the depth (the head's own move); ``hold``: ticks with the valves
+    closed (the controller's hold, the plant's inlet at 0 mA). Returns (head depth, u, states,
     beam reasons)."""
     x = np.linalg.solve(np.eye(2) - plant.A, plant.B[:, 0] * 100.0)  # at rest on 100 mA
     y0 = 700.0 - 1000.0 * float((plant.C @ x).item())
@@ -151,15 +160,18 @@ def _run(
     u_prev, ds, us, states, why = 100.0, [], [], [], []
     for k in range(n):
         if move_at is not None and k >= move_at:
-            ts_ = traj.step(ts_, 690.0, TS)
+            ts_ = traj.step(ts_, to_mm, TS)
         head = depth(x) + (0.0 if shift is None else shift(k))
         y = None if drop is not None and k in drop else head
-        out = ctrl.step(st, y, ts_.r_mm)
-        st = out.state
+        if k in hold:
+            st, u = ctrl.hold(st), 0.0
+        else:
+            out = ctrl.step(st, y, ts_.r_mm)
+            st, u = out.state, out.u_mA
         x = plant.A @ x + plant.B[:, 0] * u_prev
-        u_prev = out.u_mA
+        u_prev = u
         ds.append(depth(x) + (0.0 if shift is None else shift(k + 1)))
-        us.append(out.u_mA)
+        us.append(u)
         states.append(st)
         why.append(ctrl.beam_hold_reason(st))
     return np.array(ds), np.array(us), states, why
@@ -291,3 +303,70 @@ def test_the_other_speeds_are_made_at_start_up_not_in_a_tick(monkeypatch):
     monkeypatch.setattr(refit, "slowed", refuse)
     _, _, states, _ = _run(ctrl, _scaled(0.3))
     assert states[-1].rho != 1.0, lines
+
+
+def test_a_move_while_the_head_recovers_from_a_hold_is_not_fitted():
+    # found in review: the valves closed for 0.6 s drop the head a few mm; a move made while
+    # it recovers, the reference having been still, passed for a plant of another gain
+    # (×0.36 adopted on the model's own plant, and the next 10 mm move overshot by 10 mm)
+    ctrl, lines = _refit()
+    hold = set(range(110, 123))  # 0.6 s of closed valves, the move 4.3 s after
+    _, _, states, _ = _run(ctrl, PUBLISHED, n=800, move_at=213, hold=hold)
+    assert states[-1].rho == 1.0 and states[-1].fits == 0, lines
+    # the same move without the hold is fitted (and kept: the model's own plant)
+    ctrl, lines = _refit()
+    _, _, states, _ = _run(ctrl, PUBLISHED, n=800, move_at=213)
+    assert states[-1].fits == 1 and "within" in lines[0]
+
+
+def test_a_move_right_after_a_re_planned_one_is_not_fitted():
+    # the plan moves the bladder: the pre window of a move that follows it is not at rest
+    ctrl, lines = _refit()
+    _, _, states, _ = _run(ctrl, _scaled(0.3), n=700)
+    k = max(i for i, s in enumerate(states) if s.plan is not None) + 1  # the plan's end
+    st = states[k]
+    for j in range(300):  # a new set-point 1 s after the plan ended
+        ref = 690.0 if j < 21 else 685.0
+        st = ctrl.step(st, 690.0, ref).state
+    assert st.fits == states[k].fits and st.win is None, lines
+
+
+def test_the_error_left_after_a_move_is_not_taken_for_a_shift():
+    # found in review: the shift test compared the first errors after a move's window with
+    # those recorded before the move; a plant within the band (no refit) then "moved by itself"
+    for gain in (0.7, 0.8, 1.3):
+        ctrl, lines = _refit(shift_mm=1.5)
+        _, _, states, _ = _run(ctrl, _scaled(gain), n=900, to_mm=680.0)
+        assert states[-1].shifts == 0, (gain, lines)
+
+
+def test_a_hold_before_the_first_step_moves_a_known_start_state_on():
+    # found in review: lqi's hold kept a start state unchanged before its first measurement
+    ctrl = _design(PUBLISHED)
+    x0 = ctrl.base.target(690.0)[0]
+    st = ctrl.hold(ctrl.initial_state(u0_mA=120.0, x0=x0))
+    b = ctrl.base
+    assert np.allclose(st.x_start, b.A @ x0 + b.B[:, 0] * (-b.u_offset_mA))
+    assert st.u0_mA == 0.0 and st.x_pred is None
+
+
+def test_a_re_plan_holds_the_beam_with_its_own_code(track):
+    from fusion_svc.central.build import build_core
+    from fusion_svc.central.control.trajectory import TrajectoryState
+    from fusion_svc.config import load_config
+
+    core = build_core(load_config(None))
+    core.position = None  # the position gate holds first on its own rules; this is the plan's
+    ticks = []
+    for k in range(40):
+        t = 10.0 + 0.048 * k
+        for s in ("xbox360", "kinect_v2"):
+            core.add(track(s, t - 0.01, (700.0, 0.0), seq=k))
+        if k == 30:  # a re-plan under way (as after a refit)
+            core.control_state = dataclasses.replace(
+                core.control_state, plan=TrajectoryState(695.0)
+            )
+        ticks.append(core.tick(t))
+    assert not ticks[29].beam_hold
+    assert ticks[31].beam_hold and ticks[31].code == "refit"
+    assert ticks[31].reason.startswith("refit: a move re-planned")
