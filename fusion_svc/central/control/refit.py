@@ -250,14 +250,15 @@ def fit_gain(
 def at_rest(pre: Sequence[tuple[float, float]], ref_mm: float | None, s: RefitSettings) -> bool:
     """Whether the head was at rest at the reference over the pre window ``pre`` ((y, u) mm,
     mA, one a tick): its mean within ``rest_mm`` of ``ref_mm`` and its two halves' means
-    within ``rest_mm`` / 2 of each other (not still recovering from a hold or a start)."""
+    within ``rest_mm`` of each other (not still recovering from a hold or a start; the fused
+    depth's own slow errors at rest move a half's mean by up to about half a millimetre)."""
     y = np.asarray([v for v, _ in pre], dtype=float)
     if ref_mm is None or y.size < 4 or not np.all(np.isfinite(y)):
         return False
     half = y.size // 2
     return bool(
         abs(float(np.mean(y)) - ref_mm) <= s.rest_mm
-        and abs(float(np.mean(y[half:]) - np.mean(y[:half]))) <= s.rest_mm / 2
+        and abs(float(np.mean(y[half:]) - np.mean(y[:half]))) <= s.rest_mm
     )
 
 
