@@ -49,6 +49,7 @@ __all__ = [
     "to_continuous",
     "to_discrete",
     "slowed",
+    "output_mm",
 ]
 
 #: the ``format`` key of a model file this module writes
@@ -357,7 +358,20 @@ def save_model(
     return p
 
 
-# ---------------------------------------------------------------- sampling
+# ---------------------------------------------------------------- simulating and sampling
+
+
+def output_mm(model: LinearModel, u_mA: np.ndarray) -> np.ndarray:
+    """The model's output (mm, ``1000·C x``) from the zero state under the inputs ``u_mA``
+    (mA, one a period; the output at ``k`` is before input ``k`` acts; ``D`` left out)."""
+    x = np.zeros(model.A.shape[0])
+    b = model.B[:, 0]
+    u = np.asarray(u_mA, dtype=float)
+    out = np.empty(u.size)
+    for k, uk in enumerate(u):
+        out[k] = 1000.0 * float((model.C @ x).item())
+        x = model.A @ x + b * float(uk)
+    return out
 
 
 def to_continuous(model: LinearModel) -> tuple[np.ndarray, np.ndarray]:

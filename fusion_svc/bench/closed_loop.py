@@ -206,6 +206,7 @@ def run_closed_loop(
             state = plant.step(state, c_prev)
             c_prev = c
         depths.append(state.depth_mm)
+    refit = core.refit_state()
     return Trace(
         t=np.array(rec["t"]),
         true_mm=np.array(rec["true"]),
@@ -221,5 +222,5 @@ def run_closed_loop(
         limits_mm=plant.limits_mm,
         u_limits_mA=(limits.max_outlet_mA, limits.max_inlet_mA),
         model_gain=core.model_gain(),
-        shifts=None if core.refit_state() is None else int(core.refit_state().shifts),
+        shifts=None if refit is None else int(refit.shifts),
     )

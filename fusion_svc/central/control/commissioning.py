@@ -41,7 +41,7 @@ from typing import Any, Callable
 import numpy as np
 
 from ...errors import ConfigError
-from ...model import LinearModel
+from ...model import LinearModel, output_mm
 from .base import Controller
 
 __all__ = [
@@ -118,14 +118,9 @@ class Verdict:
 
 def model_response_mm(model: LinearModel, check: SignCheck) -> float:
     """Δŷ (mm): the model's response to the bump, from rest, as the test measures it."""
-    n = model.A.shape[0]
-    x = np.zeros(n)
-    ys = []
-    for k in range(check.n_pre + check.n_bump):
-        ys.append(1000.0 * float((model.C @ x).item()))
-        u = -check.bump_mA if k >= check.n_pre else 0.0
-        x = model.A @ x + model.B[:, 0] * u
-    ys_a = np.asarray(ys)
+    u = np.zeros(check.n_pre + check.n_bump)
+    u[check.n_pre :] = -check.bump_mA
+    ys_a = output_mm(model, u)
     end = ys_a[check.n_pre + 2 * check.n_bump // 3 :]
     return float(end.mean() - ys_a[: check.n_pre].mean())
 

@@ -70,7 +70,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from ...errors import ConfigError
-from ...model import LinearModel, slowed
+from ...model import LinearModel, output_mm, slowed
 from .lqi import LQIController
 from .trajectory import Trajectory, TrajectoryState
 
@@ -79,7 +79,6 @@ __all__ = [
     "GainFit",
     "fit_gain",
     "judge_fit",
-    "model_response_mm",
     "RefitState",
     "RefitOutput",
     "RefitController",
@@ -190,18 +189,6 @@ class GainFit:
     resid_speed_mm: float = math.nan
 
 
-def model_response_mm(model: LinearModel, du_mA: np.ndarray) -> np.ndarray:
-    """The model's output (mm) from the zero state under the input deviations ``du_mA`` (one
-    a period; the output at k before input k acts)."""
-    x = np.zeros(model.A.shape[0])
-    b = model.B[:, 0]
-    out = np.empty(du_mA.size)
-    for k, u in enumerate(du_mA):
-        out[k] = 1000.0 * float((model.C @ x).item())
-        x = model.A @ x + b * float(u)
-    return out
-
-
 def _best_gain(y: np.ndarray, yh: np.ndarray, max_lag: int) -> tuple[float, int, float] | None:
     """(ρ, lag, rms residual) of the least-squares fit ``y ≈ ρ ŷ(k − d)`` over the lags."""
     best: tuple[float, int, float] | None = None
@@ -233,7 +220,7 @@ def fit_gain(
     is reported (``speed``, ``resid_speed_mm``), the gain is the model's own."""
     y = np.asarray(y_mm, dtype=float) - float(np.mean(y_pre_mm))
     du = np.asarray(u_mA, dtype=float) - float(np.mean(u_pre_mA))
-    yh = model_response_mm(model, du)
+    yh = output_mm(model, du)
     best = _best_gain(y, yh, max_lag)
     if best is None:  # the model expected no move at all
         return GainFit(math.nan, 0, math.nan, float(np.sqrt(np.mean(y**2))), 0.0)
@@ -241,7 +228,7 @@ def fit_gain(
     yd = np.concatenate([np.zeros(d), yh[: yh.size - d]])
     speed, r_speed = 1.0, r
     for factor, alt in alternatives:
-        b = _best_gain(y, model_response_mm(alt, du), max_lag)
+        b = _best_gain(y, output_mm(alt, du), max_lag)
         if b is not None and b[2] < r_speed:
             speed, r_speed = float(factor), b[2]
     return GainFit(rho, d, r, float(np.sqrt(np.mean((y - yd) ** 2))), float(yh[-1]), speed, r_speed)
@@ -302,8 +289,8 @@ def judge_fit(fit: GainFit, rho_now: float, s: RefitSettings) -> str:
 @dataclass(frozen=True, slots=True)
 class RefitState:
     """controller, inner : the controller in charge and its state; rho : the product of the ρ's
-    adopted; pre : the last ``n_pre`` (y, u) before a move; win : the (y, u) recorded since a
-    move began (None: no move being recorded), win_pre : ``pre`` when it began; r_last : the
+    adopted; pre : the last ``n_pre`` (y, u) before a move (kept as it was while a move is
+    recorded); win : the (y, u) recorded since a move began (None: none); r_last : the
     reference of the last tick; plan : the re-planned rest of a move or the correction of a
     shift (None: none); fits : how many fits were made; u_last : the last command, mA;
     offset_mm : the head's own shift on the bladder taken so far, mm (the controller sees the
@@ -317,7 +304,6 @@ class RefitState:
     rho: float = 1.0
     pre: tuple[tuple[float, float], ...] = ()
     win: tuple[tuple[float, float], ...] | None = None
-    win_pre: tuple[tuple[float, float], ...] = ()
     r_last: float | None = None
     plan: TrajectoryState | None = None
     fits: int = 0
@@ -417,19 +403,18 @@ class RefitController:
                     st.pre, None if state.r_last is None else state.r_last - state.offset_mm, s
                 )
             ):
-                nxt = dataclasses.replace(
-                    st, win=(sample,), win_pre=st.pre, steady=0, errs=(), waited=-1
-                )
+                nxt = dataclasses.replace(st, win=(sample,), steady=0, errs=(), waited=-1)
                 return RefitOutput(out.u_mA, nxt)
             st = dataclasses.replace(st, pre=(st.pre + (sample,))[-s.n_pre :])
             return RefitOutput(out.u_mA, self._shift(st, y_in, ref_mm, moved))
         win = st.win + (sample,)
         if len(win) < s.n_win:
             return RefitOutput(out.u_mA, dataclasses.replace(st, win=win))
+        pre = st.pre  # the move's baseline: not updated while it was recorded
         st = dataclasses.replace(
             st, win=None, pre=win[-s.n_pre :], fits=st.fits + 1, steady=0, errs=(), waited=-1
         )
-        return RefitOutput(out.u_mA, self._refit(st, win, y_in))
+        return RefitOutput(out.u_mA, self._refit(st, pre, win, y_in))
 
     def _shift(self, st: RefitState, y_in: float | None, ref_mm: float, moved: bool) -> RefitState:
         """The head's own shift on the bladder (``shift_mm`` > 0; module docstring)."""
@@ -471,10 +456,14 @@ class RefitController:
         )
 
     def _refit(
-        self, st: RefitState, win: tuple[tuple[float, float], ...], y_mm: float | None
+        self,
+        st: RefitState,
+        pre_samples: tuple[tuple[float, float], ...],
+        win: tuple[tuple[float, float], ...],
+        y_mm: float | None,
     ) -> RefitState:
         s = self.s
-        pre = np.asarray(st.win_pre, dtype=float)
+        pre = np.asarray(pre_samples, dtype=float)
         w = np.asarray(win, dtype=float)
         if y_mm is None or not (np.all(np.isfinite(pre)) and np.all(np.isfinite(w))):
             self.note("refit: a depth was missing during the move; no fit")

@@ -15,11 +15,10 @@ from fusion_svc.central.control.refit import (
     RefitSettings,
     fit_gain,
     judge_fit,
-    model_response_mm,
 )
 from fusion_svc.central.control.trajectory import Trajectory
 from fusion_svc.errors import ConfigError
-from fusion_svc.model import PUBLISHED, LinearModel, slowed
+from fusion_svc.model import PUBLISHED, LinearModel, output_mm, slowed
 
 TS = PUBLISHED.ts
 TRAJ = Trajectory(v_max_mm_s=3.3, a_max_mm_s2=3.3)
@@ -37,7 +36,7 @@ def _design(model: LinearModel, gain: float = 1.0) -> LQIController:
 
 
 def _response(plant: LinearModel, du: np.ndarray, lag: int) -> np.ndarray:
-    y = model_response_mm(plant, du)
+    y = output_mm(plant, du)
     return np.concatenate([np.zeros(lag), y[: y.size - lag]])
 
 
@@ -61,7 +60,7 @@ def test_the_fit_recovers_the_gain_and_the_lag_through_noise():
     assert abs(fit.lag - 4) <= 1
     assert fit.resid_mm < 0.3 < fit.resid_model_mm
     # the model's own move (mm): what min_move_mm judges
-    assert fit.move_model_mm == pytest.approx(model_response_mm(PUBLISHED, du)[-1])
+    assert fit.move_model_mm == pytest.approx(output_mm(PUBLISHED, du)[-1])
 
 
 def test_the_fit_finds_a_plant_slower_than_the_model():
