@@ -30,7 +30,7 @@ from .record import Recorder
 from .report_cmd import write_report
 from .supervisor import Supervisor, default_specs, prepare_fifo_dir
 
-__all__ = ["WARM_TAUS", "add_arguments", "run", "reference_script", "central_args", "warm_s"]
+__all__ = ["WARM_TAUS", "add_arguments", "run", "reference_script", "central_args", "warm_up_s"]
 
 log = logging.getLogger(__name__)
 
@@ -40,7 +40,7 @@ log = logging.getLogger(__name__)
 WARM_TAUS = 3.0
 
 
-def warm_s(drift_mm: float, tau_s: float) -> float:
+def warm_up_s(drift_mm: float, tau_s: float) -> float:
     """How long the demo lets the simulated cameras warm up before the raise, s (0 without a
     drift)."""
     return WARM_TAUS * tau_s if drift_mm else 0.0
@@ -120,7 +120,7 @@ def run(args: argparse.Namespace) -> int:
             args.duration,
             raise_mm=args.raise_mm,
             controller=args.controller,
-            warm_s=warm_s(cfg.sim.warmup_drift_mm, cfg.sim.warmup_tau_s),
+            warm_s=warm_up_s(cfg.sim.warmup_drift_mm, cfg.sim.warmup_tau_s),
         ),
     )
     sup = Supervisor(specs, fifo_dir=fifo, duration_s=args.duration, log_dir=out / "logs")

@@ -3,7 +3,7 @@
 import pytest
 
 from fusion_svc.cli import build_parser
-from fusion_svc.demo import central_args, reference_script, warm_s
+from fusion_svc.demo import central_args, reference_script, warm_up_s
 
 
 def _central(extra):
@@ -30,7 +30,7 @@ def test_the_demo_refuses_an_unknown_controller(capsys):
 
 def test_the_raise_waits_for_the_simulated_cameras_warm_up():
     # 3 time constants of the drift when there is one, none without
-    assert warm_s(3.0, 10.0) == 30.0 and warm_s(0.0, 10.0) == 0.0
+    assert warm_up_s(3.0, 10.0) == 30.0 and warm_up_s(0.0, 10.0) == 0.0
     # a third of the run when that is later; half the run at the latest (a short run)
     assert reference_script(120.0, warm_s=30.0) == "40.0:-10,80.0:0"
     assert reference_script(20.0, warm_s=30.0) == "10.0:-10,15.0:0"
