@@ -27,6 +27,7 @@ actuator uses to linearise the valve.
 
 from __future__ import annotations
 
+import hashlib
 import math
 import os
 import tomllib
@@ -163,6 +164,15 @@ class LinearModel:
     def poles(self) -> np.ndarray:
         """Eigenvalues of A (discrete-time poles)."""
         return np.linalg.eigvals(self.A)
+
+    def fingerprint(self) -> str:
+        """A short digest of the dynamics (A, B, C, D, ts, the operating point): what a
+        figure fitted against this model (e.g. a refitted gain) is only valid for."""
+        h = hashlib.sha256()
+        for m in (self.A, self.B, self.C):
+            h.update(np.ascontiguousarray(m, dtype=np.float64).tobytes())
+        h.update(np.array([self.D, self.ts, self.u_offset_mA, self.y_offset_m]).tobytes())
+        return h.hexdigest()[:16]
 
 
 #: the testbed's published identified model

@@ -30,6 +30,7 @@ import numpy as np
 from ..wire import TrackFrame
 from .control.base import Controller
 from .control.reference import Reference
+from .control.refit import RefitController
 from .control.trajectory import Trajectory, TrajectoryState
 from .fusion.base import FusedEstimate, Fuser
 from .gate.base import Disagreement, DisagreementTest
@@ -350,6 +351,29 @@ class CentralCore:
         the model is the one the sign check adapted, not the configured one."""
         st = self.refit_state()
         return None if st is None else float(st.rho)
+
+    def model_id(self) -> str | None:
+        """The fingerprint of the model a refitting controller's gain is relative to
+        (:meth:`.control.refit.RefitController.model_id`), or None: no refit in charge (under
+        a commissioning test, the model is only known once the check has run)."""
+        c = self.controller
+        return c.model_id() if isinstance(c, RefitController) else None
+
+    def resume_gain(self, model_gain: float, model_id: str, *, u0_mA: float | None) -> str:
+        """After :meth:`resume`: the controller starts on the gain a refit adopted before the
+        restart, from ``u0_mA``. Returns '' when it does, else why not (another controller
+        or model, a gain out of range): then it starts from the model's gain and refits on
+        the next move."""
+        c = self.controller
+        if not isinstance(c, RefitController):
+            return "the controller in charge does not refit"
+        if model_id != c.model_id():
+            return "it was fitted on another model"
+        try:
+            self.control_state = c.initial_state(u0_mA=u0_mA, model_gain=model_gain)
+        except ValueError as exc:
+            return str(exc)
+        return ""
 
     @staticmethod
     def fused_summary(est: FusedEstimate | None) -> dict[str, object] | None:

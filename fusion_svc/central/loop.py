@@ -362,7 +362,7 @@ class _Loop:
         self.send(tick, beam_hold=not lock.permit_for(tick, now, delivered=self.delivered).permit)
         lock.send_beam(lock.permit_for(tick, now, delivered=self.delivered))  # this delivery
         self.last = tick
-        self.state.save(now, tick)
+        self.state.save(now, tick, self.core)
         self.ticks += 1
         self.check_script(now)
         return tick

@@ -6,7 +6,9 @@ last command it sent and the monotonic time (one clock on one host, so a restart
 can judge the file's age). A central that starts and finds the file fresh (written less than
 ``max_age_s`` ago) resumes from it: the set-point stays the saved one (no reference script
 replayed from its start, no reference latched to wherever the head has sunk meanwhile), and
-the controller starts from the current the valves apply now, so the command does not jump.
+the controller starts from the current the valves apply now, so the command does not jump,
+and on the plant gain ``lqi``'s refit had adopted (saved with the model's fingerprint; on
+another model it starts from the model's gain).
 A stale, missing, unsafe or unreadable file is not resumed from: central starts afresh and
 says why. The file is checked like the pipes (a regular file, not a symlink, owned by this
 user, not writable by others) and created ``0600``.
@@ -40,13 +42,17 @@ NAME = "central.state.json"
 class SavedState:
     """t_mono : float, s, monotonic time of the write;  setpoint_mm : the set-point in force;
     track_mm : float or None, the reference the controller tracked;  u_mA : the last command
-    sent, mA;  controller : its name."""
+    sent, mA;  controller : its name;  model_gain : float or None, the plant's gain over the
+    model's that ``lqi``'s refit adopted (None: no refit in charge);  model_id : the
+    fingerprint of the model that gain is relative to ('' with none)."""
 
     t_mono: float
     setpoint_mm: float
     track_mm: float | None
     u_mA: float
     controller: str
+    model_gain: float | None = None
+    model_id: str = ""
 
 
 def state_path(fifo_dir: str | os.PathLike) -> Path:
@@ -82,12 +88,17 @@ def load_state(path: Path, *, now: float, max_age_s: float) -> tuple[SavedState 
             track_mm=None if d.get("track_mm") is None else float(d["track_mm"]),
             u_mA=float(d["u_mA"]),
             controller=str(d["controller"]),
+            model_gain=None if d.get("model_gain") is None else float(d["model_gain"]),
+            model_id=str(d.get("model_id", "")),
         )
     except (OSError, ValueError, KeyError, TypeError) as exc:
         return None, f"{path}: not a valid state ({type(exc).__name__}: {exc})"
-    numbers = (s.t_mono, s.setpoint_mm, s.u_mA) + (() if s.track_mm is None else (s.track_mm,))
+    numbers = (s.t_mono, s.setpoint_mm, s.u_mA)
+    numbers += tuple(v for v in (s.track_mm, s.model_gain) if v is not None)
     if not all(math.isfinite(v) for v in numbers):
         return None, f"{path}: not a valid state (a value is not finite)"
+    if s.model_gain is not None and not s.model_gain > 0:
+        return None, f"{path}: not a valid state (model_gain {s.model_gain!r}, not > 0)"
     age = now - s.t_mono
     if not 0.0 <= age <= max_age_s:
         return None, f"{path}: written {age:.1f} s ago, not within {max_age_s:g} s: stale"
@@ -148,21 +159,39 @@ class StateKeeper:
             self.resumed = f"started afresh: the saved state's {exc}"
             log.warning("%s", self.resumed)
             return
+        gain = ""
+        if saved.model_gain is not None and saved.model_gain != 1.0:
+            why = core.resume_gain(saved.model_gain, saved.model_id, u0_mA=u0)
+            gain = (
+                f"; the refitted model gain ×{saved.model_gain:.2f}"
+                if not why
+                else f"; the saved model gain ×{saved.model_gain:.2f} not resumed ({why})"
+            )
         self.resumed = (
             f"resumed a state saved {now - saved.t_mono:.1f} s ago: set-point "
-            f"{v:g} mm, starting from {u0:.1f} mA ({source})"
+            f"{v:g} mm, starting from {u0:.1f} mA ({source}){gain}"
         )
         log.warning("%s", self.resumed)
 
-    def save(self, now: float, tick: Tick) -> None:
-        """The state a restarted central resumes from, five times a second while tracking."""
+    def save(self, now: float, tick: Tick, core: CentralCore | None = None) -> None:
+        """The state a restarted central resumes from, five times a second while tracking;
+        with ``core``, the gain its refit adopted (:meth:`CentralCore.model_gain`) too."""
         if tick.mode != "track" or now < self._due:
             return
         self._due = now + 0.2
+        gain = None if core is None else core.model_gain()
+        model_id = None if core is None or gain is None else core.model_id()
+        state = SavedState(
+            now,
+            tick.ref_mm,
+            tick.track_mm,
+            tick.u_mA,
+            self.controller,
+            model_gain=gain if model_id else None,
+            model_id=model_id or "",
+        )
         try:
-            save_state(
-                self.path, SavedState(now, tick.ref_mm, tick.track_mm, tick.u_mA, self.controller)
-            )
+            save_state(self.path, state)
         except OSError as exc:  # a state that cannot be saved must not stop the control loop
             self.errors += 1
             if self.errors == 1 or self.errors % 100 == 0:

@@ -436,9 +436,11 @@ def test_a_killed_central_resumes_its_set_point_without_a_current_jump(tmp_path,
     script), and its first command within 5 mA of the current the actuator reports applying
     (its frames on the actuator pipe). A clean stop removes the state: the one after that
     starts afresh."""
+    import json
     import os
     import signal
 
+    from fusion_svc.model import PUBLISHED
     from fusion_svc.wire import ActuatorFrame, SetpointFrame
 
     writers = {s: FifoWriter(tmp_path / f"track.{s}", tap=False) for s in ("xbox360", "kinect_v2")}
@@ -483,6 +485,11 @@ def test_a_killed_central_resumes_its_set_point_without_a_current_jump(tmp_path,
         os.kill(first.pid, signal.SIGKILL)
         first.wait(timeout=10)
         assert state.exists()  # a killed central leaves its state
+        saved = json.loads(state.read_text())
+        # its refit's gain (1: the sim plant is the model) and the model it is relative to
+        assert saved["model_gain"] == 1.0 and saved["model_id"] == PUBLISHED.fingerprint()
+        # as if its refit had adopted a gain on a weak plant: the next central resumes it
+        state.write_text(json.dumps(saved | {"model_gain": 0.31}))
         # the actuator, still running, reports what it applies (its frames, every 1/30 s here)
         applied = last.u_mA + 3.0
         cmd.read()
@@ -492,7 +499,10 @@ def test_a_killed_central_resumes_its_set_point_without_a_current_jump(tmp_path,
         assert track[0].ref_mm == pytest.approx(697.0)  # resumed: not 704, nor 704 − 5
         assert abs(track[0].u_mA - applied) <= 5.0
         assert second.wait(timeout=15) == 0
-        assert read_status(tmp_path)["central"]["resumed"].startswith("resumed a state saved")
+        status = read_status(tmp_path)["central"]
+        assert status["resumed"].startswith("resumed a state saved")
+        assert "the refitted model gain ×0.31" in status["resumed"]
+        assert status["model_gain"] == 0.31
         assert not state.exists()  # a clean stop: the next central starts afresh
     finally:
         cmd.close()

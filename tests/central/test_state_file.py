@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 
 import pytest
@@ -20,6 +21,15 @@ def test_a_fresh_state_round_trips_and_a_stale_one_is_refused(tmp_path):
     assert stale is None and "written 11.0 s ago, not within 10 s: stale" in why
     ahead, why = load_state(p, now=99.0, max_age_s=10.0)  # stamped in the future
     assert ahead is None and "stale" in why
+    with_gain = SavedState(100.0, 695.0, 695.0, 123.4, "lqi", model_gain=0.31, model_id="ab12")
+    save_state(p, with_gain)
+    assert load_state(p, now=105.0, max_age_s=10.0) == (with_gain, "")
+    # a file of a central before the gain was saved: no gain, resumed all the same
+    p.write_text(
+        '{"t_mono": 100, "setpoint_mm": 695, "track_mm": null, "u_mA": 1, "controller": "lqi"}'
+    )
+    old, why = load_state(p, now=105.0, max_age_s=10.0)
+    assert why == "" and old.model_gain is None and old.model_id == ""
 
 
 @pytest.mark.parametrize(
@@ -34,8 +44,22 @@ def test_a_fresh_state_round_trips_and_a_stale_one_is_refused(tmp_path):
             "not finite",
         ),
         (lambda p: os.chmod(p, 0o666), "writable by others"),
+        (
+            lambda p: p.write_text(
+                '{"t_mono": 100, "setpoint_mm": 695, "u_mA": 1, "controller": "lqi",'
+                ' "model_gain": -3.0}'
+            ),
+            "model_gain -3.0, not > 0",
+        ),
+        (
+            lambda p: p.write_text(
+                '{"t_mono": 100, "setpoint_mm": 695, "u_mA": 1, "controller": "lqi",'
+                ' "model_gain": "Infinity"}'
+            ),
+            "not finite",
+        ),
     ],
-    ids=["missing", "garbage", "nan", "world-writable"],
+    ids=["missing", "garbage", "nan", "world-writable", "negative-gain", "infinite-gain"],
 )
 def test_an_unusable_state_file_is_not_resumed_from(tmp_path, spoil, match):
     p = state_path(tmp_path)
@@ -143,3 +167,65 @@ def test_the_ownership_check_holds_for_an_unprivileged_user():
     assert uid == 65534, why_theirs
     assert "owned by uid 0, not this user (65534): refused" in why_theirs
     assert why_mine == ""
+
+
+def _saved_with_gain(tmp_path, gain: float, model_id: str | None = None) -> None:
+    import time
+
+    from fusion_svc.model import PUBLISHED
+
+    mid = PUBLISHED.fingerprint() if model_id is None else model_id
+    state = SavedState(time.monotonic() - 1.0, 695.0, 695.0, 100.0, "lqi", gain, mid)
+    save_state(state_path(tmp_path), state)
+
+
+def test_the_keeper_resumes_the_gain_a_refit_adopted(tmp_path):
+    """A central killed after its refit adopted a gain comes back on that gain (not the
+    model's, which would make the next move on a 0.3× plant 3× too small); it saves it on."""
+    import json
+    import time
+
+    from fusion_svc.central.build import build_core
+    from fusion_svc.central.state_file import StateKeeper
+    from fusion_svc.config import Config
+
+    _saved_with_gain(tmp_path, 0.31)
+    keeper = StateKeeper(tmp_path, max_age_s=10.0, controller="lqi")
+    core = build_core(Config())
+    assert core.model_gain() == 1.0
+    keeper.resume(core, time.monotonic(), applied_mA=lambda: 100.0)
+    assert core.model_gain() == 0.31
+    assert "the refitted model gain ×0.31" in keeper.resumed
+    # designed on it: the price of current scaled by the gain's square (build.lqi_design)
+    weights = core.refit_state().controller.weights
+    assert weights["r_u_mA2"] == pytest.approx(Config().central.lqi_r_u_mA2 * 0.31**2)
+    tick = None
+    for k in range(3):
+        tick = core.tick(10.0 + 0.048 * k)
+    keeper.save(time.monotonic(), dataclasses.replace(tick, mode="track"), core)
+    saved = json.loads(state_path(tmp_path).read_text())
+    assert saved["model_gain"] == 0.31 and saved["model_id"] == core.model_id()
+
+
+@pytest.mark.parametrize(
+    "gain,model_id,words",
+    [
+        (0.31, "0123456789abcdef", "it was fitted on another model"),
+        (50.0, None, "a model gain of 50.0, outside 0.1..10"),
+    ],
+    ids=["another-model", "out-of-range"],
+)
+def test_a_gain_for_another_model_or_out_of_range_is_not_resumed(tmp_path, gain, model_id, words):
+    import time
+
+    from fusion_svc.central.build import build_core
+    from fusion_svc.central.state_file import StateKeeper
+    from fusion_svc.config import Config
+
+    _saved_with_gain(tmp_path, gain, model_id)
+    keeper = StateKeeper(tmp_path, max_age_s=10.0, controller="lqi")
+    core = build_core(Config())
+    keeper.resume(core, time.monotonic(), applied_mA=lambda: 100.0)
+    assert core.model_gain() == 1.0
+    assert "set-point 695 mm" in keeper.resumed  # the rest of the state is resumed
+    assert f"the saved model gain ×{gain:.2f} not resumed ({words}" in keeper.resumed

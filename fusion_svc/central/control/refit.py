@@ -55,8 +55,11 @@ taken, so its model stays the bladder's. Not while the last move's fit found a m
 not explain it (its own error would pass for a shift). How often it is right, and what a wrong
 one costs, is in ``docs/decisions.md`` §4e; that is why it is off.
 
-The adopted ρ and the shifts are not saved: a restarted central starts from the model again
-and refits on the next move. Figures: ``docs/results/control.md``;
+The adopted ρ is saved with central's state (``central/state_file.py``, with the model's
+fingerprint): a central restarted within the state's age resumes it (:meth:`initial_state`'s
+``model_gain``), so the next move is not made on the model's gain again; a central started
+afresh, or on another model, starts from the model and refits on the next move. The head's
+own shifts are not saved. Figures: ``docs/results/control.md``;
 the choice of the settings: ``docs/decisions.md`` §4e.
 """
 
@@ -365,8 +368,25 @@ class RefitController:
     def _scaled(model: LinearModel, rho: float) -> LinearModel:
         return model if rho == 1.0 else dataclasses.replace(model, C=model.C * rho)
 
-    def initial_state(self, *, u0_mA: float | None = None) -> RefitState:
-        return RefitState(self.nominal, self.nominal.initial_state(u0_mA=u0_mA))
+    def model_id(self) -> str:
+        """The model's :meth:`~fusion_svc.model.LinearModel.fingerprint`: an adopted gain is
+        only valid against the model it was fitted on (the state file saves both)."""
+        return self.model.fingerprint()
+
+    def initial_state(self, *, u0_mA: float | None = None, model_gain: float = 1.0) -> RefitState:
+        """The state before any measurement, designed on the model with the gain
+        ``model_gain`` already adopted (a restarted central resuming a refit: the state
+        file); raises ValueError naming the range when it is outside ``rho_min`` …
+        ``rho_max`` or not a number."""
+        if model_gain == 1.0:
+            return RefitState(self.nominal, self.nominal.initial_state(u0_mA=u0_mA))
+        s = self.s
+        if not (math.isfinite(model_gain) and s.rho_min <= model_gain <= s.rho_max):
+            raise ValueError(
+                f"a model gain of {model_gain!r}, outside {s.rho_min:g}..{s.rho_max:g}"
+            )
+        ctrl = self.design(self._model(model_gain), model_gain)
+        return RefitState(ctrl, ctrl.initial_state(u0_mA=u0_mA), rho=float(model_gain))
 
     def step(self, state: RefitState, y_mm: float | None, ref_mm: float) -> RefitOutput:
         """The controller in charge's step (toward the re-planned reference while there is

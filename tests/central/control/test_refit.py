@@ -139,19 +139,24 @@ def _run(
     shift=None,
     hold=(),
     to_mm: float = 690.0,
+    model_gain: float = 1.0,
 ):
     """The controller on ``plant`` (noise-free, one period of delay), a 10 mm raise along the
     trajectory from tick ``move_at`` (None: none); ``drop``: ticks without a depth; ``shift``:
     ``f(k)``, mm added to the depth (the head's own move); ``hold``: ticks with the valves
-    closed (the controller's hold, the plant's inlet at 0 mA). Returns (head depth, u, states,
-    beam reasons)."""
+    closed (the controller's hold, the plant's inlet at 0 mA); ``model_gain``: a refitting
+    controller started on that gain (as a restarted central resumes it). Returns (head depth,
+    u, states, beam reasons)."""
     x = np.linalg.solve(np.eye(2) - plant.A, plant.B[:, 0] * 100.0)  # at rest on 100 mA
     y0 = 700.0 - 1000.0 * float((plant.C @ x).item())
 
     def depth(x):
         return y0 + 1000.0 * float((plant.C @ x).item())
 
-    st = ctrl.initial_state(u0_mA=100.0)
+    if model_gain == 1.0:
+        st = ctrl.initial_state(u0_mA=100.0)
+    else:
+        st = ctrl.initial_state(u0_mA=100.0, model_gain=model_gain)
     traj = Trajectory(v_max_mm_s=3.3, a_max_mm_s2=3.3)
     from fusion_svc.central.control.trajectory import TrajectoryState
 
@@ -369,3 +374,27 @@ def test_a_re_plan_holds_the_beam_with_its_own_code(track):
     assert not ticks[29].beam_hold
     assert ticks[31].beam_hold and ticks[31].code == "refit"
     assert ticks[31].reason.startswith("refit: a move re-planned")
+
+
+def test_a_resumed_gain_makes_the_first_move_as_a_refitted_one():
+    """A central restarted after a refit starts on the adopted gain (the state file): its
+    first move on the weak plant reaches the set-point as a move after the refit does, with
+    no refit of its own; started on the model's gain it is still short at the end."""
+    plant = _scaled(0.3)
+    ctrl, lines = _refit()
+    d, _, states, _ = _run(ctrl, plant, model_gain=0.3)
+    assert states[0].rho == 0.3 and states[-1].rho == pytest.approx(0.3, rel=0.1), lines
+    assert not any("adopted" in line for line in lines)  # its own fit agreed: within the band
+    plain, _, _, _ = _run(_refit()[0], plant, move_at=100, n=400)
+    resumed = d[:400]
+    # 14 s after the move began the resumed controller is within 0.5 mm, the fresh one not
+    # (its refit came at 10 s, and its re-planned rest of the move is still on its way)
+    assert abs(resumed[-1] - 690.0) < 0.5 < abs(plain[-1] - 690.0)
+
+
+def test_a_gain_out_of_range_is_not_resumed():
+    ctrl, _ = _refit()
+    for bad in (0.05, 20.0, math.nan):
+        with pytest.raises(ValueError, match=r"outside 0.1..10"):
+            ctrl.initial_state(u0_mA=100.0, model_gain=bad)
+    assert ctrl.initial_state(u0_mA=100.0).controller is ctrl.nominal
