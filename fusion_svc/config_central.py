@@ -78,6 +78,10 @@ class CentralConfig:
         (``central/control/refit.py``); 0: off
     lqi_refit_window_s : how long a move is recorded for that fit, s (1..60; default 10: a
         shorter window mistakes a slower plant for a weaker one, ``docs/decisions.md`` §4e)
+    lqi_refit_speed : with the refit on, whether a move that the model's own speed does not
+        explain but another speed (its time constants × 0.5..2.8) does makes ``lqi`` design
+        itself on that speed, and follow later moves along limits that model can follow
+        (default true; false: such a fit is only kept out)
     lqi_shift_mm : > 0: with the refit on, a sudden departure of the fused depth from the
         set-point at rest by more than this is taken as the patient's own move of the head and
         corrected along a plan (``central/control/refit.py``); 0 (the default): off, the
@@ -153,6 +157,7 @@ class CentralConfig:
     lqi_delay_s: float = 0.0
     lqi_refit_band: float = 1.5
     lqi_refit_window_s: float = 10.0
+    lqi_refit_speed: bool = True
     lqi_shift_mm: float = 0.0
     ref_rate_mm_s: float = 3.3
     ref_accel_mm_s2: float = 3.3

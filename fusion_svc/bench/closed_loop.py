@@ -87,6 +87,8 @@ class Trace:
     u_limits_mA : (outlet, inlet) limits of the valve drivers, mA (> 0)
     model_gain : the plant's gain over the model's that the controller had adopted at the end
         (:meth:`~fusion_svc.central.core.CentralCore.model_gain`; None: it does not refit)
+    model_speed : the factor of the model's time constants it had adopted at the end (None:
+        it does not refit)
     shifts : how many of the head's own shifts it took (None: it does not refit)
     """
 
@@ -104,6 +106,7 @@ class Trace:
     limits_mm: tuple[float, float]
     u_limits_mA: tuple[float, float]
     model_gain: float | None = None
+    model_speed: float | None = None
     shifts: int | None = None
 
 
@@ -222,5 +225,6 @@ def run_closed_loop(
         limits_mm=plant.limits_mm,
         u_limits_mA=(limits.max_outlet_mA, limits.max_inlet_mA),
         model_gain=core.model_gain(),
+        model_speed=core.model_speed(),
         shifts=None if refit is None else int(refit.shifts),
     )

@@ -85,6 +85,8 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 #: the real closed-loop runs: set-points 1/6 s apart
+#: the ``*_next`` cases' reference: a 10 mm raise at 10 s, the return at 50 s
+NEXT_SCRIPT = "10:-10,50:0"
 REPLAY_DT_S = 1 / 6
 DEFAULT_REPLAY = SRS2015 / "closed_loop"
 DEFAULT_CONTROLLERS = ("paper-lqg", "lqi")
@@ -126,6 +128,12 @@ CASES = (
     Case("slow_x2", "slow_x2"),
     Case("leak", "leak"),
     Case("patient_shift", "nominal", ref_script="", move_at_s=15.0, shift_mm=3.0),
+    # the move after the first, on the mismatched plants: what lqi's refit of the first
+    # (its gain, its speed) makes of the next; scored on the return from 50 s
+    *(
+        Case(f"{p}_next", p, ref_script=NEXT_SCRIPT, duration_s=90.0, move_at_s=50.0)
+        for p in ("gain_x0.3", "gain_x3", "slow_x2")
+    ),
     Case("testbed_fitted", "testbed_fitted", ref_script="40:-5", duration_s=160.0, move_at_s=40.0),
     Case(
         "testbed_fitted_matched",
@@ -157,13 +165,16 @@ def case_runs(cfg: Config, case: Case, controller: str, seeds: list[int]) -> lis
         t_move = (CAMERA_LEAD_S if tr.t_ref0 is None else tr.t_ref0) + case.move_at_s
         if case.shift_mm:
             direction = -math.copysign(1.0, case.shift_mm)
-        else:
-            direction = float(np.sign(tr.ref_mm[-1] - tr.rest_mm))
+        else:  # the scored move's, from the set-point before it
+            before = tr.ref_mm[max(0, int(np.searchsorted(tr.t, t_move)) - 1)]
+            direction = float(np.sign(tr.ref_mm[-1] - before))
         m = score_trace(tr, t_move=t_move, direction=direction)
         if case.shift_mm:
             m["hold_latency_ms"] = hold_latency_ms(tr, t_move, cfg.central.tolerance_mm)
         if tr.model_gain is not None:
             m["model_gain"] = tr.model_gain
+        if tr.model_speed is not None:
+            m["model_speed"] = tr.model_speed
         if tr.shifts:
             m["shifts"] = tr.shifts
         runs.append(m)
@@ -206,18 +217,19 @@ def _quiet(cfg: Config, controller: str, seed: int, minutes: float) -> dict[str,
 TRADEOFF_Q_Z = (0.03, 0.1, 0.3, 1.0)
 TRADEOFF_Q_Z_CASES = ("step10", "gain_x0.3", "gain_x3", "patient_shift")
 TRADEOFF_Z = (0.5, 1.0, 2.0, 3.0)
-#: and lqi's refit: (``lqi_refit_band``, ``lqi_refit_window_s``, ``lqi_shift_mm``; band 0: off,
-#: shift 0: off) on these cases, with all of the bench's seeds (a wrong adoption or shift is
-#: a seed's event)
+#: and lqi's refit: (``lqi_refit_band``, ``lqi_refit_window_s``, ``lqi_shift_mm``,
+#: ``lqi_refit_speed``; band 0: off, shift 0: off) on these cases, with all of the bench's
+#: seeds (a wrong adoption or shift is a seed's event)
 TRADEOFF_REFIT = (
-    (0.0, 10.0, 0.0),
-    (1.5, 5.0, 0.0),
-    (1.5, 7.0, 0.0),
-    (1.5, 10.0, 0.0),
-    (1.25, 10.0, 0.0),
-    (2.0, 10.0, 0.0),
-    (1.5, 10.0, 1.5),
-    (1.5, 10.0, 2.0),
+    (0.0, 10.0, 0.0, True),
+    (1.5, 5.0, 0.0, True),
+    (1.5, 7.0, 0.0, True),
+    (1.5, 10.0, 0.0, True),
+    (1.5, 10.0, 0.0, False),
+    (1.25, 10.0, 0.0, True),
+    (2.0, 10.0, 0.0, True),
+    (1.5, 10.0, 1.5, True),
+    (1.5, 10.0, 2.0, True),
 )
 TRADEOFF_REFIT_CASES = (
     "step10",
@@ -227,6 +239,9 @@ TRADEOFF_REFIT_CASES = (
     "slow_x2",
     "leak",
     "patient_shift",
+    "gain_x0.3_next",
+    "gain_x3_next",
+    "slow_x2_next",
 )
 
 
@@ -274,8 +289,13 @@ def tradeoff(
         )
         log.info("bench control: trade-off z %g done", zz)
     refit = []
-    for band, window, shift in TRADEOFF_REFIT:
-        c = with_central(lqi_refit_band=band, lqi_refit_window_s=window, lqi_shift_mm=shift)
+    for band, window, shift, speed in TRADEOFF_REFIT:
+        c = with_central(
+            lqi_refit_band=band,
+            lqi_refit_window_s=window,
+            lqi_shift_mm=shift,
+            lqi_refit_speed=speed,
+        )
         for name in TRADEOFF_REFIT_CASES:
             runs_ = case_runs(c, cases[name], "lqi", refit_seeds or seeds)
             off = [r["ss_offset_mm"] for r in runs_]
@@ -285,22 +305,27 @@ def tradeoff(
                     "lqi_refit_band": band,
                     "lqi_refit_window_s": window,
                     "lqi_shift_mm": shift,
+                    "lqi_refit_speed": speed,
                     "case": name,
                     "settling_s": rounded(float(np.median(settle))),
                     "max_overshoot_mm": rounded(max(r["overshoot_mm"] or 0.0 for r in runs_)),
                     "ss_offset_mm": rounded(float(np.median(off))),
                     "max_abs_offset_mm": rounded(float(np.max(np.abs(off)))),
-                    "adopted": sum(r.get("model_gain", 1.0) != 1.0 for r in runs_),
+                    "adopted": sum(
+                        r.get("model_gain", 1.0) != 1.0 or r.get("model_speed", 1.0) != 1.0
+                        for r in runs_
+                    ),
                     "shifts": sum(r.get("shifts", 0) for r in runs_),
                     "unstable": sum(not r["stable"] for r in runs_),
                     "runs": len(runs_),
                 }
             )
         log.info(
-            "bench control: trade-off refit band %g window %g s shift %g mm done",
+            "bench control: trade-off refit band %g window %g s shift %g mm speed %s done",
             band,
             window,
             shift,
+            speed,
         )
     return {"q_z": q_z, "position_z": z, "refit": refit}
 

@@ -309,6 +309,7 @@ _CONTROL = (
     ("hold_latency_ms", "hold latency ms"),
     ("false_holds_per_hour", "false holds/h"),
     ("model_gain", "gain adopted"),
+    ("model_speed", "speed adopted"),
     ("shifts", "shifts taken"),
 )
 
@@ -372,11 +373,12 @@ def control_markdown(doc: Mapping[str, Any], *, source: str) -> str:
                 "## Trade-off: `lqi`'s refit of the gain on a move",
                 "",
                 "Each row is `lqi` on one case with `central.lqi_refit_band` (0: off), "
-                "`lqi_refit_window_s` and `lqi_shift_mm` (0: off) set, everything else as "
-                "configured, over all of the bench's seeds (`runs`): the median settling (inf: "
-                "not settled in some runs), the largest overshoot, the median and the largest "
-                "|steady-state offset|, how many runs adopted a gain, how many shifts were taken "
-                "in all, how many runs were unstable (`central/control/refit.py`).",
+                "`lqi_refit_window_s`, `lqi_shift_mm` (0: off) and `lqi_refit_speed` set, "
+                "everything else as configured, over all of the bench's seeds (`runs`): the "
+                "median settling (inf: not settled in some runs), the largest overshoot, the "
+                "median and the largest |steady-state offset|, how many runs adopted a gain or "
+                "a speed, how many shifts were taken in all, how many runs were unstable "
+                "(`central/control/refit.py`).",
                 "",
                 table(trade["refit"]),
                 "",

@@ -66,14 +66,14 @@ def build_core(
 
     def lqi_design(model: LinearModel, gain: float = 1.0) -> LQIController:
         """``lqi`` on ``model``; ``gain``: the model's gain over the one the weights were
-        chosen for. On a weaker plant (``gain`` < 1) the price of current falls by its square,
-        which gives the closed loop the weights give the nominal one; on a stronger plant the
-        weights stay (a faster loop, not a slower one: decisions §4e)."""
+        chosen for: the price of current scales by its square, which gives the closed loop
+        the weights give the nominal one (the refit chooses the gain it passes: decisions
+        §4e)."""
         return LQIController(
             model,
             q_y_mm2=c.lqi_q_y_mm2,
             q_z_mm2s2=c.lqi_q_z_mm2s2,
-            r_u_mA2=c.lqi_r_u_mA2 * min(1.0, abs(gain)) ** 2,
+            r_u_mA2=c.lqi_r_u_mA2 * abs(gain) ** 2,
             kf_q=c.lqi_kf_q_mm2 * 1e-6,  # the model's units: m²
             kf_r=c.lqi_kf_r_mm2 * 1e-6,
             du_max_mA_s=c.lqi_du_max_mA_s or None,
@@ -98,6 +98,7 @@ def build_core(
             c.ts_s,
             band=c.lqi_refit_band,
             window_s=c.lqi_refit_window_s,
+            fit_speed=c.lqi_refit_speed,
             shift_mm=c.lqi_shift_mm,
         )
 

@@ -352,6 +352,12 @@ class CentralCore:
         st = self.refit_state()
         return None if st is None else float(st.rho)
 
+    def model_speed(self) -> float | None:
+        """The factor of the model's time constants the refit adopted (1.0 until one is), or
+        None as for :meth:`model_gain`."""
+        st = self.refit_state()
+        return None if st is None else float(st.speed)
+
     def model_id(self) -> str | None:
         """The fingerprint of the model a refitting controller's gain is relative to
         (:meth:`.control.refit.RefitController.model_id`), or None: no refit in charge (under
@@ -359,18 +365,22 @@ class CentralCore:
         c = self.controller
         return c.model_id() if isinstance(c, RefitController) else None
 
-    def resume_gain(self, model_gain: float, model_id: str, *, u0_mA: float | None) -> str:
-        """After :meth:`resume`: the controller starts on the gain a refit adopted before the
-        restart, from ``u0_mA``. Returns '' when it does, else why not (another controller
-        or model, a gain out of range): then it starts from the model's gain and refits on
-        the next move."""
+    def resume_gain(
+        self, model_gain: float, model_id: str, *, u0_mA: float | None, model_speed: float = 1.0
+    ) -> str:
+        """After :meth:`resume`: the controller starts on the gain (and speed) a refit adopted
+        before the restart, from ``u0_mA``. Returns '' when it does, else why not (another
+        controller or model, a value out of range): then it starts from the model as it is
+        and refits on the next move."""
         c = self.controller
         if not isinstance(c, RefitController):
             return "the controller in charge does not refit"
         if model_id != c.model_id():
             return "it was fitted on another model"
         try:
-            self.control_state = c.initial_state(u0_mA=u0_mA, model_gain=model_gain)
+            self.control_state = c.initial_state(
+                u0_mA=u0_mA, model_gain=model_gain, model_speed=model_speed
+            )
         except ValueError as exc:
             return str(exc)
         return ""

@@ -277,6 +277,7 @@ class _Loop:
             state=state or ("starting" if t is None else t.mode),
             controller=self.controller,
             model_gain=self.core.model_gain(),
+            model_speed=self.core.model_speed(),
             healthy=[] if t is None or t.decision is None else list(t.decision.healthy),
             beam_hold=None if t is None else t.beam_hold,
             reason="" if t is None else t.reason,

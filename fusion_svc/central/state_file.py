@@ -44,7 +44,8 @@ class SavedState:
     track_mm : float or None, the reference the controller tracked;  u_mA : the last command
     sent, mA;  controller : its name;  model_gain : float or None, the plant's gain over the
     model's that ``lqi``'s refit adopted (None: no refit in charge);  model_id : the
-    fingerprint of the model that gain is relative to ('' with none)."""
+    fingerprint of the model that gain is relative to ('' with none);  model_speed : float or
+    None, the factor of that model's time constants the refit adopted."""
 
     t_mono: float
     setpoint_mm: float
@@ -53,6 +54,7 @@ class SavedState:
     controller: str
     model_gain: float | None = None
     model_id: str = ""
+    model_speed: float | None = None
 
 
 def state_path(fifo_dir: str | os.PathLike) -> Path:
@@ -90,15 +92,18 @@ def load_state(path: Path, *, now: float, max_age_s: float) -> tuple[SavedState 
             controller=str(d["controller"]),
             model_gain=None if d.get("model_gain") is None else float(d["model_gain"]),
             model_id=str(d.get("model_id", "")),
+            model_speed=None if d.get("model_speed") is None else float(d["model_speed"]),
         )
     except (OSError, ValueError, KeyError, TypeError) as exc:
         return None, f"{path}: not a valid state ({type(exc).__name__}: {exc})"
     numbers = (s.t_mono, s.setpoint_mm, s.u_mA)
-    numbers += tuple(v for v in (s.track_mm, s.model_gain) if v is not None)
+    numbers += tuple(v for v in (s.track_mm, s.model_gain, s.model_speed) if v is not None)
     if not all(math.isfinite(v) for v in numbers):
         return None, f"{path}: not a valid state (a value is not finite)"
-    if s.model_gain is not None and not s.model_gain > 0:
-        return None, f"{path}: not a valid state (model_gain {s.model_gain!r}, not > 0)"
+    for name in ("model_gain", "model_speed"):
+        v = getattr(s, name)
+        if v is not None and not v > 0:
+            return None, f"{path}: not a valid state ({name} {v!r}, not > 0)"
     age = now - s.t_mono
     if not 0.0 <= age <= max_age_s:
         return None, f"{path}: written {age:.1f} s ago, not within {max_age_s:g} s: stale"
@@ -160,13 +165,12 @@ class StateKeeper:
             log.warning("%s", self.resumed)
             return
         gain = ""
-        if saved.model_gain is not None and saved.model_gain != 1.0:
-            why = core.resume_gain(saved.model_gain, saved.model_id, u0_mA=u0)
-            gain = (
-                f"; the refitted model gain ×{saved.model_gain:.2f}"
-                if not why
-                else f"; the saved model gain ×{saved.model_gain:.2f} not resumed ({why})"
-            )
+        g = 1.0 if saved.model_gain is None else saved.model_gain
+        f = 1.0 if saved.model_speed is None else saved.model_speed
+        if g != 1.0 or f != 1.0:
+            why = core.resume_gain(g, saved.model_id, u0_mA=u0, model_speed=f)
+            model = f"model gain ×{g:.2f}, speed ×{f:g}"
+            gain = f"; the saved {model} not resumed ({why})" if why else f"; the refitted {model}"
         self.resumed = (
             f"resumed a state saved {now - saved.t_mono:.1f} s ago: set-point "
             f"{v:g} mm, starting from {u0:.1f} mA ({source}){gain}"
@@ -180,6 +184,7 @@ class StateKeeper:
             return
         self._due = now + 0.2
         gain = None if core is None else core.model_gain()
+        speed = None if core is None else core.model_speed()
         model_id = None if core is None or gain is None else core.model_id()
         state = SavedState(
             now,
@@ -189,6 +194,7 @@ class StateKeeper:
             self.controller,
             model_gain=gain if model_id else None,
             model_id=model_id or "",
+            model_speed=speed if model_id else None,
         )
         try:
             save_state(self.path, state)

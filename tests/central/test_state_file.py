@@ -169,13 +169,15 @@ def test_the_ownership_check_holds_for_an_unprivileged_user():
     assert why_mine == ""
 
 
-def _saved_with_gain(tmp_path, gain: float, model_id: str | None = None) -> None:
+def _saved_with_gain(
+    tmp_path, gain: float, model_id: str | None = None, speed: float | None = None
+) -> None:
     import time
 
     from fusion_svc.model import PUBLISHED
 
     mid = PUBLISHED.fingerprint() if model_id is None else model_id
-    state = SavedState(time.monotonic() - 1.0, 695.0, 695.0, 100.0, "lqi", gain, mid)
+    state = SavedState(time.monotonic() - 1.0, 695.0, 695.0, 100.0, "lqi", gain, mid, speed)
     save_state(state_path(tmp_path), state)
 
 
@@ -205,6 +207,13 @@ def test_the_keeper_resumes_the_gain_a_refit_adopted(tmp_path):
     keeper.save(time.monotonic(), dataclasses.replace(tick, mode="track"), core)
     saved = json.loads(state_path(tmp_path).read_text())
     assert saved["model_gain"] == 0.31 and saved["model_id"] == core.model_id()
+    assert saved["model_speed"] == 1.0
+    # and a speed the refit adopted (a slower plant): resumed with its gain
+    _saved_with_gain(tmp_path, 1.0, speed=2.0)
+    core = build_core(Config())
+    keeper.resume(core, time.monotonic(), applied_mA=lambda: 100.0)
+    assert (core.model_gain(), core.model_speed()) == (1.0, 2.0)
+    assert "the refitted model gain ×1.00, speed ×2" in keeper.resumed
 
 
 @pytest.mark.parametrize(
@@ -228,4 +237,4 @@ def test_a_gain_for_another_model_or_out_of_range_is_not_resumed(tmp_path, gain,
     keeper.resume(core, time.monotonic(), applied_mA=lambda: 100.0)
     assert core.model_gain() == 1.0
     assert "set-point 695 mm" in keeper.resumed  # the rest of the state is resumed
-    assert f"the saved model gain ×{gain:.2f} not resumed ({words}" in keeper.resumed
+    assert f"the saved model gain ×{gain:.2f}, speed ×1 not resumed ({words}" in keeper.resumed

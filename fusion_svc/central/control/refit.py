@@ -25,23 +25,42 @@ adopted (:func:`judge_fit`, in this order) only if the model expected a move of 
 fit explains the move (residual ≤ ``max_resid_frac`` of the fitted move); no other speed fits
 clearly better (residual < ``speed_ratio`` × this one: then the model's *speed* is wrong, and a
 gain fitted to it would be wrong too: on a plant twice as slow the fit says about 0.5, and
-adopting it makes that loop unstable); ρ is *clearly* not 1, outside ``[1/band, band]`` (on
-the controller's own model the fit scatters by about ±20 %: the cameras' slow errors); and the
-product of the ρ's stays within ``rho_min`` … ``rho_max``. A window with a missing depth is
-not fitted. Then:
+adopting it makes that loop unstable; see *the speed* below); ρ is *clearly* not 1, outside
+``[1/band, band]`` (on the controller's own model the fit scatters by about ±20 %: the
+cameras' slow errors); and the product of the ρ's stays within ``rho_min`` … ``rho_max``. A
+window with a missing depth is not fitted. Then:
 
 - the controller is designed again on the model with ``C`` scaled by the product of the ρ's
   (as the sign check's ``adapt`` does: the same transfer function as scaling ``B``, where
   python-control's Riccati solver fails for some ρ), its estimate started at the plant's state
   by the fitted model (the steady state before the move driven by the commands since) and its
-  integrator where the command does not jump;
+  integrator where the command does not jump. Its price of current is that of a plant of gain
+  ``min(1, ρ)`` (``build.lqi_design``: × the square): on a weaker plant the nominal closed
+  loop; on a stronger one, taking over a move that overshoots, a faster loop (*interim*),
+  until the next move, which switches (bumplessly) to the price × ρ², the nominal closed
+  loop again (the faster one follows the fused depth's slow errors more: ``docs/decisions.md``
+  §4e);
 - the rest of the move is planned again, from the fitted model's depth now to the set-point,
-  along the trajectory's limits scaled by ``min(1, ρ)`` (a weaker plant needs more current for
-  the same speed, and the feed-forward must stay within the valves); the beam is held until
-  that plan has arrived (``beam_hold_reason``).
+  along the limits :meth:`RefitController.limits` gives (a weaker plant needs more current
+  for the same speed, and the feed-forward must stay within the valves); the beam is held
+  until that plan has arrived (``beam_hold_reason``).
 
-Every move refits (the ρ's multiply), so a later move refines an earlier one's estimate. The
-plant's speed is only checked, not fitted.
+**The speed** (``fit_speed``, ``central.lqi_refit_speed``). When another speed fits clearly
+better *and* the model's own speed does not explain the move (its residual above
+``speed_resid_frac`` of the fitted move: a slightly better fit of a move the model explains
+is the cameras' noise), that model is adopted if it explains the move itself
+(:func:`judge_speed`: the same rules for it, the product of the speeds within
+``speed_min`` … ``speed_max``), with its fitted gain where that is outside the band; the
+controller is designed on it and the move re-planned as above. A model slower by ``f`` can
+follow only a trajectory slowed in time by ``f`` with the same currents: the limits are the
+reference's rate × ``min(1, ρ)/max(1, f)`` and its acceleration × ``min(1, ρ)/max(1, f)²``,
+and while they are below the reference's own, every later move of the reference is followed
+along them (a plan from where the reference was; the beam held while it runs, and the move
+recorded and refitted as any other). A 10 s window tells a speed from a gain only roughly (a
+plant twice as slow was fitted as 2–2.8× slower, with gains 1–1.6).
+
+Every move refits (the ρ's and the speeds multiply), so a later move refines an earlier one's
+estimate.
 
 **The head's own shift** (``shift_mm`` > 0; off by default, ``central.lqi_shift_mm``): the
 integrator corrects a patient's own move of the head on the bladder as slowly as any offset.
@@ -98,7 +117,11 @@ class RefitSettings:
     reference and how still the head must be before a move, :func:`at_rest`); ``speeds``
     (the factors of the model's time constants also fitted) and ``speed_ratio`` (another
     speed's residual below this share of the model's: its speed is wrong);
-    ``max_resid_frac`` (the residual allowed, a share of the fitted move); ``shift_mm`` (mm,
+    ``max_resid_frac`` (the residual allowed, a share of the fitted move); ``fit_speed``
+    (whether a speed that fits clearly better is adopted, else the fit is only kept out),
+    ``speed_resid_frac`` (a speed is adopted only when the model's own residual is above
+    this share of its fitted move) and ``speed_min``, ``speed_max`` (the range of the
+    product of the adopted speeds); ``shift_mm`` (mm,
     > 0: the head's own shift is taken, 0: off) and its ``shift_confirm_s``,
     ``shift_rise_s``, ``shift_steady_s``, ``shift_wait_s`` (s; the module docstring)."""
 
@@ -114,6 +137,10 @@ class RefitSettings:
     speeds: tuple[float, ...] = (0.5, 0.7, 1.4, 2.0, 2.8)
     speed_ratio: float = 0.8
     max_resid_frac: float = 0.2
+    fit_speed: bool = True
+    speed_resid_frac: float = 0.1
+    speed_min: float = 0.25
+    speed_max: float = 4.0
     shift_mm: float = 0.0
     shift_confirm_s: float = 0.25
     shift_rise_s: float = 0.5
@@ -131,6 +158,7 @@ class RefitSettings:
             "rest_mm",
             "speed_ratio",
             "max_resid_frac",
+            "speed_resid_frac",
             "shift_confirm_s",
             "shift_rise_s",
         ):
@@ -145,6 +173,11 @@ class RefitSettings:
             raise ConfigError(f"refit: band expected a number > 1, found {self.band!r}")
         if not (math.isfinite(self.rho_max) and self.rho_max > self.rho_min):
             raise ConfigError(f"refit: rho_max expected > rho_min, found {self.rho_max!r}")
+        if not (math.isfinite(self.speed_min) and 0 < self.speed_min < 1 < self.speed_max):
+            raise ConfigError(
+                f"refit: speed_min, speed_max expected 0 < speed_min < 1 < speed_max, found "
+                f"{self.speed_min!r}, {self.speed_max!r}"
+            )
 
     @property
     def n_pre(self) -> int:
@@ -186,10 +219,12 @@ class GainFit:
     resid_mm: float
     resid_model_mm: float
     move_model_mm: float
-    #: the speed factor of the alternative that fitted best (1: the model's own speed) and
-    #: its residual, mm
+    #: the speed factor of the alternative that fitted best (1: the model's own speed), its
+    #: residual (mm), its fitted gain and its response at the window's end (mm)
     speed: float = 1.0
     resid_speed_mm: float = math.nan
+    rho_speed: float = math.nan
+    move_speed_mm: float = math.nan
 
 
 def _best_gain(y: np.ndarray, yh: np.ndarray, max_lag: int) -> tuple[float, int, float] | None:
@@ -229,12 +264,16 @@ def fit_gain(
         return GainFit(math.nan, 0, math.nan, float(np.sqrt(np.mean(y**2))), 0.0)
     rho, d, r = best
     yd = np.concatenate([np.zeros(d), yh[: yh.size - d]])
-    speed, r_speed = 1.0, r
+    speed, r_speed, rho_speed, move_speed = 1.0, r, rho, float(yh[-1])
     for factor, alt in alternatives:
-        b = _best_gain(y, output_mm(alt, du), max_lag)
+        yh_alt = output_mm(alt, du)
+        b = _best_gain(y, yh_alt, max_lag)
         if b is not None and b[2] < r_speed:
-            speed, r_speed = float(factor), b[2]
-    return GainFit(rho, d, r, float(np.sqrt(np.mean((y - yd) ** 2))), float(yh[-1]), speed, r_speed)
+            speed, r_speed, rho_speed, move_speed = float(factor), b[2], b[0], float(yh_alt[-1])
+    resid_model = float(np.sqrt(np.mean((y - yd) ** 2)))
+    return GainFit(
+        rho, d, r, resid_model, float(yh[-1]), speed, r_speed, float(rho_speed), move_speed
+    )
 
 
 def at_rest(pre: Sequence[tuple[float, float]], ref_mm: float | None, s: RefitSettings) -> bool:
@@ -289,6 +328,43 @@ def judge_fit(fit: GainFit, rho_now: float, s: RefitSettings) -> str:
     return ""
 
 
+def speed_wrong(fit: GainFit, s: RefitSettings) -> bool:
+    """Whether another speed of the model fits the move clearly better than its own."""
+    return bool(fit.resid_speed_mm < s.speed_ratio * fit.resid_mm)
+
+
+def judge_speed(fit: GainFit, rho_now: float, speed_now: float, s: RefitSettings) -> str:
+    """Why the speed that fitted better (``fit.speed``, with its gain ``fit.rho_speed``) is
+    not adopted, or '' when it is: the model's own speed must not explain the move (its
+    residual above ``speed_resid_frac`` of it: a better fit of a move the model explains
+    within the cameras' errors is no sign of another speed),
+    the same rules as :func:`judge_fit`'s for that model (the move it expected, a positive
+    gain, the residual), and the products of the speeds and of
+    the gains within their ranges; its gain is adopted with it only outside the band."""
+    own = abs(fit.rho * fit.move_model_mm)
+    if fit.resid_mm <= s.speed_resid_frac * own:
+        return (
+            f"the model's own speed explains the move too ({fit.resid_mm:.2f} mm of "
+            f"{own:.1f} mm): not clear enough to change its speed"
+        )
+    move = abs(fit.rho_speed * fit.move_speed_mm)
+    if not (abs(fit.move_speed_mm) >= s.min_move_mm):
+        return f"that model expected a move of {fit.move_speed_mm:.1f} mm, < {s.min_move_mm:g}"
+    if not (math.isfinite(fit.rho_speed) and fit.rho_speed > 0):
+        return "that model's gain is not positive"
+    if not fit.resid_speed_mm <= s.max_resid_frac * move:
+        return (
+            f"that model leaves {fit.resid_speed_mm:.2f} mm of a {move:.1f} mm move "
+            f"unexplained (more than {s.max_resid_frac:.0%})"
+        )
+    if not (s.speed_min <= speed_now * fit.speed <= s.speed_max):
+        return f"the speed ×{speed_now * fit.speed:.2f} outside {s.speed_min:g}..{s.speed_max:g}"
+    rho = rho_now * (1.0 if 1.0 / s.band <= fit.rho_speed <= s.band else fit.rho_speed)
+    if not (s.rho_min <= rho <= s.rho_max):
+        return f"the gain ×{rho:.2f} outside {s.rho_min:g}..{s.rho_max:g}"
+    return ""
+
+
 @dataclass(frozen=True, slots=True)
 class RefitState:
     """controller, inner : the controller in charge and its state; rho : the product of the ρ's
@@ -300,11 +376,16 @@ class RefitState:
     fused depth minus it); trusted : whether the last fit's model explained its move (shifts
     are taken only then); steady, errs, waited : the shift test's ticks at rest, its recent
     errors (mm) and the ticks waited since it saw a departure (−1: none); shifts : how many
-    shifts were taken; still : ticks since the reference last moved or a plan last ran."""
+    shifts were taken; still : ticks since the reference last moved or a plan last ran;
+    speed : the product of the speed factors adopted (the model's time constants × it);
+    interim : whether the controller in charge is the one that took over a move on a stronger
+    plant (its weights as for the model's gain, a faster loop), until the head is at rest."""
 
     controller: Any = field(default=None, repr=False)
     inner: Any = None
     rho: float = 1.0
+    speed: float = 1.0
+    interim: bool = False
     pre: tuple[tuple[float, float], ...] = ()
     win: tuple[tuple[float, float], ...] | None = None
     r_last: float | None = None
@@ -357,12 +438,39 @@ class RefitController:
         self.nominal = design(model, 1.0)
         # the model at the other speeds, made now: their first making imports scipy's matrix
         # logarithm, which takes most of a second, too long for a tick (the fit itself, ~5 ms)
-        self.alternatives = tuple((f, slowed(model, f)) for f in settings.speeds)
+        self._speeds: dict[float, LinearModel] = {1.0: model}
+        self.alternatives = tuple((f, self._at_speed(f)) for f in settings.speeds)
         self.report = report or (lambda line: None)
         self.note = note or self.report
 
-    def _model(self, rho: float) -> LinearModel:
-        return self._scaled(self.model, rho)
+    def _at_speed(self, speed: float) -> LinearModel:
+        """The model with its time constants × ``speed`` (kept: a tick only looks it up)."""
+        if speed not in self._speeds:
+            self._speeds[speed] = slowed(self.model, speed)
+        return self._speeds[speed]
+
+    def _model(self, rho: float, speed: float = 1.0) -> LinearModel:
+        return self._scaled(self._at_speed(speed), rho)
+
+    def _alternatives(self, st: RefitState) -> list[tuple[float, LinearModel]]:
+        """The other speeds, relative to the model in charge (its speed and gain)."""
+        if st.speed == 1.0:
+            return [(f, self._scaled(alt, st.rho)) for f, alt in self.alternatives]
+        return [(f, self._model(st.rho, st.speed * f)) for f in self.s.speeds]
+
+    def limits(self, st: RefitState) -> Trajectory:
+        """The trajectory the model in charge can follow within the valves: the reference's
+        rate × ``min(1, ρ) / max(1, speed)``, its acceleration × ``min(1, ρ) / max(1,
+        speed)²`` (a weaker plant needs more current for the same move; a slower one the same
+        current for a move slowed in time by its factor)."""
+        k = min(1.0, st.rho)
+        f = max(1.0, st.speed)
+        if k == 1.0 and f == 1.0:
+            return self.trajectory
+        return Trajectory(
+            v_max_mm_s=self.trajectory.v_max * k / f,
+            a_max_mm_s2=self.trajectory.a_max * k / (f * f),
+        )
 
     @staticmethod
     def _scaled(model: LinearModel, rho: float) -> LinearModel:
@@ -373,20 +481,31 @@ class RefitController:
         only valid against the model it was fitted on (the state file saves both)."""
         return self.model.fingerprint()
 
-    def initial_state(self, *, u0_mA: float | None = None, model_gain: float = 1.0) -> RefitState:
+    def initial_state(
+        self, *, u0_mA: float | None = None, model_gain: float = 1.0, model_speed: float = 1.0
+    ) -> RefitState:
         """The state before any measurement, designed on the model with the gain
-        ``model_gain`` already adopted (a restarted central resuming a refit: the state
-        file); raises ValueError naming the range when it is outside ``rho_min`` …
-        ``rho_max`` or not a number."""
-        if model_gain == 1.0:
+        ``model_gain`` and the speed ``model_speed`` already adopted (a restarted central
+        resuming a refit: the state file); raises ValueError naming the range when one is
+        outside ``rho_min`` … ``rho_max`` (``speed_min`` … ``speed_max``) or not a number."""
+        if model_gain == 1.0 and model_speed == 1.0:
             return RefitState(self.nominal, self.nominal.initial_state(u0_mA=u0_mA))
         s = self.s
         if not (math.isfinite(model_gain) and s.rho_min <= model_gain <= s.rho_max):
             raise ValueError(
                 f"a model gain of {model_gain!r}, outside {s.rho_min:g}..{s.rho_max:g}"
             )
-        ctrl = self.design(self._model(model_gain), model_gain)
-        return RefitState(ctrl, ctrl.initial_state(u0_mA=u0_mA), rho=float(model_gain))
+        if not (math.isfinite(model_speed) and s.speed_min <= model_speed <= s.speed_max):
+            raise ValueError(
+                f"a model speed of {model_speed!r}, outside {s.speed_min:g}..{s.speed_max:g}"
+            )
+        ctrl = self.design(self._model(model_gain, model_speed), model_gain)
+        return RefitState(
+            ctrl,
+            ctrl.initial_state(u0_mA=u0_mA),
+            rho=float(model_gain),
+            speed=float(model_speed),
+        )
 
     def step(self, state: RefitState, y_mm: float | None, ref_mm: float) -> RefitOutput:
         """The controller in charge's step (toward the re-planned reference while there is
@@ -395,11 +514,16 @@ class RefitController:
         plan = state.plan
         target = ref_mm - state.offset_mm  # where the bladder puts the head at the set-point
         r = target
+        moved = state.r_last is not None and ref_mm != state.r_last
+        if moved and state.interim and plan is None:
+            state = self._settled_design(state)
+        traj = self.limits(state)
+        follow = plan is None and moved and traj is not self.trajectory
+        if follow:
+            # the reference moves faster than the model in charge can follow: it is followed
+            # along that model's limits, from where it was (a move like any other: recorded)
+            plan = TrajectoryState(state.r_last - state.offset_mm)
         if plan is not None:
-            k = min(1.0, state.rho)
-            traj = Trajectory(
-                v_max_mm_s=self.trajectory.v_max * k, a_max_mm_s2=self.trajectory.a_max * k
-            )
             plan = traj.step(plan, target, s.ts)
             r = plan.r_mm
             if traj.settled(plan, target):
@@ -408,7 +532,6 @@ class RefitController:
         out = state.controller.step(state.inner, y_in, r)
         st = dataclasses.replace(state, inner=out.state, plan=plan, u_last=out.u_mA)
         sample = (math.nan if y_in is None else y_in, float(out.u_mA))
-        moved = state.r_last is not None and ref_mm != state.r_last
         still = 0 if moved or plan is not None else state.still + 1  # a plan moves the bladder
         st = dataclasses.replace(st, r_last=ref_mm, still=still)
         if st.win is None:
@@ -416,7 +539,7 @@ class RefitController:
             # running): record it
             if (
                 moved
-                and plan is None
+                and (plan is None or follow)
                 and len(st.pre) >= s.n_pre
                 and state.still >= s.n_pre
                 and at_rest(
@@ -435,6 +558,17 @@ class RefitController:
             st, win=None, pre=win[-s.n_pre :], fits=st.fits + 1, steady=0, errs=(), waited=-1
         )
         return RefitOutput(out.u_mA, self._refit(st, pre, win, y_in))
+
+    def _settled_design(self, st: RefitState) -> RefitState:
+        """The next move after a takeover on a stronger plant: the controller for that
+        plant's later moves, the price of current scaled by ρ² (the nominal closed loop: the
+        faster one follows the fused depth's errors more, decisions §4e), started bumplessly
+        from the estimate and the last command."""
+        ctrl = self.design(self._model(st.rho, st.speed), st.rho)
+        x0 = getattr(st.inner, "x_pred", None)
+        inner = ctrl.initial_state(u0_mA=st.u_last, x0=x0)
+        self.note(f"refit: a new move; the controller for a plant of gain ×{st.rho:.2f}")
+        return dataclasses.replace(st, controller=ctrl, inner=inner, interim=False)
 
     def _shift(self, st: RefitState, y_in: float | None, ref_mm: float, moved: bool) -> RefitState:
         """The head's own shift on the bladder (``shift_mm`` > 0; module docstring)."""
@@ -488,34 +622,49 @@ class RefitController:
         if y_mm is None or not (np.all(np.isfinite(pre)) and np.all(np.isfinite(w))):
             self.note("refit: a depth was missing during the move; no fit")
             return st
-        model = self._model(st.rho)
         fit = fit_gain(
-            model,
+            self._model(st.rho, st.speed),
             pre[:, 0],
             pre[:, 1],
             w[:, 0],
             w[:, 1],
             max_lag=s.max_lag,
-            alternatives=[(f, self._scaled(alt, st.rho)) for f, alt in self.alternatives],
+            alternatives=self._alternatives(st),
         )
-        rho = st.rho * fit.rho
         line = (
-            f"refit: the head moved {fit.rho:.2f}× what the model (gain ×{st.rho:.2f}) predicts "
-            f"(lag {fit.lag} periods, residual {fit.resid_mm:.2f} mm against "
-            f"{fit.resid_model_mm:.2f} mm)"
+            f"refit: the head moved {fit.rho:.2f}× what the model (gain ×{st.rho:.2f}, speed "
+            f"×{st.speed:g}) predicts (lag {fit.lag} periods, residual {fit.resid_mm:.2f} mm "
+            f"against {fit.resid_model_mm:.2f} mm)"
         )
-        why = judge_fit(fit, st.rho, s)
+        rho, speed = st.rho * fit.rho, st.speed
+        if s.fit_speed and speed_wrong(fit, s):
+            # another speed explains the move clearly better: that model, with its own gain
+            # (changed only when it is clearly not 1, as for the model's own speed)
+            why = judge_speed(fit, st.rho, st.speed, s)
+            speed = st.speed * fit.speed
+            rho = st.rho * (1.0 if 1.0 / s.band <= fit.rho_speed <= s.band else fit.rho_speed)
+            line += (
+                f"; {fit.speed:g}× its time constants fit with {fit.resid_speed_mm:.2f} mm "
+                f"at {fit.rho_speed:.2f}× its gain"
+            )
+            trusted = not why
+        else:
+            why = judge_fit(fit, st.rho, s)
+            trusted = explains(fit, s)
         # a model that does not explain a move cannot tell the head's own move from its own
         # error: no shift is taken while that holds (until a later move's fit explains it)
-        st = dataclasses.replace(st, trusted=explains(fit, s))
+        st = dataclasses.replace(st, trusted=trusted)
         if why:
             self.note(f"{line}: kept ({why})")
             return st
-        self.report(f"{line}: adopted, gain ×{rho:.2f}")
-        ctrl = self.design(self._model(rho), rho)
+        self.report(f"{line}: adopted, gain ×{rho:.2f}, speed ×{speed:g}")
+        # the price of current as for a plant of gain min(1, ρ): on a weaker plant the
+        # nominal closed loop; on a stronger one, taking over a move that overshoots, the
+        # weights as they are (a faster loop) until the head is at rest (:meth:`_at_rest`)
+        ctrl = self.design(self._model(rho, speed), min(1.0, rho))
         # the plant's state now, by the fitted model: the steady state before the move driven
         # by the commands since (their deviation from the mean before it), in the new
-        # controller's model (``base.A``, ``base.B``, ``base.target``: only C differs by ρ)
+        # controller's model (``base.A``, ``base.B``, ``base.target``)
         base = ctrl.base
         x, u_ss = base.target(float(np.mean(pre[:, 0])))
         for u in w[:, 1] - float(np.mean(pre[:, 1])):
@@ -523,7 +672,13 @@ class RefitController:
         d0 = float(base.y0_mm + 1000.0 * float((base.C @ x).item()))
         inner = ctrl.initial_state(u0_mA=st.u_last, x0=x)
         return dataclasses.replace(
-            st, controller=ctrl, inner=inner, rho=rho, plan=TrajectoryState(d0)
+            st,
+            controller=ctrl,
+            inner=inner,
+            rho=rho,
+            speed=speed,
+            plan=TrajectoryState(d0),
+            interim=rho > 1.0,
         )
 
     def hold(self, state: RefitState) -> RefitState:
@@ -544,8 +699,8 @@ class RefitController:
     def beam_hold_reason(self, state: RefitState) -> str:
         if state.plan is not None:
             return (
-                f"refit: a move re-planned (the gain ×{state.rho:.2f}, the head's own shift "
-                f"{state.offset_mm:+.2f} mm)"
+                f"refit: a move planned on the fitted model (the gain ×{state.rho:.2f}, speed "
+                f"×{state.speed:g}, the head's own shift {state.offset_mm:+.2f} mm)"
             )
         return state.controller.beam_hold_reason(state.inner)
 

@@ -15,6 +15,8 @@ from fusion_svc.central.control.refit import (
     RefitSettings,
     fit_gain,
     judge_fit,
+    judge_speed,
+    speed_wrong,
 )
 from fusion_svc.central.control.trajectory import Trajectory
 from fusion_svc.errors import ConfigError
@@ -31,7 +33,7 @@ def _scaled(gain: float) -> LinearModel:
 def _design(model: LinearModel, gain: float = 1.0) -> LQIController:
     # central's default weights (config_central.py), r_u scaled as build.lqi_design does
     return LQIController(
-        model, q_z_mm2s2=0.1, r_u_mA2=1.0 * min(1.0, abs(gain)) ** 2, kf_q=1e-10, kf_r=0.2e-6
+        model, q_z_mm2s2=0.1, r_u_mA2=1.0 * abs(gain) ** 2, kf_q=1e-10, kf_r=0.2e-6
     )
 
 
@@ -140,12 +142,14 @@ def _run(
     hold=(),
     to_mm: float = 690.0,
     model_gain: float = 1.0,
+    model_speed: float = 1.0,
 ):
     """The controller on ``plant`` (noise-free, one period of delay), a 10 mm raise along the
     trajectory from tick ``move_at`` (None: none); ``drop``: ticks without a depth; ``shift``:
     ``f(k)``, mm added to the depth (the head's own move); ``hold``: ticks with the valves
-    closed (the controller's hold, the plant's inlet at 0 mA); ``model_gain``: a refitting
-    controller started on that gain (as a restarted central resumes it). Returns (head depth,
+    closed (the controller's hold, the plant's inlet at 0 mA); ``model_gain``,
+    ``model_speed``: a refitting controller started on them (as a restarted central resumes
+    them). Returns (head depth,
     u, states, beam reasons)."""
     x = np.linalg.solve(np.eye(2) - plant.A, plant.B[:, 0] * 100.0)  # at rest on 100 mA
     y0 = 700.0 - 1000.0 * float((plant.C @ x).item())
@@ -153,10 +157,10 @@ def _run(
     def depth(x):
         return y0 + 1000.0 * float((plant.C @ x).item())
 
-    if model_gain == 1.0:
+    if model_gain == 1.0 and model_speed == 1.0:
         st = ctrl.initial_state(u0_mA=100.0)
     else:
-        st = ctrl.initial_state(u0_mA=100.0, model_gain=model_gain)
+        st = ctrl.initial_state(u0_mA=100.0, model_gain=model_gain, model_speed=model_speed)
     traj = Trajectory(v_max_mm_s=3.3, a_max_mm_s2=3.3)
     from fusion_svc.central.control.trajectory import TrajectoryState
 
@@ -217,11 +221,51 @@ def test_the_model_plant_is_not_refitted():
 
 
 def test_a_slow_plant_is_not_taken_for_a_weak_one():
-    # safety: adopting the ~0.5 such a plant's fit gives makes its loop unstable
-    ctrl, lines = _refit()
+    # safety: adopting the ~0.5 such a plant's fit gives makes its loop unstable; with the
+    # speed fitted it is taken for what it is, slower (its gain left as it is)
+    ctrl, lines = _refit(fit_speed=False)
     _, _, states, _ = _run(ctrl, slowed(PUBLISHED, 2.0))
     assert states[-1].rho == 1.0 and states[-1].fits == 1, lines
-    assert "kept" in lines[0]
+    assert "kept" in lines[0] and states[-1].speed == 1.0
+    ctrl, lines = _refit()
+    _, _, states, _ = _run(ctrl, slowed(PUBLISHED, 2.0))
+    assert states[-1].rho == 1.0 and states[-1].speed == 2.0, lines
+    assert "2× its time constants fit" in lines[0] and "adopted, gain ×1.00, speed ×2" in lines[0]
+
+
+def test_a_later_move_on_a_slower_model_follows_limits_it_can_follow():
+    """With a speed adopted, the reference's moves (3.3 mm/s here) are followed at half the
+    rate and a quarter of the acceleration: the valves can drive that model along them. The
+    same controller tracking the reference as it comes overshoots (checked by removing the
+    follower: the head then overshoots by more than 1 mm)."""
+    plant = slowed(PUBLISHED, 2.0)
+    ctrl, lines = _refit()
+    d, u, states, why = _run(ctrl, plant, model_speed=2.0, n=1200)
+    plan_r = [st.plan.r_mm for st in states if st.plan is not None]
+    assert len(plan_r) > 100  # it followed
+    rate = np.abs(np.diff(plan_r)) / TS
+    assert rate.max() <= 3.3 / 2 + 1e-9
+    assert any(w.startswith("refit: a move planned") for w in why) and why[-1] == ""
+    assert np.max(690.0 - d) < 0.5  # overshoot past the raise's 690 mm
+    assert abs(d[-100:].mean() - 690.0) < 0.1
+    assert not any("adopted" in line for line in lines)  # its own fit agrees
+
+
+def test_a_speed_is_adopted_only_where_the_model_fails_and_that_one_explains():
+    slow = dict(resid_mm=1.6, rho=0.55, speed=2.0, resid_speed_mm=0.3, rho_speed=1.02)
+    slow |= dict(move_speed_mm=-10.0, move_model_mm=-10.0)
+    assert judge_speed(_fit(**slow), 1.0, 1.0, S) == ""
+    assert speed_wrong(_fit(**slow), S)
+    for kw, speed_now, words in (
+        (dict(resid_mm=0.4, resid_speed_mm=0.3), 1.0, "own speed explains the move too"),
+        (dict(move_speed_mm=-2.0), 1.0, "that model expected a move of"),
+        (dict(rho_speed=-1.0), 1.0, "gain is not positive"),
+        (dict(resid_mm=4.0, resid_speed_mm=2.5), 1.0, "that model leaves"),
+        (dict(), 2.8, "the speed ×5.60 outside 0.25..4"),
+        (dict(rho_speed=12.0), 1.0, "the gain ×12.00 outside 0.1..10"),
+    ):
+        # each rule on its own (checked by removing each)
+        assert words in judge_speed(_fit(**(slow | kw)), 1.0, speed_now, S), kw
 
 
 def test_a_missing_depth_during_the_move_spoils_the_fit():
@@ -268,8 +312,11 @@ def test_a_slow_drift_is_left_to_the_integrator():
 
 
 def test_no_shift_is_taken_while_the_model_did_not_explain_the_last_move():
-    # safety: on a plant the model does not describe, its own error passes for a shift
-    ctrl, _ = _refit(shift_mm=1.5)
+    # safety: on a plant the model does not describe, its own error passes for a shift (with
+    # the speed not fitted: fitted, that model explains the move, and is trusted)
+    _, _, fitted, _ = _run(_refit(shift_mm=1.5)[0], slowed(PUBLISHED, 2.0), n=700)
+    assert fitted[-1].speed == 2.0 and fitted[-1].trusted is True
+    ctrl, _ = _refit(shift_mm=1.5, fit_speed=False)
     _, _, states, _ = _run(ctrl, slowed(PUBLISHED, 2.0), n=700)
     assert states[-1].trusted is False
     st = states[-1]
@@ -373,7 +420,7 @@ def test_a_re_plan_holds_the_beam_with_its_own_code(track):
         ticks.append(core.tick(t))
     assert not ticks[29].beam_hold
     assert ticks[31].beam_hold and ticks[31].code == "refit"
-    assert ticks[31].reason.startswith("refit: a move re-planned")
+    assert ticks[31].reason.startswith("refit: a move planned on the fitted model")
 
 
 def test_a_resumed_gain_makes_the_first_move_as_a_refitted_one():
@@ -395,6 +442,26 @@ def test_a_resumed_gain_makes_the_first_move_as_a_refitted_one():
 def test_a_gain_out_of_range_is_not_resumed():
     ctrl, _ = _refit()
     for bad in (0.05, 20.0, math.nan):
-        with pytest.raises(ValueError, match=r"outside 0.1..10"):
+        with pytest.raises(ValueError, match=r"a model gain of .*, outside 0.1..10"):
             ctrl.initial_state(u0_mA=100.0, model_gain=bad)
+        with pytest.raises(ValueError, match=r"a model speed of .*, outside 0.25..4"):
+            ctrl.initial_state(u0_mA=100.0, model_speed=bad * 0.25)
     assert ctrl.initial_state(u0_mA=100.0).controller is ctrl.nominal
+
+
+def test_after_a_takeover_on_a_stronger_plant_the_next_move_gets_the_nominal_loop():
+    """A gain adopted mid-move on a 3× plant: the controller that takes over keeps the
+    weights (a faster loop, to undo the overshoot under way); the next move switches to the
+    price of current × ρ² (the nominal closed loop, less of the cameras' errors followed),
+    with no jump of the command (checked by removing the switch: the weights stay)."""
+    ctrl, lines = _refit()
+    _, _, states, _ = _run(ctrl, _scaled(3.0))
+    st = states[-1]
+    rho = st.rho
+    assert rho == pytest.approx(3.0, rel=0.1) and st.interim, lines
+    assert st.controller.weights["r_u_mA2"] == pytest.approx(1.0)
+    out = ctrl.step(st, 690.0, 690.5)  # the reference starts a move
+    assert not out.state.interim
+    assert out.state.controller.weights["r_u_mA2"] == pytest.approx(rho**2)
+    assert abs(out.u_mA - st.u_last) < 5.0
+    assert any("a new move; the controller for a plant of gain" in line for line in lines)
