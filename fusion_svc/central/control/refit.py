@@ -51,7 +51,9 @@ better *and* the model's own speed does not explain the move (its residual above
 is the cameras' noise), that model is adopted if it explains the move itself
 (:func:`judge_speed`: the same rules for it, the product of the speeds within
 ``speed_min`` … ``speed_max``), with its fitted gain where that is outside the band; the
-controller is designed on it and the move re-planned as above. A model slower by ``f`` can
+controller is designed on it and the move re-planned as above (the takeover's price of
+current as for a plant of gain ``min(1, ρ)/f``, a faster loop against the swing under way,
+until the next move switches to ρ²). A model slower by ``f`` can
 follow only a trajectory slowed in time by ``f`` with the same currents: the limits are the
 reference's rate × ``min(1, ρ)/max(1, f)`` and its acceleration × ``min(1, ρ)/max(1, f)²``,
 and while they are below the reference's own, every later move of the reference is followed
@@ -378,8 +380,9 @@ class RefitState:
     errors (mm) and the ticks waited since it saw a departure (−1: none); shifts : how many
     shifts were taken; still : ticks since the reference last moved or a plan last ran;
     speed : the product of the speed factors adopted (the model's time constants × it);
-    interim : whether the controller in charge is the one that took over a move on a stronger
-    plant (its weights as for the model's gain, a faster loop), until the head is at rest."""
+    interim : whether the controller in charge is the one that took over a move (on a
+    stronger or a slower plant: a faster loop than the adopted model's own), not yet the one
+    for that model's later moves; the next move switches."""
 
     controller: Any = field(default=None, repr=False)
     inner: Any = None
@@ -560,11 +563,14 @@ class RefitController:
         return RefitOutput(out.u_mA, self._refit(st, pre, win, y_in))
 
     def _settled_design(self, st: RefitState) -> RefitState:
-        """The next move after a takeover on a stronger plant: the controller for that
-        plant's later moves, the price of current scaled by ρ² (the nominal closed loop: the
-        faster one follows the fused depth's errors more, decisions §4e), started bumplessly
-        from the estimate and the last command."""
+        """The next move after an interim takeover (on a stronger or a slower plant): the
+        controller for the adopted model's later moves, the price of current
+        scaled by ρ² (the nominal closed loop: the faster one follows the fused depth's
+        errors more, decisions §4e), started bumplessly from the estimate and the last
+        command."""
         ctrl = self.design(self._model(st.rho, st.speed), st.rho)
+        # the estimate carries over: every speed's model has the model's state variables
+        # (:func:`~fusion_svc.model.slowed` scales its continuous-time A and B) and C × ρ
         x0 = getattr(st.inner, "x_pred", None)
         inner = ctrl.initial_state(u0_mA=st.u_last, x0=x0)
         self.note(f"refit: a new move; the controller for a plant of gain ×{st.rho:.2f}")
@@ -658,10 +664,12 @@ class RefitController:
             self.note(f"{line}: kept ({why})")
             return st
         self.report(f"{line}: adopted, gain ×{rho:.2f}, speed ×{speed:g}")
-        # the price of current as for a plant of gain min(1, ρ): on a weaker plant the
-        # nominal closed loop; on a stronger one, taking over a move that overshoots, the
-        # weights as they are (a faster loop) until the head is at rest (:meth:`_at_rest`)
-        ctrl = self.design(self._model(rho, speed), min(1.0, rho))
+        # the price of current as for a plant of gain min(1, ρ) / max(1, speed): on a weaker
+        # plant the nominal closed loop; on a stronger or a slower one, taking over a move
+        # that overshoots or swings, a faster loop than that, until the next move
+        # (:meth:`_settled_design`; the choice: decisions §4e)
+        weight = min(1.0, rho) / max(1.0, speed)
+        ctrl = self.design(self._model(rho, speed), weight)
         # the plant's state now, by the fitted model: the steady state before the move driven
         # by the commands since (their deviation from the mean before it), in the new
         # controller's model (``base.A``, ``base.B``, ``base.target``)
@@ -678,7 +686,7 @@ class RefitController:
             rho=rho,
             speed=speed,
             plan=TrajectoryState(d0),
-            interim=rho > 1.0,
+            interim=weight != rho,
         )
 
     def hold(self, state: RefitState) -> RefitState:

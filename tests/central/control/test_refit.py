@@ -228,9 +228,19 @@ def test_a_slow_plant_is_not_taken_for_a_weak_one():
     assert states[-1].rho == 1.0 and states[-1].fits == 1, lines
     assert "kept" in lines[0] and states[-1].speed == 1.0
     ctrl, lines = _refit()
-    _, _, states, _ = _run(ctrl, slowed(PUBLISHED, 2.0))
-    assert states[-1].rho == 1.0 and states[-1].speed == 2.0, lines
+    _, _, states, why = _run(ctrl, slowed(PUBLISHED, 2.0))
+    st = states[-1]
+    assert st.rho == 1.0 and st.speed == 2.0, lines
     assert "2× its time constants fit" in lines[0] and "adopted, gain ×1.00, speed ×2" in lines[0]
+    # the move under way is taken over on that model (a faster loop: the price of current
+    # as for a gain of 1/2) and re-planned; the next move gets that model's own loop
+    assert np.allclose(st.controller.base.A, slowed(PUBLISHED, 2.0).A)
+    assert st.interim and st.controller.weights["r_u_mA2"] == pytest.approx(0.25)
+    assert any(w.startswith("refit: a move planned") for w in why)
+    out = ctrl.step(st, 690.0, 690.5)  # the reference starts a move
+    assert not out.state.interim
+    assert out.state.controller.weights["r_u_mA2"] == pytest.approx(1.0)
+    assert abs(out.u_mA - st.u_last) < 5.0  # bumpless
 
 
 def test_a_later_move_on_a_slower_model_follows_limits_it_can_follow():
