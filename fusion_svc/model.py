@@ -166,12 +166,16 @@ class LinearModel:
         return np.linalg.eigvals(self.A)
 
     def fingerprint(self) -> str:
-        """A short digest of the dynamics (A, B, C, D, ts, the operating point): what a
-        figure fitted against this model (e.g. a refitted gain) is only valid for."""
+        """A short digest of the dynamics (A, B, C, D, ts, the operating point, the input
+        map): what a figure fitted against this model (e.g. a refitted gain) is only valid
+        for."""
         h = hashlib.sha256()
         for m in (self.A, self.B, self.C):
             h.update(np.ascontiguousarray(m, dtype=np.float64).tobytes())
         h.update(np.array([self.D, self.ts, self.u_offset_mA, self.y_offset_m]).tobytes())
+        f = self.input_nonlinearity  # the actuator inverts it: the valve central sees
+        if f is not None:
+            h.update(np.array([f.dead_band_mA, f.saturation_mA, f.jump]).tobytes())
         return h.hexdigest()[:16]
 
 

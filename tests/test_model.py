@@ -88,3 +88,20 @@ def test_dead_band_map_and_its_inverse():
     assert g.apply(100.0) == 40.0 and g.inverse(40.0) == 100.0
     v_pts, u_pts = g.inverse_breakpoints()
     assert np.interp(40.0, v_pts, u_pts) == 100.0
+
+
+def test_the_fingerprint_changes_with_the_dynamics_and_the_input_map_only():
+    import dataclasses
+
+    fp = PUBLISHED.fingerprint()
+    assert fp == dataclasses.replace(PUBLISHED, source="another text").fingerprint()
+    other = [
+        dataclasses.replace(PUBLISHED, C=PUBLISHED.C * 1.01),
+        dataclasses.replace(PUBLISHED, ts=0.05),
+        dataclasses.replace(PUBLISHED, u_offset_mA=1.0),
+        dataclasses.replace(PUBLISHED, input_nonlinearity=DeadBandSaturation(60.0, 190.0)),
+    ]
+    prints = {m.fingerprint() for m in other}
+    assert fp not in prints and len(prints) == len(other)
+    with_map = dataclasses.replace(PUBLISHED, input_nonlinearity=DeadBandSaturation(50.0, 190.0))
+    assert with_map.fingerprint() != other[-1].fingerprint()  # another dead band

@@ -64,16 +64,16 @@ def build_core(
     limits = {"u_min_mA": -cfg.actuator.max_outlet_mA, "u_max_mA": cfg.actuator.max_inlet_mA}
     op = {"op_depth_mm": c.op_depth_mm, "op_current_mA": c.op_current_mA}
 
-    def lqi_design(model: LinearModel, gain: float = 1.0) -> LQIController:
-        """``lqi`` on ``model``; ``gain``: the model's gain over the one the weights were
-        chosen for: the price of current scales by its square, which gives the closed loop
-        the weights give the nominal one (the refit chooses the gain it passes: decisions
-        §4e)."""
+    def lqi_design(model: LinearModel, scale: float = 1.0) -> LQIController:
+        """``lqi`` on ``model``; the price of current ``r_u`` × ``scale``². With ``scale``
+        the model's gain over the one the weights were chosen for, that gives the closed loop
+        the weights give the nominal one; the refit passes less while it takes a move over
+        (a faster loop: ``central/control/refit.py``, decisions §4e)."""
         return LQIController(
             model,
             q_y_mm2=c.lqi_q_y_mm2,
             q_z_mm2s2=c.lqi_q_z_mm2s2,
-            r_u_mA2=c.lqi_r_u_mA2 * abs(gain) ** 2,
+            r_u_mA2=c.lqi_r_u_mA2 * abs(scale) ** 2,
             kf_q=c.lqi_kf_q_mm2 * 1e-6,  # the model's units: m²
             kf_r=c.lqi_kf_r_mm2 * 1e-6,
             du_max_mA_s=c.lqi_du_max_mA_s or None,

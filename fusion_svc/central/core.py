@@ -360,8 +360,9 @@ class CentralCore:
 
     def model_id(self) -> str | None:
         """The fingerprint of the model a refitting controller's gain is relative to
-        (:meth:`.control.refit.RefitController.model_id`), or None: no refit in charge (under
-        a commissioning test, the model is only known once the check has run)."""
+        (:meth:`.control.refit.RefitController.model_id`), or None: no refit in charge, or a
+        commissioning check in charge (its model is the one the check adapts: its refit's
+        figures are not saved, and the check runs again after a restart)."""
         c = self.controller
         return c.model_id() if isinstance(c, RefitController) else None
 
@@ -374,7 +375,10 @@ class CentralCore:
         and refits on the next move."""
         c = self.controller
         if not isinstance(c, RefitController):
-            return "the controller in charge does not refit"
+            return (
+                "the controller in charge does not refit, or a commissioning check runs "
+                "first and the refit starts after it"
+            )
         if model_id != c.model_id():
             return "it was fitted on another model"
         try:

@@ -7,8 +7,9 @@ can judge the file's age). A central that starts and finds the file fresh (writt
 ``max_age_s`` ago) resumes from it: the set-point stays the saved one (no reference script
 replayed from its start, no reference latched to wherever the head has sunk meanwhile), and
 the controller starts from the current the valves apply now, so the command does not jump,
-and on the plant gain ``lqi``'s refit had adopted (saved with the model's fingerprint; on
-another model it starts from the model's gain).
+and on the plant gain and speed ``lqi``'s refit had adopted (saved with the model's
+fingerprint; on another model, or under a commissioning check, it starts from the model as
+it is). A model field that is not usable drops only the refit's figures, and says why.
 A stale, missing, unsafe or unreadable file is not resumed from: central starts afresh and
 says why. The file is checked like the pipes (a regular file, not a symlink, owned by this
 user, not writable by others) and created ``0600``.
@@ -45,7 +46,9 @@ class SavedState:
     sent, mA;  controller : its name;  model_gain : float or None, the plant's gain over the
     model's that ``lqi``'s refit adopted (None: no refit in charge);  model_id : the
     fingerprint of the model that gain is relative to ('' with none);  model_speed : float or
-    None, the factor of that model's time constants the refit adopted."""
+    None, the factor of that model's time constants the refit adopted;  model_refused : why
+    the file's model fields were not usable ('' when they were: then only they are dropped,
+    the rest of the state is resumed)."""
 
     t_mono: float
     setpoint_mm: float
@@ -55,6 +58,7 @@ class SavedState:
     model_gain: float | None = None
     model_id: str = ""
     model_speed: float | None = None
+    model_refused: str = ""
 
 
 def state_path(fifo_dir: str | os.PathLike) -> Path:
@@ -90,24 +94,35 @@ def load_state(path: Path, *, now: float, max_age_s: float) -> tuple[SavedState 
             track_mm=None if d.get("track_mm") is None else float(d["track_mm"]),
             u_mA=float(d["u_mA"]),
             controller=str(d["controller"]),
-            model_gain=None if d.get("model_gain") is None else float(d["model_gain"]),
-            model_id=str(d.get("model_id", "")),
-            model_speed=None if d.get("model_speed") is None else float(d["model_speed"]),
+            **_model_fields(d),
         )
-    except (OSError, ValueError, KeyError, TypeError) as exc:
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
         return None, f"{path}: not a valid state ({type(exc).__name__}: {exc})"
-    numbers = (s.t_mono, s.setpoint_mm, s.u_mA)
-    numbers += tuple(v for v in (s.track_mm, s.model_gain, s.model_speed) if v is not None)
+    numbers = (s.t_mono, s.setpoint_mm, s.u_mA) + (() if s.track_mm is None else (s.track_mm,))
     if not all(math.isfinite(v) for v in numbers):
         return None, f"{path}: not a valid state (a value is not finite)"
-    for name in ("model_gain", "model_speed"):
-        v = getattr(s, name)
-        if v is not None and not v > 0:
-            return None, f"{path}: not a valid state ({name} {v!r}, not > 0)"
     age = now - s.t_mono
     if not 0.0 <= age <= max_age_s:
         return None, f"{path}: written {age:.1f} s ago, not within {max_age_s:g} s: stale"
     return s, ""
+
+
+def _model_fields(d: dict) -> dict:
+    """The saved state's model fields (``model_gain``, ``model_speed``: numbers > 0 or
+    absent; ``model_id``: a string), or, when one is not usable, none of them and why
+    (``model_refused``): a bad refit figure drops only itself, never the set-point."""
+    out: dict = {"model_id": d.get("model_id", "")}
+    if not isinstance(out["model_id"], str):
+        return {"model_refused": f"model_id {out['model_id']!r} is not a string"}
+    for name in ("model_gain", "model_speed"):
+        v = d.get(name)
+        ok = v is None or (
+            isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0
+        )
+        if not ok:
+            return {"model_refused": f"{name} {v!r} is not a number > 0"}
+        out[name] = None if v is None else float(v)
+    return out
 
 
 class StateKeeper:
@@ -164,7 +179,9 @@ class StateKeeper:
             self.resumed = f"started afresh: the saved state's {exc}"
             log.warning("%s", self.resumed)
             return
-        gain = ""
+        gain = f"; the saved model not resumed (the file's {saved.model_refused})"
+        if not saved.model_refused:
+            gain = ""
         g = 1.0 if saved.model_gain is None else saved.model_gain
         f = 1.0 if saved.model_speed is None else saved.model_speed
         if g != 1.0 or f != 1.0:
@@ -179,7 +196,9 @@ class StateKeeper:
 
     def save(self, now: float, tick: Tick, core: CentralCore | None = None) -> None:
         """The state a restarted central resumes from, five times a second while tracking;
-        with ``core``, the gain its refit adopted (:meth:`CentralCore.model_gain`) too."""
+        with ``core``, the gain and speed its refit adopted (:meth:`CentralCore.model_gain`,
+        :meth:`CentralCore.model_speed`) and the model's fingerprint too (none without a
+        fingerprint: a gain is only valid against its model)."""
         if tick.mode != "track" or now < self._due:
             return
         self._due = now + 0.2

@@ -44,22 +44,8 @@ def test_a_fresh_state_round_trips_and_a_stale_one_is_refused(tmp_path):
             "not finite",
         ),
         (lambda p: os.chmod(p, 0o666), "writable by others"),
-        (
-            lambda p: p.write_text(
-                '{"t_mono": 100, "setpoint_mm": 695, "u_mA": 1, "controller": "lqi",'
-                ' "model_gain": -3.0}'
-            ),
-            "model_gain -3.0, not > 0",
-        ),
-        (
-            lambda p: p.write_text(
-                '{"t_mono": 100, "setpoint_mm": 695, "u_mA": 1, "controller": "lqi",'
-                ' "model_gain": "Infinity"}'
-            ),
-            "not finite",
-        ),
     ],
-    ids=["missing", "garbage", "nan", "world-writable", "negative-gain", "infinite-gain"],
+    ids=["missing", "garbage", "nan", "world-writable"],
 )
 def test_an_unusable_state_file_is_not_resumed_from(tmp_path, spoil, match):
     p = state_path(tmp_path)
@@ -238,3 +224,94 @@ def test_a_gain_for_another_model_or_out_of_range_is_not_resumed(tmp_path, gain,
     assert core.model_gain() == 1.0
     assert "set-point 695 mm" in keeper.resumed  # the rest of the state is resumed
     assert f"the saved model gain ×{gain:.2f}, speed ×1 not resumed ({words}" in keeper.resumed
+
+
+@pytest.mark.parametrize(
+    "fields,why",
+    [
+        ('"model_gain": -3.0', "model_gain -3.0 is not a number > 0"),
+        ('"model_gain": "2.0"', "model_gain '2.0' is not a number > 0"),
+        ('"model_gain": true', "model_gain True is not a number > 0"),
+        ('"model_speed": 0', "model_speed 0 is not a number > 0"),
+        ('"model_speed": [2]', "model_speed [2] is not a number > 0"),
+        ('"model_gain": 2.0, "model_id": 7', "model_id 7 is not a string"),
+    ],
+    ids=["negative", "string", "bool", "zero-speed", "list", "id"],
+)
+def test_a_bad_model_field_drops_only_the_refit_figures(tmp_path, fields, why):
+    """A saved gain or speed that is not a number > 0 is not resumed, and says why; the
+    set-point and the rest of the state are (checked by removing the field checks: the bad
+    values then reach the controller or raise)."""
+    import time
+
+    from fusion_svc.central.build import build_core
+    from fusion_svc.central.state_file import StateKeeper
+    from fusion_svc.config import Config
+
+    now = time.monotonic()
+    p = state_path(tmp_path)
+    p.write_text(
+        f'{{"t_mono": {now - 1.0}, "setpoint_mm": 695, "track_mm": 695, "u_mA": 100,'
+        f' "controller": "lqi", {fields}}}'
+    )
+    os.chmod(p, 0o600)
+    state, no = load_state(p, now=now, max_age_s=10.0)
+    assert no == "" and state.model_gain is None and state.model_speed is None
+    assert state.model_refused == why
+    keeper = StateKeeper(tmp_path, max_age_s=10.0, controller="lqi")
+    core = build_core(Config())
+    keeper.resume(core, now, applied_mA=lambda: 100.0)
+    assert "set-point 695 mm" in keeper.resumed
+    assert f"the saved model not resumed (the file's {why})" in keeper.resumed
+    assert (core.model_gain(), core.model_speed()) == (1.0, 1.0)
+
+
+def test_paper_lqg_resumes_no_gain_and_saves_none(tmp_path):
+    """A file from an lqi central with a refitted gain, resumed by a central running
+    paper-lqg (which does not refit): the set-point resumed, the gain not, and why; it saves
+    no gain of its own (no fingerprint: checked by removing that rule)."""
+    import json
+    import time
+
+    from fusion_svc.central.build import build_core
+    from fusion_svc.central.state_file import StateKeeper
+    from fusion_svc.config import Config
+
+    _saved_with_gain(tmp_path, 0.31)
+    cfg = Config()
+    cfg = dataclasses.replace(cfg, central=dataclasses.replace(cfg.central, controller="paper-lqg"))
+    core = build_core(cfg)
+    keeper = StateKeeper(tmp_path, max_age_s=10.0, controller="paper-lqg")
+    keeper.resume(core, time.monotonic(), applied_mA=lambda: 100.0)
+    assert "set-point 695 mm" in keeper.resumed
+    assert "not resumed (the controller in charge does not refit" in keeper.resumed
+    tick = None
+    for k in range(3):
+        tick = core.tick(10.0 + 0.048 * k)
+    keeper.save(time.monotonic(), dataclasses.replace(tick, mode="track"), core)
+    saved = json.loads(state_path(tmp_path).read_text())
+    assert saved["model_gain"] is None and saved["model_speed"] is None
+    assert saved["model_id"] == ""
+
+
+def test_a_gain_without_its_models_fingerprint_is_not_saved(tmp_path, monkeypatch):
+    """Under a commissioning check the refit's gain is known but not the model it is
+    relative to (the check adapts it): no gain is saved then (checked by removing the rule)."""
+    import json
+    import time
+
+    from fusion_svc.central.build import build_core
+    from fusion_svc.central.state_file import StateKeeper
+    from fusion_svc.config import Config
+
+    core = build_core(Config())
+    monkeypatch.setattr(core, "model_gain", lambda: 0.5)
+    monkeypatch.setattr(core, "model_speed", lambda: 2.0)
+    monkeypatch.setattr(core, "model_id", lambda: None)
+    tick = None
+    for k in range(3):
+        tick = core.tick(10.0 + 0.048 * k)
+    keeper = StateKeeper(tmp_path, max_age_s=10.0, controller="lqi")
+    keeper.save(time.monotonic(), dataclasses.replace(tick, mode="track"), core)
+    saved = json.loads(state_path(tmp_path).read_text())
+    assert (saved["model_gain"], saved["model_speed"], saved["model_id"]) == (None, None, "")

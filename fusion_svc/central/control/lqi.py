@@ -219,13 +219,17 @@ class LQIController:
     def step(self, state: LQIState, y_mm: float | None, ref_mm: float) -> LQIOutput:
         """One control period: measurement update with ``y_mm`` (mm, None: no measurement),
         control law for the reference ``ref_mm`` (mm), integrator, time update. The first
-        step needs a measurement (ValueError otherwise)."""
+        step needs a measurement (ValueError otherwise), unless the start state is known
+        (:meth:`initial_state`'s ``x0``)."""
         b = self.base
         z = state.z_ms
         if state.x_pred is None:
-            if y_mm is None:
+            if y_mm is None and state.x_start is None:
                 raise ValueError("y_mm: the first LQI step needs a measurement, found None")
-            x_prior, u_here = b.target(y_mm)
+            y_first = y_mm
+            if y_first is None:  # a known start state (a controller taking over): its depth
+                y_first = b.y0_mm + 1000.0 * float((b.C @ state.x_start).item())
+            x_prior, u_here = b.target(y_first)
             x_ref, _ = b.target(ref_mm)
             if state.x_start is not None:  # the plant's state is known: the estimate starts there
                 x_prior = state.x_start

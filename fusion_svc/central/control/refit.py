@@ -34,12 +34,13 @@ window with a missing depth is not fitted. Then:
   (as the sign check's ``adapt`` does: the same transfer function as scaling ``B``, where
   python-control's Riccati solver fails for some ρ), its estimate started at the plant's state
   by the fitted model (the steady state before the move driven by the commands since) and its
-  integrator where the command does not jump. Its price of current is that of a plant of gain
-  ``min(1, ρ)`` (``build.lqi_design``: × the square): on a weaker plant the nominal closed
-  loop; on a stronger one, taking over a move that overshoots, a faster loop (*interim*),
-  until the next move, which switches (bumplessly) to the price × ρ², the nominal closed
-  loop again (the faster one follows the fused depth's slow errors more: ``docs/decisions.md``
-  §4e);
+  integrator where the command does not jump. Its price of current is the weights' × the
+  square of ``min(1, ρ) / max(1, f)`` (``build.lqi_design``; ``f`` the adopted speed, 1 for
+  a gain alone): on a weaker plant the nominal closed loop; on a stronger or a slower one,
+  taking over a move that overshoots or swings, a faster loop (*interim*), until the next move
+  from rest, which switches (bumplessly) to the price × ρ², the adopted model's own loop (on
+  a stronger plant the nominal closed loop again: the faster one follows the fused depth's
+  slow errors more; ``docs/decisions.md`` §4e);
 - the rest of the move is planned again, from the fitted model's depth now to the set-point,
   along the limits :meth:`RefitController.limits` gives (a weaker plant needs more current
   for the same speed, and the feed-forward must stay within the valves); the beam is held
@@ -51,12 +52,11 @@ better *and* the model's own speed does not explain the move (its residual above
 is the cameras' noise), that model is adopted if it explains the move itself
 (:func:`judge_speed`: the same rules for it, the product of the speeds within
 ``speed_min`` … ``speed_max``), with its fitted gain where that is outside the band; the
-controller is designed on it and the move re-planned as above (the takeover's price of
-current as for a plant of gain ``min(1, ρ)/f``, a faster loop against the swing under way,
-until the next move switches to ρ²). A model slower by ``f`` can
+controller is designed on it and the move re-planned as above. A model slower by ``f`` can
 follow only a trajectory slowed in time by ``f`` with the same currents: the limits are the
-reference's rate × ``min(1, ρ)/max(1, f)`` and its acceleration × ``min(1, ρ)/max(1, f)²``,
-and while they are below the reference's own, every later move of the reference is followed
+reference's rate × ``min(1, ρ)/max(1, f)`` and its acceleration × ``min(1, ρ)/max(1, f)²``
+(a faster model keeps the reference's), and while they are below the reference's own, every
+later move of the reference is followed
 along them (a plan from where the reference was; the beam held while it runs, and the move
 recorded and refitted as any other). A 10 s window tells a speed from a gain only roughly (a
 plant twice as slow was fitted as 2–2.8× slower, with gains 1–1.6).
@@ -76,11 +76,12 @@ taken, so its model stays the bladder's. Not while the last move's fit found a m
 not explain it (its own error would pass for a shift). How often it is right, and what a wrong
 one costs, is in ``docs/decisions.md`` §4e; that is why it is off.
 
-The adopted ρ is saved with central's state (``central/state_file.py``, with the model's
-fingerprint): a central restarted within the state's age resumes it (:meth:`initial_state`'s
-``model_gain``), so the next move is not made on the model's gain again; a central started
-afresh, or on another model, starts from the model and refits on the next move. The head's
-own shifts are not saved. Figures: ``docs/results/control.md``;
+The adopted ρ and speed are saved with central's state (``central/state_file.py``, with the
+model's fingerprint): a central restarted within the state's age resumes them
+(:meth:`initial_state`'s ``model_gain``, ``model_speed``: the adopted model's own loop), so the
+next move is not made on the model as it was; a central started afresh, on another model, or
+under a commissioning check (which runs again first), starts from the model and refits on the
+next move. The head's own shifts are not saved. Figures: ``docs/results/control.md``;
 the choice of the settings: ``docs/decisions.md`` §4e.
 """
 
@@ -382,7 +383,7 @@ class RefitState:
     speed : the product of the speed factors adopted (the model's time constants × it);
     interim : whether the controller in charge is the one that took over a move (on a
     stronger or a slower plant: a faster loop than the adopted model's own), not yet the one
-    for that model's later moves; the next move switches."""
+    for that model's later moves; the next move from rest switches."""
 
     controller: Any = field(default=None, repr=False)
     inner: Any = None
@@ -413,14 +414,16 @@ class RefitOutput:
 
 
 class RefitController:
-    """A :class:`~.base.Controller` that refits the model's gain on every move (module
-    docstring).
+    """A :class:`~.base.Controller` that refits the model's gain and speed on every move
+    (module docstring).
 
     Parameters
     ----------
     model : the model the controller is first designed on
-    design : builds the controller for a model
-    trajectory : the reference's trajectory (its limits, scaled, re-plan a move)
+    design : builds the controller for a model and a scale of the price of current (its
+        square multiplies the configured ``r_u``: ``build.lqi_design``)
+    trajectory : the reference's trajectory (its limits, scaled by :meth:`limits`, re-plan a
+        move and follow later ones on a weaker or slower plant)
     settings : :class:`RefitSettings`
     report : called with the line of a fit adopted (central logs it as a warning)
     note : called with the line of a fit kept out, or of a move not fitted (default:
@@ -518,10 +521,10 @@ class RefitController:
         target = ref_mm - state.offset_mm  # where the bladder puts the head at the set-point
         r = target
         moved = state.r_last is not None and ref_mm != state.r_last
-        if moved and state.interim and plan is None:
+        if moved and state.interim and self._from_rest(state):
             state = self._settled_design(state)
         traj = self.limits(state)
-        follow = plan is None and moved and traj is not self.trajectory
+        follow = moved and plan is None and self._slower(state)
         if follow:
             # the reference moves faster than the model in charge can follow: it is followed
             # along that model's limits, from where it was (a move like any other: recorded)
@@ -540,15 +543,7 @@ class RefitController:
         if st.win is None:
             # a move from rest begins (the reference still over the pre window, no plan
             # running): record it
-            if (
-                moved
-                and (plan is None or follow)
-                and len(st.pre) >= s.n_pre
-                and state.still >= s.n_pre
-                and at_rest(
-                    st.pre, None if state.r_last is None else state.r_last - state.offset_mm, s
-                )
-            ):
+            if moved and (plan is None or follow) and self._from_rest(state):
                 nxt = dataclasses.replace(st, win=(sample,), steady=0, errs=(), waited=-1)
                 return RefitOutput(out.u_mA, nxt)
             st = dataclasses.replace(st, pre=(st.pre + (sample,))[-s.n_pre :])
@@ -562,12 +557,31 @@ class RefitController:
         )
         return RefitOutput(out.u_mA, self._refit(st, pre, win, y_in))
 
+    def _from_rest(self, state: RefitState) -> bool:
+        """Whether a move beginning now starts from rest: no move being recorded or planned,
+        the reference still for ``pre_s`` and the fused depth at it (:func:`at_rest`)."""
+        s = self.s
+        return (
+            state.win is None
+            and state.plan is None
+            and len(state.pre) >= s.n_pre
+            and state.still >= s.n_pre
+            and state.r_last is not None
+            and at_rest(state.pre, state.r_last - state.offset_mm, s)
+        )
+
+    def _slower(self, state: RefitState) -> bool:
+        """Whether the adopted model follows only a slower trajectory than the reference's
+        (:meth:`limits`: a weaker or a slower plant)."""
+        return state.rho < 1.0 or state.speed > 1.0
+
     def _settled_design(self, st: RefitState) -> RefitState:
-        """The next move after an interim takeover (on a stronger or a slower plant): the
-        controller for the adopted model's later moves, the price of current
-        scaled by ρ² (the nominal closed loop: the faster one follows the fused depth's
-        errors more, decisions §4e), started bumplessly from the estimate and the last
-        command."""
+        """The first move from rest after an interim takeover (on a stronger or a slower
+        plant): the controller for the adopted model's later moves, the price of current
+        scaled by ρ² (on a stronger plant the nominal closed loop: the faster one follows the
+        fused depth's errors more, decisions §4e), started bumplessly from the estimate and
+        the last command (at rest: taken while the command still moved, the integrator
+        would absorb the difference and move the head)."""
         ctrl = self.design(self._model(st.rho, st.speed), st.rho)
         # the estimate carries over: every speed's model has the model's state variables
         # (:func:`~fusion_svc.model.slowed` scales its continuous-time A and B) and C × ρ
@@ -719,5 +733,6 @@ class RefitController:
             "window_s": self.s.window_s,
             "pre_s": self.s.pre_s,
             "min_move_mm": self.s.min_move_mm,
+            "fit_speed": self.s.fit_speed,
         }
         return d

@@ -123,6 +123,9 @@ def test_bad_settings_are_refused():
         (dict(band=1.0), "band"),
         (dict(window_s=0.0), "window_s"),
         (dict(rho_min=0.5, rho_max=0.4), "rho_max"),
+        (dict(speed_min=1.2), "speed_min, speed_max expected 0 < speed_min < 1 < speed_max"),
+        (dict(speed_max=0.9), "speed_min, speed_max expected"),
+        (dict(speed_resid_frac=0.0), "speed_resid_frac"),
     ):
         with pytest.raises(ConfigError, match=words):
             RefitSettings(TS, **kw)
@@ -253,8 +256,11 @@ def test_a_later_move_on_a_slower_model_follows_limits_it_can_follow():
     d, u, states, why = _run(ctrl, plant, model_speed=2.0, n=1200)
     plan_r = [st.plan.r_mm for st in states if st.plan is not None]
     assert len(plan_r) > 100  # it followed
-    rate = np.abs(np.diff(plan_r)) / TS
-    assert rate.max() <= 3.3 / 2 + 1e-9
+    rate = np.diff(plan_r) / TS
+    assert np.abs(rate).max() <= 3.3 / 2 + 1e-9
+    # acceleration ÷ speed² (the last step snaps onto the target, as any trajectory's does)
+    assert np.abs(np.diff(rate))[:-1].max() / TS <= 3.3 / 4 + 1e-6
+    assert states[-1].fits == 1  # the followed move was recorded and fitted as any other
     assert any(w.startswith("refit: a move planned") for w in why) and why[-1] == ""
     assert np.max(690.0 - d) < 0.5  # overshoot past the raise's 690 mm
     assert abs(d[-100:].mean() - 690.0) < 0.1
@@ -475,3 +481,60 @@ def test_after_a_takeover_on_a_stronger_plant_the_next_move_gets_the_nominal_loo
     assert out.state.controller.weights["r_u_mA2"] == pytest.approx(rho**2)
     assert abs(out.u_mA - st.u_last) < 5.0
     assert any("a new move; the controller for a plant of gain" in line for line in lines)
+
+
+def _fitted(monkeypatch, fit: GainFit):
+    """The refit's fit replaced by ``fit`` (the wiring of its verdict, not the fit itself)."""
+    import fusion_svc.central.control.refit as refit_module
+
+    monkeypatch.setattr(refit_module, "fit_gain", lambda *a, **k: fit)
+
+
+def test_the_speed_verdict_decides_what_is_adopted(monkeypatch):
+    """The speed path's wiring: a speed fitting better on a move the model explains is not
+    taken (the rule that kept noise out of gain_x0.3's next move), one on a move it does not
+    explain is, with its gain where that is clearly not 1; only an adopted model is trusted
+    for the head's own shift (each checked by removing it)."""
+    base = dict(rho=0.55, lag=4, resid_model_mm=7.0, move_model_mm=-10.0, speed=2.0)
+    base |= dict(resid_speed_mm=0.3, move_speed_mm=-10.0)
+    _fitted(monkeypatch, GainFit(resid_mm=0.4, rho_speed=1.0, **base))  # explained: 7 %
+    ctrl, lines = _refit()
+    _, _, states, _ = _run(ctrl, PUBLISHED, n=400)
+    assert (states[-1].rho, states[-1].speed) == (1.0, 1.0)
+    assert "own speed explains the move too" in lines[0] and not states[-1].trusted
+    _fitted(monkeypatch, GainFit(resid_mm=1.6, rho_speed=2.0, **base))  # not explained
+    ctrl, lines = _refit()
+    _, _, states, _ = _run(ctrl, PUBLISHED, n=400)
+    assert (states[-1].rho, states[-1].speed) == (2.0, 2.0), lines
+    assert states[-1].trusted
+    _fitted(monkeypatch, GainFit(resid_mm=1.6, rho_speed=1.2, **base))  # its gain near 1
+    ctrl, lines = _refit()
+    _, _, states, _ = _run(ctrl, PUBLISHED, n=400)
+    assert (states[-1].rho, states[-1].speed) == (1.0, 2.0), lines
+
+
+def test_the_other_speeds_are_relative_to_the_adopted_one():
+    ctrl, _ = _refit()
+    st = ctrl.initial_state(u0_mA=100.0, model_speed=2.0, model_gain=0.5)
+    for (f, alt), f0 in zip(ctrl._alternatives(st), ctrl.s.speeds, strict=True):
+        assert f == f0
+        assert np.allclose(alt.A, slowed(PUBLISHED, 2.0 * f).A)
+        assert np.allclose(alt.C, PUBLISHED.C * 0.5)
+
+
+def test_the_switch_waits_for_a_move_from_rest():
+    """Found in review: a move right after a takeover's re-plan, the command still moving,
+    switched the loop and its integrator absorbed the difference (the head 16 mm off). The
+    switch now waits for a move from rest; taken then it carries the estimate over and
+    needs no depth on its first tick (checked by removing the wait)."""
+    ctrl, lines = _refit()
+    _, _, states, _ = _run(ctrl, _scaled(3.0))
+    k = next(i for i, s in enumerate(states) if s.interim)
+    end = next(i for i in range(k, len(states)) if states[i].plan is None)
+    early = ctrl.step(states[end + 2], 690.0, 690.5)  # the set-point moves at once
+    assert early.state.interim  # not switched: not at rest yet
+    st = states[-1]
+    switched = ctrl._settled_design(st)
+    assert np.allclose(switched.inner.x_start, st.inner.x_pred)  # the estimate carried over
+    out = ctrl.step(switched, None, 690.0)  # no depth on the tick of the switch
+    assert abs(out.u_mA - st.u_last) < 5.0
