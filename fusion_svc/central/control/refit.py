@@ -306,19 +306,31 @@ def explains(fit: GainFit, s: RefitSettings) -> bool:
     )
 
 
+def _move_rules(
+    subject: str, rho: float, move_model_mm: float, resid_mm: float, s: RefitSettings
+) -> str:
+    """The rules every adopted model's fit meets, or why not: it expected a move of at least
+    ``min_move_mm``, its fitted gain is positive, its residual within ``max_resid_frac`` of
+    the fitted move."""
+    move = abs(rho * move_model_mm)
+    if not (abs(move_model_mm) >= s.min_move_mm):
+        return f"{subject} expected a move of {move_model_mm:.1f} mm, < {s.min_move_mm:g}"
+    if not (math.isfinite(rho) and rho > 0):
+        return f"{subject}'s gain is not positive (a wrong sign is the sign check's business)"
+    if not resid_mm <= s.max_resid_frac * move:
+        return (
+            f"{subject} leaves {resid_mm:.2f} mm of a {move:.1f} mm move unexplained (more "
+            f"than {s.max_resid_frac:.0%})"
+        )
+    return ""
+
+
 def judge_fit(fit: GainFit, rho_now: float, s: RefitSettings) -> str:
     """Why ``fit`` is not adopted, or '' when it is (the rules of the module docstring, in
     order); ``rho_now``: the product of the ρ's adopted before."""
-    move = abs(fit.rho * fit.move_model_mm)
-    if not (abs(fit.move_model_mm) >= s.min_move_mm):
-        return f"the model expected a move of {fit.move_model_mm:.1f} mm, < {s.min_move_mm:g}"
-    if not (math.isfinite(fit.rho) and fit.rho > 0):
-        return "not a positive gain (the sign check's business)"
-    if not fit.resid_mm <= s.max_resid_frac * move:
-        return (
-            f"the fit leaves {fit.resid_mm:.2f} mm of a {move:.1f} mm move unexplained (more "
-            f"than {s.max_resid_frac:.0%})"
-        )
+    why = _move_rules("the model", fit.rho, fit.move_model_mm, fit.resid_mm, s)
+    if why:
+        return why
     if fit.resid_speed_mm < s.speed_ratio * fit.resid_mm:
         return (
             f"the model's speed is wrong, not its gain: {fit.speed:g}× its time constants fit "
@@ -350,16 +362,9 @@ def judge_speed(fit: GainFit, rho_now: float, speed_now: float, s: RefitSettings
             f"the model's own speed explains the move too ({fit.resid_mm:.2f} mm of "
             f"{own:.1f} mm): not clear enough to change its speed"
         )
-    move = abs(fit.rho_speed * fit.move_speed_mm)
-    if not (abs(fit.move_speed_mm) >= s.min_move_mm):
-        return f"that model expected a move of {fit.move_speed_mm:.1f} mm, < {s.min_move_mm:g}"
-    if not (math.isfinite(fit.rho_speed) and fit.rho_speed > 0):
-        return "that model's gain is not positive"
-    if not fit.resid_speed_mm <= s.max_resid_frac * move:
-        return (
-            f"that model leaves {fit.resid_speed_mm:.2f} mm of a {move:.1f} mm move "
-            f"unexplained (more than {s.max_resid_frac:.0%})"
-        )
+    why = _move_rules("that model", fit.rho_speed, fit.move_speed_mm, fit.resid_speed_mm, s)
+    if why:
+        return why
     if not (s.speed_min <= speed_now * fit.speed <= s.speed_max):
         return f"the speed ×{speed_now * fit.speed:.2f} outside {s.speed_min:g}..{s.speed_max:g}"
     rho = rho_now * (1.0 if 1.0 / s.band <= fit.rho_speed <= s.band else fit.rho_speed)

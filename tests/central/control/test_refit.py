@@ -103,8 +103,8 @@ def test_a_clear_gain_is_adopted():
     ("kw", "rho_now", "words"),
     [
         (dict(move_model_mm=-2.0), 1.0, "expected a move of"),
-        (dict(rho=-0.5), 1.0, "not a positive gain"),
-        (dict(rho=math.nan), 1.0, "not a positive gain"),
+        (dict(rho=-0.5), 1.0, "gain is not positive"),
+        (dict(rho=math.nan), 1.0, "gain is not positive"),
         (dict(resid_mm=1.5), 1.0, "unexplained"),
         (dict(speed=2.0, resid_speed_mm=0.1), 1.0, "speed is wrong"),
         (dict(rho=1.3), 1.0, "within 1/1.5..1.5"),
