@@ -292,7 +292,9 @@ class LQIController:
         if state.x_pred is None:  # not started: a known start state moves on with the valves
             if state.x_start is None:
                 return state
-            return LQIState(u0_mA=0.0, x_start=b.A @ state.x_start + b.B[:, 0] * v)
+            # the command to start from stays, as a started controller's integrator holds
+            # (from 0 mA the integrator started a whole rest current short: found in review)
+            return LQIState(u0_mA=state.u0_mA, x_start=b.A @ state.x_start + b.B[:, 0] * v)
         return LQIState(
             x_pred=b.A @ state.x_pred + b.B[:, 0] * v,
             z_ms=state.z_ms,

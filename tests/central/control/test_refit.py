@@ -414,7 +414,10 @@ def test_a_hold_before_the_first_step_moves_a_known_start_state_on():
     st = ctrl.hold(ctrl.initial_state(u0_mA=120.0, x0=x0))
     b = ctrl.base
     assert np.allclose(st.x_start, b.A @ x0 + b.B[:, 0] * (-b.u_offset_mA))
-    assert st.u0_mA == 0.0 and st.x_pred is None
+    # the command to start from is kept, as a started controller's integrator holds (found in
+    # review: started from 0 mA after a hold on the tick after a refit, the integrator began
+    # a whole rest current short, and the head sank some 37 mm further on a 3× plant)
+    assert st.u0_mA == 120.0 and st.x_pred is None
 
 
 def test_a_re_plan_holds_the_beam_with_its_own_code(track):
