@@ -10,12 +10,13 @@ like the rest of the configuration: every process imports it before anything els
 
 from __future__ import annotations
 
+import math
 from types import MappingProxyType
 from typing import Any
 
 from .errors import ConfigError
 
-__all__ = ["SENSORS", "check", "check_slow_taus"]
+__all__ = ["SENSORS", "check", "check_numbers", "check_slow_taus"]
 
 #: the two cameras, by their frame/pipe name
 SENSORS = ("xbox360", "kinect_v2")
@@ -29,6 +30,23 @@ def check(cond: bool, key: str, expected: str, found: Any) -> None:
     """
     if not cond:
         raise ConfigError(f"config: {key} expected {expected}, found {found!r}")
+
+
+def check_numbers(
+    obj: Any, where: str, *, positive: tuple[str, ...] = (), nonnegative: tuple[str, ...] = ()
+) -> None:
+    """Raise :class:`~fusion_svc.errors.ConfigError` unless each of ``obj``'s attributes named
+    in ``positive`` is a finite number > 0 and each in ``nonnegative`` one >= 0. The message
+    is ``<where>: <name> expected a number > 0, found <value!r>`` (``>= 0``): for settings
+    objects built in code, named by their owner (``refit``), not by a configuration key."""
+    for names, word, ok in (
+        (positive, "> 0", lambda v: v > 0),
+        (nonnegative, ">= 0", lambda v: v >= 0),
+    ):
+        for name in names:
+            v = getattr(obj, name)
+            if not (math.isfinite(v) and ok(v)):
+                raise ConfigError(f"{where}: {name} expected a number {word}, found {v!r}")
 
 
 def check_slow_taus(cfg: Any, section: str, var_key: str, tau_key: str) -> None:

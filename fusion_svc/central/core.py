@@ -30,7 +30,7 @@ import numpy as np
 from ..wire import TrackFrame
 from .control.base import Controller
 from .control.reference import Reference
-from .control.refit import RefitController
+from .control.refit import RefitController, RefitState
 from .control.trajectory import Trajectory, TrajectoryState
 from .fusion.base import FusedEstimate, Fuser
 from .gate.base import Disagreement, DisagreementTest
@@ -339,7 +339,7 @@ class CentralCore:
         ``rho``, ``shifts``, …), itself or the one a commissioning test wraps, or None."""
         st = self.control_state
         for _ in range(3):
-            if isinstance(getattr(st, "rho", None), float):
+            if isinstance(st, RefitState):
                 return st
             st = getattr(st, "inner", None)
         return None

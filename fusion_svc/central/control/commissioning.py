@@ -40,6 +40,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from ...config_base import check_numbers
 from ...errors import ConfigError
 from ...model import LinearModel, output_mm
 from .base import Controller
@@ -72,10 +73,7 @@ class SignCheck:
     floor_mm: float = 0.3
 
     def __post_init__(self) -> None:
-        for name in ("ts", "pre_s", "bump_s", "bump_mA", "z"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise ConfigError(f"commissioning: {name} expected a number > 0, found {v!r}")
+        check_numbers(self, "commissioning", positive=("ts", "pre_s", "bump_s", "bump_mA", "z"))
         if not (math.isfinite(self.floor_mm) and self.floor_mm >= 0):
             raise ConfigError(f"commissioning: floor_mm expected >= 0 mm, found {self.floor_mm!r}")
 

@@ -94,6 +94,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from ...config_base import check_numbers
 from ...errors import ConfigError
 from ...model import LinearModel, output_mm, slowed
 from .lqi import LQIController
@@ -151,27 +152,25 @@ class RefitSettings:
     shift_wait_s: float = 0.5
 
     def __post_init__(self) -> None:
-        for name in (
-            "ts",
-            "pre_s",
-            "window_s",
-            "min_move_mm",
-            "max_lag_s",
-            "rho_min",
-            "rest_mm",
-            "speed_ratio",
-            "max_resid_frac",
-            "speed_resid_frac",
-            "shift_confirm_s",
-            "shift_rise_s",
-        ):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise ConfigError(f"refit: {name} expected a number > 0, found {v!r}")
-        for name in ("shift_mm", "shift_steady_s", "shift_wait_s"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0):
-                raise ConfigError(f"refit: {name} expected a number >= 0, found {v!r}")
+        check_numbers(
+            self,
+            "refit",
+            positive=(
+                "ts",
+                "pre_s",
+                "window_s",
+                "min_move_mm",
+                "max_lag_s",
+                "rho_min",
+                "rest_mm",
+                "speed_ratio",
+                "max_resid_frac",
+                "speed_resid_frac",
+                "shift_confirm_s",
+                "shift_rise_s",
+            ),
+            nonnegative=("shift_mm", "shift_steady_s", "shift_wait_s"),
+        )
         if not (math.isfinite(self.band) and self.band > 1):
             raise ConfigError(f"refit: band expected a number > 1, found {self.band!r}")
         if not (math.isfinite(self.rho_max) and self.rho_max > self.rho_min):
@@ -450,6 +449,7 @@ class RefitController:
         # the model at the other speeds, made now: their first making imports scipy's matrix
         # logarithm, which takes most of a second, too long for a tick (the fit itself, ~5 ms)
         self._speeds: dict[float, LinearModel] = {1.0: model}
+        # made now (kept by _at_speed; a later speed's are made from the same import, ms)
         self.alternatives = tuple((f, self._at_speed(f)) for f in settings.speeds)
         self.report = report or (lambda line: None)
         self.note = note or self.report
@@ -465,8 +465,6 @@ class RefitController:
 
     def _alternatives(self, st: RefitState) -> list[tuple[float, LinearModel]]:
         """The other speeds, relative to the model in charge (its speed and gain)."""
-        if st.speed == 1.0:
-            return [(f, self._scaled(alt, st.rho)) for f, alt in self.alternatives]
         return [(f, self._model(st.rho, st.speed * f)) for f in self.s.speeds]
 
     def limits(self, st: RefitState) -> Trajectory:
