@@ -67,8 +67,8 @@ def build_core(
     def lqi_design(model: LinearModel, scale: float = 1.0) -> LQIController:
         """``lqi`` on ``model``; the price of current ``r_u`` × ``scale``². With ``scale``
         the model's gain over the one the weights were chosen for, that gives the closed loop
-        the weights give the nominal one; the refit passes less while it takes a move over
-        (a faster loop: ``central/control/refit.py``, decisions §4e)."""
+        the weights give the nominal one; the refit passes less while it takes a move over on
+        a slower plant (a faster loop: ``central/control/refit.py``, decisions §4e, §4f)."""
         return LQIController(
             model,
             q_y_mm2=c.lqi_q_y_mm2,

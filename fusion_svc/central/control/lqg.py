@@ -92,14 +92,21 @@ class LQGController:
     kf_q, kf_r : estimator noise, Qe = kf_q·I (m²), Re = kf_r (m²)
     op_depth_mm, op_current_mA : operating point (depth held by that inlet current)
     u_min_mA, u_max_mA : command limits, mA (the actuator's outlet/inlet limits)
+    feedback : whether to design the LQR gain ``K`` (False: a model, steady states and
+        estimator only, as :class:`~.lqi.LQIController` uses it; :meth:`step` then raises
+        ValueError). Off, a model on which python-control's Riccati solver fails for the
+        published weights (found: the published model with its time constants × 0.7) still
+        gives its estimator
 
     Attributes
     ----------
-    K : (1, n) LQR gain, mA/m;   M : (n, 1) filter gain;   L : (n, 1) predictor gain = A M
+    K : (1, n) LQR gain, mA/m (None with ``feedback`` False)
+    M : (n, 1) filter gain;   L : (n, 1) predictor gain = A M
     P_pred : (n, n) steady-state a-priori error covariance, m²
     y0_mm : float, depth at y = 0 (the zero-flow depth, or the model's y_offset), mm
     u_offset_mA : float, the model's input offset (0 for the published model), mA
-    closed_loop_poles : eig(A − B K);   estimator_poles : eig(A − L C)
+    closed_loop_poles : eig(A − B K) (None with ``feedback`` False)
+    estimator_poles : eig(A − L C)
     """
 
     def __init__(
@@ -114,6 +121,7 @@ class LQGController:
         op_current_mA: float = 100.0,
         u_min_mA: float = -1000.0,
         u_max_mA: float = 1000.0,
+        feedback: bool = True,
     ) -> None:
         import control  # python-control: imported here so fusion-only users need not load it
 
@@ -134,9 +142,12 @@ class LQGController:
         self.ts = float(model.ts)
         self.u_min_mA = float(u_min_mA)
         self.u_max_mA = float(u_max_mA)
-        K, _, E = control.dlqr(self.A, self.B, lqr_q * np.eye(n), lqr_r)
-        self.K = np.asarray(K, dtype=float).reshape(1, n)
-        self.closed_loop_poles = np.asarray(E)
+        self.K: np.ndarray | None = None
+        self.closed_loop_poles: np.ndarray | None = None
+        if feedback:
+            K, _, E = control.dlqr(self.A, self.B, lqr_q * np.eye(n), lqr_r)
+            self.K = np.asarray(K, dtype=float).reshape(1, n)
+            self.closed_loop_poles = np.asarray(E)
         L, P, Ee = control.dlqe(self.A, np.eye(n), self.C, kf_q * np.eye(n), kf_r)
         self.P_pred = np.asarray(P, dtype=float)
         S = float((self.C @ self.P_pred @ self.C.T).item()) + kf_r
@@ -197,6 +208,8 @@ class LQGController:
         else:
             x_hat = x_prior
         x_ss, u_ss = self.target(ref_mm)
+        if self.K is None:
+            raise ValueError("LQG: built with feedback=False, it has no control law")
         u = self.u_offset_mA + u_ss - float((self.K @ (x_hat - x_ss)).item())
         u = min(max(u, self.u_min_mA), self.u_max_mA)
         v = u - self.u_offset_mA
@@ -223,10 +236,12 @@ class LQGController:
             return [[float(z.real), float(z.imag)] for z in np.asarray(v, dtype=complex)]
 
         return {
-            "K_mA_per_m": self.K[0].tolist(),
+            "K_mA_per_m": None if self.K is None else self.K[0].tolist(),
             "M": self.M[:, 0].tolist(),
             "L": self.L[:, 0].tolist(),
-            "closed_loop_poles": cplx(self.closed_loop_poles),
+            "closed_loop_poles": (
+                None if self.closed_loop_poles is None else cplx(self.closed_loop_poles)
+            ),
             "estimator_poles": cplx(self.estimator_poles),
             "y0_mm": self.y0_mm,
             "ts_s": self.ts,

@@ -46,7 +46,10 @@ over the plant family; the choice in ``docs/decisions.md`` §4).
 
 **Bumpless start**: the first measurement starts the estimate at the steady state of that
 depth, and the integrator where the command equals ``u0_mA`` (the current the valves already
-apply, when known; else the model's steady-state current for that depth).
+apply, when known; else the model's steady-state current for that depth). A controller
+taking a move over on a model fitted to it (:mod:`.refit`) starts from the plant's state
+instead, its reference model with it, and its integrator at the bias the fit found
+(:meth:`LQIController.initial_state`).
 """
 
 from __future__ import annotations
@@ -80,6 +83,8 @@ class LQIState:
     y_past : the estimator's predicted outputs of the last ``delay`` periods, m (oldest first)
     x_start : (n,) array or None, m: the state to start the estimate from at the first
         measurement (None: the steady state of that depth)
+    bias_mA : float or None: a takeover on a model fitted to the move under way
+        (:meth:`LQIController.initial_state`); None: a bumpless start
     """
 
     x_pred: np.ndarray | None = None
@@ -89,6 +94,7 @@ class LQIState:
     x_ref: np.ndarray | None = None
     y_past: tuple[float, ...] = ()
     x_start: np.ndarray | None = None
+    bias_mA: float | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -151,7 +157,7 @@ class LQIController:
         if du_max_mA_s is not None and not (math.isfinite(du_max_mA_s) and du_max_mA_s > 0):
             raise ConfigError(f"LQI: du_max_mA_s expected > 0 mA/s or None, found {du_max_mA_s!r}")
         # the published LQG gives the model in normal form, its steady states and its
-        # estimator (filter form); only its feedback gain is not used
+        # estimator (filter form); its feedback gain is not designed
         self.base = LQGController(
             model,
             kf_q=kf_q,
@@ -160,6 +166,7 @@ class LQIController:
             op_current_mA=op_current_mA,
             u_min_mA=u_min_mA,
             u_max_mA=u_max_mA,
+            feedback=False,  # its LQR gain is not used (and fails on some models: lqg.py)
         )
         b = self.base
         n = b.A.shape[0]
@@ -201,13 +208,28 @@ class LQIController:
             )
 
     def initial_state(
-        self, *, u0_mA: float | None = None, x0: np.ndarray | None = None
+        self,
+        *,
+        u0_mA: float | None = None,
+        x0: np.ndarray | None = None,
+        bias_mA: float | None = None,
     ) -> LQIState:
         """The state before any measurement; ``u0_mA``: the command to start from; ``x0``: the
         model state (m) the plant is in, when known (a controller taking over from another,
-        :mod:`.refit`), else the steady state of the first depth measured is assumed."""
+        :mod:`.refit`), else the steady state of the first depth measured is assumed.
+
+        ``bias_mA`` (with ``x0``): a takeover on a model *fitted* to the move under way. Its
+        reference model starts at ``x0`` too, so the feed-forward steers the fitted model from
+        the state the plant is in (its motion included) along the reference, and the
+        integrator starts supplying ``bias_mA`` (what the fitted model says the plant needs
+        beyond it at rest: a leak, a weight), not where the command does not jump: the old
+        controller's integrator held the old model's error, which the new one would have to
+        unwind through its slow integral action (on a plant twice as slow, a swing of 2 mm
+        over 15 s; ``docs/decisions.md`` §4e)."""
         x = None if x0 is None else np.asarray(x0, dtype=float).reshape(self.base.A.shape[0])
-        return LQIState(u0_mA=u0_mA, x_start=x)
+        if bias_mA is not None and x is None:
+            raise ValueError("LQI: a takeover (bias_mA) needs the plant's state x0")
+        return LQIState(u0_mA=u0_mA, x_start=x, bias_mA=bias_mA)
 
     def _limit(self, u: float, u_prev: float) -> float:
         lo, hi = self.u_min_mA, self.u_max_mA
@@ -233,6 +255,8 @@ class LQIController:
             x_ref, _ = b.target(ref_mm)
             if state.x_start is not None:  # the plant's state is known: the estimate starts there
                 x_prior = state.x_start
+                if state.bias_mA is not None:  # a takeover: the reference model too
+                    x_ref = state.x_start
             u_prev = u_here if state.u0_mA is None else state.u0_mA - b.u_offset_mA
         else:
             x_prior, u_prev, x_ref = state.x_pred, state.u_prev_mA, state.x_ref
@@ -257,7 +281,9 @@ class LQIController:
             if self.ff_weight == 1.0
             else (self.ff_weight * u_ff + (1.0 - self.ff_weight) * b.target(ref_mm)[1])
         )
-        if state.x_pred is None:  # bumpless: the integrator where the law gives u_prev now
+        if state.x_pred is None and state.bias_mA is not None:  # a takeover: the bias
+            z = -float(state.bias_mA) / self.K_z
+        elif state.x_pred is None:  # bumpless: the integrator where the law gives u_prev now
             z = float((u_fw - self.K_x @ (x_hat - x_ref) - u_prev) / self.K_z)
         u_raw = u_fw - float(self.K_x @ (x_hat - x_ref)) - self.K_z * z
         v = self._limit(b.u_offset_mA + u_raw, b.u_offset_mA + u_prev) - b.u_offset_mA
@@ -294,7 +320,11 @@ class LQIController:
                 return state
             # the command to start from stays, as a started controller's integrator holds
             # (from 0 mA the integrator started a whole rest current short: found in review)
-            return LQIState(u0_mA=state.u0_mA, x_start=b.A @ state.x_start + b.B[:, 0] * v)
+            return LQIState(
+                u0_mA=state.u0_mA,
+                x_start=b.A @ state.x_start + b.B[:, 0] * v,
+                bias_mA=state.bias_mA,
+            )
         return LQIState(
             x_pred=b.A @ state.x_pred + b.B[:, 0] * v,
             z_ms=state.z_ms,

@@ -32,16 +32,22 @@ window with a missing depth is not fitted. Then:
 
 - the controller is designed again on the model with ``C`` scaled by the product of the ρ's
   (as the sign check's ``adapt`` does: the same transfer function as scaling ``B``, where
-  python-control's Riccati solver fails for some ρ), its estimate started at the plant's state
-  by the fitted model (the steady state before the move driven by the commands since) and its
-  integrator where the command does not jump. Its price of current is the weights' × the
-  square of ``min(1, ρ) / max(1, f)`` (``build.lqi_design``; ``f`` the adopted speed, 1 for
-  a gain alone): on a weaker plant the nominal closed loop; on a stronger or a slower one,
-  taking over a move that overshoots or swings, a faster loop (*interim*), until the next move
-  from rest, which switches (bumplessly) to the price × ρ², the adopted model's own loop (on
-  a stronger plant the nominal closed loop again: the faster one follows the fused depth's
-  slow errors more; ``docs/decisions.md`` §4e);
-- the rest of the move is planned again, from the fitted model's depth now to the set-point,
+  python-control's Riccati solver fails for some ρ), and takes the move on from the plant's
+  state by the fitted model (the steady state before the move driven by the commands since):
+  its estimate *and its reference model* start there, the rest of the move is planned from
+  that depth and its rate, and its integrator starts at what the plant needed at rest beyond
+  the fitted model (a leak, a weight), not where the command does not jump (the old
+  integrator held the old model's error: unwinding it through the slow integral action
+  swung a plant twice as slow by 2 mm for 15 s; ``docs/decisions.md`` §4e). A model no
+  controller can be designed for (a ValueError from the design) is not adopted, and the
+  controller in charge stays. Its price of current is the weights' × the square of
+  ``ρ / max(1, f)`` (``build.lqi_design``; ``f`` the adopted speed, 1 for a gain alone): for
+  a gain alone the adopted model's own loop (the nominal closed loop); on a slower plant,
+  taking over a move that swings, a faster loop (*interim*), until the next move from rest,
+  which switches (bumplessly) to the price × ρ², the adopted model's own loop
+  (``docs/decisions.md`` §4e, §4f);
+- the rest of the move is planned again, from the fitted model's depth and rate now to the
+  set-point,
   along the limits :meth:`RefitController.limits` gives (a weaker plant needs more current
   for the same speed, and the feed-forward must stay within the valves); the beam is held
   until that plan has arrived (``beam_hold_reason``).
@@ -386,7 +392,7 @@ class RefitState:
     shifts were taken; still : ticks since the reference last moved or a plan last ran;
     speed : the product of the speed factors adopted (the model's time constants × it);
     interim : whether the controller in charge is the one that took over a move (on a
-    stronger or a slower plant: a faster loop than the adopted model's own), not yet the one
+    slower plant: a faster loop than the adopted model's own), not yet the one
     for that model's later moves; the next move from rest switches."""
 
     controller: Any = field(default=None, repr=False)
@@ -578,14 +584,30 @@ class RefitController:
         (:meth:`limits`: a weaker or a slower plant)."""
         return state.rho < 1.0 or state.speed > 1.0
 
+    def _design(self, rho: float, speed: float, scale: float) -> LQIController | None:
+        """The controller for the model of gain ``rho`` and speed ``speed`` (price of current
+        × ``scale``²), or None, noted, where its design fails (a Riccati solver that does not
+        converge, a model the LQI refuses: a ValueError): the controller in charge then stays,
+        and the tick goes on (before ``lqg.py``'s unused LQR gain was left out, the model at
+        0.7× its time constants raised here, and central's loop with it)."""
+        try:
+            return self.design(self._model(rho, speed), scale)
+        except ValueError as exc:
+            self.note(
+                f"refit: no controller could be designed for a plant of gain ×{rho:.2f}, speed "
+                f"×{speed:g} ({exc}); the controller in charge stays"
+            )
+            return None
+
     def _settled_design(self, st: RefitState) -> RefitState:
-        """The first move from rest after an interim takeover (on a stronger or a slower
-        plant): the controller for the adopted model's later moves, the price of current
-        scaled by ρ² (on a stronger plant the nominal closed loop: the faster one follows the
-        fused depth's errors more, decisions §4e), started bumplessly from the estimate and
-        the last command (at rest: taken while the command still moved, the integrator
-        would absorb the difference and move the head)."""
-        ctrl = self.design(self._model(st.rho, st.speed), st.rho)
+        """The first move from rest after an interim takeover (on a slower plant): the
+        controller for the adopted model's later moves, the price of current scaled by ρ²
+        (the faster loop follows the fused depth's errors more, decisions §4e), started
+        bumplessly from the estimate and the last command (at rest: taken while the command
+        still moved, the integrator would absorb the difference and move the head)."""
+        ctrl = self._design(st.rho, st.speed, st.rho)
+        if ctrl is None:  # the takeover's controller stays in charge
+            return dataclasses.replace(st, interim=False)
         # the estimate carries over: every speed's model has the model's state variables
         # (:func:`~fusion_svc.model.slowed` scales its continuous-time A and B) and C × ρ
         x0 = getattr(st.inner, "x_pred", None)
@@ -680,29 +702,40 @@ class RefitController:
         if why:
             self.note(f"{line}: kept ({why})")
             return st
+        # the price of current as for a plant of gain ρ / max(1, speed): for a gain alone the
+        # adopted model's own loop; on a slower plant, taking over a move that swings, a
+        # faster loop than that, until the next move (:meth:`_settled_design`; the choice:
+        # decisions §4e, §4f)
+        weight = rho / max(1.0, speed)
+        ctrl = self._design(rho, speed, weight)
+        if ctrl is None:
+            self.note(f"{line}: not adopted (no controller for it)")
+            return st
         self.report(f"{line}: adopted, gain ×{rho:.2f}, speed ×{speed:g}")
-        # the price of current as for a plant of gain min(1, ρ) / max(1, speed): on a weaker
-        # plant the nominal closed loop; on a stronger or a slower one, taking over a move
-        # that overshoots or swings, a faster loop than that, until the next move
-        # (:meth:`_settled_design`; the choice: decisions §4e)
-        weight = min(1.0, rho) / max(1.0, speed)
-        ctrl = self.design(self._model(rho, speed), weight)
         # the plant's state now, by the fitted model: the steady state before the move driven
         # by the commands since (their deviation from the mean before it), in the new
-        # controller's model (``base.A``, ``base.B``, ``base.target``)
+        # controller's model (``base.A``, ``base.B``, ``base.target``); what the plant needed
+        # at rest beyond that model (the mean command before the move less the model's
+        # steady current there) is the integrator's to supply
         base = ctrl.base
         x, u_ss = base.target(float(np.mean(pre[:, 0])))
+        bias = float(np.mean(pre[:, 1])) - base.u_offset_mA - u_ss
         for u in w[:, 1] - float(np.mean(pre[:, 1])):
             x = base.A @ x + base.B[:, 0] * (u_ss + float(u))
         d0 = float(base.y0_mm + 1000.0 * float((base.C @ x).item()))
-        inner = ctrl.initial_state(u0_mA=st.u_last, x0=x)
+        # its depth's rate now (the last command held), from which the re-planned rest of the
+        # move starts: the feed-forward takes the fitted model on from its motion, with the
+        # integrator at the bias (LQIController.initial_state's takeover)
+        x_next = base.A @ x + base.B[:, 0] * (u_ss + float(w[-1, 1] - np.mean(pre[:, 1])))
+        v0 = 1000.0 * float((base.C @ (x_next - x)).item()) / s.ts
+        inner = ctrl.initial_state(u0_mA=st.u_last, x0=x, bias_mA=bias)
         return dataclasses.replace(
             st,
             controller=ctrl,
             inner=inner,
             rho=rho,
             speed=speed,
-            plan=TrajectoryState(d0),
+            plan=TrajectoryState(d0, v0),
             interim=weight != rho,
         )
 

@@ -138,3 +138,23 @@ def test_central_designs_from_a_model_file(tmp_path):
     default = build_core(Config(), controller="paper-lqg").controller
     np.testing.assert_allclose(from_file.K, default.K, rtol=1e-12)
     np.testing.assert_allclose(from_file.M, default.M, rtol=1e-12)
+
+
+def test_without_feedback_only_the_estimator_is_designed():
+    """``feedback=False`` (what LQI uses) leaves out the LQR gain: on the published model with
+    its time constants × 0.7 python-control's Riccati solver fails for the published weights,
+    and a refit adopting that speed raised in central's tick (found on the bench's seed 104 of
+    ``gain_x0.3_next``)."""
+    from fusion_svc.model import slowed
+
+    fast = slowed(M_, 0.7)
+    with pytest.raises(ValueError):
+        LQGController(fast)
+    c = LQGController(fast, feedback=False)
+    assert c.K is None and c.M.shape == (2, 1)
+    assert c.describe()["K_mA_per_m"] is None
+    with pytest.raises(ValueError, match="no control law"):
+        c.step(c.initial_state(), 700.0, 700.0)
+    from fusion_svc.central.control.lqi import LQIController
+
+    assert LQIController(fast).K_z != 0.0  # LQI designs on it (its base without feedback)

@@ -146,29 +146,32 @@ def _run(
     to_mm: float = 690.0,
     model_gain: float = 1.0,
     model_speed: float = 1.0,
+    leak_mA: float = 0.0,
 ):
     """The controller on ``plant`` (noise-free, one period of delay), a 10 mm raise along the
     trajectory from tick ``move_at`` (None: none); ``drop``: ticks without a depth; ``shift``:
     ``f(k)``, mm added to the depth (the head's own move); ``hold``: ticks with the valves
     closed (the controller's hold, the plant's inlet at 0 mA); ``model_gain``,
     ``model_speed``: a refitting controller started on them (as a restarted central resumes
-    them). Returns (head depth,
-    u, states, beam reasons)."""
+    them); ``leak_mA``: the plant's input is the command less that (a leak the model does
+    not know: the head rests at 700 mm on 100 mA + the leak, the controller started there).
+    Returns (head depth, u, states, beam reasons)."""
     x = np.linalg.solve(np.eye(2) - plant.A, plant.B[:, 0] * 100.0)  # at rest on 100 mA
     y0 = 700.0 - 1000.0 * float((plant.C @ x).item())
 
     def depth(x):
         return y0 + 1000.0 * float((plant.C @ x).item())
 
+    u_rest = 100.0 + leak_mA
     if model_gain == 1.0 and model_speed == 1.0:
-        st = ctrl.initial_state(u0_mA=100.0)
+        st = ctrl.initial_state(u0_mA=u_rest)
     else:
-        st = ctrl.initial_state(u0_mA=100.0, model_gain=model_gain, model_speed=model_speed)
+        st = ctrl.initial_state(u0_mA=u_rest, model_gain=model_gain, model_speed=model_speed)
     traj = Trajectory(v_max_mm_s=3.3, a_max_mm_s2=3.3)
     from fusion_svc.central.control.trajectory import TrajectoryState
 
     ts_ = TrajectoryState(700.0)
-    u_prev, ds, us, states, why = 100.0, [], [], [], []
+    u_prev, ds, us, states, why = u_rest, [], [], [], []
     for k in range(n):
         if move_at is not None and k >= move_at:
             ts_ = traj.step(ts_, to_mm, TS)
@@ -179,7 +182,7 @@ def _run(
         else:
             out = ctrl.step(st, y, ts_.r_mm)
             st, u = out.state, out.u_mA
-        x = plant.A @ x + plant.B[:, 0] * u_prev
+        x = plant.A @ x + plant.B[:, 0] * (u_prev - leak_mA)
         u_prev = u
         ds.append(depth(x) + (0.0 if shift is None else shift(k + 1)))
         us.append(u)
@@ -204,16 +207,72 @@ def test_a_weak_plant_is_refitted_and_the_head_reaches_the_set_point_sooner():
     assert any("adopted" in line for line in lines)
     # the re-planned move holds the beam while it runs, then lets go
     assert any(w.startswith("refit:") for w in why) and why[-1] == ""
-    # no jump of the command when the refitted controller takes over; the re-planned move
-    # then starts as any move does (its acceleration through the model's inverse), with a
-    # smaller step than a fresh move on that model makes
+    # the refitted controller takes the move on from where the plant is (its feed-forward
+    # along the re-planned rest of the move): the command steps no more than the move's own
+    # start made it step, and less than a fresh move on that model does
     k = next(i for i, s in enumerate(states) if s.rho != 1.0)
-    assert abs(u[k + 1] - u[k]) < 0.5
+    assert np.abs(np.diff(u[k:])).max() <= np.abs(np.diff(u[:k])).max() + 0.5
     _, u_fresh, _, _ = _run(_design(_scaled(0.3), 0.3), plant)
     assert np.abs(np.diff(u[k:])).max() < np.abs(np.diff(u_fresh)).max()
     # the plain lqi on the same plant is still short of the set-point at the end
     plain, _, _, _ = _run(_design(PUBLISHED), plant)
     assert abs(d[-100:].mean() - 690.0) < 0.1 < abs(plain[-100:].mean() - 690.0)
+
+
+def _last_off_s(d: np.ndarray, to_mm: float = 690.0, move_at: int = 100) -> float:
+    """Seconds after the move began at which the head was last more than 0.1 mm off."""
+    off = np.flatnonzero(np.abs(d - to_mm) > 0.1)
+    return (int(off[-1]) - move_at) * TS if off.size else 0.0
+
+
+@pytest.mark.parametrize(
+    "plant, leak_mA",
+    [(slowed(PUBLISHED, 2.0), 0.0), (_scaled(3.0), 0.0), (_scaled(0.3), 10.0)],
+    ids=["slow_x2", "gain_x3", "gain_x0.3_leak"],
+)
+def test_a_takeover_steers_the_fitted_model_on_from_where_the_plant_is(plant, leak_mA):
+    """The controller designed on the fitted model takes the move on from the plant's state
+    by that model, its motion included: its reference model starts there, the re-planned
+    rest of the move from that depth and rate, and its integrator at what the plant needed
+    at rest beyond the model (here a leak). Checked by removing each: started bumplessly (the
+    reference model at rest, the integrator where the command does not jump) the head was
+    last 0.1 mm off 48.6 s (slow), 18.5 s (strong) after the move; with the integrator at 0
+    on the leaking plant, 34.9 s."""
+    ctrl, lines = _refit()
+    d, _, states, _ = _run(ctrl, plant, n=1200, leak_mA=leak_mA)
+    st = next(s for s in states if s.rho != 1.0 or s.speed != 1.0)
+    assert st.plan is not None and st.plan.v_mm_s != 0.0, lines  # from the plant's motion
+    assert _last_off_s(d) < 16.0, lines
+
+
+def test_a_takeover_needs_the_plants_state():
+    with pytest.raises(ValueError, match="needs the plant's state"):
+        _design(PUBLISHED).initial_state(bias_mA=5.0)
+
+
+def test_a_model_no_controller_can_be_designed_for_is_not_adopted():
+    """A design that fails (a Riccati solver that does not converge: a ValueError) keeps the
+    controller in charge, says so, and the loop goes on (checked by removing the guard: the
+    run raises)."""
+
+    def design(model: LinearModel, gain: float = 1.0) -> LQIController:
+        if not np.allclose(model.C, PUBLISHED.C):
+            raise ValueError("the Riccati solver failed")
+        return _design(model, gain)
+
+    lines: list[str] = []
+    ctrl = RefitController(
+        PUBLISHED, design, trajectory=TRAJ, settings=RefitSettings(TS), report=lines.append
+    )
+    d, _, states, _ = _run(ctrl, _scaled(0.3))
+    assert states[-1].rho == 1.0 and states[-1].fits == 1
+    assert any("no controller could be designed" in line for line in lines), lines
+    assert any("not adopted (no controller for it)" in line for line in lines)
+    assert not any("adopted, gain" in line for line in lines)
+    assert np.all(np.isfinite(d))
+    # the same guard on the switch after a takeover: the takeover's controller stays
+    st = dataclasses.replace(states[-1], interim=True, rho=0.3)
+    assert ctrl._settled_design(st).controller is st.controller
 
 
 def test_the_model_plant_is_not_refitted():
@@ -468,22 +527,20 @@ def test_a_gain_out_of_range_is_not_resumed():
     assert ctrl.initial_state(u0_mA=100.0).controller is ctrl.nominal
 
 
-def test_after_a_takeover_on_a_stronger_plant_the_next_move_gets_the_nominal_loop():
-    """A gain adopted mid-move on a 3× plant: the controller that takes over keeps the
-    weights (a faster loop, to undo the overshoot under way); the next move switches to the
-    price of current × ρ² (the nominal closed loop, less of the cameras' errors followed),
-    with no jump of the command (checked by removing the switch: the weights stay)."""
+def test_a_takeover_on_a_stronger_plant_gets_that_plants_own_loop():
+    """A gain adopted mid-move on a 3× plant: the controller that takes over is the adopted
+    model's own (the price of current × ρ², the nominal closed loop), and the next move keeps
+    it. Before the takeover started from the plant's state, it kept the weights (a faster
+    loop, to undo the overshoot under way) until the next move; from the plant's state the
+    own loop settled the bench's ``gain_x3`` sooner (decisions §4f)."""
     ctrl, lines = _refit()
     _, _, states, _ = _run(ctrl, _scaled(3.0))
     st = states[-1]
     rho = st.rho
-    assert rho == pytest.approx(3.0, rel=0.1) and st.interim, lines
-    assert st.controller.weights["r_u_mA2"] == pytest.approx(1.0)
+    assert rho == pytest.approx(3.0, rel=0.1) and not st.interim, lines
+    assert st.controller.weights["r_u_mA2"] == pytest.approx(rho**2)
     out = ctrl.step(st, 690.0, 690.5)  # the reference starts a move
-    assert not out.state.interim
-    assert out.state.controller.weights["r_u_mA2"] == pytest.approx(rho**2)
-    assert abs(out.u_mA - st.u_last) < 5.0
-    assert any("a new move; the controller for a plant of gain" in line for line in lines)
+    assert out.state.controller is st.controller
 
 
 def _fitted(monkeypatch, fit: GainFit):
@@ -531,7 +588,7 @@ def test_the_switch_waits_for_a_move_from_rest():
     switch now waits for a move from rest; taken then it carries the estimate over and
     needs no depth on its first tick (checked by removing the wait)."""
     ctrl, lines = _refit()
-    _, _, states, _ = _run(ctrl, _scaled(3.0))
+    _, _, states, _ = _run(ctrl, slowed(PUBLISHED, 2.0), n=1200)
     k = next(i for i, s in enumerate(states) if s.interim)
     end = next(i for i in range(k, len(states)) if states[i].plan is None)
     early = ctrl.step(states[end + 2], 690.0, 690.5)  # the set-point moves at once
