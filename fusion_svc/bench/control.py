@@ -55,6 +55,7 @@ from .closed_loop import CAMERA_LEAD_S, OutputShift, check_controller, run_close
 from .control_scoring import (
     LAST_S,
     SETTLE_BAND_MM,
+    SETTLE_STAY_S,
     STABLE_ERROR_MM,
     hold_latency_ms,
     position_holds,
@@ -404,6 +405,7 @@ def run_bench(
             "noise_var_mm2": NOISE_VAR,
             "camera_lead_s": CAMERA_LEAD_S,
             "settle_band_mm": SETTLE_BAND_MM,
+            "settle_stay_s": SETTLE_STAY_S,
             "last_s": LAST_S,
             "stable_error_mm": STABLE_ERROR_MM,
             "tolerance_mm": cfg.central.tolerance_mm,

@@ -5,7 +5,10 @@ sees. ``t_move`` is the set-point change (or the head's own move), in the run's 
 final set-point is the last tick's.
 
 - ``settling_s``: from ``t_move`` until the true depth enters ±``SETTLE_BAND_MM`` of the final
-  set-point and stays there to the end; None when it is outside at the end;
+  set-point and stays there to the end, for at least ``SETTLE_STAY_S``; None when it is
+  outside at the end or entered later than that before the end (a run that comes into the
+  band in its last seconds has not shown that it stays: the published LQG on a plant twice
+  as slow entered 2 s before the end and left 1.6 mm off on average over the last 10 s);
 - ``overshoot_mm``: how far the true depth goes past the final set-point in the direction of
   the move (``direction``: −1 toward the camera, +1 away; 0: None);
 - ``ss_rms_true_mm``, ``ss_offset_mm``: rms and mean of true depth − set-point over the last
@@ -35,6 +38,7 @@ from .closed_loop import Trace
 __all__ = [
     "rounded",
     "SETTLE_BAND_MM",
+    "SETTLE_STAY_S",
     "LAST_S",
     "STABLE_ERROR_MM",
     "METRICS",
@@ -47,6 +51,8 @@ __all__ = [
 
 #: ± mm around the final set-point that counts as settled
 SETTLE_BAND_MM = 0.5
+#: s, how long a run must stay in that band before its end to count as settled
+SETTLE_STAY_S = 5.0
 #: s, the steady-state window at the end of a run
 LAST_S = 10.0
 #: mm, the largest error in the steady-state window of a stable run
@@ -78,6 +84,8 @@ def score_trace(tr: Trace, *, t_move: float, direction: float) -> dict[str, Any]
         settling = None
     else:
         settling = float(tr.t[after][outside[-1] + 1] - t_move)
+        if tr.t[-1] - (t_move + settling) < SETTLE_STAY_S - _EPS_S:
+            settling = None  # came in too late to show that it stays
     last = tr.t >= tr.t[-1] - LAST_S + _EPS_S
     e_last = tr.true_mm[last] - tr.ref_mm[last]
     lo, hi = tr.limits_mm

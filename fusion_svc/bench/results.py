@@ -324,7 +324,9 @@ def control_markdown(doc: Mapping[str, Any], *, source: str) -> str:
         "--markdown …`; do not edit by hand. Controllers "
         f"{_cell(st.get('controllers'))}, seeds {_cell(st.get('seeds'))} (medians over the "
         f"seeds; `settling`: into ±{_cell(st.get('settle_band_mm'))} mm of the final "
-        f"set-point and staying, – when not within the run), fusion `{st.get('fusion')}`, "
+        "set-point and staying to the end"
+        + (f", for at least {_cell(st['settle_stay_s'])} s" if "settle_stay_s" in st else "")
+        + f", – when not within the run), fusion `{st.get('fusion')}`, "
         f"tolerance {_cell(st.get('tolerance_mm'))} mm, last {_cell(st.get('last_s'))} s for "
         f"the steady state; default controller `{doc.get('default')}`.",
         "",

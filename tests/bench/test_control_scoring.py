@@ -95,3 +95,17 @@ def test_rising_edges_and_summarise():
     assert s["settling_s"] == 5.1235 and s["stable"] is False
     assert s["per_seed"] == {"settling_s": [3.0, None, 5.1235], "stable": [True, True, False]}
     assert scoring.summarise([{"x": None}, {"x": None}, {"x": 1.0}])["x"] is None
+
+
+def test_a_run_that_comes_into_the_band_just_before_its_end_is_not_settled():
+    """Into ±0.5 mm for good only in its last seconds: not shown to stay (checked by removing
+    the rule: settled 37 s after the move)."""
+    n = int(50 / TS)
+    t = np.arange(n) * TS
+    late = np.interp(t, [0, 10, 12, 48, 50], [700, 700, 692, 690.6, 690.4])
+    m = scoring.score_trace(_trace(late), t_move=10.0, direction=-1.0)
+    assert m["settling_s"] is None
+    # the same run, in the band SETTLE_STAY_S before its end: settled
+    early = np.interp(t, [0, 10, 12, 40, 44, 50], [700, 700, 692, 690.6, 690.4, 690.4])
+    m = scoring.score_trace(_trace(early), t_move=10.0, direction=-1.0)
+    assert m["settling_s"] is not None and t[-1] - (10.0 + m["settling_s"]) >= 5.0
