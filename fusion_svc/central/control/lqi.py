@@ -84,7 +84,10 @@ class LQIState:
     x_start : (n,) array or None, m: the state to start the estimate from at the first
         measurement (None: the steady state of that depth)
     bias_mA : float or None: a takeover on a model fitted to the move under way
-        (:meth:`LQIController.initial_state`); None: a bumpless start
+        (:meth:`LQIController.initial_state`): the integrator's start, mA; None: a bumpless
+        start
+    lead : whether the reference model starts at ``x_start`` too (a takeover), else at the
+        steady state of the first reference
     """
 
     x_pred: np.ndarray | None = None
@@ -95,6 +98,7 @@ class LQIState:
     y_past: tuple[float, ...] = ()
     x_start: np.ndarray | None = None
     bias_mA: float | None = None
+    lead: bool = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -224,12 +228,11 @@ class LQIController:
         integrator starts supplying ``bias_mA`` (what the fitted model says the plant needs
         beyond it at rest: a leak, a weight), not where the command does not jump: the old
         controller's integrator held the old model's error, which the new one would have to
-        unwind through its slow integral action (on a plant twice as slow, a swing of 2 mm
-        over 15 s; ``docs/decisions.md`` §4e)."""
+        unwind through its slow integral action (``docs/decisions.md`` §4f)."""
         x = None if x0 is None else np.asarray(x0, dtype=float).reshape(self.base.A.shape[0])
         if bias_mA is not None and x is None:
             raise ValueError("LQI: a takeover (bias_mA) needs the plant's state x0")
-        return LQIState(u0_mA=u0_mA, x_start=x, bias_mA=bias_mA)
+        return LQIState(u0_mA=u0_mA, x_start=x, bias_mA=bias_mA, lead=bias_mA is not None)
 
     def _limit(self, u: float, u_prev: float) -> float:
         lo, hi = self.u_min_mA, self.u_max_mA
@@ -255,7 +258,7 @@ class LQIController:
             x_ref, _ = b.target(ref_mm)
             if state.x_start is not None:  # the plant's state is known: the estimate starts there
                 x_prior = state.x_start
-                if state.bias_mA is not None:  # a takeover: the reference model too
+                if state.lead:  # a takeover: the reference model too
                     x_ref = state.x_start
             u_prev = u_here if state.u0_mA is None else state.u0_mA - b.u_offset_mA
         else:
@@ -319,7 +322,11 @@ class LQIController:
             if state.x_start is None:
                 return state
             # the command to start from stays, as a started controller's integrator holds
-            # (from 0 mA the integrator started a whole rest current short: found in review)
+            # (from 0 mA the integrator started a whole rest current short: found in review);
+            # a takeover's reference model no longer starts at the plant's state (the plant
+            # has moved on with the valves closed, off any plan: its caller plans again from
+            # where it is; started at it, the feed-forward was asked to close the drift in one
+            # period: found in review), its integrator still at the bias
             return LQIState(
                 u0_mA=state.u0_mA,
                 x_start=b.A @ state.x_start + b.B[:, 0] * v,

@@ -37,8 +37,8 @@ window with a missing depth is not fitted. Then:
   its estimate *and its reference model* start there, the rest of the move is planned from
   that depth and its rate, and its integrator starts at what the plant needed at rest beyond
   the fitted model (a leak, a weight), not where the command does not jump (the old
-  integrator held the old model's error: unwinding it through the slow integral action
-  swung a plant twice as slow by 2 mm for 15 s; ``docs/decisions.md`` §4e). A model no
+  integrator held the old model's error, and unwinding it through the slow integral action
+  swung the head long after the takeover; ``docs/decisions.md`` §4f). A model no
   controller can be designed for (a ValueError from the design) is not adopted, and the
   controller in charge stays. Its price of current is the weights' × the square of
   ``ρ / max(1, f)`` (``build.lqi_design``; ``f`` the adopted speed, 1 for a gain alone): for
@@ -742,10 +742,22 @@ class RefitController:
     def hold(self, state: RefitState) -> RefitState:
         """A period with the valves closed: the controller's hold; a move's record is dropped,
         and the head is not at rest again until it has been for ``pre_s`` (the shift test
-        starts afresh)."""
+        starts afresh). A takeover not yet started (:meth:`_refit`) has its plan start again,
+        at rest, where the hold left the plant by its model: the plant has moved on with the
+        valves closed, off the plan (a plan left where it was, with the reference model at the
+        plant's state, asked the feed-forward to close the drift in one period: the command at
+        its limit, found in review; one from the plant's rate carried the sinking on through
+        the trajectory's braking)."""
+        inner = state.controller.hold(state.inner)
+        plan = state.plan
+        was = state.inner
+        if plan is not None and was.x_pred is None and was.bias_mA is not None:
+            b = state.controller.base
+            plan = TrajectoryState(b.y0_mm + 1000.0 * float((b.C @ inner.x_start).item()))
         return dataclasses.replace(
             state,
-            inner=state.controller.hold(state.inner),
+            inner=inner,
+            plan=plan,
             win=None,
             pre=(),
             still=0,

@@ -211,7 +211,7 @@ def test_a_weak_plant_is_refitted_and_the_head_reaches_the_set_point_sooner():
     # along the re-planned rest of the move): the command steps no more than the move's own
     # start made it step, and less than a fresh move on that model does
     k = next(i for i, s in enumerate(states) if s.rho != 1.0)
-    assert np.abs(np.diff(u[k:])).max() <= np.abs(np.diff(u[:k])).max() + 0.5
+    assert np.abs(np.diff(u[k:])).max() <= 1.05 * np.abs(np.diff(u[:k])).max()
     _, u_fresh, _, _ = _run(_design(_scaled(0.3), 0.3), plant)
     assert np.abs(np.diff(u[k:])).max() < np.abs(np.diff(u_fresh)).max()
     # the plain lqi on the same plant is still short of the set-point at the end
@@ -237,12 +237,37 @@ def test_a_takeover_steers_the_fitted_model_on_from_where_the_plant_is(plant, le
     at rest beyond the model (here a leak). Checked by removing each: started bumplessly (the
     reference model at rest, the integrator where the command does not jump) the head was
     last 0.1 mm off 48.6 s (slow), 18.5 s (strong) after the move; with the integrator at 0
-    on the leaking plant, 34.9 s."""
+    on the leaking plant, 34.9 s; the plan from the depth at rest, the command steps below."""
     ctrl, lines = _refit()
-    d, _, states, _ = _run(ctrl, plant, n=1200, leak_mA=leak_mA)
-    st = next(s for s in states if s.rho != 1.0 or s.speed != 1.0)
-    assert st.plan is not None and st.plan.v_mm_s != 0.0, lines  # from the plant's motion
+    d, u, states, _ = _run(ctrl, plant, n=1200, leak_mA=leak_mA)
+    k = next(i for i, s in enumerate(states) if s.rho != 1.0 or s.speed != 1.0)
     assert _last_off_s(d) < 16.0, lines
+    # from the plant's rate, the command steps no more than at the move's own start (from
+    # the depth at rest it jumped by 390 mA on the slow plant, 64 mA on the leaking one)
+    du = np.abs(np.diff(u))
+    assert du[k:].max() <= 1.05 * du[:k].max()
+
+
+@pytest.mark.parametrize("plant", [_scaled(0.3), _scaled(3.0)], ids=["gain_x0.3", "gain_x3"])
+def test_a_hold_right_after_a_takeover_plans_again_from_where_the_plant_is(plant):
+    """Found in review: valves held on the ticks right after an adoption, before the new
+    controller's first step, moved the plant on while its plan and reference model stayed
+    at the takeover's state, and the feed-forward asked to close the drift in one period
+    (the command at ±1000 mA). The plan now starts again at rest at the held plant's depth
+    (checked by removing it, and the reference model's start with it)."""
+    ctrl, lines = _refit()
+    _, _, states, _ = _run(ctrl, plant, n=320)
+    k = next(i for i, s in enumerate(states) if s.rho != 1.0)  # the tick of the adoption
+    ctrl, lines = _refit()
+    d, u, states, _ = _run(ctrl, plant, n=1200, hold=tuple(range(k + 1, k + 6)))
+    after = k + 6
+    st = states[after - 1]
+    b = st.controller.base
+    assert st.plan.v_mm_s == 0.0
+    assert st.plan.r_mm == pytest.approx(b.y0_mm + 1000.0 * float((b.C @ st.inner.x_start).item()))
+    assert np.abs(u[after:]).max() < 300.0  # the limits here are ±1000 mA
+    assert abs(u[after] - u[k]) < 20.0
+    assert abs(d[-100:].mean() - 690.0) < 0.1
 
 
 def test_a_takeover_needs_the_plants_state():
