@@ -28,8 +28,11 @@ overshoot, steady-state error, current, beam holds, ``stable``), the median over
 the per-seed lists (``per_seed``); ``patient_shift`` also ``hold_latency_ms``, from the true
 error first exceeding ``central.tolerance_mm`` to the first beam hold for ``position``;
 ``quiet``: ``false_holds_per_hour``, the rising edges of a ``position`` beam hold per hour of
-one run at the first seed. ``testbed_replay*``: the medians over every run and seed, and per
-run (``runs``) the per-seed lists. Per case in ``settings.cases``, ``reachable``: whether the
+one run at the first seed. ``testbed_replay*``: the medians over every run and seed whose
+set-point the plant can hold (``unreachable``: the runs left out, e.g. a real run's 22 mm
+lowering on ``gain_x0.3``, whose zero-flow depth is nearer; per run in
+``settings.replay.runs``, ``reachable`` per plant), and per run (``runs``) the per-seed lists
+of all. Per case in ``settings.cases``, ``reachable``: whether the
 plant can hold the head where the case ends, with the valves' headroom and the earliest any
 controller could settle (:func:`~fusion_svc.bench.plants.reachable`).
 """
@@ -362,19 +365,35 @@ def _run_replay(
     plant: str,
     controller: str,
     seeds: list[int],
+    holdable: dict[str, bool],
 ) -> dict[str, Any]:
-    """Every real run's set-points on ``plant``: medians over all runs and seeds, and per run
-    the per-seed lists."""
+    """Every real run's set-points on ``plant``: medians over the runs and seeds whose final
+    set-point the plant can hold (``holdable``: run → bool; ``unreachable``: those left out),
+    and per run the per-seed lists."""
     every, per_run = [], {}
     for name, (script, duration, _) in runs.items():
         case = Case(name, plant, ref_script=script, duration_s=duration, move_at_s=0.0)
         res = case_runs(cfg, case, controller, seeds)
-        every += res
+        if holdable[name]:
+            every += res
         per_run[name] = summarise(res)["per_seed"]
-    out = summarise(every)
-    del out["per_seed"]
+    out = summarise(every) if every else {}
+    out.pop("per_seed", None)
+    out["unreachable"] = [n for n in runs if not holdable[n]]
     out["runs"] = per_run
     return out
+
+
+def _replay_reachable(cfg: Config, plant: str, script: str) -> dict[str, Any]:
+    """What ``plant`` allows at a real run's final set-point (:func:`~.plants.reachable`)."""
+    steps = parse_ref_script(script).steps
+    return reachable(
+        make_plant(plant),
+        steps[-1][1] if steps else 0.0,
+        u_limits_mA=(cfg.actuator.max_outlet_mA, cfg.actuator.max_inlet_mA),
+        ts=cfg.central.ts_s,
+        band_mm=SETTLE_BAND_MM,
+    )
 
 
 def run_bench(
@@ -490,17 +509,29 @@ def _replay_into(
             doc["cases"][name] = f"skipped: {why}"
         log.info("bench control: testbed_replay skipped: %s", why)
         return
+    reach = {
+        n: {plant: _replay_reachable(cfg, plant, s) for _, plant in names}
+        for n, (s, _, _) in runs.items()
+    }
     doc["settings"]["replay"] = {
         "folder": str(folder),
         "runs": {
-            n: {"ref_script": s, "duration_s": round(d, 4), "offset_mm": round(o, 4)}
+            n: {
+                "ref_script": s,
+                "duration_s": round(d, 4),
+                "offset_mm": round(o, 4),
+                "reachable": reach[n],
+            }
             for n, (s, d, o) in runs.items()
         },
     }
     for name, plant in names:
         t0 = time.monotonic()
         doc["settings"]["plants"].setdefault(plant, describe_plant(make_plant(plant)))
-        doc["cases"][name] = {c: _run_replay(cfg, runs, plant, c, seeds) for c in controllers}
+        holdable = {n: bool(reach[n][plant]["reachable"]) for n in runs}
+        doc["cases"][name] = {
+            c: _run_replay(cfg, runs, plant, c, seeds, holdable) for c in controllers
+        }
         _log_case(name, doc["cases"][name], time.monotonic() - t0)
 
 

@@ -349,6 +349,14 @@ def control_markdown(doc: Mapping[str, Any], *, source: str) -> str:
                 f"`{case.get('ref_script') or '—'}`, {_cell(case.get('duration_s'))} s.",
                 "",
             ]
+        left = sorted({n for r in rows.values() for n in r.get("unreachable") or []})
+        if left:
+            out += [
+                "Medians over the runs whose final set-point the plant can hold; left out "
+                "(beyond its travel or its valves' range: `settings.replay.runs.RUN.reachable`"
+                f", their figures in `runs`): {', '.join(left)}.",
+                "",
+            ]
         present = [(k, h) for k, h in _CONTROL if any(k in r for r in rows.values())]
         out += [table(rows, first="controller", columns=present), ""]
     trade = doc.get("tradeoff")

@@ -43,6 +43,9 @@ def _tiny(**kw):
 def test_json_shape_of_a_tiny_run(tmp_path):
     (tmp_path / "expt2_run1_setpoint_mm.csv").write_text("691.0\n" * 18)
     (tmp_path / "expt2_run1_fused_mm.csv").write_text("690.0\n")
+    # 25 mm lower: within the nominal plant's travel, beyond gain_x0.3's zero-flow depth
+    (tmp_path / "expt1_run1_setpoint_mm.csv").write_text("715.0\n" * 18)
+    (tmp_path / "expt1_run1_fused_mm.csv").write_text("690.0\n")
     doc = json.loads(json.dumps(_tiny(replay=tmp_path)))  # plain JSON all through
     assert set(doc) == {"cases", "default", "settings"}
     assert doc["default"] == CFG.central.controller
@@ -59,8 +62,23 @@ def test_json_shape_of_a_tiny_run(tmp_path):
     shift = doc["cases"]["patient_shift"]["paper-lqg"]
     assert "hold_latency_ms" in shift and len(shift["per_seed"]["hold_latency_ms"]) == 1
     replay = doc["cases"]["testbed_replay"]["paper-lqg"]
-    assert METRICS <= set(replay) and set(replay["runs"]) == {"expt2_run1"}
-    assert doc["settings"]["replay"]["runs"]["expt2_run1"]["offset_mm"] == pytest.approx(1.0)
+    assert METRICS <= set(replay) and set(replay["runs"]) == {"expt1_run1", "expt2_run1"}
+    runs = doc["settings"]["replay"]["runs"]
+    assert runs["expt2_run1"]["offset_mm"] == pytest.approx(1.0)
+    # a set-point the plant cannot hold is left out of the medians, and named
+    assert not runs["expt1_run1"]["reachable"]["gain_x0.3"]["reachable"]
+    assert runs["expt1_run1"]["reachable"]["nominal"]["reachable"]
+    assert replay["unreachable"] == []
+    weak = doc["cases"]["testbed_replay_gain_x0.3"]["paper-lqg"]
+    assert weak["unreachable"] == ["expt1_run1"]
+    assert weak["ss_offset_mm"] == weak["runs"]["expt2_run1"]["ss_offset_mm"][0]
+    assert weak["runs"]["expt1_run1"]["ss_offset_mm"][0] != weak["ss_offset_mm"]
+    from fusion_svc.bench.results import control_markdown
+
+    page = control_markdown(doc, source="c.json")
+    section = page.split("## testbed_replay_gain_x0.3")[1].split("## ")[0]
+    assert "left out" in section and "expt1_run1" in section
+    assert "left out" not in page.split("## testbed_replay\n")[1].split("## ")[0]
     quiet = doc["cases"]["quiet"]["paper-lqg"]
     assert quiet["minutes"] == 0.05 and quiet["false_holds_per_hour"] >= 0.0
     s = doc["settings"]
