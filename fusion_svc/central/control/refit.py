@@ -455,6 +455,7 @@ class RefitController:
         # the model at the other speeds, made now: their first making imports scipy's matrix
         # logarithm, which takes most of a second, too long for a tick (the fit itself, ~5 ms)
         self._speeds: dict[float, LinearModel] = {1.0: model}
+        self._limits: dict[tuple[float, float], Trajectory] = {}
         # made now (kept by _at_speed; a later speed's are made from the same import, ms)
         self.alternatives = tuple((f, self._at_speed(f)) for f in settings.speeds)
         self.report = report or (lambda line: None)
@@ -482,10 +483,12 @@ class RefitController:
         f = max(1.0, st.speed)
         if k == 1.0 and f == 1.0:
             return self.trajectory
-        return Trajectory(
-            v_max_mm_s=self.trajectory.v_max * k / f,
-            a_max_mm_s2=self.trajectory.a_max * k / (f * f),
-        )
+        if (k, f) not in self._limits:  # kept: a tick only looks it up
+            self._limits[(k, f)] = Trajectory(
+                v_max_mm_s=self.trajectory.v_max * k / f,
+                a_max_mm_s2=self.trajectory.a_max * k / (f * f),
+            )
+        return self._limits[(k, f)]
 
     @staticmethod
     def _scaled(model: LinearModel, rho: float) -> LinearModel:
