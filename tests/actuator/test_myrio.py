@@ -153,9 +153,12 @@ def test_an_agent_that_does_not_ack_is_a_fault(key, client):
 
 def test_a_second_host_is_told_another_controller_is_active(run_agent, client):
     a = run_agent()
-    first, second = client(a.port), client(a.port)
+    # the second connects only once the first holds the outputs: a client's link sends its
+    # command as soon as the agent's hello comes, so two made together race for the claim
+    first = client(a.port)
     first.set_valves(ValveCurrents(90.0, 0.0), time.monotonic())
     assert pump(first, lambda: first.applied == ValveCurrents(90.0, 0.0))
+    second = client(a.port)
     second.set_valves(ValveCurrents(10.0, 0.0), time.monotonic())
     assert pump(second, lambda: second.fault is not None and "another controller" in second.fault)
     assert second.applied is None
