@@ -119,6 +119,9 @@ class CentralCore:
         self.control_state = controller.initial_state()
         self.traj: TrajectoryState | None = None  # the trajectory toward the set-point
         self._t_last: float | None = None
+        # a tick held the valves: the next tracking tick plans the trajectory again, at rest
+        # from the fused depth (the head has moved off the plan with the valves closed)
+        self._held = False
         self.last_est_mm = 0.0
         self.last_disagreement: float | None = None  # difference test statistic
         self.last_cross: float | None = None  # cross test statistic
@@ -279,6 +282,7 @@ class CentralCore:
     def _hold(self, t: float, decision: SafetyDecision, code: str) -> Tick:
         """The tick with the valves closed (mode ``hold``) for ``decision``'s reason."""
         self.control_state = self.controller.hold(self.control_state)
+        self._held = True
         ref = self.reference.at(t, self.last_est_mm) if self.reference.t0 is not None else 0.0
         return Tick(
             t,
@@ -329,6 +333,13 @@ class CentralCore:
         set-point itself without a trajectory."""
         if self.trajectory is None:
             return setpoint, False
+        if self._held:
+            # after a hold of the valves (cameras lost, an e-stop): the trajectory starts again
+            # at rest from where the head is, not from where the hold left the plan (the head
+            # sank meanwhile, and the e-stop's ticks do not move the grid: the first step would
+            # jump); the controller starts its reference model there too (its hold)
+            self.traj, self._held = TrajectoryState(d_mm), False
+            return d_mm, not self.trajectory.settled(self.traj, setpoint)
         if self.traj is None:
             self.traj = TrajectoryState(d_mm)
         self.traj = self.trajectory.step(self.traj, setpoint, dt)

@@ -301,3 +301,33 @@ def test_each_hold_carries_its_code_for_the_beam_pipe(track):
     assert (e.mode, e.beam_hold, e.u_mA, e.code) == ("hold", True, 0.0, "estop")
     assert e.reason == "e-stop (hold) by someone"
     assert {"no_camera", "startup"} <= set(HOLD_CODES)
+
+
+def test_after_a_hold_the_trajectory_starts_again_at_rest_from_the_fused_depth(track):
+    """An e-stop in the middle of a move, the head sinking with the valves closed: the first
+    tick after it tracks the fused depth, and the trajectory goes on from there at its own
+    rate. Without the re-plan the trajectory went on from where the hold had left it, and the
+    e-stop's ticks (which do not move the grid) made its first step one of the whole hold: the
+    reference jumped toward the set-point."""
+    from fusion_svc.central.build import build_core
+    from fusion_svc.config import Config
+
+    cfg = Config()
+    c = build_core(cfg, controller="lqi", ref_script="1:-10")
+    P = ((1.0, 0.0), (0.0, 1.0))
+    depth, ticks = 700.0, []
+    for k in range(120):
+        t0 = 10.0 + 0.048 * k
+        if 40 <= k < 70:  # 1.4 s of e-stop, the head sinking by 0.2 mm a tick
+            depth += 0.2
+        for s in ("xbox360", "kinect_v2"):
+            c.add(track(s, t0 - 0.01, (depth, 0.0), P, z=depth, seq=k))
+        ticks.append(c.hold_for(t0, "estop", "test") if 40 <= k < 70 else c.tick(t0))
+    before, after = ticks[39], ticks[70]
+    assert before.mode == "track" and 690.0 < before.track_mm < 699.0  # the move under way
+    assert after.mode == "track"
+    assert after.track_mm == pytest.approx(after.est_mm)  # from the fused depth
+    assert after.est_mm > before.track_mm + 4.0  # ... which had sunk
+    steps = [abs(b.track_mm - a.track_mm) for a, b in zip(ticks[70:], ticks[71:], strict=False)]
+    assert max(steps) <= cfg.central.ref_rate_mm_s * 0.048 + 1e-9  # at the trajectory's rate
+    assert ticks[-1].track_mm < after.track_mm  # toward the set-point again

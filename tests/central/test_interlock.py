@@ -113,5 +113,7 @@ def test_the_permit_needs_a_fresh_applying_actuator_and_no_estop(rig):
     assert (rig.d / "estop").exists()  # central never clears it
     clear_flag(rig.d)
     _, f = rig.until(lambda f: f.reason != "estop")
-    assert f.reason == "startup"  # settled again first (settle_s, 1 s)
+    # settled again first (settle_s, 1 s): the gate starts afresh ('startup'), or the
+    # trajectory, planned again from the fused depth after the hold, moves ('settling')
+    assert f.reason in ("startup", "settling")
     assert rig.until(lambda f: f.permit)

@@ -745,18 +745,21 @@ class RefitController:
     def hold(self, state: RefitState) -> RefitState:
         """A period with the valves closed: the controller's hold; a move's record is dropped,
         and the head is not at rest again until it has been for ``pre_s`` (the shift test
-        starts afresh). A takeover not yet started (:meth:`_refit`) has its plan start again,
-        at rest, where the hold left the plant by its model: the plant has moved on with the
-        valves closed, off the plan (a plan left where it was, with the reference model at the
-        plant's state, asked the feed-forward to close the drift in one period: the command at
-        its limit, found in review; one from the plant's rate carried the sinking on through
-        the trajectory's braking)."""
+        starts afresh). A plan under way (a takeover's, started or not, :meth:`_refit`, or a
+        followed move) starts again, at rest, where the hold left the plant by its model: the
+        plant has moved on with the valves closed, off the plan (a plan left where it was, with
+        the reference model at the plant's state, asked the feed-forward to close the drift in
+        one period: the command at its limit, found in review; one from the plant's rate
+        carried the sinking on through the trajectory's braking). Without a plan, the core
+        plans its trajectory again from the fused depth (:class:`~..core.CentralCore`)."""
         inner = state.controller.hold(state.inner)
         plan = state.plan
-        was = state.inner
-        if plan is not None and was.x_pred is None and was.bias_mA is not None:
+        x = getattr(inner, "x_pred", None)
+        if x is None:
+            x = getattr(inner, "x_start", None)
+        if plan is not None and x is not None:
             b = state.controller.base
-            plan = TrajectoryState(b.y0_mm + 1000.0 * float((b.C @ inner.x_start).item()))
+            plan = TrajectoryState(b.y0_mm + 1000.0 * float((b.C @ x).item()))
         return dataclasses.replace(
             state,
             inner=inner,
@@ -767,6 +770,7 @@ class RefitController:
             steady=0,
             errs=(),
             waited=-1,
+            r_last=None,  # the core's trajectory starts again after a hold: no move to follow
         )
 
     def beam_hold_reason(self, state: RefitState) -> str:

@@ -139,3 +139,49 @@ def test_bad_integrate_and_feed_forward_weight_are_refused():
         LQIController(integrate="model")
     with pytest.raises(ConfigError, match="ff_weight expected 0..1"):
         LQIController(ff_weight=1.5)
+
+
+def _raise_with_hold(ctrl, hold: range, *, n: int = 800):
+    """A 10 mm raise from 700 mm along central's trajectory (from tick 20) on the simulated
+    bladder, noise-free, one period of delay; during ``hold`` the valves are closed (the
+    controller's hold: an e-stop, the cameras lost), and after it the trajectory starts again
+    at rest from the head's depth, as the core plans it (``CentralCore._track``). Returns the
+    depths and the commands."""
+    from fusion_svc.central.control.trajectory import Trajectory, TrajectoryState
+
+    plant = BladderPlant(model=PUBLISHED, valve=LINEAR, travel_mm=200.0)
+    traj = Trajectory(v_max_mm_s=3.3, a_max_mm_s2=3.3)
+    s, st, u_prev = plant.rest_state(), ctrl.initial_state(), 100.0
+    plan = TrajectoryState(700.0)
+    depth, us = [], []
+    for k in range(n):
+        if k in hold:
+            st, u = ctrl.hold(st), 0.0
+        else:
+            if k - 1 in hold:
+                plan = TrajectoryState(s.depth_mm)
+            elif k >= 20:
+                plan = traj.step(plan, 690.0, ctrl.ts)
+            out = ctrl.step(st, s.depth_mm, plan.r_mm)
+            st, u = out.state, out.u_mA
+        x = plant.model.A @ s.x + plant.model.B[:, 0] * plant.valve.effective(u_prev)
+        s = type(s)(x=x, depth_mm=plant.depth(x), u_eff_mA=u_prev)
+        depth.append(s.depth_mm)
+        us.append(u)
+        u_prev = u
+    return np.array(depth), np.array(us)
+
+
+def test_after_a_hold_the_reference_model_starts_again_where_the_head_is():
+    """A hold of the valves 1 s into a 10 mm raise (the head sinks with the valves closed):
+    the reference model starts again at rest at the re-planned trajectory, and the head comes
+    to the set-point without swinging far past it. Left where the hold found it (the reference
+    model at the old plan's state), the feed-forward steered the model on along the old plan
+    while the head had sunk: both valves at their limits in turn and the head some 10 mm past
+    the set-point (in the bench's loop with the cameras' noise); fails without the re-start."""
+    d, u = _raise_with_hold(_configured(), range(41, 62))
+    k_end = 62
+    assert d[k_end] > 695.0  # the head sank during the hold
+    assert d[k_end:].min() > 690.0 - 3.0  # not far past the set-point on the way back
+    assert abs(d[-1] - 690.0) < 0.2  # and there in the end
+    assert u[k_end:].min() > 0.0  # the outlet is not opened to chase the old plan

@@ -270,6 +270,29 @@ def test_a_hold_right_after_a_takeover_plans_again_from_where_the_plant_is(plant
     assert abs(d[-100:].mean() - 690.0) < 0.1
 
 
+@pytest.mark.parametrize(
+    "plant", [_scaled(0.3), slowed(PUBLISHED, 2.0)], ids=["gain_x0.3", "slow_x2"]
+)
+def test_a_hold_while_a_plan_runs_plans_again_at_rest_from_where_the_plant_is(plant):
+    """A hold of the valves in the middle of the re-planned move (the adopted controller
+    running): the plan starts again at rest at the held plant's depth by its model, as a
+    takeover's does, and the head still comes to the set-point. Left as it was (checked by
+    removing it), the plan went on from where the hold found it while the plant sank."""
+    ctrl, lines = _refit()
+    _, _, states, _ = _run(ctrl, plant, n=400)
+    k = next(i for i, s in enumerate(states) if s.rho != 1.0 or s.speed != 1.0)
+    hold = tuple(range(k + 20, k + 40))
+    ctrl, lines = _refit()
+    d, u, states, _ = _run(ctrl, plant, n=1400, hold=hold)
+    assert states[k + 19].plan is not None and states[k + 19].plan.v_mm_s != 0.0  # under way
+    st = states[hold[-1]]
+    b = st.controller.base
+    assert st.plan.v_mm_s == 0.0
+    assert st.plan.r_mm == pytest.approx(b.y0_mm + 1000.0 * float((b.C @ st.inner.x_pred).item()))
+    assert abs(st.plan.r_mm - d[hold[-1]]) < 1.0  # the model's depth is the plant's
+    assert abs(d[-100:].mean() - 690.0) < 0.1, lines
+
+
 def test_a_takeover_needs_the_plants_state():
     with pytest.raises(ValueError, match="needs the plant's state"):
         _design(PUBLISHED).initial_state(bias_mA=5.0)
