@@ -31,7 +31,7 @@ from ..wire import TrackFrame
 from .control.base import Controller
 from .control.reference import Reference
 from .control.refit import RefitController, RefitState
-from .control.trajectory import Trajectory, TrajectoryState
+from .control.trajectory import REPLAN_HOLD_TICKS, Trajectory, TrajectoryState
 from .fusion.base import FusedEstimate, Fuser
 from .gate.base import Disagreement, DisagreementTest
 from .gate.camera_gate import CameraGate
@@ -119,9 +119,9 @@ class CentralCore:
         self.control_state = controller.initial_state()
         self.traj: TrajectoryState | None = None  # the trajectory toward the set-point
         self._t_last: float | None = None
-        # a tick held the valves: the next tracking tick plans the trajectory again, at rest
-        # from the fused depth (the head has moved off the plan with the valves closed)
-        self._held = False
+        # ticks in a row that held the valves: after REPLAN_HOLD_TICKS the next tracking tick
+        # plans the trajectory again, at rest from the fused depth
+        self._held = 0
         self.last_est_mm = 0.0
         self.last_disagreement: float | None = None  # difference test statistic
         self.last_cross: float | None = None  # cross test statistic
@@ -276,13 +276,14 @@ class CentralCore:
         starts afresh: after it the beam waits until the head has settled in tolerance."""
         if self.position is not None:
             self.position.reset()
+        self._t_last = t  # the trajectory waits while held, as on the core's own holds
         decision = self.safety.assess(t)
         return self._hold(t, SafetyDecision("hold", True, (), reason, decision.sensors), code)
 
     def _hold(self, t: float, decision: SafetyDecision, code: str) -> Tick:
         """The tick with the valves closed (mode ``hold``) for ``decision``'s reason."""
         self.control_state = self.controller.hold(self.control_state)
-        self._held = True
+        self._held += 1
         ref = self.reference.at(t, self.last_est_mm) if self.reference.t0 is not None else 0.0
         return Tick(
             t,
@@ -331,14 +332,16 @@ class CentralCore:
         """The reference to track toward ``setpoint`` and whether it is still moving: the
         trajectory (started at the first fused depth ``d_mm``) moved on by ``dt`` s, or the
         set-point itself without a trajectory."""
+        held, self._held = self._held, 0
         if self.trajectory is None:
             return setpoint, False
-        if self._held:
-            # after a hold of the valves (cameras lost, an e-stop): the trajectory starts again
-            # at rest from where the head is, not from where the hold left the plan (the head
-            # sank meanwhile, and the e-stop's ticks do not move the grid: the first step would
-            # jump); the controller starts its reference model there too (its hold)
-            self.traj, self._held = TrajectoryState(d_mm), False
+        if held >= REPLAN_HOLD_TICKS and self.traj is not None:
+            # a long hold of the valves (an e-stop, the cameras lost): the head has left the
+            # plan, and the trajectory starts again at rest from where it is (the feed-forward
+            # steering the model on along the old plan while the head had sunk swung it 10 mm
+            # past the set-point); the controller starts its reference model there too (its
+            # hold counts the same ticks). A shorter hold lets the plan go on where it waited
+            self.traj = TrajectoryState(d_mm)
             return d_mm, not self.trajectory.settled(self.traj, setpoint)
         if self.traj is None:
             self.traj = TrajectoryState(d_mm)

@@ -331,3 +331,32 @@ def test_after_a_hold_the_trajectory_starts_again_at_rest_from_the_fused_depth(t
     steps = [abs(b.track_mm - a.track_mm) for a, b in zip(ticks[70:], ticks[71:], strict=False)]
     assert max(steps) <= cfg.central.ref_rate_mm_s * 0.048 + 1e-9  # at the trajectory's rate
     assert ticks[-1].track_mm < after.track_mm  # toward the set-point again
+
+
+def test_after_a_short_hold_the_trajectory_goes_on_where_it_waited(track):
+    """An e-stop of three ticks in the middle of a move: the trajectory is not planned again
+    (a head moving along it, restarted at rest, overshot by some 4 mm: found in review), and
+    it waited during the hold: its first step after is one period's, not the whole hold's
+    (the e-stop's ticks used not to move the grid: the reference jumped)."""
+    from fusion_svc.central.build import build_core
+    from fusion_svc.central.control.trajectory import REPLAN_HOLD_TICKS
+    from fusion_svc.config import Config
+
+    cfg = Config()
+    c = build_core(cfg, controller="lqi", ref_script="1:-10")
+    P = ((1.0, 0.0), (0.0, 1.0))
+    n_hold = 3
+    assert n_hold < REPLAN_HOLD_TICKS
+    ticks = []
+    for k in range(60):
+        t0 = 10.0 + 0.048 * k
+        for s in ("xbox360", "kinect_v2"):
+            c.add(track(s, t0 - 0.01, (700.0, 0.0), P, z=700.0, seq=k))
+        held = 40 <= k < 40 + n_hold
+        ticks.append(c.hold_for(t0, "estop", "test") if held else c.tick(t0))
+    before, after = ticks[39], ticks[40 + n_hold]
+    assert 690.0 < before.track_mm < 699.0  # the move under way
+    assert after.mode == "track"
+    step = before.track_mm - after.track_mm
+    assert 0.0 < step <= cfg.central.ref_rate_mm_s * 0.048 + 1e-9  # one period's step on
+    assert abs(after.track_mm - after.est_mm) > 1.0  # from the plan, not the fused depth

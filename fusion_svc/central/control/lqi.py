@@ -63,6 +63,7 @@ import numpy as np
 from ...errors import ConfigError
 from ...model import PUBLISHED, LinearModel
 from .lqg import LQGController
+from .trajectory import REPLAN_HOLD_TICKS
 
 __all__ = ["INTEGRATE", "LQIState", "LQIOutput", "LQIController"]
 
@@ -88,8 +89,9 @@ class LQIState:
         start
     lead : whether the reference model starts at ``x_start`` too (a takeover), else at the
         steady state of the first reference
-    held : the valves were held (:meth:`LQIController.hold`) since the last step: the next
-        step starts the reference model again, at rest at its reference
+    held : periods the valves were held (:meth:`LQIController.hold`) since the last step; from
+        :data:`~.trajectory.REPLAN_HOLD_TICKS` on, the next step starts the reference model
+        again, at rest at its reference
     """
 
     x_pred: np.ndarray | None = None
@@ -101,7 +103,7 @@ class LQIState:
     x_start: np.ndarray | None = None
     bias_mA: float | None = None
     lead: bool = False
-    held: bool = False
+    held: int = 0
 
 
 @dataclass(frozen=True, slots=True)
@@ -266,12 +268,14 @@ class LQIController:
             u_prev = u_here if state.u0_mA is None else state.u0_mA - b.u_offset_mA
         else:
             x_prior, u_prev, x_ref = state.x_pred, state.u_prev_mA, state.x_ref
-            if state.held:  # after a hold: the reference model at rest at its reference
-                # (the core plans the trajectory again from the fused depth; left where the
-                # hold found it, the feed-forward steered the model along the old plan while
-                # the head had sunk, and a 1 s e-stop in a 10 mm raise swung the head 10 mm
-                # past the set-point; at the plant's state instead, the feed-forward was asked
-                # to stop its sinking in one period: both valves at their limits in turn)
+            if state.held >= REPLAN_HOLD_TICKS:
+                # after a long hold the move is planned again at rest from where the head is
+                # (the core, a refit): the reference model starts at rest at its reference
+                # (left where the hold found it, the feed-forward steered the model along the
+                # old plan while the head had sunk, and a 1 s e-stop in a 10 mm raise swung the
+                # head 10 mm past the set-point; at the plant's state instead, the feed-forward
+                # was asked to stop its sinking in one period: both valves at their limits in
+                # turn); after a shorter one the plan goes on, and the reference model with it
                 x_ref = b.target(ref_mm)[0]
         if y_mm is not None:
             y = (float(y_mm) - b.y0_mm) / 1000.0
@@ -347,7 +351,7 @@ class LQIController:
             z_ms=state.z_ms,
             u_prev_mA=v,
             x_ref=state.x_ref,
-            held=True,
+            held=state.held + 1,
         )
 
     def beam_hold_reason(self, state: Any) -> str:

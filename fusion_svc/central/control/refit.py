@@ -104,7 +104,7 @@ from ...config_base import check_numbers
 from ...errors import ConfigError
 from ...model import LinearModel, output_mm, slowed
 from .lqi import LQIController
-from .trajectory import Trajectory, TrajectoryState
+from .trajectory import REPLAN_HOLD_TICKS, Trajectory, TrajectoryState
 
 __all__ = [
     "RefitSettings",
@@ -752,6 +752,9 @@ class RefitController:
         one period: the command at its limit, found in review; one from the plant's rate
         carried the sinking on through the trajectory's braking). Without a plan, the core
         plans its trajectory again from the fused depth (:class:`~..core.CentralCore`)."""
+        was_takeover = getattr(state.inner, "bias_mA", None) is not None and (
+            getattr(state.inner, "x_pred", 1) is None
+        )
         inner = state.controller.hold(state.inner)
         plan = state.plan
         x = getattr(inner, "x_pred", None)
@@ -759,7 +762,9 @@ class RefitController:
             x = getattr(inner, "x_start", None)
         if plan is not None and x is not None:
             b = state.controller.base
-            plan = TrajectoryState(b.y0_mm + 1000.0 * float((b.C @ x).item()))
+            d = b.y0_mm + 1000.0 * float((b.C @ x).item())
+            if was_takeover or getattr(inner, "held", 0) >= REPLAN_HOLD_TICKS:
+                plan = TrajectoryState(d)
         return dataclasses.replace(
             state,
             inner=inner,

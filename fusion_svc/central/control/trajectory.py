@@ -21,7 +21,16 @@ from dataclasses import dataclass
 
 from ...errors import ConfigError
 
-__all__ = ["TrajectoryState", "Trajectory"]
+__all__ = ["REPLAN_HOLD_TICKS", "TrajectoryState", "Trajectory"]
+
+#: control periods: a hold of the valves at least this long (an e-stop, the cameras lost) is
+#: followed by a move planned again at rest from where the head is (the core's trajectory,
+#: :class:`~.lqi.LQIController`'s reference model, a refit's plan); a shorter one lets the plan
+#: go on where it waited. A head moving along the plan, restarted at rest, overshot by some
+#: 4 mm after one held tick; one that went on waiting overshot by about 0.2 mm per held tick
+#: and the re-plan about 2.3 mm whatever the hold's length (the bench's raise, noise-free;
+#: decisions §4g)
+REPLAN_HOLD_TICKS = 12
 
 
 @dataclass(frozen=True, slots=True)

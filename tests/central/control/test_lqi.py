@@ -144,10 +144,14 @@ def test_bad_integrate_and_feed_forward_weight_are_refused():
 def _raise_with_hold(ctrl, hold: range, *, n: int = 800):
     """A 10 mm raise from 700 mm along central's trajectory (from tick 20) on the simulated
     bladder, noise-free, one period of delay; during ``hold`` the valves are closed (the
-    controller's hold: an e-stop, the cameras lost), and after it the trajectory starts again
-    at rest from the head's depth, as the core plans it (``CentralCore._track``). Returns the
-    depths and the commands."""
-    from fusion_svc.central.control.trajectory import Trajectory, TrajectoryState
+    controller's hold: an e-stop, the cameras lost), and after a long one the trajectory
+    starts again at rest from the head's depth, as the core plans it (``CentralCore._track``;
+    after a short one it goes on where it waited). Returns the depths and the commands."""
+    from fusion_svc.central.control.trajectory import (
+        REPLAN_HOLD_TICKS,
+        Trajectory,
+        TrajectoryState,
+    )
 
     plant = BladderPlant(model=PUBLISHED, valve=LINEAR, travel_mm=200.0)
     traj = Trajectory(v_max_mm_s=3.3, a_max_mm_s2=3.3)
@@ -158,7 +162,7 @@ def _raise_with_hold(ctrl, hold: range, *, n: int = 800):
         if k in hold:
             st, u = ctrl.hold(st), 0.0
         else:
-            if k - 1 in hold:
+            if k - 1 in hold and len(hold) >= REPLAN_HOLD_TICKS:
                 plan = TrajectoryState(s.depth_mm)
             elif k >= 20:
                 plan = traj.step(plan, 690.0, ctrl.ts)
@@ -185,3 +189,14 @@ def test_after_a_hold_the_reference_model_starts_again_where_the_head_is():
     assert d[k_end:].min() > 690.0 - 3.0  # not far past the set-point on the way back
     assert abs(d[-1] - 690.0) < 0.2  # and there in the end
     assert u[k_end:].min() > 0.0  # the outlet is not opened to chase the old plan
+
+
+def test_after_a_short_hold_the_reference_model_goes_on_with_the_plan():
+    """A hold of a few ticks in the middle of the raise: the plan goes on where it waited, and
+    so does the reference model; the head keeps its small overshoot. Started at rest after
+    any hold (found in review), a head moving along the plan overshot by some 3 mm after one
+    held tick; fails if the reference model restarts after a short hold."""
+    for n in (1, 3):
+        d, u = _raise_with_hold(_configured(), range(41, 41 + n))
+        assert d.min() > 690.0 - (0.1 + 0.25 * n), n  # about 0.2 mm a held tick
+        assert abs(d[-1] - 690.0) < 0.2

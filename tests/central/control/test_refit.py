@@ -293,6 +293,23 @@ def test_a_hold_while_a_plan_runs_plans_again_at_rest_from_where_the_plant_is(pl
     assert abs(d[-100:].mean() - 690.0) < 0.1, lines
 
 
+def test_a_short_hold_while_a_plan_runs_lets_the_plan_go_on():
+    """A hold of three ticks in the middle of the re-planned move: the plan waits and goes on
+    (restarted at rest, a head moving along it overshoots: the core's and lqi's rule, found
+    in review); fails if the plan restarts after any hold."""
+    plant = _scaled(0.3)
+    ctrl, lines = _refit()
+    _, _, states, _ = _run(ctrl, plant, n=400)
+    k = next(i for i, s in enumerate(states) if s.rho != 1.0 or s.speed != 1.0)
+    hold = tuple(range(k + 20, k + 23))
+    ctrl, lines = _refit()
+    d, _, states, _ = _run(ctrl, plant, n=1400, hold=hold)
+    was, now = states[k + 19].plan, states[hold[-1]].plan
+    assert was is not None and was.v_mm_s != 0.0
+    assert now == was  # waited where it was
+    assert abs(d[-100:].mean() - 690.0) < 0.1, lines
+
+
 def test_a_takeover_needs_the_plants_state():
     with pytest.raises(ValueError, match="needs the plant's state"):
         _design(PUBLISHED).initial_state(bias_mA=5.0)
