@@ -270,6 +270,19 @@ def test_a_hold_right_after_a_takeover_plans_again_from_where_the_plant_is(plant
     assert abs(d[-100:].mean() - 690.0) < 0.1
 
 
+def _hold_in_plan(plant: LinearModel, n_hold: int):
+    """A refitting controller on ``plant`` with the valves held for ``n_hold`` ticks from 20
+    ticks after its adoption (the re-planned move under way): (the adoption's tick, the held
+    ticks, the depths, the states, the refit's notes)."""
+    ctrl, lines = _refit()
+    _, _, states, _ = _run(ctrl, plant, n=400)
+    k = next(i for i, s in enumerate(states) if s.rho != 1.0 or s.speed != 1.0)
+    hold = tuple(range(k + 20, k + 20 + n_hold))
+    ctrl, lines = _refit()
+    d, _, states, _ = _run(ctrl, plant, n=1400, hold=hold)
+    return k, hold, d, states, lines
+
+
 @pytest.mark.parametrize(
     "plant", [_scaled(0.3), slowed(PUBLISHED, 2.0)], ids=["gain_x0.3", "slow_x2"]
 )
@@ -278,12 +291,7 @@ def test_a_hold_while_a_plan_runs_plans_again_at_rest_from_where_the_plant_is(pl
     running): the plan starts again at rest at the held plant's depth by its model, as a
     takeover's does, and the head still comes to the set-point. Left as it was (checked by
     removing it), the plan went on from where the hold found it while the plant sank."""
-    ctrl, lines = _refit()
-    _, _, states, _ = _run(ctrl, plant, n=400)
-    k = next(i for i, s in enumerate(states) if s.rho != 1.0 or s.speed != 1.0)
-    hold = tuple(range(k + 20, k + 40))
-    ctrl, lines = _refit()
-    d, u, states, _ = _run(ctrl, plant, n=1400, hold=hold)
+    k, hold, d, states, lines = _hold_in_plan(plant, 20)
     assert states[k + 19].plan is not None and states[k + 19].plan.v_mm_s != 0.0  # under way
     st = states[hold[-1]]
     b = st.controller.base
@@ -297,13 +305,7 @@ def test_a_short_hold_while_a_plan_runs_lets_the_plan_go_on():
     """A hold of three ticks in the middle of the re-planned move: the plan waits and goes on
     (restarted at rest, a head moving along it overshoots: the core's and lqi's rule, found
     in review); fails if the plan restarts after any hold."""
-    plant = _scaled(0.3)
-    ctrl, lines = _refit()
-    _, _, states, _ = _run(ctrl, plant, n=400)
-    k = next(i for i, s in enumerate(states) if s.rho != 1.0 or s.speed != 1.0)
-    hold = tuple(range(k + 20, k + 23))
-    ctrl, lines = _refit()
-    d, _, states, _ = _run(ctrl, plant, n=1400, hold=hold)
+    k, hold, d, states, lines = _hold_in_plan(_scaled(0.3), 3)
     was, now = states[k + 19].plan, states[hold[-1]].plan
     assert was is not None and was.v_mm_s != 0.0
     assert now == was  # waited where it was
