@@ -341,8 +341,7 @@ class CentralCore:
             # steering the model on along the old plan while the head had sunk swung it 10 mm
             # past the set-point); the controller starts its reference model there too (its
             # hold counts the same ticks). A shorter hold lets the plan go on where it waited
-            self.traj = TrajectoryState(d_mm)
-            return d_mm, not self.trajectory.settled(self.traj, setpoint)
+            self.traj, dt = TrajectoryState(d_mm), 0.0
         if self.traj is None:
             self.traj = TrajectoryState(d_mm)
         self.traj = self.trajectory.step(self.traj, setpoint, dt)

@@ -745,26 +745,23 @@ class RefitController:
     def hold(self, state: RefitState) -> RefitState:
         """A period with the valves closed: the controller's hold; a move's record is dropped,
         and the head is not at rest again until it has been for ``pre_s`` (the shift test
-        starts afresh). A plan under way (a takeover's, started or not, :meth:`_refit`, or a
-        followed move) starts again, at rest, where the hold left the plant by its model: the
+        starts afresh). A takeover's plan not yet started (:meth:`_refit`), and after a hold
+        of :data:`~.trajectory.REPLAN_HOLD_TICKS` any plan under way (a takeover's or a
+        followed move), starts again, at rest, where the hold left the plant by its model: the
         plant has moved on with the valves closed, off the plan (a plan left where it was, with
         the reference model at the plant's state, asked the feed-forward to close the drift in
         one period: the command at its limit, found in review; one from the plant's rate
-        carried the sinking on through the trajectory's braking). Without a plan, the core
-        plans its trajectory again from the fused depth (:class:`~..core.CentralCore`)."""
-        was_takeover = getattr(state.inner, "bias_mA", None) is not None and (
-            getattr(state.inner, "x_pred", 1) is None
-        )
-        inner = state.controller.hold(state.inner)
+        carried the sinking on through the trajectory's braking). A shorter hold lets a
+        running plan wait where it was. Without a plan, the core plans its trajectory again
+        (:class:`~..core.CentralCore`)."""
+        was = state.inner  # an LQIState: the controllers the refit designs are LQIControllers
+        inner = state.controller.hold(was)
         plan = state.plan
-        x = getattr(inner, "x_pred", None)
-        if x is None:
-            x = getattr(inner, "x_start", None)
-        if plan is not None and x is not None:
+        x = inner.x_start if inner.x_pred is None else inner.x_pred
+        not_started = was.x_pred is None and was.bias_mA is not None
+        if plan is not None and x is not None and (not_started or inner.held >= REPLAN_HOLD_TICKS):
             b = state.controller.base
-            d = b.y0_mm + 1000.0 * float((b.C @ x).item())
-            if was_takeover or getattr(inner, "held", 0) >= REPLAN_HOLD_TICKS:
-                plan = TrajectoryState(d)
+            plan = TrajectoryState(b.y0_mm + 1000.0 * float((b.C @ x).item()))
         return dataclasses.replace(
             state,
             inner=inner,
@@ -775,7 +772,7 @@ class RefitController:
             steady=0,
             errs=(),
             waited=-1,
-            r_last=None,  # the core's trajectory starts again after a hold: no move to follow
+            r_last=None,  # no move to follow from the reference before the hold
         )
 
     def beam_hold_reason(self, state: RefitState) -> str:
