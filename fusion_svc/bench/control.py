@@ -384,18 +384,6 @@ def _run_replay(
     return out
 
 
-def _replay_reachable(cfg: Config, plant: str, script: str) -> dict[str, Any]:
-    """What ``plant`` allows at a real run's final set-point (:func:`~.plants.reachable`)."""
-    steps = parse_ref_script(script).steps
-    return reachable(
-        make_plant(plant),
-        steps[-1][1] if steps else 0.0,
-        u_limits_mA=(cfg.actuator.max_outlet_mA, cfg.actuator.max_inlet_mA),
-        ts=cfg.central.ts_s,
-        band_mm=SETTLE_BAND_MM,
-    )
-
-
 def run_bench(
     cfg: Config,
     *,
@@ -510,7 +498,7 @@ def _replay_into(
         log.info("bench control: testbed_replay skipped: %s", why)
         return
     reach = {
-        n: {plant: _replay_reachable(cfg, plant, s) for _, plant in names}
+        n: {plant: _reachable(cfg, Case(n, plant, ref_script=s)) for _, plant in names}
         for n, (s, _, _) in runs.items()
     }
     doc["settings"]["replay"] = {
