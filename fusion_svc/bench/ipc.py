@@ -16,8 +16,10 @@ Every receiver decodes and validates with the same :class:`~fusion_svc.wire.Fram
 Latency: ``--frames`` frames paced at ``--rate`` Hz, each stamped (``t_send``,
 ``time.monotonic()``) just before it is sent; latency = receive time − ``t_send``. Throughput:
 ``--burst`` frames sent back to back; ``msgs_per_s`` = frames received / time from the first to
-the last received; ``dropped`` = frames the sender could not hand over without blocking (the
-FIFO drops a frame on a full pipe by design; the others queue or block).
+the last received; ``dropped`` (burst) and ``paced_dropped`` (latency phase) = frames the sender
+could not hand over without blocking (the FIFO drops a frame on a full pipe by design, which a
+receiver stalled for a few frames' time on a loaded machine meets even at a paced rate; the
+others queue or block).
 """
 
 from __future__ import annotations
@@ -223,15 +225,16 @@ def _sender(t: Any, n: int, rate_hz: float, burst: int, out: Any) -> None:
     send = t.open_sender()
     time.sleep(0.3)  # the receiver is listening
     period, t_next = 1.0 / rate_hz, time.monotonic()
+    paced_dropped = 0
     for k in range(n):
         t_next += period
         time.sleep(max(0.0, t_next - time.monotonic()))
-        send(track_sample(k, time.monotonic()))
+        paced_dropped += not send(track_sample(k, time.monotonic()))
     time.sleep(2 * _IDLE_S)  # the receiver's end of the latency phase
     dropped = 0
     for k in range(burst):
         dropped += not send(track_sample(n + k, time.monotonic()))
-    out.put(dropped)
+    out.put((paced_dropped, dropped))
 
 
 def _collect(t: Any, expect: int) -> list[tuple[float, float]]:
@@ -264,7 +267,7 @@ def bench_variant(name: str, *, frames: int, rate_hz: float, burst: int) -> dict
         try:
             lat = _collect(t, frames)
             thr = _collect(t, burst)
-            dropped = out.get(timeout=30)
+            paced_dropped, dropped = out.get(timeout=30)
         finally:
             child.join(timeout=10)
             if child.is_alive():
@@ -277,6 +280,7 @@ def bench_variant(name: str, *, frames: int, rate_hz: float, burst: int) -> dict
         "p99_us": round(float(np.percentile(us, 99)), 1) if us.size else None,
         "msgs_per_s": round((len(thr) - 1) / span) if span > 0 else None,
         "received": len(lat),
+        "paced_dropped": int(paced_dropped),
         "burst_received": len(thr),
         "dropped": int(dropped),
     }
