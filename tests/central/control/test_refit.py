@@ -416,6 +416,23 @@ def test_a_missing_depth_during_the_move_spoils_the_fit():
     assert states[-1].rho == 1.0 and "missing" in lines[0]
 
 
+def test_a_followed_move_after_a_hold_starts_from_the_reference_after_it():
+    """A hold forgets the reference before it (``r_last``): the core plans its trajectory
+    again from the fused depth after a long hold, and a slower model's follower starts from
+    that, not from where the reference was before the hold (checked by keeping ``r_last``
+    through the hold: the follower then starts 3 mm back, at 700 mm)."""
+    ctrl, _ = _refit()
+    st = ctrl.initial_state(u0_mA=100.0, model_speed=2.0)  # a slower model: moves followed
+    for _ in range(30):
+        st = ctrl.step(st, 700.0, 700.0).state
+    for _ in range(15):
+        st = ctrl.hold(st)
+    st = ctrl.step(st, 700.0, 697.0).state  # the re-planned reference after the hold
+    assert st.plan is None and st.r_last == 697.0
+    st = ctrl.step(st, 700.0, 696.9).state  # it moves on: followed from 697 mm
+    assert st.plan is not None and abs(st.plan.r_mm - 697.0) < 0.01
+
+
 def test_a_hold_drops_the_move_being_recorded():
     ctrl, _ = _refit()
     _, _, states, _ = _run(ctrl, _scaled(0.3), n=200)
