@@ -159,20 +159,31 @@ def test_agreement_before_an_outage_of_both_cameras_does_not_count_after_it(trac
     assert all(t.beam_hold for t in back)
 
 
-def test_lqi_tracks_the_trajectory_and_the_position_gate_holds_the_beam(track):
-    """Through build_core: ``lqi`` moves along the trajectory toward a set-point step while
-    the beam is held for settling; a head off the set-point holds it for position."""
+def _raise_with_estop(track, n: int, held: range = range(0), sink_mm: float = 0.0):
+    """``lqi`` through build_core, the set-point stepping 10 mm up at 1 s, ``n`` ticks on the
+    grid with both cameras at the head's depth (700 mm); during ``held`` central's e-stop
+    holds the valves and the head sinks by ``sink_mm`` a tick. Returns (config, ticks)."""
     from fusion_svc.central.build import build_core
     from fusion_svc.config import Config
 
-    c = build_core(Config(), controller="lqi", ref_script="1:-10")
+    cfg = Config()
+    c = build_core(cfg, controller="lqi", ref_script="1:-10")
     P = ((1.0, 0.0), (0.0, 1.0))
-    ticks = []
-    for k in range(60):
+    depth, ticks = 700.0, []
+    for k in range(n):
         t0 = 10.0 + 0.048 * k
+        if k in held:
+            depth += sink_mm
         for s in ("xbox360", "kinect_v2"):
-            c.add(track(s, t0 - 0.01, (700.0, 0.0), P, z=700.0, seq=k))
-        ticks.append(c.tick(t0))
+            c.add(track(s, t0 - 0.01, (depth, 0.0), P, z=depth, seq=k))
+        ticks.append(c.hold_for(t0, "estop", "test") if k in held else c.tick(t0))
+    return cfg, ticks
+
+
+def test_lqi_tracks_the_trajectory_and_the_position_gate_holds_the_beam(track):
+    """Through build_core: ``lqi`` moves along the trajectory toward a set-point step while
+    the beam is held for settling; a head off the set-point holds it for position."""
+    _, ticks = _raise_with_estop(track, 60)
     assert all(t.mode == "track" for t in ticks)
     moving = [t for t in ticks if t.t >= 11.0]
     assert moving[0].ref_mm == pytest.approx(690.0)  # the set-point steps...
@@ -309,20 +320,8 @@ def test_after_a_hold_the_trajectory_starts_again_at_rest_from_the_fused_depth(t
     rate. Without the re-plan the trajectory went on from where the hold had left it, and the
     e-stop's ticks (which do not move the grid) made its first step one of the whole hold: the
     reference jumped toward the set-point."""
-    from fusion_svc.central.build import build_core
-    from fusion_svc.config import Config
-
-    cfg = Config()
-    c = build_core(cfg, controller="lqi", ref_script="1:-10")
-    P = ((1.0, 0.0), (0.0, 1.0))
-    depth, ticks = 700.0, []
-    for k in range(120):
-        t0 = 10.0 + 0.048 * k
-        if 40 <= k < 70:  # 1.4 s of e-stop, the head sinking by 0.2 mm a tick
-            depth += 0.2
-        for s in ("xbox360", "kinect_v2"):
-            c.add(track(s, t0 - 0.01, (depth, 0.0), P, z=depth, seq=k))
-        ticks.append(c.hold_for(t0, "estop", "test") if 40 <= k < 70 else c.tick(t0))
+    # 1.4 s of e-stop, the head sinking by 0.2 mm a tick
+    cfg, ticks = _raise_with_estop(track, 120, range(40, 70), sink_mm=0.2)
     before, after = ticks[39], ticks[70]
     assert before.mode == "track" and 690.0 < before.track_mm < 699.0  # the move under way
     assert after.mode == "track"
@@ -338,22 +337,11 @@ def test_after_a_short_hold_the_trajectory_goes_on_where_it_waited(track):
     (a head moving along it, restarted at rest, overshot by some 4 mm: found in review), and
     it waited during the hold: its first step after is one period's, not the whole hold's
     (the e-stop's ticks used not to move the grid: the reference jumped)."""
-    from fusion_svc.central.build import build_core
     from fusion_svc.central.control.trajectory import REPLAN_HOLD_TICKS
-    from fusion_svc.config import Config
 
-    cfg = Config()
-    c = build_core(cfg, controller="lqi", ref_script="1:-10")
-    P = ((1.0, 0.0), (0.0, 1.0))
     n_hold = 3
     assert n_hold < REPLAN_HOLD_TICKS
-    ticks = []
-    for k in range(60):
-        t0 = 10.0 + 0.048 * k
-        for s in ("xbox360", "kinect_v2"):
-            c.add(track(s, t0 - 0.01, (700.0, 0.0), P, z=700.0, seq=k))
-        held = 40 <= k < 40 + n_hold
-        ticks.append(c.hold_for(t0, "estop", "test") if held else c.tick(t0))
+    cfg, ticks = _raise_with_estop(track, 60, range(40, 40 + n_hold))
     before, after = ticks[39], ticks[40 + n_hold]
     assert 690.0 < before.track_mm < 699.0  # the move under way
     assert after.mode == "track"
